@@ -1,0 +1,88 @@
+# cuboid - cuboid-order volume render server.
+#   make            build library, tools and server into build/
+#   make run        install missing Debian packages, build, make volumes, start cuboidd
+#   make test       install missing packages, build, run every test
+#   make test-asan / test-tsan / valgrind / fuzz / check-all: see README.md
+
+CC      ?= cc
+BUILD   ?= build
+OPT     ?= -O2
+SAN     ?=
+CFLAGS_BASE = -std=c11 -g $(OPT) -Wall -Wextra -Werror -Wshadow -Wvla \
+	-ffp-contract=off -fno-strict-aliasing -D_GNU_SOURCE -Iinclude -Isrc \
+	$(SAN)
+# -ffp-contract=off: no fused multiply-add behind our back. Every traversal
+# must perform exactly the same float operations on a ray, so the compiler
+# may not contract a*b+c differently in different loops.
+CFLAGS  += $(CFLAGS_BASE)
+LDFLAGS += $(SAN)
+PKGS     = libpng zlib
+PKG_CFLAGS := $(shell pkg-config --cflags $(PKGS) libturbojpeg libcjson 2>/dev/null)
+CFLAGS  += $(PKG_CFLAGS) -I/usr/include/nifti
+LIB_LIBS = -lpng -lz -lturbojpeg -lniftiio -lznz -lteem -lcjson -lpthread -lm
+SRV_LIBS = -lmicrohttpd
+TEST_LIBS = -lcmocka
+
+LIB_SRC    := $(wildcard src/*.c)
+SERVER_SRC := $(filter-out src/server/main.c,$(wildcard src/server/*.c))
+LIB_OBJ    := $(LIB_SRC:%.c=$(BUILD)/obj/%.o)
+SERVER_OBJ := $(SERVER_SRC:%.c=$(BUILD)/obj/%.o)
+TEST_SRC   := $(wildcard tests/test_*.c)
+TEST_BIN   := $(TEST_SRC:tests/%.c=$(BUILD)/tests/%)
+TOOLS      := $(BUILD)/cuboid-render $(BUILD)/cuboid-bench
+SERVER_BIN := $(if $(wildcard src/server/main.c),$(BUILD)/cuboidd)
+
+.PHONY: all tools tests test run deps volumes clean format lint
+all: $(BUILD)/libcuboid.a $(TOOLS) $(SERVER_BIN) $(TEST_BIN)
+tools: $(TOOLS)
+tests: $(TEST_BIN)
+
+$(BUILD)/obj/%.o: %.c
+	@mkdir -p $(dir $@)
+	$(CC) $(CFLAGS) -MMD -MP -c $< -o $@
+
+$(BUILD)/libcuboid.a: $(LIB_OBJ)
+	@rm -f $@
+	ar rcs $@ $^
+
+$(BUILD)/libcuboidd.a: $(SERVER_OBJ)
+	@rm -f $@
+	ar rcs $@ $^
+
+$(BUILD)/cuboid-%: $(BUILD)/obj/src/bin/cuboid-%.o $(BUILD)/libcuboid.a
+	$(CC) $(LDFLAGS) -o $@ $^ $(LIB_LIBS)
+
+$(BUILD)/cuboidd: $(BUILD)/obj/src/server/main.o $(BUILD)/libcuboidd.a $(BUILD)/libcuboid.a
+	$(CC) $(LDFLAGS) -o $@ $^ $(SRV_LIBS) $(LIB_LIBS)
+
+$(BUILD)/tests/%: $(BUILD)/obj/tests/%.o $(if $(SERVER_OBJ),$(BUILD)/libcuboidd.a) $(BUILD)/libcuboid.a
+	@mkdir -p $(dir $@)
+	$(CC) $(LDFLAGS) -o $@ $^ $(TEST_LIBS) $(SRV_LIBS) $(LIB_LIBS)
+
+deps:
+	@scripts/deps.sh
+
+volumes: $(BUILD)/cuboid-render
+	@scripts/make-volumes.sh
+
+# The one test command (README): set-up, build, every test.
+test: deps
+	@$(MAKE) --no-print-directory all
+	@scripts/run-tests.sh $(BUILD)
+
+run: deps
+	@$(MAKE) --no-print-directory all
+	@scripts/make-volumes.sh
+	@scripts/run-server.sh $(BUILD)
+
+format:
+	clang-format -i include/*.h src/*.c src/*.h src/bin/*.c src/server/*.c src/server/*.h tests/*.c tests/*.h 2>/dev/null || true
+
+lint:
+	cppcheck --quiet --error-exitcode=1 --enable=warning,performance,portability \
+		--inline-suppr --suppress=missingIncludeSystem -Iinclude -Isrc src tests
+
+clean:
+	rm -rf $(BUILD)
+
+-include $(wildcard $(BUILD)/obj/*/*.d $(BUILD)/obj/*/*/*.d)

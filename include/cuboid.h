@@ -1,0 +1,367 @@
+/*
+ * cuboid.h - public API of libcuboid, the cuboid-order volume renderer.
+ *
+ * Data flows one way:
+ *   file -> loader -> cb_volume (aligned, padded, per-cuboid ranges)
+ *        -> cb_render_params (camera + transfer function + traversal)
+ *        -> cb_render() -> RGB image -> cb_png_encode() -> bytes.
+ *
+ * The library has no threads and no global state. Parallelism is injected
+ * through cb_parallel_for; memory can be injected through cb_allocator (the
+ * tests use it to make the Nth allocation fail). Every fallible function
+ * returns 0 on success or a negative CB_E* code, and fills the optional
+ * cb_error with a message that names the input and the problem.
+ */
+#ifndef CUBOID_H
+#define CUBOID_H
+
+#include <stddef.h>
+#include <stdint.h>
+
+#ifdef __cplusplus
+extern "C" {
+#endif
+
+/* ---- errors ---------------------------------------------------------- */
+
+enum {
+	CB_OK = 0,
+	CB_E_INVALID = -1,  /* bad argument, spec, header or parameter */
+	CB_E_NOMEM = -2,    /* allocation failed or over the memory budget */
+	CB_E_IO = -3,       /* cannot open/read/write a file */
+	CB_E_FORMAT = -4,   /* file content is malformed or truncated */
+	CB_E_TOO_LARGE = -5 /* dimensions overflow or exceed a limit */
+};
+
+typedef struct cb_error {
+	int code;
+	char message[512];
+} cb_error;
+
+/* Sets err (if not NULL) to code and a printf-style message; returns code. */
+int cb_error_set(cb_error *err, int code, const char *fmt, ...)
+	__attribute__((format(printf, 3, 4)));
+
+/* ---- memory ---------------------------------------------------------- */
+
+/* An injectable allocator. alloc returns memory aligned to `align` (a power
+ * of two, at least sizeof(void*)) or NULL. Passing NULL wherever a
+ * cb_allocator is taken means the system allocator. */
+typedef struct cb_allocator {
+	void *(*alloc)(void *ctx, size_t size, size_t align);
+	void (*free)(void *ctx, void *ptr);
+	void *ctx;
+} cb_allocator;
+
+/* Allocates through a (or the system allocator when a is NULL). */
+void *cb_alloc(const cb_allocator *a, size_t size, size_t align);
+/* Frees memory from cb_alloc with the same allocator; ptr may be NULL. */
+void cb_free(const cb_allocator *a, void *ptr);
+
+/* A test allocator that fails the allocation numbered fail_at (0-based)
+ * and every later one while fail_at >= 0; it counts every allocation. */
+typedef struct cb_failing_allocator {
+	cb_allocator base; /* pass &f.base */
+	long count;        /* allocations attempted so far */
+	long fail_at;      /* -1: never fail */
+	long live;         /* allocations not yet freed */
+} cb_failing_allocator;
+
+/* Initialises f so that allocation number fail_at fails (-1: none). */
+void cb_failing_allocator_init(cb_failing_allocator *f, long fail_at);
+
+/* ---- volumes --------------------------------------------------------- */
+
+typedef enum cb_type {
+	CB_TYPE_UINT8,
+	CB_TYPE_INT8,
+	CB_TYPE_UINT16,
+	CB_TYPE_INT16,
+	CB_TYPE_FLOAT32
+} cb_type;
+
+/* Name of a type as in the Open SciVis raw naming ("uint8", ...). */
+const char *cb_type_name(cb_type t);
+
+/* Default cuboid: 128 voxels along x (the contiguous axis) by 8 by 8:
+ * 8 KiB, a quarter of a 32 KiB L1 data cache. */
+#define CB_DEFAULT_CUBOID_X 128
+#define CB_DEFAULT_CUBOID_Y 8
+#define CB_DEFAULT_CUBOID_Z 8
+
+/* Value range of one cuboid: `lo..hi` over its own voxels (what nearest
+ * sampling can see) and `lo_halo..hi_halo` including a one-voxel border
+ * (what trilinear sampling can see). */
+typedef struct cb_range {
+	uint8_t lo, hi, lo_halo, hi_halo;
+} cb_range;
+
+/*
+ * A volume of one byte per voxel, x fastest. Read-only after
+ * cb_volume_finish(): any number of threads may render it at once.
+ *
+ * Storage is padded: every row and slice starts on a 64-byte boundary,
+ * the row and slice pitches are chosen so that the cache lines of one
+ * cuboid spread over all L1 sets, and a one-voxel border that replicates
+ * the edge voxels surrounds the data (so trilinear sampling needs no
+ * clamping). Use cb_volume_voxel() or cb_volume_row(); never assume
+ * pitch_y == dims[0].
+ */
+typedef struct cb_volume {
+	int dims[3];       /* voxels along x, y, z */
+	double spacing[3]; /* world units per voxel along x, y, z */
+	size_t pitch_y;    /* bytes from (x,y,z) to (x,y+1,z) */
+	size_t pitch_z;    /* bytes from (x,y,z) to (x,y,z+1) */
+	uint8_t *origin;   /* voxel (0,0,0) */
+
+	int cuboid[3];     /* cuboid size of the metadata below */
+	int ncuboids[3];   /* cuboids along each axis (last ones may be short) */
+	cb_range *ranges;  /* ncuboids[0]*ncuboids[1]*ncuboids[2], x fastest */
+
+	/* Where the data came from. */
+	char name[128];        /* display name (file name without extensions) */
+	char source[512];      /* file path or phantom spec */
+	cb_type source_type;   /* type in the file */
+	double window_lo;      /* source value mapped to 0 */
+	double window_hi;      /* source value mapped to 255 */
+
+	/* Private: the allocation behind origin. */
+	void *storage_;
+	size_t storage_bytes_;
+	int storage_hugepage_;
+	cb_allocator alloc_;
+	int has_alloc_;
+} cb_volume;
+
+/* Largest dimension accepted along any axis. */
+#define CB_MAX_DIM 16384
+
+/*
+ * Creates an empty (all zero) volume of dims voxels with the given spacing
+ * (NULL = 1,1,1) and metadata cuboid size (NULL = default; clamped to dims).
+ * max_bytes limits the storage (0 = no limit beyond overflow checks).
+ * On success *out owns the volume; fill it with cb_volume_row(), then call
+ * cb_volume_finish(). Fails with CB_E_TOO_LARGE on overflow or over budget.
+ */
+int cb_volume_create(cb_volume **out, const int dims[3],
+		     const double spacing[3], const int cuboid[3],
+		     size_t max_bytes, const cb_allocator *alloc,
+		     cb_error *err);
+
+/* Writable pointer to the nx voxels of row (y, z); valid until finish. */
+static inline uint8_t *cb_volume_row(cb_volume *v, int y, int z)
+{
+	return v->origin + (size_t)y * v->pitch_y + (size_t)z * v->pitch_z;
+}
+
+/* Voxel (x, y, z); x, y, z may be -1 or dims (the replicated border). */
+static inline uint8_t cb_volume_voxel(const cb_volume *v, int x, int y,
+				      int z)
+{
+	return v->origin[(ptrdiff_t)x + (ptrdiff_t)y * (ptrdiff_t)v->pitch_y +
+			 (ptrdiff_t)z * (ptrdiff_t)v->pitch_z];
+}
+
+/* Fills the replicated border and computes the per-cuboid ranges.
+ * Call once after the data is written; the volume is read-only after. */
+int cb_volume_finish(cb_volume *v, cb_error *err);
+
+/* Bytes of memory the volume holds (storage and metadata). */
+size_t cb_volume_resident_bytes(const cb_volume *v);
+
+/* Frees a volume (NULL is allowed). */
+void cb_volume_free(cb_volume *v);
+
+/* ---- loading --------------------------------------------------------- */
+
+typedef struct cb_load_options {
+	/* Window for non-uint8 sources: source values lo..hi map to 0..255.
+	 * When window_set is 0 the window is the 0.5-99.5 percentile range. */
+	int window_set;
+	double window_lo, window_hi;
+	size_t max_bytes;          /* volume storage budget, 0 = default */
+	const int *cuboid;         /* metadata cuboid size, NULL = default */
+	const cb_allocator *alloc; /* NULL = system allocator */
+} cb_load_options;
+
+/* Sets the defaults described above. */
+void cb_load_options_default(cb_load_options *o);
+
+/*
+ * Loads a volume from `spec`: a raw file named name_XxYxZ_type.raw (with
+ * an optional name.json sidecar giving "spacing"), a NIfTI-1 .nii or
+ * .nii.gz, an NRRD .nrrd or .nhdr, or a phantom "phantom:shells:N" or
+ * "phantom:ml:N". opt may be NULL. On error *out is NULL, nothing leaks,
+ * and err names the file and the problem.
+ */
+int cb_volume_load(const char *spec, const cb_load_options *opt,
+		   cb_volume **out, cb_error *err);
+
+/* Generates a phantom ("shells" or "ml") of n^3 voxels. */
+int cb_phantom_create(const char *kind, int n, const cb_load_options *opt,
+		      cb_volume **out, cb_error *err);
+
+/* Parsed Open SciVis raw file name: name_XxYxZ_type.raw. */
+typedef struct cb_raw_name {
+	char name[128];
+	int dims[3];
+	cb_type type;
+} cb_raw_name;
+
+/* Parses the file name part of path; CB_E_INVALID if it does not match. */
+int cb_raw_name_parse(const char *path, cb_raw_name *out, cb_error *err);
+
+/* Display name of a volume file: its base name without extensions and,
+ * for raw files, without the _XxYxZ_type part. Writes at most size bytes. */
+void cb_volume_display_name(const char *path, char *out, size_t size);
+
+/* ---- transfer functions ---------------------------------------------- */
+
+#define CB_TF_MAX_POINTS 64
+
+/* A piecewise-linear map from voxel value (0..255) to colour and opacity.
+ * Control points are sorted by value; below the first and above the last
+ * the end points' colours hold. */
+typedef struct cb_tf_point {
+	float value;      /* 0..255 */
+	float r, g, b, a; /* 0..1 */
+} cb_tf_point;
+
+typedef struct cb_tf {
+	char name[32]; /* preset name, or "custom" */
+	int count;
+	cb_tf_point points[CB_TF_MAX_POINTS];
+} cb_tf;
+
+/* Number of presets, and preset i's name (NULL when out of range). */
+int cb_tf_preset_count(void);
+const char *cb_tf_preset_name(int index);
+
+/*
+ * Parses a preset name ("grey", "ct-bone", "ct-soft", "mri", ...) or a
+ * custom spec "V:R,G,B,A;V:R,G,B,A;..." with V in 0..255 strictly
+ * increasing and R,G,B,A finite in 0..1. err says what is wrong.
+ */
+int cb_tf_parse(const char *spec, cb_tf *out, cb_error *err);
+
+/* Evaluates the TF at value v (any float; clamped to the end points). */
+void cb_tf_eval(const cb_tf *tf, float v, float rgba[4]);
+
+/* ---- rendering ------------------------------------------------------- */
+
+typedef enum cb_algo {
+	CB_ALGO_PIXEL,  /* scanline pixel order: the paper's baseline */
+	CB_ALGO_TILED,  /* pixel order over small square screen tiles */
+	CB_ALGO_CUBOID  /* cuboid order (Nukata et al. 2003) */
+} cb_algo;
+
+typedef enum cb_interp {
+	CB_INTERP_NEAREST,
+	CB_INTERP_LINEAR
+} cb_interp;
+
+/* Name <-> value ("pixel", "tiled", "cuboid"; "nearest", "linear"). */
+const char *cb_algo_name(cb_algo a);
+int cb_algo_parse(const char *s, cb_algo *out);
+const char *cb_interp_name(cb_interp i);
+int cb_interp_parse(const char *s, cb_interp *out);
+
+/*
+ * Orbit camera around the volume centre, in world units (voxel index times
+ * spacing). z is up. Azimuth turns about z (0 = camera on the -y side,
+ * 90 = on the +x side); elevation lifts toward +z (90 = looking down).
+ * Any values are allowed; beyond +-90 the camera goes over the pole.
+ * distance is in bounding-sphere radii from the centre; 0 selects the fit
+ * distance at which the sphere just fills the shorter image side
+ * (VTK's ResetCamera convention). Below 1 the camera may be inside the
+ * volume: only what lies in front of it is rendered. In orthographic mode
+ * the sphere fills the shorter side at the fit distance and the view scales
+ * with distance / fit distance.
+ */
+typedef struct cb_camera {
+	double azimuth_deg;
+	double elevation_deg;
+	double distance; /* radii, 0 = fit */
+	double fov_deg;  /* vertical field of view, perspective only */
+	int orthographic;
+	int width, height;
+} cb_camera;
+
+/* Injected parallel-for: run(self, n, fn, ctx) calls fn(ctx, i) for every
+ * i in 0..n-1, in any order on any threads, and returns when all are done.
+ * A NULL cb_parallel_for (or NULL run) runs the tasks serially. */
+typedef void (*cb_task_fn)(void *ctx, int index);
+typedef struct cb_parallel_for {
+	void (*run)(void *self, int n, cb_task_fn fn, void *ctx);
+	void *self;
+} cb_parallel_for;
+
+typedef struct cb_render_params {
+	cb_camera camera;
+	const cb_tf *tf;          /* NULL = the "grey" preset */
+	cb_algo algo;
+	cb_interp interp;
+	double sample_distance;   /* in units of the smallest spacing, > 0 */
+	int cuboid[3];            /* cuboid size, 0 = the volume's */
+	int tile;                 /* tiled pixel order: tile side (8) */
+	int task_tile;            /* side of the screen tiles handed to the
+				     parallel-for (64) */
+	const cb_allocator *alloc; /* per-frame scratch, NULL = system */
+} cb_render_params;
+
+/* Defaults: az 0, el 0, fit distance, fov 30, perspective, 512 x 512,
+ * grey, cuboid order, nearest, sample distance 1, tiles 8 and 64. */
+void cb_render_params_default(cb_render_params *p);
+
+/* Largest width * height cb_render accepts. */
+#define CB_MAX_PIXELS (16384L * 16384L)
+
+/* What a frame did; filled by cb_render when not NULL. */
+typedef struct cb_render_stats {
+	long long rays;          /* pixels whose ray meets the volume */
+	long long samples;       /* samples composited */
+	long long cuboids;       /* cuboid visits (cuboid order) */
+	long long ray_resumes;   /* ray suspensions + resumptions (cuboid) */
+	long long late_rays;     /* rays the cuboid pass left unfinished and
+				    the final sweep completed (should be 0) */
+} cb_render_stats;
+
+/*
+ * Renders vol with params into rgb (width * height * 3 bytes, rows top to
+ * bottom). Every algorithm, cuboid size, tile size and thread count yields
+ * the same bytes. pf may be NULL (serial). Returns CB_E_INVALID for bad
+ * parameters (err names the parameter) and CB_E_NOMEM if scratch memory
+ * cannot be had.
+ */
+int cb_render(const cb_volume *vol, const cb_render_params *params,
+	      const cb_parallel_for *pf, uint8_t *rgb,
+	      cb_render_stats *stats, cb_error *err);
+
+/* Checks params without rendering (same errors as cb_render). */
+int cb_render_params_check(const cb_volume *vol, const cb_render_params *p,
+			   cb_error *err);
+
+/* ---- image encoding --------------------------------------------------- */
+
+/*
+ * Encodes an RGB8 image (rows top to bottom, stride width*3) as PNG with
+ * fast settings (zlib level 1, one fixed filter). On success *out is a
+ * buffer from alloc (free with cb_free(alloc, *out)) of *out_size bytes.
+ */
+int cb_png_encode(const uint8_t *rgb, int width, int height,
+		  const cb_allocator *alloc, uint8_t **out, size_t *out_size,
+		  cb_error *err);
+
+/* Writes the PNG of rgb to path (a thin wrapper of cb_png_encode). */
+int cb_png_write_file(const char *path, const uint8_t *rgb, int width,
+		      int height, cb_error *err);
+
+/* Encodes an RGB8 image as JPEG (quality 1..100); as cb_png_encode. */
+int cb_jpeg_encode(const uint8_t *rgb, int width, int height, int quality,
+		   const cb_allocator *alloc, uint8_t **out, size_t *out_size,
+		   cb_error *err);
+
+#ifdef __cplusplus
+}
+#endif
+#endif /* CUBOID_H */

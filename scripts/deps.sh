@@ -1,0 +1,20 @@
+#!/bin/sh
+# Installs the Debian packages cuboid needs, skipping those present.
+# Runs as root on Debian 12 (as `make run` and `make test` do); elsewhere it
+# only reports what is missing.
+set -e
+PKGS="build-essential pkg-config libmicrohttpd-dev libpng-dev zlib1g-dev libcjson-dev
+libcmocka-dev libturbojpeg0-dev libniftiio-dev libteem-dev wrk valgrind curl"
+missing=""
+for p in $PKGS; do
+	dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed" || missing="$missing $p"
+done
+[ -z "$missing" ] && exit 0
+if [ "$(id -u)" != 0 ]; then
+	echo "deps: missing Debian packages:$missing (run as root, or apt-get install them)" >&2
+	exit 1
+fi
+echo "deps: installing$missing"
+export DEBIAN_FRONTEND=noninteractive
+apt-get update -qq
+apt-get install -y -qq --no-install-recommends $missing >/dev/null

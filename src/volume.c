@@ -1,0 +1,267 @@
+/*
+ * volume.c - volume storage: aligned, padded, bordered, with per-cuboid
+ * value ranges.
+ *
+ * Layout. Rows of x are contiguous; every row and slice starts on a 64-byte
+ * line. Around the data lies a one-voxel border replicating the edge voxels
+ * (clamp-to-edge), so trilinear sampling reads (x-1..x+1) without tests.
+ * The x border of row (y, z) lives in the padding of the rows beside it:
+ * voxel (-1, y, z) is the byte before the row, voxel (nx, y, z) the byte
+ * after it, so the row itself stays line-aligned.
+ *
+ * Pitches. With a power-of-two size such as 512^3, consecutive rows and
+ * slices are multiples of 4 KiB apart and every row of a cuboid maps to the
+ * same few L1 sets: the cuboid evicts itself. pick_pitches() pads the row
+ * pitch to an odd number of lines and searches the slice pitch (within 64
+ * extra lines) for the one that spreads the lines of a default cuboid most
+ * evenly over the 64 sets of a 32 KiB, 8-way L1.
+ */
+#include "cuboid.h"
+
+#include <assert.h>
+#include <stdio.h>
+#include <string.h>
+#include <sys/mman.h>
+
+#define LINE 64
+#define L1_SETS 64
+#define HUGE_PAGE (2u << 20)
+/* Volumes at least this large get 2 MiB alignment and MADV_HUGEPAGE. */
+#define HUGE_THRESHOLD (32u << 20)
+
+/* Largest number of lines of the default cuboid that share one L1 set when
+ * rows are py lines apart and slices pz lines apart. */
+static int max_set_load(size_t py, size_t pz, int cx, int cy, int cz)
+{
+	int load[L1_SETS] = {0};
+	int worst = 0;
+	int lines_per_row = (cx + LINE - 1) / LINE;
+	for (int z = 0; z < cz; z++)
+		for (int y = 0; y < cy; y++)
+			for (int l = 0; l < lines_per_row; l++) {
+				size_t line = (size_t)z * pz + (size_t)y * py +
+					      (size_t)l;
+				int s = (int)(line % L1_SETS);
+				if (++load[s] > worst)
+					worst = load[s];
+			}
+	return worst;
+}
+
+static void pick_pitches(const int dims[3], size_t *pitch_y, size_t *pitch_z)
+{
+	/* Room for the row and its two border bytes. */
+	size_t py = ((size_t)dims[0] + 2 + LINE - 1) / LINE;
+	if (py > 1 && py % 2 == 0)
+		py++; /* odd: consecutive rows walk through every set */
+	size_t base = py * ((size_t)dims[1] + 2);
+	int cx = dims[0] < CB_DEFAULT_CUBOID_X ? dims[0] : CB_DEFAULT_CUBOID_X;
+	int cy = dims[1] < CB_DEFAULT_CUBOID_Y ? dims[1] : CB_DEFAULT_CUBOID_Y;
+	int cz = dims[2] < CB_DEFAULT_CUBOID_Z ? dims[2] : CB_DEFAULT_CUBOID_Z;
+	size_t best = base;
+	int best_load = max_set_load(py, base, cx, cy, cz);
+	for (size_t extra = 1; extra < L1_SETS && best_load > 1; extra++) {
+		int load = max_set_load(py, base + extra, cx, cy, cz);
+		if (load < best_load) {
+			best_load = load;
+			best = base + extra;
+		}
+	}
+	*pitch_y = py * LINE;
+	*pitch_z = best * LINE;
+}
+
+static int checked_mul(size_t a, size_t b, size_t *out)
+{
+	if (a != 0 && b > SIZE_MAX / a)
+		return -1;
+	*out = a * b;
+	return 0;
+}
+
+int cb_volume_create(cb_volume **out, const int dims[3],
+		     const double spacing[3], const int cuboid[3],
+		     size_t max_bytes, const cb_allocator *alloc,
+		     cb_error *err)
+{
+	*out = NULL;
+	for (int a = 0; a < 3; a++) {
+		if (dims[a] < 1 || dims[a] > CB_MAX_DIM)
+			return cb_error_set(
+				err, CB_E_TOO_LARGE,
+				"volume dimension %c = %d outside 1..%d",
+				"xyz"[a], dims[a], CB_MAX_DIM);
+		if (spacing && !(spacing[a] > 0 && spacing[a] < 1e30))
+			return cb_error_set(err, CB_E_INVALID,
+					    "volume spacing %c = %g is not a "
+					    "positive finite number",
+					    "xyz"[a], spacing[a]);
+		if (cuboid && cuboid[a] < 0)
+			return cb_error_set(err, CB_E_INVALID,
+					    "cuboid size %c = %d is negative",
+					    "xyz"[a], cuboid[a]);
+	}
+	size_t pitch_y, pitch_z, bytes;
+	pick_pitches(dims, &pitch_y, &pitch_z);
+	if (checked_mul(pitch_z, (size_t)dims[2] + 2, &bytes) ||
+	    bytes > SIZE_MAX - 2 * LINE)
+		return cb_error_set(err, CB_E_TOO_LARGE,
+				    "volume %dx%dx%d overflows memory sizes",
+				    dims[0], dims[1], dims[2]);
+	bytes += 2 * LINE; /* the x border before the first and after the
+			      last row */
+	if (max_bytes && bytes > max_bytes)
+		return cb_error_set(err, CB_E_TOO_LARGE,
+				    "volume %dx%dx%d needs %zu bytes, more than "
+				    "the %zu allowed",
+				    dims[0], dims[1], dims[2], bytes, max_bytes);
+
+	cb_volume *v = cb_alloc(alloc, sizeof *v, 64);
+	if (!v)
+		return cb_error_set(err, CB_E_NOMEM,
+				    "out of memory for a volume header");
+	memset(v, 0, sizeof *v);
+	if (alloc) {
+		v->alloc_ = *alloc;
+		v->has_alloc_ = 1;
+	}
+	const cb_allocator *va = v->has_alloc_ ? &v->alloc_ : NULL;
+	int huge = bytes >= HUGE_THRESHOLD;
+	v->storage_ = cb_alloc(va, bytes, huge ? HUGE_PAGE : LINE);
+	if (!v->storage_) {
+		cb_free(va, v);
+		return cb_error_set(err, CB_E_NOMEM,
+				    "out of memory for %zu bytes of voxels",
+				    bytes);
+	}
+#ifdef MADV_HUGEPAGE
+	if (huge && madvise(v->storage_, bytes, MADV_HUGEPAGE) == 0)
+		v->storage_hugepage_ = 1;
+#endif
+	memset(v->storage_, 0, bytes);
+	v->storage_bytes_ = bytes;
+	v->pitch_y = pitch_y;
+	v->pitch_z = pitch_z;
+	v->origin = (uint8_t *)v->storage_ + LINE + pitch_z + pitch_y;
+	for (int a = 0; a < 3; a++) {
+		v->dims[a] = dims[a];
+		v->spacing[a] = spacing ? spacing[a] : 1.0;
+		static const int def[3] = {CB_DEFAULT_CUBOID_X,
+					   CB_DEFAULT_CUBOID_Y,
+					   CB_DEFAULT_CUBOID_Z};
+		int c = cuboid && cuboid[a] ? cuboid[a] : def[a];
+		v->cuboid[a] = c < dims[a] ? c : dims[a];
+		v->ncuboids[a] = (dims[a] + v->cuboid[a] - 1) / v->cuboid[a];
+	}
+	size_t ncub = (size_t)v->ncuboids[0] * (size_t)v->ncuboids[1] *
+		      (size_t)v->ncuboids[2];
+	v->ranges = cb_alloc(va, ncub * sizeof *v->ranges, 64);
+	if (!v->ranges) {
+		cb_volume_free(v);
+		return cb_error_set(err, CB_E_NOMEM,
+				    "out of memory for cuboid metadata");
+	}
+	memset(v->ranges, 0, ncub * sizeof *v->ranges);
+	snprintf(v->name, sizeof v->name, "volume");
+	v->source_type = CB_TYPE_UINT8;
+	v->window_lo = 0;
+	v->window_hi = 255;
+	*out = v;
+	return CB_OK;
+}
+
+/* Replicates the edge voxels into the one-voxel border. */
+static void fill_border(cb_volume *v)
+{
+	const int nx = v->dims[0], ny = v->dims[1], nz = v->dims[2];
+	for (int z = 0; z < nz; z++)
+		for (int y = 0; y < ny; y++) {
+			uint8_t *row = cb_volume_row(v, y, z);
+			row[-1] = row[0];
+			row[nx] = row[nx - 1];
+		}
+	/* y borders (whole rows including their x border bytes). */
+	for (int z = 0; z < nz; z++) {
+		uint8_t *first = cb_volume_row(v, 0, z) - 1;
+		uint8_t *last = cb_volume_row(v, ny - 1, z) - 1;
+		memcpy(first - v->pitch_y, first, (size_t)nx + 2);
+		memcpy(last + v->pitch_y, last, (size_t)nx + 2);
+	}
+	/* z borders (whole slices including their y border rows). */
+	for (int y = -1; y <= ny; y++) {
+		uint8_t *first = cb_volume_row(v, y, 0) - 1;
+		uint8_t *last = cb_volume_row(v, y, nz - 1) - 1;
+		memcpy(first - v->pitch_z, first, (size_t)nx + 2);
+		memcpy(last + v->pitch_z, last, (size_t)nx + 2);
+	}
+}
+
+/* Min/max over voxels lo..hi (inclusive) per axis; may include border. */
+static void range_of(const cb_volume *v, const int lo[3], const int hi[3],
+		     uint8_t *out_lo, uint8_t *out_hi)
+{
+	uint8_t mn = 255, mx = 0;
+	for (int z = lo[2]; z <= hi[2]; z++)
+		for (int y = lo[1]; y <= hi[1]; y++) {
+			const uint8_t *row = v->origin +
+					     (ptrdiff_t)y * (ptrdiff_t)v->pitch_y +
+					     (ptrdiff_t)z * (ptrdiff_t)v->pitch_z;
+			for (int x = lo[0]; x <= hi[0]; x++) {
+				uint8_t s = row[x];
+				mn = s < mn ? s : mn;
+				mx = s > mx ? s : mx;
+			}
+		}
+	*out_lo = mn;
+	*out_hi = mx;
+}
+
+int cb_volume_finish(cb_volume *v, cb_error *err)
+{
+	if (!v || !v->storage_)
+		return cb_error_set(err, CB_E_INVALID, "no volume to finish");
+	fill_border(v);
+	for (int cz = 0; cz < v->ncuboids[2]; cz++)
+		for (int cy = 0; cy < v->ncuboids[1]; cy++)
+			for (int cx = 0; cx < v->ncuboids[0]; cx++) {
+				int c[3] = {cx, cy, cz}, lo[3], hi[3], hlo[3],
+				    hhi[3];
+				for (int a = 0; a < 3; a++) {
+					lo[a] = c[a] * v->cuboid[a];
+					hi[a] = lo[a] + v->cuboid[a] - 1;
+					if (hi[a] > v->dims[a] - 1)
+						hi[a] = v->dims[a] - 1;
+					hlo[a] = lo[a] - 1;
+					hhi[a] = hi[a] + 1;
+				}
+				cb_range *r =
+					&v->ranges[((size_t)cz * v->ncuboids[1] +
+						    (size_t)cy) *
+							   v->ncuboids[0] +
+						   (size_t)cx];
+				range_of(v, lo, hi, &r->lo, &r->hi);
+				range_of(v, hlo, hhi, &r->lo_halo, &r->hi_halo);
+				assert(r->lo_halo <= r->lo && r->hi <= r->hi_halo);
+			}
+	return CB_OK;
+}
+
+size_t cb_volume_resident_bytes(const cb_volume *v)
+{
+	if (!v)
+		return 0;
+	return v->storage_bytes_ + sizeof *v +
+	       (size_t)v->ncuboids[0] * (size_t)v->ncuboids[1] *
+		       (size_t)v->ncuboids[2] * sizeof *v->ranges;
+}
+
+void cb_volume_free(cb_volume *v)
+{
+	if (!v)
+		return;
+	cb_allocator a = v->alloc_;
+	const cb_allocator *va = v->has_alloc_ ? &a : NULL;
+	cb_free(va, v->ranges);
+	cb_free(va, v->storage_);
+	cb_free(va, v);
+}
