@@ -1,0 +1,169 @@
+/*
+ * frame.h - what every traversal shares for one frame: the camera, the
+ * classification table, the ray definition and the per-sample kernels.
+ *
+ * The bit-exactness contract lives here. A ray is defined once, by
+ * ray_setup(): its first sample point p0 (the far end), its step r, and the
+ * interval [n, n_end) of sample indices. Sample n is at
+ *     pos(n) = p0 - (float)n * r        (float, no fused multiply-add)
+ * which is a pure function of n, so a ray can be suspended after any sample
+ * and resumed later (cuboid order) with exactly the arithmetic of an
+ * uninterrupted walk (pixel order). Samples are composited in increasing n,
+ * i.e. back to front, with c = c * t + ca (the paper's loop, t being
+ * transparency and ca the opacity-weighted colour). Every traversal calls
+ * the same inline kernels below, so they compute the same bytes.
+ */
+#ifndef CUBOID_FRAME_H
+#define CUBOID_FRAME_H
+
+#include "cuboid.h"
+
+#include <stdint.h>
+
+/* Classified sample: colour premultiplied by opacity, and transparency. */
+typedef struct cb_rgbt {
+	float r, g, b, t;
+} cb_rgbt;
+
+/* Linear interpolation classifies at quarter-value resolution. */
+#define CB_LINEAR_TABLE_SCALE 4.0f
+#define CB_LINEAR_TABLE_SIZE (255 * 4 + 1)
+
+/* State of one ray: where its samples are and how far it has got. */
+typedef struct cb_ray {
+	float p0[3];   /* sample 0, the far end */
+	float r[3];    /* step toward the far end (pos = p0 - n * r) */
+	float c[3];    /* colour so far */
+	int32_t n;     /* next sample to composite */
+	int32_t n_end; /* one past the last sample */
+	int32_t pad_;
+} cb_ray;
+
+typedef struct cb_frame {
+	/* Volume, as the kernels see it. */
+	const uint8_t *origin;
+	ptrdiff_t pitch_y, pitch_z;
+	int dims[3];
+	double spacing[3];
+
+	/* Classification: 256 entries (nearest) or CB_LINEAR_TABLE_SIZE. */
+	cb_interp interp;
+	const cb_rgbt *table;
+
+	/* Camera, in world units. */
+	int width, height;
+	int ortho;
+	double eye[3];
+	double fwd[3], right[3], up[3];
+	double pixel_size; /* world units per pixel (at unit depth if
+			      perspective) */
+	double step;       /* world units between samples */
+	float eye_voxel[3]; /* eye in voxel coordinates, for the camera-side
+			       clip of perspective rays */
+} cb_frame;
+
+/* Sets up the ray through the centre of pixel (px, py). The ray meets the
+ * volume iff ray->n < ray->n_end afterwards. Defined in ray.c. */
+void cb_ray_setup(const cb_frame *f, int px, int py, cb_ray *ray);
+
+/* The sample position along one axis (see the contract above). */
+static inline float cb_pos(float p0, float r, int32_t n)
+{
+	return p0 - (float)n * r;
+}
+
+/* Nearest sampling: the voxel containing the point (x, y, z >= 0). */
+static inline const cb_rgbt *cb_classify_nearest(const cb_frame *f, float x,
+						  float y, float z)
+{
+	ptrdiff_t i = (ptrdiff_t)(int)x + (ptrdiff_t)(int)y * f->pitch_y +
+		      (ptrdiff_t)(int)z * f->pitch_z;
+	return &f->table[f->origin[i]];
+}
+
+/* Trilinear sampling between voxel centres (voxel i's centre is at i+0.5),
+ * then classification of the interpolated value. Reads the border. */
+static inline const cb_rgbt *cb_classify_linear(const cb_frame *f, float x,
+						 float y, float z)
+{
+	/* Shift by +1 into border-inclusive coordinates so that truncation
+	 * is floor (the coordinate is >= 0.5 there). */
+	float ux = x + 0.5f, uy = y + 0.5f, uz = z + 0.5f;
+	int ix = (int)ux, iy = (int)uy, iz = (int)uz;
+	float fx = ux - (float)ix, fy = uy - (float)iy, fz = uz - (float)iz;
+	const uint8_t *b = f->origin - 1 - f->pitch_y - f->pitch_z + ix +
+			   (ptrdiff_t)iy * f->pitch_y +
+			   (ptrdiff_t)iz * f->pitch_z;
+	const ptrdiff_t py = f->pitch_y, pz = f->pitch_z;
+	float v000 = b[0], v100 = b[1], v010 = b[py], v110 = b[py + 1];
+	float v001 = b[pz], v101 = b[pz + 1], v011 = b[pz + py],
+	      v111 = b[pz + py + 1];
+	float a00 = v000 + fx * (v100 - v000);
+	float a10 = v010 + fx * (v110 - v010);
+	float a01 = v001 + fx * (v101 - v001);
+	float a11 = v011 + fx * (v111 - v011);
+	float b0 = a00 + fy * (a10 - a00);
+	float b1 = a01 + fy * (a11 - a01);
+	float v = b0 + fz * (b1 - b0);
+	return &f->table[(int)(v * CB_LINEAR_TABLE_SCALE + 0.5f)];
+}
+
+/* Composites sample n of ray state (p0, r) into colour c. */
+static inline __attribute__((always_inline)) void
+cb_composite(const cb_frame *f, cb_interp interp, const float p0[3],
+	     const float r[3], int32_t n, float c[3])
+{
+	float x = cb_pos(p0[0], r[0], n);
+	float y = cb_pos(p0[1], r[1], n);
+	float z = cb_pos(p0[2], r[2], n);
+	const cb_rgbt *s = interp == CB_INTERP_LINEAR
+				   ? cb_classify_linear(f, x, y, z)
+				   : cb_classify_nearest(f, x, y, z);
+	c[0] = c[0] * s->t + s->r;
+	c[1] = c[1] * s->t + s->g;
+	c[2] = c[2] * s->t + s->b;
+}
+
+/* Composites the rest of a ray, from ray->n to ray->n_end. */
+static inline __attribute__((always_inline)) void
+cb_march_to_end(const cb_frame *f, cb_interp interp, cb_ray *ray)
+{
+	float c[3] = {ray->c[0], ray->c[1], ray->c[2]};
+	for (int32_t n = ray->n; n < ray->n_end; n++)
+		cb_composite(f, interp, ray->p0, ray->r, n, c);
+	ray->c[0] = c[0];
+	ray->c[1] = c[1];
+	ray->c[2] = c[2];
+	ray->n = ray->n_end;
+}
+
+/* Final colour of a ray as bytes. */
+static inline void cb_store_pixel(const cb_ray *ray, uint8_t *rgb)
+{
+	for (int k = 0; k < 3; k++) {
+		float v = ray->c[k];
+		v = v < 0.0f ? 0.0f : (v > 1.0f ? 1.0f : v);
+		rgb[k] = (uint8_t)(v * 255.0f + 0.5f);
+	}
+}
+
+/* Per-task counters, summed by cb_render. */
+typedef struct cb_task_stats {
+	long long rays, samples, cuboids, resumes, late_rays;
+} cb_task_stats;
+
+/* Traversals (render_pixel.c, render_cuboid.c). Each renders the whole
+ * frame with tasks over pf and returns CB_OK or CB_E_NOMEM. */
+struct cb_render_job;
+int cb_render_pixel_order(const cb_frame *f, const cb_render_params *p,
+			  const cb_parallel_for *pf, uint8_t *rgb,
+			  cb_task_stats *total);
+int cb_render_cuboid_order(const cb_frame *f, const cb_render_params *p,
+			   const cb_parallel_for *pf, uint8_t *rgb,
+			   cb_task_stats *total);
+
+/* Runs fn over n tasks with pf, or serially when pf is NULL. */
+void cb_parallel_run(const cb_parallel_for *pf, int n, cb_task_fn fn,
+		     void *ctx);
+
+#endif /* CUBOID_FRAME_H */

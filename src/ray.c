@@ -1,0 +1,208 @@
+/*
+ * ray.c - the definition of a ray: first sample, step and sample interval.
+ *
+ * Samples sit at whole multiples k of the step from the eye (perspective)
+ * or from the image plane through the eye (orthographic), k >= 0, so that
+ * an orbiting camera does not make the sampling shimmer. The far-most
+ * sample inside the box becomes p0 (n = 0, k = k_far) and sample n is
+ * pos(n) = p0 - n * r in float (frame.h).
+ *
+ * The interval [n, n_end) is then decided on the float positions that the
+ * kernels will really compute, not on the exact line: a sample is valid iff
+ * 0 <= pos < dims on every axis and, for perspective rays, pos lies on the
+ * far side of the eye on every axis along which the ray moves (the eye's
+ * side test in float). Each condition is monotone in n (each coordinate is
+ * a monotone function of n in float), so the valid samples form one
+ * interval, found from the exact solution with a short gallop and binary
+ * search. The eye-side condition only drops samples within rounding
+ * distance of the eye; it guarantees what cuboid order relies on: along
+ * every axis a ray's samples move toward the eye, never past it.
+ */
+#include "frame.h"
+
+#include <math.h>
+
+enum pred { POS_LT, POS_GE, POS_GT };
+
+static inline int holds(enum pred op, float pos, float bound)
+{
+	switch (op) {
+	case POS_LT:
+		return pos < bound;
+	case POS_GE:
+		return pos >= bound;
+	default:
+		return pos > bound;
+	}
+}
+
+/*
+ * Smallest n in [lo, hi] where pred(pos(n), bound) holds, or hi + 1 if it
+ * never does. pred must be monotone in n (false ... false true ... true),
+ * which the callers ensure by choosing the predicate from the sign of r.
+ * guess is where the exact line crosses the bound.
+ */
+static int32_t first_where(float p0, float r, enum pred op, float bound,
+			   int32_t lo, int32_t hi, double guess)
+{
+	if (lo > hi)
+		return hi + 1;
+	int64_t g = (guess != guess) ? lo
+		    : guess < (double)lo ? lo
+		    : guess > (double)hi ? hi
+					 : (int64_t)guess;
+	/* Bracket: a = last index known false (or lo - 1), b = first known
+	 * true (or hi + 1). */
+	int64_t a, b;
+	if (holds(op, cb_pos(p0, r, (int32_t)g), bound)) {
+		b = g;
+		int64_t step = 1;
+		a = b - step;
+		while (a >= lo && holds(op, cb_pos(p0, r, (int32_t)a), bound)) {
+			b = a;
+			step *= 2;
+			a = b - step;
+		}
+		if (a < lo)
+			a = lo - 1;
+	} else {
+		a = g;
+		int64_t step = 1;
+		b = a + step;
+		while (b <= hi &&
+		       !holds(op, cb_pos(p0, r, (int32_t)b), bound)) {
+			a = b;
+			step *= 2;
+			b = a + step;
+		}
+		if (b > hi)
+			b = hi + 1;
+	}
+	while (b - a > 1) {
+		int64_t m = a + (b - a) / 2;
+		if (holds(op, cb_pos(p0, r, (int32_t)m), bound))
+			b = m;
+		else
+			a = m;
+	}
+	return (int32_t)b;
+}
+
+void cb_ray_setup(const cb_frame *f, int px, int py, cb_ray *ray)
+{
+	ray->c[0] = ray->c[1] = ray->c[2] = 0.0f;
+	ray->n = ray->n_end = 0;
+	ray->pad_ = 0;
+
+	const double sx = ((double)px + 0.5 - 0.5 * f->width) * f->pixel_size;
+	const double sy = (0.5 * f->height - ((double)py + 0.5)) * f->pixel_size;
+	double origin_w[3], dir_w[3];
+	for (int a = 0; a < 3; a++) {
+		if (f->ortho) {
+			origin_w[a] =
+				f->eye[a] + sx * f->right[a] + sy * f->up[a];
+			dir_w[a] = f->fwd[a];
+		} else {
+			origin_w[a] = f->eye[a];
+			dir_w[a] = f->fwd[a] + sx * f->right[a] + sy * f->up[a];
+		}
+	}
+	double len = sqrt(dir_w[0] * dir_w[0] + dir_w[1] * dir_w[1] +
+			  dir_w[2] * dir_w[2]);
+	/* In voxel coordinates (world / spacing), per step. */
+	double o[3], r[3];
+	for (int a = 0; a < 3; a++) {
+		o[a] = origin_w[a] / f->spacing[a];
+		r[a] = dir_w[a] / len * f->step / f->spacing[a];
+	}
+
+	/* Exact intersection of o + k r with the box [0, dims), k >= 0. */
+	double kmin = 0.0, kmax = INFINITY;
+	for (int a = 0; a < 3; a++) {
+		if (r[a] == 0.0) {
+			if (o[a] < 0.0 || o[a] >= f->dims[a])
+				return;
+			continue;
+		}
+		double k1 = (0.0 - o[a]) / r[a];
+		double k2 = ((double)f->dims[a] - o[a]) / r[a];
+		if (k1 > k2) {
+			double t = k1;
+			k1 = k2;
+			k2 = t;
+		}
+		kmin = k1 > kmin ? k1 : kmin;
+		kmax = k2 < kmax ? k2 : kmax;
+	}
+	/* A little slack: the float test below has the last word. */
+	kmax += 1.0;
+	kmin -= 1.0;
+	if (kmin < 0.0)
+		kmin = 0.0;
+	if (!(kmax >= kmin))
+		return;
+	if (kmax > (double)INT32_MAX / 2)
+		kmax = (double)INT32_MAX / 2;
+	const int32_t k_far = (int32_t)floor(kmax);
+	float p0[3], rf[3];
+	for (int a = 0; a < 3; a++) {
+		p0[a] = (float)(o[a] + (double)k_far * r[a]);
+		rf[a] = (float)r[a];
+	}
+
+	/* Samples n in [0, k_far] (k = k_far - n >= 0), narrowed per axis. */
+	int32_t lo = 0, hi = k_far; /* inclusive */
+	for (int a = 0; a < 3 && lo <= hi; a++) {
+		const float dim = (float)f->dims[a];
+		if (rf[a] == 0.0f) {
+			/* Constant coordinate: all samples or none. */
+			if (!(p0[a] >= 0.0f && p0[a] < dim))
+				return;
+			continue;
+		}
+		const double inv = 1.0 / (double)rf[a];
+		const double far_guess = ((double)p0[a] - dim) * inv;
+		const double near_guess = (double)p0[a] * inv;
+		if (rf[a] > 0.0f) {
+			/* pos decreases with n: valid from pos < dim on,
+			 * until pos < 0 (or pos < eye). */
+			lo = first_where(p0[a], rf[a], POS_LT, dim, lo, hi,
+					 far_guess);
+			int32_t end = first_where(p0[a], rf[a], POS_LT, 0.0f,
+						  lo, hi, near_guess);
+			if (!f->ortho) {
+				const double g =
+					((double)p0[a] - f->eye_voxel[a]) * inv;
+				int32_t e = first_where(p0[a], rf[a], POS_LT,
+							f->eye_voxel[a], lo,
+							hi, g);
+				end = e < end ? e : end;
+			}
+			hi = end - 1;
+		} else {
+			/* pos increases with n: valid from pos >= 0 on,
+			 * until pos >= dim (or pos > eye). */
+			lo = first_where(p0[a], rf[a], POS_GE, 0.0f, lo, hi,
+					 near_guess);
+			int32_t end = first_where(p0[a], rf[a], POS_GE, dim,
+						  lo, hi, far_guess);
+			if (!f->ortho) {
+				const double g =
+					((double)p0[a] - f->eye_voxel[a]) * inv;
+				int32_t e = first_where(p0[a], rf[a], POS_GT,
+							f->eye_voxel[a], lo,
+							hi, g);
+				end = e < end ? e : end;
+			}
+			hi = end - 1;
+		}
+	}
+	if (lo > hi)
+		return;
+	for (int a = 0; a < 3; a++) {
+		ray->p0[a] = p0[a];
+		ray->r[a] = rf[a];
+	}
+	ray->n = lo;
+	ray->n_end = hi + 1;
+}

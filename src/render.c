@@ -1,0 +1,220 @@
+/*
+ * render.c - cb_render: validates parameters, builds the frame (camera and
+ * classification table) and hands it to a traversal.
+ */
+#include "camera.h"
+#include "frame.h"
+
+#include <math.h>
+#include <string.h>
+
+static const char *const ALGO_NAMES[] = {"pixel", "tiled", "cuboid"};
+static const char *const INTERP_NAMES[] = {"nearest", "linear"};
+
+const char *cb_algo_name(cb_algo a)
+{
+	return (unsigned)a < 3 ? ALGO_NAMES[a] : "?";
+}
+
+int cb_algo_parse(const char *s, cb_algo *out)
+{
+	for (int i = 0; i < 3; i++)
+		if (s && strcmp(s, ALGO_NAMES[i]) == 0) {
+			*out = (cb_algo)i;
+			return CB_OK;
+		}
+	return CB_E_INVALID;
+}
+
+const char *cb_interp_name(cb_interp i)
+{
+	return (unsigned)i < 2 ? INTERP_NAMES[i] : "?";
+}
+
+int cb_interp_parse(const char *s, cb_interp *out)
+{
+	for (int i = 0; i < 2; i++)
+		if (s && strcmp(s, INTERP_NAMES[i]) == 0) {
+			*out = (cb_interp)i;
+			return CB_OK;
+		}
+	return CB_E_INVALID;
+}
+
+void cb_render_params_default(cb_render_params *p)
+{
+	memset(p, 0, sizeof *p);
+	p->camera.azimuth_deg = 0.0;
+	p->camera.elevation_deg = 0.0;
+	p->camera.distance = 0.0;
+	p->camera.fov_deg = 30.0;
+	p->camera.orthographic = 0;
+	p->camera.width = 512;
+	p->camera.height = 512;
+	p->tf = NULL;
+	p->algo = CB_ALGO_CUBOID;
+	p->interp = CB_INTERP_NEAREST;
+	p->sample_distance = 1.0;
+	p->tile = 8;
+	p->task_tile = 64;
+}
+
+/* Largest camera angle magnitude accepted: far beyond any orbit, small
+ * enough that degrees -> radians stays exact to the last few bits. */
+#define MAX_ANGLE 1e6
+
+int cb_render_params_check(const cb_volume *vol, const cb_render_params *p,
+			   cb_error *err)
+{
+	const cb_camera *c = &p->camera;
+	if (!vol)
+		return cb_error_set(err, CB_E_INVALID, "volume: none given");
+	if (!isfinite(c->azimuth_deg) || fabs(c->azimuth_deg) > MAX_ANGLE)
+		return cb_error_set(err, CB_E_INVALID,
+				    "az: %g is not a finite angle within "
+				    "+-%g degrees",
+				    c->azimuth_deg, MAX_ANGLE);
+	if (!isfinite(c->elevation_deg) || fabs(c->elevation_deg) > MAX_ANGLE)
+		return cb_error_set(err, CB_E_INVALID,
+				    "el: %g is not a finite angle within "
+				    "+-%g degrees",
+				    c->elevation_deg, MAX_ANGLE);
+	if (!isfinite(c->distance) || c->distance < 0 || c->distance > 1e4 ||
+	    (c->distance > 0 && c->distance < 1e-3))
+		return cb_error_set(err, CB_E_INVALID,
+				    "dist: %g is not 0 (fit) or within "
+				    "0.001..10000 radii",
+				    c->distance);
+	if (!isfinite(c->fov_deg) || c->fov_deg < 1.0 || c->fov_deg > 160.0)
+		return cb_error_set(err, CB_E_INVALID,
+				    "fov: %g is not within 1..160 degrees",
+				    c->fov_deg);
+	if (c->width < 1 || c->height < 1 || c->width > 16384 ||
+	    c->height > 16384)
+		return cb_error_set(err, CB_E_INVALID,
+				    "size: %dx%d is not within 1..16384 on "
+				    "each side",
+				    c->width, c->height);
+	if ((long)c->width * (long)c->height > CB_MAX_PIXELS)
+		return cb_error_set(err, CB_E_TOO_LARGE,
+				    "size: %dx%d has more than %ld pixels",
+				    c->width, c->height, CB_MAX_PIXELS);
+	if ((unsigned)p->algo > CB_ALGO_CUBOID)
+		return cb_error_set(err, CB_E_INVALID, "algo: unknown (%d)",
+				    (int)p->algo);
+	if ((unsigned)p->interp > CB_INTERP_LINEAR)
+		return cb_error_set(err, CB_E_INVALID, "interp: unknown (%d)",
+				    (int)p->interp);
+	if (!isfinite(p->sample_distance) || p->sample_distance < 0.05 ||
+	    p->sample_distance > 64.0)
+		return cb_error_set(err, CB_E_INVALID,
+				    "step: %g is not within 0.05..64 voxels",
+				    p->sample_distance);
+	for (int a = 0; a < 3; a++)
+		if (p->cuboid[a] < 0 || p->cuboid[a] > CB_MAX_DIM)
+			return cb_error_set(err, CB_E_INVALID,
+					    "cuboid: %c side %d is not within "
+					    "1..%d (0 = default)",
+					    "xyz"[a], p->cuboid[a], CB_MAX_DIM);
+	if (p->tile < 1 || p->tile > 4096)
+		return cb_error_set(err, CB_E_INVALID,
+				    "tile: %d is not within 1..4096", p->tile);
+	if (p->task_tile < 1 || p->task_tile > 4096)
+		return cb_error_set(err, CB_E_INVALID,
+				    "task tile: %d is not within 1..4096",
+				    p->task_tile);
+	if (p->tf && (p->tf->count < 1 || p->tf->count > CB_TF_MAX_POINTS))
+		return cb_error_set(err, CB_E_INVALID,
+				    "tf: %d control points (1..%d allowed)",
+				    p->tf->count, CB_TF_MAX_POINTS);
+	return CB_OK;
+}
+
+/*
+ * Classification table: the TF at each table value, opacity corrected for
+ * the sample distance d (in units of the smallest spacing), so that a
+ * user's change of d keeps the look: a' = 1 - (1 - a)^d.
+ */
+static void build_table(const cb_tf *tf, cb_interp interp,
+			double sample_distance, cb_rgbt *table)
+{
+	const int size = interp == CB_INTERP_LINEAR ? CB_LINEAR_TABLE_SIZE
+						    : 256;
+	const float scale =
+		interp == CB_INTERP_LINEAR ? CB_LINEAR_TABLE_SCALE : 1.0f;
+	for (int i = 0; i < size; i++) {
+		float rgba[4];
+		cb_tf_eval(tf, (float)i / scale, rgba);
+		double a = rgba[3] < 0 ? 0 : (rgba[3] > 1 ? 1 : rgba[3]);
+		if (sample_distance != 1.0)
+			a = 1.0 - pow(1.0 - a, sample_distance);
+		table[i].r = (float)(a * rgba[0]);
+		table[i].g = (float)(a * rgba[1]);
+		table[i].b = (float)(a * rgba[2]);
+		table[i].t = (float)(1.0 - a);
+	}
+}
+
+void cb_parallel_run(const cb_parallel_for *pf, int n, cb_task_fn fn,
+		     void *ctx)
+{
+	if (pf && pf->run) {
+		pf->run(pf->self, n, fn, ctx);
+		return;
+	}
+	for (int i = 0; i < n; i++)
+		fn(ctx, i);
+}
+
+int cb_render(const cb_volume *vol, const cb_render_params *params,
+	      const cb_parallel_for *pf, uint8_t *rgb,
+	      cb_render_stats *stats, cb_error *err)
+{
+	if (stats)
+		memset(stats, 0, sizeof *stats);
+	if (!params)
+		return cb_error_set(err, CB_E_INVALID, "params: none given");
+	int rc = cb_render_params_check(vol, params, err);
+	if (rc)
+		return rc;
+	if (!rgb)
+		return cb_error_set(err, CB_E_INVALID, "image: no buffer");
+
+	cb_tf grey;
+	const cb_tf *tf = params->tf;
+	if (!tf) {
+		rc = cb_tf_parse("grey", &grey, err);
+		if (rc)
+			return rc;
+		tf = &grey;
+	}
+	cb_frame f;
+	memset(&f, 0, sizeof f);
+	cb_camera_setup(&params->camera, vol, params->sample_distance, &f);
+	f.interp = params->interp;
+	cb_rgbt *table =
+		cb_alloc(params->alloc, CB_LINEAR_TABLE_SIZE * sizeof *table, 64);
+	if (!table)
+		return cb_error_set(err, CB_E_NOMEM,
+				    "out of memory for the colour table");
+	build_table(tf, params->interp, params->sample_distance, table);
+	f.table = table;
+
+	cb_task_stats total;
+	memset(&total, 0, sizeof total);
+	if (params->algo == CB_ALGO_CUBOID)
+		rc = cb_render_cuboid_order(&f, params, pf, rgb, &total);
+	else
+		rc = cb_render_pixel_order(&f, params, pf, rgb, &total);
+	cb_free(params->alloc, table);
+	if (rc)
+		return cb_error_set(err, rc, "out of memory for frame scratch");
+	if (stats) {
+		stats->rays = total.rays;
+		stats->samples = total.samples;
+		stats->cuboids = total.cuboids;
+		stats->ray_resumes = total.resumes;
+		stats->late_rays = total.late_rays;
+	}
+	return CB_OK;
+}

@@ -1,0 +1,695 @@
+/*
+ * render_cuboid.c - cuboid-order ray casting (Nukata et al., IPSJ 2003).
+ *
+ * The volume is split into cuboids (128 x 8 x 8 voxels by default, long
+ * along the contiguous x axis). Cuboids are visited in an order in which
+ * every ray meets its cuboids back to front: per axis, the columns below
+ * the eye's column ascending, those above it descending, the eye's own
+ * last; the axes nested with the largest component of the view vector
+ * innermost. That order is a table built once per frame (visit_order()).
+ *
+ * For each cuboid, the faces that face the eye are projected and scan
+ * converted; each pixel so found resumes its ray from its saved state
+ * (the ray's next sample index; the position is p0 - n r, see frame.h),
+ * composites the samples inside the cuboid, stopping with one comparison
+ * when the sample crosses the plane of the face it was found through, and
+ * saves it. Every cache line fetched for a cuboid is then used up before
+ * the next cuboid evicts it, whatever the viewpoint.
+ *
+ * Parallelism and state locality: the screen is cut into task tiles (64 x
+ * 64 by default); each task renders its tile in cuboid order, with the
+ * ray state of its own pixels only (48 bytes a pixel, 192 KiB a tile: it
+ * stays in L2). The cuboids are binned to tiles once per frame by their
+ * projected bounding boxes.
+ *
+ * Exactness does not depend on the scan conversion. Each visit resumes a
+ * ray at its next sample and composites consecutive samples in order, so
+ * the result equals pixel order provided every sample is eventually
+ * composited. Enumeration is conservative (a margin of a few pixels that
+ * covers float error; cuboids next to the eye are enumerated over the whole
+ * tile), a pixel only resumes if its next sample lies in the cuboid, and a
+ * final sweep completes any ray left unfinished (counted in late_rays,
+ * which the tests require to be 0: the sweep is a safety net, not a path).
+ */
+#include "camera.h"
+#include "frame.h"
+
+#include <math.h>
+#include <stdatomic.h>
+#include <string.h>
+
+#define MAX_POLY 8
+
+typedef struct cuboid_frame {
+	const cb_frame *f;
+	const cb_render_params *p;
+	int size[3];  /* cuboid size in voxels */
+	int count[3]; /* cuboids per axis */
+	int eye_col[3]; /* eye's cuboid column per axis, -1..count */
+	/* view coordinates (right, up, depth) = view0 + sum q_a * axis_view[a]
+	 * for voxel coordinates q */
+	double view0[3];
+	double axis_view[3][3];
+	double margin;    /* pixels added around every projected face */
+	double near_eps;  /* perspective: faces are clipped at this depth */
+	double near_dist; /* perspective: cuboids closer to the eye than this
+			     are enumerated over the whole tile */
+	int32_t *visit;   /* cuboid indices in visit order */
+	int32_t *bbox;    /* per cuboid x0, y0, x1, y1 (inclusive pixels) */
+	int task_tile, tiles_x, tiles_y;
+	int32_t *bin_start; /* tiles + 1 offsets into bin */
+	int32_t *bin;       /* cuboid indices per tile, in visit order */
+	uint8_t *rgb;
+	cb_task_stats *stats;
+	atomic_int failed;
+} cuboid_frame;
+
+/* The faces of one cuboid that face the eye. */
+typedef struct cuboid_faces {
+	int lo[3], hi[3]; /* voxel extent [lo, hi) */
+	int n;            /* visible faces */
+	int axis[3];
+	int side[3];      /* 1: the face at hi (ray moves +axis), 0: at lo */
+	int near;         /* enumerate over the whole tile */
+} cuboid_faces;
+
+static void cuboid_extent(const cuboid_frame *cf, int32_t index, int c[3],
+			  cuboid_faces *out)
+{
+	c[0] = index % cf->count[0];
+	c[1] = (index / cf->count[0]) % cf->count[1];
+	c[2] = index / cf->count[0] / cf->count[1];
+	for (int a = 0; a < 3; a++) {
+		out->lo[a] = c[a] * cf->size[a];
+		int hi = out->lo[a] + cf->size[a];
+		out->hi[a] = hi < cf->f->dims[a] ? hi : cf->f->dims[a];
+	}
+}
+
+static void cuboid_faces_of(const cuboid_frame *cf, int32_t index,
+			    cuboid_faces *out)
+{
+	int c[3];
+	cuboid_extent(cf, index, c, out);
+	out->n = 0;
+	for (int a = 0; a < 3; a++) {
+		if (c[a] == cf->eye_col[a])
+			continue;
+		out->axis[out->n] = a;
+		out->side[out->n] = c[a] < cf->eye_col[a];
+		out->n++;
+	}
+	out->near = out->n == 0;
+	if (!out->near && !cf->f->ortho) {
+		/* Distance from the eye to the cuboid box, in world units. */
+		double d2 = 0.0;
+		for (int a = 0; a < 3; a++) {
+			double e = cf->f->eye[a];
+			double lo = out->lo[a] * cf->f->spacing[a];
+			double hi = out->hi[a] * cf->f->spacing[a];
+			double d = e < lo ? lo - e : (e > hi ? e - hi : 0.0);
+			d2 += d * d;
+		}
+		out->near = d2 < cf->near_dist * cf->near_dist;
+	}
+}
+
+static void to_view(const cuboid_frame *cf, const double q[3], double v[3])
+{
+	for (int k = 0; k < 3; k++)
+		v[k] = cf->view0[k] + q[0] * cf->axis_view[0][k] +
+		       q[1] * cf->axis_view[1][k] + q[2] * cf->axis_view[2][k];
+}
+
+/*
+ * Projects visible face k of a cuboid to pixel space. Perspective faces
+ * are clipped at depth near_eps first (the part closer to the eye plane
+ * lies outside the view, see near_dist). Returns the vertex count (0 if
+ * nothing of the face is in front).
+ */
+static int face_polygon(const cuboid_frame *cf, const cuboid_faces *cb,
+			int k, double *xs, double *ys)
+{
+	const int a = cb->axis[k], b = (a + 1) % 3, c = (a + 2) % 3;
+	double v[4][3];
+	static const int corner[4][2] = {{0, 0}, {1, 0}, {1, 1}, {0, 1}};
+	for (int i = 0; i < 4; i++) {
+		double q[3];
+		q[a] = cb->side[k] ? cb->hi[a] : cb->lo[a];
+		q[b] = corner[i][0] ? cb->hi[b] : cb->lo[b];
+		q[c] = corner[i][1] ? cb->hi[c] : cb->lo[c];
+		to_view(cf, q, v[i]);
+	}
+	if (cf->f->ortho) {
+		for (int i = 0; i < 4; i++)
+			cb_camera_view_to_screen(cf->f, v[i], &xs[i], &ys[i]);
+		return 4;
+	}
+	/* Sutherland-Hodgman against depth >= near_eps. */
+	double out[MAX_POLY][3];
+	int n = 0;
+	const double eps = cf->near_eps;
+	for (int i = 0; i < 4; i++) {
+		const double *p = v[i], *q = v[(i + 1) % 4];
+		int pin = p[2] >= eps, qin = q[2] >= eps;
+		if (pin)
+			memcpy(out[n++], p, sizeof out[0]);
+		if (pin != qin) {
+			double t = (eps - p[2]) / (q[2] - p[2]);
+			for (int j = 0; j < 3; j++)
+				out[n][j] = p[j] + t * (q[j] - p[j]);
+			out[n][2] = eps;
+			n++;
+		}
+	}
+	for (int i = 0; i < n; i++)
+		cb_camera_view_to_screen(cf->f, out[i], &xs[i], &ys[i]);
+	return n;
+}
+
+static double clampd(double v, double lo, double hi)
+{
+	return v < lo ? lo : (v > hi ? hi : v);
+}
+
+/* Pixel index range [*i0, *i1] whose centres lie in [lo - m, hi + m],
+ * clamped to 0..size-1 (empty if *i0 > *i1). */
+static void pixel_range(double lo, double hi, double m, int size, int *i0,
+			int *i1)
+{
+	lo = clampd(lo - m - 0.5, -2.0, size + 1.0);
+	hi = clampd(hi + m - 0.5, -2.0, size + 1.0);
+	int a = (int)ceil(lo), b = (int)floor(hi);
+	*i0 = a < 0 ? 0 : a;
+	*i1 = b > size - 1 ? size - 1 : b;
+}
+
+/* x extent of the polygon within the band y in [yc - m, yc + m]. */
+static int row_span(const double *xs, const double *ys, int n, double yc,
+		    double m, double *xmin, double *xmax)
+{
+	const double lo = yc - m, hi = yc + m;
+	double mn = INFINITY, mx = -INFINITY;
+	for (int i = 0; i < n; i++) {
+		int j = i + 1 == n ? 0 : i + 1;
+		double x0 = xs[i], y0 = ys[i], x1 = xs[j], y1 = ys[j];
+		if (y0 > y1) {
+			double t = y0;
+			y0 = y1;
+			y1 = t;
+			t = x0;
+			x0 = x1;
+			x1 = t;
+		}
+		if (y1 < lo || y0 > hi)
+			continue;
+		double xa = x0, xb = x1;
+		if (y1 > y0) {
+			double ta = (y0 < lo ? lo - y0 : 0.0) / (y1 - y0);
+			double tb = ((y1 > hi ? hi : y1) - y0) / (y1 - y0);
+			xa = x0 + ta * (x1 - x0);
+			xb = x0 + tb * (x1 - x0);
+		}
+		mn = xa < mn ? xa : mn;
+		mn = xb < mn ? xb : mn;
+		mx = xa > mx ? xa : mx;
+		mx = xb > mx ? xb : mx;
+	}
+	*xmin = mn;
+	*xmax = mx;
+	return mn <= mx;
+}
+
+/* Is the ray's next sample inside the box [lo, hi)? */
+static inline int next_in_box(const cb_ray *ray, const int lo[3],
+			      const int hi[3])
+{
+	if (ray->n >= ray->n_end)
+		return 0;
+	for (int a = 0; a < 3; a++) {
+		int cell = (int)cb_pos(ray->p0[a], ray->r[a], ray->n);
+		if (cell < lo[a] || cell >= hi[a])
+			return 0;
+	}
+	return 1;
+}
+
+/* Composites samples while they lie on this side of the face plane
+ * (side 1: stop at pos >= plane; side 0: stop at pos < plane). */
+static inline __attribute__((always_inline)) void
+march_face(const cb_frame *f, cb_interp interp, cb_ray *ray, int axis,
+	   int side, float plane)
+{
+	float c[3] = {ray->c[0], ray->c[1], ray->c[2]};
+	const int32_t end = ray->n_end;
+	int32_t n = ray->n;
+	for (; n < end; n++) {
+		float q = cb_pos(ray->p0[axis], ray->r[axis], n);
+		if (side ? q >= plane : q < plane)
+			break;
+		cb_composite(f, interp, ray->p0, ray->r, n, c);
+	}
+	ray->n = n;
+	ray->c[0] = c[0];
+	ray->c[1] = c[1];
+	ray->c[2] = c[2];
+}
+
+/* Composites samples while their cell lies in the box [lo, hi). */
+static inline __attribute__((always_inline)) void
+march_box(const cb_frame *f, cb_interp interp, cb_ray *ray, const int lo[3],
+	  const int hi[3])
+{
+	float c[3] = {ray->c[0], ray->c[1], ray->c[2]};
+	const int32_t end = ray->n_end;
+	int32_t n = ray->n;
+	for (; n < end; n++) {
+		int in = 1;
+		for (int a = 0; a < 3; a++) {
+			int cell = (int)cb_pos(ray->p0[a], ray->r[a], n);
+			in &= cell >= lo[a] && cell < hi[a];
+		}
+		if (!in)
+			break;
+		cb_composite(f, interp, ray->p0, ray->r, n, c);
+	}
+	ray->n = n;
+	ray->c[0] = c[0];
+	ray->c[1] = c[1];
+	ray->c[2] = c[2];
+}
+
+/* Dispatches march_face to a loop specialised for its axis and side. */
+static inline __attribute__((always_inline)) void
+march_face_any(const cb_frame *f, cb_interp interp, cb_ray *ray, int axis,
+	       int side, float plane)
+{
+	switch (axis * 2 + side) {
+	case 0:
+		march_face(f, interp, ray, 0, 0, plane);
+		break;
+	case 1:
+		march_face(f, interp, ray, 0, 1, plane);
+		break;
+	case 2:
+		march_face(f, interp, ray, 1, 0, plane);
+		break;
+	case 3:
+		march_face(f, interp, ray, 1, 1, plane);
+		break;
+	case 4:
+		march_face(f, interp, ray, 2, 0, plane);
+		break;
+	default:
+		march_face(f, interp, ray, 2, 1, plane);
+		break;
+	}
+}
+
+typedef struct tile_rect {
+	int x0, y0, x1, y1; /* [x0, x1) x [y0, y1) */
+} tile_rect;
+
+static inline __attribute__((always_inline)) void
+visit_cuboid(const cuboid_frame *cf, cb_interp interp, int32_t index,
+	     const tile_rect *t, cb_ray *rays, cb_task_stats *st)
+{
+	const cb_frame *f = cf->f;
+	const int tw = t->x1 - t->x0;
+	cuboid_faces cb;
+	cuboid_faces_of(cf, index, &cb);
+	st->cuboids++;
+	if (cb.near) {
+		for (int y = t->y0; y < t->y1; y++)
+			for (int x = t->x0; x < t->x1; x++) {
+				cb_ray *ray = &rays[(y - t->y0) * tw +
+						    (x - t->x0)];
+				if (!next_in_box(ray, cb.lo, cb.hi))
+					continue;
+				march_box(f, interp, ray, cb.lo, cb.hi);
+				st->resumes++;
+			}
+		return;
+	}
+	for (int k = 0; k < cb.n; k++) {
+		double xs[MAX_POLY], ys[MAX_POLY];
+		int nv = face_polygon(cf, &cb, k, xs, ys);
+		if (nv < 2)
+			continue;
+		double ymin = ys[0], ymax = ys[0];
+		for (int i = 1; i < nv; i++) {
+			ymin = ys[i] < ymin ? ys[i] : ymin;
+			ymax = ys[i] > ymax ? ys[i] : ymax;
+		}
+		int r0, r1;
+		pixel_range(ymin, ymax, cf->margin, f->height, &r0, &r1);
+		r0 = r0 < t->y0 ? t->y0 : r0;
+		r1 = r1 > t->y1 - 1 ? t->y1 - 1 : r1;
+		const int axis = cb.axis[k], side = cb.side[k];
+		const float plane = (float)(side ? cb.hi[axis] : cb.lo[axis]);
+		for (int y = r0; y <= r1; y++) {
+			double xmin, xmax;
+			if (!row_span(xs, ys, nv, y + 0.5, cf->margin, &xmin,
+				      &xmax))
+				continue;
+			int c0, c1;
+			pixel_range(xmin, xmax, cf->margin, f->width, &c0, &c1);
+			c0 = c0 < t->x0 ? t->x0 : c0;
+			c1 = c1 > t->x1 - 1 ? t->x1 - 1 : c1;
+			cb_ray *row = &rays[(y - t->y0) * tw - t->x0];
+			for (int x = c0; x <= c1; x++) {
+				cb_ray *ray = &row[x];
+				if (!next_in_box(ray, cb.lo, cb.hi))
+					continue;
+				march_face_any(f, interp, ray, axis, side,
+					       plane);
+				st->resumes++;
+			}
+		}
+	}
+}
+
+static inline __attribute__((always_inline)) void
+render_tile(const cuboid_frame *cf, cb_interp interp, const tile_rect *t,
+	    int tile_index, cb_ray *rays, cb_task_stats *st)
+{
+	const cb_frame *f = cf->f;
+	const int tw = t->x1 - t->x0;
+	for (int y = t->y0; y < t->y1; y++)
+		for (int x = t->x0; x < t->x1; x++) {
+			cb_ray *ray = &rays[(y - t->y0) * tw + (x - t->x0)];
+			cb_ray_setup(f, x, y, ray);
+			if (ray->n < ray->n_end) {
+				st->rays++;
+				st->samples += ray->n_end - ray->n;
+			}
+		}
+	for (int32_t i = cf->bin_start[tile_index];
+	     i < cf->bin_start[tile_index + 1]; i++)
+		visit_cuboid(cf, interp, cf->bin[i], t, rays, st);
+	for (int y = t->y0; y < t->y1; y++)
+		for (int x = t->x0; x < t->x1; x++) {
+			cb_ray *ray = &rays[(y - t->y0) * tw + (x - t->x0)];
+			if (ray->n < ray->n_end) {
+				st->late_rays++;
+				cb_march_to_end(f, interp, ray);
+			}
+			cb_store_pixel(ray, cf->rgb +
+						    ((size_t)y * f->width + x) *
+							    3);
+		}
+}
+
+static void tile_task(void *ctx, int index)
+{
+	cuboid_frame *cf = ctx;
+	const cb_frame *f = cf->f;
+	tile_rect t;
+	t.x0 = (index % cf->tiles_x) * cf->task_tile;
+	t.y0 = (index / cf->tiles_x) * cf->task_tile;
+	t.x1 = t.x0 + cf->task_tile < f->width ? t.x0 + cf->task_tile
+					       : f->width;
+	t.y1 = t.y0 + cf->task_tile < f->height ? t.y0 + cf->task_tile
+						: f->height;
+	size_t n = (size_t)(t.x1 - t.x0) * (size_t)(t.y1 - t.y0);
+	cb_ray *rays = cb_alloc(cf->p->alloc, n * sizeof *rays, 64);
+	if (!rays) {
+		atomic_store(&cf->failed, 1);
+		return;
+	}
+	if (f->interp == CB_INTERP_LINEAR)
+		render_tile(cf, CB_INTERP_LINEAR, &t, index, rays,
+			    &cf->stats[index]);
+	else
+		render_tile(cf, CB_INTERP_NEAREST, &t, index, rays,
+			    &cf->stats[index]);
+	cb_free(cf->p->alloc, rays);
+}
+
+/* Column order along one axis: below the eye ascending, above it
+ * descending, the eye's own column last. Returns the count written. */
+static int axis_order(int count, int eye_col, int *out)
+{
+	int n = 0;
+	for (int c = 0; c < count && c < eye_col; c++)
+		out[n++] = c;
+	for (int c = count - 1; c >= 0 && c > eye_col; c--)
+		out[n++] = c;
+	if (eye_col >= 0 && eye_col < count)
+		out[n++] = eye_col;
+	return n;
+}
+
+static int visit_order(cuboid_frame *cf, const cb_render_params *p)
+{
+	const cb_frame *f = cf->f;
+	/* Nesting: the axis along which the view vector is longest goes
+	 * innermost, so consecutive cuboids follow the rays. */
+	double view[3];
+	for (int a = 0; a < 3; a++) {
+		double centre = 0.5 * f->dims[a] * f->spacing[a];
+		view[a] = f->ortho ? f->fwd[a] : centre - f->eye[a];
+		view[a] = fabs(view[a]);
+	}
+	int nest[3] = {0, 1, 2}; /* outer .. inner */
+	for (int i = 0; i < 3; i++)
+		for (int j = i + 1; j < 3; j++)
+			if (view[nest[j]] < view[nest[i]]) {
+				int t = nest[i];
+				nest[i] = nest[j];
+				nest[j] = t;
+			}
+	int *order[3];
+	int total = cf->count[0] + cf->count[1] + cf->count[2];
+	int *buf = cb_alloc(p->alloc, (size_t)total * sizeof *buf, 64);
+	if (!buf)
+		return CB_E_NOMEM;
+	order[0] = buf;
+	order[1] = buf + cf->count[0];
+	order[2] = order[1] + cf->count[1];
+	for (int a = 0; a < 3; a++)
+		axis_order(cf->count[a], cf->eye_col[a], order[a]);
+	const int o = nest[0], m = nest[1], in = nest[2];
+	int32_t k = 0;
+	for (int i = 0; i < cf->count[o]; i++)
+		for (int j = 0; j < cf->count[m]; j++)
+			for (int l = 0; l < cf->count[in]; l++) {
+				int c[3];
+				c[o] = order[o][i];
+				c[m] = order[m][j];
+				c[in] = order[in][l];
+				cf->visit[k++] = (c[2] * cf->count[1] + c[1]) *
+							 cf->count[0] +
+						 c[0];
+			}
+	cb_free(p->alloc, buf);
+	return CB_OK;
+}
+
+/* Screen bounding box (inclusive pixels, margin included) of a cuboid. */
+static void cuboid_bbox(const cuboid_frame *cf, int32_t index, int32_t *box)
+{
+	const cb_frame *f = cf->f;
+	cuboid_faces cb;
+	cuboid_faces_of(cf, index, &cb);
+	box[0] = box[1] = 1;
+	box[2] = box[3] = 0; /* empty */
+	if (cb.near) {
+		box[0] = box[1] = 0;
+		box[2] = f->width - 1;
+		box[3] = f->height - 1;
+		return;
+	}
+	double xmin = INFINITY, xmax = -INFINITY, ymin = INFINITY,
+	       ymax = -INFINITY;
+	for (int k = 0; k < cb.n; k++) {
+		double xs[MAX_POLY], ys[MAX_POLY];
+		int nv = face_polygon(cf, &cb, k, xs, ys);
+		for (int i = 0; i < nv; i++) {
+			xmin = xs[i] < xmin ? xs[i] : xmin;
+			xmax = xs[i] > xmax ? xs[i] : xmax;
+			ymin = ys[i] < ymin ? ys[i] : ymin;
+			ymax = ys[i] > ymax ? ys[i] : ymax;
+		}
+	}
+	if (!(xmin <= xmax))
+		return;
+	int x0, x1, y0, y1;
+	pixel_range(xmin, xmax, cf->margin, f->width, &x0, &x1);
+	pixel_range(ymin, ymax, cf->margin, f->height, &y0, &y1);
+	if (x0 > x1 || y0 > y1)
+		return;
+	box[0] = x0;
+	box[1] = y0;
+	box[2] = x1;
+	box[3] = y1;
+}
+
+/* Bins cuboids (in visit order) to the task tiles their boxes touch. */
+static int bin_cuboids(cuboid_frame *cf, int32_t ncub)
+{
+	const int ntiles = cf->tiles_x * cf->tiles_y;
+	const int T = cf->task_tile;
+	cf->bin_start = cb_alloc(cf->p->alloc,
+				 ((size_t)ntiles + 1) * sizeof *cf->bin_start,
+				 64);
+	if (!cf->bin_start)
+		return CB_E_NOMEM;
+	memset(cf->bin_start, 0, ((size_t)ntiles + 1) * sizeof *cf->bin_start);
+	long long entries = 0;
+	for (int32_t i = 0; i < ncub; i++) {
+		const int32_t *b = &cf->bbox[4 * (size_t)cf->visit[i]];
+		if (b[0] > b[2])
+			continue;
+		for (int ty = b[1] / T; ty <= b[3] / T; ty++)
+			for (int tx = b[0] / T; tx <= b[2] / T; tx++) {
+				cf->bin_start[ty * cf->tiles_x + tx + 1]++;
+				entries++;
+			}
+	}
+	if (entries > INT32_MAX)
+		return CB_E_NOMEM;
+	for (int t = 0; t < ntiles; t++)
+		cf->bin_start[t + 1] += cf->bin_start[t];
+	cf->bin = cb_alloc(cf->p->alloc,
+			   (size_t)(entries ? entries : 1) * sizeof *cf->bin,
+			   64);
+	if (!cf->bin)
+		return CB_E_NOMEM;
+	int32_t *fill = cb_alloc(cf->p->alloc, (size_t)ntiles * sizeof *fill,
+				 64);
+	if (!fill)
+		return CB_E_NOMEM;
+	memcpy(fill, cf->bin_start, (size_t)ntiles * sizeof *fill);
+	for (int32_t i = 0; i < ncub; i++) {
+		const int32_t *b = &cf->bbox[4 * (size_t)cf->visit[i]];
+		if (b[0] > b[2])
+			continue;
+		for (int ty = b[1] / T; ty <= b[3] / T; ty++)
+			for (int tx = b[0] / T; tx <= b[2] / T; tx++)
+				cf->bin[fill[ty * cf->tiles_x + tx]++] =
+					cf->visit[i];
+	}
+	cb_free(cf->p->alloc, fill);
+	return CB_OK;
+}
+
+/* Float error bounds and the margins that cover them (see the top). */
+static void error_margins(cuboid_frame *cf)
+{
+	const cb_frame *f = cf->f;
+	double diag2 = 0.0, max_spacing = 0.0;
+	for (int a = 0; a < 3; a++) {
+		diag2 += (double)f->dims[a] * f->dims[a];
+		max_spacing =
+			f->spacing[a] > max_spacing ? f->spacing[a] : max_spacing;
+	}
+	/* A float sample lies within this (world) distance of the exact ray
+	 * through its pixel centre: p0 and n*r are at most a diagonal long
+	 * and each of the few float roundings errs by 2^-24 relative; the
+	 * factor 32 is a wide safety margin. */
+	const double pos_err = 32.0 * sqrt(diag2) * max_spacing * 0x1p-24;
+	if (f->ortho) {
+		cf->margin = 2.0 + pos_err / f->pixel_size;
+		cf->near_eps = 0.0;
+		cf->near_dist = 0.0;
+		return;
+	}
+	cf->margin = 2.0;
+	/* tan of the widest ray angle, margin included. */
+	const double half_diag =
+		0.5 * sqrt((double)f->width * f->width +
+			   (double)f->height * f->height) +
+		cf->margin + 1.0;
+	const double tan_max = half_diag * f->pixel_size;
+	const double cos_max = 1.0 / sqrt(1.0 + tan_max * tan_max);
+	/* A sample at distance >= near_dist from the eye projects within
+	 * pos_err / (depth * pixel_size) <= margin / 2 of its pixel centre. */
+	cf->near_dist = 2.0 * pos_err / (cf->margin * cos_max * f->pixel_size);
+	/* In-view points of a face at least near_dist away have depth >=
+	 * near_dist * cos_max; clip well below that. */
+	cf->near_eps = 0.5 * cf->near_dist * cos_max;
+}
+
+int cb_render_cuboid_order(const cb_frame *f, const cb_render_params *p,
+			   const cb_parallel_for *pf, uint8_t *rgb,
+			   cb_task_stats *total)
+{
+	cuboid_frame cf;
+	memset(&cf, 0, sizeof cf);
+	cf.f = f;
+	cf.p = p;
+	cf.rgb = rgb;
+	atomic_init(&cf.failed, 0);
+	static const int def[3] = {CB_DEFAULT_CUBOID_X, CB_DEFAULT_CUBOID_Y,
+				   CB_DEFAULT_CUBOID_Z};
+	for (int a = 0; a < 3; a++) {
+		int s = p->cuboid[a] ? p->cuboid[a] : def[a];
+		cf.size[a] = s < f->dims[a] ? s : f->dims[a];
+		cf.count[a] = (f->dims[a] + cf.size[a] - 1) / cf.size[a];
+		/* The eye's column; orthographic eyes sit at infinity on the
+		 * side the rays come from. */
+		if (f->ortho) {
+			float r = (float)f->fwd[a];
+			cf.eye_col[a] = r > 0 ? -1 : (r < 0 ? cf.count[a] : -1);
+		} else {
+			float e = f->eye_voxel[a];
+			cf.eye_col[a] = e < 0.0f ? -1
+					: e >= (float)f->dims[a]
+						? cf.count[a]
+						: (int)e / cf.size[a];
+		}
+		for (int k = 0; k < 3; k++)
+			cf.axis_view[a][k] = 0.0;
+	}
+	/* view coordinates of voxel coordinate q: basis . (q * spacing - eye) */
+	const double *basis[3] = {f->right, f->up, f->fwd};
+	for (int k = 0; k < 3; k++) {
+		cf.view0[k] = -(f->eye[0] * basis[k][0] + f->eye[1] * basis[k][1] +
+				f->eye[2] * basis[k][2]);
+		for (int a = 0; a < 3; a++)
+			cf.axis_view[a][k] = f->spacing[a] * basis[k][a];
+	}
+	error_margins(&cf);
+
+	const int32_t ncub = cf.count[0] * cf.count[1] * cf.count[2];
+	cf.task_tile = p->task_tile;
+	cf.tiles_x = (f->width + cf.task_tile - 1) / cf.task_tile;
+	cf.tiles_y = (f->height + cf.task_tile - 1) / cf.task_tile;
+	const int ntiles = cf.tiles_x * cf.tiles_y;
+	int rc = CB_E_NOMEM;
+	cf.visit = cb_alloc(p->alloc, (size_t)ncub * sizeof *cf.visit, 64);
+	cf.bbox = cb_alloc(p->alloc, (size_t)ncub * 4 * sizeof *cf.bbox, 64);
+	cf.stats = cb_alloc(p->alloc, (size_t)ntiles * sizeof *cf.stats, 64);
+	if (!cf.visit || !cf.bbox || !cf.stats)
+		goto out;
+	memset(cf.stats, 0, (size_t)ntiles * sizeof *cf.stats);
+	rc = visit_order(&cf, p);
+	if (rc)
+		goto out;
+	for (int32_t i = 0; i < ncub; i++)
+		cuboid_bbox(&cf, i, &cf.bbox[4 * (size_t)i]);
+	rc = bin_cuboids(&cf, ncub);
+	if (rc)
+		goto out;
+	cb_parallel_run(pf, ntiles, tile_task, &cf);
+	if (atomic_load(&cf.failed)) {
+		rc = CB_E_NOMEM;
+		goto out;
+	}
+	for (int t = 0; t < ntiles; t++) {
+		total->rays += cf.stats[t].rays;
+		total->samples += cf.stats[t].samples;
+		total->cuboids += cf.stats[t].cuboids;
+		total->resumes += cf.stats[t].resumes;
+		total->late_rays += cf.stats[t].late_rays;
+	}
+	rc = CB_OK;
+out:
+	cb_free(p->alloc, cf.bin);
+	cb_free(p->alloc, cf.bin_start);
+	cb_free(p->alloc, cf.stats);
+	cb_free(p->alloc, cf.bbox);
+	cb_free(p->alloc, cf.visit);
+	return rc;
+}

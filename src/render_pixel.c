@@ -1,0 +1,119 @@
+/*
+ * render_pixel.c - pixel-order ray casting, the baseline and reference.
+ *
+ * Scanline order (the paper's Fig. 1): every ray walks the whole volume
+ * from its far end to the eye before the next pixel starts. Tasks are
+ * bands of 8 rows, so each row is still one scanline.
+ *
+ * Tiled order (the common practice of CPU renderers): the same rays, but
+ * the screen is walked in small square tiles, rays of a tile one after
+ * another; tasks are blocks of task_tile x task_tile pixels.
+ */
+#include "frame.h"
+
+#include <string.h>
+
+#define BAND_ROWS 8
+
+typedef struct pixel_job {
+	const cb_frame *f;
+	uint8_t *rgb;
+	int tile;      /* tiled: tile side; scanline: 0 */
+	int task_tile; /* tiled: block side */
+	int blocks_x;
+	cb_task_stats *stats; /* one per task */
+} pixel_job;
+
+static inline __attribute__((always_inline)) void
+cast(const cb_frame *f, cb_interp interp, int px, int py, uint8_t *rgb,
+     cb_task_stats *st)
+{
+	cb_ray ray;
+	cb_ray_setup(f, px, py, &ray);
+	if (ray.n < ray.n_end) {
+		st->rays++;
+		st->samples += ray.n_end - ray.n;
+		cb_march_to_end(f, interp, &ray);
+	}
+	cb_store_pixel(&ray, rgb + ((size_t)py * f->width + px) * 3);
+}
+
+static inline __attribute__((always_inline)) void
+rect(const cb_frame *f, cb_interp interp, int x0, int y0, int x1, int y1,
+     uint8_t *rgb, cb_task_stats *st)
+{
+	for (int y = y0; y < y1; y++)
+		for (int x = x0; x < x1; x++)
+			cast(f, interp, x, y, rgb, st);
+}
+
+static void scanline_task(void *ctx, int index)
+{
+	const pixel_job *job = ctx;
+	const cb_frame *f = job->f;
+	int y0 = index * BAND_ROWS;
+	int y1 = y0 + BAND_ROWS < f->height ? y0 + BAND_ROWS : f->height;
+	cb_task_stats *st = &job->stats[index];
+	if (f->interp == CB_INTERP_LINEAR)
+		rect(f, CB_INTERP_LINEAR, 0, y0, f->width, y1, job->rgb, st);
+	else
+		rect(f, CB_INTERP_NEAREST, 0, y0, f->width, y1, job->rgb, st);
+}
+
+static void tiled_task(void *ctx, int index)
+{
+	const pixel_job *job = ctx;
+	const cb_frame *f = job->f;
+	const int bx0 = (index % job->blocks_x) * job->task_tile;
+	const int by0 = (index / job->blocks_x) * job->task_tile;
+	const int bx1 = bx0 + job->task_tile < f->width ? bx0 + job->task_tile
+							: f->width;
+	const int by1 = by0 + job->task_tile < f->height ? by0 + job->task_tile
+							 : f->height;
+	cb_task_stats *st = &job->stats[index];
+	for (int ty = by0; ty < by1; ty += job->tile)
+		for (int tx = bx0; tx < bx1; tx += job->tile) {
+			int x1 = tx + job->tile < bx1 ? tx + job->tile : bx1;
+			int y1 = ty + job->tile < by1 ? ty + job->tile : by1;
+			if (f->interp == CB_INTERP_LINEAR)
+				rect(f, CB_INTERP_LINEAR, tx, ty, x1, y1,
+				     job->rgb, st);
+			else
+				rect(f, CB_INTERP_NEAREST, tx, ty, x1, y1,
+				     job->rgb, st);
+		}
+}
+
+int cb_render_pixel_order(const cb_frame *f, const cb_render_params *p,
+			  const cb_parallel_for *pf, uint8_t *rgb,
+			  cb_task_stats *total)
+{
+	pixel_job job = {.f = f, .rgb = rgb};
+	int tasks;
+	if (p->algo == CB_ALGO_TILED) {
+		/* Blocks hold whole tiles, so the walk inside a block is the
+		 * same whatever the block size. */
+		int block = p->task_tile < p->tile
+				    ? p->tile
+				    : p->task_tile / p->tile * p->tile;
+		job.tile = p->tile;
+		job.task_tile = block;
+		job.blocks_x = (f->width + block - 1) / block;
+		tasks = job.blocks_x * ((f->height + block - 1) / block);
+	} else {
+		tasks = (f->height + BAND_ROWS - 1) / BAND_ROWS;
+	}
+	job.stats = cb_alloc(p->alloc, (size_t)tasks * sizeof *job.stats, 64);
+	if (!job.stats)
+		return CB_E_NOMEM;
+	memset(job.stats, 0, (size_t)tasks * sizeof *job.stats);
+	cb_parallel_run(pf, tasks,
+			p->algo == CB_ALGO_TILED ? tiled_task : scanline_task,
+			&job);
+	for (int i = 0; i < tasks; i++) {
+		total->rays += job.stats[i].rays;
+		total->samples += job.stats[i].samples;
+	}
+	cb_free(p->alloc, job.stats);
+	return CB_OK;
+}
