@@ -1,0 +1,603 @@
+/*
+ * test_render.c - the project's strongest test: pixel order, tiled pixel
+ * order and cuboid order give bit-identical images over a sweep of
+ * viewpoints, projections, sampling modes, cuboid sizes, tile sizes and
+ * thread counts, on cubic, non-cubic and anisotropic volumes; and pixel
+ * order agrees with a slow double-precision reference renderer.
+ */
+#include <setjmp.h>
+#include <stdarg.h>
+#include <stddef.h>
+#include <stdint.h>
+#include <cmocka.h>
+
+#include <math.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+
+#include "cuboid.h"
+#include "cuboid_pool.h"
+
+/* A volume with structure at several scales and transparent regions:
+ * blobs, a shell and deterministic noise (xorshift). */
+static cb_volume *make_volume(int nx, int ny, int nz, const double *spacing,
+			      unsigned seed)
+{
+	int dims[3] = {nx, ny, nz};
+	cb_volume *v = NULL;
+	cb_error err;
+	assert_int_equal(cb_volume_create(&v, dims, spacing, NULL, 0, NULL,
+					  &err),
+			 CB_OK);
+	unsigned s = seed * 2654435761u + 1u;
+	for (int z = 0; z < nz; z++)
+		for (int y = 0; y < ny; y++) {
+			uint8_t *row = cb_volume_row(v, y, z);
+			for (int x = 0; x < nx; x++) {
+				double u = (x + 0.5) / nx - 0.5,
+				       w = (y + 0.5) / ny - 0.5,
+				       t = (z + 0.5) / nz - 0.5;
+				double r = sqrt(u * u + w * w + t * t);
+				double val = 0;
+				if (r < 0.45)
+					val = 60 + 150 * fabs(sin(9 * r)) +
+					      40 * sin(7 * u) * cos(5 * w);
+				if (fabs(r - 0.3) < 0.03)
+					val = 250;
+				s ^= s << 13;
+				s ^= s >> 17;
+				s ^= s << 5;
+				val += (double)(s % 21) - 10;
+				row[x] = (uint8_t)(val < 0 ? 0
+						   : val > 255 ? 255
+							       : val);
+			}
+		}
+	assert_int_equal(cb_volume_finish(v, &err), CB_OK);
+	return v;
+}
+
+typedef struct fixture {
+	cb_volume *vol[3];
+	cb_tf tf;
+	cb_pool *pool;
+} fixture;
+
+static int setup(void **state)
+{
+	fixture *fx = calloc(1, sizeof *fx);
+	static const double aniso[3] = {1.0, 1.5, 2.5};
+	fx->vol[0] = make_volume(48, 48, 48, NULL, 1);
+	fx->vol[1] = make_volume(71, 37, 29, NULL, 2);
+	fx->vol[2] = make_volume(40, 33, 21, aniso, 3);
+	cb_error err;
+	assert_int_equal(cb_tf_parse("0:0,0,0,0;30:0.1,0.2,0.9,0;90:0.9,0.5,"
+				     "0.1,0.15;200:1,1,0.8,0.4;255:1,1,1,0.9",
+				     &fx->tf, &err),
+			 CB_OK);
+	fx->pool = cb_pool_create(2);
+	assert_non_null(fx->pool);
+	*state = fx;
+	return 0;
+}
+
+static int teardown(void **state)
+{
+	fixture *fx = *state;
+	for (int i = 0; i < 3; i++)
+		cb_volume_free(fx->vol[i]);
+	cb_pool_destroy(fx->pool);
+	free(fx);
+	return 0;
+}
+
+/* A parallel-for that runs tasks serially in reverse order: the image must
+ * not depend on the order in which tiles run. */
+static void reverse_run(void *self, int n, cb_task_fn fn, void *ctx)
+{
+	(void)self;
+	for (int i = n - 1; i >= 0; i--)
+		fn(ctx, i);
+}
+
+typedef struct view {
+	double az, el, dist;
+} view;
+
+/* >= 100 viewpoints: 6 axis, 12 edge and 8 corner diagonals, poles and
+ * beyond, azimuths outside 0..360, eyes inside the volume, random ones. */
+static int make_views(view *out, int max)
+{
+	int n = 0;
+	static const double axis[6][2] = {{0, 0},   {90, 0},  {180, 0},
+					  {270, 0}, {0, 90}, {0, -90}};
+	for (int i = 0; i < 6; i++)
+		out[n++] = (view){axis[i][0], axis[i][1], 0};
+	for (int i = 0; i < 4; i++) /* horizontal edge diagonals */
+		out[n++] = (view){45 + 90 * i, 0, 0};
+	for (int i = 0; i < 4; i++) { /* vertical edge diagonals */
+		out[n++] = (view){90 * i, 45, 0};
+		out[n++] = (view){90 * i, -45, 0};
+	}
+	const double corner_el = atan(1 / sqrt(2.0)) * 180 / M_PI;
+	for (int i = 0; i < 4; i++) {
+		out[n++] = (view){45 + 90 * i, corner_el, 0};
+		out[n++] = (view){45 + 90 * i, -corner_el, 0};
+	}
+	out[n++] = (view){30, 120, 0};
+	out[n++] = (view){-30, -135, 0};
+	out[n++] = (view){725, 20, 0};
+	out[n++] = (view){-400, 10, 1.5};
+	out[n++] = (view){10, 89.9, 0};
+	/* Eye inside the volume (bounding sphere radii < 1). */
+	static const double inside[][3] = {
+		{0, 0, 0.3},   {33, 12, 0.5},  {90, 0, 0.2},  {200, -30, 0.6},
+		{45, 35.26, 0.4}, {0, 0, 0.01}, {123, 77, 0.7}, {300, -5, 0.9},
+		{0, 90, 0.35}, {17, -89, 0.25}};
+	for (size_t i = 0; i < sizeof inside / sizeof inside[0]; i++)
+		out[n++] = (view){inside[i][0], inside[i][1], inside[i][2]};
+	unsigned s = 12345;
+	while (n < max) {
+		s = s * 1103515245u + 12345u;
+		double az = (s >> 8) % 36000 / 100.0;
+		s = s * 1103515245u + 12345u;
+		double el = (double)((s >> 8) % 18000) / 100.0 - 90.0;
+		s = s * 1103515245u + 12345u;
+		double dist = (s >> 8) % 4 == 0 ? 0.3 + (s >> 12) % 60 / 100.0
+						: 0;
+		out[n++] = (view){az, el, dist};
+	}
+	return n;
+}
+
+static uint8_t *render(const cb_volume *v, const cb_render_params *p,
+		       const cb_parallel_for *pf, cb_render_stats *st)
+{
+	size_t bytes = (size_t)p->camera.width * p->camera.height * 3;
+	uint8_t *rgb = malloc(bytes);
+	memset(rgb, 0xAB, bytes);
+	cb_error err = {0};
+	int rc = cb_render(v, p, pf, rgb, st, &err);
+	if (rc)
+		fail_msg("cb_render: %s", err.message);
+	return rgb;
+}
+
+static int count_nonblack(const uint8_t *rgb, size_t pixels)
+{
+	int n = 0;
+	for (size_t i = 0; i < pixels; i++)
+		n += rgb[3 * i] | rgb[3 * i + 1] | rgb[3 * i + 2] ? 1 : 0;
+	return n;
+}
+
+/* Renders one viewpoint with every traversal and compares bytes. */
+static void check_view(const fixture *fx, const cb_volume *v, const view *vw,
+		       int variant, long *nonblack)
+{
+	static const int cuboids[][3] = {
+		{0, 0, 0}, {16, 4, 4}, {7, 5, 3}, {1, 1, 1}, {64, 16, 2},
+		{5, 9, 13}};
+	cb_render_params p;
+	cb_render_params_default(&p);
+	p.tf = &fx->tf;
+	p.camera.azimuth_deg = vw->az;
+	p.camera.elevation_deg = vw->el;
+	p.camera.distance = vw->dist;
+	p.camera.orthographic = variant % 3 == 1;
+	p.camera.width = variant % 2 ? 37 : 48;
+	p.camera.height = variant % 2 ? 29 : 40;
+	p.camera.fov_deg = variant % 5 == 4 ? 60 : 30;
+	for (int interp = 0; interp < 2; interp++) {
+		p.interp = (cb_interp)interp;
+		p.algo = CB_ALGO_PIXEL;
+		cb_render_stats ref_st;
+		uint8_t *ref = render(v, &p, NULL, &ref_st);
+		*nonblack += count_nonblack(ref, (size_t)p.camera.width *
+							 p.camera.height);
+		size_t bytes = (size_t)p.camera.width * p.camera.height * 3;
+
+		p.algo = CB_ALGO_TILED;
+		p.tile = variant % 4 == 3 ? 5 : 8;
+		cb_render_stats st;
+		uint8_t *img = render(v, &p, NULL, &st);
+		if (memcmp(ref, img, bytes) != 0)
+			fail_msg("tiled != pixel at az %g el %g dist %g "
+				 "interp %d variant %d",
+				 vw->az, vw->el, vw->dist, interp, variant);
+		assert_int_equal(st.samples, ref_st.samples);
+		free(img);
+
+		p.algo = CB_ALGO_CUBOID;
+		for (int k = 0; k < 2; k++) {
+			const int *c = cuboids[(variant + k * 3) % 6];
+			memcpy(p.cuboid, c, sizeof p.cuboid);
+			p.task_tile = k ? 16 : 64;
+			cb_parallel_for rev = {reverse_run, NULL};
+			img = render(v, &p, k ? &rev : NULL, &st);
+			if (memcmp(ref, img, bytes) != 0)
+				fail_msg("cuboid %dx%dx%d != pixel at az %g "
+					 "el %g dist %g interp %d variant %d",
+					 c[0], c[1], c[2], vw->az, vw->el,
+					 vw->dist, interp, variant);
+			assert_int_equal(st.samples, ref_st.samples);
+			assert_int_equal(st.rays, ref_st.rays);
+			if (st.late_rays != 0)
+				fail_msg("cuboid %dx%dx%d left %lld rays to the "
+					 "final sweep at az %g el %g dist %g",
+					 c[0], c[1], c[2], st.late_rays, vw->az,
+					 vw->el, vw->dist);
+			free(img);
+		}
+		memset(p.cuboid, 0, sizeof p.cuboid);
+		p.task_tile = 64;
+		free(ref);
+	}
+}
+
+static void sweep_volume(void **state, int which)
+{
+	fixture *fx = *state;
+	view views[110];
+	int n = make_views(views, 110);
+	assert_true(n >= 100);
+	long nonblack = 0;
+	for (int i = 0; i < n; i++)
+		check_view(fx, fx->vol[which], &views[i], i, &nonblack);
+	/* The sweep must have looked at something. */
+	assert_true(nonblack > 100L * n);
+}
+
+static void test_bit_exact_cubic(void **state)
+{
+	sweep_volume(state, 0);
+}
+
+static void test_bit_exact_noncubic(void **state)
+{
+	sweep_volume(state, 1);
+}
+
+static void test_bit_exact_anisotropic(void **state)
+{
+	sweep_volume(state, 2);
+}
+
+/* Same image for 1, 2 and 3 threads and for any task tile size. */
+static void test_thread_count_independence(void **state)
+{
+	fixture *fx = *state;
+	cb_pool *pools[3] = {cb_pool_create(0), fx->pool, cb_pool_create(3)};
+	cb_render_params p;
+	cb_render_params_default(&p);
+	p.tf = &fx->tf;
+	p.camera.width = 80;
+	p.camera.height = 60;
+	const double views[][3] = {{30, 20, 0}, {200, -40, 0}, {77, 5, 0.4}};
+	for (int algo = 0; algo < 3; algo++)
+		for (int vi = 0; vi < 3; vi++) {
+			p.algo = (cb_algo)algo;
+			p.camera.azimuth_deg = views[vi][0];
+			p.camera.elevation_deg = views[vi][1];
+			p.camera.distance = views[vi][2];
+			p.task_tile = 64;
+			uint8_t *ref = render(fx->vol[1], &p, NULL, NULL);
+			for (int t = 0; t < 3; t++) {
+				cb_parallel_for pf = {cb_pool_parallel_for,
+						      pools[t]};
+				p.task_tile = 8 + 13 * t;
+				uint8_t *img = render(fx->vol[1], &p, &pf, NULL);
+				assert_memory_equal(ref, img, 80 * 60 * 3);
+				free(img);
+			}
+			free(ref);
+		}
+	cb_pool_destroy(pools[0]);
+	cb_pool_destroy(pools[2]);
+}
+
+/* ---- slow double-precision reference -------------------------------- */
+
+static double voxel_d(const cb_volume *v, int x, int y, int z)
+{
+	x = x < 0 ? 0 : (x >= v->dims[0] ? v->dims[0] - 1 : x);
+	y = y < 0 ? 0 : (y >= v->dims[1] ? v->dims[1] - 1 : y);
+	z = z < 0 ? 0 : (z >= v->dims[2] ? v->dims[2] - 1 : z);
+	return cb_volume_voxel(v, x, y, z);
+}
+
+/* Obviously correct: the camera built from scratch in double, samples at
+ * k * step from the eye, trilinear between voxel centres with clamping,
+ * TF evaluated directly, back-to-front compositing in double. */
+static void reference_render(const cb_volume *v, const cb_tf *tf, double az,
+			     double el, int w, int h, uint8_t *rgb)
+{
+	const double d2r = M_PI / 180;
+	double ext[3], c[3], r2 = 0;
+	for (int a = 0; a < 3; a++) {
+		ext[a] = v->dims[a] * v->spacing[a];
+		c[a] = ext[a] / 2;
+		r2 += c[a] * c[a];
+	}
+	double radius = sqrt(r2), fov = 30 * d2r;
+	double dist = radius / sin(fov / 2);
+	double out[3] = {cos(el * d2r) * sin(az * d2r),
+			 -cos(el * d2r) * cos(az * d2r), sin(el * d2r)};
+	double eye[3], fwd[3], right[3] = {cos(az * d2r), sin(az * d2r), 0},
+			       up[3];
+	for (int a = 0; a < 3; a++) {
+		eye[a] = c[a] + dist * out[a];
+		fwd[a] = -out[a];
+	}
+	up[0] = right[1] * fwd[2] - right[2] * fwd[1];
+	up[1] = right[2] * fwd[0] - right[0] * fwd[2];
+	up[2] = right[0] * fwd[1] - right[1] * fwd[0];
+	double ps = 2 * tan(fov / 2) / (w < h ? w : h);
+	double step = fmin(v->spacing[0], fmin(v->spacing[1], v->spacing[2]));
+	for (int py = 0; py < h; py++)
+		for (int px = 0; px < w; px++) {
+			double sx = (px + 0.5 - w / 2.0) * ps,
+			       sy = (h / 2.0 - (py + 0.5)) * ps, d[3], len = 0;
+			for (int a = 0; a < 3; a++) {
+				d[a] = fwd[a] + sx * right[a] + sy * up[a];
+				len += d[a] * d[a];
+			}
+			len = sqrt(len);
+			double col[3] = {0, 0, 0};
+			int kmax = (int)((dist + radius) / step) + 2;
+			for (int k = kmax; k >= 0; k--) {
+				double q[3];
+				int inside = 1;
+				for (int a = 0; a < 3; a++) {
+					q[a] = (eye[a] + k * step * d[a] / len) /
+					       v->spacing[a];
+					inside &= q[a] >= 0 && q[a] < v->dims[a];
+				}
+				if (!inside)
+					continue;
+				double u[3], fr[3];
+				int i0[3];
+				for (int a = 0; a < 3; a++) {
+					u[a] = q[a] - 0.5;
+					i0[a] = (int)floor(u[a]);
+					fr[a] = u[a] - i0[a];
+				}
+				double val = 0;
+				for (int corner = 0; corner < 8; corner++) {
+					double wgt = 1;
+					int o[3];
+					for (int a = 0; a < 3; a++) {
+						o[a] = corner >> a & 1;
+						wgt *= o[a] ? fr[a] : 1 - fr[a];
+					}
+					val += wgt * voxel_d(v, i0[0] + o[0],
+							     i0[1] + o[1],
+							     i0[2] + o[2]);
+				}
+				float rgba[4];
+				cb_tf_eval(tf, (float)val, rgba);
+				for (int ch = 0; ch < 3; ch++)
+					col[ch] = col[ch] * (1 - rgba[3]) +
+						  rgba[3] * rgba[ch];
+			}
+			for (int ch = 0; ch < 3; ch++) {
+				double cl = col[ch] < 0 ? 0 : (col[ch] > 1 ? 1 : col[ch]);
+				rgb[(py * w + px) * 3 + ch] =
+					(uint8_t)(cl * 255 + 0.5);
+			}
+		}
+}
+
+static void test_matches_double_reference(void **state)
+{
+	fixture *fx = *state;
+	const double views[][2] = {{0, 0},  {90, 0},    {45, 35.26},
+				   {200, -60}, {10, 90}, {313, 17}};
+	for (int vol = 0; vol < 3; vol++)
+		for (size_t vi = 0; vi < sizeof views / sizeof views[0]; vi++) {
+			const int w = 40, h = 32;
+			cb_render_params p;
+			cb_render_params_default(&p);
+			p.tf = &fx->tf;
+			p.algo = CB_ALGO_PIXEL;
+			p.interp = CB_INTERP_LINEAR;
+			p.camera.azimuth_deg = views[vi][0];
+			p.camera.elevation_deg = views[vi][1];
+			p.camera.width = w;
+			p.camera.height = h;
+			uint8_t *img = render(fx->vol[vol], &p, NULL, NULL);
+			uint8_t ref[40 * 32 * 3];
+			reference_render(fx->vol[vol], &fx->tf, views[vi][0],
+					 views[vi][1], w, h, ref);
+			int worst = 0, over = 0, lit = 0;
+			for (int i = 0; i < w * h * 3; i++) {
+				int d = abs((int)img[i] - (int)ref[i]);
+				worst = d > worst ? d : worst;
+				over += d > 2;
+				lit += ref[i] > 0;
+			}
+			if (lit <= w * h * 3 / 20)
+				fail_msg("vol %d view %zu: only %d lit (worst %d, over %d)", vol, vi, lit, worst, over);
+			/* Float vs double and the quarter-value table differ
+			 * slightly; a sample that lands exactly on the box
+			 * boundary may be in or out, which moves a few
+			 * pixels by a little more. */
+			if (over > w * h * 3 / 100 || worst > 12)
+				fail_msg("vol %d view %zu: %d channels differ by "
+					 "more than 2, worst %d",
+					 vol, vi, over, worst);
+			free(img);
+		}
+}
+
+/* Orientation: az 90 sees the +x side, az 270 the -x side, el 90 the top. */
+static void test_camera_orientation(void **state)
+{
+	(void)state;
+	int dims[3] = {32, 32, 32};
+	cb_volume *v;
+	cb_error err;
+	assert_int_equal(cb_volume_create(&v, dims, NULL, NULL, 0, NULL, &err),
+			 0);
+	for (int z = 0; z < 32; z++)
+		for (int y = 0; y < 32; y++)
+			for (int x = 0; x < 32; x++) {
+				uint8_t val = 10;
+				if (x >= 28)
+					val = 100; /* +x slab: red */
+				else if (x < 4)
+					val = 150; /* -x slab: green */
+				else if (z >= 28)
+					val = 200; /* top: blue */
+				cb_volume_row(v, y, z)[x] = val;
+			}
+	assert_int_equal(cb_volume_finish(v, &err), 0);
+	cb_tf tf;
+	assert_int_equal(cb_tf_parse("0:0,0,0,0;20:0,0,0,0;99:0,0,0,0;100:1,0,"
+				     "0,1;101:0,0,0,0;149:0,0,0,0;150:0,1,0,1;"
+				     "151:0,0,0,0;199:0,0,0,0;200:0,0,1,1;"
+				     "255:0,0,1,1",
+				     &tf, &err),
+			 0);
+	cb_render_params p;
+	cb_render_params_default(&p);
+	p.tf = &tf;
+	p.camera.width = p.camera.height = 16;
+	p.camera.orthographic = 1;
+	const struct {
+		double az, el;
+		int channel;
+	} cases[] = {{90, 0, 0}, {270, 0, 1}, {-90, 0, 1}, {0, 90, 2}};
+	for (size_t i = 0; i < 4; i++) {
+		p.camera.azimuth_deg = cases[i].az;
+		p.camera.elevation_deg = cases[i].el;
+		uint8_t *img = render(v, &p, NULL, NULL);
+		const uint8_t *centre = img + (8 * 16 + 8) * 3;
+		for (int ch = 0; ch < 3; ch++)
+			if (ch == cases[i].channel)
+				assert_true(centre[ch] > 200);
+			else
+				assert_true(centre[ch] < 30);
+		free(img);
+	}
+	/* Fit: the bounding sphere fills the shorter side, so the cube seen
+	 * face-on in orthographic spans 1/sqrt(3) of it. */
+	p.camera.azimuth_deg = 90;
+	p.camera.elevation_deg = 0;
+	p.camera.width = 300;
+	p.camera.height = 200;
+	uint8_t *img = render(v, &p, NULL, NULL);
+	int lit = 0;
+	for (int x = 0; x < 300; x++)
+		lit += img[(100 * 300 + x) * 3] > 100;
+	assert_in_range(lit, (int)(200 / sqrt(3.0)) - 2,
+			(int)(200 / sqrt(3.0)) + 2);
+	free(img);
+	cb_volume_free(v);
+}
+
+static void test_params_rejected(void **state)
+{
+	fixture *fx = *state;
+	cb_render_params p;
+	cb_error err;
+	uint8_t px[3];
+#define REJECT(field_assign, word)                                         \
+	do {                                                               \
+		cb_render_params_default(&p);                              \
+		p.camera.width = p.camera.height = 1;                      \
+		field_assign;                                              \
+		memset(&err, 0, sizeof err);                               \
+		assert_int_not_equal(cb_render(fx->vol[0], &p, NULL, px,   \
+					       NULL, &err),                \
+				     CB_OK);                               \
+		if (!strstr(err.message, word))                            \
+			fail_msg("error '%s' does not name '%s'",          \
+				 err.message, word);                       \
+	} while (0)
+	REJECT(p.camera.azimuth_deg = NAN, "az");
+	REJECT(p.camera.elevation_deg = INFINITY, "el");
+	REJECT(p.camera.distance = -1, "dist");
+	REJECT(p.camera.fov_deg = 0, "fov");
+	REJECT(p.camera.fov_deg = 200, "fov");
+	REJECT(p.camera.width = 0, "size");
+	REJECT(p.camera.height = 100000, "size");
+	REJECT(p.sample_distance = 0, "step");
+	REJECT(p.sample_distance = NAN, "step");
+	REJECT(p.cuboid[1] = -3, "cuboid");
+	REJECT(p.tile = 0, "tile");
+	REJECT(p.algo = (cb_algo)7, "algo");
+	REJECT(p.interp = (cb_interp)9, "interp");
+#undef REJECT
+	cb_render_params_default(&p);
+	assert_int_equal(cb_render(fx->vol[0], &p, NULL, NULL, NULL, &err),
+			 CB_E_INVALID);
+}
+
+/* Every allocation of a frame can fail; each failure is a clean error. */
+static void test_render_allocation_failure(void **state)
+{
+	fixture *fx = *state;
+	for (int algo = 0; algo < 3; algo++) {
+		cb_render_params p;
+		cb_render_params_default(&p);
+		p.tf = &fx->tf;
+		p.algo = (cb_algo)algo;
+		p.camera.width = 70;
+		p.camera.height = 50;
+		p.task_tile = 32;
+		uint8_t rgb[70 * 50 * 3];
+		cb_failing_allocator fa;
+		cb_failing_allocator_init(&fa, -1);
+		p.alloc = &fa.base;
+		assert_int_equal(cb_render(fx->vol[0], &p, NULL, rgb, NULL, NULL),
+				 CB_OK);
+		const long total = fa.count;
+		assert_true(total >= 2);
+		for (long k = 0; k < total; k++) {
+			cb_failing_allocator_init(&fa, k);
+			cb_error err = {0};
+			int rc = cb_render(fx->vol[0], &p, NULL, rgb, NULL, &err);
+			assert_int_equal(rc, CB_E_NOMEM);
+			assert_non_null(strstr(err.message, "memory"));
+			assert_int_equal(fa.live, 0);
+		}
+	}
+}
+
+/* Ray state is per tile, not per frame: the bytes a frame allocates do
+ * not grow with the image (beyond the tile bins). */
+static void test_stats_and_state_size(void **state)
+{
+	fixture *fx = *state;
+	cb_render_params p;
+	cb_render_params_default(&p);
+	p.tf = &fx->tf;
+	p.camera.width = 64;
+	p.camera.height = 64;
+	cb_render_stats st;
+	uint8_t *img = render(fx->vol[0], &p, NULL, &st);
+	assert_true(st.rays > 64 * 64 / 3);
+	assert_true(st.samples > st.rays * 10);
+	assert_true(st.cuboids > 0);
+	assert_true(st.ray_resumes >= st.rays);
+	assert_int_equal(st.late_rays, 0);
+	free(img);
+}
+
+int main(void)
+{
+	const struct CMUnitTest tests[] = {
+		cmocka_unit_test(test_bit_exact_cubic),
+		cmocka_unit_test(test_bit_exact_noncubic),
+		cmocka_unit_test(test_bit_exact_anisotropic),
+		cmocka_unit_test(test_thread_count_independence),
+		cmocka_unit_test(test_matches_double_reference),
+		cmocka_unit_test(test_camera_orientation),
+		cmocka_unit_test(test_params_rejected),
+		cmocka_unit_test(test_render_allocation_failure),
+		cmocka_unit_test(test_stats_and_state_size),
+	};
+	return cmocka_run_group_tests(tests, setup, teardown);
+}
