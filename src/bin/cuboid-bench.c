@@ -1,0 +1,274 @@
+/*
+ * cuboid-bench - frame times of every traversal over a fixed sweep of
+ * viewpoints. Not a test: a measurement, printed as JSON lines.
+ *
+ * For each view the algorithms run interleaved (warm-up of each, then K
+ * rounds of one frame each), so a noisy neighbour slows them alike and the
+ * ratios stay meaningful. ns per sample = median frame time / samples.
+ */
+#include "cli.h"
+#include "cuboid.h"
+#include "cuboid_pool.h"
+
+static const char USAGE[] =
+    "usage: cuboid-bench --volume FILE|phantom:NAME:N [--size WxH]\n"
+    "                    [--frames K] [--threads N] [options]\n"
+    "  --frames K      timed frames per (algorithm, view), K >= 1\n"
+    "                  (default 5), after one warm-up frame each\n"
+    "  --threads N     worker threads (default 1)\n"
+    "  --algos LIST    comma list of pixel,tiled,cuboid (default all)\n"
+    "  --views SET     all (26 axis/edge/corner directions + 6 oblique),\n"
+    "                  axis, oblique or quick (6 views) (default all)\n"
+    "  --interp I      nearest | linear (default nearest)\n"
+    "  --tf SPEC       transfer function (default grey)\n"
+    "  --cuboid XxYxZ  cuboid size (default 128x8x8)\n"
+    "  --tile N        tiled order's tile side (default 8)\n"
+    "  --task-tile N   screen tile per thread task (default 64)\n"
+    "  --step D        sample distance in voxels (default 1)\n"
+    "Prints one JSON object per (algo, view), then a summary object.\n";
+
+typedef struct view {
+	char name[16];
+	double az, el;
+} view;
+
+/* The 26 directions from the centre toward the eye with components in
+ * {-1, 0, 1}, then oblique ones. */
+static int make_views(const char *set, view *out)
+{
+	int n = 0;
+	int want_dirs = !strcmp(set, "all") || !strcmp(set, "axis");
+	int want_obl = !strcmp(set, "all") || !strcmp(set, "oblique");
+	if (want_dirs)
+		for (int z = -1; z <= 1; z++)
+			for (int y = -1; y <= 1; y++)
+				for (int x = -1; x <= 1; x++) {
+					int nz = (x != 0) + (y != 0) + (z != 0);
+					if (nz == 0 ||
+					    (!strcmp(set, "axis") && nz != 1))
+						continue;
+					view *v = &out[n++];
+					snprintf(v->name, sizeof v->name,
+						 "%c%c%c", "-0+"[x + 1],
+						 "-0+"[y + 1], "-0+"[z + 1]);
+					double len = sqrt((double)nz);
+					v->el = asin(z / len) * 180 / M_PI;
+					v->az = (x == 0 && y == 0)
+						    ? 0
+						    : atan2(x, -y) * 180 / M_PI;
+				}
+	static const double obl[6][2] = {{30, 20},   {75, -15}, {160, 40},
+					 {250, -55}, {305, 10}, {12, 67}};
+	if (want_obl)
+		for (int i = 0; i < 6; i++) {
+			view *v = &out[n++];
+			snprintf(v->name, sizeof v->name, "obl%d", i + 1);
+			v->az = obl[i][0];
+			v->el = obl[i][1];
+		}
+	if (!strcmp(set, "quick")) {
+		static const double q[6][2] = {
+		    {0, 0}, {90, 0}, {0, 90}, {45, 35.26}, {30, 20}, {160, 40}};
+		static const char *names[6] = {"0-0", "+00",  "00+",
+					       "+-+", "obl1", "obl3"};
+		for (int i = 0; i < 6; i++) {
+			view *v = &out[n++];
+			snprintf(v->name, sizeof v->name, "%s", names[i]);
+			v->az = q[i][0];
+			v->el = q[i][1];
+		}
+	}
+	return n;
+}
+
+int main(int argc, char **argv)
+{
+	const char *prog = "cuboid-bench";
+	const char *volume = NULL, *tf_spec = "grey", *views_set = "all";
+	int frames = 5, threads = 1;
+	int use[3] = {1, 1, 1};
+	cb_render_params p;
+	cb_render_params_default(&p);
+	for (int i = 1; i < argc; i++) {
+		const char *a = argv[i];
+		if (!strcmp(a, "--help") || !strcmp(a, "-h")) {
+			fputs(USAGE, stdout);
+			return 0;
+		} else if (!strcmp(a, "--volume")) {
+			volume = cli_value(prog, argc, argv, &i);
+		} else if (!strcmp(a, "--size")) {
+			int wh[2];
+			cli_dims(prog, a, cli_value(prog, argc, argv, &i), 2,
+				 wh);
+			p.camera.width = wh[0];
+			p.camera.height = wh[1];
+		} else if (!strcmp(a, "--frames")) {
+			frames = cli_int(
+			    prog, a, cli_value(prog, argc, argv, &i), 1, 10000);
+		} else if (!strcmp(a, "--threads")) {
+			threads = cli_int(
+			    prog, a, cli_value(prog, argc, argv, &i), 1, 1024);
+		} else if (!strcmp(a, "--algos")) {
+			const char *v = cli_value(prog, argc, argv, &i);
+			char buf[64];
+			snprintf(buf, sizeof buf, "%s", v);
+			use[0] = use[1] = use[2] = 0;
+			for (char *t = strtok(buf, ","); t;
+			     t = strtok(NULL, ",")) {
+				cb_algo al;
+				if (cb_algo_parse(t, &al))
+					cli_bad(prog, a, v,
+						"expected a list of "
+						"pixel,tiled,cuboid");
+				use[al] = 1;
+			}
+		} else if (!strcmp(a, "--views")) {
+			views_set = cli_value(prog, argc, argv, &i);
+			if (strcmp(views_set, "all") &&
+			    strcmp(views_set, "axis") &&
+			    strcmp(views_set, "oblique") &&
+			    strcmp(views_set, "quick"))
+				cli_bad(prog, a, views_set,
+					"expected all, axis, oblique or quick");
+		} else if (!strcmp(a, "--interp")) {
+			const char *v = cli_value(prog, argc, argv, &i);
+			if (cb_interp_parse(v, &p.interp))
+				cli_bad(prog, a, v,
+					"expected nearest or linear");
+		} else if (!strcmp(a, "--tf")) {
+			tf_spec = cli_value(prog, argc, argv, &i);
+		} else if (!strcmp(a, "--cuboid")) {
+			cli_dims(prog, a, cli_value(prog, argc, argv, &i), 3,
+				 p.cuboid);
+		} else if (!strcmp(a, "--tile")) {
+			p.tile = cli_int(
+			    prog, a, cli_value(prog, argc, argv, &i), 1, 4096);
+		} else if (!strcmp(a, "--task-tile")) {
+			p.task_tile = cli_int(
+			    prog, a, cli_value(prog, argc, argv, &i), 1, 4096);
+		} else if (!strcmp(a, "--step")) {
+			p.sample_distance = cli_double(
+			    prog, a, cli_value(prog, argc, argv, &i));
+		} else {
+			cli_bad(prog, a, "", "unknown option");
+		}
+	}
+	if (!volume)
+		cli_bad(prog, "--volume", "", "is required");
+	cb_error err;
+	cb_tf tf;
+	if (cb_tf_parse(tf_spec, &tf, &err))
+		cli_bad(prog, "--tf", tf_spec, err.message);
+	p.tf = &tf;
+	cb_volume *vol = NULL;
+	double t_load = cli_now_ms();
+	if (cb_volume_load(volume, NULL, &vol, &err)) {
+		fprintf(stderr, "%s: %s\n", prog, err.message);
+		return 1;
+	}
+	t_load = cli_now_ms() - t_load;
+	if (cb_render_params_check(vol, &p, &err)) {
+		fprintf(stderr, "%s: %s\n", prog, err.message);
+		cb_volume_free(vol);
+		return 2;
+	}
+	cb_pool *pool = cb_pool_create(threads > 1 ? threads : 0);
+	cb_parallel_for pf = {cb_pool_parallel_for, pool};
+	view views[64];
+	int nviews = make_views(views_set, views);
+	size_t bytes = (size_t)p.camera.width * p.camera.height * 3;
+	uint8_t *rgb = malloc(bytes);
+	double *t = malloc(sizeof(double) * (size_t)frames * 3);
+	/* ns per sample of each (algo, view), for the summary. */
+	double nsps[3][64];
+	if (!pool || !rgb || !t) {
+		fprintf(stderr, "%s: out of memory or threads\n", prog);
+		return 1;
+	}
+	fprintf(stderr, "%s: %s %dx%dx%d loaded in %.0f ms\n", prog, volume,
+		vol->dims[0], vol->dims[1], vol->dims[2], t_load);
+	for (int v = 0; v < nviews; v++) {
+		p.camera.azimuth_deg = views[v].az;
+		p.camera.elevation_deg = views[v].el;
+		long long samples[3] = {0, 0, 0};
+		for (int round = -1; round < frames; round++)
+			for (int al = 0; al < 3; al++) {
+				if (!use[al])
+					continue;
+				p.algo = (cb_algo)al;
+				cb_render_stats st;
+				double t0 = cli_now_ms();
+				if (cb_render(vol, &p, &pf, rgb, &st, &err)) {
+					fprintf(stderr, "%s: %s\n", prog,
+						err.message);
+					return 1;
+				}
+				double ms = cli_now_ms() - t0;
+				samples[al] = st.samples;
+				if (round >= 0)
+					t[al * frames + round] = ms;
+			}
+		for (int al = 0; al < 3; al++) {
+			if (!use[al])
+				continue;
+			double *ts = &t[al * frames];
+			double mn = ts[0];
+			for (int k = 1; k < frames; k++)
+				mn = ts[k] < mn ? ts[k] : mn;
+			double med = cli_median(ts, frames);
+			double ns = samples[al] ? med * 1e6 / samples[al] : 0;
+			nsps[al][v] = ns;
+			printf("{\"algo\":\"%s\",\"view\":\"%s\",\"az\":%.2f,"
+			       "\"el\":%.2f,\"median_ms\":%.3f,\"min_ms\":%.3f,"
+			       "\"samples\":%lld,\"ns_per_sample\":%.4f}\n",
+			       cb_algo_name((cb_algo)al), views[v].name,
+			       views[v].az, views[v].el, med, mn, samples[al],
+			       ns);
+			fflush(stdout);
+		}
+	}
+	double best[3], worst[3];
+	for (int al = 0; al < 3; al++) {
+		best[al] = INFINITY;
+		worst[al] = 0;
+		for (int v = 0; v < nviews && use[al]; v++) {
+			best[al] =
+			    nsps[al][v] < best[al] ? nsps[al][v] : best[al];
+			worst[al] =
+			    nsps[al][v] > worst[al] ? nsps[al][v] : worst[al];
+		}
+	}
+	printf("{\"summary\":true,\"volume\":\"%s\",\"dims\":[%d,%d,%d],"
+	       "\"size\":[%d,%d],\"threads\":%d,\"interp\":\"%s\","
+	       "\"frames\":%d,\"views\":%d",
+	       volume, vol->dims[0], vol->dims[1], vol->dims[2], p.camera.width,
+	       p.camera.height, threads, cb_interp_name(p.interp), frames,
+	       nviews);
+	for (int al = 0; al < 3; al++)
+		if (use[al])
+			printf(",\"best_%s_ns\":%.4f,\"worst_%s_ns\":%.4f",
+			       cb_algo_name((cb_algo)al), best[al],
+			       cb_algo_name((cb_algo)al), worst[al]);
+	if (use[CB_ALGO_PIXEL]) {
+		double bp = best[CB_ALGO_PIXEL];
+		if (use[CB_ALGO_CUBOID])
+			printf(",\"worst_cuboid_over_best_pixel\":%.3f,"
+			       "\"best_cuboid_over_best_pixel\":%.3f",
+			       worst[CB_ALGO_CUBOID] / bp,
+			       best[CB_ALGO_CUBOID] / bp);
+		printf(",\"worst_pixel_over_best_pixel\":%.3f",
+		       worst[CB_ALGO_PIXEL] / bp);
+		if (use[CB_ALGO_TILED])
+			printf(",\"worst_tiled_over_best_pixel\":%.3f",
+			       worst[CB_ALGO_TILED] / bp);
+	}
+	if (use[CB_ALGO_CUBOID] && use[CB_ALGO_TILED])
+		printf(",\"worst_cuboid_over_worst_tiled\":%.3f",
+		       worst[CB_ALGO_CUBOID] / worst[CB_ALGO_TILED]);
+	printf("}\n");
+	free(t);
+	free(rgb);
+	cb_pool_destroy(pool);
+	cb_volume_free(vol);
+	return 0;
+}
