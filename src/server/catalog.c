@@ -1,0 +1,226 @@
+/*
+ * catalog.c - load every volume of a directory (see catalog.h).
+ */
+#include "server/catalog.h"
+
+#include <dirent.h>
+#include <stdlib.h>
+#include <string.h>
+#include <strings.h>
+#include <sys/stat.h>
+#include <time.h>
+
+uint64_t catalog_hash(uint64_t h, const void *data, size_t n)
+{
+	const unsigned char *p = data;
+	for (size_t i = 0; i < n; i++) {
+		h ^= p[i];
+		h *= 0x100000001b3ull;
+	}
+	return h;
+}
+
+static int ends_with_ci(const char *s, const char *suffix)
+{
+	size_t n = strlen(s), m = strlen(suffix);
+	return n >= m && strcasecmp(s + n - m, suffix) == 0;
+}
+
+static int cmp_str(const void *a, const void *b)
+{
+	return strcmp(*(const char *const *)a, *(const char *const *)b);
+}
+
+/* 1 when file is the data file of a detached NRRD header in the same
+ * directory: one whose stem (the name up to the first dot) names an
+ * existing STEM.nhdr. The header is what gets loaded. */
+static int is_nhdr_data(const char *dir, const char *file)
+{
+	if (ends_with_ci(file, ".nhdr"))
+		return 0;
+	const char *dot = strchr(file, '.');
+	if (!dot || dot == file)
+		return 0;
+	char path[1024];
+	int n = snprintf(path, sizeof path, "%s/%.*s.nhdr", dir,
+			 (int)(dot - file), file);
+	if (n < 0 || (size_t)n >= sizeof path)
+		return 0;
+	struct stat st;
+	return stat(path, &st) == 0 && S_ISREG(st.st_mode);
+}
+
+/* 1 for names that are never volumes. */
+static int skipped(const char *file)
+{
+	return file[0] == '.' || ends_with_ci(file, ".json") ||
+	       ends_with_ci(file, ".md") || ends_with_ci(file, ".txt");
+}
+
+static uint64_t identity_of(const char *path, const struct stat *st,
+			    const cb_volume *v)
+{
+	uint64_t h = CATALOG_HASH_SEED;
+	h = catalog_hash(h, path, strlen(path));
+	uint64_t f[5] = {(uint64_t)st->st_dev, (uint64_t)st->st_ino,
+			 (uint64_t)st->st_size, (uint64_t)st->st_mtim.tv_sec,
+			 (uint64_t)st->st_mtim.tv_nsec};
+	h = catalog_hash(h, f, sizeof f);
+	h = catalog_hash(h, v->dims, sizeof v->dims);
+	h = catalog_hash(h, v->spacing, sizeof v->spacing);
+	h = catalog_hash(h, &v->window_lo, sizeof v->window_lo);
+	h = catalog_hash(h, &v->window_hi, sizeof v->window_hi);
+	h = catalog_hash(h, v->cuboid, sizeof v->cuboid);
+	return h;
+}
+
+static void load_one(catalog *c, catalog_entry *e, const char *file,
+		     const cb_load_options *opt, FILE *log)
+{
+	char path[1024];
+	snprintf(e->file, sizeof e->file, "%s", file);
+	cb_volume_display_name(file, e->name, sizeof e->name);
+	int n = snprintf(path, sizeof path, "%s/%s", c->dir, file);
+	if (n < 0 || (size_t)n >= sizeof path) {
+		snprintf(e->error, sizeof e->error, "%s: path too long", file);
+		return;
+	}
+	for (int i = 0; i < c->count; i++)
+		if (c->entries[i].vol &&
+		    strcmp(c->entries[i].name, e->name) == 0) {
+			snprintf(e->error, sizeof e->error,
+				 "%s: volume name '%s' is taken by %s", file,
+				 e->name, c->entries[i].file);
+			return;
+		}
+	struct stat st;
+	if (stat(path, &st) != 0) {
+		snprintf(e->error, sizeof e->error, "%s: cannot stat", file);
+		return;
+	}
+	struct timespec t0, t1;
+	clock_gettime(CLOCK_MONOTONIC, &t0);
+	cb_error err = {0};
+	cb_volume *v = NULL;
+	int rc = cb_volume_load(path, opt, &v, &err);
+	clock_gettime(CLOCK_MONOTONIC, &t1);
+	e->load_ms = (double)(t1.tv_sec - t0.tv_sec) * 1e3 +
+		     (double)(t1.tv_nsec - t0.tv_nsec) / 1e6;
+	if (rc != CB_OK || !v) {
+		snprintf(e->error, sizeof e->error, "%s",
+			 err.message[0] ? err.message : "cannot load");
+		if (log)
+			fprintf(log, "cuboidd: volume %s FAILED: %s\n", file,
+				e->error);
+		return;
+	}
+	e->vol = v;
+	e->identity = identity_of(path, &st, v);
+	c->loaded++;
+	if (log)
+		fprintf(log,
+			"cuboidd: volume %s loaded from %s: %dx%dx%d, %.1f MiB "
+			"resident, %.0f ms\n",
+			e->name, file, v->dims[0], v->dims[1], v->dims[2],
+			(double)cb_volume_resident_bytes(v) / 1048576.0,
+			e->load_ms);
+}
+
+int catalog_load(catalog **out, const char *dir, const cb_load_options *opt,
+		 FILE *log, char *err, size_t errlen)
+{
+	*out = NULL;
+	DIR *d = opendir(dir);
+	if (!d) {
+		snprintf(err, errlen, "--volumes %s: cannot open directory",
+			 dir);
+		return -1;
+	}
+	char **names = NULL;
+	size_t n = 0, cap = 0;
+	int oom = 0;
+	struct dirent *de;
+	while ((de = readdir(d)) != NULL) {
+		if (skipped(de->d_name))
+			continue;
+		char path[1024];
+		struct stat st;
+		int pn = snprintf(path, sizeof path, "%s/%s", dir, de->d_name);
+		if (pn < 0 || (size_t)pn >= sizeof path ||
+		    stat(path, &st) != 0 || !S_ISREG(st.st_mode))
+			continue;
+		if (is_nhdr_data(dir, de->d_name))
+			continue;
+		if (n == cap) {
+			size_t ncap = cap ? cap * 2 : 16;
+			char **nn = realloc(names, ncap * sizeof *nn);
+			if (!nn) {
+				oom = 1;
+				break;
+			}
+			names = nn;
+			cap = ncap;
+		}
+		names[n] = strdup(de->d_name);
+		if (!names[n]) {
+			oom = 1;
+			break;
+		}
+		n++;
+	}
+	closedir(d);
+	catalog *c = oom ? NULL : calloc(1, sizeof *c);
+	if (c && n) {
+		c->entries = calloc(n, sizeof *c->entries);
+		if (!c->entries) {
+			free(c);
+			c = NULL;
+		}
+	}
+	if (!c) {
+		for (size_t i = 0; i < n; i++)
+			free(names[i]);
+		free(names);
+		snprintf(err, errlen, "out of memory listing %s", dir);
+		return -1;
+	}
+	snprintf(c->dir, sizeof c->dir, "%s", dir);
+	/* Sorted, so that "the first volume" (the default) and the order of
+	 * /volumes do not depend on the file system's directory order. */
+	if (n)
+		qsort(names, n, sizeof *names, cmp_str);
+	for (size_t i = 0; i < n; i++) {
+		load_one(c, &c->entries[c->count], names[i], opt, log);
+		c->count++;
+		free(names[i]);
+	}
+	free(names);
+	*out = c;
+	return 0;
+}
+
+const catalog_entry *catalog_find(const catalog *c, const char *name)
+{
+	for (int i = 0; i < c->count; i++)
+		if (c->entries[i].vol && strcmp(c->entries[i].name, name) == 0)
+			return &c->entries[i];
+	return NULL;
+}
+
+const catalog_entry *catalog_default(const catalog *c)
+{
+	for (int i = 0; i < c->count; i++)
+		if (c->entries[i].vol)
+			return &c->entries[i];
+	return NULL;
+}
+
+void catalog_free(catalog *c)
+{
+	if (!c)
+		return;
+	for (int i = 0; i < c->count; i++)
+		cb_volume_free(c->entries[i].vol);
+	free(c->entries);
+	free(c);
+}

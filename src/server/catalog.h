@@ -1,0 +1,58 @@
+/*
+ * catalog.h - the volumes cuboidd serves: every volume file of one
+ * directory, loaded once at start-up and read-only afterwards, so any
+ * number of render workers share them without locks.
+ */
+#ifndef CUBOIDD_CATALOG_H
+#define CUBOIDD_CATALOG_H
+
+#include "cuboid.h"
+
+#include <stdint.h>
+#include <stdio.h>
+
+typedef struct catalog_entry {
+	char name[128];	 /* display name: the key clients use */
+	char file[256];	 /* file name within the directory */
+	cb_volume *vol;	 /* NULL when loading failed */
+	char error[512]; /* why it failed ("" when loaded) */
+	double load_ms;
+	/* Hash of what the frames of this volume depend on: the file's
+	 * identity (path, inode, size, mtime) and the loaded geometry. Goes
+	 * into every ETag so a changed file invalidates cached frames. */
+	uint64_t identity;
+} catalog_entry;
+
+typedef struct catalog {
+	int count;  /* entries, loaded and failed, sorted by file */
+	int loaded; /* entries with vol != NULL */
+	catalog_entry *entries;
+	char dir[512];
+} catalog;
+
+/*
+ * Loads every volume file of dir with opt (NULL = defaults). Skips
+ * dotfiles, subdirectories, .json sidecars, documentation (.md, .txt)
+ * and the data file of a detached NRRD header (X.raw beside X.nhdr).
+ * A file that fails to load becomes a failed entry with its error; the
+ * rest still load. Progress lines go to log (may be NULL).
+ * Returns 0, or -1 with err set when dir cannot be read at all.
+ */
+int catalog_load(catalog **out, const char *dir, const cb_load_options *opt,
+		 FILE *log, char *err, size_t errlen);
+
+/* The loaded entry named name, or NULL (failed entries are not found). */
+const catalog_entry *catalog_find(const catalog *c, const char *name);
+
+/* The first loaded entry (the default volume), or NULL when none. */
+const catalog_entry *catalog_default(const catalog *c);
+
+/* Frees every volume and c (NULL is allowed). */
+void catalog_free(catalog *c);
+
+/* 64-bit FNV-1a of n bytes continuing from h (start with
+ * CATALOG_HASH_SEED). Shared with the ETag code. */
+#define CATALOG_HASH_SEED 0xcbf29ce484222325ull
+uint64_t catalog_hash(uint64_t h, const void *data, size_t n);
+
+#endif /* CUBOIDD_CATALOG_H */

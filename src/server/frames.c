@@ -1,0 +1,185 @@
+/*
+ * frames.c - one /render request as a job: queued on the render workers,
+ * rendered with the tiles spread over the shared cb_pool, encoded, and
+ * handed back to the HTTP layer, which resumes the connection.
+ *
+ * Cancellation. A frame whose client has closed its connection is not
+ * worth finishing: the worker checks before it starts, and the
+ * parallel-for wrapper checks every few tiles and skips the rest (the
+ * tiles are independent, and the half-drawn image is thrown away).
+ */
+#include "server/server_internal.h"
+
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+
+typedef struct frame_job {
+	jobs_item item; /* first: the queue hands us &item */
+	server *srv;
+	const catalog_entry *entry;
+	render_query rq;
+	char etag[40];
+	http_pending *pending;
+	double t_request; /* when the handler saw the request */
+	atomic_int cancel;
+} frame_job;
+
+typedef struct tile_ctx {
+	frame_job *f;
+	cb_task_fn fn;
+	void *ctx;
+} tile_ctx;
+
+static void tile_task(void *arg, int index)
+{
+	tile_ctx *t = arg;
+	if (atomic_load_explicit(&t->f->cancel, memory_order_relaxed))
+		return;
+	/* One poll() per 8 tiles: ~10 syscalls for a 512 x 512 frame. */
+	if ((index & 7) == 7 && http_client_gone(t->f->pending)) {
+		atomic_store_explicit(&t->f->cancel, 1, memory_order_relaxed);
+		return;
+	}
+	t->fn(t->ctx, index);
+}
+
+/* cb_parallel_for.run over the server's pool, with cancellation. */
+static void frame_parallel_for(void *self, int n, cb_task_fn fn, void *ctx)
+{
+	frame_job *f = self;
+	tile_ctx t = {f, fn, ctx};
+	cb_pool_run(f->srv->pool, n, tile_task, &t);
+}
+
+static void frame_run(jobs_item *item, int cancelled)
+{
+	frame_job *f = (frame_job *)item;
+	server *s = f->srv;
+	http_reply rep;
+	http_reply_init(&rep);
+	double t0 = jobs_now_ms();
+	double lat[STATS_NLAT] = {0};
+	lat[STATS_QUEUE] = t0 - item->enqueued_ms;
+	const render_query *rq = &f->rq;
+	const cb_camera *cam = &rq->params.camera;
+	uint8_t *rgb = NULL;
+
+	if (cancelled) {
+		server_reply_error(&rep, 503, "server is shutting down");
+		http_reply_header(&rep, "Retry-After", "1");
+		goto done;
+	}
+	if (http_client_gone(f->pending)) {
+		stats_cancelled(s->stats);
+		server_reply_error(&rep, 499, "client closed the connection");
+		goto done;
+	}
+	size_t npix = (size_t)cam->width * (size_t)cam->height;
+	rgb = malloc(npix * 3);
+	if (!rgb) {
+		server_reply_error(&rep, 503, "out of memory for a %dx%d frame",
+				   cam->width, cam->height);
+		http_reply_header(&rep, "Retry-After", "1");
+		goto done;
+	}
+	cb_render_params p;
+	render_query_params(rq, &p);
+	cb_parallel_for pf = {frame_parallel_for, f};
+	cb_render_stats rs;
+	cb_error err = {0};
+	int rc = cb_render(f->entry->vol, &p, &pf, rgb, &rs, &err);
+	double t1 = jobs_now_ms();
+	if (rc == CB_E_INVALID) {
+		server_reply_error(&rep, 400, "%s", err.message);
+		goto done;
+	}
+	if (rc != CB_OK) {
+		server_reply_error(&rep, 503, "render failed: %s", err.message);
+		http_reply_header(&rep, "Retry-After", "1");
+		goto done;
+	}
+	if (atomic_load(&f->cancel)) {
+		stats_cancelled(s->stats);
+		server_reply_error(&rep, 499, "client closed the connection");
+		goto done;
+	}
+	uint8_t *img = NULL;
+	size_t img_len = 0;
+	if (rq->format == QUERY_JPEG)
+		rc = cb_jpeg_encode(rgb, cam->width, cam->height, rq->quality,
+				    NULL, &img, &img_len, &err);
+	else
+		rc = cb_png_encode(rgb, cam->width, cam->height, NULL, &img,
+				   &img_len, &err);
+	double t2 = jobs_now_ms();
+	if (rc != CB_OK) {
+		cb_free(NULL, img);
+		server_reply_error(&rep, 500, "encode failed: %s", err.message);
+		goto done;
+	}
+	lat[STATS_RENDER] = t1 - t0;
+	lat[STATS_ENCODE] = t2 - t1;
+	lat[STATS_TOTAL] = t2 - f->t_request;
+	/* cb_free(NULL, .) is free(): the system allocator made img. */
+	http_reply_take(&rep, 200,
+			rq->format == QUERY_JPEG ? "image/jpeg" : "image/png",
+			img, img_len);
+	rep.render_ms = lat[STATS_RENDER];
+	rep.encode_ms = lat[STATS_ENCODE];
+	http_reply_header(&rep, "ETag", "%s", f->etag);
+	http_reply_header(&rep, "Cache-Control", "public, max-age=3600");
+	http_reply_header(&rep, "Server-Timing",
+			  "queue;dur=%.3f, render;dur=%.3f, encode;dur=%.3f",
+			  lat[STATS_QUEUE], lat[STATS_RENDER],
+			  lat[STATS_ENCODE]);
+	http_reply_header(&rep, "Access-Control-Expose-Headers",
+			  "Server-Timing, ETag, X-Cuboid-Frame");
+	http_reply_header(&rep, "X-Cuboid-Frame",
+			  "volume=%s; algo=%s; rays=%lld; samples=%lld; "
+			  "cuboids=%lld",
+			  f->entry->name, cb_algo_name(rq->params.algo),
+			  rs.rays, rs.samples, rs.cuboids);
+	stats_frame(s->stats, (int)rq->params.algo, lat);
+done:
+	free(rgb);
+	http_finish(f->pending, &rep);
+	free(f);
+}
+
+int frames_submit(server *s, const catalog_entry *e, const render_query *rq,
+		  const char *etag, const http_request *req, http_reply *rep)
+{
+	if (atomic_load(&s->draining)) {
+		server_reply_error(rep, 503, "server is shutting down");
+		http_reply_header(rep, "Retry-After", "1");
+		return HTTP_REPLY_NOW;
+	}
+	frame_job *f = calloc(1, sizeof *f);
+	if (!f) {
+		server_reply_error(rep, 503, "out of memory");
+		http_reply_header(rep, "Retry-After", "1");
+		return HTTP_REPLY_NOW;
+	}
+	/* Reserve before suspending: "full" must be answered at once, and
+	 * a suspended connection must have a job that will resume it. */
+	if (jobs_reserve(s->jobs) != 0) {
+		free(f);
+		server_reply_error(rep, 503,
+				   "render queue full (%d waiting); retry "
+				   "later",
+				   jobs_capacity(s->jobs));
+		http_reply_header(rep, "Retry-After", "1");
+		return HTTP_REPLY_NOW;
+	}
+	f->item.run = frame_run;
+	f->srv = s;
+	f->entry = e;
+	f->rq = *rq;
+	snprintf(f->etag, sizeof f->etag, "%s", etag);
+	f->t_request = jobs_now_ms();
+	atomic_init(&f->cancel, 0);
+	f->pending = http_defer(req);
+	jobs_commit(s->jobs, &f->item);
+	return HTTP_REPLY_LATER;
+}

@@ -1,0 +1,340 @@
+/*
+ * handlers.c - the routes of cuboidd. Each handler builds a plain
+ * http_reply; JSON is made with cJSON. Only cb_* calls reach the
+ * renderer; only http_* calls reach the HTTP layer.
+ */
+#include "server/server_internal.h"
+#include "server/webfiles.h"
+
+#include <cjson/cJSON.h>
+
+#include <inttypes.h>
+#include <stdarg.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+#include <unistd.h>
+
+void server_reply_error(http_reply *rep, int status, const char *fmt, ...)
+{
+	char msg[600];
+	va_list ap;
+	va_start(ap, fmt);
+	vsnprintf(msg, sizeof msg, fmt, ap);
+	va_end(ap);
+	cJSON *o = cJSON_CreateObject();
+	char *text = NULL;
+	if (o && cJSON_AddStringToObject(o, "error", msg))
+		text = cJSON_PrintUnformatted(o);
+	cJSON_Delete(o);
+	if (text) {
+		http_reply_take(rep, status, "application/json", text,
+				strlen(text));
+	} else {
+		static const char oom[] = "{\"error\": \"out of memory\"}";
+		http_reply_clear(rep);
+		rep->status = status;
+		snprintf(rep->content_type, sizeof rep->content_type,
+			 "application/json");
+		rep->body = (void *)oom;
+		rep->body_len = sizeof oom - 1;
+	}
+	http_reply_header(rep, "Cache-Control", "no-store");
+}
+
+/* Sends a cJSON document (consumed) as the reply. */
+static int reply_json(http_reply *rep, int status, cJSON *doc,
+		      const char *cache)
+{
+	char *text = doc ? cJSON_PrintUnformatted(doc) : NULL;
+	cJSON_Delete(doc);
+	if (!text) {
+		server_reply_error(rep, 500, "out of memory");
+		return HTTP_REPLY_NOW;
+	}
+	http_reply_take(rep, status, "application/json", text, strlen(text));
+	http_reply_header(rep, "Cache-Control", "%s", cache);
+	return HTTP_REPLY_NOW;
+}
+
+static cJSON *int3(const int v[3])
+{
+	return cJSON_CreateIntArray(v, 3);
+}
+
+static int handle_volumes(server *s, http_reply *rep)
+{
+	cJSON *root = cJSON_CreateObject();
+	cJSON *arr = cJSON_AddArrayToObject(root, "volumes");
+	const catalog_entry *def = catalog_default(s->cat);
+	cJSON_AddItemToObject(root, "default",
+			      def ? cJSON_CreateString(def->name)
+				  : cJSON_CreateNull());
+	for (int i = 0; i < s->cat->count; i++) {
+		const catalog_entry *e = &s->cat->entries[i];
+		cJSON *o = cJSON_CreateObject();
+		cJSON_AddItemToArray(arr, o);
+		cJSON_AddStringToObject(o, "name", e->name);
+		cJSON_AddStringToObject(o, "file", e->file);
+		if (!e->vol) {
+			cJSON_AddStringToObject(o, "status", "failed");
+			cJSON_AddStringToObject(o, "error", e->error);
+			continue;
+		}
+		const cb_volume *v = e->vol;
+		cJSON_AddStringToObject(o, "status", "loaded");
+		cJSON_AddItemToObject(o, "dims", int3(v->dims));
+		cJSON_AddItemToObject(o, "spacing",
+				      cJSON_CreateDoubleArray(v->spacing, 3));
+		cJSON_AddStringToObject(o, "source", v->source);
+		cJSON_AddStringToObject(o, "source_type",
+					cb_type_name(v->source_type));
+		double win[2] = {v->window_lo, v->window_hi};
+		cJSON_AddItemToObject(o, "window",
+				      cJSON_CreateDoubleArray(win, 2));
+		cJSON_AddNumberToObject(o, "resident_bytes",
+					(double)cb_volume_resident_bytes(v));
+		cJSON_AddItemToObject(o, "cuboid", int3(v->cuboid));
+		cJSON_AddItemToObject(o, "ncuboids", int3(v->ncuboids));
+		cJSON_AddNumberToObject(o, "load_ms",
+					(double)(long)(e->load_ms * 10) / 10);
+	}
+	return reply_json(rep, 200, root, "no-cache");
+}
+
+static int handle_tf(http_reply *rep)
+{
+	cJSON *root = cJSON_CreateObject();
+	cJSON_AddStringToObject(root, "default", "grey");
+	cJSON *arr = cJSON_AddArrayToObject(root, "presets");
+	for (int i = 0; i < cb_tf_preset_count(); i++) {
+		const char *name = cb_tf_preset_name(i);
+		cb_tf tf;
+		if (!name || cb_tf_parse(name, &tf, NULL) != CB_OK)
+			continue;
+		cJSON *o = cJSON_CreateObject();
+		cJSON_AddItemToArray(arr, o);
+		cJSON_AddStringToObject(o, "name", name);
+		/* Points as [value, r, g, b, a]: compact, and what a
+		 * gradient swatch needs. */
+		cJSON *pts = cJSON_AddArrayToObject(o, "points");
+		for (int k = 0; k < tf.count; k++) {
+			const cb_tf_point *p = &tf.points[k];
+			float f[5] = {p->value, p->r, p->g, p->b, p->a};
+			cJSON_AddItemToArray(pts, cJSON_CreateFloatArray(f, 5));
+		}
+	}
+	return reply_json(rep, 200, root, "public, max-age=300");
+}
+
+static void gauges(server *s, stats_gauges *g)
+{
+	g->queue_depth = jobs_depth(s->jobs);
+	g->queue_capacity = jobs_capacity(s->jobs);
+	g->running = jobs_running(s->jobs);
+	g->workers = jobs_workers(s->jobs);
+	g->threads = s->opt.threads;
+	g->volumes_loaded = s->cat->loaded;
+	g->volumes_failed = s->cat->count - s->cat->loaded;
+	g->draining = atomic_load(&s->draining);
+}
+
+static int handle_stats(server *s, http_reply *rep, int prometheus)
+{
+	stats_gauges g;
+	gauges(s, &g);
+	size_t len = 0;
+	char *text = prometheus ? stats_prometheus(s->stats, &g, &len)
+				: stats_json(s->stats, &g, &len);
+	if (!text) {
+		server_reply_error(rep, 500, "out of memory");
+		return HTTP_REPLY_NOW;
+	}
+	http_reply_take(rep, 200,
+			prometheus ? "text/plain; version=0.0.4; charset=utf-8"
+				   : "application/json",
+			text, len);
+	http_reply_header(rep, "Cache-Control", "no-store");
+	return HTTP_REPLY_NOW;
+}
+
+static int handle_readyz(server *s, http_reply *rep)
+{
+	int draining = atomic_load(&s->draining);
+	int ready = !draining && s->cat->loaded > 0;
+	cJSON *o = cJSON_CreateObject();
+	cJSON_AddBoolToObject(o, "ready", ready);
+	cJSON_AddNumberToObject(o, "volumes_loaded", s->cat->loaded);
+	cJSON_AddNumberToObject(o, "volumes_failed",
+				s->cat->count - s->cat->loaded);
+	if (!ready)
+		cJSON_AddStringToObject(
+		    o, "reason", draining ? "draining" : "no volume loaded");
+	return reply_json(rep, ready ? 200 : 503, o, "no-store");
+}
+
+/* Strong entity tag of a frame: volume identity + normalised params. */
+static void frame_etag(const catalog_entry *e, const char *canon, char *out,
+		       size_t len)
+{
+	uint64_t h = CATALOG_HASH_SEED;
+	h = catalog_hash(h, e->name, strlen(e->name) + 1);
+	h = catalog_hash(h, &e->identity, sizeof e->identity);
+	h = catalog_hash(h, canon, strlen(canon));
+	snprintf(out, len, "\"f%016" PRIx64 "\"", h);
+}
+
+static int handle_render(server *s, const http_request *req, http_reply *rep)
+{
+	char err[600];
+	query_list *q = malloc(sizeof *q);
+	render_query *rq = malloc(sizeof *rq);
+	if (!q || !rq) {
+		free(q);
+		free(rq);
+		server_reply_error(rep, 503, "out of memory");
+		return HTTP_REPLY_NOW;
+	}
+	int how = HTTP_REPLY_NOW;
+	int rc = query_split(req->raw_query, q, err, sizeof err);
+	if (!rc)
+		rc = render_query_parse(q, s->opt.max_pixels, rq, err,
+					sizeof err);
+	if (rc) {
+		server_reply_error(rep, rc, "%s", err);
+		goto out;
+	}
+	const catalog_entry *e = rq->volume[0]
+				     ? catalog_find(s->cat, rq->volume)
+				     : catalog_default(s->cat);
+	if (!e) {
+		if (rq->volume[0])
+			server_reply_error(rep, 404,
+					   "volume: no volume named '%.128s' "
+					   "(see /volumes)",
+					   rq->volume);
+		else
+			server_reply_error(rep, 404,
+					   "volume: no volume is loaded");
+		goto out;
+	}
+	cb_render_params p;
+	render_query_params(rq, &p);
+	cb_error cerr = {0};
+	rc = cb_render_params_check(e->vol, &p, &cerr);
+	if (rc) {
+		server_reply_error(rep, rc == CB_E_TOO_LARGE ? 413 : 400, "%s",
+				   cerr.message);
+		goto out;
+	}
+	char canon[4096], etag[40];
+	if (render_query_canonical(rq, canon, sizeof canon) < 0) {
+		server_reply_error(rep, 500, "parameters too long to hash");
+		goto out;
+	}
+	frame_etag(e, canon, etag, sizeof etag);
+	if (http_etag_match(req->if_none_match, etag)) {
+		/* The frame is a pure function of what the tag hashes: the
+		 * client's copy is current, no need to render. */
+		http_reply_clear(rep);
+		rep->status = 304;
+		http_reply_header(rep, "ETag", "%s", etag);
+		http_reply_header(rep, "Cache-Control", "public, max-age=3600");
+		goto out;
+	}
+	how = frames_submit(s, e, rq, etag, req, rep);
+out:
+	free(q);
+	free(rq);
+	return how;
+}
+
+static int is_get(const char *method)
+{
+	return strcmp(method, "GET") == 0 || strcmp(method, "HEAD") == 0;
+}
+
+int server_handle(void *ctx, const http_request *req, http_reply *rep)
+{
+	server *s = ctx;
+	const char *path = req->raw_path;
+	if (!is_get(req->method)) {
+		server_reply_error(rep, 405, "method %.16s not allowed",
+				   req->method);
+		http_reply_header(rep, "Allow", "GET, HEAD");
+		return HTTP_REPLY_NOW;
+	}
+	if (strcmp(path, "/render") == 0)
+		return handle_render(s, req, rep);
+	/* The other API routes take no parameters: say so rather than
+	 * ignore them. */
+	int api = strcmp(path, "/volumes") == 0 || strcmp(path, "/tf") == 0 ||
+		  strcmp(path, "/stats") == 0 ||
+		  strcmp(path, "/metrics") == 0 ||
+		  strcmp(path, "/healthz") == 0 || strcmp(path, "/readyz") == 0;
+	if (api && req->raw_query[0]) {
+		server_reply_error(rep, 400, "%s takes no parameters", path);
+		return HTTP_REPLY_NOW;
+	}
+	if (strcmp(path, "/volumes") == 0)
+		return handle_volumes(s, rep);
+	if (strcmp(path, "/tf") == 0)
+		return handle_tf(rep);
+	if (strcmp(path, "/stats") == 0)
+		return handle_stats(s, rep, 0);
+	if (strcmp(path, "/metrics") == 0)
+		return handle_stats(s, rep, 1);
+	if (strcmp(path, "/healthz") == 0) {
+		cJSON *o = cJSON_CreateObject();
+		cJSON_AddStringToObject(o, "status", "ok");
+		return reply_json(rep, 200, o, "no-store");
+	}
+	if (strcmp(path, "/readyz") == 0)
+		return handle_readyz(s, rep);
+	if (!s->web_real[0]) {
+		server_reply_error(rep, 404, "not found (no web directory)");
+		return HTTP_REPLY_NOW;
+	}
+	int st = webfiles_serve(s->web_real, path, req->if_none_match, rep);
+	if (st == 500)
+		server_reply_error(rep, 500, "cannot read file");
+	return HTTP_REPLY_NOW;
+}
+
+void server_request_done(void *ctx, const http_done_info *info)
+{
+	server *s = ctx;
+	stats_request(s->stats, info->status, info->bytes);
+	if (s->opt.quiet)
+		return;
+	char line[2400], r[24] = "-", e[24] = "-", st[8] = "-";
+	if (info->render_ms >= 0)
+		snprintf(r, sizeof r, "%.2f", info->render_ms);
+	if (info->encode_ms >= 0)
+		snprintf(e, sizeof e, "%.2f", info->encode_ms);
+	if (info->status)
+		snprintf(st, sizeof st, "%d", info->status);
+	/* The URI as it came off the wire is percent-encoded, but nothing
+	 * stops a client from sending raw control bytes: a log line must
+	 * stay one line, so they become '?'. The URI is cut, not the line. */
+	char uri[2001];
+	const char *u = info->uri ? info->uri : "-";
+	size_t k = 0;
+	for (; u[k] && k < sizeof uri - 1; k++) {
+		unsigned char c = (unsigned char)u[k];
+		uri[k] = (c < 0x20 || c == 0x7f) ? '?' : (char)c;
+	}
+	uri[k] = '\0';
+	/* One write() per line so lines from several threads never mix. */
+	int n = snprintf(line, sizeof line,
+			 "%s %s %s render_ms=%s encode_ms=%s bytes=%zu "
+			 "total_ms=%.2f%s\n",
+			 info->method, uri, st, r, e, info->bytes,
+			 info->total_ms, info->aborted ? " aborted" : "");
+	if (n > 0) {
+		size_t len =
+		    (size_t)n < sizeof line ? (size_t)n : sizeof line - 1;
+		ssize_t w = write(STDERR_FILENO, line, len);
+		(void)w;
+	}
+}

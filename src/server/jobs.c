@@ -1,0 +1,198 @@
+/*
+ * jobs.c - bounded FIFO of work items on worker pthreads (see jobs.h).
+ *
+ * One mutex guards the list and the counters; workers sleep on `work`,
+ * jobs_stop() waits on `idle`. Items are run outside the lock.
+ */
+#include "server/jobs.h"
+
+#include <assert.h>
+#include <pthread.h>
+#include <stdlib.h>
+#include <time.h>
+
+struct jobs {
+	pthread_mutex_t mutex;
+	pthread_cond_t work; /* an item was queued, or stopping */
+	pthread_cond_t idle; /* running dropped to 0 */
+	jobs_item *head, *tail;
+	int capacity;
+	int reserved; /* slots taken: waiting + reserved-not-committed */
+	int waiting;
+	int running;
+	int stopping;
+	int nworkers;
+	pthread_t *threads;
+};
+
+double jobs_now_ms(void)
+{
+	struct timespec t;
+	clock_gettime(CLOCK_MONOTONIC, &t);
+	return (double)t.tv_sec * 1e3 + (double)t.tv_nsec / 1e6;
+}
+
+static void *worker_main(void *arg)
+{
+	jobs *j = arg;
+	pthread_mutex_lock(&j->mutex);
+	for (;;) {
+		while (!j->head && !j->stopping)
+			pthread_cond_wait(&j->work, &j->mutex);
+		if (!j->head)
+			break; /* stopping and nothing left */
+		jobs_item *it = j->head;
+		j->head = it->next;
+		if (!j->head)
+			j->tail = NULL;
+		j->waiting--;
+		j->reserved--;
+		j->running++;
+		int cancelled = j->stopping;
+		pthread_mutex_unlock(&j->mutex);
+		it->next = NULL;
+		it->run(it, cancelled);
+		pthread_mutex_lock(&j->mutex);
+		if (--j->running == 0)
+			pthread_cond_broadcast(&j->idle);
+	}
+	pthread_mutex_unlock(&j->mutex);
+	return NULL;
+}
+
+jobs *jobs_create(int workers, int capacity)
+{
+	assert(workers >= 1 && capacity >= 0);
+	jobs *j = calloc(1, sizeof *j);
+	if (!j)
+		return NULL;
+	j->threads = calloc((size_t)workers, sizeof *j->threads);
+	if (!j->threads) {
+		free(j);
+		return NULL;
+	}
+	pthread_mutex_init(&j->mutex, NULL);
+	pthread_cond_init(&j->work, NULL);
+	pthread_cond_init(&j->idle, NULL);
+	j->capacity = capacity;
+	for (int i = 0; i < workers; i++) {
+		if (pthread_create(&j->threads[i], NULL, worker_main, j) != 0)
+			break;
+		j->nworkers++;
+	}
+	if (j->nworkers < workers) {
+		jobs_free(j);
+		return NULL;
+	}
+	return j;
+}
+
+int jobs_reserve(jobs *j)
+{
+	pthread_mutex_lock(&j->mutex);
+	int ok = !j->stopping &&
+		 j->reserved < j->capacity + j->nworkers - j->running;
+	/* Why the worker term: an idle worker takes an item at once, so a
+	 * queue of capacity 0 still admits as many items as there are idle
+	 * workers, and capacity N means N may wait while all are busy. */
+	if (ok)
+		j->reserved++;
+	pthread_mutex_unlock(&j->mutex);
+	return ok ? 0 : -1;
+}
+
+void jobs_unreserve(jobs *j)
+{
+	pthread_mutex_lock(&j->mutex);
+	assert(j->reserved > j->waiting);
+	j->reserved--;
+	pthread_mutex_unlock(&j->mutex);
+}
+
+void jobs_commit(jobs *j, jobs_item *item)
+{
+	item->next = NULL;
+	item->enqueued_ms = jobs_now_ms();
+	pthread_mutex_lock(&j->mutex);
+	if (j->stopping) {
+		/* Stopped between reserve and commit: answer it here. */
+		j->reserved--;
+		pthread_mutex_unlock(&j->mutex);
+		item->run(item, 1);
+		return;
+	}
+	if (j->tail)
+		j->tail->next = item;
+	else
+		j->head = item;
+	j->tail = item;
+	j->waiting++;
+	pthread_cond_signal(&j->work);
+	pthread_mutex_unlock(&j->mutex);
+}
+
+int jobs_depth(jobs *j)
+{
+	pthread_mutex_lock(&j->mutex);
+	int n = j->waiting;
+	pthread_mutex_unlock(&j->mutex);
+	return n;
+}
+
+int jobs_running(jobs *j)
+{
+	pthread_mutex_lock(&j->mutex);
+	int n = j->running;
+	pthread_mutex_unlock(&j->mutex);
+	return n;
+}
+
+int jobs_capacity(const jobs *j)
+{
+	return j->capacity;
+}
+
+int jobs_workers(const jobs *j)
+{
+	return j->nworkers;
+}
+
+void jobs_stop(jobs *j)
+{
+	pthread_mutex_lock(&j->mutex);
+	j->stopping = 1;
+	/* Take the waiting items off the queue and answer them here, so
+	 * shutdown does not wait for frames nobody will render. */
+	jobs_item *list = j->head;
+	j->head = j->tail = NULL;
+	for (jobs_item *it = list; it; it = it->next) {
+		j->waiting--;
+		j->reserved--;
+	}
+	pthread_cond_broadcast(&j->work);
+	pthread_mutex_unlock(&j->mutex);
+	while (list) {
+		jobs_item *next = list->next;
+		list->next = NULL;
+		list->run(list, 1);
+		list = next;
+	}
+	pthread_mutex_lock(&j->mutex);
+	while (j->running > 0)
+		pthread_cond_wait(&j->idle, &j->mutex);
+	pthread_mutex_unlock(&j->mutex);
+}
+
+void jobs_free(jobs *j)
+{
+	if (!j)
+		return;
+	jobs_stop(j);
+	for (int i = 0; i < j->nworkers; i++)
+		pthread_join(j->threads[i], NULL);
+	pthread_cond_destroy(&j->work);
+	pthread_cond_destroy(&j->idle);
+	pthread_mutex_destroy(&j->mutex);
+	free(j->threads);
+	free(j);
+}

@@ -1,0 +1,240 @@
+/*
+ * server.c - options, start-up and the ordered shutdown of cuboidd.
+ *
+ * Threads. libmicrohttpd's polling threads (--http-threads) parse
+ * requests and answer everything but frames. Frames go to the render
+ * workers of jobs.c (--workers, one frame each at a time), which split
+ * each frame into screen tiles run on the shared cb_pool: --threads - 1
+ * pool threads plus the worker itself, so one frame alone uses every
+ * core, and many frames keep the cores busy while others encode.
+ */
+#include "server/server_internal.h"
+
+#include <errno.h>
+#include <stdlib.h>
+#include <string.h>
+#include <unistd.h>
+
+static const char USAGE[] =
+    "usage: cuboidd [options]\n"
+    "  --listen ADDR        numeric IPv4/IPv6 address (default "
+    "127.0.0.1;\n"
+    "                       0.0.0.0 serves every network: a choice)\n"
+    "  --port P             TCP port, 0 = ephemeral (default 8080)\n"
+    "  --volumes DIR        volume directory (default volumes)\n"
+    "  --web DIR            viewer files (default web)\n"
+    "  --threads N          render threads (default: online cores)\n"
+    "  --workers N          frames rendered at once (default: threads)\n"
+    "  --queue N            frames that may wait; more get 503 "
+    "(default 64)\n"
+    "  --max-pixels N       largest w*h per frame; more get 413\n"
+    "                       (default 16777216)\n"
+    "  --http-threads N     HTTP polling threads (default 2)\n"
+    "  --timeout S          idle connection timeout, seconds (default "
+    "15)\n"
+    "  --max-conns N        connection limit (default 1024)\n"
+    "  --max-conns-per-ip N per client address (default 1024)\n"
+    "  --max-uri N          longest request target; longer get 414\n"
+    "                       (default 4096)\n"
+    "  --quiet              no access log on stderr\n"
+    "  --help               this text\n";
+
+void server_options_default(server_options *o)
+{
+	memset(o, 0, sizeof *o);
+	o->listen = "127.0.0.1";
+	o->port = 8080;
+	o->volumes = "volumes";
+	o->web = "web";
+	long n = sysconf(_SC_NPROCESSORS_ONLN);
+	o->threads = n > 0 ? (int)(n > 256 ? 256 : n) : 1;
+	o->workers = 0;
+	o->queue = 64;
+	o->max_pixels = 4096L * 4096L;
+	o->http_threads = 2;
+	o->timeout_s = 15;
+	o->max_conns = 1024;
+	o->max_per_ip = 1024;
+	o->max_uri = 4096;
+}
+
+/* Parses a whole decimal number in lo..hi. */
+static int num(const char *flag, const char *v, long lo, long hi, long *out,
+	       char *err, size_t errlen)
+{
+	if (!v) {
+		snprintf(err, errlen, "%s needs a value", flag);
+		return -1;
+	}
+	errno = 0;
+	char *end;
+	long x = strtol(v, &end, 10);
+	if (!*v || *end || errno || x < lo || x > hi) {
+		snprintf(err, errlen, "%s: '%s' is not a number in %ld..%ld",
+			 flag, v, lo, hi);
+		return -1;
+	}
+	*out = x;
+	return 0;
+}
+
+int server_options_parse(server_options *o, int argc, char **argv, FILE *out,
+			 char *err, size_t errlen)
+{
+	for (int i = 1; i < argc; i++) {
+		const char *a = argv[i];
+		const char *v = i + 1 < argc ? argv[i + 1] : NULL;
+		long x = 0;
+		int rc = 0;
+		if (strcmp(a, "--help") == 0 || strcmp(a, "-h") == 0) {
+			fputs(USAGE, out);
+			return 1;
+		} else if (strcmp(a, "--quiet") == 0) {
+			o->quiet = 1;
+			continue;
+		} else if (strcmp(a, "--listen") == 0 ||
+			   strcmp(a, "--volumes") == 0 ||
+			   strcmp(a, "--web") == 0) {
+			if (!v || !*v) {
+				snprintf(err, errlen, "%s needs a value", a);
+				return 2;
+			}
+			if (a[2] == 'l')
+				o->listen = v;
+			else if (a[2] == 'v')
+				o->volumes = v;
+			else
+				o->web = v;
+		} else if (strcmp(a, "--port") == 0) {
+			rc = num(a, v, 0, 65535, &x, err, errlen);
+			o->port = (int)x;
+		} else if (strcmp(a, "--threads") == 0) {
+			rc = num(a, v, 1, 256, &x, err, errlen);
+			o->threads = (int)x;
+		} else if (strcmp(a, "--workers") == 0) {
+			rc = num(a, v, 1, 256, &x, err, errlen);
+			o->workers = (int)x;
+		} else if (strcmp(a, "--queue") == 0) {
+			rc = num(a, v, 0, 100000, &x, err, errlen);
+			o->queue = (int)x;
+		} else if (strcmp(a, "--max-pixels") == 0) {
+			rc = num(a, v, 1, CB_MAX_PIXELS, &x, err, errlen);
+			o->max_pixels = x;
+		} else if (strcmp(a, "--http-threads") == 0) {
+			rc = num(a, v, 1, 64, &x, err, errlen);
+			o->http_threads = (int)x;
+		} else if (strcmp(a, "--timeout") == 0) {
+			rc = num(a, v, 1, 86400, &x, err, errlen);
+			o->timeout_s = (int)x;
+		} else if (strcmp(a, "--max-conns") == 0) {
+			rc = num(a, v, 1, 1000000, &x, err, errlen);
+			o->max_conns = (int)x;
+		} else if (strcmp(a, "--max-conns-per-ip") == 0) {
+			rc = num(a, v, 1, 1000000, &x, err, errlen);
+			o->max_per_ip = (int)x;
+		} else if (strcmp(a, "--max-uri") == 0) {
+			rc = num(a, v, 64, 1 << 20, &x, err, errlen);
+			o->max_uri = x;
+		} else {
+			snprintf(err, errlen,
+				 "unknown option '%s' (see --help)", a);
+			return 2;
+		}
+		if (rc)
+			return 2;
+		i++; /* the value */
+	}
+	return 0;
+}
+
+static const char *const ALGO_NAMES[] = {"pixel", "tiled", "cuboid"};
+
+server *server_start(const server_options *o, FILE *log, char *err,
+		     size_t errlen)
+{
+	server *s = calloc(1, sizeof *s);
+	if (!s) {
+		snprintf(err, errlen, "out of memory");
+		return NULL;
+	}
+	s->opt = *o;
+	if (s->opt.workers <= 0)
+		s->opt.workers = s->opt.threads;
+	atomic_init(&s->draining, 0);
+	/* A missing web directory is not fatal (the API still works),
+	 * but the viewer is then 404: say so. */
+	if (!realpath(o->web, s->web_real)) {
+		s->web_real[0] = '\0';
+		if (log)
+			fprintf(log,
+				"cuboidd: --web %s: not found; the viewer is "
+				"not served\n",
+				o->web);
+	}
+	cb_load_options lo;
+	cb_load_options_default(&lo);
+	if (catalog_load(&s->cat, o->volumes, &lo, log, err, errlen) != 0)
+		goto fail;
+	s->stats = stats_create(3, ALGO_NAMES);
+	/* The worker that submits a frame works on it too (cb_pool_run),
+	 * so threads - 1 pool threads make `threads` per frame. */
+	s->pool = cb_pool_create(s->opt.threads - 1);
+	s->jobs = jobs_create(s->opt.workers, s->opt.queue);
+	if (!s->stats || !s->pool || !s->jobs) {
+		snprintf(err, errlen, "cannot start %d render threads",
+			 s->opt.threads);
+		goto fail;
+	}
+	http_config hc = {
+	    .listen = o->listen,
+	    .port = o->port,
+	    .threads = (unsigned)o->http_threads,
+	    .connection_timeout = (unsigned)o->timeout_s,
+	    .max_connections = (unsigned)o->max_conns,
+	    .max_per_ip = (unsigned)o->max_per_ip,
+	    .max_uri = (size_t)o->max_uri,
+	    .handler = server_handle,
+	    .done = server_request_done,
+	    .ctx = s,
+	};
+	s->http = http_start(&hc, err, errlen);
+	if (!s->http)
+		goto fail;
+	return s;
+fail:
+	jobs_free(s->jobs);
+	cb_pool_destroy(s->pool);
+	stats_free(s->stats);
+	catalog_free(s->cat);
+	free(s);
+	return NULL;
+}
+
+int server_port(const server *s)
+{
+	return http_port(s->http);
+}
+
+void server_shutdown(server *s)
+{
+	if (!s)
+		return;
+	/* Order matters: a suspended connection must be resumed while the
+	 * daemon still runs, and a worker must not call back into a
+	 * stopped daemon. So: stop accepting, refuse new frames, answer the
+	 * waiting ones and let the running ones finish (each resumes its
+	 * connection), wait for MHD to pick every resumed one up, and only
+	 * then stop the daemon and free what the workers used. */
+	atomic_store(&s->draining, 1);
+	http_quiesce(s->http);
+	jobs_stop(s->jobs);
+	if (!http_wait_idle(s->http, 5000))
+		fprintf(stderr, "cuboidd: connections still suspended after "
+				"5 s; stopping anyway\n");
+	http_stop(s->http);
+	jobs_free(s->jobs);
+	cb_pool_destroy(s->pool);
+	stats_free(s->stats);
+	catalog_free(s->cat);
+	free(s);
+}

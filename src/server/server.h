@@ -1,0 +1,60 @@
+/*
+ * server.h - cuboidd as a library: options, start, graceful shutdown.
+ * main.c is only flags and signals around these calls, so tests can
+ * check option parsing without starting a process.
+ */
+#ifndef CUBOIDD_SERVER_H
+#define CUBOIDD_SERVER_H
+
+#include <stddef.h>
+#include <stdio.h>
+
+typedef struct server_options {
+	const char *listen;  /* numeric address, default 127.0.0.1 */
+	int port;	     /* default 8080; 0 = ephemeral */
+	const char *volumes; /* directory, default "volumes" */
+	const char *web;     /* viewer files, default "web" */
+	int threads;	     /* render threads, default online cores */
+	int workers;	     /* frames rendered at once, 0 = threads */
+	int queue;	     /* frames that may wait, default 64 */
+	long max_pixels;     /* w * h limit, default 4096 * 4096 */
+	int http_threads;    /* libmicrohttpd polling threads, default 2 */
+	int timeout_s;	     /* idle connection timeout, default 15 */
+	int max_conns;	     /* total connections, default 1024 */
+	int max_per_ip;	     /* per client address, default 1024 */
+	long max_uri;	     /* request target bytes, default 4096 */
+	int quiet;	     /* no access log */
+} server_options;
+
+/* Fills the defaults above (threads from the online CPU count). */
+void server_options_default(server_options *o);
+
+/*
+ * Parses argv (argv[0] is the program) into o, which should hold the
+ * defaults. Returns 0 to run, 1 when --help was asked (usage printed to
+ * out), or 2 on a bad flag with a one-line message in err.
+ */
+int server_options_parse(server_options *o, int argc, char **argv, FILE *out,
+			 char *err, size_t errlen);
+
+typedef struct server server;
+
+/*
+ * Loads the volumes, starts the render workers and the HTTP daemon.
+ * Progress and per-volume results go to log. Returns NULL with err set
+ * when the server cannot run (unreadable volume directory, port taken).
+ */
+server *server_start(const server_options *o, FILE *log, char *err,
+		     size_t errlen);
+
+/* The bound port (useful with port 0). */
+int server_port(const server *s);
+
+/*
+ * Graceful stop: stop accepting, answer queued frames with 503, let the
+ * frames in flight finish, resume every suspended connection, stop the
+ * daemon, drain the pool and free everything (s is gone after).
+ */
+void server_shutdown(server *s);
+
+#endif /* CUBOIDD_SERVER_H */

@@ -1,0 +1,49 @@
+/*
+ * server_internal.h - what server.c, handlers.c and frames.c share: the
+ * server struct and the reply helpers. Not for outside src/server.
+ */
+#ifndef CUBOIDD_SERVER_INTERNAL_H
+#define CUBOIDD_SERVER_INTERNAL_H
+
+#include "cuboid.h"
+#include "cuboid_pool.h"
+#include "server/catalog.h"
+#include "server/http.h"
+#include "server/jobs.h"
+#include "server/query.h"
+#include "server/server.h"
+#include "server/stats.h"
+
+#include <limits.h>
+#include <stdatomic.h>
+
+struct server {
+	server_options opt;
+	char web_real[PATH_MAX]; /* "" when the web directory is missing */
+	catalog *cat;
+	cb_pool *pool;
+	jobs *jobs;
+	stats *stats;
+	http_server *http;
+	atomic_int draining;
+};
+
+/* The access handler (handlers.c). */
+int server_handle(void *ctx, const http_request *req, http_reply *rep);
+
+/* Per-request completion: access log line and counters (handlers.c). */
+void server_request_done(void *ctx, const http_done_info *info);
+
+/* Fills rep with {"error": message} and status (handlers.c). */
+void server_reply_error(http_reply *rep, int status, const char *fmt, ...)
+    __attribute__((format(printf, 3, 4)));
+
+/*
+ * Queues the frame of rq on vol (frames.c). Returns HTTP_REPLY_LATER
+ * after deferring req, or HTTP_REPLY_NOW with rep set to 503 when the
+ * queue is full or the server is draining.
+ */
+int frames_submit(server *s, const catalog_entry *e, const render_query *rq,
+		  const char *etag, const http_request *req, http_reply *rep);
+
+#endif /* CUBOIDD_SERVER_INTERNAL_H */

@@ -1,0 +1,56 @@
+/*
+ * stats.h - request counters and latency histograms of cuboidd, served
+ * as /stats (JSON) and /metrics (Prometheus text format 0.0.4).
+ *
+ * Latencies go into log-spaced histograms (8 buckets per octave from
+ * 1 us to about 2 minutes, so a percentile is within ~5 % of the truth)
+ * and, for Prometheus, into a few fixed buckets with round bounds.
+ * Recording takes one mutex for a few additions; thread-safe.
+ */
+#ifndef CUBOIDD_STATS_H
+#define CUBOIDD_STATS_H
+
+#include <stddef.h>
+
+typedef struct stats stats;
+
+/* Algorithms are counted by index; names come from the caller. */
+#define STATS_MAX_ALGOS 4
+
+/* The latencies recorded per frame. */
+enum { STATS_QUEUE, STATS_RENDER, STATS_ENCODE, STATS_TOTAL, STATS_NLAT };
+
+/* Point-in-time values the caller owns (queue depth and so on). */
+typedef struct stats_gauges {
+	int queue_depth, queue_capacity, running, workers, threads;
+	int volumes_loaded, volumes_failed;
+	int draining;
+} stats_gauges;
+
+/* algo_names[0..nalgos) label the per-algorithm series. NULL when out of
+ * memory. */
+stats *stats_create(int nalgos, const char *const *algo_names);
+void stats_free(stats *s);
+
+/* One finished HTTP request: its status and body bytes. */
+void stats_request(stats *s, int status, size_t bytes);
+
+/* One rendered frame: its algorithm index and latencies in ms
+ * (queue wait, render, encode, total from request to reply). */
+void stats_frame(stats *s, int algo, const double ms[STATS_NLAT]);
+
+/* A frame dropped because its client went away. */
+void stats_cancelled(stats *s);
+
+/* Value at quantile q (0..1) of the latencies of kind for algo, in ms;
+ * 0 when nothing was recorded. */
+double stats_quantile(stats *s, int algo, int kind, double q);
+
+/* Renders /stats as a JSON document (malloc'd, NUL-terminated; *len set)
+ * or NULL when out of memory. */
+char *stats_json(stats *s, const stats_gauges *g, size_t *len);
+
+/* Renders /metrics in the Prometheus text format, as stats_json. */
+char *stats_prometheus(stats *s, const stats_gauges *g, size_t *len);
+
+#endif /* CUBOIDD_STATS_H */
