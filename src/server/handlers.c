@@ -9,6 +9,7 @@
 #include <cjson/cJSON.h>
 
 #include <inttypes.h>
+#include <math.h>
 #include <stdarg.h>
 #include <stdio.h>
 #include <stdlib.h>
@@ -120,8 +121,13 @@ static int handle_tf(http_reply *rep)
 		cJSON *pts = cJSON_AddArrayToObject(o, "points");
 		for (int k = 0; k < tf.count; k++) {
 			const cb_tf_point *p = &tf.points[k];
-			float f[5] = {p->value, p->r, p->g, p->b, p->a};
-			cJSON_AddItemToArray(pts, cJSON_CreateFloatArray(f, 5));
+			double f[5] = {p->value, p->r, p->g, p->b, p->a};
+			/* Floats printed as doubles show their binary noise
+			 * (0.157000005...): round to what a spec can say. */
+			for (int j = 0; j < 5; j++)
+				f[j] = round(f[j] * 1e4) / 1e4;
+			cJSON_AddItemToArray(pts,
+					     cJSON_CreateDoubleArray(f, 5));
 		}
 	}
 	return reply_json(rep, 200, root, "public, max-age=300");
