@@ -1,0 +1,146 @@
+// browser.mjs - end-to-end test of the viewer: Debian's chromium driven by
+// playwright-core against a running cuboidd.
+//
+//   node browser.mjs URL SCREENSHOT.png
+//
+// Checks: the page loads and shows a frame; a drag produces new frames
+// (small JPEGs while dragging, a full-size PNG after release) and the
+// timing panel updates; switching the traversal renders with it; a server
+// error is shown in the page; orbit spins; a screenshot is saved.
+// Prints one line per check and "N passed, N failed"; exits 1 on failure.
+import { chromium } from 'playwright-core';
+
+const [url, shot] = process.argv.slice(2);
+if (!url || !shot) {
+  console.error('usage: node browser.mjs URL SCREENSHOT.png');
+  process.exit(2);
+}
+
+let passed = 0;
+let failed = 0;
+function check(name, ok, detail = '') {
+  if (ok) passed++;
+  else failed++;
+  console.log(`${ok ? 'ok  ' : 'FAIL'} ${name}${detail ? ': ' + detail : ''}`);
+}
+
+const userDataDir = process.env.PROFILE_DIR || `/tmp/cuboid-chromium-${process.pid}`;
+const browser = await chromium.launchPersistentContext(userDataDir, {
+  executablePath: process.env.CHROMIUM || '/usr/bin/chromium',
+  headless: true,
+  args: ['--no-sandbox', '--disable-gpu', '--disable-background-networking',
+    '--disable-component-update', '--disable-sync', '--no-first-run'],
+  viewport: { width: 1100, height: 720 },
+  timeout: 60000,
+});
+const pageErrors = [];
+try {
+  const page = browser.pages()[0] || await browser.newPage();
+  page.setDefaultTimeout(20000);
+  page.on('pageerror', (e) => pageErrors.push(String(e)));
+  page.on('console', (m) => { if (m.type() === 'error') pageErrors.push(m.text()); });
+
+  const viewer = () => page.evaluate(() => ({
+    frames: window.cuboidViewer.state.frames,
+    kinds: { ...window.cuboidViewer.state.kinds },
+    last: window.cuboidViewer.last,
+    az: window.cuboidViewer.cam.az,
+    inFlight: window.cuboidViewer.state.inFlight,
+  }));
+  const waitFrames = (n, pred = 'true') => page.waitForFunction(
+    ([n, pred]) => window.cuboidViewer && window.cuboidViewer.state.frames >= n &&
+      !window.cuboidViewer.state.inFlight && (0, eval)(`(v) => ${pred}`)(window.cuboidViewer),
+    [n, pred]);
+
+  await page.goto(url);
+  await waitFrames(1, "v.last.kind === 'final'");
+  let v = await viewer();
+  const imgOk = await page.evaluate(() => {
+    const i = document.getElementById('frame');
+    return i.complete && i.naturalWidth > 0;
+  });
+  check('first frame shown', v.frames >= 1 && imgOk, `${v.last.w}x${v.last.h} ${v.last.bytes} bytes`);
+  const volumes = await page.$$eval('#volume option', (o) => o.map((x) => x.value));
+  const presets = await page.$$eval('#tf option', (o) => o.map((x) => x.value));
+  check('pickers populated from /volumes and /tf', volumes.length >= 1 && presets.includes('grey'),
+    `volumes ${volumes.join(',')}; presets ${presets.join(',')}`);
+  const render0 = await page.textContent('#t-render');
+  check('timing panel shows render ms', Number.isFinite(parseFloat(render0)), render0);
+
+  // Drag across the view.
+  const before = await viewer();
+  const box = await page.locator('#view').boundingBox();
+  const cx = box.x + box.width / 2;
+  const cy = box.y + box.height / 2;
+  await page.mouse.move(cx, cy);
+  await page.mouse.down();
+  for (let i = 1; i <= 20; i++) {
+    await page.mouse.move(cx + i * 12, cy + i * 3);
+    await page.waitForTimeout(30);
+  }
+  await page.mouse.up();
+  await waitFrames(before.frames + 2, "v.last.kind === 'final'");
+  v = await viewer();
+  check('drag rendered new frames', v.frames > before.frames && v.az !== before.az,
+    `${v.frames - before.frames} frames, az ${before.az.toFixed(1)} -> ${v.az.toFixed(1)}`);
+  check('small JPEG frames while dragging', v.kinds.drag > before.kinds.drag,
+    `${v.kinds.drag - before.kinds.drag} drag frames`);
+  check('full-size PNG after release', v.last.kind === 'final' && v.last.w >= before.last.w,
+    `${v.last.w}x${v.last.h}`);
+  const rtt = await page.textContent('#t-rtt');
+  const count = await page.textContent('#frames');
+  check('timing panel updated', Number.isFinite(parseFloat(rtt)) && parseInt(count, 10) === v.frames,
+    `round trip ${rtt} ms, ${count} frames`);
+
+  // Switch the traversal.
+  for (const algo of ['pixel', 'tiled']) {
+    const n = (await viewer()).frames;
+    await page.selectOption('#algo', algo);
+    await waitFrames(n + 1, `v.last.algo === '${algo}'`);
+    v = await viewer();
+    const legend = await page.textContent('#legend');
+    check(`switch to ${algo}`, v.last.algo === algo && legend.includes(algo),
+      `render ${v.last.timing.render} ms; legend "${legend}"`);
+  }
+  await page.selectOption('#algo', 'cuboid');
+  await page.selectOption('#interp', 'linear');
+  await waitFrames((await viewer()).frames + 1, "v.last.algo === 'cuboid'");
+
+  // A server error must be shown, not swallowed.
+  await page.evaluate(() => {
+    const s = document.getElementById('volume');
+    const o = document.createElement('option');
+    o.value = 'no-such-volume';
+    o.textContent = 'no-such-volume';
+    s.appendChild(o);
+    s.value = 'no-such-volume';
+    s.dispatchEvent(new Event('change'));
+  });
+  await page.waitForSelector('#error:not([hidden])');
+  const errText = await page.textContent('#error');
+  check('server error shown', errText.includes('404') && errText.includes('no-such-volume'), errText);
+  await page.selectOption('#volume', volumes[0]);
+  await page.waitForSelector('#error', { state: 'hidden' });
+  check('error cleared by the next good frame', true);
+
+  // Orbit: a continuous spin.
+  const o0 = await viewer();
+  await page.click('#orbit');
+  await page.waitForFunction((n) => window.cuboidViewer.state.kinds.orbit >= n, o0.kinds.orbit + 5);
+  await page.click('#orbit');
+  await waitFrames(0, "v.last.kind === 'final'");
+  v = await viewer();
+  check('orbit spins the camera', v.kinds.orbit >= o0.kinds.orbit + 5 && v.az !== o0.az,
+    `${v.kinds.orbit - o0.kinds.orbit} orbit frames, fps ${v.last.fps.toFixed(1)}`);
+
+  await page.screenshot({ path: shot });
+  check('screenshot saved', true, shot);
+  check('no page errors', pageErrors.filter((e) => !e.includes('404')).length === 0,
+    pageErrors.join(' | '));
+} catch (e) {
+  check('browser test ran to the end', false, e.stack || String(e));
+} finally {
+  await browser.close();
+}
+console.log(`${passed} passed, ${failed} failed`);
+process.exit(failed ? 1 : 0);

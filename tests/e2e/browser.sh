@@ -1,0 +1,91 @@
+#!/bin/sh
+# End-to-end browser test: starts a real cuboidd on an ephemeral port with a
+# small generated volume, drives Debian's chromium with playwright-core
+# (tests/e2e/browser.mjs) and saves a screenshot to $BUILD/e2e/viewer.png.
+#
+# Installs what it needs: the chromium Debian package (as root) and
+# playwright-core from npm into $BUILD/e2e (package-lock.json pins it).
+# Never downloads a browser build of its own.
+set -eu
+BUILD=${BUILD:-build}
+ROOT=$(cd "$(dirname "$0")/../.." && pwd)
+case "$BUILD" in /*) ;; *) BUILD="$ROOT/$BUILD" ;; esac
+E2E="$BUILD/e2e"
+CUBOIDD="$BUILD/cuboidd"
+
+die() { echo "browser.sh: $*" >&2; exit 1; }
+[ -x "$CUBOIDD" ] || die "$CUBOIDD not built (make first)"
+command -v node >/dev/null || die "node is not installed"
+command -v npm >/dev/null || die "npm is not installed"
+if [ ! -x /usr/bin/chromium ]; then
+	[ "$(id -u)" = 0 ] || die "chromium missing: apt-get install chromium"
+	echo "browser.sh: installing chromium"
+	export DEBIAN_FRONTEND=noninteractive
+	apt-get update -qq
+	apt-get install -y -qq --no-install-recommends chromium >/dev/null
+fi
+
+mkdir -p "$E2E"
+cp "$ROOT/tests/e2e/package.json" "$ROOT/tests/e2e/package-lock.json" \
+	"$ROOT/tests/e2e/browser.mjs" "$E2E/"
+# npm ci only when the lock changed since the last install.
+if ! cmp -s "$E2E/package-lock.json" "$E2E/node_modules/.cuboid-lock" 2>/dev/null; then
+	(cd "$E2E" && timeout 300 npm ci --no-audit --no-fund --loglevel=error) ||
+		die "npm ci failed"
+	cp "$E2E/package-lock.json" "$E2E/node_modules/.cuboid-lock"
+fi
+
+TMP=$(mktemp -d /tmp/cuboid-e2e.XXXXXX)
+PID=""
+cleanup() {
+	if [ -n "$PID" ] && kill -0 "$PID" 2>/dev/null; then
+		kill -TERM "$PID" 2>/dev/null || true
+		wait "$PID" 2>/dev/null || true
+	fi
+	rm -rf "$TMP"
+}
+trap cleanup EXIT INT TERM
+
+# A 96^3 volume of nested shells and a solid core: enough structure to
+# see the camera move.
+node -e '
+const n = 96, b = Buffer.alloc(n * n * n);
+for (let z = 0; z < n; z++) for (let y = 0; y < n; y++) for (let x = 0; x < n; x++) {
+  const dx = x - n / 2 + 0.5, dy = (y - n / 2 + 0.5) * 1.3, dz = z - n / 2 + 0.5;
+  const r = Math.sqrt(dx * dx + dy * dy + dz * dz);
+  let v = 0;
+  if (r < 12) v = 230; else if (r > 20 && r < 24) v = 140; else if (r > 32 && r < 35 && x > n / 3) v = 90;
+  b[x + n * (y + n * z)] = v;
+}
+require("fs").writeFileSync(process.argv[1], b);' "$TMP/shells_96x96x96_uint8.raw"
+
+"$CUBOIDD" --port 0 --volumes "$TMP" --web "$ROOT/web" --threads 2 \
+	>"$TMP/out" 2>"$TMP/log" &
+PID=$!
+URL=""
+i=0
+while [ $i -lt 100 ]; do
+	URL=$(sed -n 's/^cuboidd: listening on \(http:[^ ]*\)$/\1/p' "$TMP/out")
+	[ -n "$URL" ] && break
+	kill -0 "$PID" 2>/dev/null || { cat "$TMP/log" >&2; die "cuboidd exited"; }
+	sleep 0.1
+	i=$((i + 1))
+done
+[ -n "$URL" ] || die "cuboidd did not report its port"
+echo "browser.sh: cuboidd at $URL"
+
+rc=0
+PROFILE_DIR="$TMP/profile" timeout 180 node "$E2E/browser.mjs" "$URL" \
+	"$E2E/viewer.png" || rc=$?
+
+kill -TERM "$PID"
+src=0
+wait "$PID" || src=$?
+PID=""
+if [ "$src" -ne 0 ]; then
+	echo "browser.sh: cuboidd exited $src after SIGTERM" >&2
+	tail -20 "$TMP/log" >&2
+	rc=1
+fi
+[ "$rc" -eq 0 ] || { echo "browser.sh: server log tail:" >&2; tail -15 "$TMP/log" >&2; }
+exit "$rc"

@@ -1,0 +1,397 @@
+// viewer.js - the cuboid volume viewer: orbit camera, frame requests to
+// /render, and a live timing panel. Plain JavaScript, no build step.
+//
+// Request policy: at most one /render request in flight. Camera changes
+// while one is in flight only mark the view dirty; when the answer
+// arrives the newest camera is requested, so a fast drag never queues a
+// backlog of stale frames. While dragging (or orbiting) frames are
+// smaller JPEGs; once the camera rests, one full-size PNG follows.
+'use strict';
+
+(function () {
+  const $ = (id) => document.getElementById(id);
+  const view = $('view');
+  const img = $('frame');
+  const ui = {
+    volume: $('volume'), tf: $('tf'), algo: $('algo'), interp: $('interp'),
+    ortho: $('ortho'), orbit: $('orbit'), reset: $('reset'),
+    error: $('error'), hint: $('hint'), mode: $('mode'),
+    queue: $('t-queue'), render: $('t-render'), encode: $('t-encode'),
+    rtt: $('t-rtt'), fps: $('t-fps'), size: $('t-size'),
+    spark: $('spark'), legend: $('legend'), info: $('info'), frames: $('frames'),
+  };
+
+  const HOME = { az: 30, el: 20, zoom: 1 };
+  const ALGOS = ['cuboid', 'tiled', 'pixel'];
+  const COLORS = { cuboid: '#5fb3ff', tiled: '#ffb454', pixel: '#c792ea' };
+  const HISTORY = 100;
+  const MAX_SIDE = 2048;
+  const FOV = 30;
+
+  const cam = { az: HOME.az, el: HOME.el, zoom: HOME.zoom };
+  const state = {
+    inFlight: false,
+    dirty: false,          // the camera or settings changed since the last request
+    interactive: false,    // dragging or pinching
+    orbiting: false,
+    needFinal: false,      // a full-size PNG is owed once interaction stops
+    shownUrl: null,
+    frames: 0,
+    kinds: { drag: 0, orbit: 0, final: 0 }, // frames shown, by kind
+    doneTimes: [],         // completion times for frames/s
+    history: { cuboid: [], tiled: [], pixel: [] },
+    volumes: [],
+  };
+  // For tests and the curious: the numbers behind the panel.
+  window.cuboidViewer = { state, cam, last: null };
+
+  // ---- camera -> request ------------------------------------------------
+
+  function fitDistance() {
+    // Bounding-sphere radii at which the sphere fills the shorter side
+    // (the server's dist=0 convention): 1 / sin(fov / 2).
+    return 1 / Math.sin((FOV * Math.PI) / 360);
+  }
+
+  function frameSize(scale) {
+    const dpr = Math.min(window.devicePixelRatio || 1, 2);
+    let w = Math.max(16, Math.round(view.clientWidth * dpr * scale));
+    let h = Math.max(16, Math.round(view.clientHeight * dpr * scale));
+    const k = Math.min(1, MAX_SIDE / Math.max(w, h));
+    return [Math.max(16, Math.round(w * k)), Math.max(16, Math.round(h * k))];
+  }
+
+  function buildUrl(kind) {
+    const p = new URLSearchParams();
+    if (ui.volume.value) p.set('volume', ui.volume.value);
+    p.set('az', cam.az.toFixed(2));
+    p.set('el', cam.el.toFixed(2));
+    if (cam.zoom !== 1) p.set('dist', (fitDistance() / cam.zoom).toFixed(4));
+    if (ui.tf.value) p.set('tf', ui.tf.value);
+    p.set('algo', ui.algo.value);
+    p.set('interp', ui.interp.value);
+    if (ui.ortho.checked) p.set('ortho', '1');
+    const [w, h] = frameSize(kind === 'drag' ? 0.5 : 1);
+    p.set('w', w);
+    p.set('h', h);
+    if (kind === 'final') {
+      p.set('format', 'png');
+    } else {
+      p.set('format', 'jpeg');
+      p.set('quality', kind === 'drag' ? '70' : '85');
+    }
+    return { url: '/render?' + p.toString(), w, h };
+  }
+
+  function request() {
+    state.dirty = true;
+    pump();
+  }
+
+  function currentKind() {
+    if (state.interactive) return 'drag';
+    if (state.orbiting) return 'orbit';
+    return 'final';
+  }
+
+  async function pump() {
+    if (state.inFlight || !state.dirty || !ui.volume.value) return;
+    state.dirty = false;
+    const kind = currentKind();
+    state.needFinal = kind !== 'final';
+    const { url, w, h } = buildUrl(kind);
+    const algo = ui.algo.value;
+    state.inFlight = true;
+    const t0 = performance.now();
+    try {
+      // no-store: every frame is really rendered, so the panel shows the
+      // server's work, not the browser cache's.
+      const resp = await fetch(url, { cache: 'no-store' });
+      const body = await resp.blob();
+      const rtt = performance.now() - t0;
+      if (!resp.ok) {
+        await showHttpError(resp, body);
+      } else {
+        hideError();
+        show(body, resp, { algo, rtt, w, h, kind });
+      }
+    } catch (e) {
+      showError('cannot reach the server: ' + e.message);
+    } finally {
+      state.inFlight = false;
+    }
+    if (state.orbiting) advanceOrbit();
+    if (!state.dirty && state.needFinal && !state.interactive && !state.orbiting) {
+      state.dirty = true; // the camera rests: fetch the full-size PNG
+    }
+    if (state.dirty) pump();
+  }
+
+  // ---- timing -----------------------------------------------------------
+
+  function parseServerTiming(header) {
+    const out = {};
+    if (!header) return out;
+    for (const part of header.split(',')) {
+      const [name, ...params] = part.trim().split(';');
+      for (const p of params) {
+        const [k, v] = p.trim().split('=');
+        if (k === 'dur') out[name.trim()] = parseFloat(v);
+      }
+    }
+    return out;
+  }
+
+  function fmt(x) {
+    if (x === undefined || Number.isNaN(x)) return '–';
+    return x < 10 ? x.toFixed(2) : x < 100 ? x.toFixed(1) : x.toFixed(0);
+  }
+
+  function show(blob, resp, f) {
+    const url = URL.createObjectURL(blob);
+    img.src = url;
+    if (state.shownUrl) URL.revokeObjectURL(state.shownUrl);
+    state.shownUrl = url;
+
+    const st = parseServerTiming(resp.headers.get('Server-Timing'));
+    const now = performance.now();
+    state.frames++;
+    state.kinds[f.kind]++;
+    state.doneTimes.push(now);
+    while (state.doneTimes.length && now - state.doneTimes[0] > 1000) state.doneTimes.shift();
+    const fps = state.doneTimes.length > 1
+      ? (state.doneTimes.length - 1) * 1000 / (now - state.doneTimes[0]) : 0;
+
+    ui.queue.textContent = fmt(st.queue);
+    ui.render.textContent = fmt(st.render);
+    ui.encode.textContent = fmt(st.encode);
+    ui.rtt.textContent = fmt(f.rtt);
+    ui.fps.textContent = fps ? fps.toFixed(1) : '–';
+    ui.size.textContent = `${f.w}×${f.h} ${f.kind === 'final' ? 'PNG' : 'JPEG'}`;
+    ui.frames.textContent = String(state.frames);
+    ui.mode.textContent = f.kind === 'final' ? 'full' : f.kind;
+
+    if (st.render !== undefined) {
+      const h = state.history[f.algo];
+      h.push(st.render);
+      if (h.length > HISTORY) h.shift();
+      drawSpark();
+    }
+    window.cuboidViewer.last = { timing: st, rtt: f.rtt, fps, w: f.w, h: f.h,
+      kind: f.kind, algo: f.algo, bytes: blob.size };
+  }
+
+  function median(a) {
+    if (!a.length) return NaN;
+    const s = [...a].sort((x, y) => x - y);
+    return s[s.length >> 1];
+  }
+
+  function drawSpark() {
+    const c = ui.spark;
+    const dpr = window.devicePixelRatio || 1;
+    const cw = c.clientWidth || 300, ch = c.clientHeight || 90;
+    if (c.width !== Math.round(cw * dpr)) { c.width = Math.round(cw * dpr); c.height = Math.round(ch * dpr); }
+    const g = c.getContext('2d');
+    g.setTransform(dpr, 0, 0, dpr, 0, 0);
+    g.clearRect(0, 0, cw, ch);
+    let max = 1;
+    for (const a of ALGOS) for (const v of state.history[a]) max = Math.max(max, v);
+    max *= 1.1;
+    g.strokeStyle = 'rgba(255,255,255,0.08)';
+    g.lineWidth = 1;
+    for (let i = 1; i < 4; i++) {
+      const y = Math.round((ch * i) / 4) + 0.5;
+      g.beginPath(); g.moveTo(0, y); g.lineTo(cw, y); g.stroke();
+    }
+    g.fillStyle = 'rgba(216,222,233,0.5)';
+    g.font = '10px system-ui, sans-serif';
+    g.fillText(`${fmt(max)} ms`, 4, 11);
+    const parts = [];
+    for (const a of ALGOS) {
+      const h = state.history[a];
+      if (!h.length) continue;
+      g.strokeStyle = COLORS[a];
+      g.lineWidth = 1.5;
+      g.beginPath();
+      h.forEach((v, i) => {
+        const x = (cw * (i + HISTORY - h.length)) / (HISTORY - 1);
+        const y = ch - (ch - 4) * (v / max) - 1;
+        if (i === 0) g.moveTo(x, y); else g.lineTo(x, y);
+      });
+      g.stroke();
+      parts.push(`<span><i style="background:${COLORS[a]}"></i>${a} ${fmt(median(h))} ms</span>`);
+    }
+    ui.legend.innerHTML = parts.join('');
+  }
+
+  // ---- errors -----------------------------------------------------------
+
+  async function showHttpError(resp, body) {
+    let msg = `${resp.status} ${resp.statusText}`;
+    try {
+      const j = JSON.parse(await body.text());
+      if (j && j.error) msg += ': ' + j.error;
+    } catch (_) { /* not JSON: the status line says enough */ }
+    showError(msg);
+  }
+
+  function showError(msg) {
+    ui.error.textContent = msg;
+    ui.error.hidden = false;
+  }
+
+  function hideError() {
+    ui.error.hidden = true;
+  }
+
+  // ---- interaction ------------------------------------------------------
+
+  const pointers = new Map();
+  let pinchStart = null;
+
+  function pinchDistance() {
+    const [a, b] = [...pointers.values()];
+    return Math.hypot(a.x - b.x, a.y - b.y);
+  }
+
+  view.addEventListener('pointerdown', (e) => {
+    if (e.target.closest('.panel')) return;
+    view.setPointerCapture(e.pointerId);
+    pointers.set(e.pointerId, { x: e.clientX, y: e.clientY });
+    if (pointers.size === 2) pinchStart = { d: pinchDistance(), zoom: cam.zoom };
+    state.interactive = true;
+    view.classList.add('dragging');
+    ui.hint.classList.add('gone');
+  });
+
+  view.addEventListener('pointermove', (e) => {
+    const p = pointers.get(e.pointerId);
+    if (!p) return;
+    const dx = e.clientX - p.x, dy = e.clientY - p.y;
+    p.x = e.clientX; p.y = e.clientY;
+    if (pointers.size >= 2 && pinchStart) {
+      const d = pinchDistance();
+      if (pinchStart.d > 0) setZoom(pinchStart.zoom * (d / pinchStart.d));
+      return;
+    }
+    cam.az -= dx * 0.4;
+    cam.el = Math.max(-89, Math.min(89, cam.el + dy * 0.4));
+    cam.az = ((cam.az % 360) + 540) % 360 - 180;
+    request();
+  });
+
+  function endPointer(e) {
+    if (!pointers.delete(e.pointerId)) return;
+    if (pointers.size < 2) pinchStart = null;
+    if (pointers.size === 0) {
+      state.interactive = false;
+      view.classList.remove('dragging');
+      request(); // the full-size PNG at the resting camera
+    }
+  }
+  view.addEventListener('pointerup', endPointer);
+  view.addEventListener('pointercancel', endPointer);
+
+  function setZoom(z) {
+    cam.zoom = Math.max(0.25, Math.min(8, z));
+    request();
+  }
+
+  let wheelTimer = 0;
+  view.addEventListener('wheel', (e) => {
+    e.preventDefault();
+    state.interactive = true;
+    setZoom(cam.zoom * Math.exp(-e.deltaY * 0.0015));
+    clearTimeout(wheelTimer);
+    wheelTimer = setTimeout(() => { state.interactive = false; request(); }, 200);
+  }, { passive: false });
+
+  function reset() {
+    cam.az = HOME.az; cam.el = HOME.el; cam.zoom = HOME.zoom;
+    request();
+  }
+  view.addEventListener('dblclick', (e) => {
+    if (!e.target.closest('.panel')) reset();
+  });
+  ui.reset.addEventListener('click', reset);
+
+  // Orbit: the next frame is asked for as soon as one arrives, turning
+  // by the time it took, so the spin speed does not depend on the frame
+  // rate and the frame rate is as high as the server allows.
+  let lastOrbit = 0;
+  function advanceOrbit() {
+    const now = performance.now();
+    const dt = lastOrbit ? Math.min(now - lastOrbit, 250) : 16;
+    lastOrbit = now;
+    cam.az = ((cam.az + dt * 0.045 + 180) % 360) - 180; // 45 deg/s
+    state.dirty = true;
+  }
+  ui.orbit.addEventListener('click', () => {
+    state.orbiting = !state.orbiting;
+    ui.orbit.setAttribute('aria-pressed', String(state.orbiting));
+    ui.orbit.textContent = state.orbiting ? 'Stop' : 'Orbit';
+    lastOrbit = 0;
+    request();
+  });
+
+  for (const el of [ui.volume, ui.tf, ui.algo, ui.interp, ui.ortho]) {
+    el.addEventListener('change', () => { showInfo(); request(); });
+  }
+
+  let resizeTimer = 0;
+  new ResizeObserver(() => {
+    clearTimeout(resizeTimer);
+    resizeTimer = setTimeout(request, 120);
+  }).observe(view);
+
+  // ---- start-up ---------------------------------------------------------
+
+  function showInfo() {
+    const v = state.volumes.find((x) => x.name === ui.volume.value);
+    if (!v) { ui.info.textContent = ''; return; }
+    const mib = (v.resident_bytes / 1048576).toFixed(1);
+    ui.info.textContent = `${v.name}: ${v.dims.join('×')} ${v.source_type}, ` +
+      `cuboid ${v.cuboid.join('×')}, ${mib} MiB resident`;
+  }
+
+  function option(sel, value, text) {
+    const o = document.createElement('option');
+    o.value = value;
+    o.textContent = text;
+    sel.appendChild(o);
+  }
+
+  async function getJson(path) {
+    const r = await fetch(path);
+    if (!r.ok) throw new Error(`${path}: ${r.status} ${r.statusText}`);
+    return r.json();
+  }
+
+  async function start() {
+    try {
+      const [vols, tfs] = await Promise.all([getJson('/volumes'), getJson('/tf')]);
+      state.volumes = vols.volumes.filter((v) => v.status === 'loaded');
+      for (const v of state.volumes) option(ui.volume, v.name, v.name);
+      if (vols.default) ui.volume.value = vols.default;
+      const failed = vols.volumes.filter((v) => v.status !== 'loaded');
+      for (const t of tfs.presets) option(ui.tf, t.name, t.name);
+      ui.tf.value = tfs.default || 'grey';
+      if (!state.volumes.length) {
+        showError('the server has no volume loaded' +
+          (failed.length ? ` (${failed.length} failed: ${failed[0].error})` : ''));
+        return;
+      }
+      if (failed.length) {
+        ui.info.title = failed.map((v) => `${v.file}: ${v.error}`).join('\n');
+      }
+      showInfo();
+      request();
+    } catch (e) {
+      showError('cannot load the volume list: ' + e.message);
+    }
+  }
+
+  drawSpark();
+  start();
+})();
