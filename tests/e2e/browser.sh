@@ -15,14 +15,17 @@ CUBOIDD="$BUILD/cuboidd"
 
 die() { echo "browser.sh: $*" >&2; exit 1; }
 [ -x "$CUBOIDD" ] || die "$CUBOIDD not built (make first)"
-command -v node >/dev/null || die "node is not installed"
-command -v npm >/dev/null || die "npm is not installed"
-if [ ! -x /usr/bin/chromium ]; then
-	[ "$(id -u)" = 0 ] || die "chromium missing: apt-get install chromium"
-	echo "browser.sh: installing chromium"
+missing=""
+command -v node >/dev/null || missing="$missing nodejs"
+command -v npm >/dev/null || missing="$missing npm"
+[ -x /usr/bin/chromium ] || missing="$missing chromium"
+if [ -n "$missing" ]; then
+	[ "$(id -u)" = 0 ] || die "missing:$missing (apt-get install them)"
+	echo "browser.sh: installing$missing"
 	export DEBIAN_FRONTEND=noninteractive
 	apt-get update -qq
-	apt-get install -y -qq --no-install-recommends chromium >/dev/null
+	# shellcheck disable=SC2086
+	apt-get install -y -qq --no-install-recommends $missing >/dev/null
 fi
 
 mkdir -p "$E2E"

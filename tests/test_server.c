@@ -1,0 +1,1337 @@
+/*
+ * test_server.c - cuboidd tested from outside: a real server process on
+ * an ephemeral loopback port, a tiny HTTP client on plain sockets, and
+ * the answers checked byte by byte (status, headers, PNG decoded with
+ * libpng to the requested size, ETag/304, 503 under a full queue, static
+ * traversal attempts, clean exit on SIGTERM). Also unit tests of the
+ * pieces with no sockets: option parsing, the job queue and the stats.
+ *
+ * The server binary is $CUBOIDD, else $BUILD/cuboidd, else ../cuboidd
+ * next to this test binary. Every server is started with
+ * PR_SET_PDEATHSIG, so none outlives a crashed test.
+ */
+#include <setjmp.h>
+#include <stdarg.h>
+#include <stddef.h>
+#include <stdint.h>
+
+#include <cmocka.h>
+
+#include "server/jobs.h"
+#include "server/server.h"
+#include "server/stats.h"
+
+#include <cjson/cJSON.h>
+#include <png.h>
+#include <turbojpeg.h>
+
+#include <arpa/inet.h>
+#include <errno.h>
+#include <fcntl.h>
+#include <libgen.h>
+#include <limits.h>
+#include <netinet/in.h>
+#include <poll.h>
+#include <pthread.h>
+#include <signal.h>
+#include <stdatomic.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+#include <strings.h>
+#include <sys/prctl.h>
+#include <sys/socket.h>
+#include <sys/stat.h>
+#include <sys/time.h>
+#include <sys/wait.h>
+#include <time.h>
+#include <unistd.h>
+
+/* ---- fixture: files ----------------------------------------------------- */
+
+/* Sizes keep every path built from them provably short (-Werror). */
+static char g_tmp[128];	 /* temp root */
+static char g_vols[256]; /* volume directory */
+static char g_web[256];	 /* web root */
+static char g_bin[1024]; /* cuboidd */
+
+static const char SECRET[] = "TOP-SECRET-DO-NOT-SERVE";
+
+static void write_file(const char *dir, const char *name, const void *data,
+		       size_t len)
+{
+	char path[PATH_MAX];
+	snprintf(path, sizeof path, "%s/%s", dir, name);
+	FILE *f = fopen(path, "wb");
+	assert_non_null(f);
+	assert_int_equal(fwrite(data, 1, len, f), len);
+	fclose(f);
+}
+
+/* A 64^3 ball with a soft edge: nearly every ray of a fitted view hits. */
+static void make_ball(void)
+{
+	const int n = 64;
+	unsigned char *b = malloc((size_t)n * n * n);
+	assert_non_null(b);
+	for (int z = 0; z < n; z++)
+		for (int y = 0; y < n; y++)
+			for (int x = 0; x < n; x++) {
+				double dx = x - 31.5, dy = y - 31.5,
+				       dz = z - 31.5;
+				double r2 = dx * dx + dy * dy + dz * dz;
+				int v = r2 < 28 * 28 ? 255 - (int)(r2 / 4) : 0;
+				b[x + n * (y + n * z)] =
+				    (unsigned char)(v < 0 ? 0 : v);
+			}
+	write_file(g_vols, "ball_64x64x64_uint8.raw", b, (size_t)n * n * n);
+	free(b);
+}
+
+static void find_binary(void)
+{
+	const char *env = getenv("CUBOIDD");
+	if (env) {
+		snprintf(g_bin, sizeof g_bin, "%s", env);
+		return;
+	}
+	env = getenv("BUILD");
+	if (env) {
+		snprintf(g_bin, sizeof g_bin, "%s/cuboidd", env);
+		if (access(g_bin, X_OK) == 0)
+			return;
+	}
+	char self[900];
+	ssize_t n = readlink("/proc/self/exe", self, sizeof self - 1);
+	assert_true(n > 0);
+	self[n] = '\0';
+	snprintf(g_bin, sizeof g_bin, "%s/../cuboidd", dirname(self));
+}
+
+static int setup_files(void **state)
+{
+	(void)state;
+	find_binary();
+	if (access(g_bin, X_OK) != 0) {
+		fprintf(stderr, "test_server: %s not found\n", g_bin);
+		return -1;
+	}
+	snprintf(g_tmp, sizeof g_tmp, "/tmp/cuboid-test-server.XXXXXX");
+	if (!mkdtemp(g_tmp))
+		return -1;
+	snprintf(g_vols, sizeof g_vols, "%s/vols", g_tmp);
+	snprintf(g_web, sizeof g_web, "%s/web", g_tmp);
+	char sub[PATH_MAX];
+	snprintf(sub, sizeof sub, "%s/sub", g_web);
+	if (mkdir(g_vols, 0755) || mkdir(g_web, 0755) || mkdir(sub, 0755))
+		return -1;
+	make_ball();
+	write_file(g_vols, "broken_16x16x16_uint8.raw", "short", 5);
+	write_file(g_vols, "notes.txt", "not a volume", 12);
+	write_file(g_vols, ".hidden_8x8x8_uint8.raw", "x", 1);
+	static const char html[] = "<!doctype html><html><body>viewer"
+				   "</body></html>";
+	write_file(g_web, "index.html", html, sizeof html - 1);
+	write_file(g_web, "style.css", "body{}", 6);
+	write_file(sub, "page.html", "<p>sub</p>", 10);
+	write_file(g_web, ".env", SECRET, sizeof SECRET - 1);
+	write_file(g_tmp, "secret.txt", SECRET, sizeof SECRET - 1);
+	char target[PATH_MAX], link[PATH_MAX];
+	snprintf(target, sizeof target, "%s/secret.txt", g_tmp);
+	snprintf(link, sizeof link, "%s/link-out.txt", g_web);
+	if (symlink(target, link) != 0)
+		return -1;
+	return 0;
+}
+
+static int teardown_files(void **state)
+{
+	(void)state;
+	char cmd[256];
+	if (g_tmp[0] && strncmp(g_tmp, "/tmp/cuboid-test-server.", 24) == 0) {
+		snprintf(cmd, sizeof cmd, "rm -rf '%s'", g_tmp);
+		int rc = system(cmd);
+		(void)rc;
+	}
+	return 0;
+}
+
+/* ---- fixture: server processes ------------------------------------------ */
+
+typedef struct srv {
+	pid_t pid;
+	int port;
+	char log[256];
+} srv;
+
+/* Starts cuboidd with the test volumes and web root plus extra args
+ * (NULL-terminated); waits for its "listening on" line. */
+static void srv_start(srv *s, const char *const *extra)
+{
+	static int seq;
+	snprintf(s->log, sizeof s->log, "%s/server-%d.log", g_tmp, seq++);
+	int out[2];
+	assert_int_equal(pipe(out), 0);
+	const char *argv[40] = {g_bin,	     "--port",	  "0",
+				"--volumes", g_vols,	  "--web",
+				g_web,	     "--timeout", "5"};
+	int argc = 9;
+	for (int i = 0; extra && extra[i]; i++)
+		argv[argc++] = extra[i];
+	argv[argc] = NULL;
+	pid_t pid = fork();
+	assert_true(pid >= 0);
+	if (pid == 0) {
+		prctl(PR_SET_PDEATHSIG, SIGKILL);
+		dup2(out[1], STDOUT_FILENO);
+		int fd = open(s->log, O_WRONLY | O_CREAT | O_TRUNC, 0644);
+		if (fd >= 0)
+			dup2(fd, STDERR_FILENO);
+		close(out[0]);
+		close(out[1]);
+		execv(g_bin, (char *const *)argv);
+		_exit(127);
+	}
+	close(out[1]);
+	s->pid = pid;
+	s->port = 0;
+	char line[256];
+	size_t n = 0;
+	struct pollfd pfd = {.fd = out[0], .events = POLLIN};
+	while (n < sizeof line - 1 && poll(&pfd, 1, 10000) > 0) {
+		ssize_t r = read(out[0], line + n, 1);
+		if (r <= 0)
+			break;
+		if (line[n] == '\n')
+			break;
+		n++;
+	}
+	line[n] = '\0';
+	close(out[0]);
+	const char *colon = strrchr(line, ':');
+	if (strstr(line, "listening on") && colon)
+		s->port = atoi(colon + 1);
+	if (s->port <= 0) {
+		kill(pid, SIGKILL);
+		waitpid(pid, NULL, 0);
+		fail_msg("cuboidd did not start: '%s' (log %s)", line, s->log);
+	}
+}
+
+/* Waits up to ms for pid; returns its wait status or -1 on timeout. */
+static int wait_exit(pid_t pid, int ms)
+{
+	for (int i = 0; i < ms / 10; i++) {
+		int st;
+		pid_t r = waitpid(pid, &st, WNOHANG);
+		if (r == pid)
+			return st;
+		struct timespec ts = {0, 10000000};
+		nanosleep(&ts, NULL);
+	}
+	return -1;
+}
+
+/* SIGTERM, then asserts a clean exit 0 within 10 s. */
+static void srv_stop(srv *s)
+{
+	if (s->pid <= 0)
+		return;
+	kill(s->pid, SIGTERM);
+	int st = wait_exit(s->pid, 10000);
+	if (st == -1) {
+		kill(s->pid, SIGKILL);
+		waitpid(s->pid, NULL, 0);
+	}
+	s->pid = 0;
+	if (st == -1)
+		fail_msg("cuboidd did not exit within 10 s of SIGTERM");
+	if (!WIFEXITED(st) || WEXITSTATUS(st) != 0)
+		fail_msg("cuboidd exited with status 0x%x (log %s)", st,
+			 s->log);
+}
+
+/* ---- a tiny HTTP client ------------------------------------------------- */
+
+typedef struct resp {
+	int status;
+	char head[16384]; /* status line and headers */
+	unsigned char *body;
+	size_t len;
+	int closed_early; /* connection ended before a full response */
+} resp;
+
+static int connect_to(int port)
+{
+	int fd = socket(AF_INET, SOCK_STREAM | SOCK_CLOEXEC, 0);
+	assert_true(fd >= 0);
+	struct timeval tv = {30, 0};
+	setsockopt(fd, SOL_SOCKET, SO_RCVTIMEO, &tv, sizeof tv);
+	struct sockaddr_in a = {.sin_family = AF_INET,
+				.sin_port = htons((uint16_t)port)};
+	a.sin_addr.s_addr = htonl(INADDR_LOOPBACK);
+	if (connect(fd, (struct sockaddr *)&a, sizeof a) != 0) {
+		close(fd);
+		return -1;
+	}
+	return fd;
+}
+
+static void send_all(int fd, const char *data, size_t len)
+{
+	while (len) {
+		ssize_t w = send(fd, data, len, MSG_NOSIGNAL);
+		if (w <= 0)
+			return;
+		data += w;
+		len -= (size_t)w;
+	}
+}
+
+/* Value of header name in r (case-insensitive), copied to out; NULL when
+ * absent. */
+static const char *header(const resp *r, const char *name, char *out,
+			  size_t cap)
+{
+	size_t nl = strlen(name);
+	const char *p = strstr(r->head, "\r\n");
+	while (p && p[2]) {
+		p += 2;
+		if (strncasecmp(p, name, nl) == 0 && p[nl] == ':') {
+			const char *v = p + nl + 1;
+			while (*v == ' ')
+				v++;
+			const char *e = strstr(v, "\r\n");
+			size_t n = e ? (size_t)(e - v) : strlen(v);
+			if (n >= cap)
+				n = cap - 1;
+			memcpy(out, v, n);
+			out[n] = '\0';
+			return out;
+		}
+		p = strstr(p, "\r\n");
+	}
+	return NULL;
+}
+
+/* Reads one response from fd (Content-Length framed, or to EOF). */
+static void read_resp(int fd, resp *r, int head_only)
+{
+	memset(r, 0, sizeof *r);
+	size_t cap = 1 << 16, n = 0;
+	unsigned char *buf = malloc(cap);
+	assert_non_null(buf);
+	size_t hend = 0, want = (size_t)-1;
+	for (;;) {
+		if (hend && n >= want)
+			break;
+		if (n == cap) {
+			cap *= 2;
+			buf = realloc(buf, cap);
+			assert_non_null(buf);
+		}
+		ssize_t got = recv(fd, buf + n, cap - n, 0);
+		if (got <= 0) {
+			if (!hend || (want != (size_t)-1 && n < want))
+				r->closed_early = 1;
+			break;
+		}
+		n += (size_t)got;
+		if (!hend) {
+			unsigned char *e = memmem(buf, n, "\r\n\r\n", 4);
+			if (e) {
+				hend = (size_t)(e - buf) + 4;
+				size_t hl = hend < sizeof r->head
+						? hend
+						: sizeof r->head - 1;
+				memcpy(r->head, buf, hl);
+				r->head[hl] = '\0';
+				char cl[32];
+				r->status = atoi(r->head + 9);
+				if (head_only || r->status == 304)
+					want = hend;
+				else if (header(r, "Content-Length", cl,
+						sizeof cl))
+					want = hend + strtoul(cl, NULL, 10);
+			}
+		}
+	}
+	if (hend) {
+		r->len = n - hend;
+		if (want != (size_t)-1 && r->len > want - hend)
+			r->len = want - hend;
+		r->body = malloc(r->len + 1);
+		assert_non_null(r->body);
+		memcpy(r->body, buf + hend, r->len);
+		r->body[r->len] = '\0';
+	}
+	free(buf);
+}
+
+static void resp_free(resp *r)
+{
+	free(r->body);
+	r->body = NULL;
+}
+
+/* One request on a fresh connection: method, raw target (sent exactly as
+ * given, no normalisation), extra header lines ("Name: v\r\n..."). */
+static void request(int port, const char *method, const char *target,
+		    const char *extra, resp *r)
+{
+	int fd = connect_to(port);
+	assert_true(fd >= 0);
+	char req[16384];
+	int n = snprintf(req, sizeof req,
+			 "%s %s HTTP/1.1\r\nHost: 127.0.0.1\r\nConnection: "
+			 "close\r\n%s\r\n",
+			 method, target, extra ? extra : "");
+	assert_true(n > 0 && (size_t)n < sizeof req);
+	send_all(fd, req, (size_t)n);
+	read_resp(fd, r, strcmp(method, "HEAD") == 0);
+	close(fd);
+}
+
+static void get(int port, const char *target, resp *r)
+{
+	request(port, "GET", target, NULL, r);
+}
+
+static cJSON *json_body(const resp *r)
+{
+	cJSON *j = cJSON_ParseWithLength((const char *)r->body, r->len);
+	if (!j)
+		fail_msg("not JSON: '%.200s'", r->body ? (char *)r->body : "");
+	return j;
+}
+
+static double json_num(const cJSON *o, const char *path)
+{
+	char buf[256];
+	snprintf(buf, sizeof buf, "%s", path);
+	const cJSON *cur = o;
+	for (char *tok = strtok(buf, "."); tok; tok = strtok(NULL, "."))
+		cur = cJSON_GetObjectItemCaseSensitive(cur, tok);
+	if (!cJSON_IsNumber(cur))
+		fail_msg("%s is not a number", path);
+	return cur->valuedouble;
+}
+
+/* Decodes a PNG; returns its RGB pixels (malloc'd) and size. */
+static unsigned char *png_decode(const resp *r, int *w, int *h)
+{
+	png_image im;
+	memset(&im, 0, sizeof im);
+	im.version = PNG_IMAGE_VERSION;
+	if (!png_image_begin_read_from_memory(&im, r->body, r->len))
+		fail_msg("not a PNG: %s", im.message);
+	im.format = PNG_FORMAT_RGB;
+	unsigned char *px = malloc(PNG_IMAGE_SIZE(im));
+	assert_non_null(px);
+	if (!png_image_finish_read(&im, NULL, px, 0, NULL))
+		fail_msg("PNG decode failed: %s", im.message);
+	*w = (int)im.width;
+	*h = (int)im.height;
+	return px;
+}
+
+/* ---- the shared server of the route tests ------------------------------- */
+
+static srv g_srv;
+
+static int setup_main(void **state)
+{
+	if (setup_files(state))
+		return -1;
+	const char *extra[] = {"--threads", "2", NULL};
+	srv_start(&g_srv, extra);
+	return 0;
+}
+
+static int teardown_main(void **state)
+{
+	if (g_srv.pid > 0) {
+		kill(g_srv.pid, SIGTERM);
+		if (wait_exit(g_srv.pid, 10000) == -1) {
+			kill(g_srv.pid, SIGKILL);
+			waitpid(g_srv.pid, NULL, 0);
+		}
+	}
+	return teardown_files(state);
+}
+
+static void test_health(void **state)
+{
+	(void)state;
+	resp r;
+	get(g_srv.port, "/healthz", &r);
+	assert_int_equal(r.status, 200);
+	assert_non_null(strstr((char *)r.body, "ok"));
+	resp_free(&r);
+	get(g_srv.port, "/readyz", &r);
+	assert_int_equal(r.status, 200);
+	cJSON *j = json_body(&r);
+	assert_true(cJSON_IsTrue(cJSON_GetObjectItem(j, "ready")));
+	assert_int_equal((int)json_num(j, "volumes_loaded"), 1);
+	assert_int_equal((int)json_num(j, "volumes_failed"), 1);
+	cJSON_Delete(j);
+	resp_free(&r);
+	get(g_srv.port, "/healthz?x=1", &r);
+	assert_int_equal(r.status, 400);
+	resp_free(&r);
+}
+
+static void test_volumes(void **state)
+{
+	(void)state;
+	resp r;
+	char ct[128];
+	get(g_srv.port, "/volumes", &r);
+	assert_int_equal(r.status, 200);
+	assert_non_null(header(&r, "Content-Type", ct, sizeof ct));
+	assert_string_equal(ct, "application/json");
+	cJSON *j = json_body(&r);
+	cJSON *arr = cJSON_GetObjectItem(j, "volumes");
+	assert_int_equal(cJSON_GetArraySize(arr), 2); /* no .txt, no dotfile */
+	assert_string_equal(cJSON_GetObjectItem(j, "default")->valuestring,
+			    "ball");
+	int seen_ball = 0, seen_broken = 0;
+	cJSON *v;
+	cJSON_ArrayForEach(v, arr)
+	{
+		const char *name = cJSON_GetObjectItem(v, "name")->valuestring;
+		const char *st = cJSON_GetObjectItem(v, "status")->valuestring;
+		if (strcmp(name, "ball") == 0) {
+			seen_ball = 1;
+			assert_string_equal(st, "loaded");
+			cJSON *d = cJSON_GetObjectItem(v, "dims");
+			assert_int_equal(cJSON_GetArraySize(d), 3);
+			assert_int_equal(cJSON_GetArrayItem(d, 0)->valueint,
+					 64);
+			assert_int_equal(cJSON_GetArrayItem(d, 2)->valueint,
+					 64);
+			assert_string_equal(
+			    cJSON_GetObjectItem(v, "source_type")->valuestring,
+			    "uint8");
+			assert_true(json_num(v, "resident_bytes") >=
+				    64.0 * 64 * 64);
+			assert_int_equal(cJSON_GetArraySize(
+					     cJSON_GetObjectItem(v, "cuboid")),
+					 3);
+			assert_int_equal(cJSON_GetArraySize(
+					     cJSON_GetObjectItem(v, "spacing")),
+					 3);
+			assert_int_equal(cJSON_GetArraySize(
+					     cJSON_GetObjectItem(v, "window")),
+					 2);
+			assert_non_null(strstr(
+			    cJSON_GetObjectItem(v, "source")->valuestring,
+			    "ball_64x64x64_uint8.raw"));
+		} else if (strcmp(name, "broken") == 0) {
+			seen_broken = 1;
+			assert_string_equal(st, "failed");
+			const char *e =
+			    cJSON_GetObjectItem(v, "error")->valuestring;
+			assert_true(strlen(e) > 0);
+			assert_null(cJSON_GetObjectItem(v, "dims"));
+		}
+	}
+	assert_true(seen_ball && seen_broken);
+	cJSON_Delete(j);
+	resp_free(&r);
+}
+
+static void test_tf(void **state)
+{
+	(void)state;
+	resp r;
+	get(g_srv.port, "/tf", &r);
+	assert_int_equal(r.status, 200);
+	cJSON *j = json_body(&r);
+	cJSON *arr = cJSON_GetObjectItem(j, "presets");
+	assert_true(cJSON_GetArraySize(arr) >= 1);
+	int grey = 0;
+	cJSON *p;
+	cJSON_ArrayForEach(p, arr)
+	{
+		if (strcmp(cJSON_GetObjectItem(p, "name")->valuestring,
+			   "grey") == 0) {
+			grey = 1;
+			cJSON *pts = cJSON_GetObjectItem(p, "points");
+			assert_true(cJSON_GetArraySize(pts) >= 2);
+			assert_int_equal(
+			    cJSON_GetArraySize(cJSON_GetArrayItem(pts, 0)), 5);
+		}
+	}
+	assert_true(grey);
+	cJSON_Delete(j);
+	resp_free(&r);
+}
+
+/* Fetches a PNG frame and checks its headers and size; returns pixels. */
+static unsigned char *get_png(const char *target, int want_w, int want_h,
+			      resp *r)
+{
+	get(g_srv.port, target, r);
+	if (r->status != 200)
+		fail_msg("%s: status %d: %.300s", target, r->status,
+			 r->body ? (char *)r->body : "");
+	char v[256];
+	assert_non_null(header(r, "Content-Type", v, sizeof v));
+	assert_string_equal(v, "image/png");
+	assert_non_null(header(r, "Content-Length", v, sizeof v));
+	assert_int_equal(strtoul(v, NULL, 10), r->len);
+	int w, h;
+	unsigned char *px = png_decode(r, &w, &h);
+	assert_int_equal(w, want_w);
+	assert_int_equal(h, want_h);
+	return px;
+}
+
+static void test_render_png(void **state)
+{
+	(void)state;
+	resp r;
+	unsigned char *px = get_png("/render?az=30&el=20", 512, 512, &r);
+	/* The ball fills the middle: the centre pixel is lit, a corner is
+	 * background. */
+	size_t c = ((size_t)256 * 512 + 256) * 3;
+	assert_true(px[c] + px[c + 1] + px[c + 2] > 0);
+	assert_int_equal(px[0] + px[1] + px[2], 0);
+	free(px);
+	char v[256];
+	assert_non_null(header(&r, "ETag", v, sizeof v));
+	assert_true(v[0] == '"' && v[strlen(v) - 1] == '"');
+	assert_non_null(header(&r, "Cache-Control", v, sizeof v));
+	assert_non_null(strstr(v, "max-age="));
+	assert_non_null(header(&r, "Server-Timing", v, sizeof v));
+	double q, rd, en;
+	if (sscanf(v, "queue;dur=%lf, render;dur=%lf, encode;dur=%lf", &q, &rd,
+		   &en) != 3)
+		fail_msg("Server-Timing '%s'", v);
+	assert_true(q >= 0 && rd > 0 && en > 0);
+	resp_free(&r);
+
+	px = get_png("/render?volume=ball&az=-45&el=60&w=320&h=200"
+		     "&algo=pixel&interp=linear&tf=ct-bone&ortho=1&dist=1.5",
+		     320, 200, &r);
+	free(px);
+	assert_non_null(header(&r, "X-Cuboid-Frame", v, sizeof v));
+	assert_non_null(strstr(v, "algo=pixel"));
+	resp_free(&r);
+
+	/* HEAD: the headers of the frame, no body. */
+	request(g_srv.port, "HEAD", "/render?w=64&h=48", NULL, &r);
+	assert_int_equal(r.status, 200);
+	assert_int_equal(r.len, 0);
+	assert_non_null(header(&r, "ETag", v, sizeof v));
+	resp_free(&r);
+}
+
+static void test_render_same_bytes_any_algo(void **state)
+{
+	(void)state;
+	resp r;
+	const char *algos[] = {"pixel", "tiled", "cuboid"};
+	unsigned char *first = NULL;
+	for (int i = 0; i < 3; i++) {
+		char t[128];
+		snprintf(t, sizeof t,
+			 "/render?az=75&el=-10&w=200&h=150&algo=%s", algos[i]);
+		unsigned char *px = get_png(t, 200, 150, &r);
+		resp_free(&r);
+		if (!first) {
+			first = px;
+			continue;
+		}
+		assert_memory_equal(first, px, 200 * 150 * 3);
+		free(px);
+	}
+	free(first);
+}
+
+static void test_render_jpeg(void **state)
+{
+	(void)state;
+	resp r;
+	get(g_srv.port, "/render?w=300&h=100&format=jpeg&quality=60", &r);
+	assert_int_equal(r.status, 200);
+	char v[128];
+	assert_non_null(header(&r, "Content-Type", v, sizeof v));
+	assert_string_equal(v, "image/jpeg");
+	tjhandle tj = tjInitDecompress();
+	int w = 0, h = 0, sub = 0, cs = 0;
+	assert_int_equal(tjDecompressHeader3(tj, r.body, (unsigned long)r.len,
+					     &w, &h, &sub, &cs),
+			 0);
+	tjDestroy(tj);
+	assert_int_equal(w, 300);
+	assert_int_equal(h, 100);
+	resp_free(&r);
+}
+
+static double frames_total(void)
+{
+	resp r;
+	get(g_srv.port, "/stats", &r);
+	assert_int_equal(r.status, 200);
+	cJSON *j = json_body(&r);
+	double n = json_num(j, "frames.total");
+	cJSON_Delete(j);
+	resp_free(&r);
+	return n;
+}
+
+static void test_etag_304(void **state)
+{
+	(void)state;
+	resp r;
+	char etag[128], v[128], hdr[256];
+	get(g_srv.port, "/render?az=12&w=96&h=96", &r);
+	assert_int_equal(r.status, 200);
+	assert_non_null(header(&r, "ETag", etag, sizeof etag));
+	resp_free(&r);
+	double before = frames_total();
+
+	snprintf(hdr, sizeof hdr, "If-None-Match: %s\r\n", etag);
+	request(g_srv.port, "GET", "/render?az=12&w=96&h=96", hdr, &r);
+	assert_int_equal(r.status, 304);
+	assert_int_equal(r.len, 0);
+	assert_non_null(header(&r, "ETag", v, sizeof v));
+	assert_string_equal(v, etag);
+	resp_free(&r);
+	/* The same frame spelled differently: still 304. */
+	request(g_srv.port, "GET",
+		"/render?h=96&w=96&az=12.000&algo=cuboid&volume=ball", hdr, &r);
+	assert_int_equal(r.status, 304);
+	resp_free(&r);
+	snprintf(hdr, sizeof hdr, "If-None-Match: \"x\", W/%s\r\n", etag);
+	request(g_srv.port, "GET", "/render?az=12&w=96&h=96", hdr, &r);
+	assert_int_equal(r.status, 304);
+	resp_free(&r);
+	assert_true(frames_total() == before); /* 304s rendered nothing */
+
+	/* A different frame: rendered, with another tag. */
+	snprintf(hdr, sizeof hdr, "If-None-Match: %s\r\n", etag);
+	request(g_srv.port, "GET", "/render?az=13&w=96&h=96", hdr, &r);
+	assert_int_equal(r.status, 200);
+	assert_non_null(header(&r, "ETag", v, sizeof v));
+	assert_string_not_equal(v, etag);
+	resp_free(&r);
+	request(g_srv.port, "GET", "/render?az=12&w=96&h=96&format=jpeg", hdr,
+		&r);
+	assert_int_equal(r.status, 200);
+	resp_free(&r);
+}
+
+/* target must fail with status and a JSON error containing needle. */
+static void expect_error(const char *target, int status, const char *needle)
+{
+	resp r;
+	get(g_srv.port, target, &r);
+	if (r.status != status)
+		fail_msg("%s: status %d, want %d: %.200s", target, r.status,
+			 status, r.body ? (char *)r.body : "");
+	cJSON *j = json_body(&r);
+	cJSON *e = cJSON_GetObjectItem(j, "error");
+	if (!cJSON_IsString(e) || !strstr(e->valuestring, needle))
+		fail_msg("%s: error %.200s does not name '%s'", target, r.body,
+			 needle);
+	cJSON_Delete(j);
+	resp_free(&r);
+}
+
+static void test_render_errors(void **state)
+{
+	(void)state;
+	expect_error("/render?az=abc", 400, "az");
+	expect_error("/render?az=nan", 400, "az");
+	expect_error("/render?el=inf", 400, "el");
+	expect_error("/render?el=-Infinity", 400, "el");
+	expect_error("/render?fov=1e999", 400, "fov");
+	expect_error("/render?dist=-1", 400, "dist");
+	expect_error("/render?fov=179", 400, "fov");
+	expect_error("/render?w=0", 400, "w");
+	expect_error("/render?h=-3", 400, "h");
+	expect_error("/render?w=99999999999999999999", 400, "w");
+	expect_error("/render?foo=1", 400, "foo");
+	expect_error("/render?az=1&az=2", 400, "az");
+	expect_error("/render?algo=fastest", 400, "algo");
+	expect_error("/render?interp=cubic", 400, "interp");
+	expect_error("/render?format=gif", 400, "format");
+	expect_error("/render?quality=0&format=jpeg", 400, "quality");
+	expect_error("/render?tf=nope", 400, "tf");
+	expect_error("/render?tf=0:1,1,1,2", 400, "tf");
+	expect_error("/render?az=%zz", 400, "malformed");
+	expect_error("/render?az=1%00", 400, "az");
+	expect_error("/render?volume=nosuch", 404, "nosuch");
+	expect_error("/render?volume=broken", 404, "broken");
+	expect_error("/render?w=5000&h=5000", 413, "pixels");
+	expect_error("/nosuchfile.js", 404, "not found");
+	resp r;
+	request(g_srv.port, "POST", "/render", "Content-Length: 0\r\n", &r);
+	assert_int_equal(r.status, 405);
+	char v[64];
+	assert_non_null(header(&r, "Allow", v, sizeof v));
+	assert_non_null(strstr(v, "GET"));
+	resp_free(&r);
+	request(g_srv.port, "DELETE", "/volumes", NULL, &r);
+	assert_int_equal(r.status, 405);
+	resp_free(&r);
+}
+
+static void test_uri_too_long(void **state)
+{
+	(void)state;
+	char *t = malloc(6000);
+	strcpy(t, "/render?az=");
+	memset(t + 11, '1', 5000);
+	t[5011] = '\0';
+	resp r;
+	get(g_srv.port, t, &r);
+	assert_int_equal(r.status, 414);
+	resp_free(&r);
+	free(t);
+}
+
+static void test_static(void **state)
+{
+	(void)state;
+	resp r;
+	char v[128];
+	get(g_srv.port, "/", &r);
+	assert_int_equal(r.status, 200);
+	assert_non_null(header(&r, "Content-Type", v, sizeof v));
+	assert_non_null(strstr(v, "text/html"));
+	assert_non_null(strstr((char *)r.body, "viewer"));
+	char etag[128], hdr[200];
+	assert_non_null(header(&r, "ETag", etag, sizeof etag));
+	resp_free(&r);
+	snprintf(hdr, sizeof hdr, "If-None-Match: %s\r\n", etag);
+	request(g_srv.port, "GET", "/index.html", hdr, &r);
+	assert_int_equal(r.status, 304);
+	resp_free(&r);
+	get(g_srv.port, "/style.css", &r);
+	assert_int_equal(r.status, 200);
+	assert_non_null(header(&r, "Content-Type", v, sizeof v));
+	assert_non_null(strstr(v, "text/css"));
+	resp_free(&r);
+	get(g_srv.port, "/sub/page.html", &r);
+	assert_int_equal(r.status, 200);
+	resp_free(&r);
+}
+
+static void test_static_traversal(void **state)
+{
+	(void)state;
+	/* Sent raw: the client does not normalise these away. */
+	const char *bad[] = {
+	    "/../secret.txt",
+	    "/%2e%2e/secret.txt",
+	    "/%2E%2E/secret.txt",
+	    "/..%2fsecret.txt",
+	    "/%2e%2e%2fsecret.txt",
+	    "/sub/../../secret.txt",
+	    "/sub/%2e%2e/%2e%2e/secret.txt",
+	    "/sub/..%2f..%2fsecret.txt",
+	    "/..\\secret.txt",
+	    "/%5c..%5csecret.txt",
+	    "//secret.txt",
+	    "/.env",
+	    "/%2eenv",
+	    "/link-out.txt",
+	    "/sub/",
+	    "/sub",
+	    "/%252e%252e/secret.txt",
+	    "/secret.txt%00.html",
+	};
+	for (size_t i = 0; i < sizeof bad / sizeof bad[0]; i++) {
+		resp r;
+		get(g_srv.port, bad[i], &r);
+		if (r.status != 404 && r.status != 400)
+			fail_msg("%s: status %d", bad[i], r.status);
+		if (r.body && strstr((char *)r.body, SECRET))
+			fail_msg("%s: served the secret", bad[i]);
+		resp_free(&r);
+	}
+}
+
+static void test_stats_metrics(void **state)
+{
+	(void)state;
+	resp r;
+	get(g_srv.port, "/render?az=200&w=64&h=64&algo=tiled", &r);
+	assert_int_equal(r.status, 200);
+	resp_free(&r);
+	get(g_srv.port, "/stats", &r);
+	assert_int_equal(r.status, 200);
+	char v[128];
+	assert_non_null(header(&r, "Cache-Control", v, sizeof v));
+	assert_string_equal(v, "no-store");
+	cJSON *j = json_body(&r);
+	assert_true(json_num(j, "uptime_s") > 0);
+	assert_true(json_num(j, "frames.tiled") >= 1);
+	assert_true(json_num(j, "frames.cuboid") >= 1);
+	assert_true(json_num(j, "responses_by_status.200") >= 3);
+	assert_true(json_num(j, "errors_by_status.400") >= 1);
+	assert_true(json_num(j, "latency_ms.tiled.render.p50") > 0);
+	assert_true(json_num(j, "latency_ms.cuboid.total.p99") >=
+		    json_num(j, "latency_ms.cuboid.total.p50"));
+	assert_true(json_num(j, "queue.capacity") == 64);
+	assert_true(json_num(j, "queue.depth") == 0);
+	cJSON_Delete(j);
+	resp_free(&r);
+	get(g_srv.port, "/metrics", &r);
+	assert_int_equal(r.status, 200);
+	assert_non_null(header(&r, "Content-Type", v, sizeof v));
+	assert_non_null(strstr(v, "text/plain; version=0.0.4"));
+	const char *b = (const char *)r.body;
+	assert_non_null(
+	    strstr(b, "# TYPE cuboid_frame_render_seconds histogram"));
+	assert_non_null(strstr(b, "cuboid_frames_total{algo=\"tiled\"} "));
+	assert_non_null(strstr(b, "cuboid_http_requests_total{code=\"200\"}"));
+	assert_non_null(
+	    strstr(b, "cuboid_frame_render_seconds_bucket{algo=\"tiled\","
+		      "le=\"+Inf\"}"));
+	assert_non_null(strstr(b, "cuboid_queue_depth 0"));
+	resp_free(&r);
+}
+
+static void test_keep_alive(void **state)
+{
+	(void)state;
+	int fd = connect_to(g_srv.port);
+	assert_true(fd >= 0);
+	for (int i = 0; i < 4; i++) {
+		char req[256];
+		int n = snprintf(req, sizeof req,
+				 "GET /render?az=%d&w=40&h=30 HTTP/1.1\r\n"
+				 "Host: x\r\n\r\n",
+				 i * 10);
+		send_all(fd, req, (size_t)n);
+		resp r;
+		read_resp(fd, &r, 0);
+		assert_int_equal(r.status, 200);
+		assert_false(r.closed_early);
+		int w, h;
+		unsigned char *px = png_decode(&r, &w, &h);
+		assert_int_equal(w, 40);
+		free(px);
+		resp_free(&r);
+	}
+	close(fd);
+}
+
+typedef struct burst {
+	int port;
+	const char *target;
+	int status;
+	int retry_after;
+	int closed_early;
+	int idx;
+} burst;
+
+static void *burst_main(void *arg)
+{
+	burst *b = arg;
+	char t[256];
+	snprintf(t, sizeof t, b->target, b->idx);
+	int fd = connect_to(b->port);
+	if (fd < 0) {
+		b->status = -1;
+		return NULL;
+	}
+	char req[512];
+	int n = snprintf(req, sizeof req,
+			 "GET %s HTTP/1.1\r\nHost: x\r\nConnection: "
+			 "close\r\n\r\n",
+			 t);
+	send_all(fd, req, (size_t)n);
+	resp r;
+	read_resp(fd, &r, 0);
+	close(fd);
+	b->status = r.status;
+	b->closed_early = r.closed_early;
+	char v[32];
+	b->retry_after = header(&r, "Retry-After", v, sizeof v) != NULL;
+	resp_free(&r);
+	return NULL;
+}
+
+/* Runs n concurrent requests of target (a printf format with %d = the
+ * request index); fills out[0..n). */
+static void run_burst(int port, const char *target, int n, burst *out)
+{
+	pthread_t th[64];
+	assert_true(n <= 64);
+	for (int i = 0; i < n; i++) {
+		out[i] = (burst){.port = port, .target = target, .idx = i};
+		assert_int_equal(
+		    pthread_create(&th[i], NULL, burst_main, &out[i]), 0);
+	}
+	for (int i = 0; i < n; i++)
+		pthread_join(th[i], NULL);
+}
+
+static void test_concurrent_frames(void **state)
+{
+	(void)state;
+	/* Many small frames at once: every suspension must be resumed
+	 * (a lost resume would hang here until the client timeout). */
+	burst b[48];
+	run_burst(g_srv.port, "/render?az=%d&w=24&h=24", 48, b);
+	for (int i = 0; i < 48; i++)
+		if (b[i].status != 200)
+			fail_msg("request %d: status %d", i, b[i].status);
+}
+
+static double stats_num(int port, const char *path)
+{
+	resp r;
+	get(port, "/stats", &r);
+	assert_int_equal(r.status, 200);
+	cJSON *j = json_body(&r);
+	double n = json_num(j, path);
+	cJSON_Delete(j);
+	resp_free(&r);
+	return n;
+}
+
+static void test_client_disconnect_cancels(void **state)
+{
+	(void)state;
+	double before = stats_num(g_srv.port, "frames_cancelled");
+	/* A big, slow frame whose client hangs up at once. */
+	for (int i = 0; i < 2; i++) {
+		int fd = connect_to(g_srv.port);
+		assert_true(fd >= 0);
+		char req[256];
+		int n = snprintf(req, sizeof req,
+				 "GET /render?w=4096&h=4096&interp=linear"
+				 "&step=0.25&az=%d HTTP/1.1\r\nHost: x\r\n\r\n",
+				 i);
+		send_all(fd, req, (size_t)n);
+		close(fd);
+	}
+	double after = before;
+	for (int i = 0; i < 300 && after < before + 2; i++) {
+		struct timespec ts = {0, 20000000};
+		nanosleep(&ts, NULL);
+		after = stats_num(g_srv.port, "frames_cancelled");
+	}
+	assert_true(after >= before + 2);
+	/* And the server still answers normally. */
+	resp r;
+	get(g_srv.port, "/render?w=32&h=32", &r);
+	assert_int_equal(r.status, 200);
+	resp_free(&r);
+}
+
+/* ---- tests with their own server ---------------------------------------- */
+
+static void test_queue_full_503(void **state)
+{
+	(void)state;
+	srv s;
+	const char *extra[] = {"--threads", "1", "--workers", "1",
+			       "--queue",   "1", "--quiet",   NULL};
+	srv_start(&s, extra);
+	/* Slow frames: 1 renders, 1 waits, the rest must get 503 at once. */
+	burst b[10];
+	run_burst(s.port, "/render?w=1024&h=1024&interp=linear&step=0.5&az=%d",
+		  10, b);
+	int ok = 0, busy = 0;
+	for (int i = 0; i < 10; i++) {
+		if (b[i].status == 200)
+			ok++;
+		else if (b[i].status == 503) {
+			busy++;
+			assert_true(b[i].retry_after);
+		} else {
+			fail_msg("request %d: status %d", i, b[i].status);
+		}
+	}
+	if (ok < 1 || busy < 1)
+		fail_msg("%d ok, %d busy: want both", ok, busy);
+	assert_true(stats_num(s.port, "errors_by_status.503") == busy);
+	assert_true(stats_num(s.port, "queue.capacity") == 1);
+	srv_stop(&s);
+}
+
+static void test_max_pixels_flag(void **state)
+{
+	(void)state;
+	srv s;
+	const char *extra[] = {"--max-pixels", "10000", "--quiet", NULL};
+	srv_start(&s, extra);
+	resp r;
+	get(s.port, "/render?w=100&h=100", &r);
+	assert_int_equal(r.status, 200);
+	resp_free(&r);
+	get(s.port, "/render?w=101&h=100", &r);
+	assert_int_equal(r.status, 413);
+	resp_free(&r);
+	srv_stop(&s);
+}
+
+static void test_shutdown_under_load(void **state)
+{
+	(void)state;
+	srv s;
+	const char *extra[] = {"--threads", "2", "--queue", "8", NULL};
+	srv_start(&s, extra);
+	burst b[12];
+	pthread_t th[12];
+	for (int i = 0; i < 12; i++) {
+		b[i] = (burst){.port = s.port,
+			       .target = "/render?w=1024&h=1024&interp=linear"
+					 "&az=%d",
+			       .idx = i};
+		pthread_create(&th[i], NULL, burst_main, &b[i]);
+	}
+	struct timespec ts = {0, 150000000};
+	nanosleep(&ts, NULL);
+	srv_stop(&s); /* asserts exit 0 within 10 s */
+	for (int i = 0; i < 12; i++)
+		pthread_join(th[i], NULL);
+	/* Every client got an answer or a closed connection, never a hang
+	 * (the client's receive timeout is 30 s, the test took far less). */
+	for (int i = 0; i < 12; i++)
+		if (b[i].status != 200 && b[i].status != 503 &&
+		    !b[i].closed_early && b[i].status != -1)
+			fail_msg("client %d: status %d", i, b[i].status);
+}
+
+static void test_process_flags(void **state)
+{
+	(void)state;
+	struct {
+		const char *args;
+		int want;
+	} cases[] = {
+	    {"--bogus", 2},
+	    {"--port 99999", 2},
+	    {"--port", 2},
+	    {"--threads 0", 2},
+	    {"--queue -1", 2},
+	    {"--help", 0},
+	    {"--volumes /nonexistent/dir --port 0", 1},
+	    {"--listen not-an-address --port 0", 1},
+	};
+	for (size_t i = 0; i < sizeof cases / sizeof cases[0]; i++) {
+		char cmd[2048];
+		snprintf(cmd, sizeof cmd,
+			 "'%s' %s --web '%s' >/dev/null 2>'%s/flags.err'",
+			 g_bin, cases[i].args, g_web, g_tmp);
+		int st = system(cmd);
+		assert_true(WIFEXITED(st));
+		if (WEXITSTATUS(st) != cases[i].want)
+			fail_msg("cuboidd %s: exit %d, want %d", cases[i].args,
+				 WEXITSTATUS(st), cases[i].want);
+		if (cases[i].want == 2) {
+			/* One line on stderr. */
+			char path[256];
+			snprintf(path, sizeof path, "%s/flags.err", g_tmp);
+			FILE *f = fopen(path, "r");
+			assert_non_null(f);
+			int lines = 0, c;
+			while ((c = fgetc(f)) != EOF)
+				lines += c == '\n';
+			fclose(f);
+			assert_int_equal(lines, 1);
+		}
+	}
+}
+
+/* ---- unit tests: options, queue, stats ---------------------------------- */
+
+static void test_options_parse(void **state)
+{
+	(void)state;
+	server_options o;
+	server_options_default(&o);
+	assert_string_equal(o.listen, "127.0.0.1");
+	assert_int_equal(o.port, 8080);
+	assert_string_equal(o.volumes, "volumes");
+	assert_true(o.threads >= 1);
+	char *argv[] = {"cuboidd", "--listen",	"::1", "--port",
+			"0",	   "--volumes", "v",   "--threads",
+			"3",	   "--queue",	"5",   "--max-pixels",
+			"1000",	   "--quiet",	NULL};
+	char err[256];
+	FILE *devnull = fopen("/dev/null", "w");
+	assert_int_equal(
+	    server_options_parse(&o, 14, argv, devnull, err, sizeof err), 0);
+	assert_string_equal(o.listen, "::1");
+	assert_int_equal(o.port, 0);
+	assert_string_equal(o.volumes, "v");
+	assert_int_equal(o.threads, 3);
+	assert_int_equal(o.queue, 5);
+	assert_int_equal(o.max_pixels, 1000);
+	assert_int_equal(o.quiet, 1);
+	char *bad[] = {"cuboidd", "--port", "12x"};
+	assert_int_equal(
+	    server_options_parse(&o, 3, bad, devnull, err, sizeof err), 2);
+	assert_non_null(strstr(err, "--port"));
+	char *help[] = {"cuboidd", "--help"};
+	assert_int_equal(
+	    server_options_parse(&o, 2, help, devnull, err, sizeof err), 1);
+	fclose(devnull);
+}
+
+typedef struct tjob {
+	jobs_item item;
+	atomic_int *ran, *cancelled;
+	int sleep_ms;
+} tjob;
+
+static void tjob_run(jobs_item *it, int cancelled)
+{
+	tjob *t = (tjob *)it;
+	if (cancelled) {
+		atomic_fetch_add(t->cancelled, 1);
+	} else {
+		struct timespec ts = {0, (long)t->sleep_ms * 1000000L};
+		nanosleep(&ts, NULL);
+		atomic_fetch_add(t->ran, 1);
+	}
+	free(t);
+}
+
+static void test_jobs_queue(void **state)
+{
+	(void)state;
+	atomic_int ran = 0, cancelled = 0;
+	jobs *j = jobs_create(1, 2);
+	assert_non_null(j);
+	assert_int_equal(jobs_capacity(j), 2);
+	assert_int_equal(jobs_workers(j), 1);
+	/* 1 running + 2 waiting fit; the 4th does not. */
+	int admitted = 0;
+	for (int i = 0; i < 4; i++) {
+		if (jobs_reserve(j) != 0)
+			continue;
+		tjob *t = calloc(1, sizeof *t);
+		t->item.run = tjob_run;
+		t->ran = &ran;
+		t->cancelled = &cancelled;
+		t->sleep_ms = 200;
+		jobs_commit(j, &t->item);
+		admitted++;
+	}
+	assert_int_equal(admitted, 3);
+	assert_int_equal(jobs_reserve(j), -1);
+	for (int i = 0; i < 500 && jobs_running(j) == 0; i++) {
+		struct timespec ts = {0, 1000000};
+		nanosleep(&ts, NULL);
+	}
+	assert_int_equal(jobs_running(j), 1);
+	assert_int_equal(jobs_depth(j), 2);
+	/* Stop while one runs and up to two wait: the waiting ones are
+	 * cancelled, the running one finishes. */
+	jobs_stop(j);
+	assert_int_equal(atomic_load(&ran), 1);
+	assert_int_equal(atomic_load(&cancelled), 2);
+	assert_int_equal(jobs_reserve(j), -1);
+	assert_int_equal(jobs_depth(j), 0);
+	assert_int_equal(jobs_running(j), 0);
+	jobs_free(j);
+
+	/* Reserve, then give the slot back. */
+	j = jobs_create(1, 0);
+	assert_int_equal(jobs_reserve(j), 0);
+	assert_int_equal(jobs_reserve(j), -1);
+	jobs_unreserve(j);
+	assert_int_equal(jobs_reserve(j), 0);
+	jobs_unreserve(j);
+	jobs_free(j);
+}
+
+static void test_stats_quantiles(void **state)
+{
+	(void)state;
+	const char *names[] = {"a", "b"};
+	stats *s = stats_create(2, names);
+	assert_non_null(s);
+	assert_true(stats_quantile(s, 0, STATS_RENDER, 0.5) == 0);
+	/* 1..1000 ms uniformly: p50 ~ 500, p90 ~ 900, p99 ~ 990. */
+	for (int i = 1; i <= 1000; i++) {
+		double ms[STATS_NLAT] = {0.01, (double)i, 1, (double)i + 1};
+		stats_frame(s, 0, ms);
+	}
+	double p50 = stats_quantile(s, 0, STATS_RENDER, 0.5);
+	double p90 = stats_quantile(s, 0, STATS_RENDER, 0.9);
+	double p99 = stats_quantile(s, 0, STATS_RENDER, 0.99);
+	assert_true(p50 > 470 && p50 < 530);
+	assert_true(p90 > 850 && p90 < 950);
+	assert_true(p99 > 940 && p99 <= 1000);
+	assert_true(stats_quantile(s, 0, STATS_RENDER, 1.0) == 1000);
+	assert_true(stats_quantile(s, 1, STATS_RENDER, 0.5) == 0);
+	stats_request(s, 200, 10);
+	stats_request(s, 503, 5);
+	stats_gauges g = {.queue_depth = 3, .queue_capacity = 9};
+	size_t len = 0;
+	char *js = stats_json(s, &g, &len);
+	assert_non_null(js);
+	assert_int_equal(strlen(js), len);
+	cJSON *j = cJSON_Parse(js);
+	assert_non_null(j);
+	assert_true(json_num(j, "frames.a") == 1000);
+	assert_true(json_num(j, "errors_by_status.503") == 1);
+	assert_true(json_num(j, "queue.depth") == 3);
+	cJSON_Delete(j);
+	free(js);
+	char *prom = stats_prometheus(s, &g, &len);
+	assert_non_null(prom);
+	/* Buckets are cumulative: le=1 (second) holds all 1000 frames,
+	 * le=0.5 about half. */
+	assert_non_null(strstr(
+	    prom, "cuboid_frame_render_seconds_bucket{algo=\"a\",le=\"1\"} "
+		  "1000\n"));
+	assert_non_null(strstr(
+	    prom, "cuboid_frame_render_seconds_bucket{algo=\"a\",le=\"0.5\"} "
+		  "500\n"));
+	assert_non_null(strstr(prom, "cuboid_queue_depth 3\n"));
+	free(prom);
+	stats_free(s);
+}
+
+int main(void)
+{
+	const struct CMUnitTest units[] = {
+	    cmocka_unit_test(test_options_parse),
+	    cmocka_unit_test(test_jobs_queue),
+	    cmocka_unit_test(test_stats_quantiles),
+	};
+	const struct CMUnitTest routes[] = {
+	    cmocka_unit_test(test_health),
+	    cmocka_unit_test(test_volumes),
+	    cmocka_unit_test(test_tf),
+	    cmocka_unit_test(test_render_png),
+	    cmocka_unit_test(test_render_same_bytes_any_algo),
+	    cmocka_unit_test(test_render_jpeg),
+	    cmocka_unit_test(test_etag_304),
+	    cmocka_unit_test(test_render_errors),
+	    cmocka_unit_test(test_uri_too_long),
+	    cmocka_unit_test(test_static),
+	    cmocka_unit_test(test_static_traversal),
+	    cmocka_unit_test(test_stats_metrics),
+	    cmocka_unit_test(test_keep_alive),
+	    cmocka_unit_test(test_concurrent_frames),
+	    cmocka_unit_test(test_client_disconnect_cancels),
+	};
+	const struct CMUnitTest processes[] = {
+	    cmocka_unit_test(test_queue_full_503),
+	    cmocka_unit_test(test_max_pixels_flag),
+	    cmocka_unit_test(test_shutdown_under_load),
+	    cmocka_unit_test(test_process_flags),
+	};
+	signal(SIGPIPE, SIG_IGN);
+	int fails =
+	    cmocka_run_group_tests_name("server units", units, NULL, NULL);
+	fails += cmocka_run_group_tests_name("server routes", routes,
+					     setup_main, teardown_main);
+	fails += cmocka_run_group_tests_name("server processes", processes,
+					     setup_files, teardown_files);
+	return fails ? 1 : 0;
+}
