@@ -14,7 +14,7 @@
 struct jobs {
 	pthread_mutex_t mutex;
 	pthread_cond_t work; /* an item was queued, or stopping */
-	pthread_cond_t idle; /* running dropped to 0 */
+	pthread_cond_t idle; /* running or reserved dropped */
 	jobs_item *head, *tail;
 	int capacity;
 	int reserved; /* slots taken: waiting + reserved-not-committed */
@@ -106,6 +106,7 @@ void jobs_unreserve(jobs *j)
 	pthread_mutex_lock(&j->mutex);
 	assert(j->reserved > j->waiting);
 	j->reserved--;
+	pthread_cond_broadcast(&j->idle);
 	pthread_mutex_unlock(&j->mutex);
 }
 
@@ -117,6 +118,7 @@ void jobs_commit(jobs *j, jobs_item *item)
 	if (j->stopping) {
 		/* Stopped between reserve and commit: answer it here. */
 		j->reserved--;
+		pthread_cond_broadcast(&j->idle);
 		pthread_mutex_unlock(&j->mutex);
 		item->run(item, 1);
 		return;
@@ -177,8 +179,12 @@ void jobs_stop(jobs *j)
 		list->run(list, 1);
 		list = next;
 	}
+	/* Also wait for slots reserved but not yet committed: their
+	 * submitter is between jobs_reserve() and jobs_commit() and will
+	 * commit (and so answer, cancelled) or give the slot back. After
+	 * this, no item is left that someone still has to answer. */
 	pthread_mutex_lock(&j->mutex);
-	while (j->running > 0)
+	while (j->running > 0 || j->reserved > 0)
 		pthread_cond_wait(&j->idle, &j->mutex);
 	pthread_mutex_unlock(&j->mutex);
 }

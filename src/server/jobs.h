@@ -44,7 +44,8 @@ int jobs_capacity(const jobs *j);
 int jobs_workers(const jobs *j);
 
 /* Stops admission (jobs_reserve fails from now on), runs every waiting
- * item with cancelled = 1, and waits for the running ones to finish.
+ * item with cancelled = 1, and waits for the running ones to finish and
+ * for every reserved slot to be committed (run cancelled) or given back.
  * Idempotent. */
 void jobs_stop(jobs *j);
 

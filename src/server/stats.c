@@ -135,7 +135,8 @@ void stats_request(stats *s, int status, size_t bytes)
 	pthread_mutex_lock(&s->mutex);
 	s->requests++;
 	s->bytes += (long long)bytes;
-	if (status >= 0 && status < MAX_STATUS)
+	/* 0: no response was queued (the client left first). */
+	if (status >= 100 && status < MAX_STATUS)
 		s->by_status[status]++;
 	pthread_mutex_unlock(&s->mutex);
 }
