@@ -1,0 +1,139 @@
+/*
+ * load_internal.h - what the volume loaders (load*.c, phantom.c,
+ * rawname.c) share: a row-wise sample source and the one conversion
+ * pipeline that turns any source into a finished 8-bit cb_volume.
+ *
+ * Every format decodes to a cb__source; cb__load_source() then does the
+ * windowing, the mapping to 8 bits and the volume bookkeeping, so the
+ * window rules (percentiles, NaN, constant volumes, scaling) live in one
+ * place and behave the same for raw, NIfTI and NRRD.
+ */
+#ifndef CUBOID_LOAD_INTERNAL_H
+#define CUBOID_LOAD_INTERNAL_H
+
+#include "cuboid.h"
+
+#include <stdio.h>
+
+/* Sample types a loader can deliver: cb_type plus the wider types that
+ * NIfTI and NRRD files commonly hold. The wider ones are windowed like
+ * float32 and recorded as CB_TYPE_FLOAT32 (cb_type has no value for them). */
+typedef enum cb__stype {
+	CB__U8,
+	CB__I8,
+	CB__U16,
+	CB__I16,
+	CB__F32,
+	CB__I32,
+	CB__F64
+} cb__stype;
+
+/* Bytes per sample of t. */
+size_t cb__stype_size(cb__stype t);
+/* The public type recorded in cb_volume.source_type for t. */
+cb_type cb__stype_public(cb__stype t);
+/* The sample type of a public type. */
+cb__stype cb__stype_of(cb_type t);
+
+/*
+ * A volume to convert, delivered one row of x at a time.
+ *
+ * row(ctx, y, z, &samples, err) makes *samples point at dims[0] samples of
+ * row (y, z) in native byte order, aligned for their type, valid until the
+ * next call. Rows are requested z-major, y-minor, in one or more complete
+ * passes; a loader reading a file must therefore handle a jump back to row
+ * (0, 0). Returns 0 or a CB_E_* code with err set (naming the file).
+ */
+typedef struct cb__source {
+	const char *path; /* file or spec: error messages and v->source */
+	const char *name; /* display name */
+	int dims[3];
+	double spacing[3]; /* positive and finite */
+	cb__stype type;
+	/* Physical value = stored * slope + inter (NIfTI scl_*); 1 and 0
+	 * for formats without scaling. */
+	double slope, inter;
+	int (*row)(void *ctx, int y, int z, const void **samples,
+		   cb_error *err);
+	void *ctx;
+} cb__source;
+
+/* A source already decoded into memory (x fastest, native order):
+ * ctx = &(cb__mem_rows){data, row_bytes, ny}, row = cb__mem_row. */
+typedef struct cb__mem_rows {
+	const uint8_t *data;
+	size_t row_bytes; /* dims[0] * sample size */
+	int ny;
+} cb__mem_rows;
+int cb__mem_row(void *ctx, int y, int z, const void **samples, cb_error *err);
+
+/*
+ * Creates the volume for src (budget cb__max_bytes(opt), opt's cuboid and
+ * allocator), computes the window (opt's, or the 0.5..99.5 percentile
+ * range), maps every sample to 0..255, finishes the volume and records
+ * name, source, source type and window. opt is resolved (not NULL). On
+ * error *out is NULL and nothing allocated here remains.
+ */
+int cb__load_source(const cb__source *src, const cb_load_options *opt,
+		    cb_volume **out, cb_error *err);
+
+/* The storage budget for opt: opt->max_bytes, or 3/4 of physical memory
+ * when that is 0 (or opt is NULL). */
+size_t cb__max_bytes(const cb_load_options *opt);
+
+/* Copies a failed inner error into err, prefixed by "path: ". Returns the
+ * inner code. */
+int cb__error_wrap(cb_error *err, const char *path, const cb_error *inner);
+
+/*
+ * Splits the base name of path as name_XxYxZ_type.raw. On success fills
+ * *out (name truncated to fit) and *name_len, the length of the name part
+ * in the base name (for the sidecar, which must not be truncated). Returns
+ * CB_E_INVALID (no match, zero dimension, unknown type) or CB_E_TOO_LARGE
+ * (a dimension over CB_MAX_DIM) with err naming path.
+ */
+int cb__raw_name_split(const char *path, cb_raw_name *out, size_t *name_len,
+		       cb_error *err);
+
+/* Format loaders, dispatched by cb_volume_load; opt is resolved. */
+int cb__load_raw(const char *path, const cb_load_options *opt, cb_volume **out,
+		 cb_error *err);
+int cb__load_nifti(const char *path, const cb_load_options *opt,
+		   cb_volume **out, cb_error *err);
+int cb__load_nrrd(const char *path, const cb_load_options *opt, cb_volume **out,
+		  cb_error *err);
+
+/* Checks that path is a regular file we can open; returns its size in
+ * *size (which may be 0: each format words that error itself). CB_E_IO
+ * otherwise. */
+int cb__file_check(const char *path, long long *size, cb_error *err);
+
+/*
+ * Reads the data of a file from f's current position: skips `skip` bytes,
+ * then reads exactly `bytes` into buf. With gz the data is a gzip stream
+ * (several members allowed) that must also end properly: zlib's gzread
+ * accepts a stream whose CRC/length trailer is cut off, this does not.
+ * zlib's state comes from allocator a. `what` names the file in errors.
+ * CB_E_FORMAT (short, corrupt), CB_E_IO or CB_E_NOMEM.
+ */
+int cb__read_data(FILE *f, int gz, size_t skip, uint8_t *buf, size_t bytes,
+		  const cb_allocator *a, const char *what, cb_error *err);
+
+/* zlib's gzerror() text is "name: reason"; the reason alone. */
+static inline const char *cb__zlib_reason(const char *msg)
+{
+	if (!msg || !*msg)
+		return "corrupt data";
+	for (const char *p = msg; *p; p++)
+		if (p[0] == ':' && p[1] == ' ')
+			msg = p + 2;
+	return msg;
+}
+
+/* Multiplies with overflow detection: 0 on success, -1 on overflow. */
+static inline int cb__mul(size_t a, size_t b, size_t *out)
+{
+	return __builtin_mul_overflow(a, b, out) ? -1 : 0;
+}
+
+#endif /* CUBOID_LOAD_INTERNAL_H */

@@ -1,0 +1,313 @@
+/*
+ * load_nrrd.c - NRRD (.nrrd attached, .nhdr detached) through Debian's
+ * teem libnrrd: 3-D scalar volumes.
+ *
+ * Teem parses the header alone first (nio->skipData; it still opens the
+ * data file and, with keepNrrdDataFileOpen, leaves it positioned at the
+ * first data byte, after any line or byte skip), so the dimensions, type
+ * and budget are checked before anything is allocated for the voxels.
+ * For the raw and gzip encodings of a single data file we then read the
+ * voxels ourselves (cb__read_data), into a buffer from the caller's
+ * allocator: the exact byte count is enforced, a gzip stream must end
+ * with a valid CRC, and nothing leaks (teem 1.12's gzip reader leaks its
+ * stream state on a corrupt file). Other encodings (ascii, hex, bzip2) and
+ * multi-file data fall back to teem's own full read.
+ *
+ * Spacing comes from nrrdSpacingCalculate (axis spacing, or the length of
+ * the space direction); 1 where neither is given.
+ */
+#include "load_internal.h"
+
+#include <math.h>
+#include <pthread.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+#include <teem/nrrd.h>
+
+/* biff (teem's error stack) is process-global and not thread-safe; this
+ * lock serialises our teem calls. It guards the library's state, not
+ * ours. */
+static pthread_mutex_t teem_lock = PTHREAD_MUTEX_INITIALIZER;
+
+/* Turns teem's error stack (outermost first, one "[nrrd] fn: text" per
+ * line) into one error: the innermost line says what went wrong. */
+static int teem_error(const char *path, const char *stage, cb_error *err)
+{
+	char *all = biffGetDone(NRRD); /* caller holds teem_lock */
+	const char *msg = "unknown teem error";
+	char *last = NULL;
+	if (all) {
+		char *save = NULL;
+		for (char *line = strtok_r(all, "\n", &save); line;
+		     line = strtok_r(NULL, "\n", &save))
+			if (*line)
+				last = line;
+		if (last) {
+			/* Drop "[nrrd] " and the function name. */
+			char *p = strstr(last, "] ");
+			p = p ? p + 2 : last;
+			char *colon = strstr(p, ": ");
+			msg = colon ? colon + 2 : p;
+		}
+	}
+	int code = CB_E_FORMAT;
+	if (strstr(msg, "couldn't open") || strstr(msg, "fopen"))
+		code = CB_E_IO; /* e.g. a missing detached data file */
+	else if (strstr(msg, "too large"))
+		code = CB_E_TOO_LARGE;
+	cb_error_set(err, code, "%s: %s: %s", path, stage, msg);
+	free(all);
+	return code;
+}
+
+static int map_type(int t, cb__stype *out)
+{
+	switch (t) {
+	case nrrdTypeUChar:
+		*out = CB__U8;
+		return 1;
+	case nrrdTypeChar:
+		*out = CB__I8;
+		return 1;
+	case nrrdTypeUShort:
+		*out = CB__U16;
+		return 1;
+	case nrrdTypeShort:
+		*out = CB__I16;
+		return 1;
+	case nrrdTypeFloat:
+		*out = CB__F32;
+		return 1;
+	case nrrdTypeInt:
+		*out = CB__I32;
+		return 1;
+	case nrrdTypeDouble:
+		*out = CB__F64;
+		return 1;
+	}
+	return 0;
+}
+
+/* Dimensions, type and budget of a header. */
+static int check_nrrd(const char *path, const Nrrd *n,
+		      const cb_load_options *opt, int dims[3], cb__stype *type,
+		      cb_error *err)
+{
+	if (n->dim != 3)
+		return cb_error_set(
+		    err, CB_E_INVALID,
+		    "%s: NRRD is %u-D; need a 3-D scalar volume", path, n->dim);
+	for (int a = 0; a < 3; a++) {
+		size_t s = n->axis[a].size;
+		if (s < 1)
+			return cb_error_set(err, CB_E_INVALID,
+					    "%s: axis %d has size 0", path, a);
+		if (s > CB_MAX_DIM)
+			return cb_error_set(err, CB_E_TOO_LARGE,
+					    "%s: axis %d size %zu exceeds the "
+					    "limit %d",
+					    path, a, s, CB_MAX_DIM);
+		dims[a] = (int)s;
+	}
+	if (!map_type(n->type, type))
+		return cb_error_set(err, CB_E_INVALID,
+				    "%s: unsupported NRRD type %s", path,
+				    airEnumStr(nrrdType, n->type));
+	size_t bytes;
+	if (cb__mul((size_t)dims[0] * (size_t)dims[1], (size_t)dims[2],
+		    &bytes) ||
+	    cb__mul(bytes, cb__stype_size(*type), &bytes))
+		return cb_error_set(err, CB_E_TOO_LARGE,
+				    "%s: %dx%dx%d overflows memory sizes", path,
+				    dims[0], dims[1], dims[2]);
+	size_t budget = cb__max_bytes(opt);
+	if (budget && bytes > budget)
+		return cb_error_set(
+		    err, CB_E_TOO_LARGE,
+		    "%s: %dx%dx%d %s is %zu bytes, more than the "
+		    "%zu allowed",
+		    path, dims[0], dims[1], dims[2],
+		    airEnumStr(nrrdType, n->type), bytes, budget);
+	return CB_OK;
+}
+
+/* What the header-only read leaves us. */
+typedef struct nrrd_header {
+	Nrrd *nrrd;
+	FILE *data;  /* the single data file at its first byte, or NULL */
+	int raw, gz; /* encoding, when data is not NULL */
+	int endian;  /* airEndian* of the data */
+	char data_name[256]; /* detached data file, "" when attached */
+} nrrd_header;
+
+/* Header-only (skip_data) or full read into a new Nrrd; for the header
+ * read also keeps the data file open (see nrrd_header). */
+static int read_nrrd(const char *path, int skip_data, nrrd_header *h,
+		     cb_error *err)
+{
+	int rc = CB_OK;
+	memset(h, 0, sizeof *h);
+	pthread_mutex_lock(&teem_lock);
+	Nrrd *n = nrrdNew();
+	NrrdIoState *nio = nrrdIoStateNew();
+	if (!n || !nio) {
+		rc = cb_error_set(err, CB_E_NOMEM, "%s: out of memory in teem",
+				  path);
+	} else {
+		nio->skipData = skip_data ? AIR_TRUE : AIR_FALSE;
+		nio->keepNrrdDataFileOpen = skip_data ? AIR_TRUE : AIR_FALSE;
+		if (nrrdLoad(n, path, nio) != 0)
+			rc = teem_error(path,
+					skip_data ? "cannot read the header"
+						  : "cannot read the data",
+					err);
+	}
+	if (nio && nio->dataFile) {
+		if (!rc) {
+			h->data = nio->dataFile;
+			h->raw = nio->encoding == nrrdEncodingRaw;
+			h->gz = nio->encoding == nrrdEncodingGzip;
+			h->endian = nio->endian;
+			if (nio->dataFNArr && nio->dataFNArr->len > 0 &&
+			    nio->dataFN[0])
+				snprintf(h->data_name, sizeof h->data_name,
+					 "%s", nio->dataFN[0]);
+		} else {
+			fclose(nio->dataFile);
+		}
+		nio->dataFile = NULL; /* ours now */
+	}
+	nrrdIoStateNix(nio);
+	if (rc)
+		nrrdNuke(n);
+	pthread_mutex_unlock(&teem_lock);
+	if (!rc)
+		h->nrrd = n;
+	return rc;
+}
+
+static void header_free(nrrd_header *h)
+{
+	if (h->data)
+		fclose(h->data);
+	pthread_mutex_lock(&teem_lock);
+	nrrdNuke(h->nrrd);
+	pthread_mutex_unlock(&teem_lock);
+	memset(h, 0, sizeof *h);
+}
+
+static void swap_bytes(uint8_t *p, size_t bytes, size_t elem)
+{
+	for (size_t i = 0; i + elem <= bytes; i += elem)
+		for (size_t a = 0, b = elem - 1; a < b; a++, b--) {
+			uint8_t t = p[i + a];
+			p[i + a] = p[i + b];
+			p[i + b] = t;
+		}
+}
+
+int cb__load_nrrd(const char *path, const cb_load_options *opt, cb_volume **out,
+		  cb_error *err)
+{
+	*out = NULL;
+	long long size;
+	int rc = cb__file_check(path, &size, err);
+	if (rc)
+		return rc;
+	if (size == 0)
+		return cb_error_set(err, CB_E_FORMAT,
+				    "%s: empty file (0 bytes)", path);
+	/* Teem would also try PNG, PNM, VTK and text on a non-NRRD file;
+	 * a .nrrd / .nhdr name promises NRRD, so insist on its magic. */
+	FILE *f = fopen(path, "rb");
+	char magic[8] = {0};
+	size_t got = f ? fread(magic, 1, 7, f) : 0;
+	if (f)
+		fclose(f);
+	if (got < 7 || memcmp(magic, "NRRD000", 7) != 0)
+		return cb_error_set(err, CB_E_FORMAT,
+				    "%s: not an NRRD file (no NRRD000x magic)",
+				    path);
+
+	nrrd_header h;
+	if ((rc = read_nrrd(path, 1, &h, err)))
+		return rc;
+	int dims[3];
+	cb__stype type = CB__U8;
+	uint8_t *buf = NULL;
+	const uint8_t *data;
+	if ((rc = check_nrrd(path, h.nrrd, opt, dims, &type, err)))
+		goto done;
+	const size_t elem = cb__stype_size(type);
+	const size_t row_bytes = (size_t)dims[0] * elem;
+	/* check_nrrd proved this product fits. */
+	const size_t bytes = row_bytes * (size_t)dims[1] * (size_t)dims[2];
+	if (h.data && (h.raw || h.gz)) {
+		if (!(buf = cb_alloc(opt->alloc, bytes, 64))) {
+			rc = cb_error_set(err, CB_E_NOMEM,
+					  "%s: out of memory for %zu bytes of "
+					  "voxels",
+					  path, bytes);
+			goto done;
+		}
+		char what[600];
+		snprintf(what, sizeof what, "%s%s%s", path,
+			 h.data_name[0] ? ": data file " : "", h.data_name);
+		if ((rc = cb__read_data(h.data, h.gz, 0, buf, bytes, opt->alloc,
+					what, err)))
+			goto done;
+		if (elem > 1 && h.endian != airEndianUnknown &&
+		    h.endian != airMyEndian())
+			swap_bytes(buf, bytes, elem);
+		data = buf;
+	} else {
+		/* Teem reads the rest; the file may have changed since the
+		 * header read, so check the new header too. */
+		nrrd_header full;
+		if ((rc = read_nrrd(path, 0, &full, err)))
+			goto done;
+		int dims2[3];
+		cb__stype type2 = CB__U8;
+		rc = check_nrrd(path, full.nrrd, opt, dims2, &type2, err);
+		if (!rc && (memcmp(dims, dims2, sizeof dims) != 0 ||
+			    type != type2 || !full.nrrd->data))
+			rc = cb_error_set(err, CB_E_IO,
+					  "%s: file changed while loading",
+					  path);
+		if (rc) {
+			header_free(&full);
+			goto done;
+		}
+		header_free(&h);
+		h = full;
+		data = h.nrrd->data;
+	}
+
+	double spacing[3];
+	for (int a = 0; a < 3; a++) {
+		double s = NAN, vec[NRRD_SPACE_DIM_MAX];
+		pthread_mutex_lock(&teem_lock); /* it may report through biff */
+		nrrdSpacingCalculate(h.nrrd, (unsigned)a, &s, vec);
+		pthread_mutex_unlock(&teem_lock);
+		s = fabs(s);
+		spacing[a] = isfinite(s) && s > 0 && s < 1e30 ? s : 1.0;
+	}
+	char name[128];
+	cb_volume_display_name(path, name, sizeof name);
+	cb__mem_rows m = {.data = data, .row_bytes = row_bytes, .ny = dims[1]};
+	cb__source src = {.path = path,
+			  .name = name,
+			  .dims = {dims[0], dims[1], dims[2]},
+			  .spacing = {spacing[0], spacing[1], spacing[2]},
+			  .type = type,
+			  .slope = 1,
+			  .inter = 0,
+			  .row = cb__mem_row,
+			  .ctx = &m};
+	rc = cb__load_source(&src, opt, out, err);
+done:
+	cb_free(opt->alloc, buf);
+	header_free(&h);
+	return rc;
+}
