@@ -9,6 +9,11 @@ case "$dest" in
 */) dest="${dest}ch2.nii.gz" ;;
 *) [ -d "$dest" ] && dest="$dest/ch2.nii.gz" ;;
 esac
+# Absolute, because the work happens in a temporary directory.
+case "$dest" in
+/*) ;;
+*) dest="$(pwd)/$dest" ;;
+esac
 if [ -s "$dest" ]; then
 	exit 0
 fi
@@ -20,8 +25,6 @@ command -v apt-get >/dev/null 2>&1 || warn "apt-get not available"
 command -v dpkg >/dev/null 2>&1 || warn "dpkg not available"
 tmp=$(mktemp -d) || warn "cannot make a temporary directory"
 trap 'rm -rf "$tmp"' EXIT INT TERM
-# apt-get download runs as _apt when it can; let it write here.
-chmod 755 "$tmp"
 cd "$tmp" || warn "cannot enter $tmp"
 if ! apt-get download mricron-data >/dev/null 2>&1; then
 	# Stale or missing package lists are the usual cause; refresh once
