@@ -29,7 +29,7 @@ LIB_OBJ    := $(LIB_SRC:%.c=$(BUILD)/obj/%.o)
 SERVER_OBJ := $(SERVER_SRC:%.c=$(BUILD)/obj/%.o)
 TEST_SRC   := $(wildcard tests/test_*.c)
 TEST_BIN   := $(TEST_SRC:tests/%.c=$(BUILD)/tests/%)
-TOOLS      := $(BUILD)/cuboid-render $(BUILD)/cuboid-bench
+TOOLS      := $(BUILD)/cuboid-render $(BUILD)/cuboid-bench $(BUILD)/cuboid-phantom
 SERVER_BIN := $(if $(wildcard src/server/main.c),$(BUILD)/cuboidd)
 
 .PHONY: all tools tests test run deps volumes clean format lint

@@ -306,6 +306,8 @@ typedef struct cb_render_params {
 	int tile;                 /* tiled pixel order: tile side (8) */
 	int task_tile;            /* side of the screen tiles handed to the
 				     parallel-for (64) */
+	int scalar;               /* 1: the paper's scalar loop, one ray at a
+				     time, even where a vector loop exists */
 	const cb_allocator *alloc; /* per-frame scratch, NULL = system */
 } cb_render_params;
 

@@ -28,6 +28,8 @@ typedef struct cb_rgbt {
 /* Linear interpolation classifies at quarter-value resolution. */
 #define CB_LINEAR_TABLE_SCALE 4.0f
 #define CB_LINEAR_TABLE_SIZE (255 * 4 + 1)
+/* Allocated table entries: the larger table plus its identity entries. */
+#define CB_TABLE_ENTRIES 1024
 
 /* State of one ray: where its samples are and how far it has got. */
 typedef struct cb_ray {
@@ -55,11 +57,12 @@ typedef struct cb_frame {
 	int ortho;
 	double eye[3];
 	double fwd[3], right[3], up[3];
-	double pixel_size; /* world units per pixel (at unit depth if
-			      perspective) */
-	double step;       /* world units between samples */
+	double pixel_size;  /* world units per pixel (at unit depth if
+			       perspective) */
+	double step;	    /* world units between samples */
 	float eye_voxel[3]; /* eye in voxel coordinates, for the camera-side
 			       clip of perspective rays */
+	int vector;	    /* march 8 rays at a time (AVX2) */
 } cb_frame;
 
 /* Sets up the ray through the centre of pixel (px, py). The ray meets the
@@ -74,7 +77,7 @@ static inline float cb_pos(float p0, float r, int32_t n)
 
 /* Nearest sampling: the voxel containing the point (x, y, z >= 0). */
 static inline const cb_rgbt *cb_classify_nearest(const cb_frame *f, float x,
-						  float y, float z)
+						 float y, float z)
 {
 	ptrdiff_t i = (ptrdiff_t)(int)x + (ptrdiff_t)(int)y * f->pitch_y +
 		      (ptrdiff_t)(int)z * f->pitch_z;
@@ -84,7 +87,7 @@ static inline const cb_rgbt *cb_classify_nearest(const cb_frame *f, float x,
 /* Trilinear sampling between voxel centres (voxel i's centre is at i+0.5),
  * then classification of the interpolated value. Reads the border. */
 static inline const cb_rgbt *cb_classify_linear(const cb_frame *f, float x,
-						 float y, float z)
+						float y, float z)
 {
 	/* Shift by +1 into border-inclusive coordinates so that truncation
 	 * is floor (the coordinate is >= 0.5 there). */
@@ -117,8 +120,8 @@ cb_composite(const cb_frame *f, cb_interp interp, const float p0[3],
 	float y = cb_pos(p0[1], r[1], n);
 	float z = cb_pos(p0[2], r[2], n);
 	const cb_rgbt *s = interp == CB_INTERP_LINEAR
-				   ? cb_classify_linear(f, x, y, z)
-				   : cb_classify_nearest(f, x, y, z);
+			       ? cb_classify_linear(f, x, y, z)
+			       : cb_classify_nearest(f, x, y, z);
 	c[0] = c[0] * s->t + s->r;
 	c[1] = c[1] * s->t + s->g;
 	c[2] = c[2] * s->t + s->b;

@@ -4,6 +4,7 @@
  */
 #include "camera.h"
 #include "frame.h"
+#include "kernel.h"
 
 #include <math.h>
 #include <string.h>
@@ -115,7 +116,8 @@ int cb_render_params_check(const cb_volume *vol, const cb_render_params *p,
 			return cb_error_set(err, CB_E_INVALID,
 					    "cuboid: %c side %d is not within "
 					    "1..%d (0 = default)",
-					    "xyz"[a], p->cuboid[a], CB_MAX_DIM);
+					    "xyz"[a], p -> cuboid[a],
+					    CB_MAX_DIM);
 	if (p->tile < 1 || p->tile > 4096)
 		return cb_error_set(err, CB_E_INVALID,
 				    "tile: %d is not within 1..4096", p->tile);
@@ -138,10 +140,10 @@ int cb_render_params_check(const cb_volume *vol, const cb_render_params *p,
 static void build_table(const cb_tf *tf, cb_interp interp,
 			double sample_distance, cb_rgbt *table)
 {
-	const int size = interp == CB_INTERP_LINEAR ? CB_LINEAR_TABLE_SIZE
-						    : 256;
+	const int size =
+	    interp == CB_INTERP_LINEAR ? CB_LINEAR_TABLE_SIZE : 256;
 	const float scale =
-		interp == CB_INTERP_LINEAR ? CB_LINEAR_TABLE_SCALE : 1.0f;
+	    interp == CB_INTERP_LINEAR ? CB_LINEAR_TABLE_SCALE : 1.0f;
 	for (int i = 0; i < size; i++) {
 		float rgba[4];
 		cb_tf_eval(tf, (float)i / scale, rgba);
@@ -153,10 +155,16 @@ static void build_table(const cb_tf *tf, cb_interp interp,
 		table[i].b = (float)(a * rgba[2]);
 		table[i].t = (float)(1.0 - a);
 	}
+	/* The identity entries the vector loop gives finished lanes: one
+	 * after the linear table, 256 after the nearest one (kernel_avx2.c). */
+	const int identities = interp == CB_INTERP_LINEAR ? 1 : 256;
+	for (int i = size; i < size + identities; i++) {
+		table[i].r = table[i].g = table[i].b = 0.0f;
+		table[i].t = 1.0f;
+	}
 }
 
-void cb_parallel_run(const cb_parallel_for *pf, int n, cb_task_fn fn,
-		     void *ctx)
+void cb_parallel_run(const cb_parallel_for *pf, int n, cb_task_fn fn, void *ctx)
 {
 	if (pf && pf->run) {
 		pf->run(pf->self, n, fn, ctx);
@@ -167,8 +175,8 @@ void cb_parallel_run(const cb_parallel_for *pf, int n, cb_task_fn fn,
 }
 
 int cb_render(const cb_volume *vol, const cb_render_params *params,
-	      const cb_parallel_for *pf, uint8_t *rgb,
-	      cb_render_stats *stats, cb_error *err)
+	      const cb_parallel_for *pf, uint8_t *rgb, cb_render_stats *stats,
+	      cb_error *err)
 {
 	if (stats)
 		memset(stats, 0, sizeof *stats);
@@ -192,8 +200,9 @@ int cb_render(const cb_volume *vol, const cb_render_params *params,
 	memset(&f, 0, sizeof f);
 	cb_camera_setup(&params->camera, vol, params->sample_distance, &f);
 	f.interp = params->interp;
+	f.vector = !params->scalar && cb_kernel_avx2_usable(vol);
 	cb_rgbt *table =
-		cb_alloc(params->alloc, CB_LINEAR_TABLE_SIZE * sizeof *table, 64);
+	    cb_alloc(params->alloc, CB_TABLE_ENTRIES * sizeof *table, 64);
 	if (!table)
 		return cb_error_set(err, CB_E_NOMEM,
 				    "out of memory for the colour table");

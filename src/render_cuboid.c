@@ -19,8 +19,9 @@
  * Parallelism and state locality: the screen is cut into task tiles (64 x
  * 64 by default); each task renders its tile in cuboid order, with the
  * ray state of its own pixels only (48 bytes a pixel, 192 KiB a tile: it
- * stays in L2). The cuboids are binned to tiles once per frame by their
- * projected bounding boxes.
+ * stays in L2; one array per field, so eight
+ * neighbours load as one vector). The cuboids are binned to tiles once per
+ * frame by their projected bounding boxes.
  *
  * Exactness does not depend on the scan conversion. Each visit resumes a
  * ray at its next sample and composites consecutive samples in order, so
@@ -33,6 +34,7 @@
  */
 #include "camera.h"
 #include "frame.h"
+#include "kernel.h"
 
 #include <math.h>
 #include <stdatomic.h>
@@ -43,22 +45,22 @@
 typedef struct cuboid_frame {
 	const cb_frame *f;
 	const cb_render_params *p;
-	int size[3];  /* cuboid size in voxels */
-	int count[3]; /* cuboids per axis */
+	int size[3];	/* cuboid size in voxels */
+	int count[3];	/* cuboids per axis */
 	int eye_col[3]; /* eye's cuboid column per axis, -1..count */
 	/* view coordinates (right, up, depth) = view0 + sum q_a * axis_view[a]
 	 * for voxel coordinates q */
 	double view0[3];
 	double axis_view[3][3];
-	double margin;    /* pixels added around every projected face */
+	double margin;	  /* pixels added around every projected face */
 	double near_eps;  /* perspective: faces are clipped at this depth */
 	double near_dist; /* perspective: cuboids closer to the eye than this
 			     are enumerated over the whole tile */
-	int32_t *visit;   /* cuboid indices in visit order */
-	int32_t *bbox;    /* per cuboid x0, y0, x1, y1 (inclusive pixels) */
+	int32_t *visit;	  /* cuboid indices in visit order */
+	int32_t *bbox;	  /* per cuboid x0, y0, x1, y1 (inclusive pixels) */
 	int task_tile, tiles_x, tiles_y;
 	int32_t *bin_start; /* tiles + 1 offsets into bin */
-	int32_t *bin;       /* cuboid indices per tile, in visit order */
+	int32_t *bin;	    /* cuboid indices per tile, in visit order */
 	uint8_t *rgb;
 	cb_task_stats *stats;
 	atomic_int failed;
@@ -67,10 +69,10 @@ typedef struct cuboid_frame {
 /* The faces of one cuboid that face the eye. */
 typedef struct cuboid_faces {
 	int lo[3], hi[3]; /* voxel extent [lo, hi) */
-	int n;            /* visible faces */
+	int n;		  /* visible faces */
 	int axis[3];
-	int side[3];      /* 1: the face at hi (ray moves +axis), 0: at lo */
-	int near;         /* enumerate over the whole tile */
+	int side[3]; /* 1: the face at hi (ray moves +axis), 0: at lo */
+	int near;    /* enumerate over the whole tile */
 } cuboid_faces;
 
 static void cuboid_extent(const cuboid_frame *cf, int32_t index, int c[3],
@@ -127,8 +129,8 @@ static void to_view(const cuboid_frame *cf, const double q[3], double v[3])
  * lies outside the view, see near_dist). Returns the vertex count (0 if
  * nothing of the face is in front).
  */
-static int face_polygon(const cuboid_frame *cf, const cuboid_faces *cb,
-			int k, double *xs, double *ys)
+static int face_polygon(const cuboid_frame *cf, const cuboid_faces *cb, int k,
+			double *xs, double *ys)
 {
 	const int a = cb->axis[k], b = (a + 1) % 3, c = (a + 2) % 3;
 	double v[4][3];
@@ -237,8 +239,8 @@ static inline int next_in_box(const cb_ray *ray, const int lo[3],
 /* Composites samples while they lie on this side of the face plane
  * (side 1: stop at pos >= plane; side 0: stop at pos < plane). */
 static inline __attribute__((always_inline)) void
-march_face(const cb_frame *f, cb_interp interp, cb_ray *ray, int axis,
-	   int side, float plane)
+march_face(const cb_frame *f, cb_interp interp, cb_ray *ray, int axis, int side,
+	   float plane)
 {
 	float c[3] = {ray->c[0], ray->c[1], ray->c[2]};
 	const int32_t end = ray->n_end;
@@ -310,9 +312,35 @@ typedef struct tile_rect {
 	int x0, y0, x1, y1; /* [x0, x1) x [y0, y1) */
 } tile_rect;
 
+/* Resumes the rays at tile indices i0..i1 (inclusive) through a face. */
+static inline __attribute__((always_inline)) void
+resume_span(const cb_frame *f, cb_interp interp, cb_rays *rs, int i0, int i1,
+	    const cuboid_faces *cb, int axis, int side, float plane,
+	    cb_task_stats *st)
+{
+	if (f->vector) {
+		for (int i = i0; i <= i1; i += 8) {
+			int k = i1 - i + 1 < 8 ? i1 - i + 1 : 8;
+			cb_march8_avx2(f, rs, i, (1u << k) - 1, axis, side,
+				       plane, cb->lo, cb->hi);
+		}
+		st->resumes += i1 - i0 + 1;
+		return;
+	}
+	for (int i = i0; i <= i1; i++) {
+		cb_ray ray;
+		cb_rays_get(rs, i, &ray);
+		if (!next_in_box(&ray, cb->lo, cb->hi))
+			continue;
+		march_face_any(f, interp, &ray, axis, side, plane);
+		cb_rays_put(rs, i, &ray);
+		st->resumes++;
+	}
+}
+
 static inline __attribute__((always_inline)) void
 visit_cuboid(const cuboid_frame *cf, cb_interp interp, int32_t index,
-	     const tile_rect *t, cb_ray *rays, cb_task_stats *st)
+	     const tile_rect *t, cb_rays *rs, cb_task_stats *st)
 {
 	const cb_frame *f = cf->f;
 	const int tw = t->x1 - t->x0;
@@ -320,15 +348,17 @@ visit_cuboid(const cuboid_frame *cf, cb_interp interp, int32_t index,
 	cuboid_faces_of(cf, index, &cb);
 	st->cuboids++;
 	if (cb.near) {
-		for (int y = t->y0; y < t->y1; y++)
-			for (int x = t->x0; x < t->x1; x++) {
-				cb_ray *ray = &rays[(y - t->y0) * tw +
-						    (x - t->x0)];
-				if (!next_in_box(ray, cb.lo, cb.hi))
-					continue;
-				march_box(f, interp, ray, cb.lo, cb.hi);
-				st->resumes++;
-			}
+		/* Rare (next to the eye): the plain loop, whole tile. */
+		const int count = tw * (t->y1 - t->y0);
+		for (int i = 0; i < count; i++) {
+			cb_ray ray;
+			cb_rays_get(rs, i, &ray);
+			if (!next_in_box(&ray, cb.lo, cb.hi))
+				continue;
+			march_box(f, interp, &ray, cb.lo, cb.hi);
+			cb_rays_put(rs, i, &ray);
+			st->resumes++;
+		}
 		return;
 	}
 	for (int k = 0; k < cb.n; k++) {
@@ -356,48 +386,78 @@ visit_cuboid(const cuboid_frame *cf, cb_interp interp, int32_t index,
 			pixel_range(xmin, xmax, cf->margin, f->width, &c0, &c1);
 			c0 = c0 < t->x0 ? t->x0 : c0;
 			c1 = c1 > t->x1 - 1 ? t->x1 - 1 : c1;
-			cb_ray *row = &rays[(y - t->y0) * tw - t->x0];
-			for (int x = c0; x <= c1; x++) {
-				cb_ray *ray = &row[x];
-				if (!next_in_box(ray, cb.lo, cb.hi))
-					continue;
-				march_face_any(f, interp, ray, axis, side,
-					       plane);
-				st->resumes++;
-			}
+			if (c0 > c1)
+				continue;
+			const int row = (y - t->y0) * tw - t->x0;
+			resume_span(f, interp, rs, row + c0, row + c1, &cb,
+				    axis, side, plane, st);
 		}
 	}
 }
 
+/*
+ * Prefetches the voxels of a cuboid (with its one-voxel border for
+ * trilinear sampling). The visit order is known in advance, so the next
+ * cuboid's lines stream in while this one is composited; without it each
+ * line's first use is a demand miss that the short, irregular bursts of a
+ * cuboid visit give the hardware prefetchers no chance to foresee.
+ */
+static void prefetch_cuboid(const cuboid_frame *cf, int32_t index)
+{
+	const cb_frame *f = cf->f;
+	cuboid_faces cb;
+	int c[3];
+	cuboid_extent(cf, index, c, &cb);
+	const int border = f->interp == CB_INTERP_LINEAR;
+	const int x0 = cb.lo[0] - border, bytes = cb.hi[0] + border - x0;
+	for (int z = cb.lo[2] - border; z < cb.hi[2] + border; z++)
+		for (int y = cb.lo[1] - border; y < cb.hi[1] + border; y++) {
+			const uint8_t *row = f->origin + x0 +
+					     (ptrdiff_t)y * f->pitch_y +
+					     (ptrdiff_t)z * f->pitch_z;
+			for (int x = 0; x < bytes; x += 64)
+				__builtin_prefetch(row + x);
+			__builtin_prefetch(row + bytes - 1);
+		}
+}
+
 static inline __attribute__((always_inline)) void
 render_tile(const cuboid_frame *cf, cb_interp interp, const tile_rect *t,
-	    int tile_index, cb_ray *rays, cb_task_stats *st)
+	    int tile_index, cb_rays *rs, cb_task_stats *st)
 {
 	const cb_frame *f = cf->f;
 	const int tw = t->x1 - t->x0;
+	const int count = tw * (t->y1 - t->y0);
 	for (int y = t->y0; y < t->y1; y++)
 		for (int x = t->x0; x < t->x1; x++) {
-			cb_ray *ray = &rays[(y - t->y0) * tw + (x - t->x0)];
-			cb_ray_setup(f, x, y, ray);
-			if (ray->n < ray->n_end) {
+			cb_ray ray;
+			cb_ray_setup(f, x, y, &ray);
+			cb_rays_put(rs, (y - t->y0) * tw + (x - t->x0), &ray);
+			if (ray.n < ray.n_end) {
 				st->rays++;
-				st->samples += ray->n_end - ray->n;
+				st->samples += ray.n_end - ray.n;
 			}
 		}
-	for (int32_t i = cf->bin_start[tile_index];
-	     i < cf->bin_start[tile_index + 1]; i++)
-		visit_cuboid(cf, interp, cf->bin[i], t, rays, st);
-	for (int y = t->y0; y < t->y1; y++)
-		for (int x = t->x0; x < t->x1; x++) {
-			cb_ray *ray = &rays[(y - t->y0) * tw + (x - t->x0)];
-			if (ray->n < ray->n_end) {
-				st->late_rays++;
-				cb_march_to_end(f, interp, ray);
-			}
-			cb_store_pixel(ray, cf->rgb +
-						    ((size_t)y * f->width + x) *
-							    3);
+	const int32_t first = cf->bin_start[tile_index],
+		      last = cf->bin_start[tile_index + 1];
+	if (first < last)
+		prefetch_cuboid(cf, cf->bin[first]);
+	for (int32_t i = first; i < last; i++) {
+		if (i + 1 < last)
+			prefetch_cuboid(cf, cf->bin[i + 1]);
+		visit_cuboid(cf, interp, cf->bin[i], t, rs, st);
+	}
+	/* Safety sweep: complete any ray the cuboid pass left unfinished. */
+	for (int i = 0; i < count; i++) {
+		cb_ray ray;
+		cb_rays_get(rs, i, &ray);
+		if (ray.n < ray.n_end) {
+			st->late_rays++;
+			cb_march_to_end(f, interp, &ray);
 		}
+		int x = t->x0 + i % tw, y = t->y0 + i / tw;
+		cb_store_pixel(&ray, cf->rgb + ((size_t)y * f->width + x) * 3);
+	}
 }
 
 static void tile_task(void *ctx, int index)
@@ -407,23 +467,25 @@ static void tile_task(void *ctx, int index)
 	tile_rect t;
 	t.x0 = (index % cf->tiles_x) * cf->task_tile;
 	t.y0 = (index / cf->tiles_x) * cf->task_tile;
-	t.x1 = t.x0 + cf->task_tile < f->width ? t.x0 + cf->task_tile
-					       : f->width;
-	t.y1 = t.y0 + cf->task_tile < f->height ? t.y0 + cf->task_tile
-						: f->height;
-	size_t n = (size_t)(t.x1 - t.x0) * (size_t)(t.y1 - t.y0);
-	cb_ray *rays = cb_alloc(cf->p->alloc, n * sizeof *rays, 64);
-	if (!rays) {
+	t.x1 =
+	    t.x0 + cf->task_tile < f->width ? t.x0 + cf->task_tile : f->width;
+	t.y1 =
+	    t.y0 + cf->task_tile < f->height ? t.y0 + cf->task_tile : f->height;
+	const int n = (t.x1 - t.x0) * (t.y1 - t.y0);
+	void *mem = cb_alloc(cf->p->alloc, cb_rays_bytes(n), 64);
+	if (!mem) {
 		atomic_store(&cf->failed, 1);
 		return;
 	}
+	cb_rays rs;
+	cb_rays_init(&rs, mem, n);
 	if (f->interp == CB_INTERP_LINEAR)
-		render_tile(cf, CB_INTERP_LINEAR, &t, index, rays,
+		render_tile(cf, CB_INTERP_LINEAR, &t, index, &rs,
 			    &cf->stats[index]);
 	else
-		render_tile(cf, CB_INTERP_NEAREST, &t, index, rays,
+		render_tile(cf, CB_INTERP_NEAREST, &t, index, &rs,
 			    &cf->stats[index]);
-	cb_free(cf->p->alloc, rays);
+	cb_free(cf->p->alloc, mem);
 }
 
 /* Column order along one axis: below the eye ascending, above it
@@ -479,7 +541,7 @@ static int visit_order(cuboid_frame *cf, const cb_render_params *p)
 				c[m] = order[m][j];
 				c[in] = order[in][l];
 				cf->visit[k++] = (c[2] * cf->count[1] + c[1]) *
-							 cf->count[0] +
+						     cf->count[0] +
 						 c[0];
 			}
 	cb_free(p->alloc, buf);
@@ -530,9 +592,8 @@ static int bin_cuboids(cuboid_frame *cf, int32_t ncub)
 {
 	const int ntiles = cf->tiles_x * cf->tiles_y;
 	const int T = cf->task_tile;
-	cf->bin_start = cb_alloc(cf->p->alloc,
-				 ((size_t)ntiles + 1) * sizeof *cf->bin_start,
-				 64);
+	cf->bin_start = cb_alloc(
+	    cf->p->alloc, ((size_t)ntiles + 1) * sizeof *cf->bin_start, 64);
 	if (!cf->bin_start)
 		return CB_E_NOMEM;
 	memset(cf->bin_start, 0, ((size_t)ntiles + 1) * sizeof *cf->bin_start);
@@ -551,13 +612,13 @@ static int bin_cuboids(cuboid_frame *cf, int32_t ncub)
 		return CB_E_NOMEM;
 	for (int t = 0; t < ntiles; t++)
 		cf->bin_start[t + 1] += cf->bin_start[t];
-	cf->bin = cb_alloc(cf->p->alloc,
-			   (size_t)(entries ? entries : 1) * sizeof *cf->bin,
-			   64);
+	cf->bin =
+	    cb_alloc(cf->p->alloc,
+		     (size_t)(entries ? entries : 1) * sizeof *cf->bin, 64);
 	if (!cf->bin)
 		return CB_E_NOMEM;
-	int32_t *fill = cb_alloc(cf->p->alloc, (size_t)ntiles * sizeof *fill,
-				 64);
+	int32_t *fill =
+	    cb_alloc(cf->p->alloc, (size_t)ntiles * sizeof *fill, 64);
 	if (!fill)
 		return CB_E_NOMEM;
 	memcpy(fill, cf->bin_start, (size_t)ntiles * sizeof *fill);
@@ -568,7 +629,7 @@ static int bin_cuboids(cuboid_frame *cf, int32_t ncub)
 		for (int ty = b[1] / T; ty <= b[3] / T; ty++)
 			for (int tx = b[0] / T; tx <= b[2] / T; tx++)
 				cf->bin[fill[ty * cf->tiles_x + tx]++] =
-					cf->visit[i];
+				    cf->visit[i];
 	}
 	cb_free(cf->p->alloc, fill);
 	return CB_OK;
@@ -582,25 +643,30 @@ static void error_margins(cuboid_frame *cf)
 	for (int a = 0; a < 3; a++) {
 		diag2 += (double)f->dims[a] * f->dims[a];
 		max_spacing =
-			f->spacing[a] > max_spacing ? f->spacing[a] : max_spacing;
+		    f->spacing[a] > max_spacing ? f->spacing[a] : max_spacing;
 	}
 	/* A float sample lies within this (world) distance of the exact ray
 	 * through its pixel centre: p0 and n*r are at most a diagonal long
 	 * and each of the few float roundings errs by 2^-24 relative; the
-	 * factor 32 is a wide safety margin. */
-	const double pos_err = 32.0 * sqrt(diag2) * max_spacing * 0x1p-24;
+	 * factor 8 is a safety margin. */
+	const double pos_err = 8.0 * sqrt(diag2) * max_spacing * 0x1p-24;
+	/* Margin in pixels around every projected face: small, since every
+	 * pixel it adds costs a resume attempt, but well above the float error
+	 * of the projection (about 1e-4 pixel at ordinary distances). Rays it
+	 * still misses would be completed by the safety sweep; the tests
+	 * require that none are. */
+	const double margin = 0.125;
 	if (f->ortho) {
-		cf->margin = 2.0 + pos_err / f->pixel_size;
+		cf->margin = margin + pos_err / f->pixel_size;
 		cf->near_eps = 0.0;
 		cf->near_dist = 0.0;
 		return;
 	}
-	cf->margin = 2.0;
+	cf->margin = margin;
 	/* tan of the widest ray angle, margin included. */
-	const double half_diag =
-		0.5 * sqrt((double)f->width * f->width +
-			   (double)f->height * f->height) +
-		cf->margin + 1.0;
+	const double half_diag = 0.5 * sqrt((double)f->width * f->width +
+					    (double)f->height * f->height) +
+				 cf->margin + 1.0;
 	const double tan_max = half_diag * f->pixel_size;
 	const double cos_max = 1.0 / sqrt(1.0 + tan_max * tan_max);
 	/* A sample at distance >= near_dist from the eye projects within
@@ -636,17 +702,19 @@ int cb_render_cuboid_order(const cb_frame *f, const cb_render_params *p,
 			float e = f->eye_voxel[a];
 			cf.eye_col[a] = e < 0.0f ? -1
 					: e >= (float)f->dims[a]
-						? cf.count[a]
-						: (int)e / cf.size[a];
+					    ? cf.count[a]
+					    : (int)e / cf.size[a];
 		}
 		for (int k = 0; k < 3; k++)
 			cf.axis_view[a][k] = 0.0;
 	}
-	/* view coordinates of voxel coordinate q: basis . (q * spacing - eye) */
+	/* view coordinates of voxel coordinate q: basis . (q * spacing - eye)
+	 */
 	const double *basis[3] = {f->right, f->up, f->fwd};
 	for (int k = 0; k < 3; k++) {
-		cf.view0[k] = -(f->eye[0] * basis[k][0] + f->eye[1] * basis[k][1] +
-				f->eye[2] * basis[k][2]);
+		cf.view0[k] =
+		    -(f->eye[0] * basis[k][0] + f->eye[1] * basis[k][1] +
+		      f->eye[2] * basis[k][2]);
 		for (int a = 0; a < 3; a++)
 			cf.axis_view[a][k] = f->spacing[a] * basis[k][a];
 	}

@@ -10,6 +10,7 @@
  * another; tasks are blocks of task_tile x task_tile pixels.
  */
 #include "frame.h"
+#include "kernel.h"
 
 #include <string.h>
 
@@ -24,9 +25,10 @@ typedef struct pixel_job {
 	cb_task_stats *stats; /* one per task */
 } pixel_job;
 
-static inline __attribute__((always_inline)) void
-cast(const cb_frame *f, cb_interp interp, int px, int py, uint8_t *rgb,
-     cb_task_stats *st)
+static inline __attribute__((always_inline)) void cast(const cb_frame *f,
+						       cb_interp interp, int px,
+						       int py, uint8_t *rgb,
+						       cb_task_stats *st)
 {
 	cb_ray ray;
 	cb_ray_setup(f, px, py, &ray);
@@ -38,13 +40,47 @@ cast(const cb_frame *f, cb_interp interp, int px, int py, uint8_t *rgb,
 	cb_store_pixel(&ray, rgb + ((size_t)py * f->width + px) * 3);
 }
 
+/* Pixels x0..x1-1 of row y, eight rays at a time through the vector loop:
+ * still pixel order, each ray walked whole before its group ends. */
+static void cast_span8(const cb_frame *f, int y, int x0, int x1, uint8_t *rgb,
+		       cb_task_stats *st, cb_rays *rs)
+{
+	for (int x = x0; x < x1; x += 8) {
+		int k = x1 - x < 8 ? x1 - x : 8;
+		unsigned mask = 0;
+		for (int i = 0; i < k; i++) {
+			cb_ray ray;
+			cb_ray_setup(f, x + i, y, &ray);
+			cb_rays_put(rs, i, &ray);
+			if (ray.n < ray.n_end) {
+				st->rays++;
+				st->samples += ray.n_end - ray.n;
+				mask |= 1u << i;
+			}
+		}
+		if (mask)
+			cb_march8_avx2(f, rs, 0, mask, -1, 0, 0.0f, NULL, NULL);
+		for (int i = 0; i < k; i++) {
+			cb_ray ray;
+			cb_rays_get(rs, i, &ray);
+			cb_store_pixel(
+			    &ray, rgb + ((size_t)y * f->width + x + i) * 3);
+		}
+	}
+}
+
 static inline __attribute__((always_inline)) void
 rect(const cb_frame *f, cb_interp interp, int x0, int y0, int x1, int y1,
-     uint8_t *rgb, cb_task_stats *st)
+     uint8_t *rgb, cb_task_stats *st, cb_rays *rs)
 {
-	for (int y = y0; y < y1; y++)
+	for (int y = y0; y < y1; y++) {
+		if (f->vector) {
+			cast_span8(f, y, x0, x1, rgb, st, rs);
+			continue;
+		}
 		for (int x = x0; x < x1; x++)
 			cast(f, interp, x, y, rgb, st);
+	}
 }
 
 static void scanline_task(void *ctx, int index)
@@ -54,10 +90,15 @@ static void scanline_task(void *ctx, int index)
 	int y0 = index * BAND_ROWS;
 	int y1 = y0 + BAND_ROWS < f->height ? y0 + BAND_ROWS : f->height;
 	cb_task_stats *st = &job->stats[index];
+	_Alignas(64) float mem[11 * 32];
+	cb_rays rs;
+	cb_rays_init(&rs, mem, 8);
 	if (f->interp == CB_INTERP_LINEAR)
-		rect(f, CB_INTERP_LINEAR, 0, y0, f->width, y1, job->rgb, st);
+		rect(f, CB_INTERP_LINEAR, 0, y0, f->width, y1, job->rgb, st,
+		     &rs);
 	else
-		rect(f, CB_INTERP_NEAREST, 0, y0, f->width, y1, job->rgb, st);
+		rect(f, CB_INTERP_NEAREST, 0, y0, f->width, y1, job->rgb, st,
+		     &rs);
 }
 
 static void tiled_task(void *ctx, int index)
@@ -66,21 +107,24 @@ static void tiled_task(void *ctx, int index)
 	const cb_frame *f = job->f;
 	const int bx0 = (index % job->blocks_x) * job->task_tile;
 	const int by0 = (index / job->blocks_x) * job->task_tile;
-	const int bx1 = bx0 + job->task_tile < f->width ? bx0 + job->task_tile
-							: f->width;
-	const int by1 = by0 + job->task_tile < f->height ? by0 + job->task_tile
-							 : f->height;
+	const int bx1 =
+	    bx0 + job->task_tile < f->width ? bx0 + job->task_tile : f->width;
+	const int by1 =
+	    by0 + job->task_tile < f->height ? by0 + job->task_tile : f->height;
 	cb_task_stats *st = &job->stats[index];
+	_Alignas(64) float mem[11 * 32];
+	cb_rays rs;
+	cb_rays_init(&rs, mem, 8);
 	for (int ty = by0; ty < by1; ty += job->tile)
 		for (int tx = bx0; tx < bx1; tx += job->tile) {
 			int x1 = tx + job->tile < bx1 ? tx + job->tile : bx1;
 			int y1 = ty + job->tile < by1 ? ty + job->tile : by1;
 			if (f->interp == CB_INTERP_LINEAR)
 				rect(f, CB_INTERP_LINEAR, tx, ty, x1, y1,
-				     job->rgb, st);
+				     job->rgb, st, &rs);
 			else
 				rect(f, CB_INTERP_NEAREST, tx, ty, x1, y1,
-				     job->rgb, st);
+				     job->rgb, st, &rs);
 		}
 }
 
@@ -94,8 +138,8 @@ int cb_render_pixel_order(const cb_frame *f, const cb_render_params *p,
 		/* Blocks hold whole tiles, so the walk inside a block is the
 		 * same whatever the block size. */
 		int block = p->task_tile < p->tile
-				    ? p->tile
-				    : p->task_tile / p->tile * p->tile;
+				? p->tile
+				: p->task_tile / p->tile * p->tile;
 		job.tile = p->tile;
 		job.task_tile = block;
 		job.blocks_x = (f->width + block - 1) / block;

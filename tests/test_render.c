@@ -27,9 +27,8 @@ static cb_volume *make_volume(int nx, int ny, int nz, const double *spacing,
 	int dims[3] = {nx, ny, nz};
 	cb_volume *v = NULL;
 	cb_error err;
-	assert_int_equal(cb_volume_create(&v, dims, spacing, NULL, 0, NULL,
-					  &err),
-			 CB_OK);
+	assert_int_equal(
+	    cb_volume_create(&v, dims, spacing, NULL, 0, NULL, &err), CB_OK);
 	unsigned s = seed * 2654435761u + 1u;
 	for (int z = 0; z < nz; z++)
 		for (int y = 0; y < ny; y++) {
@@ -49,7 +48,7 @@ static cb_volume *make_volume(int nx, int ny, int nz, const double *spacing,
 				s ^= s >> 17;
 				s ^= s << 5;
 				val += (double)(s % 21) - 10;
-				row[x] = (uint8_t)(val < 0 ? 0
+				row[x] = (uint8_t)(val < 0     ? 0
 						   : val > 255 ? 255
 							       : val);
 			}
@@ -61,6 +60,7 @@ static cb_volume *make_volume(int nx, int ny, int nz, const double *spacing,
 typedef struct fixture {
 	cb_volume *vol[3];
 	cb_tf tf;
+	cb_tf tf_opaque_zero; /* nothing transparent: value 0 shows too */
 	cb_pool *pool;
 } fixture;
 
@@ -75,6 +75,10 @@ static int setup(void **state)
 	assert_int_equal(cb_tf_parse("0:0,0,0,0;30:0.1,0.2,0.9,0;90:0.9,0.5,"
 				     "0.1,0.15;200:1,1,0.8,0.4;255:1,1,1,0.9",
 				     &fx->tf, &err),
+			 CB_OK);
+	assert_int_equal(cb_tf_parse("0:0.3,0.1,0,0.02;128:0.1,0.9,0.2,0.05;"
+				     "255:1,1,1,0.6",
+				     &fx->tf_opaque_zero, &err),
 			 CB_OK);
 	fx->pool = cb_pool_create(2);
 	assert_non_null(fx->pool);
@@ -110,7 +114,7 @@ typedef struct view {
 static int make_views(view *out, int max)
 {
 	int n = 0;
-	static const double axis[6][2] = {{0, 0},   {90, 0},  {180, 0},
+	static const double axis[6][2] = {{0, 0},   {90, 0}, {180, 0},
 					  {270, 0}, {0, 90}, {0, -90}};
 	for (int i = 0; i < 6; i++)
 		out[n++] = (view){axis[i][0], axis[i][1], 0};
@@ -132,9 +136,9 @@ static int make_views(view *out, int max)
 	out[n++] = (view){10, 89.9, 0};
 	/* Eye inside the volume (bounding sphere radii < 1). */
 	static const double inside[][3] = {
-		{0, 0, 0.3},   {33, 12, 0.5},  {90, 0, 0.2},  {200, -30, 0.6},
-		{45, 35.26, 0.4}, {0, 0, 0.01}, {123, 77, 0.7}, {300, -5, 0.9},
-		{0, 90, 0.35}, {17, -89, 0.25}};
+	    {0, 0, 0.3},      {33, 12, 0.5},  {90, 0, 0.2},   {200, -30, 0.6},
+	    {45, 35.26, 0.4}, {0, 0, 0.01},   {123, 77, 0.7}, {300, -5, 0.9},
+	    {0, 90, 0.35},    {17, -89, 0.25}};
 	for (size_t i = 0; i < sizeof inside / sizeof inside[0]; i++)
 		out[n++] = (view){inside[i][0], inside[i][1], inside[i][2]};
 	unsigned s = 12345;
@@ -144,8 +148,8 @@ static int make_views(view *out, int max)
 		s = s * 1103515245u + 12345u;
 		double el = (double)((s >> 8) % 18000) / 100.0 - 90.0;
 		s = s * 1103515245u + 12345u;
-		double dist = (s >> 8) % 4 == 0 ? 0.3 + (s >> 12) % 60 / 100.0
-						: 0;
+		double dist =
+		    (s >> 8) % 4 == 0 ? 0.3 + (s >> 12) % 60 / 100.0 : 0;
 		out[n++] = (view){az, el, dist};
 	}
 	return n;
@@ -176,12 +180,11 @@ static int count_nonblack(const uint8_t *rgb, size_t pixels)
 static void check_view(const fixture *fx, const cb_volume *v, const view *vw,
 		       int variant, long *nonblack)
 {
-	static const int cuboids[][3] = {
-		{0, 0, 0}, {16, 4, 4}, {7, 5, 3}, {1, 1, 1}, {64, 16, 2},
-		{5, 9, 13}};
+	static const int cuboids[][3] = {{0, 0, 0}, {16, 4, 4},	 {7, 5, 3},
+					 {1, 1, 1}, {64, 16, 2}, {5, 9, 13}};
 	cb_render_params p;
 	cb_render_params_default(&p);
-	p.tf = &fx->tf;
+	p.tf = variant % 4 == 2 ? &fx->tf_opaque_zero : &fx->tf;
 	p.camera.azimuth_deg = vw->az;
 	p.camera.elevation_deg = vw->el;
 	p.camera.distance = vw->dist;
@@ -192,16 +195,28 @@ static void check_view(const fixture *fx, const cb_volume *v, const view *vw,
 	for (int interp = 0; interp < 2; interp++) {
 		p.interp = (cb_interp)interp;
 		p.algo = CB_ALGO_PIXEL;
+		/* The reference: the paper's scalar loop, one ray at a time. */
+		p.scalar = 1;
 		cb_render_stats ref_st;
 		uint8_t *ref = render(v, &p, NULL, &ref_st);
+		/* Every other image: vector loops where the CPU has them,
+		 * except one scalar cuboid-order image per viewpoint. */
+		p.scalar = 0;
+		cb_render_stats st;
+		uint8_t *img = render(v, &p, NULL, &st);
+		if (memcmp(ref, img,
+			   (size_t)p.camera.width * p.camera.height * 3) != 0)
+			fail_msg("vector pixel != scalar pixel at az %g el %g "
+				 "dist %g interp %d variant %d",
+				 vw->az, vw->el, vw->dist, interp, variant);
+		free(img);
 		*nonblack += count_nonblack(ref, (size_t)p.camera.width *
-							 p.camera.height);
+						     p.camera.height);
 		size_t bytes = (size_t)p.camera.width * p.camera.height * 3;
 
 		p.algo = CB_ALGO_TILED;
 		p.tile = variant % 4 == 3 ? 5 : 8;
-		cb_render_stats st;
-		uint8_t *img = render(v, &p, NULL, &st);
+		img = render(v, &p, NULL, &st);
 		if (memcmp(ref, img, bytes) != 0)
 			fail_msg("tiled != pixel at az %g el %g dist %g "
 				 "interp %d variant %d",
@@ -210,10 +225,11 @@ static void check_view(const fixture *fx, const cb_volume *v, const view *vw,
 		free(img);
 
 		p.algo = CB_ALGO_CUBOID;
-		for (int k = 0; k < 2; k++) {
+		for (int k = 0; k < 3; k++) {
 			const int *c = cuboids[(variant + k * 3) % 6];
 			memcpy(p.cuboid, c, sizeof p.cuboid);
 			p.task_tile = k ? 16 : 64;
+			p.scalar = k == 2;
 			cb_parallel_for rev = {reverse_run, NULL};
 			img = render(v, &p, k ? &rev : NULL, &st);
 			if (memcmp(ref, img, bytes) != 0)
@@ -224,14 +240,16 @@ static void check_view(const fixture *fx, const cb_volume *v, const view *vw,
 			assert_int_equal(st.samples, ref_st.samples);
 			assert_int_equal(st.rays, ref_st.rays);
 			if (st.late_rays != 0)
-				fail_msg("cuboid %dx%dx%d left %lld rays to the "
-					 "final sweep at az %g el %g dist %g",
-					 c[0], c[1], c[2], st.late_rays, vw->az,
-					 vw->el, vw->dist);
+				fail_msg(
+				    "cuboid %dx%dx%d left %lld rays to the "
+				    "final sweep at az %g el %g dist %g",
+				    c[0], c[1], c[2], st.late_rays, vw->az,
+				    vw->el, vw->dist);
 			free(img);
 		}
 		memset(p.cuboid, 0, sizeof p.cuboid);
 		p.task_tile = 64;
+		p.scalar = 0;
 		free(ref);
 	}
 }
@@ -287,7 +305,8 @@ static void test_thread_count_independence(void **state)
 				cb_parallel_for pf = {cb_pool_parallel_for,
 						      pools[t]};
 				p.task_tile = 8 + 13 * t;
-				uint8_t *img = render(fx->vol[1], &p, &pf, NULL);
+				uint8_t *img =
+				    render(fx->vol[1], &p, &pf, NULL);
 				assert_memory_equal(ref, img, 80 * 60 * 3);
 				free(img);
 			}
@@ -350,9 +369,11 @@ static void reference_render(const cb_volume *v, const cb_tf *tf, double az,
 				double q[3];
 				int inside = 1;
 				for (int a = 0; a < 3; a++) {
-					q[a] = (eye[a] + k * step * d[a] / len) /
-					       v->spacing[a];
-					inside &= q[a] >= 0 && q[a] < v->dims[a];
+					q[a] =
+					    (eye[a] + k * step * d[a] / len) /
+					    v->spacing[a];
+					inside &=
+					    q[a] >= 0 && q[a] < v->dims[a];
 				}
 				if (!inside)
 					continue;
@@ -382,9 +403,11 @@ static void reference_render(const cb_volume *v, const cb_tf *tf, double az,
 						  rgba[3] * rgba[ch];
 			}
 			for (int ch = 0; ch < 3; ch++) {
-				double cl = col[ch] < 0 ? 0 : (col[ch] > 1 ? 1 : col[ch]);
+				double cl = col[ch] < 0
+						? 0
+						: (col[ch] > 1 ? 1 : col[ch]);
 				rgb[(py * w + px) * 3 + ch] =
-					(uint8_t)(cl * 255 + 0.5);
+				    (uint8_t)(cl * 255 + 0.5);
 			}
 		}
 }
@@ -392,7 +415,7 @@ static void reference_render(const cb_volume *v, const cb_tf *tf, double az,
 static void test_matches_double_reference(void **state)
 {
 	fixture *fx = *state;
-	const double views[][2] = {{0, 0},  {90, 0},    {45, 35.26},
+	const double views[][2] = {{0, 0},     {90, 0},	 {45, 35.26},
 				   {200, -60}, {10, 90}, {313, 17}};
 	for (int vol = 0; vol < 3; vol++)
 		for (size_t vi = 0; vi < sizeof views / sizeof views[0]; vi++) {
@@ -418,15 +441,18 @@ static void test_matches_double_reference(void **state)
 				lit += ref[i] > 0;
 			}
 			if (lit <= w * h * 3 / 20)
-				fail_msg("vol %d view %zu: only %d lit (worst %d, over %d)", vol, vi, lit, worst, over);
+				fail_msg("vol %d view %zu: only %d lit (worst "
+					 "%d, over %d)",
+					 vol, vi, lit, worst, over);
 			/* Float vs double and the quarter-value table differ
 			 * slightly; a sample that lands exactly on the box
 			 * boundary may be in or out, which moves a few
 			 * pixels by a little more. */
 			if (over > w * h * 3 / 100 || worst > 12)
-				fail_msg("vol %d view %zu: %d channels differ by "
-					 "more than 2, worst %d",
-					 vol, vi, over, worst);
+				fail_msg(
+				    "vol %d view %zu: %d channels differ by "
+				    "more than 2, worst %d",
+				    vol, vi, over, worst);
 			free(img);
 		}
 }
@@ -503,18 +529,17 @@ static void test_params_rejected(void **state)
 	cb_render_params p;
 	cb_error err;
 	uint8_t px[3];
-#define REJECT(field_assign, word)                                         \
-	do {                                                               \
-		cb_render_params_default(&p);                              \
-		p.camera.width = p.camera.height = 1;                      \
-		field_assign;                                              \
-		memset(&err, 0, sizeof err);                               \
-		assert_int_not_equal(cb_render(fx->vol[0], &p, NULL, px,   \
-					       NULL, &err),                \
-				     CB_OK);                               \
-		if (!strstr(err.message, word))                            \
-			fail_msg("error '%s' does not name '%s'",          \
-				 err.message, word);                       \
+#define REJECT(field_assign, word)                                             \
+	do {                                                                   \
+		cb_render_params_default(&p);                                  \
+		p.camera.width = p.camera.height = 1;                          \
+		field_assign;                                                  \
+		memset(&err, 0, sizeof err);                                   \
+		assert_int_not_equal(                                          \
+		    cb_render(fx->vol[0], &p, NULL, px, NULL, &err), CB_OK);   \
+		if (!strstr(err.message, word))                                \
+			fail_msg("error '%s' does not name '%s'", err.message, \
+				 word);                                        \
 	} while (0)
 	REJECT(p.camera.azimuth_deg = NAN, "az");
 	REJECT(p.camera.elevation_deg = INFINITY, "el");
@@ -551,14 +576,15 @@ static void test_render_allocation_failure(void **state)
 		cb_failing_allocator fa;
 		cb_failing_allocator_init(&fa, -1);
 		p.alloc = &fa.base;
-		assert_int_equal(cb_render(fx->vol[0], &p, NULL, rgb, NULL, NULL),
-				 CB_OK);
+		assert_int_equal(
+		    cb_render(fx->vol[0], &p, NULL, rgb, NULL, NULL), CB_OK);
 		const long total = fa.count;
 		assert_true(total >= 2);
 		for (long k = 0; k < total; k++) {
 			cb_failing_allocator_init(&fa, k);
 			cb_error err = {0};
-			int rc = cb_render(fx->vol[0], &p, NULL, rgb, NULL, &err);
+			int rc =
+			    cb_render(fx->vol[0], &p, NULL, rgb, NULL, &err);
 			assert_int_equal(rc, CB_E_NOMEM);
 			assert_non_null(strstr(err.message, "memory"));
 			assert_int_equal(fa.live, 0);
@@ -589,15 +615,15 @@ static void test_stats_and_state_size(void **state)
 int main(void)
 {
 	const struct CMUnitTest tests[] = {
-		cmocka_unit_test(test_bit_exact_cubic),
-		cmocka_unit_test(test_bit_exact_noncubic),
-		cmocka_unit_test(test_bit_exact_anisotropic),
-		cmocka_unit_test(test_thread_count_independence),
-		cmocka_unit_test(test_matches_double_reference),
-		cmocka_unit_test(test_camera_orientation),
-		cmocka_unit_test(test_params_rejected),
-		cmocka_unit_test(test_render_allocation_failure),
-		cmocka_unit_test(test_stats_and_state_size),
+	    cmocka_unit_test(test_bit_exact_cubic),
+	    cmocka_unit_test(test_bit_exact_noncubic),
+	    cmocka_unit_test(test_bit_exact_anisotropic),
+	    cmocka_unit_test(test_thread_count_independence),
+	    cmocka_unit_test(test_matches_double_reference),
+	    cmocka_unit_test(test_camera_orientation),
+	    cmocka_unit_test(test_params_rejected),
+	    cmocka_unit_test(test_render_allocation_failure),
+	    cmocka_unit_test(test_stats_and_state_size),
 	};
 	return cmocka_run_group_tests(tests, setup, teardown);
 }

@@ -146,6 +146,8 @@ int main(int argc, char **argv)
 		} else if (!strcmp(a, "--task-tile")) {
 			p.task_tile = cli_int(
 			    prog, a, cli_value(prog, argc, argv, &i), 1, 4096);
+		} else if (!strcmp(a, "--scalar")) {
+			p.scalar = 1;
 		} else if (!strcmp(a, "--step")) {
 			p.sample_distance = cli_double(
 			    prog, a, cli_value(prog, argc, argv, &i));

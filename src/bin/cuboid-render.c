@@ -86,6 +86,8 @@ int main(int argc, char **argv)
 			if (cb_interp_parse(v, &p.interp))
 				cli_bad(prog, a, v,
 					"expected nearest or linear");
+		} else if (!strcmp(a, "--scalar")) {
+			p.scalar = 1;
 		} else if (!strcmp(a, "--step")) {
 			p.sample_distance = cli_double(
 			    prog, a, cli_value(prog, argc, argv, &i));

@@ -1,0 +1,88 @@
+/*
+ * kernel.h - ray state in structure-of-arrays form and the vector sample
+ * loops that march several rays at once (internal).
+ */
+#ifndef CUBOID_KERNEL_H
+#define CUBOID_KERNEL_H
+
+#include "frame.h"
+
+#include <string.h>
+
+/* State of a block of rays, one array per field, so that the state of 8
+ * consecutive rays loads as one vector. Arrays hold `capacity` entries:
+ * a multiple of 16 with room for a vector load past the last ray. */
+typedef struct cb_rays {
+	float *p0[3], *r[3], *c[3];
+	int32_t *n, *n_end;
+	int capacity;
+} cb_rays;
+
+/* Bytes of memory cb_rays_init needs for count rays. */
+static inline int cb_rays_capacity(int count)
+{
+	/* Room for a vector load of 8 starting at the last ray. */
+	return (count + 8 + 15) / 16 * 16;
+}
+
+static inline size_t cb_rays_bytes(int count)
+{
+	return (size_t)cb_rays_capacity(count) * 11 * sizeof(float);
+}
+
+/* Carves the arrays out of mem (64-byte aligned, cb_rays_bytes(count)). */
+static inline void cb_rays_init(cb_rays *rs, void *mem, int count)
+{
+	int cap = cb_rays_capacity(count);
+	float *p = mem;
+	memset(mem, 0, cb_rays_bytes(count));
+	for (int a = 0; a < 3; a++) {
+		rs->p0[a] = p + (size_t)cap * a;
+		rs->r[a] = p + (size_t)cap * (3 + a);
+		rs->c[a] = p + (size_t)cap * (6 + a);
+	}
+	rs->n = (int32_t *)(void *)(p + (size_t)cap * 9);
+	rs->n_end = (int32_t *)(void *)(p + (size_t)cap * 10);
+	rs->capacity = cap;
+}
+
+static inline void cb_rays_put(cb_rays *rs, int i, const cb_ray *ray)
+{
+	for (int a = 0; a < 3; a++) {
+		rs->p0[a][i] = ray->p0[a];
+		rs->r[a][i] = ray->r[a];
+		rs->c[a][i] = ray->c[a];
+	}
+	rs->n[i] = ray->n;
+	rs->n_end[i] = ray->n_end;
+}
+
+static inline void cb_rays_get(const cb_rays *rs, int i, cb_ray *ray)
+{
+	for (int a = 0; a < 3; a++) {
+		ray->p0[a] = rs->p0[a][i];
+		ray->r[a] = rs->r[a][i];
+		ray->c[a] = rs->c[a][i];
+	}
+	ray->n = rs->n[i];
+	ray->n_end = rs->n_end[i];
+	ray->pad_ = 0;
+}
+
+/*
+ * Marches the rays i0..i0+7 of rs whose bit is set in mask (bit k = ray
+ * i0 + k): each composites samples from n while n < n_end and, when
+ * axis >= 0, while the sample stays on this side of the face plane
+ * (side 1: pos[axis] < plane; side 0: pos[axis] >= plane). When lo/hi are
+ * given, a ray resumes only if its next sample's voxel lies in [lo, hi).
+ * The results equal the scalar loop's bit for bit. Needs AVX2.
+ */
+void cb_march8_avx2(const cb_frame *f, cb_rays *rs, int i0, unsigned mask,
+		    int axis, int side, float plane, const int *lo,
+		    const int *hi);
+
+/* Whether the AVX2 loop may run: the CPU has it and the volume's offsets
+ * fit in 32 bits. */
+int cb_kernel_avx2_usable(const cb_volume *vol);
+
+#endif
