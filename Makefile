@@ -86,3 +86,6 @@ clean:
 	rm -rf $(BUILD)
 
 -include $(wildcard $(BUILD)/obj/*/*.d $(BUILD)/obj/*/*/*.d)
+
+# Extra targets (sanitizers, valgrind, fuzzing): one file each under mk/.
+-include $(wildcard mk/*.mk)
