@@ -21,7 +21,10 @@
     spark: $('spark'), legend: $('legend'), info: $('info'), frames: $('frames'),
   };
 
-  const HOME = { az: 30, el: 20, zoom: 1 };
+  // zoom 1 is the server's fit distance: the bounding sphere fills the
+  // shorter side, which leaves a cube's volume small; 1.2 lets it fill
+  // the view from most directions.
+  const HOME = { az: 30, el: 20, zoom: 1.2 };
   const ALGOS = ['cuboid', 'tiled', 'pixel'];
   const COLORS = { cuboid: '#5fb3ff', tiled: '#ffb454', pixel: '#c792ea' };
   const HISTORY = 100;
@@ -66,7 +69,7 @@
     if (ui.volume.value) p.set('volume', ui.volume.value);
     p.set('az', cam.az.toFixed(2));
     p.set('el', cam.el.toFixed(2));
-    if (cam.zoom !== 1) p.set('dist', (fitDistance() / cam.zoom).toFixed(4));
+    p.set('dist', (fitDistance() / cam.zoom).toFixed(4));
     if (ui.tf.value) p.set('tf', ui.tf.value);
     p.set('algo', ui.algo.value);
     p.set('interp', ui.interp.value);
@@ -220,6 +223,10 @@
         if (i === 0) g.moveTo(x, y); else g.lineTo(x, y);
       });
       g.stroke();
+      // A dot on the newest value, so a series of one frame shows too.
+      const lx = cw, ly = ch - (ch - 4) * (h[h.length - 1] / max) - 1;
+      g.fillStyle = COLORS[a];
+      g.beginPath(); g.arc(lx - 2, ly, 2, 0, 2 * Math.PI); g.fill();
       parts.push(`<span><i style="background:${COLORS[a]}"></i>${a} ${fmt(median(h))} ms</span>`);
     }
     ui.legend.innerHTML = parts.join('');
