@@ -1001,25 +1001,37 @@ static void test_client_disconnect_cancels(void **state)
 {
 	(void)state;
 	double before = stats_num(g_srv.port, "frames_cancelled");
-	/* A big, slow frame whose client hangs up at once. */
-	for (int i = 0; i < 2; i++) {
-		int fd = connect_to(g_srv.port);
-		assert_true(fd >= 0);
-		char req[256];
-		int n = snprintf(req, sizeof req,
-				 "GET /render?w=4096&h=4096&interp=linear"
-				 "&step=0.25&az=%d HTTP/1.1\r\nHost: x\r\n\r\n",
-				 i);
-		send_all(fd, req, (size_t)n);
-		close(fd);
+	/* A big, slow frame (tens of seconds if finished) whose client hangs
+	 * up once it is rendering: the server must notice between tiles and
+	 * drop it. Waiting for "running" first makes sure the request was
+	 * read and queued before the close. */
+	int fd = connect_to(g_srv.port);
+	assert_true(fd >= 0);
+	static const char req[] = "GET /render?w=4096&h=4096&interp=linear"
+				  "&step=0.25 HTTP/1.1\r\nHost: x\r\n\r\n";
+	send_all(fd, req, sizeof req - 1);
+	int running = 0;
+	for (int i = 0; i < 250 && !running; i++) {
+		struct timespec ts = {0, 20000000};
+		nanosleep(&ts, NULL);
+		running = stats_num(g_srv.port, "queue.running") >= 1;
 	}
+	assert_true(running);
+	close(fd);
 	double after = before;
-	for (int i = 0; i < 300 && after < before + 2; i++) {
+	for (int i = 0; i < 300 && after < before + 1; i++) {
 		struct timespec ts = {0, 20000000};
 		nanosleep(&ts, NULL);
 		after = stats_num(g_srv.port, "frames_cancelled");
 	}
-	assert_true(after >= before + 2);
+	assert_true(after >= before + 1);
+	for (int i = 0; i < 250; i++) {
+		if (stats_num(g_srv.port, "queue.running") == 0)
+			break;
+		struct timespec ts = {0, 20000000};
+		nanosleep(&ts, NULL);
+	}
+	assert_true(stats_num(g_srv.port, "queue.running") == 0);
 	/* And the server still answers normally. */
 	resp r;
 	get(g_srv.port, "/render?w=32&h=32", &r);
