@@ -327,8 +327,11 @@ static void read_resp(int fd, resp *r, int head_only)
 			break;
 		if (n == cap) {
 			cap *= 2;
-			buf = realloc(buf, cap);
-			assert_non_null(buf);
+			unsigned char *nb = realloc(buf, cap);
+			if (!nb)
+				free(buf);
+			assert_non_null(nb);
+			buf = nb;
 		}
 		ssize_t got = recv(fd, buf + n, cap - n, 0);
 		if (got <= 0) {
@@ -1044,7 +1047,7 @@ static void test_client_disconnect_cancels(void **state)
 static void test_queue_full_503(void **state)
 {
 	(void)state;
-	srv s;
+	srv s = {0};
 	const char *extra[] = {"--threads", "1", "--workers", "1",
 			       "--queue",   "1", "--quiet",   NULL};
 	srv_start(&s, extra);
@@ -1073,7 +1076,7 @@ static void test_queue_full_503(void **state)
 static void test_max_pixels_flag(void **state)
 {
 	(void)state;
-	srv s;
+	srv s = {0};
 	const char *extra[] = {"--max-pixels", "10000", "--quiet", NULL};
 	srv_start(&s, extra);
 	resp r;
@@ -1089,7 +1092,7 @@ static void test_max_pixels_flag(void **state)
 static void test_shutdown_under_load(void **state)
 {
 	(void)state;
-	srv s;
+	srv s = {0};
 	const char *extra[] = {"--threads", "2", "--queue", "8", NULL};
 	srv_start(&s, extra);
 	burst b[12];

@@ -326,7 +326,7 @@ void server_request_done(void *ctx, const http_done_info *info)
 	char uri[2001];
 	const char *u = info->uri ? info->uri : "-";
 	size_t k = 0;
-	for (; u[k] && k < sizeof uri - 1; k++) {
+	for (; k < sizeof uri - 1 && u[k]; k++) {
 		unsigned char c = (unsigned char)u[k];
 		uri[k] = (c < 0x20 || c == 0x7f) ? '?' : (char)c;
 	}
