@@ -81,6 +81,22 @@ void cb_march8_avx2(const cb_frame *f, cb_rays *rs, int i0, unsigned mask,
 		    int axis, int side, float plane, const int *lo,
 		    const int *hi);
 
+/* How a ray listed for a face leaves the cuboid: when pos[axis] crosses
+ * plane (side 1: pos >= plane; side 0: pos < plane). */
+typedef struct cb_face_rule {
+	int axis, side;
+	float plane;
+} cb_face_rule;
+
+/*
+ * Marches the rays of list[0..count): entry e names ray e >> 2 of rs and
+ * rule rules[e & 3]. Each composites from its n while n < n_end and it has
+ * not crossed its rule's plane. A ray must appear at most once, and its
+ * next sample must lie in the cuboid. Bit-identical to the scalar loop.
+ */
+void cb_march_list_avx2(const cb_frame *f, cb_rays *rs, const uint32_t *list,
+			int count, const cb_face_rule *rules);
+
 /* Whether the AVX2 loop may run: the CPU has it and the volume's offsets
  * fit in 32 bits. */
 int cb_kernel_avx2_usable(const cb_volume *vol);

@@ -47,6 +47,90 @@ static AVX2 __m128 composite(__m128 c, const cb_rgbt *e)
 	return _mm_add_ps(_mm_mul_ps(c, _mm_shuffle_ps(s, s, 0xff)), s);
 }
 
+/* Composites one sample of each active lane at (x, y, z) into c[lane]. */
+static AVX2 void sample8(const cb_frame *f, cb_interp interp, __m256 x,
+			 __m256 y, __m256 z, __m256i active, __m128 c[8])
+{
+	const __m256i pitch_y = _mm256_set1_epi32((int)f->pitch_y),
+		      pitch_z = _mm256_set1_epi32((int)f->pitch_z);
+	const __m256i ident = _mm256_set1_epi32(identity_entry(interp));
+	const cb_rgbt *table = f->table;
+	_Alignas(32) int32_t off[8], ent[8];
+	_Alignas(32) int32_t w00[8], w10[8], w01[8], w11[8];
+	if (interp == CB_INTERP_LINEAR) {
+		const __m256 half = _mm256_set1_ps(0.5f);
+		const __m256 ux = _mm256_add_ps(x, half),
+			     uy = _mm256_add_ps(y, half),
+			     uz = _mm256_add_ps(z, half);
+		const __m256i ix = _mm256_cvttps_epi32(ux),
+			      iy = _mm256_cvttps_epi32(uy),
+			      iz = _mm256_cvttps_epi32(uz);
+		const __m256 fx = _mm256_sub_ps(ux, _mm256_cvtepi32_ps(ix)),
+			     fy = _mm256_sub_ps(uy, _mm256_cvtepi32_ps(iy)),
+			     fz = _mm256_sub_ps(uz, _mm256_cvtepi32_ps(iz));
+		__m256i idx = _mm256_add_epi32(
+		    ix, _mm256_add_epi32(_mm256_mullo_epi32(iy, pitch_y),
+					 _mm256_mullo_epi32(iz, pitch_z)));
+		/* finished lanes read a harmless voxel */
+		idx = _mm256_and_si256(idx, active);
+		_mm256_store_si256((__m256i *)off, idx);
+		const uint8_t *b = f->origin - 1 - f->pitch_y - f->pitch_z;
+		const ptrdiff_t sy = f->pitch_y, sz = f->pitch_z;
+		for (int k = 0; k < 8; k++) {
+			/* a voxel and its +x neighbour in one load */
+			const uint8_t *p = b + off[k];
+			uint16_t u;
+			memcpy(&u, p, 2);
+			w00[k] = u;
+			memcpy(&u, p + sy, 2);
+			w10[k] = u;
+			memcpy(&u, p + sz, 2);
+			w01[k] = u;
+			memcpy(&u, p + sy + sz, 2);
+			w11[k] = u;
+		}
+		const __m256i byte = _mm256_set1_epi32(0xff);
+#define LO(w)                                                                  \
+	_mm256_cvtepi32_ps(                                                    \
+	    _mm256_and_si256(_mm256_load_si256((const __m256i *)w), byte))
+#define HI(w)                                                                  \
+	_mm256_cvtepi32_ps(                                                    \
+	    _mm256_srli_epi32(_mm256_load_si256((const __m256i *)w), 8))
+		const __m256 a00 = lerp(LO(w00), HI(w00), fx);
+		const __m256 a10 = lerp(LO(w10), HI(w10), fx);
+		const __m256 a01 = lerp(LO(w01), HI(w01), fx);
+		const __m256 a11 = lerp(LO(w11), HI(w11), fx);
+#undef LO
+#undef HI
+		const __m256 b0 = lerp(a00, a10, fy);
+		const __m256 b1 = lerp(a01, a11, fy);
+		const __m256 v = lerp(b0, b1, fz);
+		__m256i e = _mm256_cvttps_epi32(_mm256_add_ps(
+		    _mm256_mul_ps(v, _mm256_set1_ps(CB_LINEAR_TABLE_SCALE)),
+		    half));
+		e = _mm256_blendv_epi8(ident, e, active);
+		_mm256_store_si256((__m256i *)ent, e);
+		for (int k = 0; k < 8; k++)
+			c[k] = composite(c[k], &table[ent[k]]);
+	} else {
+		__m256i idx = _mm256_add_epi32(
+		    _mm256_cvttps_epi32(x),
+		    _mm256_add_epi32(
+			_mm256_mullo_epi32(_mm256_cvttps_epi32(y), pitch_y),
+			_mm256_mullo_epi32(_mm256_cvttps_epi32(z), pitch_z)));
+		idx = _mm256_and_si256(idx, active);
+		_mm256_store_si256((__m256i *)off, idx);
+		/* ent: 0 for active lanes, 256 (identity) otherwise */
+		_mm256_store_si256((__m256i *)ent,
+				   _mm256_andnot_si256(active, ident));
+		const uint8_t *o = f->origin;
+		for (int k = 0; k < 8; k++) {
+			int e = o[off[k]] | ent[k];
+			c[k] = composite(c[k], &table[e]);
+		}
+	}
+}
+
 /*
  * Positions, voxel offsets and interpolation weights are computed for 8
  * rays in vector registers; voxels and table entries are then loaded lane
@@ -71,8 +155,6 @@ static AVX2 void march8(const cb_frame *f, cb_interp interp, cb_rays *rs,
 	const __m256 rx = _mm256_loadu_ps(rs->r[0] + i0),
 		     ry = _mm256_loadu_ps(rs->r[1] + i0),
 		     rz = _mm256_loadu_ps(rs->r[2] + i0);
-	const __m256i pitch_y = _mm256_set1_epi32((int)f->pitch_y),
-		      pitch_z = _mm256_set1_epi32((int)f->pitch_z);
 	if (lo) {
 		/* Resume only rays whose next sample lies in the box. */
 		__m256 fn = _mm256_cvtepi32_ps(n);
@@ -96,10 +178,6 @@ static AVX2 void march8(const cb_frame *f, cb_interp interp, cb_rays *rs,
 		c[k] = _mm_setr_ps(rs->c[0][i0 + k], rs->c[1][i0 + k],
 				   rs->c[2][i0 + k], 0.0f);
 	const __m256 vplane = _mm256_set1_ps(plane);
-	const __m256i ident = _mm256_set1_epi32(identity_entry(interp));
-	const cb_rgbt *table = f->table;
-	_Alignas(32) int32_t off[8], ent[8];
-	_Alignas(32) int32_t w00[8], w10[8], w01[8], w11[8];
 	for (;;) {
 		const __m256 fn = _mm256_cvtepi32_ps(n);
 		const __m256 x = _mm256_sub_ps(px, _mm256_mul_ps(fn, rx));
@@ -116,86 +194,7 @@ static AVX2 void march8(const cb_frame *f, cb_interp interp, cb_rays *rs,
 			if (_mm256_testz_si256(active, active))
 				break;
 		}
-		if (interp == CB_INTERP_LINEAR) {
-			const __m256 half = _mm256_set1_ps(0.5f);
-			const __m256 ux = _mm256_add_ps(x, half),
-				     uy = _mm256_add_ps(y, half),
-				     uz = _mm256_add_ps(z, half);
-			const __m256i ix = _mm256_cvttps_epi32(ux),
-				      iy = _mm256_cvttps_epi32(uy),
-				      iz = _mm256_cvttps_epi32(uz);
-			const __m256 fx = _mm256_sub_ps(ux,
-							_mm256_cvtepi32_ps(ix)),
-				     fy = _mm256_sub_ps(uy,
-							_mm256_cvtepi32_ps(iy)),
-				     fz = _mm256_sub_ps(uz,
-							_mm256_cvtepi32_ps(iz));
-			__m256i idx = _mm256_add_epi32(
-			    ix,
-			    _mm256_add_epi32(_mm256_mullo_epi32(iy, pitch_y),
-					     _mm256_mullo_epi32(iz, pitch_z)));
-			/* finished lanes read a harmless voxel */
-			idx = _mm256_and_si256(idx, active);
-			_mm256_store_si256((__m256i *)off, idx);
-			const uint8_t *b =
-			    f->origin - 1 - f->pitch_y - f->pitch_z;
-			const ptrdiff_t sy = f->pitch_y, sz = f->pitch_z;
-			for (int k = 0; k < 8; k++) {
-				/* a voxel and its +x neighbour in one load */
-				const uint8_t *p = b + off[k];
-				uint16_t u;
-				memcpy(&u, p, 2);
-				w00[k] = u;
-				memcpy(&u, p + sy, 2);
-				w10[k] = u;
-				memcpy(&u, p + sz, 2);
-				w01[k] = u;
-				memcpy(&u, p + sy + sz, 2);
-				w11[k] = u;
-			}
-			const __m256i byte = _mm256_set1_epi32(0xff);
-#define LO(w)                                                                  \
-	_mm256_cvtepi32_ps(                                                    \
-	    _mm256_and_si256(_mm256_load_si256((const __m256i *)w), byte))
-#define HI(w)                                                                  \
-	_mm256_cvtepi32_ps(                                                    \
-	    _mm256_srli_epi32(_mm256_load_si256((const __m256i *)w), 8))
-			const __m256 a00 = lerp(LO(w00), HI(w00), fx);
-			const __m256 a10 = lerp(LO(w10), HI(w10), fx);
-			const __m256 a01 = lerp(LO(w01), HI(w01), fx);
-			const __m256 a11 = lerp(LO(w11), HI(w11), fx);
-#undef LO
-#undef HI
-			const __m256 b0 = lerp(a00, a10, fy);
-			const __m256 b1 = lerp(a01, a11, fy);
-			const __m256 v = lerp(b0, b1, fz);
-			__m256i e = _mm256_cvttps_epi32(_mm256_add_ps(
-			    _mm256_mul_ps(
-				v, _mm256_set1_ps(CB_LINEAR_TABLE_SCALE)),
-			    half));
-			e = _mm256_blendv_epi8(ident, e, active);
-			_mm256_store_si256((__m256i *)ent, e);
-			for (int k = 0; k < 8; k++)
-				c[k] = composite(c[k], &table[ent[k]]);
-		} else {
-			__m256i idx = _mm256_add_epi32(
-			    _mm256_cvttps_epi32(x),
-			    _mm256_add_epi32(
-				_mm256_mullo_epi32(_mm256_cvttps_epi32(y),
-						   pitch_y),
-				_mm256_mullo_epi32(_mm256_cvttps_epi32(z),
-						   pitch_z)));
-			idx = _mm256_and_si256(idx, active);
-			_mm256_store_si256((__m256i *)off, idx);
-			/* ent: 0 for active lanes, 256 (identity) otherwise */
-			_mm256_store_si256((__m256i *)ent,
-					   _mm256_andnot_si256(active, ident));
-			const uint8_t *o = f->origin;
-			for (int k = 0; k < 8; k++) {
-				int e = o[off[k]] | ent[k];
-				c[k] = composite(c[k], &table[e]);
-			}
-		}
+		sample8(f, interp, x, y, z, active, c);
 		n = _mm256_sub_epi32(n, active); /* active lanes are -1 */
 		active = _mm256_and_si256(active, _mm256_cmpgt_epi32(end, n));
 		if (_mm256_testz_si256(active, active))
@@ -211,6 +210,131 @@ static AVX2 void march8(const cb_frame *f, cb_interp interp, cb_rays *rs,
 		rs->c[1][i0 + k] = out[1];
 		rs->c[2][i0 + k] = out[2];
 	}
+}
+
+/*
+ * Marches a list of rays, each until it crosses the plane of the face it was
+ * listed for (or ends), keeping all 8 lanes busy: a lane whose ray leaves
+ * writes it back and takes the next ray of the list. Cuboid visits give
+ * short segments of varied length, so fixed groups of 8 would idle half
+ * their lanes; refilling keeps them full.
+ */
+static AVX2 void march_list(const cb_frame *f, cb_interp interp, cb_rays *rs,
+			    const uint32_t *list, int count,
+			    const cb_face_rule *rules)
+{
+	_Alignas(32) int32_t l_idx[8], l_n[8], l_end[8], l_ax0[8], l_ax1[8],
+	    l_side0[8];
+	_Alignas(32) float l_p[3][8], l_r[3][8], l_plane[8];
+	__m128 c[8];
+	int next = 0;
+	for (int k = 0; k < 8; k++)
+		l_idx[k] = -1;
+	unsigned refill = 0xff;
+	__m256i n = _mm256_setzero_si256(), end = n, valid = n, ax0 = n,
+		ax1 = n, side0 = n;
+	__m256 px = _mm256_setzero_ps(), py = px, pz = px, rx = px, ry = px,
+	       rz = px, plane = px;
+	for (;;) {
+		if (refill) {
+			_mm256_store_si256((__m256i *)l_n, n);
+			for (unsigned m = refill; m; m &= m - 1) {
+				const int k = __builtin_ctz(m);
+				int i = l_idx[k];
+				if (i >= 0) { /* write back the finished ray */
+					_Alignas(16) float out[4];
+					_mm_store_ps(out, c[k]);
+					rs->n[i] = l_n[k];
+					rs->c[0][i] = out[0];
+					rs->c[1][i] = out[1];
+					rs->c[2][i] = out[2];
+				}
+				if (next == count) {
+					l_idx[k] = -1;
+					l_n[k] = l_end[k] = 0;
+					continue;
+				}
+				const uint32_t e = list[next++];
+				const cb_face_rule *rule = &rules[e & 3];
+				i = (int)(e >> 2);
+				l_idx[k] = i;
+				l_n[k] = rs->n[i];
+				l_end[k] = rs->n_end[i];
+				for (int a = 0; a < 3; a++) {
+					l_p[a][k] = rs->p0[a][i];
+					l_r[a][k] = rs->r[a][i];
+				}
+				l_plane[k] = rule->plane;
+				l_ax0[k] = rule->axis == 0 ? -1 : 0;
+				l_ax1[k] = rule->axis == 1 ? -1 : 0;
+				l_side0[k] = rule->side ? 0 : -1;
+				c[k] = _mm_setr_ps(rs->c[0][i], rs->c[1][i],
+						   rs->c[2][i], 0.0f);
+			}
+			refill = 0;
+			n = _mm256_load_si256((const __m256i *)l_n);
+			end = _mm256_load_si256((const __m256i *)l_end);
+			valid = _mm256_cmpgt_epi32(
+			    _mm256_load_si256((const __m256i *)l_idx),
+			    _mm256_set1_epi32(-1));
+			if (_mm256_testz_si256(valid, valid))
+				break;
+			ax0 = _mm256_load_si256((const __m256i *)l_ax0);
+			ax1 = _mm256_load_si256((const __m256i *)l_ax1);
+			side0 = _mm256_load_si256((const __m256i *)l_side0);
+			px = _mm256_load_ps(l_p[0]);
+			py = _mm256_load_ps(l_p[1]);
+			pz = _mm256_load_ps(l_p[2]);
+			rx = _mm256_load_ps(l_r[0]);
+			ry = _mm256_load_ps(l_r[1]);
+			rz = _mm256_load_ps(l_r[2]);
+			plane = _mm256_load_ps(l_plane);
+		}
+		const __m256 fn = _mm256_cvtepi32_ps(n);
+		const __m256 x = _mm256_sub_ps(px, _mm256_mul_ps(fn, rx));
+		const __m256 y = _mm256_sub_ps(py, _mm256_mul_ps(fn, ry));
+		const __m256 z = _mm256_sub_ps(pz, _mm256_mul_ps(fn, rz));
+		__m256 q = _mm256_blendv_ps(z, y, _mm256_castsi256_ps(ax1));
+		q = _mm256_blendv_ps(q, x, _mm256_castsi256_ps(ax0));
+		/* side 1 leaves at q >= plane, side 0 at q < plane */
+		const __m256i ge =
+		    _mm256_castps_si256(_mm256_cmp_ps(q, plane, _CMP_GE_OQ));
+		const __m256i ended = _mm256_xor_si256(
+		    _mm256_cmpgt_epi32(end, n), _mm256_set1_epi32(-1));
+		const __m256i leave =
+		    _mm256_or_si256(_mm256_xor_si256(ge, side0), ended);
+		const __m256i done = _mm256_and_si256(valid, leave);
+		if (!_mm256_testz_si256(done, done)) {
+			refill = (unsigned)_mm256_movemask_ps(
+			    _mm256_castsi256_ps(done));
+			continue;
+		}
+		sample8(f, interp, x, y, z, valid, c);
+		n = _mm256_sub_epi32(n, valid); /* valid lanes are -1 */
+	}
+}
+
+__attribute__((target("avx2"))) static void
+march_list_nearest(const cb_frame *f, cb_rays *rs, const uint32_t *list,
+		   int count, const cb_face_rule *rules)
+{
+	march_list(f, CB_INTERP_NEAREST, rs, list, count, rules);
+}
+
+__attribute__((target("avx2"))) static void
+march_list_linear(const cb_frame *f, cb_rays *rs, const uint32_t *list,
+		  int count, const cb_face_rule *rules)
+{
+	march_list(f, CB_INTERP_LINEAR, rs, list, count, rules);
+}
+
+void cb_march_list_avx2(const cb_frame *f, cb_rays *rs, const uint32_t *list,
+			int count, const cb_face_rule *rules)
+{
+	if (f->interp == CB_INTERP_LINEAR)
+		march_list_linear(f, rs, list, count, rules);
+	else
+		march_list_nearest(f, rs, list, count, rules);
 }
 
 /* One specialised loop per (interp, stop rule), chosen once per call. */
@@ -265,6 +389,12 @@ void cb_march8_avx2(const cb_frame *f, cb_rays *rs, int i0, unsigned mask,
 {
 	(void)f, (void)rs, (void)i0, (void)mask, (void)axis, (void)side;
 	(void)plane, (void)lo, (void)hi;
+}
+
+void cb_march_list_avx2(const cb_frame *f, cb_rays *rs, const uint32_t *list,
+			int count, const cb_face_rule *rules)
+{
+	(void)f, (void)rs, (void)list, (void)count, (void)rules;
 }
 
 int cb_kernel_avx2_usable(const cb_volume *vol)

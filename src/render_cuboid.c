@@ -312,21 +312,37 @@ typedef struct tile_rect {
 	int x0, y0, x1, y1; /* [x0, x1) x [y0, y1) */
 } tile_rect;
 
-/* Resumes the rays at tile indices i0..i1 (inclusive) through a face. */
+/* Per-task scratch of the vector path: the rays a cuboid visit resumes,
+ * and per pixel the visit that last listed it (a pixel found through two
+ * faces must be listed once: two lanes must never march one ray). */
+typedef struct tile_scratch {
+	uint32_t *list;
+	int32_t *listed;
+	int32_t visit;
+} tile_scratch;
+
+/* Is ray i's next sample inside the box [lo, hi)? */
+static inline int soa_next_in_box(const cb_rays *rs, int i, const int lo[3],
+				  const int hi[3])
+{
+	const int32_t n = rs->n[i];
+	if (n >= rs->n_end[i])
+		return 0;
+	for (int a = 0; a < 3; a++) {
+		int cell = (int)cb_pos(rs->p0[a][i], rs->r[a][i], n);
+		if (cell < lo[a] || cell >= hi[a])
+			return 0;
+	}
+	return 1;
+}
+
+/* Resumes the rays at tile indices i0..i1 (inclusive) through a face,
+ * one at a time (the scalar path). */
 static inline __attribute__((always_inline)) void
 resume_span(const cb_frame *f, cb_interp interp, cb_rays *rs, int i0, int i1,
 	    const cuboid_faces *cb, int axis, int side, float plane,
 	    cb_task_stats *st)
 {
-	if (f->vector) {
-		for (int i = i0; i <= i1; i += 8) {
-			int k = i1 - i + 1 < 8 ? i1 - i + 1 : 8;
-			cb_march8_avx2(f, rs, i, (1u << k) - 1, axis, side,
-				       plane, cb->lo, cb->hi);
-		}
-		st->resumes += i1 - i0 + 1;
-		return;
-	}
 	for (int i = i0; i <= i1; i++) {
 		cb_ray ray;
 		cb_rays_get(rs, i, &ray);
@@ -340,7 +356,8 @@ resume_span(const cb_frame *f, cb_interp interp, cb_rays *rs, int i0, int i1,
 
 static inline __attribute__((always_inline)) void
 visit_cuboid(const cuboid_frame *cf, cb_interp interp, int32_t index,
-	     const tile_rect *t, cb_rays *rs, cb_task_stats *st)
+	     const tile_rect *t, cb_rays *rs, tile_scratch *ts,
+	     cb_task_stats *st)
 {
 	const cb_frame *f = cf->f;
 	const int tw = t->x1 - t->x0;
@@ -361,6 +378,9 @@ visit_cuboid(const cuboid_frame *cf, cb_interp interp, int32_t index,
 		}
 		return;
 	}
+	cb_face_rule rules[3];
+	int listed = 0;
+	const int32_t visit = ++ts->visit;
 	for (int k = 0; k < cb.n; k++) {
 		double xs[MAX_POLY], ys[MAX_POLY];
 		int nv = face_polygon(cf, &cb, k, xs, ys);
@@ -377,6 +397,7 @@ visit_cuboid(const cuboid_frame *cf, cb_interp interp, int32_t index,
 		r1 = r1 > t->y1 - 1 ? t->y1 - 1 : r1;
 		const int axis = cb.axis[k], side = cb.side[k];
 		const float plane = (float)(side ? cb.hi[axis] : cb.lo[axis]);
+		rules[k] = (cb_face_rule){axis, side, plane};
 		for (int y = r0; y <= r1; y++) {
 			double xmin, xmax;
 			if (!row_span(xs, ys, nv, y + 0.5, cf->margin, &xmin,
@@ -389,9 +410,24 @@ visit_cuboid(const cuboid_frame *cf, cb_interp interp, int32_t index,
 			if (c0 > c1)
 				continue;
 			const int row = (y - t->y0) * tw - t->x0;
-			resume_span(f, interp, rs, row + c0, row + c1, &cb,
-				    axis, side, plane, st);
+			if (!f->vector) {
+				resume_span(f, interp, rs, row + c0, row + c1,
+					    &cb, axis, side, plane, st);
+				continue;
+			}
+			for (int i = row + c0; i <= row + c1; i++) {
+				if (ts->listed[i] == visit ||
+				    !soa_next_in_box(rs, i, cb.lo, cb.hi))
+					continue;
+				ts->listed[i] = visit;
+				ts->list[listed++] =
+				    (uint32_t)i << 2 | (uint32_t)k;
+			}
 		}
+	}
+	if (listed) {
+		cb_march_list_avx2(f, rs, ts->list, listed, rules);
+		st->resumes += listed;
 	}
 }
 
@@ -423,7 +459,7 @@ static void prefetch_cuboid(const cuboid_frame *cf, int32_t index)
 
 static inline __attribute__((always_inline)) void
 render_tile(const cuboid_frame *cf, cb_interp interp, const tile_rect *t,
-	    int tile_index, cb_rays *rs, cb_task_stats *st)
+	    int tile_index, cb_rays *rs, tile_scratch *ts, cb_task_stats *st)
 {
 	const cb_frame *f = cf->f;
 	const int tw = t->x1 - t->x0;
@@ -445,7 +481,7 @@ render_tile(const cuboid_frame *cf, cb_interp interp, const tile_rect *t,
 	for (int32_t i = first; i < last; i++) {
 		if (i + 1 < last)
 			prefetch_cuboid(cf, cf->bin[i + 1]);
-		visit_cuboid(cf, interp, cf->bin[i], t, rs, st);
+		visit_cuboid(cf, interp, cf->bin[i], t, rs, ts, st);
 	}
 	/* Safety sweep: complete any ray the cuboid pass left unfinished. */
 	for (int i = 0; i < count; i++) {
@@ -472,18 +508,27 @@ static void tile_task(void *ctx, int index)
 	t.y1 =
 	    t.y0 + cf->task_tile < f->height ? t.y0 + cf->task_tile : f->height;
 	const int n = (t.x1 - t.x0) * (t.y1 - t.y0);
-	void *mem = cb_alloc(cf->p->alloc, cb_rays_bytes(n), 64);
+	const size_t ray_bytes = cb_rays_bytes(n);
+	/* A pixel is listed at most once per visit, and at most n pixels. */
+	const size_t list_bytes = (size_t)n * sizeof(uint32_t);
+	const size_t listed_bytes = (size_t)n * sizeof(int32_t);
+	uint8_t *mem =
+	    cb_alloc(cf->p->alloc, ray_bytes + list_bytes + listed_bytes, 64);
 	if (!mem) {
 		atomic_store(&cf->failed, 1);
 		return;
 	}
 	cb_rays rs;
 	cb_rays_init(&rs, mem, n);
+	tile_scratch ts = {(uint32_t *)(void *)(mem + ray_bytes),
+			   (int32_t *)(void *)(mem + ray_bytes + list_bytes),
+			   0};
+	memset(ts.listed, 0, listed_bytes);
 	if (f->interp == CB_INTERP_LINEAR)
-		render_tile(cf, CB_INTERP_LINEAR, &t, index, &rs,
+		render_tile(cf, CB_INTERP_LINEAR, &t, index, &rs, &ts,
 			    &cf->stats[index]);
 	else
-		render_tile(cf, CB_INTERP_NEAREST, &t, index, &rs,
+		render_tile(cf, CB_INTERP_NEAREST, &t, index, &rs, &ts,
 			    &cf->stats[index]);
 	cb_free(cf->p->alloc, mem);
 }
