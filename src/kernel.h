@@ -69,17 +69,10 @@ static inline void cb_rays_get(const cb_rays *rs, int i, cb_ray *ray)
 	ray->pad_ = 0;
 }
 
-/*
- * Marches the rays i0..i0+7 of rs whose bit is set in mask (bit k = ray
- * i0 + k): each composites samples from n while n < n_end and, when
- * axis >= 0, while the sample stays on this side of the face plane
- * (side 1: pos[axis] < plane; side 0: pos[axis] >= plane). When lo/hi are
- * given, a ray resumes only if its next sample's voxel lies in [lo, hi).
- * The results equal the scalar loop's bit for bit. Needs AVX2.
- */
-void cb_march8_avx2(const cb_frame *f, cb_rays *rs, int i0, unsigned mask,
-		    int axis, int side, float plane, const int *lo,
-		    const int *hi);
+/* Marches the rays i0..i0+7 of rs whose bit is set in mask (bit k = ray
+ * i0 + k) to their ends, 8 at a time. Bit-identical to the scalar loop.
+ * Needs AVX2. */
+void cb_march8_avx2(const cb_frame *f, cb_rays *rs, int i0, unsigned mask);
 
 /* How a ray listed for a face leaves the cuboid: when pos[axis] crosses
  * plane (side 1: pos >= plane; side 0: pos < plane). */

@@ -139,8 +139,7 @@ static AVX2 void sample8(const cb_frame *f, cb_interp interp, __m256 x,
  * its own 128-bit register.
  */
 static AVX2 void march8(const cb_frame *f, cb_interp interp, cb_rays *rs,
-			int i0, unsigned lane_mask, int axis, int side,
-			float plane, const int *lo, const int *hi)
+			int i0, unsigned lane_mask)
 {
 	const __m256i lanes = _mm256_setr_epi32(1, 2, 4, 8, 16, 32, 64, 128);
 	const __m256i mine = _mm256_cmpeq_epi32(
@@ -155,45 +154,17 @@ static AVX2 void march8(const cb_frame *f, cb_interp interp, cb_rays *rs,
 	const __m256 rx = _mm256_loadu_ps(rs->r[0] + i0),
 		     ry = _mm256_loadu_ps(rs->r[1] + i0),
 		     rz = _mm256_loadu_ps(rs->r[2] + i0);
-	if (lo) {
-		/* Resume only rays whose next sample lies in the box. */
-		__m256 fn = _mm256_cvtepi32_ps(n);
-		__m256 q[3] = {_mm256_sub_ps(px, _mm256_mul_ps(fn, rx)),
-			       _mm256_sub_ps(py, _mm256_mul_ps(fn, ry)),
-			       _mm256_sub_ps(pz, _mm256_mul_ps(fn, rz))};
-		for (int a = 0; a < 3; a++) {
-			__m256i cell = _mm256_cvttps_epi32(q[a]);
-			__m256i below =
-			    _mm256_cmpgt_epi32(_mm256_set1_epi32(lo[a]), cell);
-			__m256i inside =
-			    _mm256_cmpgt_epi32(_mm256_set1_epi32(hi[a]), cell);
-			active = _mm256_and_si256(
-			    active, _mm256_andnot_si256(below, inside));
-		}
-	}
 	if (_mm256_testz_si256(active, active))
 		return;
 	__m128 c[8];
 	for (int k = 0; k < 8; k++)
 		c[k] = _mm_setr_ps(rs->c[0][i0 + k], rs->c[1][i0 + k],
 				   rs->c[2][i0 + k], 0.0f);
-	const __m256 vplane = _mm256_set1_ps(plane);
 	for (;;) {
 		const __m256 fn = _mm256_cvtepi32_ps(n);
 		const __m256 x = _mm256_sub_ps(px, _mm256_mul_ps(fn, rx));
 		const __m256 y = _mm256_sub_ps(py, _mm256_mul_ps(fn, ry));
 		const __m256 z = _mm256_sub_ps(pz, _mm256_mul_ps(fn, rz));
-		if (axis >= 0) {
-			const __m256 q = axis == 0 ? x : (axis == 1 ? y : z);
-			/* Leave when the sample crosses the face plane. */
-			__m256 stay =
-			    side ? _mm256_cmp_ps(q, vplane, _CMP_LT_OQ)
-				 : _mm256_cmp_ps(q, vplane, _CMP_GE_OQ);
-			active =
-			    _mm256_and_si256(active, _mm256_castps_si256(stay));
-			if (_mm256_testz_si256(active, active))
-				break;
-		}
 		sample8(f, interp, x, y, z, active, c);
 		n = _mm256_sub_epi32(n, active); /* active lanes are -1 */
 		active = _mm256_and_si256(active, _mm256_cmpgt_epi32(end, n));
@@ -337,40 +308,24 @@ void cb_march_list_avx2(const cb_frame *f, cb_rays *rs, const uint32_t *list,
 		march_list_nearest(f, rs, list, count, rules);
 }
 
-/* One specialised loop per (interp, stop rule), chosen once per call. */
-#define VARIANT(NAME, INTERP, AXIS, SIDE)                                      \
-	__attribute__((target("avx2"))) static void NAME(                      \
-	    const cb_frame *f, cb_rays *rs, int i0, unsigned m, float pl,      \
-	    const int *lo, const int *hi)                                      \
-	{                                                                      \
-		march8(f, INTERP, rs, i0, m, AXIS, SIDE, pl, lo, hi);          \
-	}
-#define VARIANTS(P, INTERP)                                                    \
-	VARIANT(P##_end, INTERP, -1, 0)                                        \
-	VARIANT(P##_x0, INTERP, 0, 0)                                          \
-	VARIANT(P##_x1, INTERP, 0, 1)                                          \
-	VARIANT(P##_y0, INTERP, 1, 0)                                          \
-	VARIANT(P##_y1, INTERP, 1, 1)                                          \
-	VARIANT(P##_z0, INTERP, 2, 0)                                          \
-	VARIANT(P##_z1, INTERP, 2, 1)
-VARIANTS(nearest, CB_INTERP_NEAREST)
-VARIANTS(linear, CB_INTERP_LINEAR)
-
-typedef void (*variant_fn)(const cb_frame *, cb_rays *, int, unsigned, float,
-			   const int *, const int *);
-static const variant_fn VARIANT_TABLE[2][7] = {
-    {nearest_end, nearest_x0, nearest_x1, nearest_y0, nearest_y1, nearest_z0,
-     nearest_z1},
-    {linear_end, linear_x0, linear_x1, linear_y0, linear_y1, linear_z0,
-     linear_z1}};
-
-void cb_march8_avx2(const cb_frame *f, cb_rays *rs, int i0, unsigned mask,
-		    int axis, int side, float plane, const int *lo,
-		    const int *hi)
+__attribute__((target("avx2"))) static void
+march8_nearest(const cb_frame *f, cb_rays *rs, int i0, unsigned mask)
 {
-	int v = axis < 0 ? 0 : 1 + 2 * axis + (side != 0);
-	VARIANT_TABLE[f->interp == CB_INTERP_LINEAR][v](f, rs, i0, mask, plane,
-							lo, hi);
+	march8(f, CB_INTERP_NEAREST, rs, i0, mask);
+}
+
+__attribute__((target("avx2"))) static void
+march8_linear(const cb_frame *f, cb_rays *rs, int i0, unsigned mask)
+{
+	march8(f, CB_INTERP_LINEAR, rs, i0, mask);
+}
+
+void cb_march8_avx2(const cb_frame *f, cb_rays *rs, int i0, unsigned mask)
+{
+	if (f->interp == CB_INTERP_LINEAR)
+		march8_linear(f, rs, i0, mask);
+	else
+		march8_nearest(f, rs, i0, mask);
 }
 
 int cb_kernel_avx2_usable(const cb_volume *vol)
@@ -383,12 +338,9 @@ int cb_kernel_avx2_usable(const cb_volume *vol)
 }
 
 #else
-void cb_march8_avx2(const cb_frame *f, cb_rays *rs, int i0, unsigned mask,
-		    int axis, int side, float plane, const int *lo,
-		    const int *hi)
+void cb_march8_avx2(const cb_frame *f, cb_rays *rs, int i0, unsigned mask)
 {
-	(void)f, (void)rs, (void)i0, (void)mask, (void)axis, (void)side;
-	(void)plane, (void)lo, (void)hi;
+	(void)f, (void)rs, (void)i0, (void)mask;
 }
 
 void cb_march_list_avx2(const cb_frame *f, cb_rays *rs, const uint32_t *list,

@@ -59,7 +59,7 @@ static void cast_span8(const cb_frame *f, int y, int x0, int x1, uint8_t *rgb,
 			}
 		}
 		if (mask)
-			cb_march8_avx2(f, rs, 0, mask, -1, 0, 0.0f, NULL, NULL);
+			cb_march8_avx2(f, rs, 0, mask);
 		for (int i = 0; i < k; i++) {
 			cb_ray ray;
 			cb_rays_get(rs, i, &ray);
