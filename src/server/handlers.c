@@ -179,11 +179,12 @@ static int handle_readyz(server *s, http_reply *rep)
 	return reply_json(rep, ready ? 200 : 503, o, "no-store");
 }
 
-/* Strong entity tag of a frame: volume identity + normalised params. */
-static void frame_etag(const catalog_entry *e, const char *canon, char *out,
-		       size_t len)
+/* Strong entity tag of a frame: the renderer build, the volume's identity
+ * and the normalised parameters. */
+static void frame_etag(const server *s, const catalog_entry *e,
+		       const char *canon, char *out, size_t len)
 {
-	uint64_t h = CATALOG_HASH_SEED;
+	uint64_t h = s->build_id;
 	h = catalog_hash(h, e->name, strlen(e->name) + 1);
 	h = catalog_hash(h, &e->identity, sizeof e->identity);
 	h = catalog_hash(h, canon, strlen(canon));
@@ -238,7 +239,7 @@ static int handle_render(server *s, const http_request *req, http_reply *rep)
 		server_reply_error(rep, 500, "parameters too long to hash");
 		goto out;
 	}
-	frame_etag(e, canon, etag, sizeof etag);
+	frame_etag(s, e, canon, etag, sizeof etag);
 	if (http_etag_match(req->if_none_match, etag)) {
 		/* The frame is a pure function of what the tag hashes: the
 		 * client's copy is current, no need to render. */

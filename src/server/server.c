@@ -13,6 +13,7 @@
 #include <errno.h>
 #include <stdlib.h>
 #include <string.h>
+#include <sys/stat.h>
 #include <unistd.h>
 
 static const char USAGE[] =
@@ -161,6 +162,14 @@ server *server_start(const server_options *o, FILE *log, char *err,
 	if (s->opt.workers <= 0)
 		s->opt.workers = s->opt.threads;
 	atomic_init(&s->draining, 0);
+	struct stat st;
+	s->build_id = CATALOG_HASH_SEED;
+	if (stat("/proc/self/exe", &st) == 0) {
+		uint64_t f[3] = {(uint64_t)st.st_size,
+				 (uint64_t)st.st_mtim.tv_sec,
+				 (uint64_t)st.st_mtim.tv_nsec};
+		s->build_id = catalog_hash(s->build_id, f, sizeof f);
+	}
 	/* A missing web directory is not fatal (the API still works),
 	 * but the viewer is then 404: say so. */
 	if (!realpath(o->web, s->web_real)) {

@@ -16,6 +16,7 @@
 
 #include <limits.h>
 #include <stdatomic.h>
+#include <stdint.h>
 
 struct server {
 	server_options opt;
@@ -26,6 +27,10 @@ struct server {
 	stats *stats;
 	http_server *http;
 	atomic_int draining;
+	/* Identity of the running binary (size and mtime of the executable):
+	 * part of every frame's ETag, so frames cached from an older
+	 * renderer are not revalidated by a newer one. */
+	uint64_t build_id;
 };
 
 /* The access handler (handlers.c). */
