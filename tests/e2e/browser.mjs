@@ -52,6 +52,19 @@ try {
       !window.cuboidViewer.state.inFlight && (0, eval)(`(v) => ${pred}`)(window.cuboidViewer),
     [n, pred]);
 
+  // Count /render requests in flight, to check "at most one at a time".
+  await page.addInitScript(() => {
+    const orig = window.fetch.bind(window);
+    window.__renders = { now: 0, max: 0, total: 0 };
+    window.fetch = async (input, init) => {
+      const isRender = String(input).startsWith('/render');
+      if (isRender) {
+        const r = window.__renders;
+        r.now++; r.total++; r.max = Math.max(r.max, r.now);
+      }
+      try { return await orig(input, init); } finally { if (isRender) window.__renders.now--; }
+    };
+  });
   await page.goto(url);
   await waitFrames(1, "v.last.kind === 'final'");
   let v = await viewer();
@@ -91,6 +104,25 @@ try {
   const count = await page.textContent('#frames');
   check('timing panel updated', Number.isFinite(parseFloat(rtt)) && parseInt(count, 10) === v.frames,
     `round trip ${rtt} ms, ${count} frames`);
+
+  const inflight = await page.evaluate(() => window.__renders);
+  check('at most one frame request in flight', inflight.max === 1 && inflight.total >= v.frames,
+    `max ${inflight.max} of ${inflight.total} requests`);
+
+  // Wheel zoom, then double-click reset.
+  const z0 = await page.evaluate(() => window.cuboidViewer.cam.zoom);
+  const nz = (await viewer()).frames;
+  await page.mouse.move(cx, cy);
+  await page.mouse.wheel(0, -400);
+  await waitFrames(nz + 1, "v.last.kind === 'final'");
+  const z1 = await page.evaluate(() => window.cuboidViewer.cam.zoom);
+  check('wheel zooms in', z1 > z0, `zoom ${z0.toFixed(2)} -> ${z1.toFixed(2)}`);
+  const nr = (await viewer()).frames;
+  await page.mouse.dblclick(cx, cy);
+  await waitFrames(nr + 1, "v.last.kind === 'final'");
+  const home = await page.evaluate(() => ({ ...window.cuboidViewer.cam }));
+  check('double-click resets the camera', home.az === 30 && home.el === 20 && home.zoom === z0,
+    JSON.stringify(home));
 
   // Switch the traversal.
   for (const algo of ['pixel', 'tiled']) {
