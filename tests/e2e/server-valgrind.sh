@@ -1,0 +1,91 @@
+#!/bin/sh
+# cuboidd under valgrind memcheck: a short request mix (frames in both
+# formats and all traversals, 304, errors, static files, the JSON routes),
+# then SIGTERM while frames are still queued and rendering. Passes when
+# valgrind reports no error and no leaked block, and cuboidd exits 0.
+set -eu
+BUILD=${BUILD:-build}
+ROOT=$(cd "$(dirname "$0")/../.." && pwd)
+case "$BUILD" in /*) ;; *) BUILD="$ROOT/$BUILD" ;; esac
+command -v valgrind >/dev/null || { echo "server-valgrind.sh: valgrind missing (scripts/deps.sh)" >&2; exit 1; }
+command -v curl >/dev/null || { echo "server-valgrind.sh: curl missing" >&2; exit 1; }
+
+TMP=$(mktemp -d /tmp/cuboid-vg.XXXXXX)
+PID=""
+cleanup() {
+	if [ -n "$PID" ] && kill -0 "$PID" 2>/dev/null; then
+		kill -KILL "$PID" 2>/dev/null || true
+		wait "$PID" 2>/dev/null || true
+	fi
+	rm -rf "$TMP"
+}
+trap cleanup EXIT INT TERM
+mkdir "$TMP/vols"
+# A 48^3 volume of bytes with structure (a ramp), and a broken one.
+LC_ALL=C awk 'BEGIN { for (z = 0; z < 48; z++) for (y = 0; y < 48; y++) for (x = 0; x < 48; x++)
+	printf "%c", ((x + y + z) * 2) % 251 + 1 }' >"$TMP/vols/ramp_48x48x48_uint8.raw"
+printf 'short' >"$TMP/vols/broken_9x9x9_uint8.raw"
+
+valgrind --quiet --leak-check=full --show-leak-kinds=definite,indirect \
+	--errors-for-leak-kinds=definite,indirect --error-exitcode=99 \
+	--log-file="$TMP/vg" \
+	"$BUILD/cuboidd" --port 0 --volumes "$TMP/vols" --web "$ROOT/web" \
+	--threads 2 --queue 2 >"$TMP/out" 2>"$TMP/log" &
+PID=$!
+URL=""
+i=0
+while [ $i -lt 600 ]; do
+	URL=$(sed -n 's/^cuboidd: listening on \(http:[^ ]*\)$/\1/p' "$TMP/out")
+	[ -n "$URL" ] && break
+	kill -0 "$PID" 2>/dev/null || break
+	sleep 0.1
+	i=$((i + 1))
+done
+[ -n "$URL" ] || { cat "$TMP/log" "$TMP/vg" >&2; echo "server-valgrind.sh: no start" >&2; exit 1; }
+URL=${URL%/}
+fail=0
+expect() { # status path
+	got=$(curl -s -o /dev/null -w '%{http_code}' --path-as-is "$URL$2" || true)
+	if [ "$got" != "$1" ]; then echo "server-valgrind.sh: $2: $got, want $1" >&2; fail=1; fi
+}
+expect 200 "/render?w=64&h=48"
+expect 200 "/render?w=64&h=48&algo=pixel&interp=linear"
+expect 200 "/render?w=64&h=48&algo=tiled&format=jpeg&tf=ct-bone"
+etag=$(curl -s -D - -o /dev/null "$URL/render?w=32&h=32" | sed -n 's/^ETag: *\([^[:space:]]*\).*/\1/Ip')
+got=$(curl -s -o /dev/null -w '%{http_code}' -H "If-None-Match: $etag" "$URL/render?w=32&h=32")
+[ "$got" = 304 ] || { echo "server-valgrind.sh: If-None-Match: $got" >&2; fail=1; }
+expect 400 "/render?az=nan"
+expect 400 "/render?foo=1"
+expect 404 "/render?volume=broken"
+expect 413 "/render?w=9000&h=9000"
+expect 404 "/../etc/passwd"
+expect 404 "/%2e%2e/etc/passwd"
+expect 200 "/"
+expect 200 "/volumes"
+expect 200 "/tf"
+expect 200 "/stats"
+expect 200 "/metrics"
+expect 200 "/readyz"
+# Frames still rendering and queued (and some refused) at SIGTERM.
+for a in 1 2 3 4 5 6; do
+	curl -s -o /dev/null "$URL/render?w=256&h=256&interp=linear&az=$a" &
+done
+sleep 1
+kill -TERM "$PID"
+rc=0
+wait "$PID" || rc=$?
+PID=""
+wait
+if [ "$rc" -ne 0 ]; then
+	echo "server-valgrind.sh: cuboidd exited $rc" >&2
+	cat "$TMP/vg" >&2
+	tail -5 "$TMP/log" >&2
+	fail=1
+fi
+if [ -s "$TMP/vg" ]; then
+	echo "server-valgrind.sh: valgrind reported:" >&2
+	cat "$TMP/vg" >&2
+	fail=1
+fi
+[ "$fail" -eq 0 ] && echo "server-valgrind.sh: memcheck clean, exit 0"
+exit "$fail"
