@@ -194,6 +194,8 @@ static enum MHD_Result on_access(void *cls, struct MHD_Connection *conn,
 		*req_cls = x;
 	}
 	x->conn = conn;
+	if (!x->method[0])
+		snprintf(x->method, sizeof x->method, "%s", method);
 
 	int st = atomic_load_explicit(&x->state, memory_order_acquire);
 	if (st == ST_FINISHED) {
@@ -225,7 +227,6 @@ static enum MHD_Result on_access(void *cls, struct MHD_Connection *conn,
 	/* Here: a complete GET/HEAD, or another method at once (it gets
 	 * 405; answering before its body arrives closes the connection,
 	 * which is what we want for a body we will not read). */
-	snprintf(x->method, sizeof x->method, "%s", method);
 	if (x->uri_len > srv->cfg.max_uri) {
 		http_reply_init(&x->reply);
 		static const char msg[] = "{\"error\": \"request target too "
