@@ -88,6 +88,8 @@ const char *cb_type_name(cb_type t);
 #define CB_DEFAULT_CUBOID_X 128
 #define CB_DEFAULT_CUBOID_Y 8
 #define CB_DEFAULT_CUBOID_Z 8
+/* Default voxels per cuboid when its shape follows the view direction. */
+#define CB_DEFAULT_CUBOID_BUDGET 32768
 
 /* Value range of one cuboid: `lo..hi` over its own voxels (what nearest
  * sampling can see) and `lo_halo..hi_halo` including a one-voxel border
@@ -302,7 +304,12 @@ typedef struct cb_render_params {
 	cb_algo algo;
 	cb_interp interp;
 	double sample_distance;   /* in units of the smallest spacing, > 0 */
-	int cuboid[3];            /* cuboid size, 0 = the volume's */
+	int cuboid[3];            /* cuboid size; all 0 = chosen per frame
+				     (see cuboid_budget) */
+	int cuboid_budget;        /* voxels per cuboid when the shape is
+				     chosen per frame from the view direction
+				     (long along the rays); 0 = the paper's
+				     fixed 128 x 8 x 8 */
 	int tile;                 /* tiled pixel order: tile side (8) */
 	int task_tile;            /* side of the screen tiles handed to the
 				     parallel-for (64) */

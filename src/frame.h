@@ -165,6 +165,11 @@ int cb_render_cuboid_order(const cb_frame *f, const cb_render_params *p,
 			   const cb_parallel_for *pf, uint8_t *rgb,
 			   cb_task_stats *total);
 
+/* The cuboid size cuboid order uses for this frame: params->cuboid when
+ * given, else a view-dependent shape of params->cuboid_budget voxels, else
+ * (budget 0) the paper's 128 x 8 x 8; clamped to the volume. */
+void cb_cuboid_shape(const cb_frame *f, const cb_render_params *p, int size[3]);
+
 /* Runs fn over n tasks with pf, or serially when pf is NULL. */
 void cb_parallel_run(const cb_parallel_for *pf, int n, cb_task_fn fn,
 		     void *ctx);

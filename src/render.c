@@ -57,6 +57,7 @@ void cb_render_params_default(cb_render_params *p)
 	p->interp = CB_INTERP_NEAREST;
 	p->sample_distance = 1.0;
 	p->tile = 8;
+	p->cuboid_budget = CB_DEFAULT_CUBOID_BUDGET;
 	p->task_tile = 64;
 }
 
@@ -118,6 +119,12 @@ int cb_render_params_check(const cb_volume *vol, const cb_render_params *p,
 					    "1..%d (0 = default)",
 					    "xyz"[a], p -> cuboid[a],
 					    CB_MAX_DIM);
+	if (p->cuboid_budget != 0 &&
+	    (p->cuboid_budget < 512 || p->cuboid_budget > (1 << 24)))
+		return cb_error_set(err, CB_E_INVALID,
+				    "cuboid budget: %d voxels is not 0 (the "
+				    "paper's fixed shape) or within 512..%d",
+				    p->cuboid_budget, 1 << 24);
 	if (p->tile < 1 || p->tile > 4096)
 		return cb_error_set(err, CB_E_INVALID,
 				    "tile: %d is not within 1..4096", p->tile);

@@ -722,6 +722,62 @@ static void error_margins(cuboid_frame *cf)
 	cf->near_eps = 0.5 * cf->near_dist * cos_max;
 }
 
+void cb_cuboid_shape(const cb_frame *f, const cb_render_params *p, int size[3])
+{
+	static const int paper[3] = {CB_DEFAULT_CUBOID_X, CB_DEFAULT_CUBOID_Y,
+				     CB_DEFAULT_CUBOID_Z};
+	int fixed = p->cuboid[0] || p->cuboid[1] || p->cuboid[2];
+	if (fixed || p->cuboid_budget == 0) {
+		for (int a = 0; a < 3; a++) {
+			int s = p->cuboid[a] ? p->cuboid[a] : paper[a];
+			size[a] = s < f->dims[a] ? s : f->dims[a];
+		}
+		return;
+	}
+	/* Long along the rays, small in projection (the paper's advice for a
+	 * view-dependent shape): per axis, how far a ray moves along it per
+	 * unit along the dominant axis, widened by the spread of the rays
+	 * across the image; sides in that proportion, volume = the budget, and
+	 * at least one cache line along x. */
+	double d[3], spread = 0.0;
+	for (int a = 0; a < 3; a++) {
+		double centre = 0.5 * f->dims[a] * f->spacing[a];
+		d[a] = fabs(f->ortho ? f->fwd[a] : centre - f->eye[a]) /
+		       f->spacing[a];
+	}
+	if (!f->ortho)
+		spread = 0.5 *
+			 sqrt((double)f->width * f->width +
+			      (double)f->height * f->height) *
+			 f->pixel_size;
+	int dom = 0;
+	for (int a = 1; a < 3; a++)
+		if (d[a] > d[dom])
+			dom = a;
+	double e[3], prod = 1.0;
+	for (int a = 0; a < 3; a++) {
+		e[a] = a == dom ? 1.0 : fmin(1.0, d[a] / d[dom] + spread);
+		e[a] = fmax(e[a], 1e-3);
+		prod *= e[a];
+	}
+	const double budget = (double)p->cuboid_budget;
+	double k = cbrt(budget / prod), side[3];
+	for (int a = 0; a < 3; a++)
+		side[a] = k * e[a];
+	if (side[0] < 64.0) {
+		side[0] = 64.0;
+		k = sqrt(budget / 64.0 / (e[1] * e[2]));
+		side[1] = k * e[1];
+		side[2] = k * e[2];
+	}
+	for (int a = 0; a < 3; a++) {
+		int s = a == 0 ? (int)(side[0] / 64.0 + 0.5) * 64
+			       : (int)(side[a] + 0.5);
+		s = s < 2 ? 2 : s;
+		size[a] = s < f->dims[a] ? s : f->dims[a];
+	}
+}
+
 int cb_render_cuboid_order(const cb_frame *f, const cb_render_params *p,
 			   const cb_parallel_for *pf, uint8_t *rgb,
 			   cb_task_stats *total)
@@ -732,11 +788,10 @@ int cb_render_cuboid_order(const cb_frame *f, const cb_render_params *p,
 	cf.p = p;
 	cf.rgb = rgb;
 	atomic_init(&cf.failed, 0);
-	static const int def[3] = {CB_DEFAULT_CUBOID_X, CB_DEFAULT_CUBOID_Y,
-				   CB_DEFAULT_CUBOID_Z};
+	int shape[3];
+	cb_cuboid_shape(f, p, shape);
 	for (int a = 0; a < 3; a++) {
-		int s = p->cuboid[a] ? p->cuboid[a] : def[a];
-		cf.size[a] = s < f->dims[a] ? s : f->dims[a];
+		cf.size[a] = shape[a];
 		cf.count[a] = (f->dims[a] + cf.size[a] - 1) / cf.size[a];
 		/* The eye's column; orthographic eyes sit at infinity on the
 		 * side the rays come from. */

@@ -228,6 +228,13 @@ static void check_view(const fixture *fx, const cb_volume *v, const view *vw,
 		for (int k = 0; k < 3; k++) {
 			const int *c = cuboids[(variant + k * 3) % 6];
 			memcpy(p.cuboid, c, sizeof p.cuboid);
+			/* all-zero sizes: the view-dependent shape, with the
+			 * default budget, a small one, or the paper's fixed
+			 * shape (budget 0) */
+			p.cuboid_budget = variant % 3 == 0 ? 0
+					  : variant % 3 == 1
+					      ? 1000
+					      : CB_DEFAULT_CUBOID_BUDGET;
 			p.task_tile = k ? 16 : 64;
 			p.scalar = k == 2;
 			cb_parallel_for rev = {reverse_run, NULL};

@@ -21,7 +21,8 @@ static const char USAGE[] =
     "                  axis, oblique or quick (6 views) (default all)\n"
     "  --interp I      nearest | linear (default nearest)\n"
     "  --tf SPEC       transfer function (default grey)\n"
-    "  --cuboid XxYxZ  cuboid size (default 128x8x8)\n"
+    "  --cuboid XxYxZ   fixed cuboid size (default: a shape chosen per\n"
+    "                   frame, long along the view direction)\n"
     "  --tile N        tiled order's tile side (default 8)\n"
     "  --task-tile N   screen tile per thread task (default 64)\n"
     "  --step D        sample distance in voxels (default 1)\n"
@@ -146,6 +147,10 @@ int main(int argc, char **argv)
 		} else if (!strcmp(a, "--task-tile")) {
 			p.task_tile = cli_int(
 			    prog, a, cli_value(prog, argc, argv, &i), 1, 4096);
+		} else if (!strcmp(a, "--cuboid-budget")) {
+			p.cuboid_budget =
+			    cli_int(prog, a, cli_value(prog, argc, argv, &i), 0,
+				    1 << 24);
 		} else if (!strcmp(a, "--scalar")) {
 			p.scalar = 1;
 		} else if (!strcmp(a, "--step")) {

@@ -25,7 +25,8 @@ static const char USAGE[] =
     "  --interp I       nearest | linear (default nearest)\n"
     "  --step D         sample distance in voxels (default 1; opacity is\n"
     "                   corrected)\n"
-    "  --cuboid XxYxZ   cuboid size (default 128x8x8, clamped to the volume)\n"
+    "  --cuboid XxYxZ   fixed cuboid size (default: a shape chosen per\n"
+    "                   frame, long along the view direction)\n"
     "  --tile N         tile side for --algo tiled (default 8)\n"
     "  --task-tile N    screen tile per thread task (default 64)\n"
     "  --threads N      worker threads (default: online cores)\n"
@@ -86,6 +87,10 @@ int main(int argc, char **argv)
 			if (cb_interp_parse(v, &p.interp))
 				cli_bad(prog, a, v,
 					"expected nearest or linear");
+		} else if (!strcmp(a, "--cuboid-budget")) {
+			p.cuboid_budget =
+			    cli_int(prog, a, cli_value(prog, argc, argv, &i), 0,
+				    1 << 24);
 		} else if (!strcmp(a, "--scalar")) {
 			p.scalar = 1;
 		} else if (!strcmp(a, "--step")) {
