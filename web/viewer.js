@@ -106,6 +106,7 @@
     const algo = ui.algo.value;
     state.inFlight = true;
     const t0 = performance.now();
+    let retryMs = 0;
     try {
       // no-store: every frame is really rendered, so the panel shows the
       // server's work, not the browser cache's.
@@ -114,14 +115,26 @@
       const rtt = performance.now() - t0;
       if (!resp.ok) {
         await showHttpError(resp, body);
+        // Busy (503) or failing: wait before asking again, as told by
+        // Retry-After, instead of hammering the server from orbit mode.
+        const ra = parseFloat(resp.headers.get('Retry-After'));
+        retryMs = resp.status === 503 ? (Number.isFinite(ra) ? ra * 1000 : 1000) : 0;
+        if (resp.status >= 500 && !retryMs) retryMs = 1000;
       } else {
         hideError();
         show(body, resp, { algo, rtt, w, h, kind });
       }
     } catch (e) {
       showError('cannot reach the server: ' + e.message);
+      retryMs = 1000;
     } finally {
       state.inFlight = false;
+    }
+    if (retryMs) {
+      state.dirty = true;
+      state.inFlight = true; // hold other requests until the retry
+      setTimeout(() => { state.inFlight = false; pump(); }, retryMs);
+      return;
     }
     if (state.orbiting) advanceOrbit();
     if (!state.dirty && state.needFinal && !state.interactive && !state.orbiting) {
