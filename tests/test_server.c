@@ -17,6 +17,7 @@
 
 #include <cmocka.h>
 
+#include "server/catalog.h"
 #include "server/jobs.h"
 #include "server/server.h"
 #include "server/stats.h"
@@ -1311,12 +1312,61 @@ static void test_stats_quantiles(void **state)
 	stats_free(s);
 }
 
+static void test_catalog_rules(void **state)
+{
+	(void)state;
+	char dir[] = "/tmp/cuboid-test-catalog.XXXXXX";
+	assert_non_null(mkdtemp(dir));
+	unsigned char vox[8 * 8 * 8];
+	memset(vox, 7, sizeof vox);
+	write_file(dir, "a_8x8x8_uint8.raw", vox, sizeof vox);
+	write_file(dir, "a_4x4x4_uint8.raw", vox, 64);	/* name 'a' again */
+	write_file(dir, "b_8x8x8_uint8.raw", vox, 100); /* truncated */
+	write_file(dir, "x.nhdr", "not an nrrd header\n", 19);
+	write_file(dir, "x.raw", vox, 10); /* x.nhdr's data: skipped */
+	write_file(dir, "README.md", "# volumes", 9);
+	write_file(dir, "a.json", "{}", 2);
+	write_file(dir, ".a_8x8x8_uint8.raw", vox, sizeof vox);
+	char sub[300];
+	snprintf(sub, sizeof sub, "%s/sub_8x8x8_uint8.raw", dir);
+	assert_int_equal(mkdir(sub, 0755), 0);
+	catalog *c = NULL;
+	char err[256];
+	assert_int_equal(catalog_load(&c, dir, NULL, NULL, err, sizeof err), 0);
+	/* Sorted: a_4 (loads as 'a'), a_8 (duplicate), b (truncated), x. */
+	assert_int_equal(c->count, 4);
+	assert_int_equal(c->loaded, 1);
+	assert_string_equal(c->entries[0].file, "a_4x4x4_uint8.raw");
+	assert_string_equal(c->entries[0].name, "a");
+	assert_non_null(c->entries[0].vol);
+	assert_null(c->entries[1].vol);
+	assert_non_null(strstr(c->entries[1].error, "taken"));
+	assert_null(c->entries[2].vol);
+	assert_true(strlen(c->entries[2].error) > 0);
+	assert_string_equal(c->entries[3].file, "x.nhdr");
+	assert_null(c->entries[3].vol);
+	assert_ptr_equal(catalog_default(c), &c->entries[0]);
+	assert_ptr_equal(catalog_find(c, "a"), &c->entries[0]);
+	assert_null(catalog_find(c, "b")); /* failed: not found */
+	assert_null(catalog_find(c, "nope"));
+	assert_int_not_equal(c->entries[0].identity, 0);
+	catalog_free(c);
+	assert_int_equal(
+	    catalog_load(&c, "/nonexistent/dir", NULL, NULL, err, sizeof err),
+	    -1);
+	assert_null(c);
+	char cmd[128];
+	snprintf(cmd, sizeof cmd, "rm -rf '%s'", dir);
+	assert_int_equal(system(cmd), 0);
+}
+
 int main(void)
 {
 	const struct CMUnitTest units[] = {
 	    cmocka_unit_test(test_options_parse),
 	    cmocka_unit_test(test_jobs_queue),
 	    cmocka_unit_test(test_stats_quantiles),
+	    cmocka_unit_test(test_catalog_rules),
 	};
 	const struct CMUnitTest routes[] = {
 	    cmocka_unit_test(test_health),
