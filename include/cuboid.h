@@ -28,7 +28,7 @@ enum {
 	CB_OK = 0,
 	CB_E_INVALID = -1,  /* bad argument, spec, header or parameter */
 	CB_E_NOMEM = -2,    /* allocation failed or over the memory budget */
-	CB_E_IO = -3,       /* cannot open/read/write a file */
+	CB_E_IO = -3,	    /* cannot open/read/write a file */
 	CB_E_FORMAT = -4,   /* file content is malformed or truncated */
 	CB_E_TOO_LARGE = -5 /* dimensions overflow or exceed a limit */
 };
@@ -40,7 +40,7 @@ typedef struct cb_error {
 
 /* Sets err (if not NULL) to code and a printf-style message; returns code. */
 int cb_error_set(cb_error *err, int code, const char *fmt, ...)
-	__attribute__((format(printf, 3, 4)));
+    __attribute__((format(printf, 3, 4)));
 
 /* ---- memory ---------------------------------------------------------- */
 
@@ -62,9 +62,9 @@ void cb_free(const cb_allocator *a, void *ptr);
  * and every later one while fail_at >= 0; it counts every allocation. */
 typedef struct cb_failing_allocator {
 	cb_allocator base; /* pass &f.base */
-	long count;        /* allocations attempted so far */
-	long fail_at;      /* -1: never fail */
-	long live;         /* allocations not yet freed */
+	long count;	   /* allocations attempted so far */
+	long fail_at;	   /* -1: never fail */
+	long live;	   /* allocations not yet freed */
 } cb_failing_allocator;
 
 /* Initialises f so that allocation number fail_at fails (-1: none). */
@@ -110,22 +110,22 @@ typedef struct cb_range {
  * pitch_y == dims[0].
  */
 typedef struct cb_volume {
-	int dims[3];       /* voxels along x, y, z */
+	int dims[3];	   /* voxels along x, y, z */
 	double spacing[3]; /* world units per voxel along x, y, z */
-	size_t pitch_y;    /* bytes from (x,y,z) to (x,y+1,z) */
-	size_t pitch_z;    /* bytes from (x,y,z) to (x,y,z+1) */
+	size_t pitch_y;	   /* bytes from (x,y,z) to (x,y+1,z) */
+	size_t pitch_z;	   /* bytes from (x,y,z) to (x,y,z+1) */
 	uint8_t *origin;   /* voxel (0,0,0) */
 
-	int cuboid[3];     /* cuboid size of the metadata below */
-	int ncuboids[3];   /* cuboids along each axis (last ones may be short) */
-	cb_range *ranges;  /* ncuboids[0]*ncuboids[1]*ncuboids[2], x fastest */
+	int cuboid[3];	  /* cuboid size of the metadata below */
+	int ncuboids[3];  /* cuboids along each axis (last ones may be short) */
+	cb_range *ranges; /* ncuboids[0]*ncuboids[1]*ncuboids[2], x fastest */
 
 	/* Where the data came from. */
-	char name[128];        /* display name (file name without extensions) */
-	char source[512];      /* file path or phantom spec */
-	cb_type source_type;   /* type in the file */
-	double window_lo;      /* source value mapped to 0 */
-	double window_hi;      /* source value mapped to 255 */
+	char name[128];	     /* display name (file name without extensions) */
+	char source[512];    /* file path or phantom spec */
+	cb_type source_type; /* type in the file */
+	double window_lo;    /* source value mapped to 0 */
+	double window_hi;    /* source value mapped to 255 */
 
 	/* Private: the allocation behind origin. */
 	void *storage_;
@@ -157,8 +157,7 @@ static inline uint8_t *cb_volume_row(cb_volume *v, int y, int z)
 }
 
 /* Voxel (x, y, z); x, y, z may be -1 or dims (the replicated border). */
-static inline uint8_t cb_volume_voxel(const cb_volume *v, int x, int y,
-				      int z)
+static inline uint8_t cb_volume_voxel(const cb_volume *v, int x, int y, int z)
 {
 	return v->origin[(ptrdiff_t)x + (ptrdiff_t)y * (ptrdiff_t)v->pitch_y +
 			 (ptrdiff_t)z * (ptrdiff_t)v->pitch_z];
@@ -181,8 +180,8 @@ typedef struct cb_load_options {
 	 * When window_set is 0 the window is the 0.5-99.5 percentile range. */
 	int window_set;
 	double window_lo, window_hi;
-	size_t max_bytes;          /* volume storage budget, 0 = default */
-	const int *cuboid;         /* metadata cuboid size, NULL = default */
+	size_t max_bytes;	   /* volume storage budget, 0 = default */
+	const int *cuboid;	   /* metadata cuboid size, NULL = default */
 	const cb_allocator *alloc; /* NULL = system allocator */
 } cb_load_options;
 
@@ -225,7 +224,7 @@ void cb_volume_display_name(const char *path, char *out, size_t size);
  * Control points are sorted by value; below the first and above the last
  * the end points' colours hold. */
 typedef struct cb_tf_point {
-	float value;      /* 0..255 */
+	float value;	  /* 0..255 */
 	float r, g, b, a; /* 0..1 */
 } cb_tf_point;
 
@@ -252,21 +251,27 @@ void cb_tf_eval(const cb_tf *tf, float v, float rgba[4]);
 /* ---- rendering ------------------------------------------------------- */
 
 typedef enum cb_algo {
-	CB_ALGO_PIXEL,  /* scanline pixel order: the paper's baseline */
-	CB_ALGO_TILED,  /* pixel order over small square screen tiles */
-	CB_ALGO_CUBOID  /* cuboid order (Nukata et al. 2003) */
+	CB_ALGO_PIXEL, /* scanline pixel order: the paper's baseline */
+	CB_ALGO_TILED, /* pixel order over small square screen tiles */
+	CB_ALGO_CUBOID /* cuboid order (Nukata et al. 2003) */
 } cb_algo;
 
-typedef enum cb_interp {
-	CB_INTERP_NEAREST,
-	CB_INTERP_LINEAR
-} cb_interp;
+typedef enum cb_interp { CB_INTERP_NEAREST, CB_INTERP_LINEAR } cb_interp;
+
+typedef enum cb_compositing {
+	CB_BACK_TO_FRONT, /* the paper's c = c * t + ca, far end first */
+	CB_FRONT_TO_BACK  /* c += T * ca, T *= t, from the eye outward, with
+			     early ray termination */
+} cb_compositing;
 
 /* Name <-> value ("pixel", "tiled", "cuboid"; "nearest", "linear"). */
 const char *cb_algo_name(cb_algo a);
 int cb_algo_parse(const char *s, cb_algo *out);
 const char *cb_interp_name(cb_interp i);
 int cb_interp_parse(const char *s, cb_interp *out);
+/* "back-to-front", "front-to-back". */
+const char *cb_compositing_name(cb_compositing c);
+int cb_compositing_parse(const char *s, cb_compositing *out);
 
 /*
  * Orbit camera around the volume centre, in world units (voxel index times
@@ -284,7 +289,7 @@ typedef struct cb_camera {
 	double azimuth_deg;
 	double elevation_deg;
 	double distance; /* radii, 0 = fit */
-	double fov_deg;  /* vertical field of view, perspective only */
+	double fov_deg;	 /* vertical field of view, perspective only */
 	int orthographic;
 	int width, height;
 } cb_camera;
@@ -300,39 +305,48 @@ typedef struct cb_parallel_for {
 
 typedef struct cb_render_params {
 	cb_camera camera;
-	const cb_tf *tf;          /* NULL = the "grey" preset */
+	const cb_tf *tf; /* NULL = the "grey" preset */
 	cb_algo algo;
 	cb_interp interp;
-	double sample_distance;   /* in units of the smallest spacing, > 0 */
-	int cuboid[3];            /* cuboid size; all 0 = chosen per frame
-				     (see cuboid_budget) */
-	int cuboid_budget;        /* voxels per cuboid when the shape is
-				     chosen per frame from the view direction
-				     (long along the rays); 0 = the paper's
-				     fixed 128 x 8 x 8 */
-	int tile;                 /* tiled pixel order: tile side (8) */
-	int task_tile;            /* side of the screen tiles handed to the
-				     parallel-for (64) */
-	int scalar;               /* 1: the paper's scalar loop, one ray at a
-				     time, even where a vector loop exists */
+	cb_compositing compositing;
+	double termination;	   /* front to back: a ray stops once its
+				      opacity reaches this (0.99); 1 = never */
+	double sample_distance;	   /* in units of the smallest spacing, > 0 */
+	int cuboid[3];		   /* cuboid size; all 0 = chosen per frame
+				      (see cuboid_budget) */
+	int cuboid_budget;	   /* voxels per cuboid when the shape is
+				      chosen per frame from the view direction
+				      (long along the rays); 0 = the paper's
+				      fixed 128 x 8 x 8 */
+	int tile;		   /* tiled pixel order: tile side (8) */
+	int task_tile;		   /* side of the screen tiles handed to the
+				      parallel-for (64) */
+	int scalar;		   /* 1: the paper's scalar loop, one ray at a
+				      time, even where a vector loop exists */
 	const cb_allocator *alloc; /* per-frame scratch, NULL = system */
 } cb_render_params;
 
 /* Defaults: az 0, el 0, fit distance, fov 30, perspective, 512 x 512,
- * grey, cuboid order, nearest, sample distance 1, tiles 8 and 64. */
+ * grey, cuboid order, nearest, front to back with termination at opacity
+ * 0.99, sample distance 1, the view-dependent cuboid shape, tiles 8 and 64,
+ * vector loop. cb_render_params_paper() gives the published algorithm. */
 void cb_render_params_default(cb_render_params *p);
+
+/* The paper's published loop on top of p: back to front, no termination,
+ * fixed 128 x 8 x 8 cuboids, scalar. Camera, TF and size are kept. */
+void cb_render_params_paper(cb_render_params *p);
 
 /* Largest width * height cb_render accepts. */
 #define CB_MAX_PIXELS (16384L * 16384L)
 
 /* What a frame did; filled by cb_render when not NULL. */
 typedef struct cb_render_stats {
-	long long rays;          /* pixels whose ray meets the volume */
-	long long samples;       /* samples composited */
-	long long cuboids;       /* cuboid visits (cuboid order) */
-	long long ray_resumes;   /* ray suspensions + resumptions (cuboid) */
-	long long late_rays;     /* rays the cuboid pass left unfinished and
-				    the final sweep completed (should be 0) */
+	long long rays;	       /* pixels whose ray meets the volume */
+	long long samples;     /* samples composited */
+	long long cuboids;     /* cuboid visits (cuboid order) */
+	long long ray_resumes; /* ray suspensions + resumptions (cuboid) */
+	long long late_rays;   /* rays the cuboid pass left unfinished and
+				  the final sweep completed (should be 0) */
 } cb_render_stats;
 
 /*
@@ -343,8 +357,8 @@ typedef struct cb_render_stats {
  * cannot be had.
  */
 int cb_render(const cb_volume *vol, const cb_render_params *params,
-	      const cb_parallel_for *pf, uint8_t *rgb,
-	      cb_render_stats *stats, cb_error *err);
+	      const cb_parallel_for *pf, uint8_t *rgb, cb_render_stats *stats,
+	      cb_error *err);
 
 /* Checks params without rendering (same errors as cb_render). */
 int cb_render_params_check(const cb_volume *vol, const cb_render_params *p,

@@ -10,8 +10,11 @@
  * and resumed later (cuboid order) with exactly the arithmetic of an
  * uninterrupted walk (pixel order). Samples are composited in increasing n,
  * i.e. back to front, with c = c * t + ca (the paper's loop, t being
- * transparency and ca the opacity-weighted colour). Every traversal calls
- * the same inline kernels below, so they compute the same bytes.
+ * transparency and ca the opacity-weighted colour). Front to back, p0 is
+ * the near end and a ray carries its transmittance T: c = c + T * ca,
+ * T = T * t, and the ray terminates after the first sample that leaves
+ * T < t_min. Every traversal calls the same inline kernels below, so they
+ * compute the same bytes.
  */
 #ifndef CUBOID_FRAME_H
 #define CUBOID_FRAME_H
@@ -33,12 +36,12 @@ typedef struct cb_rgbt {
 
 /* State of one ray: where its samples are and how far it has got. */
 typedef struct cb_ray {
-	float p0[3];   /* sample 0, the far end */
-	float r[3];    /* step toward the far end (pos = p0 - n * r) */
-	float c[3];    /* colour so far */
+	float p0[3];   /* sample 0: the far end (back to front) or the near
+			  end (front to back) */
+	float r[3];    /* pos(n) = p0 - n * r */
+	float c[4];    /* colour so far; c[3]: transmittance (front to back) */
 	int32_t n;     /* next sample to composite */
 	int32_t n_end; /* one past the last sample */
-	int32_t pad_;
 } cb_ray;
 
 typedef struct cb_frame {
@@ -63,6 +66,9 @@ typedef struct cb_frame {
 	float eye_voxel[3]; /* eye in voxel coordinates, for the camera-side
 			       clip of perspective rays */
 	int vector;	    /* march 8 rays at a time (AVX2) */
+	int ftb;	    /* front to back: samples from the eye outward */
+	float t_min;	    /* front to back: a ray terminates once its
+			       transmittance falls below this (0: never) */
 } cb_frame;
 
 /* Sets up the ray through the centre of pixel (px, py). The ray meets the
@@ -111,10 +117,11 @@ static inline const cb_rgbt *cb_classify_linear(const cb_frame *f, float x,
 	return &f->table[(int)(v * CB_LINEAR_TABLE_SCALE + 0.5f)];
 }
 
-/* Composites sample n of ray state (p0, r) into colour c. */
-static inline __attribute__((always_inline)) void
+/* Composites sample n of ray state (p0, r) into colour c (c[3]: the
+ * transmittance, front to back). Returns nonzero if the ray terminates. */
+static inline __attribute__((always_inline)) int
 cb_composite(const cb_frame *f, cb_interp interp, const float p0[3],
-	     const float r[3], int32_t n, float c[3])
+	     const float r[3], int32_t n, float c[4])
 {
 	float x = cb_pos(p0[0], r[0], n);
 	float y = cb_pos(p0[1], r[1], n);
@@ -122,21 +129,30 @@ cb_composite(const cb_frame *f, cb_interp interp, const float p0[3],
 	const cb_rgbt *s = interp == CB_INTERP_LINEAR
 			       ? cb_classify_linear(f, x, y, z)
 			       : cb_classify_nearest(f, x, y, z);
+	if (f->ftb) {
+		const float T = c[3];
+		c[0] = c[0] + T * s->r;
+		c[1] = c[1] + T * s->g;
+		c[2] = c[2] + T * s->b;
+		c[3] = T * s->t;
+		return c[3] < f->t_min;
+	}
 	c[0] = c[0] * s->t + s->r;
 	c[1] = c[1] * s->t + s->g;
 	c[2] = c[2] * s->t + s->b;
+	return 0;
 }
 
 /* Composites the rest of a ray, from ray->n to ray->n_end. */
 static inline __attribute__((always_inline)) void
 cb_march_to_end(const cb_frame *f, cb_interp interp, cb_ray *ray)
 {
-	float c[3] = {ray->c[0], ray->c[1], ray->c[2]};
+	float c[4] = {ray->c[0], ray->c[1], ray->c[2], ray->c[3]};
 	for (int32_t n = ray->n; n < ray->n_end; n++)
-		cb_composite(f, interp, ray->p0, ray->r, n, c);
-	ray->c[0] = c[0];
-	ray->c[1] = c[1];
-	ray->c[2] = c[2];
+		if (cb_composite(f, interp, ray->p0, ray->r, n, c))
+			break;
+	for (int k = 0; k < 4; k++)
+		ray->c[k] = c[k];
 	ray->n = ray->n_end;
 }
 

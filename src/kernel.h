@@ -13,7 +13,7 @@
  * consecutive rays loads as one vector. Arrays hold `capacity` entries:
  * a multiple of 16 with room for a vector load past the last ray. */
 typedef struct cb_rays {
-	float *p0[3], *r[3], *c[3];
+	float *p0[3], *r[3], *c[4];
 	int32_t *n, *n_end;
 	int capacity;
 } cb_rays;
@@ -27,7 +27,7 @@ static inline int cb_rays_capacity(int count)
 
 static inline size_t cb_rays_bytes(int count)
 {
-	return (size_t)cb_rays_capacity(count) * 11 * sizeof(float);
+	return (size_t)cb_rays_capacity(count) * 12 * sizeof(float);
 }
 
 /* Carves the arrays out of mem (64-byte aligned, cb_rays_bytes(count)). */
@@ -39,10 +39,11 @@ static inline void cb_rays_init(cb_rays *rs, void *mem, int count)
 	for (int a = 0; a < 3; a++) {
 		rs->p0[a] = p + (size_t)cap * a;
 		rs->r[a] = p + (size_t)cap * (3 + a);
-		rs->c[a] = p + (size_t)cap * (6 + a);
 	}
-	rs->n = (int32_t *)(void *)(p + (size_t)cap * 9);
-	rs->n_end = (int32_t *)(void *)(p + (size_t)cap * 10);
+	for (int a = 0; a < 4; a++)
+		rs->c[a] = p + (size_t)cap * (6 + a);
+	rs->n = (int32_t *)(void *)(p + (size_t)cap * 10);
+	rs->n_end = (int32_t *)(void *)(p + (size_t)cap * 11);
 	rs->capacity = cap;
 }
 
@@ -51,8 +52,9 @@ static inline void cb_rays_put(cb_rays *rs, int i, const cb_ray *ray)
 	for (int a = 0; a < 3; a++) {
 		rs->p0[a][i] = ray->p0[a];
 		rs->r[a][i] = ray->r[a];
-		rs->c[a][i] = ray->c[a];
 	}
+	for (int a = 0; a < 4; a++)
+		rs->c[a][i] = ray->c[a];
 	rs->n[i] = ray->n;
 	rs->n_end[i] = ray->n_end;
 }
@@ -62,11 +64,11 @@ static inline void cb_rays_get(const cb_rays *rs, int i, cb_ray *ray)
 	for (int a = 0; a < 3; a++) {
 		ray->p0[a] = rs->p0[a][i];
 		ray->r[a] = rs->r[a][i];
-		ray->c[a] = rs->c[a][i];
 	}
+	for (int a = 0; a < 4; a++)
+		ray->c[a] = rs->c[a][i];
 	ray->n = rs->n[i];
 	ray->n_end = rs->n_end[i];
-	ray->pad_ = 0;
 }
 
 /* Marches the rays i0..i0+7 of rs whose bit is set in mask (bit k = ray
@@ -82,8 +84,8 @@ typedef struct cb_face_rule {
 } cb_face_rule;
 
 /*
- * Marches the rays of list[0..count): entry e names ray e >> 2 of rs and
- * rule rules[e & 3]. Each composites from its n while n < n_end and it has
+ * Marches the rays of list[0..count): entry e names ray e >> 3 of rs and
+ * rule rules[e & 7]. Each composites from its n while n < n_end and it has
  * not crossed its rule's plane. A ray must appear at most once, and its
  * next sample must lie in the cuboid. Bit-identical to the scalar loop.
  */

@@ -11,7 +11,8 @@
  * Eight independent compositing chains hide the latency that bounds the
  * scalar loop (one multiply-add chain per sample). Lanes that are done
  * read voxel offset 0 (always valid) and composite the identity entry, so
- * a finished lane's position (possibly outside the volume) is never used.
+ * a finished lane's position (possibly outside the volume) is never used
+ * and its colour does not change.
  *
  * Voxel offsets are computed in 32 bits: cb_kernel_avx2_usable() refuses
  * volumes whose storage is 2 GiB or more, which then take the scalar loop.
@@ -25,9 +26,10 @@
 #define AVX2 __attribute__((target("avx2"), always_inline)) inline
 
 /* The table entry that leaves a colour unchanged (t = 1, ca = 0): finished
- * lanes composite it, so no lane needs a branch. c * 1 + 0 == c exactly
- * for the non-negative finite colours compositing produces. The nearest
- * table repeats it at 256..511, so a voxel byte | 256 selects it. */
+ * lanes composite it, so no lane needs a branch. c * 1 + 0 == c and
+ * c + T * 0 == c exactly for the non-negative finite values compositing
+ * produces. The nearest table repeats it at 256..511, so a voxel byte | 256
+ * selects it. */
 static inline int identity_entry(cb_interp interp)
 {
 	return interp == CB_INTERP_LINEAR ? CB_LINEAR_TABLE_SIZE : 256;
@@ -39,25 +41,46 @@ static AVX2 __m256 lerp(__m256 a, __m256 b, __m256 t)
 	return _mm256_add_ps(a, _mm256_mul_ps(t, _mm256_sub_ps(b, a)));
 }
 
-static AVX2 __m128 composite(__m128 c, const cb_rgbt *e)
+/* Colour and transmittance of 8 rays, one register per component. */
+typedef struct lanes8 {
+	__m256 r, g, b, t;
+} lanes8;
+
+/* The table entries of the 8 lanes (an 8 x 4 transpose of 16-byte rows). */
+static AVX2 lanes8 load_entries(const cb_rgbt *table, const int32_t *ent)
 {
-	/* (r, g, b, t) -> c * t + (r, g, b): lane by lane the scalar
-	 * c[k] = c[k] * s->t + s->r (g, b); lane 3 is unused. */
-	const __m128 s = _mm_load_ps(&e->r);
-	return _mm_add_ps(_mm_mul_ps(c, _mm_shuffle_ps(s, s, 0xff)), s);
+	__m256 r04 = _mm256_set_m128(_mm_load_ps(&table[ent[4]].r),
+				     _mm_load_ps(&table[ent[0]].r));
+	__m256 r15 = _mm256_set_m128(_mm_load_ps(&table[ent[5]].r),
+				     _mm_load_ps(&table[ent[1]].r));
+	__m256 r26 = _mm256_set_m128(_mm_load_ps(&table[ent[6]].r),
+				     _mm_load_ps(&table[ent[2]].r));
+	__m256 r37 = _mm256_set_m128(_mm_load_ps(&table[ent[7]].r),
+				     _mm_load_ps(&table[ent[3]].r));
+	__m256 t0 =
+	    _mm256_unpacklo_ps(r04, r15); /* r0 r1 g0 g1 | r4 r5 g4 g5 */
+	__m256 t1 = _mm256_unpackhi_ps(r04, r15); /* b0 b1 t0 t1 | ... */
+	__m256 t2 = _mm256_unpacklo_ps(r26, r37);
+	__m256 t3 = _mm256_unpackhi_ps(r26, r37);
+	lanes8 e;
+	e.r = _mm256_shuffle_ps(t0, t2, 0x44);
+	e.g = _mm256_shuffle_ps(t0, t2, 0xee);
+	e.b = _mm256_shuffle_ps(t1, t3, 0x44);
+	e.t = _mm256_shuffle_ps(t1, t3, 0xee);
+	return e;
 }
 
-/* Composites one sample of each active lane at (x, y, z) into c[lane]. */
-static AVX2 void sample8(const cb_frame *f, cb_interp interp, __m256 x,
-			 __m256 y, __m256 z, __m256i active, __m128 c[8])
+/* Table entries of one sample of each active lane at (x, y, z); finished
+ * lanes get the identity entry. */
+static AVX2 lanes8 classify8(const cb_frame *f, cb_interp interp, __m256 x,
+			     __m256 y, __m256 z, __m256i active)
 {
 	const __m256i pitch_y = _mm256_set1_epi32((int)f->pitch_y),
 		      pitch_z = _mm256_set1_epi32((int)f->pitch_z);
 	const __m256i ident = _mm256_set1_epi32(identity_entry(interp));
-	const cb_rgbt *table = f->table;
 	_Alignas(32) int32_t off[8], ent[8];
-	_Alignas(32) int32_t w00[8], w10[8], w01[8], w11[8];
 	if (interp == CB_INTERP_LINEAR) {
+		_Alignas(32) int32_t w00[8], w10[8], w01[8], w11[8];
 		const __m256 half = _mm256_set1_ps(0.5f);
 		const __m256 ux = _mm256_add_ps(x, half),
 			     uy = _mm256_add_ps(y, half),
@@ -110,8 +133,6 @@ static AVX2 void sample8(const cb_frame *f, cb_interp interp, __m256 x,
 		    half));
 		e = _mm256_blendv_epi8(ident, e, active);
 		_mm256_store_si256((__m256i *)ent, e);
-		for (int k = 0; k < 8; k++)
-			c[k] = composite(c[k], &table[ent[k]]);
 	} else {
 		__m256i idx = _mm256_add_epi32(
 		    _mm256_cvttps_epi32(x),
@@ -120,84 +141,102 @@ static AVX2 void sample8(const cb_frame *f, cb_interp interp, __m256 x,
 			_mm256_mullo_epi32(_mm256_cvttps_epi32(z), pitch_z)));
 		idx = _mm256_and_si256(idx, active);
 		_mm256_store_si256((__m256i *)off, idx);
-		/* ent: 0 for active lanes, 256 (identity) otherwise */
+		/* 0 for active lanes, 256 (identity) otherwise */
 		_mm256_store_si256((__m256i *)ent,
 				   _mm256_andnot_si256(active, ident));
 		const uint8_t *o = f->origin;
-		for (int k = 0; k < 8; k++) {
-			int e = o[off[k]] | ent[k];
-			c[k] = composite(c[k], &table[e]);
-		}
+		for (int k = 0; k < 8; k++)
+			ent[k] |= o[off[k]];
 	}
+	return load_entries(f->table, ent);
 }
 
 /*
- * Positions, voxel offsets and interpolation weights are computed for 8
- * rays in vector registers; voxels and table entries are then loaded lane
- * by lane with plain loads (on the CPUs measured, gathers are several
- * times slower than the 8 loads they replace), and each ray composites in
- * its own 128-bit register.
+ * Composites entries e into c, lane by lane the scalar cb_composite:
+ * back to front c = c * t + ca; front to back c = c + T * ca, T = T * t.
+ * Returns the lanes that terminate (front to back, T < t_min).
  */
-static AVX2 void march8(const cb_frame *f, cb_interp interp, cb_rays *rs,
-			int i0, unsigned lane_mask)
+static AVX2 __m256i composite8(lanes8 *c, const lanes8 *e, int ftb,
+			       __m256 t_min)
 {
-	const __m256i lanes = _mm256_setr_epi32(1, 2, 4, 8, 16, 32, 64, 128);
+	if (!ftb) {
+		c->r = _mm256_add_ps(_mm256_mul_ps(c->r, e->t), e->r);
+		c->g = _mm256_add_ps(_mm256_mul_ps(c->g, e->t), e->g);
+		c->b = _mm256_add_ps(_mm256_mul_ps(c->b, e->t), e->b);
+		return _mm256_setzero_si256();
+	}
+	c->r = _mm256_add_ps(c->r, _mm256_mul_ps(c->t, e->r));
+	c->g = _mm256_add_ps(c->g, _mm256_mul_ps(c->t, e->g));
+	c->b = _mm256_add_ps(c->b, _mm256_mul_ps(c->t, e->b));
+	c->t = _mm256_mul_ps(c->t, e->t);
+	return _mm256_castps_si256(_mm256_cmp_ps(c->t, t_min, _CMP_LT_OQ));
+}
+
+/*
+ * Pixel and tiled order: rays i0..i0+7 of rs whose bit is set in mask, to
+ * their ends. Positions, voxel offsets and interpolation weights are
+ * computed 8-wide; voxels and table entries are loaded lane by lane (on the
+ * Zen 5 measured, an 8-lane gather costs ~12 cycles, more than the loads it
+ * replaces); compositing is 8-wide again.
+ */
+static AVX2 void march8(const cb_frame *f, cb_interp interp, int ftb,
+			cb_rays *rs, int i0, unsigned lane_mask)
+{
+	const __m256i bits = _mm256_setr_epi32(1, 2, 4, 8, 16, 32, 64, 128);
 	const __m256i mine = _mm256_cmpeq_epi32(
-	    _mm256_and_si256(_mm256_set1_epi32((int)lane_mask), lanes), lanes);
+	    _mm256_and_si256(_mm256_set1_epi32((int)lane_mask), bits), bits);
 	__m256i n = _mm256_loadu_si256((const __m256i *)(rs->n + i0));
 	const __m256i end =
 	    _mm256_loadu_si256((const __m256i *)(rs->n_end + i0));
 	__m256i active = _mm256_and_si256(mine, _mm256_cmpgt_epi32(end, n));
+	if (_mm256_testz_si256(active, active))
+		return;
 	const __m256 px = _mm256_loadu_ps(rs->p0[0] + i0),
 		     py = _mm256_loadu_ps(rs->p0[1] + i0),
 		     pz = _mm256_loadu_ps(rs->p0[2] + i0);
 	const __m256 rx = _mm256_loadu_ps(rs->r[0] + i0),
 		     ry = _mm256_loadu_ps(rs->r[1] + i0),
 		     rz = _mm256_loadu_ps(rs->r[2] + i0);
-	if (_mm256_testz_si256(active, active))
-		return;
-	__m128 c[8];
-	for (int k = 0; k < 8; k++)
-		c[k] = _mm_setr_ps(rs->c[0][i0 + k], rs->c[1][i0 + k],
-				   rs->c[2][i0 + k], 0.0f);
+	const __m256 t_min = _mm256_set1_ps(f->t_min);
+	lanes8 c = {
+	    _mm256_loadu_ps(rs->c[0] + i0), _mm256_loadu_ps(rs->c[1] + i0),
+	    _mm256_loadu_ps(rs->c[2] + i0), _mm256_loadu_ps(rs->c[3] + i0)};
 	for (;;) {
 		const __m256 fn = _mm256_cvtepi32_ps(n);
 		const __m256 x = _mm256_sub_ps(px, _mm256_mul_ps(fn, rx));
 		const __m256 y = _mm256_sub_ps(py, _mm256_mul_ps(fn, ry));
 		const __m256 z = _mm256_sub_ps(pz, _mm256_mul_ps(fn, rz));
-		sample8(f, interp, x, y, z, active, c);
+		const lanes8 e = classify8(f, interp, x, y, z, active);
+		const __m256i term = composite8(&c, &e, ftb, t_min);
 		n = _mm256_sub_epi32(n, active); /* active lanes are -1 */
+		/* a terminated ray is done: n = n_end */
+		n = _mm256_blendv_epi8(n, end, _mm256_and_si256(term, active));
 		active = _mm256_and_si256(active, _mm256_cmpgt_epi32(end, n));
 		if (_mm256_testz_si256(active, active))
 			break;
 	}
 	_mm256_maskstore_epi32(rs->n + i0, mine, n);
-	_Alignas(16) float out[4];
-	for (int k = 0; k < 8; k++) {
-		if (!(lane_mask >> k & 1))
-			continue;
-		_mm_store_ps(out, c[k]);
-		rs->c[0][i0 + k] = out[0];
-		rs->c[1][i0 + k] = out[1];
-		rs->c[2][i0 + k] = out[2];
-	}
+	_mm256_maskstore_ps(rs->c[0] + i0, mine, c.r);
+	_mm256_maskstore_ps(rs->c[1] + i0, mine, c.g);
+	_mm256_maskstore_ps(rs->c[2] + i0, mine, c.b);
+	_mm256_maskstore_ps(rs->c[3] + i0, mine, c.t);
 }
 
 /*
- * Marches a list of rays, each until it crosses the plane of the face it was
- * listed for (or ends), keeping all 8 lanes busy: a lane whose ray leaves
- * writes it back and takes the next ray of the list. Cuboid visits give
- * short segments of varied length, so fixed groups of 8 would idle half
- * their lanes; refilling keeps them full.
+ * Cuboid order: marches a list of rays, each until it crosses the plane of
+ * the face it was listed for (or ends, or terminates), keeping all 8 lanes
+ * busy: a lane whose ray leaves writes it back and takes the next ray of
+ * the list. Cuboid visits give short segments of varied length, so fixed
+ * groups of 8 would idle half their lanes (51 % lane use measured).
  */
-static AVX2 void march_list(const cb_frame *f, cb_interp interp, cb_rays *rs,
-			    const uint32_t *list, int count,
+static AVX2 void march_list(const cb_frame *f, cb_interp interp, int ftb,
+			    cb_rays *rs, const uint32_t *list, int count,
 			    const cb_face_rule *rules)
 {
 	_Alignas(32) int32_t l_idx[8], l_n[8], l_end[8], l_ax0[8], l_ax1[8],
 	    l_side0[8];
-	_Alignas(32) float l_p[3][8], l_r[3][8], l_plane[8];
-	__m128 c[8];
+	_Alignas(32) float l_p[3][8], l_r[3][8], l_c[4][8], l_plane[8];
+	const __m256 t_min = _mm256_set1_ps(f->t_min);
 	int next = 0;
 	for (int k = 0; k < 8; k++)
 		l_idx[k] = -1;
@@ -206,19 +245,21 @@ static AVX2 void march_list(const cb_frame *f, cb_interp interp, cb_rays *rs,
 		ax1 = n, side0 = n;
 	__m256 px = _mm256_setzero_ps(), py = px, pz = px, rx = px, ry = px,
 	       rz = px, plane = px;
+	lanes8 c = {px, px, px, px};
 	for (;;) {
 		if (refill) {
 			_mm256_store_si256((__m256i *)l_n, n);
+			_mm256_store_ps(l_c[0], c.r);
+			_mm256_store_ps(l_c[1], c.g);
+			_mm256_store_ps(l_c[2], c.b);
+			_mm256_store_ps(l_c[3], c.t);
 			for (unsigned m = refill; m; m &= m - 1) {
 				const int k = __builtin_ctz(m);
 				int i = l_idx[k];
 				if (i >= 0) { /* write back the finished ray */
-					_Alignas(16) float out[4];
-					_mm_store_ps(out, c[k]);
 					rs->n[i] = l_n[k];
-					rs->c[0][i] = out[0];
-					rs->c[1][i] = out[1];
-					rs->c[2][i] = out[2];
+					for (int a = 0; a < 4; a++)
+						rs->c[a][i] = l_c[a][k];
 				}
 				if (next == count) {
 					l_idx[k] = -1;
@@ -226,8 +267,8 @@ static AVX2 void march_list(const cb_frame *f, cb_interp interp, cb_rays *rs,
 					continue;
 				}
 				const uint32_t e = list[next++];
-				const cb_face_rule *rule = &rules[e & 3];
-				i = (int)(e >> 2);
+				const cb_face_rule *rule = &rules[e & 7];
+				i = (int)(e >> 3);
 				l_idx[k] = i;
 				l_n[k] = rs->n[i];
 				l_end[k] = rs->n_end[i];
@@ -235,12 +276,12 @@ static AVX2 void march_list(const cb_frame *f, cb_interp interp, cb_rays *rs,
 					l_p[a][k] = rs->p0[a][i];
 					l_r[a][k] = rs->r[a][i];
 				}
+				for (int a = 0; a < 4; a++)
+					l_c[a][k] = rs->c[a][i];
 				l_plane[k] = rule->plane;
 				l_ax0[k] = rule->axis == 0 ? -1 : 0;
 				l_ax1[k] = rule->axis == 1 ? -1 : 0;
 				l_side0[k] = rule->side ? 0 : -1;
-				c[k] = _mm_setr_ps(rs->c[0][i], rs->c[1][i],
-						   rs->c[2][i], 0.0f);
 			}
 			refill = 0;
 			n = _mm256_load_si256((const __m256i *)l_n);
@@ -259,6 +300,10 @@ static AVX2 void march_list(const cb_frame *f, cb_interp interp, cb_rays *rs,
 			rx = _mm256_load_ps(l_r[0]);
 			ry = _mm256_load_ps(l_r[1]);
 			rz = _mm256_load_ps(l_r[2]);
+			c.r = _mm256_load_ps(l_c[0]);
+			c.g = _mm256_load_ps(l_c[1]);
+			c.b = _mm256_load_ps(l_c[2]);
+			c.t = _mm256_load_ps(l_c[3]);
 			plane = _mm256_load_ps(l_plane);
 		}
 		const __m256 fn = _mm256_cvtepi32_ps(n);
@@ -280,52 +325,51 @@ static AVX2 void march_list(const cb_frame *f, cb_interp interp, cb_rays *rs,
 			    _mm256_castsi256_ps(done));
 			continue;
 		}
-		sample8(f, interp, x, y, z, valid, c);
+		const lanes8 e = classify8(f, interp, x, y, z, valid);
+		const __m256i term = composite8(&c, &e, ftb, t_min);
 		n = _mm256_sub_epi32(n, valid); /* valid lanes are -1 */
+		/* a terminated ray is done: n = n_end */
+		n = _mm256_blendv_epi8(n, end, term);
 	}
 }
 
-__attribute__((target("avx2"))) static void
-march_list_nearest(const cb_frame *f, cb_rays *rs, const uint32_t *list,
-		   int count, const cb_face_rule *rules)
-{
-	march_list(f, CB_INTERP_NEAREST, rs, list, count, rules);
-}
+/* One specialised loop per (interp, compositing), chosen per call. */
+#define VARIANTS(NAME, INTERP, FTB)                                            \
+	__attribute__((target("avx2"))) static void march8_##NAME(             \
+	    const cb_frame *f, cb_rays *rs, int i0, unsigned mask)             \
+	{                                                                      \
+		march8(f, INTERP, FTB, rs, i0, mask);                          \
+	}                                                                      \
+	__attribute__((target("avx2"))) static void list_##NAME(               \
+	    const cb_frame *f, cb_rays *rs, const uint32_t *list, int count,   \
+	    const cb_face_rule *rules)                                         \
+	{                                                                      \
+		march_list(f, INTERP, FTB, rs, list, count, rules);            \
+	}
+VARIANTS(nearest_btf, CB_INTERP_NEAREST, 0)
+VARIANTS(nearest_ftb, CB_INTERP_NEAREST, 1)
+VARIANTS(linear_btf, CB_INTERP_LINEAR, 0)
+VARIANTS(linear_ftb, CB_INTERP_LINEAR, 1)
 
-__attribute__((target("avx2"))) static void
-march_list_linear(const cb_frame *f, cb_rays *rs, const uint32_t *list,
-		  int count, const cb_face_rule *rules)
+void cb_march8_avx2(const cb_frame *f, cb_rays *rs, int i0, unsigned mask)
 {
-	march_list(f, CB_INTERP_LINEAR, rs, list, count, rules);
+	if (f->interp == CB_INTERP_LINEAR)
+		(f->ftb ? march8_linear_ftb : march8_linear_btf)(f, rs, i0,
+								 mask);
+	else
+		(f->ftb ? march8_nearest_ftb : march8_nearest_btf)(f, rs, i0,
+								   mask);
 }
 
 void cb_march_list_avx2(const cb_frame *f, cb_rays *rs, const uint32_t *list,
 			int count, const cb_face_rule *rules)
 {
 	if (f->interp == CB_INTERP_LINEAR)
-		march_list_linear(f, rs, list, count, rules);
+		(f->ftb ? list_linear_ftb : list_linear_btf)(f, rs, list, count,
+							     rules);
 	else
-		march_list_nearest(f, rs, list, count, rules);
-}
-
-__attribute__((target("avx2"))) static void
-march8_nearest(const cb_frame *f, cb_rays *rs, int i0, unsigned mask)
-{
-	march8(f, CB_INTERP_NEAREST, rs, i0, mask);
-}
-
-__attribute__((target("avx2"))) static void
-march8_linear(const cb_frame *f, cb_rays *rs, int i0, unsigned mask)
-{
-	march8(f, CB_INTERP_LINEAR, rs, i0, mask);
-}
-
-void cb_march8_avx2(const cb_frame *f, cb_rays *rs, int i0, unsigned mask)
-{
-	if (f->interp == CB_INTERP_LINEAR)
-		march8_linear(f, rs, i0, mask);
-	else
-		march8_nearest(f, rs, i0, mask);
+		(f->ftb ? list_nearest_ftb : list_nearest_btf)(f, rs, list,
+							       count, rules);
 }
 
 int cb_kernel_avx2_usable(const cb_volume *vol)

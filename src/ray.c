@@ -22,7 +22,7 @@
 
 #include <math.h>
 
-enum pred { POS_LT, POS_GE, POS_GT };
+enum pred { POS_LT, POS_GE, POS_GT, POS_LE };
 
 static inline int holds(enum pred op, float pos, float bound)
 {
@@ -31,8 +31,10 @@ static inline int holds(enum pred op, float pos, float bound)
 		return pos < bound;
 	case POS_GE:
 		return pos >= bound;
-	default:
+	case POS_GT:
 		return pos > bound;
+	default:
+		return pos <= bound;
 	}
 }
 
@@ -47,7 +49,7 @@ static int32_t first_where(float p0, float r, enum pred op, float bound,
 {
 	if (lo > hi)
 		return hi + 1;
-	int64_t g = (guess != guess) ? lo
+	int64_t g = (guess != guess)	 ? lo
 		    : guess < (double)lo ? lo
 		    : guess > (double)hi ? hi
 					 : (int64_t)guess;
@@ -91,16 +93,17 @@ static int32_t first_where(float p0, float r, enum pred op, float bound,
 void cb_ray_setup(const cb_frame *f, int px, int py, cb_ray *ray)
 {
 	ray->c[0] = ray->c[1] = ray->c[2] = 0.0f;
+	ray->c[3] = 1.0f; /* transmittance, front to back */
 	ray->n = ray->n_end = 0;
-	ray->pad_ = 0;
 
 	const double sx = ((double)px + 0.5 - 0.5 * f->width) * f->pixel_size;
-	const double sy = (0.5 * f->height - ((double)py + 0.5)) * f->pixel_size;
+	const double sy =
+	    (0.5 * f->height - ((double)py + 0.5)) * f->pixel_size;
 	double origin_w[3], dir_w[3];
 	for (int a = 0; a < 3; a++) {
 		if (f->ortho) {
 			origin_w[a] =
-				f->eye[a] + sx * f->right[a] + sy * f->up[a];
+			    f->eye[a] + sx * f->right[a] + sy * f->up[a];
 			dir_w[a] = f->fwd[a];
 		} else {
 			origin_w[a] = f->eye[a];
@@ -144,14 +147,21 @@ void cb_ray_setup(const cb_frame *f, int px, int py, cb_ray *ray)
 	if (kmax > (double)INT32_MAX / 2)
 		kmax = (double)INT32_MAX / 2;
 	const int32_t k_far = (int32_t)floor(kmax);
+	const int32_t k_near = (int32_t)ceil(kmin);
+	if (k_near > k_far)
+		return;
+	/* Back to front, sample n is at k = k_far - n; front to back at
+	 * k = k_near + n (same points, walked the other way). */
+	const int ftb = f->ftb;
+	const int32_t k0 = ftb ? k_near : k_far;
 	float p0[3], rf[3];
 	for (int a = 0; a < 3; a++) {
-		p0[a] = (float)(o[a] + (double)k_far * r[a]);
-		rf[a] = (float)r[a];
+		p0[a] = (float)(o[a] + (double)k0 * r[a]);
+		rf[a] = ftb ? -(float)r[a] : (float)r[a];
 	}
 
-	/* Samples n in [0, k_far] (k = k_far - n >= 0), narrowed per axis. */
-	int32_t lo = 0, hi = k_far; /* inclusive */
+	/* Samples n in [0, k_far - k_near], narrowed per axis. */
+	int32_t lo = 0, hi = k_far - k_near; /* inclusive */
 	for (int a = 0; a < 3 && lo <= hi; a++) {
 		const float dim = (float)f->dims[a];
 		if (rf[a] == 0.0f) {
@@ -163,39 +173,41 @@ void cb_ray_setup(const cb_frame *f, int px, int py, cb_ray *ray)
 		const double inv = 1.0 / (double)rf[a];
 		const double far_guess = ((double)p0[a] - dim) * inv;
 		const double near_guess = (double)p0[a] * inv;
+		int32_t end;
 		if (rf[a] > 0.0f) {
 			/* pos decreases with n: valid from pos < dim on,
-			 * until pos < 0 (or pos < eye). */
+			 * until pos < 0. */
 			lo = first_where(p0[a], rf[a], POS_LT, dim, lo, hi,
 					 far_guess);
-			int32_t end = first_where(p0[a], rf[a], POS_LT, 0.0f,
-						  lo, hi, near_guess);
-			if (!f->ortho) {
-				const double g =
-					((double)p0[a] - f->eye_voxel[a]) * inv;
-				int32_t e = first_where(p0[a], rf[a], POS_LT,
-							f->eye_voxel[a], lo,
-							hi, g);
-				end = e < end ? e : end;
-			}
-			hi = end - 1;
+			end = first_where(p0[a], rf[a], POS_LT, 0.0f, lo, hi,
+					  near_guess);
 		} else {
 			/* pos increases with n: valid from pos >= 0 on,
-			 * until pos >= dim (or pos > eye). */
+			 * until pos >= dim. */
 			lo = first_where(p0[a], rf[a], POS_GE, 0.0f, lo, hi,
 					 near_guess);
-			int32_t end = first_where(p0[a], rf[a], POS_GE, dim,
-						  lo, hi, far_guess);
-			if (!f->ortho) {
-				const double g =
-					((double)p0[a] - f->eye_voxel[a]) * inv;
-				int32_t e = first_where(p0[a], rf[a], POS_GT,
-							f->eye_voxel[a], lo,
-							hi, g);
-				end = e < end ? e : end;
-			}
-			hi = end - 1;
+			end = first_where(p0[a], rf[a], POS_GE, dim, lo, hi,
+					  far_guess);
 		}
+		if (!f->ortho && lo < end) {
+			/* The eye side: back to front the samples approach the
+			 * eye (a prefix of n is valid), front to back they
+			 * leave it (a suffix is). */
+			const float eye = f->eye_voxel[a];
+			const double g = ((double)p0[a] - eye) * inv;
+			if (!ftb) {
+				int32_t e =
+				    first_where(p0[a], rf[a],
+						rf[a] > 0.0f ? POS_LT : POS_GT,
+						eye, lo, end - 1, g);
+				end = e < end ? e : end;
+			} else {
+				lo = first_where(p0[a], rf[a],
+						 rf[a] > 0.0f ? POS_LE : POS_GE,
+						 eye, lo, end - 1, g);
+			}
+		}
+		hi = end - 1;
 	}
 	if (lo > hi)
 		return;

@@ -11,6 +11,23 @@
 
 static const char *const ALGO_NAMES[] = {"pixel", "tiled", "cuboid"};
 static const char *const INTERP_NAMES[] = {"nearest", "linear"};
+static const char *const COMPOSITING_NAMES[] = {"back-to-front",
+						"front-to-back"};
+
+const char *cb_compositing_name(cb_compositing c)
+{
+	return (unsigned)c < 2 ? COMPOSITING_NAMES[c] : "?";
+}
+
+int cb_compositing_parse(const char *s, cb_compositing *out)
+{
+	for (int i = 0; i < 2; i++)
+		if (s && strcmp(s, COMPOSITING_NAMES[i]) == 0) {
+			*out = (cb_compositing)i;
+			return CB_OK;
+		}
+	return CB_E_INVALID;
+}
 
 const char *cb_algo_name(cb_algo a)
 {
@@ -55,10 +72,21 @@ void cb_render_params_default(cb_render_params *p)
 	p->tf = NULL;
 	p->algo = CB_ALGO_CUBOID;
 	p->interp = CB_INTERP_NEAREST;
+	p->compositing = CB_FRONT_TO_BACK;
+	p->termination = 0.99;
 	p->sample_distance = 1.0;
 	p->tile = 8;
 	p->cuboid_budget = CB_DEFAULT_CUBOID_BUDGET;
 	p->task_tile = 64;
+}
+
+void cb_render_params_paper(cb_render_params *p)
+{
+	p->compositing = CB_BACK_TO_FRONT;
+	p->termination = 1.0;
+	p->cuboid[0] = p->cuboid[1] = p->cuboid[2] = 0;
+	p->cuboid_budget = 0;
+	p->scalar = 1;
 }
 
 /* Largest camera angle magnitude accepted: far beyond any orbit, small
@@ -107,6 +135,15 @@ int cb_render_params_check(const cb_volume *vol, const cb_render_params *p,
 	if ((unsigned)p->interp > CB_INTERP_LINEAR)
 		return cb_error_set(err, CB_E_INVALID, "interp: unknown (%d)",
 				    (int)p->interp);
+	if ((unsigned)p->compositing > CB_FRONT_TO_BACK)
+		return cb_error_set(err, CB_E_INVALID,
+				    "compositing: unknown (%d)",
+				    (int)p->compositing);
+	if (!(p->termination > 0.0 && p->termination <= 1.0))
+		return cb_error_set(err, CB_E_INVALID,
+				    "termination: %g is not an opacity in "
+				    "(0, 1] (1 = never)",
+				    p->termination);
 	if (!isfinite(p->sample_distance) || p->sample_distance < 0.05 ||
 	    p->sample_distance > 64.0)
 		return cb_error_set(err, CB_E_INVALID,
@@ -208,6 +245,8 @@ int cb_render(const cb_volume *vol, const cb_render_params *params,
 	cb_camera_setup(&params->camera, vol, params->sample_distance, &f);
 	f.interp = params->interp;
 	f.vector = !params->scalar && cb_kernel_avx2_usable(vol);
+	f.ftb = params->compositing == CB_FRONT_TO_BACK;
+	f.t_min = f.ftb ? (float)(1.0 - params->termination) : 0.0f;
 	cb_rgbt *table =
 	    cb_alloc(params->alloc, CB_TABLE_ENTRIES * sizeof *table, 64);
 	if (!table)

@@ -70,8 +70,8 @@ typedef struct cuboid_frame {
 typedef struct cuboid_faces {
 	int lo[3], hi[3]; /* voxel extent [lo, hi) */
 	int n;		  /* visible faces */
-	int axis[3];
-	int side[3]; /* 1: the face at hi (ray moves +axis), 0: at lo */
+	int axis[6];
+	int side[6]; /* 1: the face at hi (ray moves +axis), 0: at lo */
 	int near;    /* enumerate over the whole tile */
 } cuboid_faces;
 
@@ -94,12 +94,27 @@ static void cuboid_faces_of(const cuboid_frame *cf, int32_t index,
 	int c[3];
 	cuboid_extent(cf, index, c, out);
 	out->n = 0;
+	/* The faces rays leave through. Back to front, rays move toward the
+	 * eye: the face facing it, none in the eye's column. Front to back,
+	 * they move away: the face turned from it, and in the eye's column
+	 * either face, depending on the ray. */
 	for (int a = 0; a < 3; a++) {
-		if (c[a] == cf->eye_col[a])
+		const int e = cf->eye_col[a];
+		if (!cf->f->ftb) {
+			if (c[a] == e)
+				continue;
+			out->axis[out->n] = a;
+			out->side[out->n++] = c[a] < e;
 			continue;
-		out->axis[out->n] = a;
-		out->side[out->n] = c[a] < cf->eye_col[a];
-		out->n++;
+		}
+		if (c[a] <= e) {
+			out->axis[out->n] = a;
+			out->side[out->n++] = 0;
+		}
+		if (c[a] >= e) {
+			out->axis[out->n] = a;
+			out->side[out->n++] = 1;
+		}
 	}
 	out->near = out->n == 0;
 	if (!out->near && !cf->f->ortho) {
@@ -242,19 +257,21 @@ static inline __attribute__((always_inline)) void
 march_face(const cb_frame *f, cb_interp interp, cb_ray *ray, int axis, int side,
 	   float plane)
 {
-	float c[3] = {ray->c[0], ray->c[1], ray->c[2]};
+	float c[4] = {ray->c[0], ray->c[1], ray->c[2], ray->c[3]};
 	const int32_t end = ray->n_end;
 	int32_t n = ray->n;
 	for (; n < end; n++) {
 		float q = cb_pos(ray->p0[axis], ray->r[axis], n);
 		if (side ? q >= plane : q < plane)
 			break;
-		cb_composite(f, interp, ray->p0, ray->r, n, c);
+		if (cb_composite(f, interp, ray->p0, ray->r, n, c)) {
+			n = end; /* terminated */
+			break;
+		}
 	}
 	ray->n = n;
-	ray->c[0] = c[0];
-	ray->c[1] = c[1];
-	ray->c[2] = c[2];
+	for (int k = 0; k < 4; k++)
+		ray->c[k] = c[k];
 }
 
 /* Composites samples while their cell lies in the box [lo, hi). */
@@ -262,7 +279,7 @@ static inline __attribute__((always_inline)) void
 march_box(const cb_frame *f, cb_interp interp, cb_ray *ray, const int lo[3],
 	  const int hi[3])
 {
-	float c[3] = {ray->c[0], ray->c[1], ray->c[2]};
+	float c[4] = {ray->c[0], ray->c[1], ray->c[2], ray->c[3]};
 	const int32_t end = ray->n_end;
 	int32_t n = ray->n;
 	for (; n < end; n++) {
@@ -273,12 +290,14 @@ march_box(const cb_frame *f, cb_interp interp, cb_ray *ray, const int lo[3],
 		}
 		if (!in)
 			break;
-		cb_composite(f, interp, ray->p0, ray->r, n, c);
+		if (cb_composite(f, interp, ray->p0, ray->r, n, c)) {
+			n = end; /* terminated */
+			break;
+		}
 	}
 	ray->n = n;
-	ray->c[0] = c[0];
-	ray->c[1] = c[1];
-	ray->c[2] = c[2];
+	for (int k = 0; k < 4; k++)
+		ray->c[k] = c[k];
 }
 
 /* Dispatches march_face to a loop specialised for its axis and side. */
@@ -378,7 +397,7 @@ visit_cuboid(const cuboid_frame *cf, cb_interp interp, int32_t index,
 		}
 		return;
 	}
-	cb_face_rule rules[3];
+	cb_face_rule rules[6];
 	int listed = 0;
 	const int32_t visit = ++ts->visit;
 	for (int k = 0; k < cb.n; k++) {
@@ -421,7 +440,7 @@ visit_cuboid(const cuboid_frame *cf, cb_interp interp, int32_t index,
 					continue;
 				ts->listed[i] = visit;
 				ts->list[listed++] =
-				    (uint32_t)i << 2 | (uint32_t)k;
+				    (uint32_t)i << 3 | (uint32_t)k;
 			}
 		}
 	}
@@ -474,14 +493,20 @@ render_tile(const cuboid_frame *cf, cb_interp interp, const tile_rect *t,
 				st->samples += ray.n_end - ray.n;
 			}
 		}
+	/* The bin is in back-to-front order; front to back walks it the
+	 * other way. */
 	const int32_t first = cf->bin_start[tile_index],
 		      last = cf->bin_start[tile_index + 1];
-	if (first < last)
-		prefetch_cuboid(cf, cf->bin[first]);
-	for (int32_t i = first; i < last; i++) {
-		if (i + 1 < last)
-			prefetch_cuboid(cf, cf->bin[i + 1]);
-		visit_cuboid(cf, interp, cf->bin[i], t, rs, ts, st);
+	const int32_t visits = last - first;
+	const int32_t *bin = cf->bin + first;
+	const int rev = f->ftb;
+	if (visits > 0)
+		prefetch_cuboid(cf, bin[rev ? visits - 1 : 0]);
+	for (int32_t j = 0; j < visits; j++) {
+		const int32_t i = rev ? visits - 1 - j : j;
+		if (j + 1 < visits)
+			prefetch_cuboid(cf, bin[rev ? i - 1 : i + 1]);
+		visit_cuboid(cf, interp, bin[i], t, rs, ts, st);
 	}
 	/* Safety sweep: complete any ray the cuboid pass left unfinished. */
 	for (int i = 0; i < count; i++) {

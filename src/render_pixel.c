@@ -90,7 +90,7 @@ static void scanline_task(void *ctx, int index)
 	int y0 = index * BAND_ROWS;
 	int y1 = y0 + BAND_ROWS < f->height ? y0 + BAND_ROWS : f->height;
 	cb_task_stats *st = &job->stats[index];
-	_Alignas(64) float mem[11 * 32];
+	_Alignas(64) float mem[12 * 32];
 	cb_rays rs;
 	cb_rays_init(&rs, mem, 8);
 	if (f->interp == CB_INTERP_LINEAR)
@@ -112,7 +112,7 @@ static void tiled_task(void *ctx, int index)
 	const int by1 =
 	    by0 + job->task_tile < f->height ? by0 + job->task_tile : f->height;
 	cb_task_stats *st = &job->stats[index];
-	_Alignas(64) float mem[11 * 32];
+	_Alignas(64) float mem[12 * 32];
 	cb_rays rs;
 	cb_rays_init(&rs, mem, 8);
 	for (int ty = by0; ty < by1; ty += job->tile)

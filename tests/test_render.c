@@ -192,6 +192,11 @@ static void check_view(const fixture *fx, const cb_volume *v, const view *vw,
 	p.camera.width = variant % 2 ? 37 : 48;
 	p.camera.height = variant % 2 ? 29 : 40;
 	p.camera.fov_deg = variant % 5 == 4 ? 60 : 30;
+	/* Both compositing orders; front to back with early termination at
+	 * several opacities (1 = never). */
+	static const double terminations[] = {0.99, 1.0, 0.5, 0.9};
+	p.compositing = (variant / 3) % 2 ? CB_BACK_TO_FRONT : CB_FRONT_TO_BACK;
+	p.termination = terminations[(variant / 2) % 4];
 	for (int interp = 0; interp < 2; interp++) {
 		p.interp = (cb_interp)interp;
 		p.algo = CB_ALGO_PIXEL;
@@ -432,6 +437,11 @@ static void test_matches_double_reference(void **state)
 			p.tf = &fx->tf;
 			p.algo = CB_ALGO_PIXEL;
 			p.interp = CB_INTERP_LINEAR;
+			/* Both orders composite the same samples; without
+			 * termination they differ by float rounding only. */
+			p.compositing =
+			    vi % 2 ? CB_FRONT_TO_BACK : CB_BACK_TO_FRONT;
+			p.termination = 1.0;
 			p.camera.azimuth_deg = views[vi][0];
 			p.camera.elevation_deg = views[vi][1];
 			p.camera.width = w;
@@ -462,6 +472,45 @@ static void test_matches_double_reference(void **state)
 				    vol, vi, over, worst);
 			free(img);
 		}
+}
+
+/* Front to back without termination composites the same samples as back
+ * to front (rounding apart); termination changes the image, more so the
+ * lower its threshold. */
+static void test_compositing_orders(void **state)
+{
+	fixture *fx = *state;
+	cb_render_params p;
+	cb_render_params_default(&p);
+	p.tf = &fx->tf_opaque_zero;
+	p.camera.width = 64;
+	p.camera.height = 64;
+	p.camera.azimuth_deg = 37;
+	p.camera.elevation_deg = 21;
+	p.compositing = CB_BACK_TO_FRONT;
+	uint8_t *btf = render(fx->vol[0], &p, NULL, NULL);
+	p.compositing = CB_FRONT_TO_BACK;
+	p.termination = 1.0;
+	uint8_t *ftb = render(fx->vol[0], &p, NULL, NULL);
+	p.termination = 0.9;
+	uint8_t *t90 = render(fx->vol[0], &p, NULL, NULL);
+	p.termination = 0.3;
+	uint8_t *t30 = render(fx->vol[0], &p, NULL, NULL);
+	int worst = 0;
+	long d90 = 0, d30 = 0;
+	for (int i = 0; i < 64 * 64 * 3; i++) {
+		int d = abs((int)btf[i] - (int)ftb[i]);
+		worst = d > worst ? d : worst;
+		d90 += abs((int)t90[i] - (int)ftb[i]);
+		d30 += abs((int)t30[i] - (int)ftb[i]);
+	}
+	assert_true(worst <= 1);
+	assert_true(d90 > 0);
+	assert_true(d30 > d90);
+	free(btf);
+	free(ftb);
+	free(t90);
+	free(t30);
 }
 
 /* Orientation: az 90 sees the +x side, az 270 the -x side, el 90 the top. */
@@ -627,6 +676,7 @@ int main(void)
 	    cmocka_unit_test(test_bit_exact_anisotropic),
 	    cmocka_unit_test(test_thread_count_independence),
 	    cmocka_unit_test(test_matches_double_reference),
+	    cmocka_unit_test(test_compositing_orders),
 	    cmocka_unit_test(test_camera_orientation),
 	    cmocka_unit_test(test_params_rejected),
 	    cmocka_unit_test(test_render_allocation_failure),

@@ -21,11 +21,20 @@ static const char USAGE[] =
     "                  axis, oblique or quick (6 views) (default all)\n"
     "  --interp I      nearest | linear (default nearest)\n"
     "  --tf SPEC       transfer function (default grey)\n"
-    "  --cuboid XxYxZ   fixed cuboid size (default: a shape chosen per\n"
-    "                   frame, long along the view direction)\n"
+    "  --cuboid XxYxZ  fixed cuboid size (default: a shape chosen per\n"
+    "                  frame, long along the view direction)\n"
     "  --tile N        tiled order's tile side (default 8)\n"
     "  --task-tile N   screen tile per thread task (default 64)\n"
     "  --step D        sample distance in voxels (default 1)\n"
+    "  --cuboid-budget N voxels per cuboid when its shape follows the view\n"
+    "                  (default 32768; 0: the paper's fixed 128x8x8)\n"
+    "  --compositing C front-to-back (default; early ray termination) or\n"
+    "                  back-to-front (the paper's)\n"
+    "  --termination A front to back: stop a ray at opacity A (default\n"
+    "                  0.99; 1 = never)\n"
+    "  --paper         the published algorithm: back to front, no\n"
+    "                  termination, 128x8x8 cuboids, scalar loop\n"
+    "  --scalar        the paper's scalar loop, one ray at a time\n"
     "Prints one JSON object per (algo, view), then a summary object.\n";
 
 typedef struct view {
@@ -90,6 +99,7 @@ int main(int argc, char **argv)
 	int use[3] = {1, 1, 1};
 	cb_render_params p;
 	cb_render_params_default(&p);
+	int paper = 0;
 	for (int i = 1; i < argc; i++) {
 		const char *a = argv[i];
 		if (!strcmp(a, "--help") || !strcmp(a, "-h")) {
@@ -151,6 +161,20 @@ int main(int argc, char **argv)
 			p.cuboid_budget =
 			    cli_int(prog, a, cli_value(prog, argc, argv, &i), 0,
 				    1 << 24);
+		} else if (!strcmp(a, "--compositing")) {
+			const char *v = cli_value(prog, argc, argv, &i);
+			if (cb_compositing_parse(v, &p.compositing))
+				cli_bad(
+				    prog, a, v,
+				    "expected front-to-back or back-to-front");
+		} else if (!strcmp(a, "--termination")) {
+			p.termination = cli_double(
+			    prog, a, cli_value(prog, argc, argv, &i));
+			if (!(p.termination > 0 && p.termination <= 1))
+				cli_bad(prog, a, argv[i],
+					"expected an opacity in (0, 1]");
+		} else if (!strcmp(a, "--paper")) {
+			paper = 1;
 		} else if (!strcmp(a, "--scalar")) {
 			p.scalar = 1;
 		} else if (!strcmp(a, "--step")) {
@@ -162,6 +186,8 @@ int main(int argc, char **argv)
 	}
 	if (!volume)
 		cli_bad(prog, "--volume", "", "is required");
+	if (paper)
+		cb_render_params_paper(&p);
 	cb_error err;
 	cb_tf tf;
 	if (cb_tf_parse(tf_spec, &tf, &err))

@@ -29,6 +29,15 @@ static const char USAGE[] =
     "                   frame, long along the view direction)\n"
     "  --tile N         tile side for --algo tiled (default 8)\n"
     "  --task-tile N    screen tile per thread task (default 64)\n"
+    "  --cuboid-budget N voxels per cuboid when its shape follows the view\n"
+    "                   (default 32768; 0: the paper's fixed 128x8x8)\n"
+    "  --compositing C  front-to-back (default; early ray termination) or\n"
+    "                   back-to-front (the paper's)\n"
+    "  --termination A  front to back: stop a ray at opacity A (default\n"
+    "                   0.99; 1 = never)\n"
+    "  --paper          the published algorithm: back to front, no\n"
+    "                   termination, 128x8x8 cuboids, scalar loop\n"
+    "  --scalar         the paper's scalar loop, one ray at a time\n"
     "  --threads N      worker threads (default: online cores)\n"
     "  --window LO:HI   source values mapped to 0..255 for non-uint8 data\n"
     "                   (default: 0.5-99.5 percentile range)\n"
@@ -44,6 +53,7 @@ int main(int argc, char **argv)
 	int have_az = 0, have_el = 0, threads = cli_online_cores(), repeat = 0;
 	cb_render_params p;
 	cb_render_params_default(&p);
+	int paper = 0;
 	cb_load_options lo;
 	cb_load_options_default(&lo);
 	for (int i = 1; i < argc; i++) {
@@ -91,6 +101,20 @@ int main(int argc, char **argv)
 			p.cuboid_budget =
 			    cli_int(prog, a, cli_value(prog, argc, argv, &i), 0,
 				    1 << 24);
+		} else if (!strcmp(a, "--compositing")) {
+			const char *v = cli_value(prog, argc, argv, &i);
+			if (cb_compositing_parse(v, &p.compositing))
+				cli_bad(
+				    prog, a, v,
+				    "expected front-to-back or back-to-front");
+		} else if (!strcmp(a, "--termination")) {
+			p.termination = cli_double(
+			    prog, a, cli_value(prog, argc, argv, &i));
+			if (!(p.termination > 0 && p.termination <= 1))
+				cli_bad(prog, a, argv[i],
+					"expected an opacity in (0, 1]");
+		} else if (!strcmp(a, "--paper")) {
+			paper = 1;
 		} else if (!strcmp(a, "--scalar")) {
 			p.scalar = 1;
 		} else if (!strcmp(a, "--step")) {
@@ -140,6 +164,8 @@ int main(int argc, char **argv)
 		cli_bad(prog, "--el", "", "is required");
 	if (!out)
 		cli_bad(prog, "-o", "", "is required");
+	if (paper)
+		cb_render_params_paper(&p);
 	cb_error err;
 	cb_tf tf;
 	if (cb_tf_parse(tf_spec, &tf, &err))
