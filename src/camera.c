@@ -48,12 +48,13 @@ void cb_camera_setup(const cb_camera *cam, const cb_volume *vol,
 	f->width = cam->width;
 	f->height = cam->height;
 	f->ortho = cam->orthographic != 0;
-	const int short_side = cam->width < cam->height ? cam->width
-						       : cam->height;
+	const int short_side =
+	    cam->width < cam->height ? cam->width : cam->height;
 	if (f->ortho)
 		f->pixel_size = 2.0 * radius * (dist / fit) / short_side;
 	else
-		f->pixel_size = 2.0 * tan(0.5 * cam->fov_deg * DEG) / short_side;
+		f->pixel_size =
+		    2.0 * tan(0.5 * cam->fov_deg * DEG) / short_side;
 
 	double min_spacing = vol->spacing[0];
 	for (int a = 1; a < 3; a++)
@@ -75,8 +76,8 @@ void cb_camera_project(const cb_frame *f, const double p[3], double *depth,
 {
 	double rel[3] = {p[0] - f->eye[0], p[1] - f->eye[1], p[2] - f->eye[2]};
 	double z = rel[0] * f->fwd[0] + rel[1] * f->fwd[1] + rel[2] * f->fwd[2];
-	double x = rel[0] * f->right[0] + rel[1] * f->right[1] +
-		   rel[2] * f->right[2];
+	double x =
+	    rel[0] * f->right[0] + rel[1] * f->right[1] + rel[2] * f->right[2];
 	double y = rel[0] * f->up[0] + rel[1] * f->up[1] + rel[2] * f->up[2];
 	*depth = z;
 	double scale = f->ortho ? f->pixel_size : z * f->pixel_size;
@@ -87,14 +88,14 @@ void cb_camera_project(const cb_frame *f, const double p[3], double *depth,
 void cb_camera_to_view(const cb_frame *f, const double p[3], double v[3])
 {
 	double rel[3] = {p[0] - f->eye[0], p[1] - f->eye[1], p[2] - f->eye[2]};
-	v[0] = rel[0] * f->right[0] + rel[1] * f->right[1] +
-	       rel[2] * f->right[2];
+	v[0] =
+	    rel[0] * f->right[0] + rel[1] * f->right[1] + rel[2] * f->right[2];
 	v[1] = rel[0] * f->up[0] + rel[1] * f->up[1] + rel[2] * f->up[2];
 	v[2] = rel[0] * f->fwd[0] + rel[1] * f->fwd[1] + rel[2] * f->fwd[2];
 }
 
-void cb_camera_view_to_screen(const cb_frame *f, const double v[3],
-			      double *sx, double *sy)
+void cb_camera_view_to_screen(const cb_frame *f, const double v[3], double *sx,
+			      double *sy)
 {
 	double scale = f->ortho ? f->pixel_size : v[2] * f->pixel_size;
 	*sx = 0.5 * f->width + v[0] / scale;

@@ -22,7 +22,7 @@ void cb_camera_project(const cb_frame *f, const double p[3], double *depth,
 void cb_camera_to_view(const cb_frame *f, const double p[3], double v[3]);
 
 /* View coordinates (depth > 0 for perspective) -> pixel coordinates. */
-void cb_camera_view_to_screen(const cb_frame *f, const double v[3],
-			      double *sx, double *sy);
+void cb_camera_view_to_screen(const cb_frame *f, const double v[3], double *sx,
+			      double *sy);
 
 #endif

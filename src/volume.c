@@ -39,8 +39,8 @@ static int max_set_load(size_t py, size_t pz, int cx, int cy, int cz)
 	for (int z = 0; z < cz; z++)
 		for (int y = 0; y < cy; y++)
 			for (int l = 0; l < lines_per_row; l++) {
-				size_t line = (size_t)z * pz + (size_t)y * py +
-					      (size_t)l;
+				size_t line =
+				    (size_t)z * pz + (size_t)y * py + (size_t)l;
 				int s = (int)(line % L1_SETS);
 				if (++load[s] > worst)
 					worst = load[s];
@@ -81,16 +81,15 @@ static int checked_mul(size_t a, size_t b, size_t *out)
 
 int cb_volume_create(cb_volume **out, const int dims[3],
 		     const double spacing[3], const int cuboid[3],
-		     size_t max_bytes, const cb_allocator *alloc,
-		     cb_error *err)
+		     size_t max_bytes, const cb_allocator *alloc, cb_error *err)
 {
 	*out = NULL;
 	for (int a = 0; a < 3; a++) {
 		if (dims[a] < 1 || dims[a] > CB_MAX_DIM)
 			return cb_error_set(
-				err, CB_E_TOO_LARGE,
-				"volume dimension %c = %d outside 1..%d",
-				"xyz"[a], dims[a], CB_MAX_DIM);
+			    err, CB_E_TOO_LARGE,
+			    "volume dimension %c = %d outside 1..%d", "xyz"[a],
+			    dims[a], CB_MAX_DIM);
 		if (spacing && !(spacing[a] > 0 && spacing[a] < 1e30))
 			return cb_error_set(err, CB_E_INVALID,
 					    "volume spacing %c = %g is not a "
@@ -111,10 +110,11 @@ int cb_volume_create(cb_volume **out, const int dims[3],
 	bytes += 2 * LINE; /* the x border before the first and after the
 			      last row */
 	if (max_bytes && bytes > max_bytes)
-		return cb_error_set(err, CB_E_TOO_LARGE,
-				    "volume %dx%dx%d needs %zu bytes, more than "
-				    "the %zu allowed",
-				    dims[0], dims[1], dims[2], bytes, max_bytes);
+		return cb_error_set(
+		    err, CB_E_TOO_LARGE,
+		    "volume %dx%dx%d needs %zu bytes, more than "
+		    "the %zu allowed",
+		    dims[0], dims[1], dims[2], bytes, max_bytes);
 
 	cb_volume *v = cb_alloc(alloc, sizeof *v, 64);
 	if (!v)
@@ -203,9 +203,9 @@ static void range_of(const cb_volume *v, const int lo[3], const int hi[3],
 	uint8_t mn = 255, mx = 0;
 	for (int z = lo[2]; z <= hi[2]; z++)
 		for (int y = lo[1]; y <= hi[1]; y++) {
-			const uint8_t *row = v->origin +
-					     (ptrdiff_t)y * (ptrdiff_t)v->pitch_y +
-					     (ptrdiff_t)z * (ptrdiff_t)v->pitch_z;
+			const uint8_t *row =
+			    v->origin + (ptrdiff_t)y * (ptrdiff_t)v->pitch_y +
+			    (ptrdiff_t)z * (ptrdiff_t)v->pitch_z;
 			for (int x = lo[0]; x <= hi[0]; x++) {
 				uint8_t s = row[x];
 				mn = s < mn ? s : mn;
@@ -235,13 +235,14 @@ int cb_volume_finish(cb_volume *v, cb_error *err)
 					hhi[a] = hi[a] + 1;
 				}
 				cb_range *r =
-					&v->ranges[((size_t)cz * v->ncuboids[1] +
-						    (size_t)cy) *
-							   v->ncuboids[0] +
-						   (size_t)cx];
+				    &v->ranges[((size_t)cz * v->ncuboids[1] +
+						(size_t)cy) *
+						   v->ncuboids[0] +
+					       (size_t)cx];
 				range_of(v, lo, hi, &r->lo, &r->hi);
 				range_of(v, hlo, hhi, &r->lo_halo, &r->hi_halo);
-				assert(r->lo_halo <= r->lo && r->hi <= r->hi_halo);
+				assert(r->lo_halo <= r->lo &&
+				       r->hi <= r->hi_halo);
 			}
 	return CB_OK;
 }
@@ -252,7 +253,7 @@ size_t cb_volume_resident_bytes(const cb_volume *v)
 		return 0;
 	return v->storage_bytes_ + sizeof *v +
 	       (size_t)v->ncuboids[0] * (size_t)v->ncuboids[1] *
-		       (size_t)v->ncuboids[2] * sizeof *v->ranges;
+		   (size_t)v->ncuboids[2] * sizeof *v->ranges;
 }
 
 void cb_volume_free(cb_volume *v)
