@@ -222,11 +222,10 @@ int cb__load_nrrd(const char *path, const cb_load_options *opt, cb_volume **out,
 	 * a .nrrd / .nhdr name promises NRRD, so insist on its magic. */
 	FILE *f = fopen(path, "rb");
 	char magic[8] = {0};
-	size_t got = f ? fread(magic, 1, 8, f) : 0;
+	size_t got = f ? fread(magic, 1, 7, f) : 0;
 	if (f)
 		fclose(f);
-	if (got < 8 || memcmp(magic, "NRRD000", 7) != 0 || magic[7] < '1' ||
-	    magic[7] > '9')
+	if (got < 7 || memcmp(magic, "NRRD000", 7) != 0)
 		return cb_error_set(err, CB_E_FORMAT,
 				    "%s: not an NRRD file (no NRRD000x magic)",
 				    path);
