@@ -321,6 +321,9 @@ typedef struct cb_render_params {
 	int tile;		   /* tiled pixel order: tile side (8) */
 	int task_tile;		   /* side of the screen tiles handed to the
 				      parallel-for (64) */
+	int skip;		   /* empty-space skipping (1): samples in
+				      cuboids the TF makes fully transparent
+				      are skipped; the image is unchanged */
 	int scalar;		   /* 1: the paper's scalar loop, one ray at a
 				      time, even where a vector loop exists */
 	const cb_allocator *alloc; /* per-frame scratch, NULL = system */

@@ -69,6 +69,9 @@ typedef struct cb_frame {
 	int ftb;	    /* front to back: samples from the eye outward */
 	float t_min;	    /* front to back: a ray terminates once its
 			       transmittance falls below this (0: never) */
+	const cb_volume *vol;
+	const struct cb_grid *skip; /* empty-space skipping: rays are clipped
+				       to non-empty cuboids; NULL: off */
 } cb_frame;
 
 /* Sets up the ray through the centre of pixel (px, py). The ray meets the

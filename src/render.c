@@ -5,6 +5,7 @@
 #include "camera.h"
 #include "frame.h"
 #include "kernel.h"
+#include "skip.h"
 
 #include <math.h>
 #include <string.h>
@@ -77,6 +78,7 @@ void cb_render_params_default(cb_render_params *p)
 	p->sample_distance = 1.0;
 	p->tile = 8;
 	p->cuboid_budget = CB_DEFAULT_CUBOID_BUDGET;
+	p->skip = 1;
 	p->task_tile = 64;
 }
 
@@ -86,6 +88,7 @@ void cb_render_params_paper(cb_render_params *p)
 	p->termination = 1.0;
 	p->cuboid[0] = p->cuboid[1] = p->cuboid[2] = 0;
 	p->cuboid_budget = 0;
+	p->skip = 0;
 	p->scalar = 1;
 }
 
@@ -245,6 +248,7 @@ int cb_render(const cb_volume *vol, const cb_render_params *params,
 	cb_camera_setup(&params->camera, vol, params->sample_distance, &f);
 	f.interp = params->interp;
 	f.vector = !params->scalar && cb_kernel_avx2_usable(vol);
+	f.vol = vol;
 	f.ftb = params->compositing == CB_FRONT_TO_BACK;
 	f.t_min = f.ftb ? (float)(1.0 - params->termination) : 0.0f;
 	cb_rgbt *table =
@@ -255,12 +259,29 @@ int cb_render(const cb_volume *vol, const cb_render_params *params,
 	build_table(tf, params->interp, params->sample_distance, table);
 	f.table = table;
 
+	/* Ray clipping to the non-empty cuboids of the volume's metadata grid,
+	 * shared by every traversal. */
+	cb_grid grid;
+	void *grid_mem = NULL;
+	if (params->skip) {
+		grid_mem = cb_alloc(params->alloc,
+				    cb_grid_bytes(vol->dims, vol->cuboid), 64);
+		if (!grid_mem) {
+			cb_free(params->alloc, table);
+			return cb_error_set(err, CB_E_NOMEM,
+					    "out of memory for the skip grid");
+		}
+		cb_grid_build(&grid, grid_mem, vol, &f, vol->cuboid);
+		f.skip = &grid;
+	}
+
 	cb_task_stats total;
 	memset(&total, 0, sizeof total);
 	if (params->algo == CB_ALGO_CUBOID)
 		rc = cb_render_cuboid_order(&f, params, pf, rgb, &total);
 	else
 		rc = cb_render_pixel_order(&f, params, pf, rgb, &total);
+	cb_free(params->alloc, grid_mem);
 	cb_free(params->alloc, table);
 	if (rc)
 		return cb_error_set(err, rc, "out of memory for frame scratch");

@@ -35,6 +35,7 @@
 #include "camera.h"
 #include "frame.h"
 #include "kernel.h"
+#include "skip.h"
 
 #include <math.h>
 #include <stdatomic.h>
@@ -63,6 +64,8 @@ typedef struct cuboid_frame {
 	int32_t *bin;	    /* cuboid indices per tile, in visit order */
 	uint8_t *rgb;
 	cb_task_stats *stats;
+	const cb_grid *skip; /* this frame's cuboids, empty ones flagged;
+				NULL: no skipping */
 	atomic_int failed;
 } cuboid_frame;
 
@@ -340,11 +343,28 @@ typedef struct tile_scratch {
 	int32_t visit;
 } tile_scratch;
 
-/* Is ray i's next sample inside the box [lo, hi)? */
-static inline int soa_next_in_box(const cb_rays *rs, int i, const int lo[3],
-				  const int hi[3])
+/* Moves ray i past samples in empty cuboids (exact, skip.h). Returns its
+ * next sample. Empty cuboids are never visited, so a ray that reaches one
+ * would otherwise wait at its edge. */
+static inline int32_t skip_empty(const cuboid_frame *cf, cb_rays *rs, int i)
 {
-	const int32_t n = rs->n[i];
+	int32_t n = rs->n[i];
+	if (!cf->skip || n >= rs->n_end[i])
+		return n;
+	const float p0[3] = {rs->p0[0][i], rs->p0[1][i], rs->p0[2][i]};
+	const float r[3] = {rs->r[0][i], rs->r[1][i], rs->r[2][i]};
+	if (!cf->skip->empty[cb_grid_index(cf->skip, p0, r, n)])
+		return n;
+	n = cb_skip_forward(cf->skip, p0, r, n, rs->n_end[i]);
+	rs->n[i] = n;
+	return n;
+}
+
+/* Is ray i's next sample (past empty space) inside the box [lo, hi)? */
+static inline int soa_next_in_box(const cuboid_frame *cf, cb_rays *rs, int i,
+				  const int lo[3], const int hi[3])
+{
+	const int32_t n = skip_empty(cf, rs, i);
 	if (n >= rs->n_end[i])
 		return 0;
 	for (int a = 0; a < 3; a++) {
@@ -358,15 +378,16 @@ static inline int soa_next_in_box(const cb_rays *rs, int i, const int lo[3],
 /* Resumes the rays at tile indices i0..i1 (inclusive) through a face,
  * one at a time (the scalar path). */
 static inline __attribute__((always_inline)) void
-resume_span(const cb_frame *f, cb_interp interp, cb_rays *rs, int i0, int i1,
-	    const cuboid_faces *cb, int axis, int side, float plane,
+resume_span(const cuboid_frame *cf, cb_interp interp, cb_rays *rs, int i0,
+	    int i1, const cuboid_faces *cb, int axis, int side, float plane,
 	    cb_task_stats *st)
 {
+	const cb_frame *f = cf->f;
 	for (int i = i0; i <= i1; i++) {
+		if (!soa_next_in_box(cf, rs, i, cb->lo, cb->hi))
+			continue;
 		cb_ray ray;
 		cb_rays_get(rs, i, &ray);
-		if (!next_in_box(&ray, cb->lo, cb->hi))
-			continue;
 		march_face_any(f, interp, &ray, axis, side, plane);
 		cb_rays_put(rs, i, &ray);
 		st->resumes++;
@@ -387,10 +408,10 @@ visit_cuboid(const cuboid_frame *cf, cb_interp interp, int32_t index,
 		/* Rare (next to the eye): the plain loop, whole tile. */
 		const int count = tw * (t->y1 - t->y0);
 		for (int i = 0; i < count; i++) {
+			if (!soa_next_in_box(cf, rs, i, cb.lo, cb.hi))
+				continue;
 			cb_ray ray;
 			cb_rays_get(rs, i, &ray);
-			if (!next_in_box(&ray, cb.lo, cb.hi))
-				continue;
 			march_box(f, interp, &ray, cb.lo, cb.hi);
 			cb_rays_put(rs, i, &ray);
 			st->resumes++;
@@ -430,13 +451,13 @@ visit_cuboid(const cuboid_frame *cf, cb_interp interp, int32_t index,
 				continue;
 			const int row = (y - t->y0) * tw - t->x0;
 			if (!f->vector) {
-				resume_span(f, interp, rs, row + c0, row + c1,
+				resume_span(cf, interp, rs, row + c0, row + c1,
 					    &cb, axis, side, plane, st);
 				continue;
 			}
 			for (int i = row + c0; i <= row + c1; i++) {
 				if (ts->listed[i] == visit ||
-				    !soa_next_in_box(rs, i, cb.lo, cb.hi))
+				    !soa_next_in_box(cf, rs, i, cb.lo, cb.hi))
 					continue;
 				ts->listed[i] = visit;
 				ts->list[listed++] =
@@ -471,8 +492,8 @@ static void prefetch_cuboid(const cuboid_frame *cf, int32_t index)
 					     (ptrdiff_t)y * f->pitch_y +
 					     (ptrdiff_t)z * f->pitch_z;
 			for (int x = 0; x < bytes; x += 64)
-				__builtin_prefetch(row + x);
-			__builtin_prefetch(row + bytes - 1);
+				__builtin_prefetch(row + x, 0, 2);
+			__builtin_prefetch(row + bytes - 1, 0, 2);
 		}
 }
 
@@ -508,8 +529,10 @@ render_tile(const cuboid_frame *cf, cb_interp interp, const tile_rect *t,
 			prefetch_cuboid(cf, bin[rev ? i - 1 : i + 1]);
 		visit_cuboid(cf, interp, bin[i], t, rs, ts, st);
 	}
-	/* Safety sweep: complete any ray the cuboid pass left unfinished. */
+	/* Safety sweep: complete any ray the cuboid pass left unfinished
+	 * (after trailing empty space, which is no unfinished work). */
 	for (int i = 0; i < count; i++) {
+		skip_empty(cf, rs, i);
 		cb_ray ray;
 		cb_rays_get(rs, i, &ray);
 		if (ray.n < ray.n_end) {
@@ -626,6 +649,8 @@ static void cuboid_bbox(const cuboid_frame *cf, int32_t index, int32_t *box)
 	cuboid_faces_of(cf, index, &cb);
 	box[0] = box[1] = 1;
 	box[2] = box[3] = 0; /* empty */
+	if (cf->skip && cf->skip->empty[index])
+		return; /* never visited: rays jump over it */
 	if (cb.near) {
 		box[0] = box[1] = 0;
 		box[2] = f->width - 1;
@@ -851,11 +876,21 @@ int cb_render_cuboid_order(const cb_frame *f, const cb_render_params *p,
 	cf.tiles_y = (f->height + cf.task_tile - 1) / cf.task_tile;
 	const int ntiles = cf.tiles_x * cf.tiles_y;
 	int rc = CB_E_NOMEM;
+	void *grid_mem = NULL;
 	cf.visit = cb_alloc(p->alloc, (size_t)ncub * sizeof *cf.visit, 64);
 	cf.bbox = cb_alloc(p->alloc, (size_t)ncub * 4 * sizeof *cf.bbox, 64);
 	cf.stats = cb_alloc(p->alloc, (size_t)ntiles * sizeof *cf.stats, 64);
 	if (!cf.visit || !cf.bbox || !cf.stats)
 		goto out;
+	cb_grid grid;
+	if (f->skip) {
+		grid_mem =
+		    cb_alloc(p->alloc, cb_grid_bytes(f->dims, cf.size), 64);
+		if (!grid_mem)
+			goto out;
+		cb_grid_build(&grid, grid_mem, f->vol, f, cf.size);
+		cf.skip = &grid;
+	}
 	memset(cf.stats, 0, (size_t)ntiles * sizeof *cf.stats);
 	rc = visit_order(&cf, p);
 	if (rc)
@@ -879,6 +914,7 @@ int cb_render_cuboid_order(const cb_frame *f, const cb_render_params *p,
 	}
 	rc = CB_OK;
 out:
+	cb_free(p->alloc, grid_mem);
 	cb_free(p->alloc, cf.bin);
 	cb_free(p->alloc, cf.bin_start);
 	cb_free(p->alloc, cf.stats);

@@ -178,7 +178,7 @@ static int count_nonblack(const uint8_t *rgb, size_t pixels)
 
 /* Renders one viewpoint with every traversal and compares bytes. */
 static void check_view(const fixture *fx, const cb_volume *v, const view *vw,
-		       int variant, long *nonblack)
+		       int variant, long *nonblack, long long *skipped)
 {
 	static const int cuboids[][3] = {{0, 0, 0}, {16, 4, 4},	 {7, 5, 3},
 					 {1, 1, 1}, {64, 16, 2}, {5, 9, 13}};
@@ -200,13 +200,30 @@ static void check_view(const fixture *fx, const cb_volume *v, const view *vw,
 	for (int interp = 0; interp < 2; interp++) {
 		p.interp = (cb_interp)interp;
 		p.algo = CB_ALGO_PIXEL;
-		/* The reference: the paper's scalar loop, one ray at a time. */
+		/* The reference: the paper's scalar loop, one ray at a time,
+		 * no empty-space skipping. */
 		p.scalar = 1;
+		p.skip = 0;
 		cb_render_stats ref_st;
 		uint8_t *ref = render(v, &p, NULL, &ref_st);
 		/* Every other image: vector loops where the CPU has them,
-		 * except one scalar cuboid-order image per viewpoint. */
+		 * except one scalar cuboid-order image per viewpoint; skipping
+		 * on except in one cuboid-order image. */
 		p.scalar = 0;
+		p.skip = 1;
+		cb_render_stats skip_st;
+		{
+			uint8_t *sk = render(v, &p, NULL, &skip_st);
+			if (memcmp(ref, sk,
+				   (size_t)p.camera.width * p.camera.height *
+				       3) != 0)
+				fail_msg(
+				    "pixel with skipping != without at az "
+				    "%g el %g dist %g interp %d variant %d",
+				    vw->az, vw->el, vw->dist, interp, variant);
+			free(sk);
+		}
+		*skipped += ref_st.samples - skip_st.samples;
 		cb_render_stats st;
 		uint8_t *img = render(v, &p, NULL, &st);
 		if (memcmp(ref, img,
@@ -226,7 +243,7 @@ static void check_view(const fixture *fx, const cb_volume *v, const view *vw,
 			fail_msg("tiled != pixel at az %g el %g dist %g "
 				 "interp %d variant %d",
 				 vw->az, vw->el, vw->dist, interp, variant);
-		assert_int_equal(st.samples, ref_st.samples);
+		assert_int_equal(st.samples, skip_st.samples);
 		free(img);
 
 		p.algo = CB_ALGO_CUBOID;
@@ -242,6 +259,7 @@ static void check_view(const fixture *fx, const cb_volume *v, const view *vw,
 					      : CB_DEFAULT_CUBOID_BUDGET;
 			p.task_tile = k ? 16 : 64;
 			p.scalar = k == 2;
+			p.skip = k != 1;
 			cb_parallel_for rev = {reverse_run, NULL};
 			img = render(v, &p, k ? &rev : NULL, &st);
 			if (memcmp(ref, img, bytes) != 0)
@@ -249,8 +267,11 @@ static void check_view(const fixture *fx, const cb_volume *v, const view *vw,
 					 "el %g dist %g interp %d variant %d",
 					 c[0], c[1], c[2], vw->az, vw->el,
 					 vw->dist, interp, variant);
-			assert_int_equal(st.samples, ref_st.samples);
-			assert_int_equal(st.rays, ref_st.rays);
+			assert_int_equal(st.samples, p.skip ? skip_st.samples
+							    : ref_st.samples);
+			assert_true(st.rays <= ref_st.rays);
+			assert_int_equal(st.rays,
+					 p.skip ? skip_st.rays : ref_st.rays);
 			if (st.late_rays != 0)
 				fail_msg(
 				    "cuboid %dx%dx%d left %lld rays to the "
@@ -273,10 +294,14 @@ static void sweep_volume(void **state, int which)
 	int n = make_views(views, 110);
 	assert_true(n >= 100);
 	long nonblack = 0;
+	long long skipped = 0;
 	for (int i = 0; i < n; i++)
-		check_view(fx, fx->vol[which], &views[i], i, &nonblack);
-	/* The sweep must have looked at something. */
+		check_view(fx, fx->vol[which], &views[i], i, &nonblack,
+			   &skipped);
+	/* The sweep must have looked at something, and skipping must have
+	 * skipped samples (the volumes are empty outside a sphere). */
 	assert_true(nonblack > 100L * n);
+	assert_true(skipped > 0);
 }
 
 static void test_bit_exact_cubic(void **state)

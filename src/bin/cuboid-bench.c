@@ -32,6 +32,7 @@ static const char USAGE[] =
     "                  back-to-front (the paper's)\n"
     "  --termination A front to back: stop a ray at opacity A (default\n"
     "                  0.99; 1 = never)\n"
+    "  --no-skip         no empty-space skipping (the image is the same)\n"
     "  --paper         the published algorithm: back to front, no\n"
     "                  termination, 128x8x8 cuboids, scalar loop\n"
     "  --scalar        the paper's scalar loop, one ray at a time\n"
@@ -173,6 +174,8 @@ int main(int argc, char **argv)
 			if (!(p.termination > 0 && p.termination <= 1))
 				cli_bad(prog, a, argv[i],
 					"expected an opacity in (0, 1]");
+		} else if (!strcmp(a, "--no-skip")) {
+			p.skip = 0;
 		} else if (!strcmp(a, "--paper")) {
 			paper = 1;
 		} else if (!strcmp(a, "--scalar")) {
