@@ -240,20 +240,6 @@ static int row_span(const double *xs, const double *ys, int n, double yc,
 	return mn <= mx;
 }
 
-/* Is the ray's next sample inside the box [lo, hi)? */
-static inline int next_in_box(const cb_ray *ray, const int lo[3],
-			      const int hi[3])
-{
-	if (ray->n >= ray->n_end)
-		return 0;
-	for (int a = 0; a < 3; a++) {
-		int cell = (int)cb_pos(ray->p0[a], ray->r[a], ray->n);
-		if (cell < lo[a] || cell >= hi[a])
-			return 0;
-	}
-	return 1;
-}
-
 /* Composites samples while they lie on this side of the face plane
  * (side 1: stop at pos >= plane; side 0: stop at pos < plane). */
 static inline __attribute__((always_inline)) void
