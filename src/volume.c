@@ -19,6 +19,7 @@
 #include "cuboid.h"
 
 #include <assert.h>
+#include <emmintrin.h>
 #include <stdio.h>
 #include <string.h>
 #include <sys/mman.h>
@@ -196,22 +197,38 @@ static void fill_border(cb_volume *v)
 	}
 }
 
-/* Min/max over voxels lo..hi (inclusive) per axis; may include border. */
+/* Min/max over voxels lo..hi (inclusive) per axis, 16 bytes at a time. */
 static void range_of(const cb_volume *v, const int lo[3], const int hi[3],
 		     uint8_t *out_lo, uint8_t *out_hi)
 {
+	__m128i vmin = _mm_set1_epi8((char)0xff), vmax = _mm_setzero_si128();
 	uint8_t mn = 255, mx = 0;
+	const int len = hi[0] - lo[0] + 1;
 	for (int z = lo[2]; z <= hi[2]; z++)
 		for (int y = lo[1]; y <= hi[1]; y++) {
 			const uint8_t *row =
-			    v->origin + (ptrdiff_t)y * (ptrdiff_t)v->pitch_y +
+			    v->origin + lo[0] +
+			    (ptrdiff_t)y * (ptrdiff_t)v->pitch_y +
 			    (ptrdiff_t)z * (ptrdiff_t)v->pitch_z;
-			for (int x = lo[0]; x <= hi[0]; x++) {
-				uint8_t s = row[x];
-				mn = s < mn ? s : mn;
-				mx = s > mx ? s : mx;
+			int x = 0;
+			for (; x + 16 <= len; x += 16) {
+				__m128i b =
+				    _mm_loadu_si128((const __m128i *)(row + x));
+				vmin = _mm_min_epu8(vmin, b);
+				vmax = _mm_max_epu8(vmax, b);
+			}
+			for (; x < len; x++) {
+				mn = row[x] < mn ? row[x] : mn;
+				mx = row[x] > mx ? row[x] : mx;
 			}
 		}
+	_Alignas(16) uint8_t lane_min[16], lane_max[16];
+	_mm_store_si128((__m128i *)lane_min, vmin);
+	_mm_store_si128((__m128i *)lane_max, vmax);
+	for (int i = 0; i < 16; i++) {
+		mn = lane_min[i] < mn ? lane_min[i] : mn;
+		mx = lane_max[i] > mx ? lane_max[i] : mx;
+	}
 	*out_lo = mn;
 	*out_hi = mx;
 }
@@ -221,29 +238,54 @@ int cb_volume_finish(cb_volume *v, cb_error *err)
 	if (!v || !v->storage_)
 		return cb_error_set(err, CB_E_INVALID, "no volume to finish");
 	fill_border(v);
-	for (int cz = 0; cz < v->ncuboids[2]; cz++)
-		for (int cy = 0; cy < v->ncuboids[1]; cy++)
-			for (int cx = 0; cx < v->ncuboids[0]; cx++) {
-				int c[3] = {cx, cy, cz}, lo[3], hi[3], hlo[3],
-				    hhi[3];
+	const int *n = v->ncuboids;
+#define RANGE(x, y, z)                                                         \
+	v->ranges[((size_t)(z) * (size_t)n[1] + (size_t)(y)) * (size_t)n[0] +  \
+		  (size_t)(x)]
+	for (int cz = 0; cz < n[2]; cz++)
+		for (int cy = 0; cy < n[1]; cy++)
+			for (int cx = 0; cx < n[0]; cx++) {
+				int c[3] = {cx, cy, cz}, lo[3], hi[3];
 				for (int a = 0; a < 3; a++) {
 					lo[a] = c[a] * v->cuboid[a];
 					hi[a] = lo[a] + v->cuboid[a] - 1;
 					if (hi[a] > v->dims[a] - 1)
 						hi[a] = v->dims[a] - 1;
-					hlo[a] = lo[a] - 1;
-					hhi[a] = hi[a] + 1;
 				}
-				cb_range *r =
-				    &v->ranges[((size_t)cz * v->ncuboids[1] +
-						(size_t)cy) *
-						   v->ncuboids[0] +
-					       (size_t)cx];
+				cb_range *r = &RANGE(cx, cy, cz);
 				range_of(v, lo, hi, &r->lo, &r->hi);
-				range_of(v, hlo, hhi, &r->lo_halo, &r->hi_halo);
+			}
+	/* The one-voxel halo of a cuboid lies in it and its 26 neighbours
+	 * (the border replicates edge voxels of the same cuboids), so their
+	 * union bounds it: conservative, which is all skipping needs. */
+	for (int cz = 0; cz < n[2]; cz++)
+		for (int cy = 0; cy < n[1]; cy++)
+			for (int cx = 0; cx < n[0]; cx++) {
+				uint8_t mn = 255, mx = 0;
+				for (int z = cz - 1; z <= cz + 1; z++)
+					for (int y = cy - 1; y <= cy + 1; y++)
+						for (int x = cx - 1;
+						     x <= cx + 1; x++) {
+							if (x < 0 || y < 0 ||
+							    z < 0 ||
+							    x >= n[0] ||
+							    y >= n[1] ||
+							    z >= n[2])
+								continue;
+							const cb_range *q =
+							    &RANGE(x, y, z);
+							mn = q->lo < mn ? q->lo
+									: mn;
+							mx = q->hi > mx ? q->hi
+									: mx;
+						}
+				cb_range *r = &RANGE(cx, cy, cz);
+				r->lo_halo = mn;
+				r->hi_halo = mx;
 				assert(r->lo_halo <= r->lo &&
 				       r->hi <= r->hi_halo);
 			}
+#undef RANGE
 	return CB_OK;
 }
 

@@ -1,0 +1,201 @@
+/*
+ * test_volume.c - volume storage: alignment, padding, the replicated
+ * border, per-cuboid ranges, limits and allocation failure.
+ */
+#include <setjmp.h>
+#include <stdarg.h>
+#include <stddef.h>
+#include <stdint.h>
+#include <cmocka.h>
+
+#include <stdlib.h>
+#include <string.h>
+
+#include "cuboid.h"
+
+static cb_volume *random_volume(int nx, int ny, int nz, const int *cuboid,
+				unsigned seed)
+{
+	int dims[3] = {nx, ny, nz};
+	cb_volume *v;
+	cb_error err;
+	assert_int_equal(
+	    cb_volume_create(&v, dims, NULL, cuboid, 0, NULL, &err), CB_OK);
+	unsigned s = seed;
+	for (int z = 0; z < nz; z++)
+		for (int y = 0; y < ny; y++) {
+			uint8_t *row = cb_volume_row(v, y, z);
+			for (int x = 0; x < nx; x++) {
+				s = s * 1103515245u + 12345u;
+				/* mostly low values with sparse peaks, so
+				 * ranges differ between cuboids */
+				row[x] = (uint8_t)((s >> 16) % 7 == 0
+						       ? (s >> 8) & 0xff
+						       : (s >> 20) % 16);
+			}
+		}
+	assert_int_equal(cb_volume_finish(v, &err), CB_OK);
+	return v;
+}
+
+static int clampi(int v, int lo, int hi)
+{
+	return v < lo ? lo : (v > hi ? hi : v);
+}
+
+static void test_layout_and_border(void **state)
+{
+	(void)state;
+	cb_volume *v = random_volume(67, 13, 9, NULL, 7);
+	assert_int_equal((uintptr_t)v->origin % 64, 0);
+	assert_int_equal(v->pitch_y % 64, 0);
+	assert_int_equal(v->pitch_z % 64, 0);
+	assert_true(v->pitch_y >= 67 + 2);
+	/* every voxel of the border equals the nearest edge voxel */
+	for (int z = -1; z <= 9; z++)
+		for (int y = -1; y <= 13; y++)
+			for (int x = -1; x <= 67; x++)
+				assert_int_equal(
+				    cb_volume_voxel(v, x, y, z),
+				    cb_volume_voxel(v, clampi(x, 0, 66),
+						    clampi(y, 0, 12),
+						    clampi(z, 0, 8)));
+	cb_volume_free(v);
+}
+
+/* With a power-of-two size the lines of a 128 x 8 x 8 cuboid must not pile
+ * into a few L1 sets (64 sets of 64 bytes). */
+static void test_pitches_spread_cuboid_lines(void **state)
+{
+	(void)state;
+	int dims[3] = {512, 512, 16};
+	cb_volume *v;
+	cb_error err;
+	assert_int_equal(cb_volume_create(&v, dims, NULL, NULL, 0, NULL, &err),
+			 CB_OK);
+	int load[64] = {0}, worst = 0;
+	for (int z = 0; z < 8; z++)
+		for (int y = 0; y < 8; y++)
+			for (int l = 0; l < 2; l++) {
+				uintptr_t a =
+				    (uintptr_t)(v->origin + y * v->pitch_y +
+						z * v->pitch_z) +
+				    64u * (unsigned)l;
+				int s = (int)(a / 64 % 64);
+				if (++load[s] > worst)
+					worst = load[s];
+			}
+	/* 128 lines over 64 sets: 2 each at best; unpadded, 512-byte rows
+	 * would put 16 lines into each of 8 sets */
+	assert_true(worst <= 4);
+	cb_volume_free(v);
+}
+
+static void test_ranges(void **state)
+{
+	(void)state;
+	const int cuboid[3] = {16, 5, 3};
+	cb_volume *v = random_volume(50, 23, 11, cuboid, 99);
+	assert_int_equal(v->ncuboids[0], 4);
+	assert_int_equal(v->ncuboids[1], 5);
+	assert_int_equal(v->ncuboids[2], 4);
+	for (int cz = 0; cz < v->ncuboids[2]; cz++)
+		for (int cy = 0; cy < v->ncuboids[1]; cy++)
+			for (int cx = 0; cx < v->ncuboids[0]; cx++) {
+				const cb_range *r =
+				    &v->ranges[(cz * v->ncuboids[1] + cy) *
+						   v->ncuboids[0] +
+					       cx];
+				int c[3] = {cx, cy, cz}, lo[3], hi[3];
+				for (int a = 0; a < 3; a++) {
+					lo[a] = c[a] * cuboid[a];
+					hi[a] = lo[a] + cuboid[a] - 1;
+					if (hi[a] >= v->dims[a])
+						hi[a] = v->dims[a] - 1;
+				}
+				int mn = 255, mx = 0, hmn = 255, hmx = 0;
+				for (int z = lo[2] - 1; z <= hi[2] + 1; z++)
+					for (int y = lo[1] - 1; y <= hi[1] + 1;
+					     y++)
+						for (int x = lo[0] - 1;
+						     x <= hi[0] + 1; x++) {
+							int val =
+							    cb_volume_voxel(
+								v, x, y, z);
+							hmn = val < hmn ? val
+									: hmn;
+							hmx = val > hmx ? val
+									: hmx;
+							if (x < lo[0] ||
+							    x > hi[0] ||
+							    y < lo[1] ||
+							    y > hi[1] ||
+							    z < lo[2] ||
+							    z > hi[2])
+								continue;
+							mn =
+							    val < mn ? val : mn;
+							mx =
+							    val > mx ? val : mx;
+						}
+				/* exact inside; the halo range may be wider
+				 * (conservative), never narrower */
+				assert_int_equal(r->lo, mn);
+				assert_int_equal(r->hi, mx);
+				assert_true(r->lo_halo <= hmn);
+				assert_true(r->hi_halo >= hmx);
+			}
+	cb_volume_free(v);
+}
+
+static void test_create_errors(void **state)
+{
+	(void)state;
+	cb_volume *v = (cb_volume *)1;
+	cb_error err;
+	int zero[3] = {0, 4, 4}, huge[3] = {16384, 16384, 16384},
+	    over[3] = {16385, 1, 1}, small[3] = {64, 64, 64};
+	double bad_spacing[3] = {1, -2, 1};
+	assert_int_equal(cb_volume_create(&v, zero, NULL, NULL, 0, NULL, &err),
+			 CB_E_TOO_LARGE);
+	assert_null(v);
+	assert_non_null(strstr(err.message, "dimension"));
+	assert_int_equal(cb_volume_create(&v, over, NULL, NULL, 0, NULL, &err),
+			 CB_E_TOO_LARGE);
+	/* 4 TiB: refused by the budget before any allocation */
+	assert_int_equal(
+	    cb_volume_create(&v, huge, NULL, NULL, 1u << 30, NULL, &err),
+	    CB_E_TOO_LARGE);
+	assert_non_null(strstr(err.message, "allowed"));
+	assert_int_equal(
+	    cb_volume_create(&v, small, bad_spacing, NULL, 0, NULL, &err),
+	    CB_E_INVALID);
+	assert_non_null(strstr(err.message, "spacing"));
+	cb_failing_allocator fa;
+	for (long k = 0; k < 3; k++) {
+		cb_failing_allocator_init(&fa, k);
+		assert_int_equal(
+		    cb_volume_create(&v, small, NULL, NULL, 0, &fa.base, &err),
+		    CB_E_NOMEM);
+		assert_null(v);
+		assert_int_equal(fa.live, 0);
+	}
+	cb_failing_allocator_init(&fa, -1);
+	assert_int_equal(
+	    cb_volume_create(&v, small, NULL, NULL, 0, &fa.base, &err), CB_OK);
+	assert_int_equal(fa.count, 3);
+	assert_true(cb_volume_resident_bytes(v) >= 64 * 64 * 64);
+	cb_volume_free(v);
+	assert_int_equal(fa.live, 0);
+}
+
+int main(void)
+{
+	const struct CMUnitTest tests[] = {
+	    cmocka_unit_test(test_layout_and_border),
+	    cmocka_unit_test(test_pitches_spread_cuboid_lines),
+	    cmocka_unit_test(test_ranges),
+	    cmocka_unit_test(test_create_errors),
+	};
+	return cmocka_run_group_tests(tests, NULL, NULL);
+}
