@@ -59,6 +59,8 @@ typedef struct cuboid_frame {
 			     are enumerated over the whole tile */
 	int32_t *visit;	  /* cuboid indices in visit order */
 	int32_t *bbox;	  /* per cuboid x0, y0, x1, y1 (inclusive pixels) */
+	int32_t ncub;	  /* cuboids */
+	int bbox_chunks;  /* tasks that compute bbox */
 	int task_tile, tiles_x, tiles_y;
 	int32_t *bin_start; /* tiles + 1 offsets into bin */
 	int32_t *bin;	    /* cuboid indices per tile, in visit order */
@@ -668,6 +670,16 @@ static void cuboid_bbox(const cuboid_frame *cf, int32_t index, int32_t *box)
 	box[3] = y1;
 }
 
+static void bbox_task(void *ctx, int index)
+{
+	cuboid_frame *cf = ctx;
+	const int32_t per = (cf->ncub + cf->bbox_chunks - 1) / cf->bbox_chunks;
+	const int32_t first = index * per;
+	const int32_t last = first + per < cf->ncub ? first + per : cf->ncub;
+	for (int32_t i = first; i < last; i++)
+		cuboid_bbox(cf, i, &cf->bbox[4 * (size_t)i]);
+}
+
 /* Bins cuboids (in visit order) to the task tiles their boxes touch. */
 static int bin_cuboids(cuboid_frame *cf, int32_t ncub)
 {
@@ -881,8 +893,11 @@ int cb_render_cuboid_order(const cb_frame *f, const cb_render_params *p,
 	rc = visit_order(&cf, p);
 	if (rc)
 		goto out;
-	for (int32_t i = 0; i < ncub; i++)
-		cuboid_bbox(&cf, i, &cf.bbox[4 * (size_t)i]);
+	/* Projection of every cuboid, in chunks over the pool: at 1024^3 it is
+	 * tens of thousands of cuboids, too many for one thread per frame. */
+	cf.bbox_chunks = ncub / 1024 + 1 < 64 ? ncub / 1024 + 1 : 64;
+	cf.ncub = ncub;
+	cb_parallel_run(pf, cf.bbox_chunks, bbox_task, &cf);
 	rc = bin_cuboids(&cf, ncub);
 	if (rc)
 		goto out;
