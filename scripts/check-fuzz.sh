@@ -13,8 +13,8 @@
 #
 # Prints one line per target (execs, exec/s, cov, ft, corpus, crashes) and
 # writes them to FUZZ_BUILD/fuzz-summary.txt; the full libFuzzer output is
-# FUZZ_BUILD/logs/<target>.log. Environment: FUZZ_JOBS (parallel targets,
-# default 1), FUZZ_FLAGS (extra libFuzzer flags).
+# FUZZ_BUILD/logs/<target>.log. FUZZ_FLAGS adds libFuzzer flags (e.g.
+# "-jobs=4 -workers=4" to use more cores per target).
 set -u
 BUILD=${1:?usage: check-fuzz.sh FUZZ_BUILD SECONDS [TARGET...]}
 SECONDS_EACH=${2:-60}

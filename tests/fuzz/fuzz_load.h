@@ -141,12 +141,16 @@ static inline void fz_load_check(const char *path, uint8_t seed)
 }
 
 /*
- * Known finding F3 (docs/RELIABILITY.md): teem's nrrdLoad leaks ~4 KiB when
- * the first line holds more than the magic ("NRRD0004pi"); the loader only
- * checks the first 7 bytes. Until it checks the whole magic line, such
- * inputs are skipped so the known leak does not stop every NRRD run within
- * seconds. CUBOID_FUZZ_ALL=1 in the environment turns the filter off.
- * tests/fuzz/regress/ keeps the inputs that show it.
+ * Known finding F3 (docs/RELIABILITY.md): teem's nrrdLoad leaks a few KiB
+ * on some malformed headers the loader hands it:
+ *   (a) a first line with more than the magic ("NRRD0004pi"): the loader
+ *       only checks the first 7 bytes;
+ *   (b) a multi-file "data file:" (LIST, or a %d pattern) before the
+ *       dimension is known.
+ * Until the loader refuses these before calling teem, such inputs are
+ * skipped so the known leak does not stop every NRRD run within seconds.
+ * CUBOID_FUZZ_ALL=1 in the environment turns the filter off; the inputs
+ * that show it are in tests/fuzz/regress/.
  */
 static inline int fz_nrrd_known_leak(const uint8_t *d, size_t n)
 {
@@ -160,8 +164,33 @@ static inline int fz_nrrd_known_leak(const uint8_t *d, size_t n)
 	size_t eol = 7;
 	while (eol < n && d[eol] != '\n')
 		eol++;
-	/* The magic line is NRRD000N, optionally with a CR. */
-	return !(eol == 8 || (eol == 9 && d[8] == '\r'));
+	/* (a): the magic line is NRRD000N, optionally with a CR. */
+	if (!(eol == 8 || (eol == 9 && d[8] == '\r')))
+		return 1;
+	/* (b): any "data file:" / "datafile:" line naming LIST, a pattern or
+	 * more than one word. */
+	for (size_t i = eol + 1; i < n;) {
+		size_t e = i;
+		while (e < n && d[e] != '\n')
+			e++;
+		const char *l = (const char *)d + i;
+		size_t len = e - i, k = 0;
+		if (len > 10 && memcmp(l, "data file:", 10) == 0)
+			k = 10;
+		else if (len > 9 && memcmp(l, "datafile:", 9) == 0)
+			k = 9;
+		if (k) {
+			while (k < len && l[k] == ' ')
+				k++;
+			for (size_t j = k; j < len; j++)
+				if (l[j] == '%' || l[j] == ' ' || l[j] == '\t')
+					return 1;
+			if (len - k >= 4 && memcmp(l + k, "LIST", 4) == 0)
+				return 1;
+		}
+		i = e + 1;
+	}
+	return 0;
 }
 
 #endif /* CUBOID_FUZZ_LOAD_H */
