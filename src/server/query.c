@@ -142,6 +142,50 @@ static int parse_int(const char *name, const char *v, long lo, long hi,
 	return 0;
 }
 
+/* 0 or 1, nothing else: a flag spelled "yes" is more likely a mistake
+ * than a wish. */
+static int parse_flag(const char *name, const char *v, int *out, char *err,
+		      size_t errlen)
+{
+	if (strcmp(v, "0") == 0 || strcmp(v, "1") == 0) {
+		*out = v[0] == '1';
+		return 0;
+	}
+	return fail(err, errlen, 400, "%s: '%.*s' is not 0 or 1", name,
+		    ECHO_MAX, v);
+}
+
+/* "XxYxZ" with every side 1..CB_MAX_DIM, or "auto" (0x0x0: the shape is
+ * chosen per frame from the view direction). A partly zero shape has no
+ * meaning in the library, so it is refused here. */
+static int parse_cuboid(const char *v, int out[3], char *err, size_t errlen)
+{
+	if (strcmp(v, "auto") == 0) {
+		out[0] = out[1] = out[2] = 0;
+		return 0;
+	}
+	const char *s = v;
+	for (int a = 0; a < 3; a++) {
+		long x = 0;
+		int digits = 0;
+		while (isdigit((unsigned char)*s) && digits < 6) {
+			x = x * 10 + (*s - '0');
+			s++;
+			digits++;
+		}
+		if (!digits || x < 1 || x > CB_MAX_DIM ||
+		    *s != (a < 2 ? 'x' : '\0'))
+			return fail(err, errlen, 400,
+				    "cuboid: '%.*s' is not XxYxZ with sides "
+				    "1..%d, or auto",
+				    ECHO_MAX, v, CB_MAX_DIM);
+		out[a] = (int)x;
+		if (a < 2)
+			s++;
+	}
+	return 0;
+}
+
 enum {
 	P_VOLUME,
 	P_AZ,
@@ -157,12 +201,22 @@ enum {
 	P_FORMAT,
 	P_QUALITY,
 	P_STEP,
+	P_COMPOSITING,
+	P_TERMINATION,
+	P_SKIP,
+	P_SCALAR,
+	P_PAPER,
+	P_CUBOID,
+	P_CUBOID_BUDGET,
 	P_COUNT
 };
 
 static const char *const PARAM_NAMES[P_COUNT] = {
-    "volume", "az", "el",   "dist",   "fov",	"ortho",   "w",
-    "h",      "tf", "algo", "interp", "format", "quality", "step",
+    "volume",	     "az",     "el",	  "dist",  "fov",
+    "ortho",	     "w",      "h",	  "tf",	   "algo",
+    "interp",	     "format", "quality", "step",  "compositing",
+    "termination",   "skip",   "scalar",  "paper", "cuboid",
+    "cuboid_budget",
 };
 
 static int param_index(const char *key)
@@ -256,6 +310,50 @@ static int apply(int which, const char *v, render_query *rq, char *err,
 				    "format: '%.*s' is not png or jpeg",
 				    ECHO_MAX, v);
 		return 0;
+	case P_COMPOSITING:
+		if (cb_compositing_parse(v, &rq->params.compositing) != CB_OK)
+			return fail(err, errlen, 400,
+				    "compositing: '%.*s' is not front-to-back "
+				    "or back-to-front",
+				    ECHO_MAX, v);
+		return 0;
+	case P_TERMINATION: {
+		double t;
+		rc = parse_double(name, v, &t, err, errlen);
+		if (rc)
+			return rc;
+		if (!(t > 0.0 && t <= 1.0))
+			return fail(err, errlen, 400,
+				    "termination: %g is not an opacity in "
+				    "(0, 1] (1 = never stop early)",
+				    t);
+		rq->params.termination = t;
+		return 0;
+	}
+	case P_SKIP:
+		return parse_flag(name, v, &rq->params.skip, err, errlen);
+	case P_SCALAR:
+		return parse_flag(name, v, &rq->params.scalar, err, errlen);
+	case P_PAPER: {
+		/* Applied before the loop (see render_query_parse); here
+		 * only validated. */
+		int flag;
+		return parse_flag(name, v, &flag, err, errlen);
+	}
+	case P_CUBOID:
+		return parse_cuboid(v, rq->params.cuboid, err, errlen);
+	case P_CUBOID_BUDGET:
+		/* 0 = the paper's fixed 128 x 8 x 8; else voxels per cuboid
+		 * whose shape follows the view. */
+		rc = parse_int(name, v, 0, 1 << 24, &n, err, errlen);
+		if (rc == 0 && n != 0 && n < 512)
+			return fail(err, errlen, 400,
+				    "cuboid_budget: %ld is not 0 (the paper's "
+				    "fixed shape) or within 512..%d",
+				    n, 1 << 24);
+		if (rc == 0)
+			rq->params.cuboid_budget = (int)n;
+		return rc;
 	default:
 		assert(0 && "parameter without a rule");
 		return 400;
@@ -279,6 +377,17 @@ int render_query_parse(const query_list *q, long max_pixels, render_query *out,
 		return fail(err, errlen, 500, "tf: default preset: %s",
 			    e.message);
 
+	/* paper=1 is a preset under the other parameters: the published
+	 * loop first, then whatever else the query says, in any order
+	 * ("paper=1&compositing=front-to-back" = the paper's loop composited
+	 * front to back). */
+	for (int i = 0; i < q->n; i++)
+		if (strcmp(q->items[i].key, "paper") == 0 &&
+		    q->items[i].value && strcmp(q->items[i].value, "1") == 0) {
+			cb_render_params_paper(&out->params);
+			break;
+		}
+
 	int seen[P_COUNT] = {0};
 	for (int i = 0; i < q->n; i++) {
 		const char *key = q->items[i].key;
@@ -287,7 +396,9 @@ int render_query_parse(const query_list *q, long max_pixels, render_query *out,
 			return fail(err, errlen, 400,
 				    "unknown parameter '%.*s' (known: volume, "
 				    "az, el, dist, fov, ortho, w, h, tf, algo, "
-				    "interp, format, quality, step)",
+				    "interp, format, quality, step, "
+				    "compositing, termination, skip, scalar, "
+				    "paper, cuboid, cuboid_budget)",
 				    ECHO_MAX, key);
 		if (seen[which]++)
 			return fail(err, errlen, 400,
@@ -323,16 +434,23 @@ int render_query_canonical(const render_query *rq, char *buf, size_t len)
 {
 	const cb_render_params *p = &rq->params;
 	const cb_camera *c = &p->camera;
-	/* %.17g round-trips a double exactly; %.9g a float. */
+	/* %.17g round-trips a double exactly; %.9g a float. compositing and
+	 * termination change the image; skip, scalar and the cuboid shape
+	 * do not (by design every traversal gives the same bytes), but they
+	 * are in the tag anyway: a timing comparison between them must
+	 * render each frame, not be answered 304 from a cache. */
 	int n = snprintf(
 	    buf, len,
 	    "az=%.17g&el=%.17g&dist=%.17g&fov=%.17g&ortho=%d&w=%d&h=%d"
-	    "&algo=%s&interp=%s&step=%.17g&cuboid=%d,%d,%d&tile=%d,%d"
+	    "&algo=%s&interp=%s&step=%.17g&compositing=%s&termination=%.17g"
+	    "&skip=%d&scalar=%d&cuboid=%d,%d,%d&cuboid_budget=%d&tile=%d,%d"
 	    "&format=%s&quality=%d&tf=",
 	    c->azimuth_deg, c->elevation_deg, c->distance, c->fov_deg,
 	    c->orthographic, c->width, c->height, cb_algo_name(p->algo),
-	    cb_interp_name(p->interp), p->sample_distance, p->cuboid[0],
-	    p->cuboid[1], p->cuboid[2], p->tile, p->task_tile,
+	    cb_interp_name(p->interp), p->sample_distance,
+	    cb_compositing_name(p->compositing), p->termination, p->skip,
+	    p->scalar, p->cuboid[0], p->cuboid[1], p->cuboid[2],
+	    p->cuboid_budget, p->tile, p->task_tile,
 	    rq->format == QUERY_PNG ? "png" : "jpeg", rq->quality);
 	if (n < 0 || (size_t)n >= len)
 		return -1;

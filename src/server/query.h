@@ -51,11 +51,13 @@ typedef struct render_query {
 
 /*
  * Parses the parameters of /render: volume, az, el, dist, fov, ortho,
- * w, h, tf, algo, interp, format, quality, step. Defaults: 512 x 512,
- * cuboid order, nearest, PNG, grey, fit distance, the library's other
- * defaults. Returns 0, 400 (unknown or repeated parameter, bad or
- * non-finite number, unknown value; err names the parameter) or 413
- * (w * h above max_pixels).
+ * w, h, tf, algo, interp, format, quality, step, compositing,
+ * termination, skip, scalar, paper, cuboid, cuboid_budget. Defaults:
+ * 512 x 512, cuboid order, nearest, PNG, grey, fit distance, the
+ * library's other defaults (cb_render_params_default); paper=1 starts
+ * from cb_render_params_paper() instead, whatever its position. Returns 0, 400
+ * (unknown or repeated parameter, bad or non-finite number, unknown value; err
+ * names the parameter) or 413 (w * h above max_pixels).
  */
 int render_query_parse(const query_list *q, long max_pixels, render_query *out,
 		       char *err, size_t errlen);
