@@ -19,6 +19,7 @@
 
 #include "server/catalog.h"
 #include "server/jobs.h"
+#include "server/query.h"
 #include "server/server.h"
 #include "server/stats.h"
 
@@ -27,6 +28,8 @@
 #include <turbojpeg.h>
 
 #include <arpa/inet.h>
+#include <ctype.h>
+#include <dirent.h>
 #include <errno.h>
 #include <fcntl.h>
 #include <libgen.h>
@@ -41,6 +44,7 @@
 #include <string.h>
 #include <strings.h>
 #include <sys/prctl.h>
+#include <sys/resource.h>
 #include <sys/socket.h>
 #include <sys/stat.h>
 #include <sys/time.h>
@@ -69,8 +73,9 @@ static void write_file(const char *dir, const char *name, const void *data,
 	fclose(f);
 }
 
-/* A 64^3 ball with a soft edge: nearly every ray of a fitted view hits. */
-static void make_ball(void)
+/* A 64^3 ball with a soft edge: nearly every ray of a fitted view hits.
+ * Written to dir as name_64x64x64_uint8.raw. */
+static void make_ball_in(const char *dir, const char *name)
 {
 	const int n = 64;
 	unsigned char *b = malloc((size_t)n * n * n);
@@ -85,8 +90,15 @@ static void make_ball(void)
 				b[x + n * (y + n * z)] =
 				    (unsigned char)(v < 0 ? 0 : v);
 			}
-	write_file(g_vols, "ball_64x64x64_uint8.raw", b, (size_t)n * n * n);
+	char file[160];
+	snprintf(file, sizeof file, "%s_64x64x64_uint8.raw", name);
+	write_file(dir, file, b, (size_t)n * n * n);
 	free(b);
+}
+
+static void make_ball(void)
+{
+	make_ball_in(g_vols, "ball");
 }
 
 static void find_binary(void)
@@ -142,6 +154,15 @@ static int setup_files(void **state)
 	snprintf(link, sizeof link, "%s/link-out.txt", g_web);
 	if (symlink(target, link) != 0)
 		return -1;
+	/* A directory link out of the root, and a FIFO: opening a FIFO for
+	 * reading blocks until a writer comes, which must not stall a
+	 * polling thread. */
+	snprintf(link, sizeof link, "%s/linkdir", g_web);
+	if (symlink(g_tmp, link) != 0)
+		return -1;
+	snprintf(link, sizeof link, "%s/pipe.txt", g_web);
+	if (mkfifo(link, 0644) != 0)
+		return -1;
 	return 0;
 }
 
@@ -165,16 +186,17 @@ typedef struct srv {
 	char log[256];
 } srv;
 
-/* Starts cuboidd with the test volumes and web root plus extra args
- * (NULL-terminated); waits for its "listening on" line. */
-static void srv_start(srv *s, const char *const *extra)
+/* Starts cuboidd on volume directory vols with the test web root plus
+ * extra args (NULL-terminated; a later flag overrides an earlier one);
+ * waits for its "listening on" line. */
+static void srv_start_in(srv *s, const char *vols, const char *const *extra)
 {
 	static int seq;
 	snprintf(s->log, sizeof s->log, "%s/server-%d.log", g_tmp, seq++);
 	int out[2];
 	assert_int_equal(pipe(out), 0);
 	const char *argv[40] = {g_bin,	     "--port",	  "0",
-				"--volumes", g_vols,	  "--web",
+				"--volumes", vols,	  "--web",
 				g_web,	     "--timeout", "5"};
 	int argc = 9;
 	for (int i = 0; extra && extra[i]; i++)
@@ -217,6 +239,11 @@ static void srv_start(srv *s, const char *const *extra)
 		waitpid(pid, NULL, 0);
 		fail_msg("cuboidd did not start: '%s' (log %s)", line, s->log);
 	}
+}
+
+static void srv_start(srv *s, const char *const *extra)
+{
+	srv_start_in(s, g_vols, extra);
 }
 
 /* Waits up to ms for pid; returns its wait status or -1 on timeout. */
@@ -262,20 +289,36 @@ typedef struct resp {
 	int closed_early; /* connection ended before a full response */
 } resp;
 
-static int connect_to(int port)
+/* Connects from source address src (NULL: any) to dst:port. Every
+ * 127.x.y.z is this host, so 127.0.0.2, .3, ... act as distinct clients
+ * for the per-address limit. */
+static int connect_between(const char *src, const char *dst, int port)
 {
 	int fd = socket(AF_INET, SOCK_STREAM | SOCK_CLOEXEC, 0);
 	assert_true(fd >= 0);
 	struct timeval tv = {30, 0};
 	setsockopt(fd, SOL_SOCKET, SO_RCVTIMEO, &tv, sizeof tv);
+	if (src) {
+		struct sockaddr_in b = {.sin_family = AF_INET};
+		inet_pton(AF_INET, src, &b.sin_addr);
+		if (bind(fd, (struct sockaddr *)&b, sizeof b) != 0) {
+			close(fd);
+			return -1;
+		}
+	}
 	struct sockaddr_in a = {.sin_family = AF_INET,
 				.sin_port = htons((uint16_t)port)};
-	a.sin_addr.s_addr = htonl(INADDR_LOOPBACK);
+	inet_pton(AF_INET, dst, &a.sin_addr);
 	if (connect(fd, (struct sockaddr *)&a, sizeof a) != 0) {
 		close(fd);
 		return -1;
 	}
 	return fd;
+}
+
+static int connect_to(int port)
+{
+	return connect_between(NULL, "127.0.0.1", port);
 }
 
 static void send_all(int fd, const char *data, size_t len)
@@ -380,20 +423,30 @@ static void resp_free(resp *r)
 
 /* One request on a fresh connection: method, raw target (sent exactly as
  * given, no normalisation), extra header lines ("Name: v\r\n..."). */
-static void request(int port, const char *method, const char *target,
-		    const char *extra, resp *r)
+static void request_from(const char *src, int port, const char *method,
+			 const char *target, const char *extra, resp *r)
 {
-	int fd = connect_to(port);
+	int fd = connect_between(src, "127.0.0.1", port);
 	assert_true(fd >= 0);
-	char req[16384];
-	int n = snprintf(req, sizeof req,
+	size_t cap =
+	    strlen(method) + strlen(target) + (extra ? strlen(extra) : 0) + 128;
+	char *req = malloc(cap);
+	assert_non_null(req);
+	int n = snprintf(req, cap,
 			 "%s %s HTTP/1.1\r\nHost: 127.0.0.1\r\nConnection: "
 			 "close\r\n%s\r\n",
 			 method, target, extra ? extra : "");
-	assert_true(n > 0 && (size_t)n < sizeof req);
+	assert_true(n > 0 && (size_t)n < cap);
 	send_all(fd, req, (size_t)n);
+	free(req);
 	read_resp(fd, r, strcmp(method, "HEAD") == 0);
 	close(fd);
+}
+
+static void request(int port, const char *method, const char *target,
+		    const char *extra, resp *r)
+{
+	request_from(NULL, port, method, target, extra, r);
 }
 
 static void get(int port, const char *target, resp *r)
@@ -848,6 +901,26 @@ static void test_static_traversal(void **state)
 	    "/sub",
 	    "/%252e%252e/secret.txt",
 	    "/secret.txt%00.html",
+	    /* Overlong UTF-8 and IIS-style %u dots, mixed case, dot
+	     * segments that resolve inside, links out and not-files. */
+	    "/%c0%ae%c0%ae/secret.txt",
+	    "/%u002e%u002e/secret.txt",
+	    "/%2E./secret.txt",
+	    "/.%2e/secret.txt",
+	    "/sub/.%2E/.%2e/secret.txt",
+	    "/./index.html",
+	    "/sub/./page.html",
+	    "/sub//page.html",
+	    "/index.html/",
+	    "/index.html/..",
+	    "/linkdir/secret.txt",
+	    "/linkdir/",
+	    "/pipe.txt",
+	    "/%2fetc%2fpasswd",
+	    "/..%00/secret.txt",
+	    "/....//secret.txt",
+	    "/sub%5c..%5c..%5csecret.txt",
+	    "/%252e%252e%252fsecret.txt",
 	};
 	for (size_t i = 0; i < sizeof bad / sizeof bad[0]; i++) {
 		resp r;
@@ -883,6 +956,9 @@ static void test_stats_metrics(void **state)
 		    json_num(j, "latency_ms.cuboid.total.p50"));
 	assert_true(json_num(j, "queue.capacity") == 64);
 	assert_true(json_num(j, "queue.depth") == 0);
+	assert_true(json_num(j, "connections.open") >= 1);
+	assert_true(json_num(j, "connections.refused") == 0);
+	assert_true(json_num(j, "frames_deadline") == 0);
 	cJSON_Delete(j);
 	resp_free(&r);
 	get(g_srv.port, "/metrics", &r);
@@ -898,6 +974,8 @@ static void test_stats_metrics(void **state)
 	    strstr(b, "cuboid_frame_render_seconds_bucket{algo=\"tiled\","
 		      "le=\"+Inf\"}"));
 	assert_non_null(strstr(b, "cuboid_queue_depth 0"));
+	assert_non_null(strstr(b, "cuboid_connections_open "));
+	assert_non_null(strstr(b, "cuboid_frames_deadline_total 0"));
 	resp_free(&r);
 }
 
@@ -1133,6 +1211,12 @@ static void test_process_flags(void **state)
 	    {"--help", 0},
 	    {"--volumes /nonexistent/dir --port 0", 1},
 	    {"--listen not-an-address --port 0", 1},
+	    {"--deadline-ms -1", 2},
+	    {"--deadline-ms 1e3", 2},
+	    {"--max-header-bytes 10", 2},
+	    {"--max-volume-bytes lots", 2},
+	    {"--max-conns 0", 2},
+	    {"--timeout 0", 2},
 	};
 	for (size_t i = 0; i < sizeof cases / sizeof cases[0]; i++) {
 		char cmd[2048];
@@ -1159,6 +1243,964 @@ static void test_process_flags(void **state)
 	}
 }
 
+/* ---- helpers of the limit tests ----------------------------------------- */
+
+static double now_ms(void)
+{
+	struct timespec t;
+	clock_gettime(CLOCK_MONOTONIC, &t);
+	return (double)t.tv_sec * 1e3 + (double)t.tv_nsec / 1e6;
+}
+
+static void sleep_ms(int ms)
+{
+	struct timespec ts = {ms / 1000, (long)(ms % 1000) * 1000000L};
+	nanosleep(&ts, NULL);
+}
+
+/* Time bounds are for the production build; sanitizers and valgrind
+ * (mk/check.mk runs this suite under all three) slow both ends down. */
+static double slack(void)
+{
+	const char *pre = getenv("LD_PRELOAD");
+	if (getenv("ASAN_OPTIONS") || getenv("TSAN_OPTIONS") ||
+	    (pre && strstr(pre, "vgpreload")))
+		return 5.0;
+	return 1.0;
+}
+
+/* A number from /stats asked from source address src. */
+static double stats_num_from(const char *src, int port, const char *path)
+{
+	resp r;
+	request_from(src, port, "GET", "/stats", NULL, &r);
+	assert_int_equal(r.status, 200);
+	cJSON *j = json_body(&r);
+	double n = json_num(j, path);
+	cJSON_Delete(j);
+	resp_free(&r);
+	return n;
+}
+
+/* Raises this process's descriptor limit to at least n; 0 when it
+ * cannot (the caller skips). The server inherits it. */
+static int want_fds(rlim_t n)
+{
+	struct rlimit rl;
+	if (getrlimit(RLIMIT_NOFILE, &rl) != 0)
+		return 0;
+	if (rl.rlim_cur != RLIM_INFINITY && rl.rlim_cur < n) {
+		if (rl.rlim_max != RLIM_INFINITY && rl.rlim_max < n)
+			return 0;
+		rl.rlim_cur = n;
+		if (setrlimit(RLIMIT_NOFILE, &rl) != 0)
+			return 0;
+	}
+	return 1;
+}
+
+/* Sends one keep-alive GET on fd and reads the reply into r. */
+static void get_on(int fd, const char *target, resp *r)
+{
+	char req[512];
+	int n = snprintf(req, sizeof req,
+			 "GET %s HTTP/1.1\r\nHost: 127.0.0.1\r\n\r\n", target);
+	send_all(fd, req, (size_t)n);
+	read_resp(fd, r, 0);
+}
+
+/* A keep-alive connection from src that got a 200. A connection the
+ * server has answered and closed still counts until the server has
+ * cleaned it up, so a request just under a limit may see 503 for a
+ * moment: retry for up to 2 s. */
+static int open_served(const char *src, int port)
+{
+	for (int i = 0; i < 100; i++) {
+		int fd = connect_between(src, "127.0.0.1", port);
+		assert_true(fd >= 0);
+		resp r;
+		get_on(fd, "/healthz", &r);
+		int st = r.status;
+		resp_free(&r);
+		if (st == 200)
+			return fd;
+		close(fd);
+		sleep_ms(20);
+	}
+	fail_msg("no 200 from %s within 2 s", src);
+	return -1;
+}
+
+/* ---- unit tests: the new /render parameters ----------------------------- */
+
+static int qparse(const char *raw, render_query *rq, char *err, size_t n)
+{
+	query_list *q = malloc(sizeof *q);
+	assert_non_null(q);
+	int rc = query_split(raw, q, err, n);
+	if (!rc)
+		rc = render_query_parse(q, 4096L * 4096L, rq, err, n);
+	free(q);
+	return rc;
+}
+
+static void qcanon(const char *raw, char *out, size_t n)
+{
+	render_query rq;
+	char err[600];
+	if (qparse(raw, &rq, err, sizeof err))
+		fail_msg("%s: %s", raw, err);
+	assert_true(render_query_canonical(&rq, out, n) > 0);
+}
+
+static void test_query_library_params(void **state)
+{
+	(void)state;
+	render_query rq;
+	char err[600];
+	assert_int_equal(qparse("", &rq, err, sizeof err), 0);
+	cb_render_params d;
+	cb_render_params_default(&d);
+	assert_int_equal(rq.params.compositing, d.compositing);
+	assert_true(rq.params.termination == d.termination);
+	assert_int_equal(rq.params.skip, d.skip);
+	assert_int_equal(rq.params.scalar, d.scalar);
+	assert_int_equal(rq.params.cuboid_budget, d.cuboid_budget);
+
+	assert_int_equal(qparse("compositing=back-to-front&termination=0.5&"
+				"skip=0&scalar=1&cuboid=64x16x8&cuboid_budget="
+				"4096",
+				&rq, err, sizeof err),
+			 0);
+	assert_int_equal(rq.params.compositing, CB_BACK_TO_FRONT);
+	assert_true(rq.params.termination == 0.5);
+	assert_int_equal(rq.params.skip, 0);
+	assert_int_equal(rq.params.scalar, 1);
+	assert_int_equal(rq.params.cuboid[0], 64);
+	assert_int_equal(rq.params.cuboid[1], 16);
+	assert_int_equal(rq.params.cuboid[2], 8);
+	assert_int_equal(rq.params.cuboid_budget, 4096);
+	assert_int_equal(qparse("cuboid=auto", &rq, err, sizeof err), 0);
+	assert_int_equal(
+	    rq.params.cuboid[0] + rq.params.cuboid[1] + rq.params.cuboid[2], 0);
+
+	/* paper=1 is the published loop; explicit parameters win whatever
+	 * their position. */
+	assert_int_equal(qparse("paper=1", &rq, err, sizeof err), 0);
+	cb_render_params p = d;
+	cb_render_params_paper(&p);
+	assert_int_equal(rq.params.compositing, p.compositing);
+	assert_true(rq.params.termination == p.termination);
+	assert_int_equal(rq.params.skip, p.skip);
+	assert_int_equal(rq.params.scalar, p.scalar);
+	assert_int_equal(rq.params.cuboid_budget, p.cuboid_budget);
+	assert_int_equal(
+	    qparse("compositing=front-to-back&paper=1", &rq, err, sizeof err),
+	    0);
+	assert_int_equal(rq.params.compositing, CB_FRONT_TO_BACK);
+	assert_int_equal(rq.params.scalar, 1);
+	assert_int_equal(qparse("paper=0", &rq, err, sizeof err), 0);
+	assert_int_equal(rq.params.compositing, d.compositing);
+
+	/* Each of them is its own frame in the ETag, even those that do
+	 * not change the image, so timing comparisons are rendered. */
+	char a[4096], b[4096];
+	const char *differ[] = {
+	    "compositing=back-to-front",
+	    "termination=0.5",
+	    "skip=0",
+	    "scalar=1",
+	    "cuboid=32x8x8",
+	    "cuboid_budget=0",
+	    "paper=1",
+	};
+	qcanon("", a, sizeof a);
+	for (size_t i = 0; i < sizeof differ / sizeof differ[0]; i++) {
+		qcanon(differ[i], b, sizeof b);
+		if (strcmp(a, b) == 0)
+			fail_msg("%s: same canonical form as the default",
+				 differ[i]);
+	}
+	qcanon("paper=1", a, sizeof a);
+	qcanon("compositing=back-to-front&termination=1&cuboid_budget=0&"
+	       "skip=0&scalar=1",
+	       b, sizeof b);
+	assert_string_equal(a, b);
+	qcanon("termination=0.99&compositing=front-to-back&skip=1", a,
+	       sizeof a);
+	qcanon("", b, sizeof b);
+	assert_string_equal(a, b);
+
+	struct {
+		const char *raw, *name;
+	} bad[] = {
+	    {"compositing=sideways", "compositing"},
+	    {"compositing=", "compositing"},
+	    {"termination=0", "termination"},
+	    {"termination=1.01", "termination"},
+	    {"termination=-0.5", "termination"},
+	    {"termination=nan", "termination"},
+	    {"skip=2", "skip"},
+	    {"skip=true", "skip"},
+	    {"scalar=", "scalar"},
+	    {"paper=yes", "paper"},
+	    {"paper", "paper"},
+	    {"paper=1&paper=1", "paper"},
+	    {"cuboid=0x8x8", "cuboid"},
+	    {"cuboid=128x8", "cuboid"},
+	    {"cuboid=128x8x8x8", "cuboid"},
+	    {"cuboid=16385x8x8", "cuboid"},
+	    {"cuboid=-1x8x8", "cuboid"},
+	    {"cuboid=8X8X8", "cuboid"},
+	    {"cuboid=9999999999x1x1", "cuboid"},
+	    {"cuboid_budget=511", "cuboid_budget"},
+	    {"cuboid_budget=16777217", "cuboid_budget"},
+	    {"cuboid_budget=-1", "cuboid_budget"},
+	    /* Plain decimal numbers only. */
+	    {"az=0x10", "az"},
+	    {"az=0x1p4", "az"},
+	    {"az=infinity", "az"},
+	    {"az=nan(1)", "az"},
+	    {"az=1e", "az"},
+	    {"az=.", "az"},
+	    {"az=1e-320", "az"},
+	};
+	for (size_t i = 0; i < sizeof bad / sizeof bad[0]; i++) {
+		int rc = qparse(bad[i].raw, &rq, err, sizeof err);
+		if (rc != 400 ||
+		    strncmp(err, bad[i].name, strlen(bad[i].name)) != 0)
+			fail_msg("'%s': got %d '%s', want 400 naming '%s'",
+				 bad[i].raw, rc, err, bad[i].name);
+	}
+	const char *good[] = {
+	    "az=.5",  "az=5.",	       "az=%2B1",	   "az=-1.5e2",
+	    "az=1E3", "termination=1", "cuboid_budget=512"};
+	for (size_t i = 0; i < sizeof good / sizeof good[0]; i++)
+		if (qparse(good[i], &rq, err, sizeof err) != 0)
+			fail_msg("'%s': %s", good[i], err);
+}
+
+/* ---- route tests: limits on the shared server --------------------------- */
+
+static void test_render_library_params(void **state)
+{
+	(void)state;
+	/* Skipping, the scalar loop and the cuboid shape change the work,
+	 * never the image (the library's contract): same pixels, other
+	 * tags. */
+	const char *same[] = {
+	    "/render?az=40&el=10&w=96&h=80",
+	    "/render?az=40&el=10&w=96&h=80&skip=0",
+	    "/render?az=40&el=10&w=96&h=80&scalar=1",
+	    "/render?az=40&el=10&w=96&h=80&cuboid=32x8x8",
+	    "/render?az=40&el=10&w=96&h=80&cuboid_budget=0",
+	    "/render?az=40&el=10&w=96&h=80&cuboid=auto&cuboid_budget=4096",
+	};
+	unsigned char *first = NULL;
+	char tags[6][64];
+	for (size_t i = 0; i < 6; i++) {
+		resp r;
+		unsigned char *px = get_png(same[i], 96, 80, &r);
+		assert_non_null(header(&r, "ETag", tags[i], sizeof tags[i]));
+		for (size_t k = 0; k < i; k++)
+			assert_string_not_equal(tags[i], tags[k]);
+		resp_free(&r);
+		if (!first) {
+			first = px;
+			continue;
+		}
+		if (memcmp(first, px, 96 * 80 * 3) != 0)
+			fail_msg("%s: pixels differ from %s", same[i], same[0]);
+		free(px);
+	}
+	free(first);
+	/* The paper's loop, spelled both ways: one frame, one tag. */
+	resp r1, r2;
+	char t1[64], t2[64];
+	unsigned char *p1 =
+	    get_png("/render?az=40&w=64&h=64&paper=1", 64, 64, &r1);
+	unsigned char *p2 = get_png("/render?az=40&w=64&h=64&compositing="
+				    "back-to-front&termination=1&skip=0&"
+				    "scalar=1&cuboid_budget=0",
+				    64, 64, &r2);
+	assert_non_null(header(&r1, "ETag", t1, sizeof t1));
+	assert_non_null(header(&r2, "ETag", t2, sizeof t2));
+	assert_string_equal(t1, t2);
+	assert_memory_equal(p1, p2, 64 * 64 * 3);
+	free(p1);
+	free(p2);
+	resp_free(&r1);
+	resp_free(&r2);
+	expect_error("/render?compositing=nope", 400, "compositing");
+	expect_error("/render?cuboid=1x2", 400, "cuboid");
+}
+
+static void test_default_listen_loopback(void **state)
+{
+	(void)state;
+	/* srv_start gives no --listen: the default must be 127.0.0.1
+	 * itself, not a wildcard, so another local address (as a LAN
+	 * address would be) finds nothing listening. */
+	int fd = connect_between(NULL, "127.0.0.2", g_srv.port);
+	if (fd >= 0) {
+		close(fd);
+		fail_msg("cuboidd answers on 127.0.0.2: not bound to "
+			 "127.0.0.1 only");
+	}
+	assert_int_equal(errno, ECONNREFUSED);
+	fd = connect_to(g_srv.port);
+	assert_true(fd >= 0);
+	close(fd);
+}
+
+static void test_header_limits(void **state)
+{
+	(void)state;
+	char *h = malloc(50000);
+	assert_non_null(h);
+	/* Under --max-header-bytes (8192): served. */
+	strcpy(h, "X-Pad: ");
+	memset(h + 7, 'a', 6000);
+	strcpy(h + 6007, "\r\n");
+	resp r;
+	request(g_srv.port, "GET", "/healthz", h, &r);
+	assert_int_equal(r.status, 200);
+	resp_free(&r);
+	/* Over it, in one header or in many: 431 with a JSON error. */
+	memset(h + 7, 'a', 9000);
+	strcpy(h + 9007, "\r\n");
+	request(g_srv.port, "GET", "/render?w=8&h=8", h, &r);
+	assert_int_equal(r.status, 431);
+	assert_non_null(strstr((char *)r.body, "header"));
+	resp_free(&r);
+	h[0] = '\0';
+	for (int i = 0; i < 700; i++)
+		strcat(h, "X-Many: 0123456\r\n");
+	request(g_srv.port, "GET", "/healthz", h, &r);
+	assert_int_equal(r.status, 431);
+	resp_free(&r);
+	/* Far over (beyond libmicrohttpd's per-connection pool): still
+	 * 431, from the library. */
+	strcpy(h, "X-Pad: ");
+	memset(h + 7, 'a', 45000);
+	strcpy(h + 45007, "\r\n");
+	request(g_srv.port, "GET", "/healthz", h, &r);
+	assert_int_equal(r.status, 431);
+	resp_free(&r);
+	free(h);
+	/* And a URI far beyond the pool: 414 from the library too. */
+	char *t = malloc(70000);
+	assert_non_null(t);
+	strcpy(t, "/render?tf=");
+	memset(t + 11, '0', 65000);
+	t[65011] = '\0';
+	get(g_srv.port, t, &r);
+	assert_int_equal(r.status, 414);
+	resp_free(&r);
+	free(t);
+}
+
+static void test_many_idle_connections(void **state)
+{
+	(void)state;
+	enum { N = 500 };
+	if (!want_fds(N + 200))
+		skip();
+	/* 500 clients that connect and then say nothing (half of them
+	 * after half a request): a new client must still get its frame at
+	 * once; the polling threads wait on epoll, not on clients. */
+	int fds[N];
+	for (int i = 0; i < N; i++) {
+		fds[i] = connect_to(g_srv.port);
+		assert_true(fds[i] >= 0);
+		if (i & 1)
+			send_all(fds[i], "GET /render?w=8 HTTP/1.1\r\nHo", 29);
+	}
+	double open = 0;
+	for (int i = 0; i < 300 && open < N + 1; i++) {
+		open = stats_num(g_srv.port, "connections.open");
+		if (open < N + 1)
+			sleep_ms(10);
+	}
+	assert_true(open >= N + 1);
+	double t0 = now_ms();
+	resp r;
+	unsigned char *px = get_png("/render?az=77&w=128&h=128", 128, 128, &r);
+	double dt = now_ms() - t0;
+	free(px);
+	resp_free(&r);
+	for (int i = 0; i < N; i++)
+		close(fds[i]);
+	if (dt > 1000 * slack())
+		fail_msg("frame took %.0f ms with %d idle connections", dt, N);
+	print_message("      frame in %.1f ms beside %d idle connections\n", dt,
+		      N);
+}
+
+/* ---- tests with their own server: limits -------------------------------- */
+
+static void test_slowloris(void **state)
+{
+	(void)state;
+	srv s = {0};
+	const char *extra[] = {"--timeout", "2", "--quiet", NULL};
+	srv_start(&s, extra);
+	/* One client trickles its header a byte every 300 ms (never idle,
+	 * so an idle timeout alone keeps it forever); one connects and
+	 * sends nothing. Both must be gone within the timeout plus the
+	 * reaper's 200 ms round, the trickler with a 408. */
+	int slow = connect_to(s.port), mute = connect_to(s.port);
+	assert_true(slow >= 0 && mute >= 0);
+	send_all(slow, "GET /render?w=16&h=16 HTTP/1.1\r\nHost: x\r\n", 42);
+	double t0 = now_ms(), slow_end = 0, mute_end = 0;
+	char got[256] = "";
+	size_t ngot = 0;
+	int served_meanwhile = 0;
+	while ((!slow_end || !mute_end) && now_ms() - t0 < 8000 * slack()) {
+		if (!slow_end)
+			send(slow, "X", 1, MSG_NOSIGNAL | MSG_DONTWAIT);
+		struct pollfd p[2] = {{.fd = slow, .events = POLLIN},
+				      {.fd = mute, .events = POLLIN}};
+		poll(p, 2, 300);
+		if (!slow_end && p[0].revents) {
+			ssize_t n = recv(slow, got + ngot,
+					 sizeof got - 1 - ngot, MSG_DONTWAIT);
+			if (n > 0)
+				ngot += (size_t)n;
+			else if (n == 0 || errno != EAGAIN)
+				slow_end = now_ms() - t0;
+		}
+		if (!mute_end && p[1].revents) {
+			char b[64];
+			ssize_t n = recv(mute, b, sizeof b, MSG_DONTWAIT);
+			if (n > 0)
+				fail_msg("a silent connection got an answer");
+			if (n == 0 || errno != EAGAIN)
+				mute_end = now_ms() - t0;
+		}
+		if (!served_meanwhile && now_ms() - t0 > 1000) {
+			resp r;
+			get(s.port, "/render?w=16&h=16", &r);
+			assert_int_equal(r.status, 200);
+			resp_free(&r);
+			served_meanwhile = 1;
+		}
+	}
+	got[ngot] = '\0';
+	close(slow);
+	close(mute);
+	if (!slow_end || !mute_end)
+		fail_msg("connections still open after %.0f ms", now_ms() - t0);
+	if (slow_end < 1800 || slow_end > 3500 * slack())
+		fail_msg("trickling client dropped after %.0f ms, want ~2000",
+			 slow_end);
+	if (mute_end > 3500 * slack())
+		fail_msg("silent client dropped after %.0f ms", mute_end);
+	if (strncmp(got, "HTTP/1.1 408", 12) != 0)
+		fail_msg("trickling client got '%.60s', want a 408", got);
+	assert_true(stats_num(s.port, "connections.timed_out") >= 2);
+	srv_stop(&s);
+}
+
+static void test_connection_limits(void **state)
+{
+	(void)state;
+	srv s = {0};
+	const char *extra[] = {"--max-conns", "6",	 "--max-conns-per-ip",
+			       "4",	      "--quiet", NULL};
+	srv_start(&s, extra);
+	/* 4 idle connections from 127.0.0.1: its share is full. */
+	int a[4];
+	for (int i = 0; i < 4; i++) {
+		a[i] = connect_between("127.0.0.1", "127.0.0.1", s.port);
+		assert_true(a[i] >= 0);
+	}
+	/* Counted only once accepted: wait for the server to see them
+	 * (asking from another address, which is the 5th of 6). */
+	double open = 0;
+	for (int i = 0; i < 200 && open < 5; i++) {
+		open = stats_num_from("127.0.0.9", s.port, "connections.open");
+		if (open < 5)
+			sleep_ms(10);
+	}
+	assert_true(open >= 5);
+	resp r;
+	char v[64];
+	/* A 5th from the same address: 503, told to come back, closed. */
+	request_from("127.0.0.1", s.port, "GET", "/healthz", NULL, &r);
+	assert_int_equal(r.status, 503);
+	assert_non_null(header(&r, "Retry-After", v, sizeof v));
+	assert_non_null(strstr((char *)r.body, "too many connections"));
+	resp_free(&r);
+	/* Other addresses still fit the total of 6: keep two open. */
+	int b = open_served("127.0.0.2", s.port);
+	int c = open_served("127.0.0.3", s.port);
+	get_on(c, "/render?w=16&h=16", &r);
+	assert_int_equal(r.status, 200);
+	resp_free(&r);
+	/* The 7th connection, from a fresh address: over the total. */
+	request_from("127.0.0.4", s.port, "GET", "/healthz", NULL, &r);
+	assert_int_equal(r.status, 503);
+	resp_free(&r);
+	/* One leaves: there is room again (once the server saw it go). */
+	close(a[0]);
+	int status = 0;
+	for (int i = 0; i < 100 && status != 200; i++) {
+		request_from("127.0.0.4", s.port, "GET", "/healthz", NULL, &r);
+		status = r.status;
+		resp_free(&r);
+		if (status != 200)
+			sleep_ms(20);
+	}
+	assert_int_equal(status, 200);
+	close(b);
+	close(c);
+	for (int i = 1; i < 4; i++)
+		close(a[i]);
+	for (int i = 0; i < 200; i++) {
+		if (stats_num_from("127.0.0.9", s.port, "connections.open") <=
+		    1)
+			break;
+		sleep_ms(10);
+	}
+	assert_true(
+	    stats_num_from("127.0.0.9", s.port, "connections.refused") >= 2);
+	srv_stop(&s);
+}
+
+static void test_deadline(void **state)
+{
+	(void)state;
+	srv s = {0};
+	const char *extra[] = {"--deadline-ms", "400", "--threads", "2",
+			       "--workers",	"1",   "--queue",   "4",
+			       "--quiet",	NULL};
+	srv_start(&s, extra);
+	/* Two frames of minutes each (4096^2, trilinear, step 0.05): the
+	 * one rendering is stopped at 400 ms (504), the one behind it is
+	 * past its deadline when its turn comes (503) or soon after. */
+	double t0 = now_ms();
+	burst b[2];
+	run_burst(s.port, "/render?w=4096&h=4096&interp=linear&step=0.05&az=%d",
+		  2, b);
+	double dt = now_ms() - t0;
+	int n504 = 0;
+	for (int i = 0; i < 2; i++) {
+		if (b[i].status == 504)
+			n504++;
+		else if (b[i].status != 503)
+			fail_msg("frame %d: status %d, want 503 or 504", i,
+				 b[i].status);
+		else
+			assert_true(b[i].retry_after);
+	}
+	assert_true(n504 >= 1);
+	if (dt > 4000 * slack())
+		fail_msg("deadline frames answered after %.0f ms", dt);
+	/* The worker is free again (it answers just before it leaves the
+	 * frame, so give it a moment). */
+	double running = 1;
+	for (int i = 0; i < 100 && running > 0; i++) {
+		running = stats_num(s.port, "queue.running");
+		if (running > 0)
+			sleep_ms(10);
+	}
+	assert_true(running == 0);
+	assert_true(stats_num(s.port, "frames_deadline") >= 2);
+	resp r;
+	get(s.port, "/render?w=64&h=64", &r);
+	assert_int_equal(r.status, 200);
+	resp_free(&r);
+	srv_stop(&s);
+}
+
+/* The repository root, for the corpora under tests/bad: $CUBOID_ROOT,
+ * else the working directory (make test runs from the root), else two
+ * levels above this binary's directory (BUILD/tests/). */
+static void repo_path(const char *rel, char *out, size_t cap)
+{
+	const char *root = getenv("CUBOID_ROOT");
+	if (root) {
+		snprintf(out, cap, "%s/%s", root, rel);
+		return;
+	}
+	snprintf(out, cap, "%s", rel);
+	if (access(out, R_OK) == 0)
+		return;
+	char self[900];
+	ssize_t n = readlink("/proc/self/exe", self, sizeof self - 1);
+	assert_true(n > 0);
+	self[n] = '\0';
+	snprintf(out, cap, "%s/../../%s", dirname(self), rel);
+}
+
+/* Copies file src to directory dir. */
+static void copy_file(const char *src, const char *dir, const char *name)
+{
+	FILE *f = fopen(src, "rb");
+	assert_non_null(f);
+	unsigned char buf[1 << 16];
+	char path[PATH_MAX];
+	snprintf(path, sizeof path, "%s/%s", dir, name);
+	FILE *o = fopen(path, "wb");
+	assert_non_null(o);
+	size_t n;
+	while ((n = fread(buf, 1, sizeof buf, f)) > 0)
+		assert_int_equal(fwrite(buf, 1, n, o), n);
+	fclose(f);
+	fclose(o);
+}
+
+/* Status and error of volume name in a /volumes document. */
+static const cJSON *find_volume(const cJSON *doc, const char *name)
+{
+	const cJSON *v;
+	cJSON_ArrayForEach(v, cJSON_GetObjectItem(doc, "volumes"))
+	{
+		const cJSON *n = cJSON_GetObjectItem(v, "name");
+		if (cJSON_IsString(n) && strcmp(n->valuestring, name) == 0)
+			return v;
+	}
+	return NULL;
+}
+
+static void test_bad_volume_directory(void **state)
+{
+	(void)state;
+	char dir[300], bad[PATH_MAX];
+	snprintf(dir, sizeof dir, "%s/badvols", g_tmp);
+	assert_int_equal(mkdir(dir, 0755), 0);
+	repo_path("tests/bad/volumes", bad, sizeof bad);
+	DIR *d = opendir(bad);
+	if (!d)
+		fail_msg("%s: cannot open the malformed volume corpus", bad);
+	int copied = 0;
+	struct dirent *de;
+	while ((de = readdir(d)) != NULL) {
+		if (de->d_name[0] == '.')
+			continue;
+		char src[PATH_MAX + 300];
+		snprintf(src, sizeof src, "%s/%s", bad, de->d_name);
+		copy_file(src, dir, de->d_name);
+		copied++;
+	}
+	closedir(d);
+	assert_true(copied >= 20);
+	/* Two good volumes among them, and a header that claims 4 TB: it
+	 * must be refused before anything is allocated, not end in the
+	 * OOM killer. */
+	make_ball_in(dir, "good");
+	unsigned char small[16 * 16 * 16];
+	memset(small, 200, sizeof small);
+	write_file(dir, "zgood_16x16x16_uint8.raw", small, sizeof small);
+	static const char huge[] = "NRRD0004\ntype: uint8\ndimension: 3\n"
+				   "sizes: 16000 16000 16000\nencoding: raw\n"
+				   "\n";
+	write_file(dir, "huge.nrrd", huge, sizeof huge - 1);
+
+	srv s = {0};
+	const char *extra[] = {"--quiet", NULL};
+	srv_start_in(&s, dir, extra);
+	resp r;
+	get(s.port, "/volumes", &r);
+	assert_int_equal(r.status, 200);
+	cJSON *vols = json_body(&r);
+	resp_free(&r);
+	int loaded = 0, failed = 0;
+	const cJSON *v;
+	cJSON_ArrayForEach(v, cJSON_GetObjectItem(vols, "volumes"))
+	{
+		const char *st = cJSON_GetObjectItem(v, "status")->valuestring;
+		if (strcmp(st, "loaded") == 0) {
+			loaded++;
+			continue;
+		}
+		failed++;
+		const cJSON *e = cJSON_GetObjectItem(v, "error");
+		assert_true(cJSON_IsString(e) && strlen(e->valuestring) > 0);
+	}
+	assert_int_equal(loaded, 2);
+	assert_true(failed >= 20);
+	const cJSON *h = find_volume(vols, "huge");
+	assert_non_null(h);
+	assert_string_equal(cJSON_GetObjectItem(h, "status")->valuestring,
+			    "failed");
+	assert_non_null(
+	    strstr(cJSON_GetObjectItem(h, "error")->valuestring, "allowed"));
+	/* /readyz: ready (it serves what it has), and says what failed. */
+	get(s.port, "/readyz", &r);
+	assert_int_equal(r.status, 200);
+	cJSON *rz = json_body(&r);
+	resp_free(&r);
+	assert_int_equal((int)json_num(rz, "volumes_loaded"), 2);
+	assert_int_equal((int)json_num(rz, "volumes_failed"), failed);
+	assert_int_equal(cJSON_GetArraySize(cJSON_GetObjectItem(rz, "failed")),
+			 failed);
+	cJSON_Delete(rz);
+	cJSON_Delete(vols);
+	unsigned char *px;
+	get(s.port, "/render?volume=good&w=48&h=48", &r);
+	assert_int_equal(r.status, 200);
+	int w, hh;
+	px = png_decode(&r, &w, &hh);
+	free(px);
+	resp_free(&r);
+	get(s.port, "/render?volume=zgood&w=48&h=48&algo=pixel", &r);
+	assert_int_equal(r.status, 200);
+	resp_free(&r);
+	get(s.port, "/render?volume=huge", &r);
+	assert_int_equal(r.status, 404);
+	resp_free(&r);
+	get(s.port, "/render?volume=truncated", &r);
+	assert_int_equal(r.status, 404);
+	resp_free(&r);
+	srv_stop(&s);
+}
+
+static void test_volume_memory_budget(void **state)
+{
+	(void)state;
+	char dir[300];
+	snprintf(dir, sizeof dir, "%s/budget", g_tmp);
+	assert_int_equal(mkdir(dir, 0755), 0);
+	make_ball_in(dir, "a");
+	make_ball_in(dir, "b");
+	/* Room for one 64^3 volume (about 0.8 MB resident), not two. */
+	srv s = {0};
+	const char *extra[] = {"--max-volume-bytes", "1200000", "--quiet",
+			       NULL};
+	srv_start_in(&s, dir, extra);
+	resp r;
+	get(s.port, "/volumes", &r);
+	cJSON *vols = json_body(&r);
+	resp_free(&r);
+	const cJSON *a = find_volume(vols, "a"), *b = find_volume(vols, "b");
+	assert_non_null(a);
+	assert_non_null(b);
+	assert_string_equal(cJSON_GetObjectItem(a, "status")->valuestring,
+			    "loaded");
+	assert_string_equal(cJSON_GetObjectItem(b, "status")->valuestring,
+			    "failed");
+	assert_non_null(strstr(cJSON_GetObjectItem(b, "error")->valuestring,
+			       "--max-volume-bytes"));
+	assert_true(json_num(vols, "resident_bytes") <= 1200000);
+	assert_true(json_num(vols, "budget_bytes") == 1200000);
+	cJSON_Delete(vols);
+	get(s.port, "/render?volume=a&w=32&h=32", &r);
+	assert_int_equal(r.status, 200);
+	resp_free(&r);
+	srv_stop(&s);
+}
+
+/* ---- the malformed request corpus --------------------------------------- */
+
+/* Expands the corpus escapes of src into out (see
+ * tests/bad/requests/README.md): \xHH, \r, \n, \t, \s (space), \\, \|
+ * and {N*text} (text N times). Returns the length, or -1 when malformed
+ * or out of room. */
+static long corpus_unescape(const char *src, char *out, size_t cap)
+{
+	size_t o = 0;
+	for (const char *s = src; *s;) {
+		if (*s == '{') {
+			char *end;
+			long n = strtol(s + 1, &end, 10);
+			const char *close = strchr(s, '}');
+			if (*end != '*' || !close || n < 1)
+				return -1;
+			size_t tl = (size_t)(close - end - 1);
+			char text[256];
+			if (tl >= sizeof text)
+				return -1;
+			memcpy(text, end + 1, tl);
+			text[tl] = '\0';
+			char exp[512];
+			long el = corpus_unescape(text, exp, sizeof exp);
+			if (el < 0)
+				return -1;
+			for (long i = 0; i < n; i++) {
+				if (o + (size_t)el >= cap)
+					return -1;
+				memcpy(out + o, exp, (size_t)el);
+				o += (size_t)el;
+			}
+			s = close + 1;
+			continue;
+		}
+		char c = *s++;
+		if (c == '\\') {
+			char e = *s++;
+			if (e == 'x' && isxdigit((unsigned char)s[0]) &&
+			    isxdigit((unsigned char)s[1])) {
+				char hex[3] = {s[0], s[1], 0};
+				c = (char)strtol(hex, NULL, 16);
+				s += 2;
+			} else if (e == 'r')
+				c = '\r';
+			else if (e == 'n')
+				c = '\n';
+			else if (e == 't')
+				c = '\t';
+			else if (e == 's')
+				c = ' ';
+			else if (e == '\\' || e == '|' || e == '{')
+				c = e;
+			else
+				return -1;
+		}
+		if (o + 1 >= cap)
+			return -1;
+		out[o++] = c;
+	}
+	out[o] = '\0';
+	return (long)o;
+}
+
+/* 1 when status is one of the '|'-separated numbers of want. */
+static int status_in(int status, const char *want)
+{
+	for (const char *p = want; *p;) {
+		if (atoi(p) == status)
+			return 1;
+		p = strchr(p, '|');
+		if (!p)
+			break;
+		p++;
+	}
+	return 0;
+}
+
+/* The server still serves, and both good volumes are still listed. */
+static void corpus_health(int port, int line)
+{
+	resp r;
+	get(port, "/render?w=32&h=24&az=5", &r);
+	if (r.status != 200)
+		fail_msg("after line %d: /render %d", line, r.status);
+	int w, h;
+	unsigned char *px = png_decode(&r, &w, &h);
+	free(px);
+	assert_int_equal(w, 32);
+	resp_free(&r);
+	get(port, "/volumes", &r);
+	assert_int_equal(r.status, 200);
+	cJSON *j = json_body(&r);
+	resp_free(&r);
+	const char *names[] = {"ball", "cube"};
+	for (int i = 0; i < 2; i++) {
+		const cJSON *v = find_volume(j, names[i]);
+		if (!v || strcmp(cJSON_GetObjectItem(v, "status")->valuestring,
+				 "loaded") != 0)
+			fail_msg("after line %d: volume %s not loaded", line,
+				 names[i]);
+	}
+	cJSON_Delete(j);
+}
+
+static void test_bad_request_corpus(void **state)
+{
+	(void)state;
+	char path[PATH_MAX];
+	repo_path("tests/bad/requests/requests.txt", path, sizeof path);
+	FILE *f = fopen(path, "r");
+	if (!f)
+		fail_msg("%s: cannot open the bad request corpus", path);
+	char dir[300];
+	snprintf(dir, sizeof dir, "%s/corpusvols", g_tmp);
+	assert_int_equal(mkdir(dir, 0755), 0);
+	make_ball_in(dir, "ball");
+	unsigned char cube[16 * 16 * 16];
+	memset(cube, 180, sizeof cube);
+	write_file(dir, "cube_16x16x16_uint8.raw", cube, sizeof cube);
+	write_file(dir, "broken_16x16x16_uint8.raw", "short", 5);
+	srv s = {0};
+	const char *extra[] = {"--quiet", NULL};
+	srv_start_in(&s, dir, extra);
+
+	static char line[140000], req[140000], target[130000], hdrs[130000];
+	int lineno = 0, cases = 0, failures = 0;
+	while (fgets(line, sizeof line, f)) {
+		lineno++;
+		line[strcspn(line, "\n")] = '\0';
+		if (!line[0] || line[0] == '#')
+			continue;
+		/* STATUS | METHOD | TARGET [| HEADER]... */
+		char *fields[16];
+		int nf = 0;
+		char *p = line;
+		while (nf < 16) {
+			fields[nf++] = p;
+			char *sep = strstr(p, " | ");
+			if (!sep)
+				break;
+			*sep = '\0';
+			p = sep + 3;
+		}
+		if (nf < 3)
+			fail_msg("%s:%d: want STATUS | METHOD | TARGET", path,
+				 lineno);
+		if (corpus_unescape(fields[2], target, sizeof target) < 0)
+			fail_msg("%s:%d: bad escape in the target", path,
+				 lineno);
+		hdrs[0] = '\0';
+		size_t hl = 0;
+		for (int i = 3; i < nf; i++) {
+			long n = corpus_unescape(fields[i], hdrs + hl,
+						 sizeof hdrs - hl - 2);
+			if (n < 0)
+				fail_msg("%s:%d: bad escape in a header", path,
+					 lineno);
+			hl += (size_t)n;
+			/* A field that spells its own line ends (many
+			 * headers in one) gets none added. */
+			if (hl < 2 || strcmp(hdrs + hl - 2, "\r\n") != 0) {
+				memcpy(hdrs + hl, "\r\n", 3);
+				hl += 2;
+			}
+		}
+		int n;
+		if (strcmp(fields[1], "RAW") == 0)
+			n = snprintf(req, sizeof req, "%s", target);
+		else
+			n = snprintf(req, sizeof req,
+				     "%s %s HTTP/1.1\r\nHost: 127.0.0.1\r\n"
+				     "Connection: close\r\n%s\r\n",
+				     fields[1], target, hdrs);
+		assert_true(n > 0 && (size_t)n < sizeof req);
+		int fd = connect_to(s.port);
+		assert_true(fd >= 0);
+		struct timeval tv = {5, 0};
+		setsockopt(fd, SOL_SOCKET, SO_RCVTIMEO, &tv, sizeof tv);
+		send_all(fd, req, (size_t)n);
+		resp r;
+		read_resp(fd, &r, strcmp(fields[1], "HEAD") == 0);
+		close(fd);
+		cases++;
+		if (!status_in(r.status, fields[0])) {
+			failures++;
+			print_error("%s:%d: %s %.60s: status %d, want %s: "
+				    "%.120s\n",
+				    path, lineno, fields[1], fields[2],
+				    r.status, fields[0],
+				    r.body ? (char *)r.body : "");
+		}
+		if (r.body && strstr((char *)r.body, SECRET))
+			fail_msg("%s:%d: served the secret", path, lineno);
+		resp_free(&r);
+		if (cases % 10 == 0)
+			corpus_health(s.port, lineno);
+	}
+	fclose(f);
+	corpus_health(s.port, lineno);
+	print_message("      %d malformed requests, %d answered wrong\n", cases,
+		      failures);
+	assert_true(cases >= 50);
+	assert_int_equal(failures, 0);
+	/* Every one of them counted as an error response, none crashed
+	 * anything: the process exits cleanly. */
+	srv_stop(&s);
+}
+
 /* ---- unit tests: options, queue, stats ---------------------------------- */
 
 static void test_options_parse(void **state)
@@ -1170,6 +2212,23 @@ static void test_options_parse(void **state)
 	assert_int_equal(o.port, 8080);
 	assert_string_equal(o.volumes, "volumes");
 	assert_true(o.threads >= 1);
+	assert_int_equal(o.deadline_ms, 10000);
+	assert_int_equal(o.max_header, 8192);
+	assert_int_equal(o.max_uri, 4096);
+	assert_int_equal(o.timeout_s, 15);
+	assert_true(o.max_volume_bytes == 0);
+	char *lim[] = {"cuboidd",      "--deadline-ms",
+		       "250",	       "--max-header-bytes",
+		       "4096",	       "--max-volume-bytes",
+		       "123456789012", NULL};
+	char lerr[256];
+	FILE *null = fopen("/dev/null", "w");
+	assert_int_equal(
+	    server_options_parse(&o, 7, lim, null, lerr, sizeof lerr), 0);
+	fclose(null);
+	assert_int_equal(o.deadline_ms, 250);
+	assert_int_equal(o.max_header, 4096);
+	assert_true(o.max_volume_bytes == 123456789012LL);
 	char *argv[] = {"cuboidd", "--listen",	"::1", "--port",
 			"0",	   "--volumes", "v",   "--threads",
 			"3",	   "--queue",	"5",   "--max-pixels",
@@ -1367,6 +2426,7 @@ int main(void)
 	    cmocka_unit_test(test_jobs_queue),
 	    cmocka_unit_test(test_stats_quantiles),
 	    cmocka_unit_test(test_catalog_rules),
+	    cmocka_unit_test(test_query_library_params),
 	};
 	const struct CMUnitTest routes[] = {
 	    cmocka_unit_test(test_health),
@@ -1384,12 +2444,22 @@ int main(void)
 	    cmocka_unit_test(test_keep_alive),
 	    cmocka_unit_test(test_concurrent_frames),
 	    cmocka_unit_test(test_client_disconnect_cancels),
+	    cmocka_unit_test(test_render_library_params),
+	    cmocka_unit_test(test_default_listen_loopback),
+	    cmocka_unit_test(test_header_limits),
+	    cmocka_unit_test(test_many_idle_connections),
 	};
 	const struct CMUnitTest processes[] = {
 	    cmocka_unit_test(test_queue_full_503),
 	    cmocka_unit_test(test_max_pixels_flag),
 	    cmocka_unit_test(test_shutdown_under_load),
 	    cmocka_unit_test(test_process_flags),
+	    cmocka_unit_test(test_slowloris),
+	    cmocka_unit_test(test_connection_limits),
+	    cmocka_unit_test(test_deadline),
+	    cmocka_unit_test(test_bad_volume_directory),
+	    cmocka_unit_test(test_volume_memory_budget),
+	    cmocka_unit_test(test_bad_request_corpus),
 	};
 	signal(SIGPIPE, SIG_IGN);
 	int fails =

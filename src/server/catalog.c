@@ -9,6 +9,7 @@
 #include <strings.h>
 #include <sys/stat.h>
 #include <time.h>
+#include <unistd.h>
 
 uint64_t catalog_hash(uint64_t h, const void *data, size_t n)
 {
@@ -74,6 +75,20 @@ static uint64_t identity_of(const char *path, const struct stat *st,
 	return h;
 }
 
+/* The library's default for one volume, 3/4 of physical memory, as the
+ * budget of all of them: several volumes each under it could still add
+ * up past the machine. */
+static size_t default_budget(void)
+{
+	long pages = sysconf(_SC_PHYS_PAGES);
+	long page = sysconf(_SC_PAGESIZE);
+	if (pages <= 0 || page <= 0)
+		return SIZE_MAX;
+	if ((size_t)pages > SIZE_MAX / (size_t)page)
+		return SIZE_MAX;
+	return (size_t)pages * (size_t)page / 4 * 3;
+}
+
 static void load_one(catalog *c, catalog_entry *e, const char *file,
 		     const cb_load_options *opt, FILE *log)
 {
@@ -102,13 +117,25 @@ static void load_one(catalog *c, catalog_entry *e, const char *file,
 	clock_gettime(CLOCK_MONOTONIC, &t0);
 	cb_error err = {0};
 	cb_volume *v = NULL;
-	int rc = cb_volume_load(path, opt, &v, &err);
+	/* What the volumes before this one left of the budget (1, not 0,
+	 * when nothing is left: 0 would mean "the library's default"). */
+	cb_load_options lo = *opt;
+	size_t left = c->budget > c->resident ? c->budget - c->resident : 1;
+	lo.max_bytes = left;
+	int rc = cb_volume_load(path, &lo, &v, &err);
 	clock_gettime(CLOCK_MONOTONIC, &t1);
 	e->load_ms = (double)(t1.tv_sec - t0.tv_sec) * 1e3 +
 		     (double)(t1.tv_nsec - t0.tv_nsec) / 1e6;
 	if (rc != CB_OK || !v) {
 		snprintf(e->error, sizeof e->error, "%s",
 			 err.message[0] ? err.message : "cannot load");
+		if (rc == CB_E_TOO_LARGE && strstr(err.message, "allowed")) {
+			size_t n0 = strlen(e->error);
+			snprintf(e->error + n0, sizeof e->error - n0,
+				 " (volume memory: %zu of %zu bytes left; "
+				 "--max-volume-bytes)",
+				 left, c->budget);
+		}
 		if (log)
 			fprintf(log, "cuboidd: volume %s FAILED: %s\n", file,
 				e->error);
@@ -117,6 +144,7 @@ static void load_one(catalog *c, catalog_entry *e, const char *file,
 	e->vol = v;
 	e->identity = identity_of(path, &st, v);
 	c->loaded++;
+	c->resident += cb_volume_resident_bytes(v);
 	if (log)
 		fprintf(log,
 			"cuboidd: volume %s loaded from %s: %dx%dx%d, %.1f MiB "
@@ -185,6 +213,12 @@ int catalog_load(catalog **out, const char *dir, const cb_load_options *opt,
 		return -1;
 	}
 	snprintf(c->dir, sizeof c->dir, "%s", dir);
+	cb_load_options defaults;
+	if (!opt) {
+		cb_load_options_default(&defaults);
+		opt = &defaults;
+	}
+	c->budget = opt->max_bytes ? opt->max_bytes : default_budget();
 	/* Sorted, so that "the first volume" (the default) and the order of
 	 * /volumes do not depend on the file system's directory order. */
 	if (n)

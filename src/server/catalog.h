@@ -28,10 +28,17 @@ typedef struct catalog {
 	int loaded; /* entries with vol != NULL */
 	catalog_entry *entries;
 	char dir[512];
+	size_t budget;	 /* bytes all volumes may hold together */
+	size_t resident; /* bytes they hold */
 } catalog;
 
 /*
- * Loads every volume file of dir with opt (NULL = defaults). Skips
+ * Loads every volume file of dir with opt (NULL = defaults). opt's
+ * max_bytes is the memory budget of all volumes together (0 = 3/4 of
+ * physical memory): each volume may take what the ones before it left,
+ * and one that does not fit fails with CB_E_TOO_LARGE before its data is
+ * read, so a directory of large volumes is refused with an error rather
+ * than ending in the OOM killer. Skips
  * dotfiles, subdirectories, .json sidecars, documentation (.md, .txt)
  * and the data file of a detached NRRD header (X.raw beside X.nhdr).
  * A file that fails to load becomes a failed entry with its error; the

@@ -7,6 +7,16 @@
  * worth finishing: the worker checks before it starts, and the
  * parallel-for wrapper checks every few tiles and skips the rest (the
  * tiles are independent, and the half-drawn image is thrown away).
+ *
+ * Deadline. The same wrapper stops a frame that is still unanswered
+ * --deadline-ms after its request arrived, so an expensive frame (4096^2,
+ * linear, step 0.05) cannot hold a worker for minutes while the queue
+ * behind it turns into 503s. Still queued at the deadline: 503 with
+ * Retry-After (the server is busy; later may work). Rendering at the
+ * deadline: 504 without Retry-After (this frame is too expensive for the
+ * deadline; asking again will not help, a smaller one will). The check is
+ * one vDSO clock read per screen tile, so a frame overruns by at most
+ * one tile's time per thread.
  */
 #include "server/server_internal.h"
 
@@ -21,9 +31,12 @@ typedef struct frame_job {
 	render_query rq;
 	char etag[40];
 	http_pending *pending;
-	double t_request; /* when the handler saw the request */
-	atomic_int cancel;
+	double t_request;  /* when the handler saw the request */
+	double deadline;   /* jobs_now_ms() limit; 0 = none */
+	atomic_int cancel; /* CANCEL_* */
 } frame_job;
+
+enum { CANCEL_NONE, CANCEL_CLIENT, CANCEL_DEADLINE };
 
 typedef struct tile_ctx {
 	frame_job *f;
@@ -34,11 +47,18 @@ typedef struct tile_ctx {
 static void tile_task(void *arg, int index)
 {
 	tile_ctx *t = arg;
-	if (atomic_load_explicit(&t->f->cancel, memory_order_relaxed))
+	frame_job *f = t->f;
+	if (atomic_load_explicit(&f->cancel, memory_order_relaxed))
 		return;
+	if (f->deadline > 0 && jobs_now_ms() > f->deadline) {
+		atomic_store_explicit(&f->cancel, CANCEL_DEADLINE,
+				      memory_order_relaxed);
+		return;
+	}
 	/* One poll() per 8 tiles: ~10 syscalls for a 512 x 512 frame. */
-	if ((index & 7) == 7 && http_client_gone(t->f->pending)) {
-		atomic_store_explicit(&t->f->cancel, 1, memory_order_relaxed);
+	if ((index & 7) == 7 && http_client_gone(f->pending)) {
+		atomic_store_explicit(&f->cancel, CANCEL_CLIENT,
+				      memory_order_relaxed);
 		return;
 	}
 	t->fn(t->ctx, index);
@@ -75,6 +95,16 @@ static void frame_run(jobs_item *item, int cancelled)
 		server_reply_error(&rep, 499, "client closed the connection");
 		goto done;
 	}
+	if (f->deadline > 0 && t0 > f->deadline) {
+		stats_deadline(s->stats);
+		server_reply_error(
+		    &rep, 503,
+		    "frame waited %.0f ms for a worker, past the "
+		    "%d ms deadline; retry later",
+		    t0 - f->t_request, s->opt.deadline_ms);
+		http_reply_header(&rep, "Retry-After", "1");
+		goto done;
+	}
 	size_t npix = (size_t)cam->width * (size_t)cam->height;
 	rgb = malloc(npix * 3);
 	if (!rgb) {
@@ -99,7 +129,17 @@ static void frame_run(jobs_item *item, int cancelled)
 		http_reply_header(&rep, "Retry-After", "1");
 		goto done;
 	}
-	if (atomic_load(&f->cancel)) {
+	int why = atomic_load(&f->cancel);
+	if (why == CANCEL_DEADLINE) {
+		stats_deadline(s->stats);
+		server_reply_error(&rep, 504,
+				   "render stopped at the %d ms deadline "
+				   "(%.0f ms rendering); ask for a smaller or "
+				   "cheaper frame",
+				   s->opt.deadline_ms, t1 - t0);
+		goto done;
+	}
+	if (why == CANCEL_CLIENT) {
 		stats_cancelled(s->stats);
 		server_reply_error(&rep, 499, "client closed the connection");
 		goto done;
@@ -178,7 +218,10 @@ int frames_submit(server *s, const catalog_entry *e, const render_query *rq,
 	f->rq = *rq;
 	snprintf(f->etag, sizeof f->etag, "%s", etag);
 	f->t_request = jobs_now_ms();
-	atomic_init(&f->cancel, 0);
+	f->deadline = s->opt.deadline_ms > 0
+			  ? f->t_request + (double)s->opt.deadline_ms
+			  : 0;
+	atomic_init(&f->cancel, CANCEL_NONE);
 	f->pending = http_defer(req);
 	jobs_commit(s->jobs, &f->item);
 	return HTTP_REPLY_LATER;

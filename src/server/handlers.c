@@ -71,6 +71,9 @@ static int handle_volumes(server *s, http_reply *rep)
 	cJSON_AddItemToObject(root, "default",
 			      def ? cJSON_CreateString(def->name)
 				  : cJSON_CreateNull());
+	cJSON_AddNumberToObject(root, "resident_bytes",
+				(double)s->cat->resident);
+	cJSON_AddNumberToObject(root, "budget_bytes", (double)s->cat->budget);
 	for (int i = 0; i < s->cat->count; i++) {
 		const catalog_entry *e = &s->cat->entries[i];
 		cJSON *o = cJSON_CreateObject();
@@ -143,6 +146,11 @@ static void gauges(server *s, stats_gauges *g)
 	g->volumes_loaded = s->cat->loaded;
 	g->volumes_failed = s->cat->count - s->cat->loaded;
 	g->draining = atomic_load(&s->draining);
+	http_counters c;
+	http_get_counters(s->http, &c);
+	g->conns_open = c.open;
+	g->conns_refused = c.refused;
+	g->conns_timed_out = c.timed_out;
 }
 
 static int handle_stats(server *s, http_reply *rep, int prometheus)
@@ -173,6 +181,19 @@ static int handle_readyz(server *s, http_reply *rep)
 	cJSON_AddNumberToObject(o, "volumes_loaded", s->cat->loaded);
 	cJSON_AddNumberToObject(o, "volumes_failed",
 				s->cat->count - s->cat->loaded);
+	/* Which ones and why: a half-loaded catalog is ready (it serves
+	 * what it has) but an operator should see what is missing. */
+	cJSON *failed = cJSON_AddArrayToObject(o, "failed");
+	for (int i = 0; i < s->cat->count; i++) {
+		const catalog_entry *e = &s->cat->entries[i];
+		if (e->vol)
+			continue;
+		cJSON *f = cJSON_CreateObject();
+		cJSON_AddItemToArray(failed, f);
+		cJSON_AddStringToObject(f, "name", e->name);
+		cJSON_AddStringToObject(f, "file", e->file);
+		cJSON_AddStringToObject(f, "error", e->error);
+	}
 	if (!ready)
 		cJSON_AddStringToObject(
 		    o, "reason", draining ? "draining" : "no volume loaded");

@@ -28,6 +28,22 @@
  *      queue the stored reply.
  * The state only moves forward, so stray extra calls (body bytes of a
  * GET) are answered by consuming the data.
+ *
+ * Connections (struct http_conn, MHD's socket context) are tracked in one
+ * list for two things libmicrohttpd 0.9.75 does not do:
+ *   - a request timeout: MHD's connection timeout is an idle timeout, reset
+ *     by every byte received, so a client sending one header byte a second
+ *     holds its connection forever. A reaper thread closes any connection
+ *     that is not being answered and has gone connection_timeout without a
+ *     complete request, answering 408 first when a request line arrived;
+ *   - soft connection limits whose refusal is an HTTP answer (503), not a
+ *     silent close at accept.
+ * The reaper only touches a socket under conns_mutex, and MHD's
+ * MHD_CONNECTION_NOTIFY_CLOSED (which takes the same mutex to unlink the
+ * connection) runs before MHD closes the descriptor, so the reaper never
+ * shuts down a descriptor number that was closed and reused. A connection
+ * is `busy` from its complete header to the end of its reply; the reaper
+ * leaves busy ones alone, so it never writes while MHD answers.
  */
 #include "server/http.h"
 
@@ -42,6 +58,7 @@
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
+#include <pthread.h>
 #include <sys/socket.h>
 #include <time.h>
 #include <unistd.h>
@@ -54,8 +71,23 @@ enum {
 	ST_QUEUED    /* a response is queued */
 };
 
+/* One client connection (see the top of the file). Fields other than
+ * the list links are guarded by the server's conns_mutex. */
+typedef struct http_conn {
+	struct http_conn *prev, *next;
+	int fd;
+	int family;		/* AF_INET, AF_INET6, or 0 when unknown */
+	unsigned char ip[16];	/* client address, for the per-IP count */
+	struct timespec t_mark; /* start, or the end of the last request */
+	int busy;		/* a complete request is being answered */
+	int line_seen;		/* a request line arrived since t_mark */
+	int over;		/* over a soft limit: its request gets 503 */
+	int dropped;		/* the reaper shut it down */
+} http_conn;
+
 struct http_pending {
 	http_server *srv;
+	http_conn *hc; /* NULL when untracked (out of memory) */
 	struct MHD_Connection *conn;
 	char *uri;   /* raw request target; path and query split below */
 	char *path;  /* NUL-terminated copy of the path part */
@@ -77,6 +109,14 @@ struct http_server {
 	int port;
 	int quiesced_fd; /* listen socket MHD_quiesce_daemon gave back */
 	atomic_int suspended;
+
+	pthread_mutex_t conns_mutex;
+	pthread_cond_t reaper_cv; /* signalled to stop the reaper */
+	http_conn *conns;	  /* every open connection */
+	long long nconns, refused, timed_out;
+	int reaper_stop;
+	int reaper_started;
+	pthread_t reaper;
 };
 
 static double ms_since(const struct timespec *t0)
@@ -131,12 +171,183 @@ static void pending_free(http_pending *x)
 	free(x);
 }
 
+static http_conn *conn_of(struct MHD_Connection *conn)
+{
+	const union MHD_ConnectionInfo *ci =
+	    MHD_get_connection_info(conn, MHD_CONNECTION_INFO_SOCKET_CONTEXT);
+	return ci ? ci->socket_context : NULL;
+}
+
 /* MHD_OPTION_URI_LOG_CALLBACK: the first thing MHD tells us about a
  * request; the return value becomes *req_cls. */
 static void *on_uri(void *cls, const char *uri, struct MHD_Connection *conn)
 {
-	(void)conn;
-	return pending_new(cls, uri);
+	http_server *srv = cls;
+	http_pending *x = pending_new(srv, uri);
+	http_conn *hc = conn_of(conn);
+	if (x)
+		x->hc = hc;
+	if (hc) {
+		pthread_mutex_lock(&srv->conns_mutex);
+		hc->line_seen = 1;
+		pthread_mutex_unlock(&srv->conns_mutex);
+	}
+	return x;
+}
+
+static void monotonic(struct timespec *t)
+{
+	clock_gettime(CLOCK_MONOTONIC, t);
+}
+
+static int same_ip(const http_conn *a, const http_conn *b)
+{
+	if (!a->family || a->family != b->family)
+		return 0;
+	size_t n = a->family == AF_INET ? 4 : 16;
+	return memcmp(a->ip, b->ip, n) == 0;
+}
+
+/* MHD_OPTION_NOTIFY_CONNECTION: track, count and mark over-limit
+ * connections on start; unlink on close (before MHD closes the fd). */
+static void on_connection(void *cls, struct MHD_Connection *conn,
+			  void **socket_context,
+			  enum MHD_ConnectionNotificationCode code)
+{
+	http_server *srv = cls;
+	if (code == MHD_CONNECTION_NOTIFY_CLOSED) {
+		http_conn *hc = *socket_context;
+		if (!hc)
+			return;
+		*socket_context = NULL;
+		pthread_mutex_lock(&srv->conns_mutex);
+		if (hc->prev)
+			hc->prev->next = hc->next;
+		else
+			srv->conns = hc->next;
+		if (hc->next)
+			hc->next->prev = hc->prev;
+		srv->nconns--;
+		pthread_mutex_unlock(&srv->conns_mutex);
+		free(hc);
+		return;
+	}
+	http_conn *hc = calloc(1, sizeof *hc);
+	*socket_context = hc;
+	if (!hc)
+		return; /* untracked: no timeout of ours, MHD's still apply */
+	const union MHD_ConnectionInfo *ci =
+	    MHD_get_connection_info(conn, MHD_CONNECTION_INFO_CONNECTION_FD);
+	hc->fd = ci ? ci->connect_fd : -1;
+	ci = MHD_get_connection_info(conn, MHD_CONNECTION_INFO_CLIENT_ADDRESS);
+	const struct sockaddr *sa = ci ? ci->client_addr : NULL;
+	if (sa && sa->sa_family == AF_INET) {
+		hc->family = AF_INET;
+		memcpy(hc->ip, &((const struct sockaddr_in *)sa)->sin_addr, 4);
+	} else if (sa && sa->sa_family == AF_INET6) {
+		hc->family = AF_INET6;
+		memcpy(hc->ip, &((const struct sockaddr_in6 *)sa)->sin6_addr,
+		       16);
+	}
+	monotonic(&hc->t_mark);
+	pthread_mutex_lock(&srv->conns_mutex);
+	long long from_ip = 1;
+	if (srv->cfg.max_per_ip && hc->family)
+		for (const http_conn *c = srv->conns; c; c = c->next)
+			from_ip += same_ip(c, hc);
+	srv->nconns++;
+	hc->over =
+	    srv->nconns > (long long)srv->cfg.max_connections ||
+	    (srv->cfg.max_per_ip && from_ip > (long long)srv->cfg.max_per_ip);
+	hc->next = srv->conns;
+	if (srv->conns)
+		srv->conns->prev = hc;
+	srv->conns = hc;
+	pthread_mutex_unlock(&srv->conns_mutex);
+}
+
+#define TIMEOUT_BODY                                                           \
+	"{\"error\": \"request not complete within the timeout\"}\n"
+static const char TIMEOUT_REPLY[] =
+    "HTTP/1.1 408 Request Timeout\r\nConnection: close\r\n"
+    "Content-Type: application/json\r\nContent-Length: 53\r\n\r\n" TIMEOUT_BODY;
+_Static_assert(sizeof TIMEOUT_BODY - 1 == 53, "Content-Length of the 408");
+
+/* The reaper: every 200 ms, closes the connections that went
+ * connection_timeout without a complete request (see the top). */
+static void *reaper_main(void *arg)
+{
+	http_server *srv = arg;
+	const double limit_ms = (double)srv->cfg.connection_timeout * 1e3;
+	pthread_mutex_lock(&srv->conns_mutex);
+	while (!srv->reaper_stop) {
+		struct timespec until;
+		clock_gettime(CLOCK_REALTIME, &until);
+		until.tv_nsec += 200000000L;
+		if (until.tv_nsec >= 1000000000L) {
+			until.tv_sec++;
+			until.tv_nsec -= 1000000000L;
+		}
+		pthread_cond_timedwait(&srv->reaper_cv, &srv->conns_mutex,
+				       &until);
+		if (srv->reaper_stop)
+			break;
+		for (http_conn *c = srv->conns; c; c = c->next) {
+			if (c->busy || c->dropped || c->fd < 0 ||
+			    ms_since(&c->t_mark) < limit_ms)
+				continue;
+			/* MHD is not writing to a connection that is not
+			 * busy, so these bytes cannot interleave with a
+			 * reply; best effort, never blocking. */
+			if (c->line_seen) {
+				ssize_t w = send(c->fd, TIMEOUT_REPLY,
+						 sizeof TIMEOUT_REPLY - 1,
+						 MSG_DONTWAIT | MSG_NOSIGNAL);
+				(void)w;
+			}
+			/* MHD sees end-of-file and closes it. */
+			shutdown(c->fd, SHUT_RDWR);
+			c->dropped = 1;
+			srv->timed_out++;
+		}
+	}
+	pthread_mutex_unlock(&srv->conns_mutex);
+	return NULL;
+}
+
+unsigned http_hard_limit(unsigned n)
+{
+	return n + n / 8 + 8;
+}
+
+void http_get_counters(http_server *s, http_counters *c)
+{
+	pthread_mutex_lock(&s->conns_mutex);
+	c->open = s->nconns;
+	c->refused = s->refused;
+	c->timed_out = s->timed_out;
+	pthread_mutex_unlock(&s->conns_mutex);
+}
+
+/* MHD_KeyValueIterator: adds a header line's bytes to *cls. */
+static enum MHD_Result add_header_bytes(void *cls, enum MHD_ValueKind kind,
+					const char *key, const char *value)
+{
+	(void)kind;
+	size_t *sum = cls;
+	*sum += strlen(key) + (value ? strlen(value) : 0) + 4; /* ": ", CRLF */
+	return MHD_YES;
+}
+
+/* Sets x->reply to a small static JSON error. */
+static void static_error(http_pending *x, int status, const char *json)
+{
+	http_reply_init(&x->reply);
+	x->reply.status = status;
+	snprintf(x->reply.content_type, sizeof x->reply.content_type,
+		 "application/json");
+	x->reply.body = (void *)json;
+	x->reply.body_len = strlen(json);
 }
 
 /* Turns x->reply into an MHD response and queues it. */
@@ -191,11 +402,20 @@ static enum MHD_Result on_access(void *cls, struct MHD_Connection *conn,
 		x = pending_new(srv, url);
 		if (!x)
 			return MHD_NO;
+		x->hc = conn_of(conn);
 		*req_cls = x;
 	}
 	x->conn = conn;
-	if (!x->method[0])
+	if (!x->method[0]) {
 		snprintf(x->method, sizeof x->method, "%s", method);
+		/* The first call: the header is complete. From here to the
+		 * end of the reply the reaper leaves the connection alone. */
+		if (x->hc) {
+			pthread_mutex_lock(&srv->conns_mutex);
+			x->hc->busy = 1;
+			pthread_mutex_unlock(&srv->conns_mutex);
+		}
+	}
 
 	int st = atomic_load_explicit(&x->state, memory_order_acquire);
 	if (st == ST_FINISHED) {
@@ -227,16 +447,33 @@ static enum MHD_Result on_access(void *cls, struct MHD_Connection *conn,
 	/* Here: a complete GET/HEAD, or another method at once (it gets
 	 * 405; answering before its body arrives closes the connection,
 	 * which is what we want for a body we will not read). */
+	*upload_data_size = 0;
+	if (x->hc && x->hc->over) {
+		/* Read without the mutex: `over` is set once, before MHD
+		 * hands us the connection. */
+		pthread_mutex_lock(&srv->conns_mutex);
+		srv->refused++;
+		pthread_mutex_unlock(&srv->conns_mutex);
+		static_error(x, 503,
+			     "{\"error\": \"too many connections (total or "
+			     "from this address); retry later\"}");
+		http_reply_header(&x->reply, "Retry-After", "1");
+		http_reply_header(&x->reply, "Connection", "close");
+		return queue_reply(x);
+	}
 	if (x->uri_len > srv->cfg.max_uri) {
-		http_reply_init(&x->reply);
-		static const char msg[] = "{\"error\": \"request target too "
-					  "long\"}";
-		x->reply.status = 414;
-		snprintf(x->reply.content_type, sizeof x->reply.content_type,
-			 "application/json");
-		x->reply.body = (void *)msg;
-		x->reply.body_len = sizeof msg - 1;
-		*upload_data_size = 0;
+		static_error(x, 414,
+			     "{\"error\": \"request target too long\"}");
+		return queue_reply(x);
+	}
+	size_t header_bytes = 0;
+	MHD_get_connection_values(conn, MHD_HEADER_KIND, add_header_bytes,
+				  &header_bytes);
+	if (header_bytes > srv->cfg.max_header) {
+		static_error(x, 431,
+			     "{\"error\": \"request header fields too "
+			     "large\"}");
+		http_reply_header(&x->reply, "Connection", "close");
 		return queue_reply(x);
 	}
 
@@ -252,7 +489,6 @@ static enum MHD_Result on_access(void *cls, struct MHD_Connection *conn,
 	http_reply rep;
 	http_reply_init(&rep);
 	int how = srv->cfg.handler(srv->cfg.ctx, &req, &rep);
-	*upload_data_size = 0;
 	if (how == HTTP_REPLY_LATER) {
 		/* http_defer() suspended us; rep must be untouched. The
 		 * worker may already have finished: then MHD calls us again
@@ -269,7 +505,15 @@ static void on_completed(void *cls, struct MHD_Connection *conn, void **req_cls,
 {
 	http_server *srv = cls;
 	http_pending *x = *req_cls;
-	(void)conn;
+	/* The next request's time starts now. */
+	http_conn *hc = x ? x->hc : conn_of(conn);
+	if (hc) {
+		pthread_mutex_lock(&srv->conns_mutex);
+		hc->busy = 0;
+		hc->line_seen = 0;
+		monotonic(&hc->t_mark);
+		pthread_mutex_unlock(&srv->conns_mutex);
+	}
 	if (!x)
 		return;
 	*req_cls = NULL;
@@ -339,6 +583,20 @@ http_server *http_start(const http_config *cfg, char *err, size_t errlen)
 	s->cfg = *cfg;
 	s->quiesced_fd = -1;
 	atomic_init(&s->suspended, 0);
+	pthread_mutex_init(&s->conns_mutex, NULL);
+	pthread_cond_init(&s->reaper_cv, NULL);
+	/* The reaper acts at connection_timeout; MHD's idle timeout one
+	 * second later is the backstop for what the reaper leaves alone (a
+	 * client that stops reading its reply). */
+	unsigned mhd_timeout =
+	    cfg->connection_timeout ? cfg->connection_timeout + 1 : 0;
+	/* Room in MHD's per-connection pool for the longest request target
+	 * and header we accept plus MHD's own use, so that our limits (414,
+	 * 431 with a JSON body) apply rather than MHD's pool size; a request
+	 * beyond the pool still gets MHD's own 414/431. */
+	size_t pool = cfg->max_uri + cfg->max_header + 16384;
+	if (pool < 32768)
+		pool = 32768;
 	/* Not MHD_USE_AUTO_INTERNAL_THREAD | MHD_USE_EPOLL: 0.9.75 refuses
 	 * MHD_USE_AUTO together with an explicit polling mode (start fails
 	 * without a message). Internal polling threads with epoll is what
@@ -352,18 +610,30 @@ http_server *http_start(const http_config *cfg, char *err, size_t errlen)
 	    MHD_OPTION_SOCK_ADDR, (struct sockaddr *)&ss,
 	    MHD_OPTION_LISTENING_ADDRESS_REUSE, 1u, MHD_OPTION_THREAD_POOL_SIZE,
 	    cfg->threads ? cfg->threads : 1u, MHD_OPTION_CONNECTION_TIMEOUT,
-	    cfg->connection_timeout, MHD_OPTION_CONNECTION_LIMIT,
-	    cfg->max_connections, MHD_OPTION_PER_IP_CONNECTION_LIMIT,
-	    cfg->max_per_ip, MHD_OPTION_URI_LOG_CALLBACK, on_uri, s,
-	    MHD_OPTION_NOTIFY_COMPLETED, on_completed, s, MHD_OPTION_END);
+	    mhd_timeout, MHD_OPTION_CONNECTION_LIMIT,
+	    http_hard_limit(cfg->max_connections),
+	    MHD_OPTION_PER_IP_CONNECTION_LIMIT,
+	    cfg->max_per_ip ? http_hard_limit(cfg->max_per_ip) : 0u,
+	    MHD_OPTION_CONNECTION_MEMORY_LIMIT, pool,
+	    MHD_OPTION_URI_LOG_CALLBACK, on_uri, s, MHD_OPTION_NOTIFY_COMPLETED,
+	    on_completed, s, MHD_OPTION_NOTIFY_CONNECTION, on_connection, s,
+	    MHD_OPTION_END);
 	if (!s->daemon) {
 		snprintf(err, errlen,
 			 "cannot listen on %s port %d (in use, or not "
 			 "permitted?)",
 			 cfg->listen, cfg->port);
+		pthread_cond_destroy(&s->reaper_cv);
+		pthread_mutex_destroy(&s->conns_mutex);
 		free(s);
 		return NULL;
 	}
+	if (cfg->connection_timeout &&
+	    pthread_create(&s->reaper, NULL, reaper_main, s) == 0)
+		s->reaper_started = 1;
+	else if (cfg->connection_timeout)
+		fprintf(stderr, "cuboidd: no request-timeout thread; only the "
+				"idle timeout applies\n");
 	const union MHD_DaemonInfo *info =
 	    MHD_get_daemon_info(s->daemon, MHD_DAEMON_INFO_BIND_PORT);
 	s->port = info ? (int)info->port : cfg->port;
@@ -400,9 +670,19 @@ void http_stop(http_server *s)
 {
 	if (!s)
 		return;
+	if (s->reaper_started) {
+		pthread_mutex_lock(&s->conns_mutex);
+		s->reaper_stop = 1;
+		pthread_cond_signal(&s->reaper_cv);
+		pthread_mutex_unlock(&s->conns_mutex);
+		pthread_join(s->reaper, NULL);
+	}
+	/* Closes every connection: on_connection(CLOSED) frees the list. */
 	MHD_stop_daemon(s->daemon);
 	if (s->quiesced_fd >= 0)
 		close(s->quiesced_fd);
+	pthread_cond_destroy(&s->reaper_cv);
+	pthread_mutex_destroy(&s->conns_mutex);
 	free(s);
 }
 

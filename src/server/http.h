@@ -81,14 +81,29 @@ typedef struct http_done_info {
 
 typedef void (*http_done_fn)(void *ctx, const http_done_info *info);
 
+/*
+ * Connection limits. max_connections and max_per_ip are soft: a
+ * connection over either is still accepted and its first request is
+ * answered 503 with Retry-After and Connection: close, so the client
+ * learns why. libmicrohttpd's own (hard) limits sit a margin above
+ * (http_hard_limit()); a connection over those is closed at accept,
+ * without an answer.
+ *
+ * connection_timeout bounds how long a connection may go without a
+ * complete request header: from its start, or from the end of its last
+ * request. A client that trickles a header byte by byte (slowloris) is
+ * answered 408 and closed at the timeout even though it is never idle,
+ * which libmicrohttpd's idle timeout alone does not do.
+ */
 typedef struct http_config {
 	const char *listen;	     /* numeric IPv4 or IPv6 address */
 	int port;		     /* 0: an ephemeral port */
 	unsigned threads;	     /* libmicrohttpd polling threads */
-	unsigned connection_timeout; /* seconds idle before a close */
-	unsigned max_connections;
-	unsigned max_per_ip; /* 0: no per-IP limit */
-	size_t max_uri;	     /* longer request targets get 414 */
+	unsigned connection_timeout; /* seconds to send a whole request */
+	unsigned max_connections;    /* soft: more get 503 */
+	unsigned max_per_ip;	     /* soft, per client address; 0: none */
+	size_t max_uri;		     /* longer request targets get 414 */
+	size_t max_header;	     /* more header bytes get 431 */
 	http_handler_fn handler;
 	http_done_fn done; /* may be NULL */
 	void *ctx;	   /* passed to handler and done */
@@ -102,6 +117,16 @@ http_server *http_start(const http_config *cfg, char *err, size_t errlen);
 
 /* The port actually bound (useful with port 0). */
 int http_port(const http_server *s);
+
+/* libmicrohttpd's hard limit above a soft limit of n: n + n / 8 + 8. */
+unsigned http_hard_limit(unsigned n);
+
+/* Connection counters for /stats: open now, refused over a limit (503)
+ * and closed by the request timeout since start. */
+typedef struct http_counters {
+	long long open, refused, timed_out;
+} http_counters;
+void http_get_counters(http_server *s, http_counters *c);
 
 /* Stops accepting new connections; requests on open ones still run.
  * Idempotent. */

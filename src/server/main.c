@@ -10,6 +10,33 @@
 #include <signal.h>
 #include <stdio.h>
 #include <string.h>
+#include <sys/resource.h>
+
+/* Every connection is a descriptor, and the hard connection limit sits a
+ * margin above --max-conns (http_hard_limit); a default soft RLIMIT_NOFILE
+ * of 1024 would make accept() fail first, with no answer at all. Raise the
+ * soft limit toward the hard one as far as needed; say so when it cannot
+ * reach. */
+static void raise_fd_limit(const server_options *o)
+{
+	struct rlimit rl;
+	if (getrlimit(RLIMIT_NOFILE, &rl) != 0)
+		return;
+	rlim_t want = (rlim_t)o->max_conns + (rlim_t)o->max_conns / 8 + 128;
+	if (rl.rlim_cur != RLIM_INFINITY && rl.rlim_cur < want) {
+		rl.rlim_cur = rl.rlim_max == RLIM_INFINITY || rl.rlim_max > want
+				  ? want
+				  : rl.rlim_max;
+		setrlimit(RLIMIT_NOFILE, &rl);
+		getrlimit(RLIMIT_NOFILE, &rl);
+	}
+	if (rl.rlim_cur != RLIM_INFINITY && rl.rlim_cur < want)
+		fprintf(stderr,
+			"cuboidd: only %llu file descriptors (RLIMIT_NOFILE) "
+			"for --max-conns %d; connections beyond that are "
+			"refused at accept\n",
+			(unsigned long long)rl.rlim_cur, o->max_conns);
+}
 
 int main(int argc, char **argv)
 {
@@ -32,6 +59,7 @@ int main(int argc, char **argv)
 	/* A client that hangs up mid-reply must not kill the server
 	 * (libmicrohttpd sends with MSG_NOSIGNAL; this covers the rest). */
 	signal(SIGPIPE, SIG_IGN);
+	raise_fd_limit(&o);
 
 	server *s = server_start(&o, stderr, err, sizeof err);
 	if (!s) {

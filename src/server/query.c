@@ -91,7 +91,38 @@ int query_split(const char *raw, query_list *out, char *err, size_t errlen)
 	return 0;
 }
 
-/* Strict finite double: the whole string, no leading space, no NaN/inf,
+/* 1 when v is a plain decimal number: [+-] digits [. digits] [e [+-]
+ * digits], at least one digit before the exponent. strtod alone would
+ * also take hex floats ("0x1p4" = 16), "infinity" and "nan(...)": a
+ * client that sends those has a bug to hear about, not a frame. */
+static int is_decimal(const char *v)
+{
+	const char *s = v;
+	if (*s == '+' || *s == '-')
+		s++;
+	int digits = 0;
+	while (isdigit((unsigned char)*s))
+		s++, digits++;
+	if (*s == '.') {
+		s++;
+		while (isdigit((unsigned char)*s))
+			s++, digits++;
+	}
+	if (!digits)
+		return 0;
+	if (*s == 'e' || *s == 'E') {
+		s++;
+		if (*s == '+' || *s == '-')
+			s++;
+		if (!isdigit((unsigned char)*s))
+			return 0;
+		while (isdigit((unsigned char)*s))
+			s++;
+	}
+	return *s == '\0';
+}
+
+/* Strict finite double: the whole string in plain decimal, no NaN/inf,
  * no overflow or underflow to a denormal. */
 static int parse_double(const char *name, const char *v, double *out, char *err,
 			size_t errlen)
@@ -102,13 +133,14 @@ static int parse_double(const char *name, const char *v, double *out, char *err,
 	errno = 0;
 	char *end;
 	double d = strtod(v, &end);
-	if (*end != '\0')
-		return fail(err, errlen, 400, "%s: '%.*s' is not a number",
-			    name, ECHO_MAX, v);
-	if (!isfinite(d))
+	if (*end == '\0' && !isfinite(d))
 		return fail(err, errlen, 400,
 			    "%s: '%.*s' is not a finite number", name, ECHO_MAX,
 			    v);
+	if (*end != '\0' || !is_decimal(v))
+		return fail(err, errlen, 400,
+			    "%s: '%.*s' is not a decimal number", name,
+			    ECHO_MAX, v);
 	if (errno == ERANGE)
 		return fail(err, errlen, 400, "%s: '%.*s' is out of range",
 			    name, ECHO_MAX, v);

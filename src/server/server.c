@@ -37,6 +37,14 @@ static const char USAGE[] =
     "  --max-conns-per-ip N per client address (default 1024)\n"
     "  --max-uri N          longest request target; longer get 414\n"
     "                       (default 4096)\n"
+    "  --max-header-bytes N request header bytes; more get 431\n"
+    "                       (default 8192)\n"
+    "  --deadline-ms N      a frame not answered N ms after its request\n"
+    "                       is stopped: 503 (still queued) or 504\n"
+    "                       (rendering); 0 = none (default 10000)\n"
+    "  --max-volume-bytes N memory for all volumes together; a volume\n"
+    "                       that does not fit is refused (default 3/4\n"
+    "                       of physical memory)\n"
     "  --quiet              no access log on stderr\n"
     "  --help               this text\n";
 
@@ -57,11 +65,14 @@ void server_options_default(server_options *o)
 	o->max_conns = 1024;
 	o->max_per_ip = 1024;
 	o->max_uri = 4096;
+	o->max_header = 8192;
+	o->deadline_ms = 10000;
+	o->max_volume_bytes = 0;
 }
 
 /* Parses a whole decimal number in lo..hi. */
-static int num(const char *flag, const char *v, long lo, long hi, long *out,
-	       char *err, size_t errlen)
+static int num(const char *flag, const char *v, long long lo, long long hi,
+	       long long *out, char *err, size_t errlen)
 {
 	if (!v) {
 		snprintf(err, errlen, "%s needs a value", flag);
@@ -69,9 +80,9 @@ static int num(const char *flag, const char *v, long lo, long hi, long *out,
 	}
 	errno = 0;
 	char *end;
-	long x = strtol(v, &end, 10);
+	long long x = strtoll(v, &end, 10);
 	if (!*v || *end || errno || x < lo || x > hi) {
-		snprintf(err, errlen, "%s: '%s' is not a number in %ld..%ld",
+		snprintf(err, errlen, "%s: '%s' is not a number in %lld..%lld",
 			 flag, v, lo, hi);
 		return -1;
 	}
@@ -85,7 +96,7 @@ int server_options_parse(server_options *o, int argc, char **argv, FILE *out,
 	for (int i = 1; i < argc; i++) {
 		const char *a = argv[i];
 		const char *v = i + 1 < argc ? argv[i + 1] : NULL;
-		long x = 0;
+		long long x = 0;
 		int rc = 0;
 		if (strcmp(a, "--help") == 0 || strcmp(a, "-h") == 0) {
 			fputs(USAGE, out);
@@ -120,7 +131,7 @@ int server_options_parse(server_options *o, int argc, char **argv, FILE *out,
 			o->queue = (int)x;
 		} else if (strcmp(a, "--max-pixels") == 0) {
 			rc = num(a, v, 1, CB_MAX_PIXELS, &x, err, errlen);
-			o->max_pixels = x;
+			o->max_pixels = (long)x;
 		} else if (strcmp(a, "--http-threads") == 0) {
 			rc = num(a, v, 1, 64, &x, err, errlen);
 			o->http_threads = (int)x;
@@ -135,7 +146,16 @@ int server_options_parse(server_options *o, int argc, char **argv, FILE *out,
 			o->max_per_ip = (int)x;
 		} else if (strcmp(a, "--max-uri") == 0) {
 			rc = num(a, v, 64, 1 << 20, &x, err, errlen);
-			o->max_uri = x;
+			o->max_uri = (long)x;
+		} else if (strcmp(a, "--max-header-bytes") == 0) {
+			rc = num(a, v, 256, 1 << 20, &x, err, errlen);
+			o->max_header = (long)x;
+		} else if (strcmp(a, "--deadline-ms") == 0) {
+			rc = num(a, v, 0, 86400000, &x, err, errlen);
+			o->deadline_ms = (int)x;
+		} else if (strcmp(a, "--max-volume-bytes") == 0) {
+			rc = num(a, v, 0, (long long)1 << 50, &x, err, errlen);
+			o->max_volume_bytes = x;
 		} else {
 			snprintf(err, errlen,
 				 "unknown option '%s' (see --help)", a);
@@ -182,6 +202,7 @@ server *server_start(const server_options *o, FILE *log, char *err,
 	}
 	cb_load_options lo;
 	cb_load_options_default(&lo);
+	lo.max_bytes = (size_t)o->max_volume_bytes;
 	if (catalog_load(&s->cat, o->volumes, &lo, log, err, errlen) != 0)
 		goto fail;
 	s->stats = stats_create(3, ALGO_NAMES);
@@ -202,6 +223,7 @@ server *server_start(const server_options *o, FILE *log, char *err,
 	    .max_connections = (unsigned)o->max_conns,
 	    .max_per_ip = (unsigned)o->max_per_ip,
 	    .max_uri = (size_t)o->max_uri,
+	    .max_header = (size_t)o->max_header,
 	    .handler = server_handle,
 	    .done = server_request_done,
 	    .ctx = s,

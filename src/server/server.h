@@ -23,7 +23,10 @@ typedef struct server_options {
 	int max_conns;	     /* total connections, default 1024 */
 	int max_per_ip;	     /* per client address, default 1024 */
 	long max_uri;	     /* request target bytes, default 4096 */
-	int quiet;	     /* no access log */
+	long max_header;     /* request header bytes, default 8192 */
+	int deadline_ms;     /* per frame, request to reply; 0 = none */
+	long long max_volume_bytes; /* all volumes together; 0 = 3/4 of RAM */
+	int quiet;		    /* no access log */
 } server_options;
 
 /* Fills the defaults above (threads from the online CPU count). */

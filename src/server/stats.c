@@ -40,7 +40,7 @@ struct stats {
 	long long frames[STATS_MAX_ALGOS];
 	hist lat[STATS_MAX_ALGOS][STATS_NLAT];
 	long long by_status[MAX_STATUS];
-	long long requests, bytes, cancelled;
+	long long requests, bytes, cancelled, deadline;
 };
 
 static const char *const LAT_NAMES[STATS_NLAT] = {"queue", "render", "encode",
@@ -159,6 +159,13 @@ void stats_cancelled(stats *s)
 	pthread_mutex_unlock(&s->mutex);
 }
 
+void stats_deadline(stats *s)
+{
+	pthread_mutex_lock(&s->mutex);
+	s->deadline++;
+	pthread_mutex_unlock(&s->mutex);
+}
+
 double stats_quantile(stats *s, int algo, int kind, double q)
 {
 	if (algo < 0 || algo >= s->nalgos || kind < 0 || kind >= STATS_NLAT)
@@ -193,6 +200,7 @@ char *stats_json(stats *s, const stats_gauges *g, size_t *len)
 	cJSON_AddNumberToObject(root, "requests", (double)s->requests);
 	cJSON_AddNumberToObject(root, "bytes_sent", (double)s->bytes);
 	cJSON_AddNumberToObject(root, "frames_cancelled", (double)s->cancelled);
+	cJSON_AddNumberToObject(root, "frames_deadline", (double)s->deadline);
 	cJSON *frames = cJSON_AddObjectToObject(root, "frames");
 	long long total = 0;
 	for (int a = 0; a < s->nalgos; a++) {
@@ -206,7 +214,9 @@ char *stats_json(stats *s, const stats_gauges *g, size_t *len)
 	for (int st = 0; st < MAX_STATUS; st++) {
 		if (!s->by_status[st])
 			continue;
-		char key[8];
+		/* 12: room for any int, so GCC at -O1 (sanitizer builds)
+		 * sees no truncation either. */
+		char key[12];
 		snprintf(key, sizeof key, "%d", st);
 		cJSON_AddNumberToObject(by, key, (double)s->by_status[st]);
 		if (st >= 400)
@@ -223,6 +233,10 @@ char *stats_json(stats *s, const stats_gauges *g, size_t *len)
 	cJSON_AddNumberToObject(vols, "loaded", g->volumes_loaded);
 	cJSON_AddNumberToObject(vols, "failed", g->volumes_failed);
 	cJSON_AddBoolToObject(root, "draining", g->draining);
+	cJSON *conns = cJSON_AddObjectToObject(root, "connections");
+	cJSON_AddNumberToObject(conns, "open", (double)g->conns_open);
+	cJSON_AddNumberToObject(conns, "refused", (double)g->conns_refused);
+	cJSON_AddNumberToObject(conns, "timed_out", (double)g->conns_timed_out);
 	cJSON *lat = cJSON_AddObjectToObject(root, "latency_ms");
 	for (int a = 0; a < s->nalgos; a++) {
 		cJSON *al = cJSON_AddObjectToObject(lat, s->algo_names[a]);
@@ -323,6 +337,21 @@ char *stats_prometheus(stats *s, const stats_gauges *g, size_t *len)
 	prom_header(&b, "cuboid_frames_cancelled_total", "counter",
 		    "Frames dropped because the client went away.");
 	sb_printf(&b, "cuboid_frames_cancelled_total %lld\n", s->cancelled);
+	prom_header(&b, "cuboid_frames_deadline_total", "counter",
+		    "Frames stopped by the render deadline (503/504).");
+	sb_printf(&b, "cuboid_frames_deadline_total %lld\n", s->deadline);
+	prom_header(&b, "cuboid_connections_open", "gauge",
+		    "Client connections open now.");
+	sb_printf(&b, "cuboid_connections_open %lld\n", g->conns_open);
+	prom_header(&b, "cuboid_connections_refused_total", "counter",
+		    "Connections answered 503 over a connection limit.");
+	sb_printf(&b, "cuboid_connections_refused_total %lld\n",
+		  g->conns_refused);
+	prom_header(&b, "cuboid_connections_timed_out_total", "counter",
+		    "Connections dropped for not sending a complete request "
+		    "in time.");
+	sb_printf(&b, "cuboid_connections_timed_out_total %lld\n",
+		  g->conns_timed_out);
 	prom_header(&b, "cuboid_queue_depth", "gauge",
 		    "Frames waiting for a render worker.");
 	sb_printf(&b, "cuboid_queue_depth %d\n", g->queue_depth);

@@ -25,6 +25,10 @@ typedef struct stats_gauges {
 	int queue_depth, queue_capacity, running, workers, threads;
 	int volumes_loaded, volumes_failed;
 	int draining;
+	/* From the HTTP layer: open connections now, and since start those
+	 * refused over a connection limit (503) and those dropped for not
+	 * sending a complete request in time (slowloris). */
+	long long conns_open, conns_refused, conns_timed_out;
 } stats_gauges;
 
 /* algo_names[0..nalgos) label the per-algorithm series. NULL when out of
@@ -41,6 +45,9 @@ void stats_frame(stats *s, int algo, const double ms[STATS_NLAT]);
 
 /* A frame dropped because its client went away. */
 void stats_cancelled(stats *s);
+
+/* A frame stopped by its deadline (--deadline-ms). */
+void stats_deadline(stats *s);
 
 /* Value at quantile q (0..1) of the latencies of kind for algo, in ms;
  * 0 when nothing was recorded. */

@@ -107,7 +107,10 @@ int webfiles_serve(const char *root_real, const char *raw_path,
 	size_t rl = strlen(root_real);
 	if (strncmp(real, root_real, rl) != 0 || real[rl] != '/')
 		return not_found(rep, 404); /* a symlink out of the root */
-	int fd = open(real, O_RDONLY | O_CLOEXEC | O_NOFOLLOW);
+	/* O_NONBLOCK: opening a FIFO (or a device) planted under the root
+	 * would otherwise block this polling thread until a writer comes;
+	 * fstat below then refuses anything but a regular file. */
+	int fd = open(real, O_RDONLY | O_CLOEXEC | O_NOFOLLOW | O_NONBLOCK);
 	if (fd < 0)
 		return not_found(rep, 404);
 	struct stat st;
