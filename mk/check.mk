@@ -39,9 +39,12 @@ FUZZ_SAN = -fsanitize=fuzzer-no-link,address,undefined \
 # halt_on_error: the first report ends the process with a failure, so a test
 # cannot pass over it. detect_leaks: LeakSanitizer at every exit (also of the
 # cuboidd processes the tests start: a leak fails their clean-exit checks).
-ASAN_ENV = ASAN_OPTIONS=detect_leaks=1:halt_on_error=1:abort_on_error=0:detect_stack_use_after_return=1:strict_string_checks=1:check_initialization_order=1:strict_init_order=1$${ASAN_OPTIONS:+:$$ASAN_OPTIONS} \
+# CUBOID_SANITIZER tells the tests which runtime they are under, so that a
+# test can skip what cannot work there (valgrind on a sanitized binary) or
+# allow for the slowdown (TSan renders ~30x slower): see docs/RELIABILITY.md.
+ASAN_ENV = CUBOID_SANITIZER=address ASAN_OPTIONS=detect_leaks=1:halt_on_error=1:abort_on_error=0:detect_stack_use_after_return=1:strict_string_checks=1:check_initialization_order=1:strict_init_order=1$${ASAN_OPTIONS:+:$$ASAN_OPTIONS} \
 	UBSAN_OPTIONS=print_stacktrace=1:halt_on_error=1$${UBSAN_OPTIONS:+:$$UBSAN_OPTIONS}
-TSAN_ENV = TSAN_OPTIONS=halt_on_error=1:second_deadlock_stack=1$${TSAN_OPTIONS:+:$$TSAN_OPTIONS}
+TSAN_ENV = CUBOID_SANITIZER=thread TSAN_OPTIONS=halt_on_error=1:second_deadlock_stack=1$${TSAN_OPTIONS:+:$$TSAN_OPTIONS}
 
 VALGRIND_FLAGS ?= --leak-check=full --error-exitcode=1 --errors-for-leak-kinds=definite,indirect,possible --num-callers=30
 
@@ -79,10 +82,14 @@ valgrind-server: deps
 	@$(MAKE) --no-print-directory all
 	@BUILD=$(BUILD) tests/e2e/server-valgrind.sh
 
+# Every part runs even when an earlier one fails; the failed ones are named
+# at the end and make the target fail.
 check-all: test
-	@$(MAKE) --no-print-directory test-asan
-	@$(MAKE) --no-print-directory test-tsan
-	@$(MAKE) --no-print-directory valgrind
+	@failed=""; for t in test-asan test-tsan valgrind; do \
+		$(MAKE) --no-print-directory $$t || failed="$$failed $$t"; \
+	done; \
+	if [ -n "$$failed" ]; then echo "check-all: failed:$$failed"; exit 1; fi; \
+	echo "check-all: test, test-asan, test-tsan and valgrind passed"
 
 # ---- fuzzing ---------------------------------------------------------------
 

@@ -145,8 +145,8 @@ static inline void fz_load_check(const char *path, uint8_t seed)
  * on some malformed headers the loader hands it:
  *   (a) a first line with more than the magic ("NRRD0004pi"): the loader
  *       only checks the first 7 bytes;
- *   (b) a multi-file "data file:" (LIST, or a %d pattern) before the
- *       dimension is known.
+ *   (b) a multi-file "data file:" (LIST, or a %d pattern) in a header
+ *       without a "dimension:" field.
  * Until the loader refuses these before calling teem, such inputs are
  * skipped so the known leak does not stop every NRRD run within seconds.
  * CUBOID_FUZZ_ALL=1 in the environment turns the filter off; the inputs
