@@ -89,7 +89,7 @@ const char *cb_type_name(cb_type t);
 #define CB_DEFAULT_CUBOID_Y 8
 #define CB_DEFAULT_CUBOID_Z 8
 /* Default voxels per cuboid when its shape follows the view direction. */
-#define CB_DEFAULT_CUBOID_BUDGET 32768
+#define CB_DEFAULT_CUBOID_BUDGET 131072
 
 /* Value range of one cuboid: `lo..hi` over its own voxels (what nearest
  * sampling can see) and `lo_halo..hi_halo` including a one-voxel border
@@ -320,7 +320,7 @@ typedef struct cb_render_params {
 				      fixed 128 x 8 x 8 */
 	int tile;		   /* tiled pixel order: tile side (8) */
 	int task_tile;		   /* side of the screen tiles handed to the
-				      parallel-for (64) */
+				      parallel-for (128) */
 	int skip;		   /* empty-space skipping (1): samples in
 				      cuboids the TF makes fully transparent
 				      are skipped; the image is unchanged */
@@ -331,7 +331,7 @@ typedef struct cb_render_params {
 
 /* Defaults: az 0, el 0, fit distance, fov 30, perspective, 512 x 512,
  * grey, cuboid order, nearest, front to back with termination at opacity
- * 0.99, sample distance 1, the view-dependent cuboid shape, tiles 8 and 64,
+ * 0.99, sample distance 1, the view-dependent cuboid shape, tiles 8 and 128,
  * vector loop. cb_render_params_paper() gives the published algorithm. */
 void cb_render_params_default(cb_render_params *p);
 

@@ -79,7 +79,7 @@ void cb_render_params_default(cb_render_params *p)
 	p->tile = 8;
 	p->cuboid_budget = CB_DEFAULT_CUBOID_BUDGET;
 	p->skip = 1;
-	p->task_tile = 64;
+	p->task_tile = 128;
 }
 
 void cb_render_params_paper(cb_render_params *p)
