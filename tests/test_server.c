@@ -1127,8 +1127,11 @@ static void test_queue_full_503(void **state)
 {
 	(void)state;
 	srv s = {0};
+	/* No deadline: under a sanitizer these frames take longer than the
+	 * default 10 s, and this test is about the queue. */
 	const char *extra[] = {"--threads", "1", "--workers", "1",
-			       "--queue",   "1", "--quiet",   NULL};
+			       "--queue",   "1", "--quiet",   "--deadline-ms",
+			       "0",	    NULL};
 	srv_start(&s, extra);
 	/* Slow frames: 1 renders, 1 waits, the rest must get 503 at once. */
 	burst b[10];
@@ -1189,10 +1192,12 @@ static void test_shutdown_under_load(void **state)
 	for (int i = 0; i < 12; i++)
 		pthread_join(th[i], NULL);
 	/* Every client got an answer or a closed connection, never a hang
-	 * (the client's receive timeout is 30 s, the test took far less). */
+	 * (the client's receive timeout is 30 s, the test took far less).
+	 * 504: a frame that ran into the deadline (slow sanitizer builds). */
 	for (int i = 0; i < 12; i++)
 		if (b[i].status != 200 && b[i].status != 503 &&
-		    !b[i].closed_early && b[i].status != -1)
+		    b[i].status != 504 && !b[i].closed_early &&
+		    b[i].status != -1)
 			fail_msg("client %d: status %d", i, b[i].status);
 }
 

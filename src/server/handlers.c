@@ -136,7 +136,7 @@ static int handle_tf(http_reply *rep)
 	return reply_json(rep, 200, root, "public, max-age=300");
 }
 
-static void gauges(server *s, stats_gauges *g)
+static void gauges(server *s, const http_request *req, stats_gauges *g)
 {
 	g->queue_depth = jobs_depth(s->jobs);
 	g->queue_capacity = jobs_capacity(s->jobs);
@@ -146,17 +146,20 @@ static void gauges(server *s, stats_gauges *g)
 	g->volumes_loaded = s->cat->loaded;
 	g->volumes_failed = s->cat->count - s->cat->loaded;
 	g->draining = atomic_load(&s->draining);
+	/* Through the request, not s->http: that is assigned only after
+	 * http_start() returns, when the polling threads already run. */
 	http_counters c;
-	http_get_counters(s->http, &c);
+	http_get_counters(http_server_of(req), &c);
 	g->conns_open = c.open;
 	g->conns_refused = c.refused;
 	g->conns_timed_out = c.timed_out;
 }
 
-static int handle_stats(server *s, http_reply *rep, int prometheus)
+static int handle_stats(server *s, const http_request *req, http_reply *rep,
+			int prometheus)
 {
 	stats_gauges g;
-	gauges(s, &g);
+	gauges(s, req, &g);
 	size_t len = 0;
 	char *text = prometheus ? stats_prometheus(s->stats, &g, &len)
 				: stats_json(s->stats, &g, &len);
@@ -309,9 +312,9 @@ int server_handle(void *ctx, const http_request *req, http_reply *rep)
 	if (strcmp(path, "/tf") == 0)
 		return handle_tf(rep);
 	if (strcmp(path, "/stats") == 0)
-		return handle_stats(s, rep, 0);
+		return handle_stats(s, req, rep, 0);
 	if (strcmp(path, "/metrics") == 0)
-		return handle_stats(s, rep, 1);
+		return handle_stats(s, req, rep, 1);
 	if (strcmp(path, "/healthz") == 0) {
 		cJSON *o = cJSON_CreateObject();
 		cJSON_AddStringToObject(o, "status", "ok");

@@ -329,6 +329,11 @@ void http_get_counters(http_server *s, http_counters *c)
 	pthread_mutex_unlock(&s->conns_mutex);
 }
 
+http_server *http_server_of(const http_request *req)
+{
+	return req->pending->srv;
+}
+
 /* MHD_KeyValueIterator: adds a header line's bytes to *cls. */
 static enum MHD_Result add_header_bytes(void *cls, enum MHD_ValueKind kind,
 					const char *key, const char *value)

@@ -128,6 +128,10 @@ typedef struct http_counters {
 } http_counters;
 void http_get_counters(http_server *s, http_counters *c);
 
+/* The server a request came in on (for handlers, which run before
+ * http_start() has returned the pointer to whoever started it). */
+http_server *http_server_of(const http_request *req);
+
 /* Stops accepting new connections; requests on open ones still run.
  * Idempotent. */
 void http_quiesce(http_server *s);
