@@ -75,6 +75,13 @@ for i, s in enumerate([
     "fov=160&az=1000000&el=-1000000", "format=jpg&quality=1", "format=gif",
     "interp=cubic", "algo=CUBOID", "ortho=2",
     "&".join("p%d=1" % k for k in range(33)),
+    "w=16&h=12&compositing=back-to-front&interp=linear",
+    "w=16&h=12&compositing=front-to-back&termination=0.5&skip=0",
+    "w=9&h=9&termination=0.000001&algo=tiled&scalar=1",
+    "w=8&h=8&cuboid=2x3x4&algo=cuboid&el=45",
+    "w=8&h=8&cuboid=auto&cuboid_budget=512", "cuboid_budget=511",
+    "w=8&h=8&paper=1&algo=pixel", "termination=0", "termination=1.5",
+    "cuboid=0x1x1", "cuboid=16384x16384x16384&w=4&h=4", "skip=2",
 ]):
     put(d, "seed%02d" % i, s)
 
@@ -183,7 +190,7 @@ good_nrrd = {}
 good_nrrd["u8_raw.nrrd"] = nrrd_header("uchar", (4, 3, 2)).encode() + b"\n" + voxels("B", 24)
 good_nrrd["s16_gzip.nrrd"] = (nrrd_header("short", (3, 2, 2), "gzip", "little",
                                           "spacings: 0.5 1 2\n").encode() + b"\n" +
-                              gzip.compress(voxels("h", 12)))
+                              gzip.compress(voxels("h", 12), mtime=0))
 good_nrrd["u16_be.nrrd"] = nrrd_header("ushort", (2, 2, 2), "raw", "big").encode() + b"\n" + voxels("H", 8, ">")
 good_nrrd["f32_ascii.nrrd"] = (nrrd_header("float", (2, 2, 2), "ascii") + "\n" +
                                " ".join("%g" % (k * 0.5 - 1) for k in range(8)) + "\n").encode()
@@ -196,7 +203,7 @@ good_nrrd["i32_hex.nrrd"] = (nrrd_header("int", (1, 2, 2), "hex", "little") + "\
 good_nrrd["i8_skip.nrrd"] = (nrrd_header("signed char", (2, 2, 2), "raw", None,
                                          "byte skip: 4\n").encode() + b"\n" + b"SKIP" + voxels("b", 8))
 good_nrrd["u8_2member.nrrd"] = (nrrd_header("uint8", (2, 2, 4), "gz").encode() + b"\n" +
-                                gzip.compress(voxels("B", 8)) + gzip.compress(voxels("B", 8)[::-1]))
+                                gzip.compress(voxels("B", 8), mtime=0) + gzip.compress(voxels("B", 8)[::-1], mtime=0))
 
 d = target("fuzz_load_nrrd")
 for n, b in good_nrrd.items():
