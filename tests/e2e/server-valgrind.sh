@@ -1,8 +1,11 @@
 #!/bin/sh
 # cuboidd under valgrind memcheck: a short request mix (frames in both
-# formats and all traversals, 304, errors, static files, the JSON routes),
-# then SIGTERM while frames are still queued and rendering. Passes when
-# valgrind reports no error and no leaked block, and cuboidd exits 0.
+# formats and all traversals, the library parameters, 304, errors, static
+# files, the JSON routes), the limits' code paths (a trickling client
+# dropped with 408 by the request timeout, a frame stopped by the deadline
+# with 504, 414, 431), then SIGTERM while frames are still queued and
+# rendering (checked in /stats first). Passes when valgrind reports no
+# error and no leaked block, and cuboidd exits 0.
 set -eu
 BUILD=${BUILD:-build}
 ROOT=$(cd "$(dirname "$0")/../.." && pwd)
@@ -30,7 +33,7 @@ valgrind --quiet --leak-check=full --show-leak-kinds=definite,indirect \
 	--errors-for-leak-kinds=definite,indirect --error-exitcode=99 \
 	--log-file="$TMP/vg" \
 	"$BUILD/cuboidd" --port 0 --volumes "$TMP/vols" --web "$ROOT/web" \
-	--threads 2 --queue 2 >"$TMP/out" 2>"$TMP/log" &
+	--threads 2 --queue 2 --timeout 2 --deadline-ms 3000 >"$TMP/out" 2>"$TMP/log" &
 PID=$!
 URL=""
 i=0
@@ -66,11 +69,44 @@ expect 200 "/tf"
 expect 200 "/stats"
 expect 200 "/metrics"
 expect 200 "/readyz"
+expect 200 "/render?w=32&h=32&paper=1"
+expect 200 "/render?w=32&h=32&compositing=back-to-front&termination=0.5&skip=0&scalar=1&cuboid=32x8x8"
+expect 400 "/render?cuboid=1x2"
+expect 414 "/render?az=$(head -c 5000 /dev/zero | tr '\0' 1)"
+got=$(curl -s -o /dev/null -w '%{http_code}' -H "X-Big: $(head -c 9000 /dev/zero | tr '\0' a)" "$URL/healthz" || true)
+[ "$got" = 431 ] || { echo "server-valgrind.sh: big header: $got, want 431" >&2; fail=1; }
+# A frame far over the 3 s deadline: stopped, 504.
+expect 504 "/render?w=2048&h=2048&interp=linear&step=0.1"
+# A client trickling its header a byte at a time: 408 and closed at the
+# 2 s request timeout (perl: in every Debian; bounded at 15 s).
+port=${URL##*:}
+first=$(perl -MIO::Socket::INET -e '
+	my $s = IO::Socket::INET->new(PeerAddr => "127.0.0.1", PeerPort => $ARGV[0]) or exit 1;
+	$s->autoflush(1); $s->blocking(0);
+	print $s "GET /healthz HTTP/1.1\r\nHost: x\r\n";
+	my $got = "";
+	for (1 .. 40) {
+		print $s "X";
+		select(undef, undef, undef, 0.4);
+		my $n = sysread($s, my $buf, 256);
+		if (defined $n) { $got .= $buf; last if $n == 0; }
+	}
+	print((split /\r\n/, $got)[0] // "");' "$port" 2>/dev/null || true)
+case "$first" in "HTTP/1.1 408"*) ;; *) echo "server-valgrind.sh: trickling client got '$first', want 408" >&2; fail=1 ;; esac
 # Frames still rendering and queued (and some refused) at SIGTERM.
 for a in 1 2 3 4 5 6; do
 	curl -s -o /dev/null "$URL/render?w=256&h=256&interp=linear&az=$a" &
 done
-sleep 1
+# Wait (at most 10 s) until frames are really rendering, then stop.
+i=0
+running=0
+while [ $i -lt 100 ]; do
+	running=$(curl -s "$URL/stats" | sed -n 's/.*"running":\([0-9]*\).*/\1/p')
+	[ "${running:-0}" -ge 1 ] && break
+	sleep 0.1
+	i=$((i + 1))
+done
+[ "${running:-0}" -ge 1 ] || { echo "server-valgrind.sh: no frame in flight at SIGTERM" >&2; fail=1; }
 kill -TERM "$PID"
 rc=0
 wait "$PID" || rc=$?
