@@ -14,7 +14,7 @@
   const img = $('frame');
   const ui = {
     volume: $('volume'), tf: $('tf'), algo: $('algo'), interp: $('interp'),
-    ortho: $('ortho'), orbit: $('orbit'), reset: $('reset'),
+    compositing: $('compositing'), ortho: $('ortho'), orbit: $('orbit'), reset: $('reset'),
     error: $('error'), hint: $('hint'), mode: $('mode'),
     queue: $('t-queue'), render: $('t-render'), encode: $('t-encode'),
     rtt: $('t-rtt'), fps: $('t-fps'), size: $('t-size'),
@@ -73,6 +73,7 @@
     if (ui.tf.value) p.set('tf', ui.tf.value);
     p.set('algo', ui.algo.value);
     p.set('interp', ui.interp.value);
+    p.set('compositing', ui.compositing.value);
     if (ui.ortho.checked) p.set('ortho', '1');
     const [w, h] = frameSize(kind === 'drag' ? 0.5 : 1);
     p.set('w', w);
@@ -355,7 +356,7 @@
     request();
   });
 
-  for (const el of [ui.volume, ui.tf, ui.algo, ui.interp, ui.ortho]) {
+  for (const el of [ui.volume, ui.tf, ui.algo, ui.interp, ui.compositing, ui.ortho]) {
     el.addEventListener('change', () => { showInfo(); request(); });
   }
 
