@@ -138,22 +138,32 @@ typedef struct cb_volume {
 /* Largest dimension accepted along any axis. */
 #define CB_MAX_DIM 16384
 
+/* Largest ratio of the largest to the smallest voxel spacing. Rays step by
+ * the smallest spacing, so a ray along the coarse axis takes this many
+ * samples per voxel: the bound keeps one frame's cost within a small
+ * multiple of an isotropic volume's (real scans stay under about 20). */
+#define CB_MAX_SPACING_RATIO 100.0
+
 /*
  * Creates an empty (all zero) volume of dims voxels with the given spacing
  * (NULL = 1,1,1) and metadata cuboid size (NULL = default; clamped to dims).
  * max_bytes limits the storage (0 = no limit beyond overflow checks).
  * On success *out owns the volume; fill it with cb_volume_row(), then call
- * cb_volume_finish(). Fails with CB_E_TOO_LARGE on overflow or over budget.
+ * cb_volume_finish(). Fails with CB_E_TOO_LARGE on overflow or over budget,
+ * CB_E_INVALID on a spacing that is not positive and finite or whose
+ * largest/smallest ratio exceeds CB_MAX_SPACING_RATIO.
  */
 int cb_volume_create(cb_volume **out, const int dims[3],
 		     const double spacing[3], const int cuboid[3],
 		     size_t max_bytes, const cb_allocator *alloc,
 		     cb_error *err);
 
-/* Writable pointer to the nx voxels of row (y, z); valid until finish. */
+/* Writable pointer to the nx voxels of row (y, z); valid until finish.
+ * y and z may be -1 (the border): the offsets are signed. */
 static inline uint8_t *cb_volume_row(cb_volume *v, int y, int z)
 {
-	return v->origin + (size_t)y * v->pitch_y + (size_t)z * v->pitch_z;
+	return v->origin + (ptrdiff_t)y * (ptrdiff_t)v->pitch_y +
+	       (ptrdiff_t)z * (ptrdiff_t)v->pitch_z;
 }
 
 /* Voxel (x, y, z); x, y, z may be -1 or dims (the replicated border). */

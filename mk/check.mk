@@ -25,14 +25,9 @@ FUZZ_TARGETS ?=
 # UBSan: -fsanitize=undefined, plus float-cast-overflow (GCC leaves it out of
 # "undefined"; a NaN or huge double converted to int is UB the camera and
 # ray code could hit). Nothing recovers: the first report fails the test.
-# SAN_WARN: at -O1 GCC 12 loses value ranges it sees at -O2 and raises
-# -Wformat-truncation false positives (src/server/stats.c: snprintf of a
-# status code 0..599 into char key[8]); kept a warning, not an error, in the
-# sanitizer builds until the source gives the buffer 12 bytes.
-SAN_WARN = -Wno-error=format-truncation
 ASAN_SAN = -fsanitize=address,undefined,float-cast-overflow \
-	-fno-omit-frame-pointer -fno-sanitize-recover=all $(SAN_WARN)
-TSAN_SAN = -fsanitize=thread $(SAN_WARN)
+	-fno-omit-frame-pointer -fno-sanitize-recover=all
+TSAN_SAN = -fsanitize=thread
 FUZZ_SAN = -fsanitize=fuzzer-no-link,address,undefined \
 	-fno-omit-frame-pointer -fno-sanitize-recover=all
 
@@ -117,15 +112,5 @@ $(BUILD)/fuzz/fuzz_query: $(FUZZ_QUERY_OBJ)
 $(BUILD)/fuzz/%: $(BUILD)/obj/tests/fuzz/%.o $(BUILD)/libcuboid.a
 	@mkdir -p $(dir $@)
 	$(CC) $(LDFLAGS) -fsanitize=fuzzer -o $@ $(filter %.o,$^) $(BUILD)/libcuboid.a $(LIB_LIBS)
-
-# Finding F1 (docs/RELIABILITY.md): cb_volume_row() (include/cuboid.h) adds
-# (size_t)y * pitch_y to the origin, and cb_volume_finish() (src/volume.c)
-# calls it with y = -1 for the border row: an unsigned offset that wraps,
-# undefined behaviour that clang's -fsanitize=pointer-overflow reports on
-# every load. Until cb_volume_row uses signed offsets, that one check is off
-# for volume.o in the fuzz build only, so the targets can look further.
-ifneq ($(findstring fuzzer-no-link,$(SAN)),)
-$(BUILD)/obj/src/volume.o: override SAN += -fno-sanitize=pointer-overflow
-endif
 
 .PRECIOUS: $(BUILD)/obj/tests/fuzz/%.o

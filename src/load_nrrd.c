@@ -18,11 +18,13 @@
  */
 #include "load_internal.h"
 
+#include <errno.h>
 #include <math.h>
 #include <pthread.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
+#include <sys/stat.h>
 #include <teem/nrrd.h>
 
 /* biff (teem's error stack) is process-global and not thread-safe; this
@@ -207,6 +209,131 @@ static void swap_bytes(uint8_t *p, size_t bytes, size_t elem)
 		}
 }
 
+/* How much of a file prescan_header reads: NRRD headers are a few
+ * hundred bytes; a longer one is scanned only this far (teem reads the
+ * rest and its data-file rules below still hold for what we saw). */
+#define PRESCAN_BYTES 65536
+
+/* True if name, a relative path, has a ".." component. */
+static int has_dotdot(const char *name)
+{
+	for (const char *p = name; *p;) {
+		const char *end = strchr(p, '/');
+		size_t len = end ? (size_t)(end - p) : strlen(p);
+		if (len == 2 && p[0] == '.' && p[1] == '.')
+			return 1;
+		p += len + (end ? 1 : 0);
+	}
+	return 0;
+}
+
+/* Checks a "data file:" value before teem sees it: one file, relative to
+ * the header's directory and inside it, and a regular file. Teem opens
+ * whatever the header names (a FIFO would block start-up for ever,
+ * /dev/zero would load as a volume) and leaks on multi-file forms it
+ * cannot use (finding F3), and cuboid only needs single data files. */
+static int check_data_file(const char *path, const char *value, size_t len,
+			   cb_error *err)
+{
+	char name[256];
+	if (len >= sizeof name)
+		return cb_error_set(err, CB_E_INVALID,
+				    "%s: data file name longer than %zu bytes",
+				    path, sizeof name - 1);
+	memcpy(name, value, len);
+	name[len] = '\0';
+	if (strcmp(name, "LIST") == 0 || strpbrk(name, " \t"))
+		return cb_error_set(err, CB_E_INVALID,
+				    "%s: multi-file data (data file: %s) is "
+				    "not supported; use one data file",
+				    path, name);
+	if (name[0] == '/' || has_dotdot(name))
+		return cb_error_set(err, CB_E_INVALID,
+				    "%s: data file %s must lie in the header's "
+				    "directory (no absolute path, no ..)",
+				    path, name);
+	const char *slash = strrchr(path, '/');
+	char full[4096 + 256];
+	snprintf(full, sizeof full, "%.*s%s", slash ? (int)(slash - path + 1) : 0,
+		 path, name);
+	struct stat st;
+	if (stat(full, &st) != 0)
+		return cb_error_set(err, CB_E_IO, "%s: data file %s: %s", path,
+				    name, strerror(errno));
+	if (!S_ISREG(st.st_mode))
+		return cb_error_set(err, CB_E_INVALID,
+				    "%s: data file %s is not a regular file",
+				    path, name);
+	return CB_OK;
+}
+
+/* Reads the start of the file and refuses, before teem parses it, what
+ * teem would mishandle: a first line other than exactly the magic
+ * NRRD000N (teem would also try PNG, PNM, VTK and text, and leaks on
+ * "NRRD0004pi", F3), and a data file that check_data_file refuses. */
+static int prescan_header(const char *path, const cb_allocator *alloc,
+			  cb_error *err)
+{
+	FILE *f = fopen(path, "rb");
+	if (!f)
+		return cb_error_set(err, CB_E_IO, "%s: cannot open: %s", path,
+				    strerror(errno));
+	char *buf = cb_alloc(alloc, PRESCAN_BYTES + 1, 64);
+	if (!buf) {
+		fclose(f);
+		return cb_error_set(err, CB_E_NOMEM,
+				    "%s: out of memory reading the header",
+				    path);
+	}
+	size_t n = fread(buf, 1, PRESCAN_BYTES, f);
+	fclose(f);
+	buf[n] = '\0';
+	int rc = CB_OK;
+	size_t eol = 0;
+	while (eol < n && buf[eol] != '\n')
+		eol++;
+	size_t magic_len = eol > 0 && buf[eol - 1] == '\r' ? eol - 1 : eol;
+	if (magic_len != 8 || memcmp(buf, "NRRD000", 7) != 0 ||
+	    buf[7] < '0' || buf[7] > '9' || eol >= n) {
+		rc = cb_error_set(err, CB_E_FORMAT,
+				  "%s: not an NRRD file (the first line must "
+				  "be the magic NRRD000N)",
+				  path);
+		goto done;
+	}
+	for (size_t i = eol + 1; i < n;) {
+		size_t e = i;
+		while (e < n && buf[e] != '\n')
+			e++;
+		const char *line = buf + i;
+		size_t len = e - i;
+		if (len > 0 && line[len - 1] == '\r')
+			len--;
+		if (len == 0)
+			break; /* the blank line that ends the header */
+		size_t key = 0;
+		if (len >= 10 && memcmp(line, "data file:", 10) == 0)
+			key = 10;
+		else if (len >= 9 && memcmp(line, "datafile:", 9) == 0)
+			key = 9;
+		if (key) {
+			size_t v = key, end = len;
+			while (v < end && (line[v] == ' ' || line[v] == '\t'))
+				v++;
+			while (end > v &&
+			       (line[end - 1] == ' ' || line[end - 1] == '\t'))
+				end--;
+			if (end > v &&
+			    (rc = check_data_file(path, line + v, end - v, err)))
+				goto done;
+		}
+		i = e + 1;
+	}
+done:
+	cb_free(alloc, buf);
+	return rc;
+}
+
 int cb__load_nrrd(const char *path, const cb_load_options *opt, cb_volume **out,
 		  cb_error *err)
 {
@@ -218,17 +345,8 @@ int cb__load_nrrd(const char *path, const cb_load_options *opt, cb_volume **out,
 	if (size == 0)
 		return cb_error_set(err, CB_E_FORMAT,
 				    "%s: empty file (0 bytes)", path);
-	/* Teem would also try PNG, PNM, VTK and text on a non-NRRD file;
-	 * a .nrrd / .nhdr name promises NRRD, so insist on its magic. */
-	FILE *f = fopen(path, "rb");
-	char magic[8] = {0};
-	size_t got = f ? fread(magic, 1, 7, f) : 0;
-	if (f)
-		fclose(f);
-	if (got < 7 || memcmp(magic, "NRRD000", 7) != 0)
-		return cb_error_set(err, CB_E_FORMAT,
-				    "%s: not an NRRD file (no NRRD000x magic)",
-				    path);
+	if ((rc = prescan_header(path, opt->alloc, err)))
+		return rc;
 
 	nrrd_header h;
 	if ((rc = read_nrrd(path, 1, &h, err)))

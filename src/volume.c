@@ -20,6 +20,7 @@
 
 #include <assert.h>
 #include <emmintrin.h>
+#include <math.h>
 #include <stdio.h>
 #include <string.h>
 #include <sys/mman.h>
@@ -100,6 +101,18 @@ int cb_volume_create(cb_volume **out, const int dims[3],
 			return cb_error_set(err, CB_E_INVALID,
 					    "cuboid size %c = %d is negative",
 					    "xyz"[a], cuboid[a]);
+	}
+	if (spacing) {
+		double lo = fmin(spacing[0], fmin(spacing[1], spacing[2]));
+		double hi = fmax(spacing[0], fmax(spacing[1], spacing[2]));
+		if (hi / lo > CB_MAX_SPACING_RATIO)
+			return cb_error_set(
+			    err, CB_E_INVALID,
+			    "volume spacing %g x %g x %g: the largest is %.4g "
+			    "times the smallest, more than the %g allowed "
+			    "(every ray would take that many samples per voxel)",
+			    spacing[0], spacing[1], spacing[2], hi / lo,
+			    CB_MAX_SPACING_RATIO);
 	}
 	size_t pitch_y, pitch_z, bytes;
 	pick_pitches(dims, &pitch_y, &pitch_z);

@@ -23,6 +23,7 @@
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
+#include <sys/stat.h>
 #include <unistd.h>
 #include <zlib.h>
 
@@ -958,6 +959,30 @@ static void test_nrrd(void **state)
 	assert_string_equal(v->name, "det");
 	cb_volume_free(v);
 
+	/* A data file in a subdirectory of the header's is fine. */
+	char sub[300];
+	snprintf(sub, sizeof sub, "%s", tpath("sub"));
+	assert_int_equal(mkdir(sub, 0700), 0);
+	write_file(tpath("sub/det.raw"), bytes, N);
+	write_text(tpath("subdet.nhdr"),
+		   "NRRD0004\ntype: uchar\ndimension: 3\nsizes: 3 4 5\n"
+		   "encoding: raw\ndata file: sub/det.raw\n");
+	v = load_ok(tpath("subdet.nhdr"), NULL);
+	check_voxels(v, bytes);
+	cb_volume_free(v);
+
+	/* A FIFO as the data file: refused before anything opens it (an
+	 * open would block start-up for ever; the alarm turns such a hang
+	 * into a failure). */
+	assert_int_equal(mkfifo(tpath("fifo.raw"), 0600), 0);
+	write_text(tpath("fifo.nhdr"),
+		   "NRRD0004\ntype: uchar\ndimension: 3\nsizes: 3 4 5\n"
+		   "encoding: raw\ndata file: fifo.raw\n");
+	alarm(10);
+	load_fails(tpath("fifo.nhdr"), NULL, CB_E_INVALID,
+		   "not a regular file");
+	alarm(0);
+
 	/* Detached gzip data, signed char, explicit window. */
 	for (int i = 0; i < N; i++)
 		bytes[i] = (uint8_t)(int8_t)(i * 4 - 120);
@@ -1240,6 +1265,8 @@ static const struct bad_case {
     {"badjson.json", 0, NULL},
     {"badspacing_2x2x2_uint8.raw", CB_E_FORMAT, "spacing"},
     {"badspacing.json", 0, NULL},
+    {"farspacing_2x2x2_uint8.raw", CB_E_INVALID, "times the smallest"},
+    {"farspacing.json", 0, NULL},
     {"shortspacing_2x2x2_uint8.raw", CB_E_FORMAT, "spacing"},
     {"shortspacing.json", 0, NULL},
     {"notobject_2x2x2_uint8.raw", CB_E_FORMAT, "object"},
@@ -1272,6 +1299,12 @@ static const struct bad_case {
     {"missingdata.nhdr", CB_E_IO, "missingdata.raw"},
     {"shortdata.nhdr", CB_E_FORMAT, "data"},
     {"shortdata.raw", 0, NULL},
+    {"magicline.nrrd", CB_E_FORMAT, "magic"},
+    {"multifile.nhdr", CB_E_INVALID, "multi-file"},
+    {"pattern.nhdr", CB_E_INVALID, "multi-file"},
+    {"absdata.nhdr", CB_E_INVALID, "header's directory"},
+    {"escape.nhdr", CB_E_INVALID, "header's directory"},
+    {"dirdata.nhdr", CB_E_INVALID, "not a regular file"},
     {"unknown.xyz", CB_E_INVALID, "unknown volume format"},
 };
 

@@ -260,20 +260,35 @@ static int wait_exit(pid_t pid, int ms)
 	return -1;
 }
 
-/* SIGTERM, then asserts a clean exit 0 within 10 s. */
+/* How much slower the server runs under the sanitizer the tests were
+ * built with (mk/check.mk exports CUBOID_SANITIZER): TSan slows a frame
+ * 5-10x, so fixed waits scale with it. A wait that still runs out is a
+ * hang, not slowness. */
+static int slow_factor(void)
+{
+	const char *san = getenv("CUBOID_SANITIZER");
+	if (san && strcmp(san, "thread") == 0)
+		return 5;
+	if (san && *san)
+		return 2;
+	return 1;
+}
+
+/* SIGTERM, then asserts a clean exit 0 within 10 s (times slow_factor). */
 static void srv_stop(srv *s)
 {
 	if (s->pid <= 0)
 		return;
 	kill(s->pid, SIGTERM);
-	int st = wait_exit(s->pid, 10000);
+	int limit_s = 10 * slow_factor();
+	int st = wait_exit(s->pid, limit_s * 1000);
 	if (st == -1) {
 		kill(s->pid, SIGKILL);
 		waitpid(s->pid, NULL, 0);
 	}
 	s->pid = 0;
 	if (st == -1)
-		fail_msg("cuboidd did not exit within 10 s of SIGTERM");
+		fail_msg("cuboidd did not exit within %d s of SIGTERM", limit_s);
 	if (!WIFEXITED(st) || WEXITSTATUS(st) != 0)
 		fail_msg("cuboidd exited with status 0x%x (log %s)", st,
 			 s->log);

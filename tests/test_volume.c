@@ -171,6 +171,16 @@ static void test_create_errors(void **state)
 	    cb_volume_create(&v, small, bad_spacing, NULL, 0, NULL, &err),
 	    CB_E_INVALID);
 	assert_non_null(strstr(err.message, "spacing"));
+	/* Anisotropy up to CB_MAX_SPACING_RATIO is fine, beyond it refused. */
+	double at_limit[3] = {0.01, 1, 0.5}, past_limit[3] = {1, 0.0099, 1};
+	assert_int_equal(
+	    cb_volume_create(&v, small, at_limit, NULL, 0, NULL, &err), CB_OK);
+	cb_volume_free(v);
+	assert_int_equal(
+	    cb_volume_create(&v, small, past_limit, NULL, 0, NULL, &err),
+	    CB_E_INVALID);
+	assert_null(v);
+	assert_non_null(strstr(err.message, "times the smallest"));
 	cb_failing_allocator fa;
 	for (long k = 0; k < 3; k++) {
 		cb_failing_allocator_init(&fa, k);

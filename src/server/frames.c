@@ -155,7 +155,16 @@ static void frame_run(jobs_item *item, int cancelled)
 	double t2 = jobs_now_ms();
 	if (rc != CB_OK) {
 		cb_free(NULL, img);
-		server_reply_error(&rep, 500, "encode failed: %s", err.message);
+		if (rc == CB_E_NOMEM) {
+			/* The same condition as a render without memory: the
+			 * server is short now, a retry may succeed. */
+			server_reply_error(&rep, 503, "encode failed: %s",
+					   err.message);
+			http_reply_header(&rep, "Retry-After", "1");
+		} else {
+			server_reply_error(&rep, 500, "encode failed: %s",
+					   err.message);
+		}
 		goto done;
 	}
 	lat[STATS_RENDER] = t1 - t0;

@@ -27,13 +27,14 @@ bytes 4 > overflow_99999999999999999999x2x2_uint8.raw
 bytes 16 > zerodim_0x4x4_uint8.raw
 bytes 32 > badtype_2x2x2_uint32.raw
 bytes 16 > twodims_4x4_uint8.raw
-for s in badjson badspacing shortspacing notobject; do
+for s in badjson badspacing shortspacing notobject farspacing; do
 	bytes 8 > ${s}_2x2x2_uint8.raw
 done
 printf '{ "spacing": [1, 2, 3 \n' > badjson.json
 printf '{"spacing": [1, 0, -2]}\n' > badspacing.json
 printf '{"spacing": [1, 2]}\n' > shortspacing.json
 printf '[1, 2, 3]\n' > notobject.json
+printf '{"spacing": [0.001, 0.001, 1]}\n' > farspacing.json
 
 # ---- NIfTI-1 ----
 # nifti FILE SIZEOF_HDR MAGIC DATATYPE BITPIX DIM0 DIM1..DIM7: a 348-byte
@@ -91,6 +92,12 @@ printf 'hello, not a nrrd\n' > badmagic.nrrd
 nrrd uchar 3 '2 2 2' raw 'data file: missingdata.raw' > missingdata.nhdr
 nrrd uchar 3 '4 4 4' raw 'data file: shortdata.raw' > shortdata.nhdr
 bytes 3 > shortdata.raw
+{ printf 'NRRD0004pi\ntype: uchar\ndimension: 3\nsizes: 2 2 2\nencoding: raw\n\n'; bytes 8; } > magicline.nrrd
+nrrd uchar 3 '2 2 2' raw 'data file: LIST' > multifile.nhdr
+nrrd uchar 3 '2 2 2' raw 'data file: part%d.raw 1 2 1' > pattern.nhdr
+nrrd uchar 3 '2 2 2' raw 'data file: /dev/zero' > absdata.nhdr
+nrrd uchar 3 '2 2 2' raw 'data file: ../escape.raw' > escape.nhdr
+nrrd uchar 3 '2 2 2' raw 'data file: .' > dirdata.nhdr
 
 # ---- no known extension ----
 bytes 16 > unknown.xyz

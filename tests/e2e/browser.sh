@@ -7,6 +7,13 @@
 # playwright-core from npm into $BUILD/e2e (package-lock.json pins it).
 # Never downloads a browser build of its own.
 set -eu
+# Under TSan a frame takes seconds and the page's waits (20 s) run out;
+# the server's races are TSan's job in test_server, the page's behaviour
+# is checked by the plain and the ASan runs.
+if [ "${CUBOID_SANITIZER:-}" = thread ]; then
+	echo "browser.sh: skipped under TSan (frames too slow for the page's waits; test_server covers the server under TSan)"
+	exit 0
+fi
 BUILD=${BUILD:-build}
 ROOT=$(cd "$(dirname "$0")/../.." && pwd)
 case "$BUILD" in /*) ;; *) BUILD="$ROOT/$BUILD" ;; esac
@@ -48,6 +55,9 @@ cleanup() {
 	rm -rf "$TMP"
 }
 trap cleanup EXIT INT TERM
+# The volumes in a folder of their own: cuboidd loads every file of it, and
+# the server's logs go next to it, not into it.
+mkdir -p "$TMP/vols"
 
 # A 96^3 volume of nested shells and a solid core: enough structure to
 # see the camera move.
@@ -60,9 +70,9 @@ for (let z = 0; z < n; z++) for (let y = 0; y < n; y++) for (let x = 0; x < n; x
   if (r < 12) v = 230; else if (r > 20 && r < 24) v = 140; else if (r > 32 && r < 35 && x > n / 3) v = 90;
   b[x + n * (y + n * z)] = v;
 }
-require("fs").writeFileSync(process.argv[1], b);' "$TMP/shells_96x96x96_uint8.raw"
+require("fs").writeFileSync(process.argv[1], b);' "$TMP/vols/shells_96x96x96_uint8.raw"
 
-"$CUBOIDD" --port 0 --volumes "$TMP" --web "$ROOT/web" --threads 2 \
+"$CUBOIDD" --port 0 --volumes "$TMP/vols" --web "$ROOT/web" --threads 2 \
 	>"$TMP/out" 2>"$TMP/log" &
 PID=$!
 URL=""

@@ -7,6 +7,12 @@
 # rendering (checked in /stats first). Passes when valgrind reports no
 # error and no leaked block, and cuboidd exits 0.
 set -eu
+# valgrind cannot run a binary built with ASan or TSan (their runtimes own
+# the address space); the sanitizer runs check the same paths themselves.
+if [ -n "${CUBOID_SANITIZER:-}" ]; then
+	echo "server-valgrind.sh: skipped under the $CUBOID_SANITIZER sanitizer (valgrind cannot run it)"
+	exit 0
+fi
 BUILD=${BUILD:-build}
 ROOT=$(cd "$(dirname "$0")/../.." && pwd)
 case "$BUILD" in /*) ;; *) BUILD="$ROOT/$BUILD" ;; esac

@@ -36,8 +36,6 @@ static void write_gz(const uint8_t *data, size_t n)
 
 int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size)
 {
-	if (fz_nrrd_known_leak(data, size))
-		return 0;
 	char path[512];
 	const uint8_t *mark = memmem(data, size, MARK, sizeof MARK - 1);
 	size_t hlen = mark ? (size_t)(mark - data) + 1 : size;
