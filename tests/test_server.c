@@ -288,7 +288,8 @@ static void srv_stop(srv *s)
 	}
 	s->pid = 0;
 	if (st == -1)
-		fail_msg("cuboidd did not exit within %d s of SIGTERM", limit_s);
+		fail_msg("cuboidd did not exit within %d s of SIGTERM",
+			 limit_s);
 	if (!WIFEXITED(st) || WEXITSTATUS(st) != 0)
 		fail_msg("cuboidd exited with status 0x%x (log %s)", st,
 			 s->log);
@@ -1186,36 +1187,6 @@ static void test_max_pixels_flag(void **state)
 	srv_stop(&s);
 }
 
-static void test_shutdown_under_load(void **state)
-{
-	(void)state;
-	srv s = {0};
-	const char *extra[] = {"--threads", "2", "--queue", "8", NULL};
-	srv_start(&s, extra);
-	burst b[12];
-	pthread_t th[12];
-	for (int i = 0; i < 12; i++) {
-		b[i] = (burst){.port = s.port,
-			       .target = "/render?w=1024&h=1024&interp=linear"
-					 "&az=%d",
-			       .idx = i};
-		pthread_create(&th[i], NULL, burst_main, &b[i]);
-	}
-	struct timespec ts = {0, 150000000};
-	nanosleep(&ts, NULL);
-	srv_stop(&s); /* asserts exit 0 within 10 s */
-	for (int i = 0; i < 12; i++)
-		pthread_join(th[i], NULL);
-	/* Every client got an answer or a closed connection, never a hang
-	 * (the client's receive timeout is 30 s, the test took far less).
-	 * 504: a frame that ran into the deadline (slow sanitizer builds). */
-	for (int i = 0; i < 12; i++)
-		if (b[i].status != 200 && b[i].status != 503 &&
-		    b[i].status != 504 && !b[i].closed_early &&
-		    b[i].status != -1)
-			fail_msg("client %d: status %d", i, b[i].status);
-}
-
 static void test_process_flags(void **state)
 {
 	(void)state;
@@ -1657,7 +1628,125 @@ static void test_many_idle_connections(void **state)
 		      N);
 }
 
+/* Requests the server holds or has answered, from one /stats: frames
+ * rendering and queued, frames done, and 503s sent. */
+typedef struct held {
+	double running, depth, done, n503;
+} held;
+
+static held stats_held(int port)
+{
+	resp r;
+	get(port, "/stats", &r);
+	assert_int_equal(r.status, 200);
+	cJSON *j = json_body(&r);
+	held h = {json_num(j, "queue.running"), json_num(j, "queue.depth"),
+		  json_num(j, "frames.total"), 0};
+	const cJSON *e = cJSON_GetObjectItem(
+	    cJSON_GetObjectItem(j, "errors_by_status"), "503");
+	if (cJSON_IsNumber(e))
+		h.n503 = e->valuedouble;
+	cJSON_Delete(j);
+	resp_free(&r);
+	return h;
+}
+
+static void test_shutdown_under_load(void **state)
+{
+	(void)state;
+	srv s = {0};
+	const char *extra[] = {"--threads", "2", "--queue", "8", NULL};
+	srv_start(&s, extra);
+	enum { N = 12 };
+	burst b[N];
+	pthread_t th[N];
+	for (int i = 0; i < N; i++) {
+		b[i] = (burst){.port = s.port,
+			       .target = "/render?w=1024&h=1024&interp=linear"
+					 "&az=%d",
+			       .idx = i};
+		pthread_create(&th[i], NULL, burst_main, &b[i]);
+	}
+	/* SIGTERM only once every request has reached the server (2 workers
+	 * + 8 queued hold 10, the rest got 503 at once) and frames are both
+	 * rendering and queued: nothing may be lost from there on. */
+	held h = {0};
+	double t0 = now_ms();
+	for (;;) {
+		h = stats_held(s.port);
+		if (h.running >= 1 && h.depth >= 1 &&
+		    h.running + h.depth + h.done + h.n503 >= N)
+			break;
+		if (now_ms() - t0 > 10000 * slack())
+			fail_msg("never saw all %d frames held: running %.0f, "
+				 "queued %.0f, done %.0f, 503 %.0f",
+				 N, h.running, h.depth, h.done, h.n503);
+		sleep_ms(5);
+	}
+	srv_stop(&s); /* asserts exit 0 within 10 s */
+	for (int i = 0; i < N; i++)
+		pthread_join(th[i], NULL);
+	/* Every client got a whole answer: the frames in flight finish (200;
+	 * 504 when a slow sanitizer build runs into the deadline), the
+	 * queued ones and those over the queue get 503 with Retry-After. No
+	 * connection closed without one, none refused. */
+	int finished = 0, refused = 0;
+	for (int i = 0; i < N; i++) {
+		if (b[i].status == -1 || b[i].closed_early)
+			fail_msg("client %d: no answer (status %d, closed "
+				 "early %d)",
+				 i, b[i].status, b[i].closed_early);
+		if (b[i].status == 200 || b[i].status == 504) {
+			finished++;
+		} else if (b[i].status == 503) {
+			refused++;
+			if (!b[i].retry_after)
+				fail_msg("client %d: 503 without Retry-After",
+					 i);
+		} else {
+			fail_msg("client %d: status %d", i, b[i].status);
+		}
+	}
+	if (finished < 1 || refused < 1)
+		fail_msg("%d finished, %d refused: want both", finished,
+			 refused);
+	/* And the server did not give up on a suspended connection. */
+	FILE *f = fopen(s.log, "r");
+	assert_non_null(f);
+	char line[1024];
+	while (fgets(line, sizeof line, f))
+		if (strstr(line, "suspended"))
+			fail_msg("cuboidd: %s", line);
+	fclose(f);
+	print_message("      SIGTERM with %.0f rendering, %.0f queued: %d "
+		      "finished, %d got 503\n",
+		      h.running, h.depth, finished, refused);
+}
+
 /* ---- tests with their own server: limits -------------------------------- */
+
+static void test_listen_any(void **state)
+{
+	(void)state;
+	/* --listen 0.0.0.0: the documented way to serve other hosts. Every
+	 * local address then reaches it (127.0.0.2 stands for a LAN one),
+	 * where the default (test_default_listen_loopback) refuses. */
+	srv s = {0};
+	const char *extra[] = {"--listen", "0.0.0.0", "--quiet", NULL};
+	srv_start(&s, extra);
+	const char *dst[] = {"127.0.0.1", "127.0.0.2"};
+	for (int i = 0; i < 2; i++) {
+		int fd = connect_between(NULL, dst[i], s.port);
+		if (fd < 0)
+			fail_msg("--listen 0.0.0.0: no answer on %s", dst[i]);
+		resp r;
+		get_on(fd, "/render?w=16&h=16", &r);
+		close(fd);
+		assert_int_equal(r.status, 200);
+		resp_free(&r);
+	}
+	srv_stop(&s);
+}
 
 static void test_slowloris(void **state)
 {
@@ -1719,6 +1808,9 @@ static void test_slowloris(void **state)
 	if (strncmp(got, "HTTP/1.1 408", 12) != 0)
 		fail_msg("trickling client got '%.60s', want a 408", got);
 	assert_true(stats_num(s.port, "connections.timed_out") >= 2);
+	print_message("      --timeout 2: trickler got 408 at %.0f ms, silent "
+		      "client dropped at %.0f ms\n",
+		      slow_end, mute_end);
 	srv_stop(&s);
 }
 
@@ -1806,9 +1898,12 @@ static void test_deadline(void **state)
 	double dt = now_ms() - t0;
 	int n504 = 0;
 	for (int i = 0; i < 2; i++) {
-		if (b[i].status == 504)
+		if (b[i].status == 504) {
+			/* Too expensive for the deadline: asking again will
+			 * not help, so no Retry-After. */
+			assert_false(b[i].retry_after);
 			n504++;
-		else if (b[i].status != 503)
+		} else if (b[i].status != 503)
 			fail_msg("frame %d: status %d, want 503 or 504", i,
 				 b[i].status);
 		else
@@ -1817,6 +1912,9 @@ static void test_deadline(void **state)
 	assert_true(n504 >= 1);
 	if (dt > 4000 * slack())
 		fail_msg("deadline frames answered after %.0f ms", dt);
+	print_message("      --deadline-ms 400: %d x 504, %d x 503 within %.0f "
+		      "ms\n",
+		      n504, 2 - n504, dt);
 	/* The worker is free again (it answers just before it leaves the
 	 * frame, so give it a moment). */
 	double running = 1;
@@ -1894,18 +1992,36 @@ static void test_bad_volume_directory(void **state)
 	DIR *d = opendir(bad);
 	if (!d)
 		fail_msg("%s: cannot open the malformed volume corpus", bad);
-	int copied = 0;
+	/* The files the server must try and report: all but the notes
+	 * (.md, .txt), the JSON sidecars and the data file of a detached
+	 * NRRD header (the rules of docs/SERVER.md, "Volumes"). */
+	static char want[128][256];
+	int copied = 0, nwant = 0;
 	struct dirent *de;
 	while ((de = readdir(d)) != NULL) {
-		if (de->d_name[0] == '.')
+		const char *nm = de->d_name;
+		if (nm[0] == '.')
 			continue;
 		char src[PATH_MAX + 300];
-		snprintf(src, sizeof src, "%s/%s", bad, de->d_name);
-		copy_file(src, dir, de->d_name);
+		snprintf(src, sizeof src, "%s/%s", bad, nm);
+		copy_file(src, dir, nm);
 		copied++;
+		size_t len = strlen(nm);
+		int skip = len > 5 && (strcmp(nm + len - 5, ".json") == 0);
+		skip |= len > 3 && strcmp(nm + len - 3, ".md") == 0;
+		skip |= len > 4 && strcmp(nm + len - 4, ".txt") == 0;
+		if (len > 4 && strcmp(nm + len - 4, ".raw") == 0) {
+			char hdr[PATH_MAX + 300];
+			snprintf(hdr, sizeof hdr, "%s/%.*s.nhdr", bad,
+				 (int)(len - 4), nm);
+			skip |= access(hdr, F_OK) == 0;
+		}
+		if (!skip && nwant < 128 && len < sizeof want[0])
+			memcpy(want[nwant++], nm, len + 1);
 	}
 	closedir(d);
 	assert_true(copied >= 20);
+	assert_true(nwant >= 20);
 	/* Two good volumes among them, and a header that claims 4 TB: it
 	 * must be refused before anything is allocated, not end in the
 	 * OOM killer. */
@@ -1940,7 +2056,27 @@ static void test_bad_volume_directory(void **state)
 		assert_true(cJSON_IsString(e) && strlen(e->valuestring) > 0);
 	}
 	assert_int_equal(loaded, 2);
-	assert_true(failed >= 20);
+	/* Every bad file is listed by its file name, failed, with an error
+	 * that names it; and nothing else failed. */
+	assert_int_equal(failed, nwant + 1);
+	for (int i = 0; i < nwant; i++) {
+		const cJSON *e = NULL, *it;
+		cJSON_ArrayForEach(it, cJSON_GetObjectItem(vols, "volumes"))
+		{
+			const cJSON *fl = cJSON_GetObjectItem(it, "file");
+			if (cJSON_IsString(fl) &&
+			    strcmp(fl->valuestring, want[i]) == 0)
+				e = it;
+		}
+		if (!e)
+			fail_msg("/volumes does not list %s", want[i]);
+		const char *st = cJSON_GetObjectItem(e, "status")->valuestring;
+		const cJSON *msg = cJSON_GetObjectItem(e, "error");
+		if (strcmp(st, "failed") != 0 || !cJSON_IsString(msg) ||
+		    !strstr(msg->valuestring, want[i]))
+			fail_msg("%s: status %s, error %s", want[i], st,
+				 cJSON_IsString(msg) ? msg->valuestring : "-");
+	}
 	const cJSON *h = find_volume(vols, "huge");
 	assert_non_null(h);
 	assert_string_equal(cJSON_GetObjectItem(h, "status")->valuestring,
@@ -1956,8 +2092,23 @@ static void test_bad_volume_directory(void **state)
 	assert_int_equal((int)json_num(rz, "volumes_failed"), failed);
 	assert_int_equal(cJSON_GetArraySize(cJSON_GetObjectItem(rz, "failed")),
 			 failed);
+	for (int i = 0; i < nwant; i++) {
+		int seen = 0;
+		const cJSON *it;
+		cJSON_ArrayForEach(it, cJSON_GetObjectItem(rz, "failed"))
+		{
+			const cJSON *fl = cJSON_GetObjectItem(it, "file");
+			seen += cJSON_IsString(fl) &&
+				strcmp(fl->valuestring, want[i]) == 0;
+		}
+		if (seen != 1)
+			fail_msg("/readyz lists %s %d times", want[i], seen);
+	}
 	cJSON_Delete(rz);
 	cJSON_Delete(vols);
+	print_message("      %d bad files (%d of the corpus, huge.nrrd) listed "
+		      "failed; %d good served\n",
+		      failed, nwant, loaded);
 	unsigned char *px;
 	get(s.port, "/render?volume=good&w=48&h=48", &r);
 	assert_int_equal(r.status, 200);
@@ -2474,6 +2625,7 @@ int main(void)
 	    cmocka_unit_test(test_max_pixels_flag),
 	    cmocka_unit_test(test_shutdown_under_load),
 	    cmocka_unit_test(test_process_flags),
+	    cmocka_unit_test(test_listen_any),
 	    cmocka_unit_test(test_slowloris),
 	    cmocka_unit_test(test_connection_limits),
 	    cmocka_unit_test(test_deadline),
