@@ -283,6 +283,21 @@ int cb_interp_parse(const char *s, cb_interp *out);
 const char *cb_compositing_name(cb_compositing c);
 int cb_compositing_parse(const char *s, cb_compositing *out);
 
+/* The sample loop that marches the rays. Every loop gives the same bytes:
+ * each ray performs the same float operations in any of them. */
+typedef enum cb_isa {
+	CB_ISA_AUTO,   /* the fastest this CPU runs (docs/DESIGN.md) */
+	CB_ISA_SCALAR, /* one ray at a time (the paper's loop) */
+	CB_ISA_AVX2,   /* 8 rays per iteration */
+	CB_ISA_AVX512  /* 16 rays per iteration (AVX-512F/BW/DQ/VL) */
+} cb_isa;
+
+/* "auto", "scalar", "avx2", "avx512". */
+const char *cb_isa_name(cb_isa i);
+int cb_isa_parse(const char *s, cb_isa *out);
+/* Whether this CPU runs isa's loop (auto and scalar: always). */
+int cb_isa_available(cb_isa isa);
+
 /*
  * Orbit camera around the volume centre, in world units (voxel index times
  * spacing). z is up. Azimuth turns about z (0 = camera on the -y side,
@@ -335,7 +350,10 @@ typedef struct cb_render_params {
 				      cuboids the TF makes fully transparent
 				      are skipped; the image is unchanged */
 	int scalar;		   /* 1: the paper's scalar loop, one ray at a
-				      time, even where a vector loop exists */
+				      time, even where a vector loop exists
+				      (the same as isa = CB_ISA_SCALAR) */
+	cb_isa isa;		   /* sample loop (auto); one the CPU lacks is
+				      CB_E_INVALID */
 	const cb_allocator *alloc; /* per-frame scratch, NULL = system */
 } cb_render_params;
 
@@ -360,6 +378,7 @@ typedef struct cb_render_stats {
 	long long ray_resumes; /* ray suspensions + resumptions (cuboid) */
 	long long late_rays;   /* rays the cuboid pass left unfinished and
 				  the final sweep completed (should be 0) */
+	cb_isa isa;	       /* the sample loop that ran (never auto) */
 } cb_render_stats;
 
 /*

@@ -65,7 +65,8 @@ typedef struct cb_frame {
 	double step;	    /* world units between samples */
 	float eye_voxel[3]; /* eye in voxel coordinates, for the camera-side
 			       clip of perspective rays */
-	int vector;	    /* march 8 rays at a time (AVX2) */
+	cb_isa isa;	    /* the sample loop: scalar, or 8 (AVX2) or 16
+			       (AVX-512) rays at a time; never auto */
 	int ftb;	    /* front to back: samples from the eye outward */
 	float t_min;	    /* front to back: a ray terminates once its
 			       transmittance falls below this (0: never) */

@@ -92,8 +92,58 @@ typedef struct cb_face_rule {
 void cb_march_list_avx2(const cb_frame *f, cb_rays *rs, const uint32_t *list,
 			int count, const cb_face_rule *rules);
 
+/* Whether the voxel offsets of vol (from origin, with the border that
+ * trilinear sampling reads) fit the 32-bit lanes of the vector loops. */
+static inline int cb_kernel_offsets_fit(const cb_volume *vol)
+{
+	return vol->pitch_z * ((size_t)vol->dims[2] + 2) <
+	       ((size_t)1 << 31) - 4096;
+}
+
 /* Whether the AVX2 loop may run: the CPU has it and the volume's offsets
- * fit in 32 bits. */
+ * fit in 32 bits (vol NULL: the CPU alone). */
 int cb_kernel_avx2_usable(const cb_volume *vol);
+
+/* The same 16 rays at a time with AVX-512 (F, BW, DQ, VL): rays i0..i0+15
+ * of rs in mask; a list as cb_march_list_avx2. Bit-identical to the scalar
+ * loop. kernel_avx512.c. */
+void cb_march16_avx512(const cb_frame *f, cb_rays *rs, int i0, unsigned mask);
+void cb_march_list_avx512(const cb_frame *f, cb_rays *rs, const uint32_t *list,
+			  int count, const cb_face_rule *rules);
+int cb_kernel_avx512_usable(const cb_volume *vol);
+
+/* Of four loops NAME_nearest_btf, _nearest_ftb, _linear_btf, _linear_ftb
+ * specialised for interpolation and compositing order, the one for f. */
+#define CB_KERNEL_PICK(f, NAME)                                                \
+	((f)->interp == CB_INTERP_LINEAR                                       \
+	     ? ((f)->ftb ? NAME##_linear_ftb : NAME##_linear_btf)              \
+	     : ((f)->ftb ? NAME##_nearest_ftb : NAME##_nearest_btf))
+
+/* Rays per call of the frame's vector loop (f->isa AVX2 or AVX512). */
+static inline int cb_lanes(const cb_frame *f)
+{
+	return f->isa == CB_ISA_AVX512 ? 16 : 8;
+}
+
+/* The frame's vector loop: rays i0..i0+cb_lanes(f)-1 of rs in mask. */
+static inline void cb_march_group(const cb_frame *f, cb_rays *rs, int i0,
+				  unsigned mask)
+{
+	if (f->isa == CB_ISA_AVX512)
+		cb_march16_avx512(f, rs, i0, mask);
+	else
+		cb_march8_avx2(f, rs, i0, mask);
+}
+
+/* The frame's vector loop over a cuboid visit's list. */
+static inline void cb_march_list(const cb_frame *f, cb_rays *rs,
+				 const uint32_t *list, int count,
+				 const cb_face_rule *rules)
+{
+	if (f->isa == CB_ISA_AVX512)
+		cb_march_list_avx512(f, rs, list, count, rules);
+	else
+		cb_march_list_avx2(f, rs, list, count, rules);
+}
 
 #endif

@@ -353,29 +353,18 @@ VARIANTS(linear_ftb, CB_INTERP_LINEAR, 1)
 
 void cb_march8_avx2(const cb_frame *f, cb_rays *rs, int i0, unsigned mask)
 {
-	if (f->interp == CB_INTERP_LINEAR)
-		(f->ftb ? march8_linear_ftb : march8_linear_btf)(f, rs, i0,
-								 mask);
-	else
-		(f->ftb ? march8_nearest_ftb : march8_nearest_btf)(f, rs, i0,
-								   mask);
+	CB_KERNEL_PICK(f, march8)(f, rs, i0, mask);
 }
 
 void cb_march_list_avx2(const cb_frame *f, cb_rays *rs, const uint32_t *list,
 			int count, const cb_face_rule *rules)
 {
-	if (f->interp == CB_INTERP_LINEAR)
-		(f->ftb ? list_linear_ftb : list_linear_btf)(f, rs, list, count,
-							     rules);
-	else
-		(f->ftb ? list_nearest_ftb : list_nearest_btf)(f, rs, list,
-							       count, rules);
+	CB_KERNEL_PICK(f, list)(f, rs, list, count, rules);
 }
 
 int cb_kernel_avx2_usable(const cb_volume *vol)
 {
-	if (vol->pitch_z * ((size_t)vol->dims[2] + 2) >=
-	    ((size_t)1 << 31) - 4096)
+	if (vol && !cb_kernel_offsets_fit(vol))
 		return 0;
 	__builtin_cpu_init();
 	return __builtin_cpu_supports("avx2");

@@ -14,6 +14,61 @@ static const char *const ALGO_NAMES[] = {"pixel", "tiled", "cuboid"};
 static const char *const INTERP_NAMES[] = {"nearest", "linear"};
 static const char *const COMPOSITING_NAMES[] = {"back-to-front",
 						"front-to-back"};
+static const char *const ISA_NAMES[] = {"auto", "scalar", "avx2", "avx512"};
+
+/* The index of s in names[0..n), or -1. */
+static int name_index(const char *const *names, int n, const char *s)
+{
+	for (int i = 0; s && i < n; i++)
+		if (strcmp(s, names[i]) == 0)
+			return i;
+	return -1;
+}
+
+/* Auto prefers the AVX-512 loop where the CPU has it: measured on the
+ * Zen 5 of docs/DESIGN.md, it is at least as fast as AVX2 on every view. */
+#define AUTO_PREFERS_AVX512 1
+
+const char *cb_isa_name(cb_isa i)
+{
+	return (unsigned)i < 4 ? ISA_NAMES[i] : "?";
+}
+
+int cb_isa_parse(const char *s, cb_isa *out)
+{
+	const int i = name_index(ISA_NAMES, 4, s);
+	if (i < 0)
+		return CB_E_INVALID;
+	*out = (cb_isa)i;
+	return CB_OK;
+}
+
+int cb_isa_available(cb_isa isa)
+{
+	switch (isa) {
+	case CB_ISA_AUTO:
+	case CB_ISA_SCALAR:
+		return 1;
+	case CB_ISA_AVX2:
+		return cb_kernel_avx2_usable(NULL);
+	case CB_ISA_AVX512:
+		return cb_kernel_avx512_usable(NULL);
+	}
+	return 0;
+}
+
+/* The loop a frame of vol runs with p (checked by cb_render_params_check:
+ * an explicit vector loop is usable). */
+static cb_isa frame_isa(const cb_volume *vol, const cb_render_params *p)
+{
+	if (p->scalar || p->isa == CB_ISA_SCALAR)
+		return CB_ISA_SCALAR;
+	if (p->isa != CB_ISA_AUTO)
+		return p->isa;
+	if (AUTO_PREFERS_AVX512 && cb_kernel_avx512_usable(vol))
+		return CB_ISA_AVX512;
+	return cb_kernel_avx2_usable(vol) ? CB_ISA_AVX2 : CB_ISA_SCALAR;
+}
 
 const char *cb_compositing_name(cb_compositing c)
 {
@@ -22,12 +77,11 @@ const char *cb_compositing_name(cb_compositing c)
 
 int cb_compositing_parse(const char *s, cb_compositing *out)
 {
-	for (int i = 0; i < 2; i++)
-		if (s && strcmp(s, COMPOSITING_NAMES[i]) == 0) {
-			*out = (cb_compositing)i;
-			return CB_OK;
-		}
-	return CB_E_INVALID;
+	const int i = name_index(COMPOSITING_NAMES, 2, s);
+	if (i < 0)
+		return CB_E_INVALID;
+	*out = (cb_compositing)i;
+	return CB_OK;
 }
 
 const char *cb_algo_name(cb_algo a)
@@ -37,12 +91,11 @@ const char *cb_algo_name(cb_algo a)
 
 int cb_algo_parse(const char *s, cb_algo *out)
 {
-	for (int i = 0; i < 3; i++)
-		if (s && strcmp(s, ALGO_NAMES[i]) == 0) {
-			*out = (cb_algo)i;
-			return CB_OK;
-		}
-	return CB_E_INVALID;
+	const int i = name_index(ALGO_NAMES, 3, s);
+	if (i < 0)
+		return CB_E_INVALID;
+	*out = (cb_algo)i;
+	return CB_OK;
 }
 
 const char *cb_interp_name(cb_interp i)
@@ -52,12 +105,11 @@ const char *cb_interp_name(cb_interp i)
 
 int cb_interp_parse(const char *s, cb_interp *out)
 {
-	for (int i = 0; i < 2; i++)
-		if (s && strcmp(s, INTERP_NAMES[i]) == 0) {
-			*out = (cb_interp)i;
-			return CB_OK;
-		}
-	return CB_E_INVALID;
+	const int i = name_index(INTERP_NAMES, 2, s);
+	if (i < 0)
+		return CB_E_INVALID;
+	*out = (cb_interp)i;
+	return CB_OK;
 }
 
 void cb_render_params_default(cb_render_params *p)
@@ -172,6 +224,21 @@ int cb_render_params_check(const cb_volume *vol, const cb_render_params *p,
 		return cb_error_set(err, CB_E_INVALID,
 				    "task tile: %d is not within 1..4096",
 				    p->task_tile);
+	if ((unsigned)p->isa > CB_ISA_AVX512)
+		return cb_error_set(err, CB_E_INVALID, "isa: unknown (%d)",
+				    (int)p->isa);
+	if (!p->scalar && (p->isa == CB_ISA_AVX2 || p->isa == CB_ISA_AVX512)) {
+		if (!cb_isa_available(p->isa))
+			return cb_error_set(
+			    err, CB_E_INVALID, "isa: this CPU has no %s",
+			    p->isa == CB_ISA_AVX2 ? "AVX2"
+						  : "AVX-512F/BW/DQ/VL");
+		if (!cb_kernel_offsets_fit(vol))
+			return cb_error_set(err, CB_E_INVALID,
+					    "isa: %s needs volume storage "
+					    "under 2 GiB (32-bit offsets)",
+					    cb_isa_name(p->isa));
+	}
 	if (p->tf && (p->tf->count < 1 || p->tf->count > CB_TF_MAX_POINTS))
 		return cb_error_set(err, CB_E_INVALID,
 				    "tf: %d control points (1..%d allowed)",
@@ -202,7 +269,7 @@ static void build_table(const cb_tf *tf, cb_interp interp,
 		table[i].b = (float)(a * rgba[2]);
 		table[i].t = (float)(1.0 - a);
 	}
-	/* The identity entries the vector loop gives finished lanes: one
+	/* The identity entries the AVX2 loop gives finished lanes: one
 	 * after the linear table, 256 after the nearest one (kernel_avx2.c). */
 	const int identities = interp == CB_INTERP_LINEAR ? 1 : 256;
 	for (int i = size; i < size + identities; i++) {
@@ -247,7 +314,7 @@ int cb_render(const cb_volume *vol, const cb_render_params *params,
 	memset(&f, 0, sizeof f);
 	cb_camera_setup(&params->camera, vol, params->sample_distance, &f);
 	f.interp = params->interp;
-	f.vector = !params->scalar && cb_kernel_avx2_usable(vol);
+	f.isa = frame_isa(vol, params);
 	f.vol = vol;
 	f.ftb = params->compositing == CB_FRONT_TO_BACK;
 	f.t_min = f.ftb ? (float)(1.0 - params->termination) : 0.0f;
@@ -291,6 +358,7 @@ int cb_render(const cb_volume *vol, const cb_render_params *params,
 		stats->cuboids = total.cuboids;
 		stats->ray_resumes = total.resumes;
 		stats->late_rays = total.late_rays;
+		stats->isa = f.isa;
 	}
 	return CB_OK;
 }

@@ -438,7 +438,7 @@ visit_cuboid(const cuboid_frame *cf, cb_interp interp, int32_t index,
 			if (c0 > c1)
 				continue;
 			const int row = (y - t->y0) * tw - t->x0;
-			if (!f->vector) {
+			if (f->isa == CB_ISA_SCALAR) {
 				resume_span(cf, interp, rs, row + c0, row + c1,
 					    &cb, axis, side, plane, st);
 				continue;
@@ -454,7 +454,7 @@ visit_cuboid(const cuboid_frame *cf, cb_interp interp, int32_t index,
 		}
 	}
 	if (listed) {
-		cb_march_list_avx2(f, rs, ts->list, listed, rules);
+		cb_march_list(f, rs, ts->list, listed, rules);
 		st->resumes += listed;
 	}
 }

@@ -40,31 +40,42 @@ static inline __attribute__((always_inline)) void cast(const cb_frame *f,
 	cb_store_pixel(&ray, rgb + ((size_t)py * f->width + px) * 3);
 }
 
-/* Pixels x0..x1-1 of row y, eight rays at a time through the vector loop:
- * still pixel order, each ray walked whole before its group ends. */
-static void cast_span8(const cb_frame *f, int y, int x0, int x1, uint8_t *rgb,
-		       cb_task_stats *st, cb_rays *rs)
+/* The pixels of [x0, x1) x [y0, y1) in row-major order, 8 or 16 rays at a
+ * time through the vector loop, each ray walked whole before its group
+ * ends. A group may take the end of one row and the start of the next:
+ * a tile row of 8 then fills the 16 lanes of the AVX-512 loop. */
+static void cast_rect_vector(const cb_frame *f, int x0, int y0, int x1, int y1,
+			     uint8_t *rgb, cb_task_stats *st, cb_rays *rs)
 {
-	for (int x = x0; x < x1; x += 8) {
-		int k = x1 - x < 8 ? x1 - x : 8;
+	const int lanes = cb_lanes(f);
+	int gx[16], gy[16];
+	int x = x0, y = y0;
+	while (y < y1) {
+		int k = 0;
 		unsigned mask = 0;
-		for (int i = 0; i < k; i++) {
+		for (; k < lanes && y < y1; k++) {
 			cb_ray ray;
-			cb_ray_setup(f, x + i, y, &ray);
-			cb_rays_put(rs, i, &ray);
+			cb_ray_setup(f, x, y, &ray);
+			cb_rays_put(rs, k, &ray);
 			if (ray.n < ray.n_end) {
 				st->rays++;
 				st->samples += ray.n_end - ray.n;
-				mask |= 1u << i;
+				mask |= 1u << k;
+			}
+			gx[k] = x;
+			gy[k] = y;
+			if (++x == x1) {
+				x = x0;
+				y++;
 			}
 		}
 		if (mask)
-			cb_march8_avx2(f, rs, 0, mask);
+			cb_march_group(f, rs, 0, mask);
 		for (int i = 0; i < k; i++) {
 			cb_ray ray;
 			cb_rays_get(rs, i, &ray);
 			cb_store_pixel(
-			    &ray, rgb + ((size_t)y * f->width + x + i) * 3);
+			    &ray, rgb + ((size_t)gy[i] * f->width + gx[i]) * 3);
 		}
 	}
 }
@@ -73,14 +84,13 @@ static inline __attribute__((always_inline)) void
 rect(const cb_frame *f, cb_interp interp, int x0, int y0, int x1, int y1,
      uint8_t *rgb, cb_task_stats *st, cb_rays *rs)
 {
-	for (int y = y0; y < y1; y++) {
-		if (f->vector) {
-			cast_span8(f, y, x0, x1, rgb, st, rs);
-			continue;
-		}
+	if (f->isa != CB_ISA_SCALAR) {
+		cast_rect_vector(f, x0, y0, x1, y1, rgb, st, rs);
+		return;
+	}
+	for (int y = y0; y < y1; y++)
 		for (int x = x0; x < x1; x++)
 			cast(f, interp, x, y, rgb, st);
-	}
 }
 
 static void scanline_task(void *ctx, int index)
@@ -90,9 +100,9 @@ static void scanline_task(void *ctx, int index)
 	int y0 = index * BAND_ROWS;
 	int y1 = y0 + BAND_ROWS < f->height ? y0 + BAND_ROWS : f->height;
 	cb_task_stats *st = &job->stats[index];
-	_Alignas(64) float mem[12 * 32];
+	_Alignas(64) float mem[12 * 32]; /* cb_rays_bytes(16) */
 	cb_rays rs;
-	cb_rays_init(&rs, mem, 8);
+	cb_rays_init(&rs, mem, 16);
 	if (f->interp == CB_INTERP_LINEAR)
 		rect(f, CB_INTERP_LINEAR, 0, y0, f->width, y1, job->rgb, st,
 		     &rs);
@@ -112,9 +122,9 @@ static void tiled_task(void *ctx, int index)
 	const int by1 =
 	    by0 + job->task_tile < f->height ? by0 + job->task_tile : f->height;
 	cb_task_stats *st = &job->stats[index];
-	_Alignas(64) float mem[12 * 32];
+	_Alignas(64) float mem[12 * 32]; /* cb_rays_bytes(16) */
 	cb_rays rs;
-	cb_rays_init(&rs, mem, 8);
+	cb_rays_init(&rs, mem, 16);
 	for (int ty = by0; ty < by1; ty += job->tile)
 		for (int tx = bx0; tx < bx1; tx += job->tile) {
 			int x1 = tx + job->tile < bx1 ? tx + job->tile : bx1;

@@ -248,6 +248,35 @@ static void test_canonical(void **state)
 	assert_int_equal(render_query_canonical(&rq, tiny, sizeof tiny), -1);
 }
 
+/* isa: the sample loop; every value is its own ETag (the image is the
+ * same, but a timing comparison must render each), a bad one is 400. */
+static void test_isa(void **state)
+{
+	(void)state;
+	render_query rq;
+	char err[600];
+	assert_int_equal(parse("", &rq, err, sizeof err), 0);
+	assert_int_equal(rq.params.isa, CB_ISA_AUTO);
+	static const char *const names[] = {"auto", "scalar", "avx2", "avx512"};
+	char canons[4][4096];
+	for (int i = 0; i < 4; i++) {
+		char raw[32];
+		snprintf(raw, sizeof raw, "isa=%s", names[i]);
+		assert_int_equal(parse(raw, &rq, err, sizeof err), 0);
+		assert_int_equal(rq.params.isa, (cb_isa)i);
+		canon(raw, canons[i], sizeof canons[i]);
+		for (int j = 0; j < i; j++)
+			assert_string_not_equal(canons[i], canons[j]);
+	}
+	char def[4096];
+	canon("", def, sizeof def);
+	assert_string_equal(def, canons[0]);
+	expect_error("isa=sse2", 400, "isa");
+	expect_error("isa=", 400, "isa");
+	expect_error("isa=AVX2", 400, "isa");
+	expect_error("isa=avx2&isa=avx512", 400, "isa");
+}
+
 static void test_unescape(void **state)
 {
 	(void)state;
@@ -333,6 +362,7 @@ int main(void)
 	    cmocka_unit_test(test_bad_values),
 	    cmocka_unit_test(test_custom_tf),
 	    cmocka_unit_test(test_canonical),
+	    cmocka_unit_test(test_isa),
 	    cmocka_unit_test(test_unescape),
 	    cmocka_unit_test(test_etag_match),
 	    cmocka_unit_test(test_static_paths),

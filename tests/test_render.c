@@ -2,8 +2,10 @@
  * test_render.c - the project's strongest test: pixel order, tiled pixel
  * order and cuboid order give bit-identical images over a sweep of
  * viewpoints, projections, sampling modes, cuboid sizes, tile sizes and
- * thread counts, on cubic, non-cubic and anisotropic volumes; and pixel
- * order agrees with a slow double-precision reference renderer.
+ * thread counts, on cubic, non-cubic and anisotropic volumes, with every
+ * sample loop the CPU runs (scalar, AVX2, AVX-512) against the scalar
+ * pixel-order image; and pixel order agrees with a slow double-precision
+ * reference renderer.
  */
 #include <setjmp.h>
 #include <stdarg.h>
@@ -62,6 +64,8 @@ typedef struct fixture {
 	cb_tf tf;
 	cb_tf tf_opaque_zero; /* nothing transparent: value 0 shows too */
 	cb_pool *pool;
+	cb_isa isas[2]; /* the vector loops this CPU runs (none: auto) */
+	int nisa;
 } fixture;
 
 static int setup(void **state)
@@ -82,6 +86,19 @@ static int setup(void **state)
 			 CB_OK);
 	fx->pool = cb_pool_create(2);
 	assert_non_null(fx->pool);
+	if (cb_isa_available(CB_ISA_AVX2))
+		fx->isas[fx->nisa++] = CB_ISA_AVX2;
+	else
+		print_message("[  SKIPPED ] AVX2 loop: this CPU has no AVX2; "
+			      "the sweep checks the scalar loop only\n");
+	if (cb_isa_available(CB_ISA_AVX512))
+		fx->isas[fx->nisa++] = CB_ISA_AVX512;
+	else
+		print_message("[  SKIPPED ] AVX-512 loop: this CPU has no "
+			      "AVX-512F/BW/DQ/VL; the sweep does not check "
+			      "it\n");
+	if (!fx->nisa)
+		fx->isas[fx->nisa++] = CB_ISA_AUTO;
 	*state = fx;
 	return 0;
 }
@@ -176,12 +193,56 @@ static int count_nonblack(const uint8_t *rgb, size_t pixels)
 	return n;
 }
 
+/* One cuboid-order image of the sweep (k: which of three, 2 = the scalar
+ * loop) against the scalar pixel-order reference. */
+static void check_cuboid(const cb_volume *v, cb_render_params *p,
+			 const view *vw, int variant, int k, const uint8_t *ref,
+			 const cb_render_stats *ref_st,
+			 const cb_render_stats *skip_st, const char *name)
+{
+	static const int cuboids[][3] = {{0, 0, 0}, {16, 4, 4},	 {7, 5, 3},
+					 {1, 1, 1}, {64, 16, 2}, {5, 9, 13}};
+	const int *c = cuboids[(variant + k * 3) % 6];
+	memcpy(p->cuboid, c, sizeof p->cuboid);
+	/* all-zero sizes: the view-dependent shape, with the default budget,
+	 * a small one, or the paper's fixed shape (budget 0) */
+	p->cuboid_budget = variant % 3 == 0   ? 0
+			   : variant % 3 == 1 ? 1000
+					      : CB_DEFAULT_CUBOID_BUDGET;
+	p->task_tile = k ? 16 : 64;
+	const cb_isa isa = p->isa;
+	if (k == 2) {
+		p->isa = CB_ISA_SCALAR;
+		name = "scalar";
+	}
+	p->skip = k != 1;
+	cb_parallel_for rev = {reverse_run, NULL};
+	cb_render_stats st;
+	uint8_t *img = render(v, p, k ? &rev : NULL, &st);
+	if (memcmp(ref, img, (size_t)p->camera.width * p->camera.height * 3))
+		fail_msg("%s cuboid %dx%dx%d != pixel at az %g el %g dist %g "
+			 "interp %d variant %d",
+			 name, c[0], c[1], c[2], vw->az, vw->el, vw->dist,
+			 (int)p->interp, variant);
+	if (p->isa != CB_ISA_AUTO)
+		assert_int_equal(st.isa, p->isa);
+	assert_int_equal(st.samples,
+			 p->skip ? skip_st->samples : ref_st->samples);
+	assert_true(st.rays <= ref_st->rays);
+	assert_int_equal(st.rays, p->skip ? skip_st->rays : ref_st->rays);
+	if (st.late_rays != 0)
+		fail_msg("%s cuboid %dx%dx%d left %lld rays to the final sweep "
+			 "at az %g el %g dist %g",
+			 name, c[0], c[1], c[2], st.late_rays, vw->az, vw->el,
+			 vw->dist);
+	free(img);
+	p->isa = isa;
+}
+
 /* Renders one viewpoint with every traversal and compares bytes. */
 static void check_view(const fixture *fx, const cb_volume *v, const view *vw,
 		       int variant, long *nonblack, long long *skipped)
 {
-	static const int cuboids[][3] = {{0, 0, 0}, {16, 4, 4},	 {7, 5, 3},
-					 {1, 1, 1}, {64, 16, 2}, {5, 9, 13}};
 	cb_render_params p;
 	cb_render_params_default(&p);
 	p.tf = variant % 4 == 2 ? &fx->tf_opaque_zero : &fx->tf;
@@ -206,83 +267,57 @@ static void check_view(const fixture *fx, const cb_volume *v, const view *vw,
 		p.skip = 0;
 		cb_render_stats ref_st;
 		uint8_t *ref = render(v, &p, NULL, &ref_st);
-		/* Every other image: vector loops where the CPU has them,
-		 * except one scalar cuboid-order image per viewpoint; skipping
-		 * on except in one cuboid-order image. */
-		p.scalar = 0;
-		p.skip = 1;
-		cb_render_stats skip_st;
-		{
-			uint8_t *sk = render(v, &p, NULL, &skip_st);
-			if (memcmp(ref, sk,
-				   (size_t)p.camera.width * p.camera.height *
-				       3) != 0)
-				fail_msg(
-				    "pixel with skipping != without at az "
-				    "%g el %g dist %g interp %d variant %d",
-				    vw->az, vw->el, vw->dist, interp, variant);
-			free(sk);
-		}
-		*skipped += ref_st.samples - skip_st.samples;
-		cb_render_stats st;
-		uint8_t *img = render(v, &p, NULL, &st);
-		if (memcmp(ref, img,
-			   (size_t)p.camera.width * p.camera.height * 3) != 0)
-			fail_msg("vector pixel != scalar pixel at az %g el %g "
-				 "dist %g interp %d variant %d",
-				 vw->az, vw->el, vw->dist, interp, variant);
-		free(img);
 		*nonblack += count_nonblack(ref, (size_t)p.camera.width *
 						     p.camera.height);
-		size_t bytes = (size_t)p.camera.width * p.camera.height * 3;
-
-		p.algo = CB_ALGO_TILED;
-		p.tile = variant % 4 == 3 ? 5 : 8;
-		img = render(v, &p, NULL, &st);
-		if (memcmp(ref, img, bytes) != 0)
-			fail_msg("tiled != pixel at az %g el %g dist %g "
-				 "interp %d variant %d",
-				 vw->az, vw->el, vw->dist, interp, variant);
-		assert_int_equal(st.samples, skip_st.samples);
-		free(img);
-
-		p.algo = CB_ALGO_CUBOID;
-		for (int k = 0; k < 3; k++) {
-			const int *c = cuboids[(variant + k * 3) % 6];
-			memcpy(p.cuboid, c, sizeof p.cuboid);
-			/* all-zero sizes: the view-dependent shape, with the
-			 * default budget, a small one, or the paper's fixed
-			 * shape (budget 0) */
-			p.cuboid_budget = variant % 3 == 0 ? 0
-					  : variant % 3 == 1
-					      ? 1000
-					      : CB_DEFAULT_CUBOID_BUDGET;
-			p.task_tile = k ? 16 : 64;
-			p.scalar = k == 2;
-			p.skip = k != 1;
-			cb_parallel_for rev = {reverse_run, NULL};
-			img = render(v, &p, k ? &rev : NULL, &st);
+		const size_t bytes =
+		    (size_t)p.camera.width * p.camera.height * 3;
+		/* Every other image, with each vector loop the CPU runs:
+		 * skipping on except in one cuboid-order image; one scalar
+		 * cuboid-order image per viewpoint. */
+		p.scalar = 0;
+		cb_render_stats skip_st;
+		for (int li = 0; li < fx->nisa; li++) {
+			const cb_isa isa = fx->isas[li];
+			const char *name = cb_isa_name(isa);
+			p.isa = isa;
+			p.algo = CB_ALGO_PIXEL;
+			p.skip = 1;
+			uint8_t *img = render(v, &p, NULL, &skip_st);
 			if (memcmp(ref, img, bytes) != 0)
-				fail_msg("cuboid %dx%dx%d != pixel at az %g "
-					 "el %g dist %g interp %d variant %d",
-					 c[0], c[1], c[2], vw->az, vw->el,
-					 vw->dist, interp, variant);
-			assert_int_equal(st.samples, p.skip ? skip_st.samples
-							    : ref_st.samples);
-			assert_true(st.rays <= ref_st.rays);
-			assert_int_equal(st.rays,
-					 p.skip ? skip_st.rays : ref_st.rays);
-			if (st.late_rays != 0)
-				fail_msg(
-				    "cuboid %dx%dx%d left %lld rays to the "
-				    "final sweep at az %g el %g dist %g",
-				    c[0], c[1], c[2], st.late_rays, vw->az,
-				    vw->el, vw->dist);
+				fail_msg("%s pixel with skipping != scalar "
+					 "pixel without at az %g el %g dist %g "
+					 "interp %d variant %d",
+					 name, vw->az, vw->el, vw->dist, interp,
+					 variant);
+			if (isa != CB_ISA_AUTO)
+				assert_int_equal(skip_st.isa, isa);
 			free(img);
+			if (li == 0)
+				*skipped += ref_st.samples - skip_st.samples;
+
+			cb_render_stats st;
+			p.algo = CB_ALGO_TILED;
+			p.tile = variant % 4 == 3 ? 5 : 8;
+			img = render(v, &p, NULL, &st);
+			if (memcmp(ref, img, bytes) != 0)
+				fail_msg("%s tiled != pixel at az %g el %g "
+					 "dist %g interp %d variant %d",
+					 name, vw->az, vw->el, vw->dist, interp,
+					 variant);
+			assert_int_equal(st.samples, skip_st.samples);
+			free(img);
+
+			p.algo = CB_ALGO_CUBOID;
+			for (int k = 0; k < 3; k++) {
+				if (k == 2 && li > 0)
+					break; /* the scalar image, once */
+				check_cuboid(v, &p, vw, variant, k, ref,
+					     &ref_st, &skip_st, name);
+			}
 		}
 		memset(p.cuboid, 0, sizeof p.cuboid);
 		p.task_tile = 64;
-		p.scalar = 0;
+		p.isa = CB_ISA_AUTO;
 		free(ref);
 	}
 }
@@ -351,6 +386,76 @@ static void test_thread_count_independence(void **state)
 		}
 	cb_pool_destroy(pools[0]);
 	cb_pool_destroy(pools[2]);
+}
+
+/* The sample loop: each explicit one runs (stats name it) and gives the
+ * scalar image; one the CPU lacks is refused naming isa; scalar = 1 wins
+ * over isa; auto is a vector loop where the CPU has one. */
+static void test_isa_selection(void **state)
+{
+	fixture *fx = *state;
+	for (int i = 0; i < 4; i++) {
+		cb_isa back;
+		assert_int_equal(cb_isa_parse(cb_isa_name((cb_isa)i), &back),
+				 CB_OK);
+		assert_int_equal(back, (cb_isa)i);
+	}
+	cb_isa none;
+	assert_int_equal(cb_isa_parse("sse2", &none), CB_E_INVALID);
+	assert_int_equal(cb_isa_parse(NULL, &none), CB_E_INVALID);
+	assert_true(cb_isa_available(CB_ISA_AUTO));
+	assert_true(cb_isa_available(CB_ISA_SCALAR));
+
+	cb_render_params p;
+	cb_render_params_default(&p);
+	p.tf = &fx->tf;
+	p.camera.width = 61;
+	p.camera.height = 43;
+	p.camera.azimuth_deg = 31;
+	p.camera.elevation_deg = -23;
+	const size_t bytes = 61 * 43 * 3;
+	cb_render_stats st;
+	p.isa = CB_ISA_SCALAR;
+	uint8_t *ref = render(fx->vol[1], &p, NULL, &st);
+	assert_int_equal(st.isa, CB_ISA_SCALAR);
+	static const cb_isa vec[] = {CB_ISA_AVX2, CB_ISA_AVX512};
+	int vectors = 0;
+	for (int i = 0; i < 2; i++) {
+		p.isa = vec[i];
+		if (!cb_isa_available(vec[i])) {
+			print_message("[  SKIPPED ] %s: not on this CPU (only "
+				      "its refusal is tested)\n",
+				      cb_isa_name(vec[i]));
+			cb_error err = {0};
+			uint8_t *img = malloc(bytes);
+			assert_int_equal(
+			    cb_render(fx->vol[1], &p, NULL, img, NULL, &err),
+			    CB_E_INVALID);
+			assert_non_null(strstr(err.message, "isa"));
+			free(img);
+			continue;
+		}
+		vectors++;
+		for (int algo = 0; algo < 3; algo++) {
+			p.algo = (cb_algo)algo;
+			uint8_t *img = render(fx->vol[1], &p, NULL, &st);
+			assert_int_equal(st.isa, vec[i]);
+			assert_memory_equal(ref, img, bytes);
+			free(img);
+		}
+		p.scalar = 1;
+		free(render(fx->vol[1], &p, NULL, &st));
+		assert_int_equal(st.isa, CB_ISA_SCALAR);
+		p.scalar = 0;
+	}
+	p.isa = CB_ISA_AUTO;
+	uint8_t *img = render(fx->vol[1], &p, NULL, &st);
+	assert_memory_equal(ref, img, bytes);
+	assert_int_not_equal(st.isa, CB_ISA_AUTO);
+	if (vectors)
+		assert_int_not_equal(st.isa, CB_ISA_SCALAR);
+	free(img);
+	free(ref);
 }
 
 /* ---- slow double-precision reference -------------------------------- */
@@ -635,6 +740,7 @@ static void test_params_rejected(void **state)
 	REJECT(p.tile = 0, "tile");
 	REJECT(p.algo = (cb_algo)7, "algo");
 	REJECT(p.interp = (cb_interp)9, "interp");
+	REJECT(p.isa = (cb_isa)9, "isa");
 #undef REJECT
 	cb_render_params_default(&p);
 	assert_int_equal(cb_render(fx->vol[0], &p, NULL, NULL, NULL, &err),
@@ -700,6 +806,7 @@ int main(void)
 	    cmocka_unit_test(test_bit_exact_noncubic),
 	    cmocka_unit_test(test_bit_exact_anisotropic),
 	    cmocka_unit_test(test_thread_count_independence),
+	    cmocka_unit_test(test_isa_selection),
 	    cmocka_unit_test(test_matches_double_reference),
 	    cmocka_unit_test(test_compositing_orders),
 	    cmocka_unit_test(test_camera_orientation),

@@ -36,7 +36,10 @@ static const char USAGE[] =
     "  --paper         the published algorithm: back to front, no\n"
     "                  termination, 128x8x8 cuboids, scalar loop\n"
     "  --scalar        the paper's scalar loop, one ray at a time\n"
-    "Prints one JSON object per (algo, view), then a summary object.\n";
+    "  --isa LIST      comma list of auto,scalar,avx2,avx512: sample loops\n"
+    "                  to run side by side, interleaved (default auto)\n"
+    "Prints one JSON object per (algo, isa, view), then a summary object\n"
+    "per isa.\n";
 
 typedef struct view {
 	char name[16];
@@ -92,12 +95,62 @@ static int make_views(const char *set, view *out)
 	return n;
 }
 
+/* The summary object of one isa: best and worst ns per sample per
+ * algorithm over the views, and their ratios. */
+static void summary(const char *volume, const cb_volume *vol,
+		    const cb_render_params *p, int threads, int frames,
+		    int nviews, const int use[3], const char *isa,
+		    double nsps[3][64])
+{
+	double best[3], worst[3];
+	for (int al = 0; al < 3; al++) {
+		best[al] = INFINITY;
+		worst[al] = 0;
+		for (int v = 0; v < nviews && use[al]; v++) {
+			best[al] =
+			    nsps[al][v] < best[al] ? nsps[al][v] : best[al];
+			worst[al] =
+			    nsps[al][v] > worst[al] ? nsps[al][v] : worst[al];
+		}
+	}
+	printf("{\"summary\":true,\"volume\":\"%s\",\"dims\":[%d,%d,%d],"
+	       "\"size\":[%d,%d],\"threads\":%d,\"interp\":\"%s\","
+	       "\"frames\":%d,\"views\":%d,\"isa\":\"%s\"",
+	       volume, vol->dims[0], vol->dims[1], vol->dims[2],
+	       p->camera.width, p->camera.height, threads,
+	       cb_interp_name(p->interp), frames, nviews, isa);
+	for (int al = 0; al < 3; al++)
+		if (use[al])
+			printf(",\"best_%s_ns\":%.4f,\"worst_%s_ns\":%.4f",
+			       cb_algo_name((cb_algo)al), best[al],
+			       cb_algo_name((cb_algo)al), worst[al]);
+	if (use[CB_ALGO_PIXEL]) {
+		double bp = best[CB_ALGO_PIXEL];
+		if (use[CB_ALGO_CUBOID])
+			printf(",\"worst_cuboid_over_best_pixel\":%.3f,"
+			       "\"best_cuboid_over_best_pixel\":%.3f",
+			       worst[CB_ALGO_CUBOID] / bp,
+			       best[CB_ALGO_CUBOID] / bp);
+		printf(",\"worst_pixel_over_best_pixel\":%.3f",
+		       worst[CB_ALGO_PIXEL] / bp);
+		if (use[CB_ALGO_TILED])
+			printf(",\"worst_tiled_over_best_pixel\":%.3f",
+			       worst[CB_ALGO_TILED] / bp);
+	}
+	if (use[CB_ALGO_CUBOID] && use[CB_ALGO_TILED])
+		printf(",\"worst_cuboid_over_worst_tiled\":%.3f",
+		       worst[CB_ALGO_CUBOID] / worst[CB_ALGO_TILED]);
+	printf("}\n");
+}
+
 int main(int argc, char **argv)
 {
 	const char *prog = "cuboid-bench";
 	const char *volume = NULL, *tf_spec = "grey", *views_set = "all";
 	int frames = 5, threads = 1;
 	int use[3] = {1, 1, 1};
+	cb_isa isas[4] = {CB_ISA_AUTO};
+	int nisa = 1;
 	cb_render_params p;
 	cb_render_params_default(&p);
 	int paper = 0;
@@ -134,6 +187,24 @@ int main(int argc, char **argv)
 						"pixel,tiled,cuboid");
 				use[al] = 1;
 			}
+		} else if (!strcmp(a, "--isa")) {
+			const char *v = cli_value(prog, argc, argv, &i);
+			char buf[64];
+			snprintf(buf, sizeof buf, "%s", v);
+			nisa = 0;
+			for (char *t = strtok(buf, ","); t;
+			     t = strtok(NULL, ",")) {
+				if (nisa == 4 || cb_isa_parse(t, &isas[nisa]))
+					cli_bad(prog, a, v,
+						"expected a list of up to 4 of "
+						"auto,scalar,avx2,avx512");
+				if (!cb_isa_available(isas[nisa]))
+					cli_bad(prog, a, v,
+						"this CPU lacks one of them");
+				nisa++;
+			}
+			if (nisa == 0)
+				cli_bad(prog, a, v, "expected an isa");
 		} else if (!strcmp(a, "--views")) {
 			views_set = cli_value(prog, argc, argv, &i);
 			if (strcmp(views_set, "all") &&
@@ -214,9 +285,13 @@ int main(int argc, char **argv)
 	int nviews = make_views(views_set, views);
 	size_t bytes = (size_t)p.camera.width * p.camera.height * 3;
 	uint8_t *rgb = malloc(bytes);
-	double *t = malloc(sizeof(double) * (size_t)frames * 3);
-	/* ns per sample of each (algo, view), for the summary. */
-	double nsps[3][64];
+	double *t = malloc(sizeof(double) * (size_t)frames * 3 * 4);
+	/* ns per sample of each (isa, algo, view), for the summary. */
+	double nsps[4][3][64];
+	/* The loop each isa of the list ran (auto resolved). */
+	cb_isa ran[4];
+	for (int is = 0; is < nisa; is++)
+		ran[is] = isas[is];
 	if (!pool || !rgb || !t) {
 		fprintf(stderr, "%s: out of memory or threads\n", prog);
 		return 1;
@@ -228,80 +303,50 @@ int main(int argc, char **argv)
 		p.camera.elevation_deg = views[v].el;
 		long long samples[3] = {0, 0, 0};
 		for (int round = -1; round < frames; round++)
-			for (int al = 0; al < 3; al++) {
-				if (!use[al])
-					continue;
-				p.algo = (cb_algo)al;
-				cb_render_stats st;
-				double t0 = cli_now_ms();
-				if (cb_render(vol, &p, &pf, rgb, &st, &err)) {
-					fprintf(stderr, "%s: %s\n", prog,
-						err.message);
-					return 1;
+			for (int al = 0; al < 3; al++)
+				for (int is = 0; is < nisa && use[al]; is++) {
+					p.algo = (cb_algo)al;
+					p.isa = isas[is];
+					cb_render_stats st;
+					double t0 = cli_now_ms();
+					if (cb_render(vol, &p, &pf, rgb, &st,
+						      &err)) {
+						fprintf(stderr, "%s: %s\n",
+							prog, err.message);
+						return 1;
+					}
+					double ms = cli_now_ms() - t0;
+					samples[al] = st.samples;
+					ran[is] = st.isa;
+					if (round >= 0)
+						t[(al * 4 + is) * frames +
+						  round] = ms;
 				}
-				double ms = cli_now_ms() - t0;
-				samples[al] = st.samples;
-				if (round >= 0)
-					t[al * frames + round] = ms;
+		for (int al = 0; al < 3; al++)
+			for (int is = 0; is < nisa && use[al]; is++) {
+				double *ts = &t[(al * 4 + is) * frames];
+				double mn = ts[0];
+				for (int k = 1; k < frames; k++)
+					mn = ts[k] < mn ? ts[k] : mn;
+				double med = cli_median(ts, frames);
+				double ns =
+				    samples[al] ? med * 1e6 / samples[al] : 0;
+				nsps[is][al][v] = ns;
+				printf("{\"algo\":\"%s\",\"isa\":\"%s\","
+				       "\"view\":\"%s\",\"az\":%.2f,"
+				       "\"el\":%.2f,\"median_ms\":%.3f,"
+				       "\"min_ms\":%.3f,\"samples\":%lld,"
+				       "\"ns_per_sample\":%.4f}\n",
+				       cb_algo_name((cb_algo)al),
+				       cb_isa_name(ran[is]), views[v].name,
+				       views[v].az, views[v].el, med, mn,
+				       samples[al], ns);
+				fflush(stdout);
 			}
-		for (int al = 0; al < 3; al++) {
-			if (!use[al])
-				continue;
-			double *ts = &t[al * frames];
-			double mn = ts[0];
-			for (int k = 1; k < frames; k++)
-				mn = ts[k] < mn ? ts[k] : mn;
-			double med = cli_median(ts, frames);
-			double ns = samples[al] ? med * 1e6 / samples[al] : 0;
-			nsps[al][v] = ns;
-			printf("{\"algo\":\"%s\",\"view\":\"%s\",\"az\":%.2f,"
-			       "\"el\":%.2f,\"median_ms\":%.3f,\"min_ms\":%.3f,"
-			       "\"samples\":%lld,\"ns_per_sample\":%.4f}\n",
-			       cb_algo_name((cb_algo)al), views[v].name,
-			       views[v].az, views[v].el, med, mn, samples[al],
-			       ns);
-			fflush(stdout);
-		}
 	}
-	double best[3], worst[3];
-	for (int al = 0; al < 3; al++) {
-		best[al] = INFINITY;
-		worst[al] = 0;
-		for (int v = 0; v < nviews && use[al]; v++) {
-			best[al] =
-			    nsps[al][v] < best[al] ? nsps[al][v] : best[al];
-			worst[al] =
-			    nsps[al][v] > worst[al] ? nsps[al][v] : worst[al];
-		}
-	}
-	printf("{\"summary\":true,\"volume\":\"%s\",\"dims\":[%d,%d,%d],"
-	       "\"size\":[%d,%d],\"threads\":%d,\"interp\":\"%s\","
-	       "\"frames\":%d,\"views\":%d",
-	       volume, vol->dims[0], vol->dims[1], vol->dims[2], p.camera.width,
-	       p.camera.height, threads, cb_interp_name(p.interp), frames,
-	       nviews);
-	for (int al = 0; al < 3; al++)
-		if (use[al])
-			printf(",\"best_%s_ns\":%.4f,\"worst_%s_ns\":%.4f",
-			       cb_algo_name((cb_algo)al), best[al],
-			       cb_algo_name((cb_algo)al), worst[al]);
-	if (use[CB_ALGO_PIXEL]) {
-		double bp = best[CB_ALGO_PIXEL];
-		if (use[CB_ALGO_CUBOID])
-			printf(",\"worst_cuboid_over_best_pixel\":%.3f,"
-			       "\"best_cuboid_over_best_pixel\":%.3f",
-			       worst[CB_ALGO_CUBOID] / bp,
-			       best[CB_ALGO_CUBOID] / bp);
-		printf(",\"worst_pixel_over_best_pixel\":%.3f",
-		       worst[CB_ALGO_PIXEL] / bp);
-		if (use[CB_ALGO_TILED])
-			printf(",\"worst_tiled_over_best_pixel\":%.3f",
-			       worst[CB_ALGO_TILED] / bp);
-	}
-	if (use[CB_ALGO_CUBOID] && use[CB_ALGO_TILED])
-		printf(",\"worst_cuboid_over_worst_tiled\":%.3f",
-		       worst[CB_ALGO_CUBOID] / worst[CB_ALGO_TILED]);
-	printf("}\n");
+	for (int is = 0; is < nisa; is++)
+		summary(volume, vol, &p, threads, frames, nviews, use,
+			cb_isa_name(ran[is]), nsps[is]);
 	free(t);
 	free(rgb);
 	cb_pool_destroy(pool);

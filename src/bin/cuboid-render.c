@@ -39,6 +39,8 @@ static const char USAGE[] =
     "  --paper          the published algorithm: back to front, no\n"
     "                   termination, 128x8x8 cuboids, scalar loop\n"
     "  --scalar         the paper's scalar loop, one ray at a time\n"
+    "  --isa I          sample loop: auto (default), scalar, avx2 or avx512\n"
+    "                   (the same image; one the CPU lacks is an error)\n"
     "  --threads N      worker threads (default: online cores)\n"
     "  --window LO:HI   source values mapped to 0..255 for non-uint8 data\n"
     "                   (default: 0.5-99.5 percentile range)\n"
@@ -120,6 +122,12 @@ int main(int argc, char **argv)
 			paper = 1;
 		} else if (!strcmp(a, "--scalar")) {
 			p.scalar = 1;
+		} else if (!strcmp(a, "--isa")) {
+			const char *v = cli_value(prog, argc, argv, &i);
+			if (cb_isa_parse(v, &p.isa))
+				cli_bad(
+				    prog, a, v,
+				    "expected auto, scalar, avx2 or avx512");
 		} else if (!strcmp(a, "--step")) {
 			p.sample_distance = cli_double(
 			    prog, a, cli_value(prog, argc, argv, &i));

@@ -240,6 +240,7 @@ enum {
 	P_PAPER,
 	P_CUBOID,
 	P_CUBOID_BUDGET,
+	P_ISA,
 	P_COUNT
 };
 
@@ -248,7 +249,7 @@ static const char *const PARAM_NAMES[P_COUNT] = {
     "ortho",	     "w",      "h",	  "tf",	   "algo",
     "interp",	     "format", "quality", "step",  "compositing",
     "termination",   "skip",   "scalar",  "paper", "cuboid",
-    "cuboid_budget",
+    "cuboid_budget", "isa",
 };
 
 static int param_index(const char *key)
@@ -366,6 +367,15 @@ static int apply(int which, const char *v, render_query *rq, char *err,
 		return parse_flag(name, v, &rq->params.skip, err, errlen);
 	case P_SCALAR:
 		return parse_flag(name, v, &rq->params.scalar, err, errlen);
+	case P_ISA:
+		/* One the CPU lacks is refused later, by the library's check
+		 * (400 naming isa). */
+		if (cb_isa_parse(v, &rq->params.isa) != CB_OK)
+			return fail(err, errlen, 400,
+				    "isa: '%.*s' is not auto, scalar, avx2 or "
+				    "avx512",
+				    ECHO_MAX, v);
+		return 0;
 	case P_PAPER: {
 		/* Applied before the loop (see render_query_parse); here
 		 * only validated. */
@@ -430,7 +440,7 @@ int render_query_parse(const query_list *q, long max_pixels, render_query *out,
 				    "az, el, dist, fov, ortho, w, h, tf, algo, "
 				    "interp, format, quality, step, "
 				    "compositing, termination, skip, scalar, "
-				    "paper, cuboid, cuboid_budget)",
+				    "paper, cuboid, cuboid_budget, isa)",
 				    ECHO_MAX, key);
 		if (seen[which]++)
 			return fail(err, errlen, 400,
@@ -467,22 +477,22 @@ int render_query_canonical(const render_query *rq, char *buf, size_t len)
 	const cb_render_params *p = &rq->params;
 	const cb_camera *c = &p->camera;
 	/* %.17g round-trips a double exactly; %.9g a float. compositing and
-	 * termination change the image; skip, scalar and the cuboid shape
-	 * do not (by design every traversal gives the same bytes), but they
-	 * are in the tag anyway: a timing comparison between them must
-	 * render each frame, not be answered 304 from a cache. */
+	 * termination change the image; skip, scalar, isa and the cuboid
+	 * shape do not (by design every traversal and loop gives the same
+	 * bytes), but they are in the tag anyway: a timing comparison between
+	 * them must render each frame, not be answered 304 from a cache. */
 	int n = snprintf(
 	    buf, len,
 	    "az=%.17g&el=%.17g&dist=%.17g&fov=%.17g&ortho=%d&w=%d&h=%d"
 	    "&algo=%s&interp=%s&step=%.17g&compositing=%s&termination=%.17g"
-	    "&skip=%d&scalar=%d&cuboid=%d,%d,%d&cuboid_budget=%d&tile=%d,%d"
-	    "&format=%s&quality=%d&tf=",
+	    "&skip=%d&scalar=%d&isa=%s&cuboid=%d,%d,%d&cuboid_budget=%d"
+	    "&tile=%d,%d&format=%s&quality=%d&tf=",
 	    c->azimuth_deg, c->elevation_deg, c->distance, c->fov_deg,
 	    c->orthographic, c->width, c->height, cb_algo_name(p->algo),
 	    cb_interp_name(p->interp), p->sample_distance,
 	    cb_compositing_name(p->compositing), p->termination, p->skip,
-	    p->scalar, p->cuboid[0], p->cuboid[1], p->cuboid[2],
-	    p->cuboid_budget, p->tile, p->task_tile,
+	    p->scalar, cb_isa_name(p->isa), p->cuboid[0], p->cuboid[1],
+	    p->cuboid[2], p->cuboid_budget, p->tile, p->task_tile,
 	    rq->format == QUERY_PNG ? "png" : "jpeg", rq->quality);
 	if (n < 0 || (size_t)n >= len)
 		return -1;

@@ -52,7 +52,7 @@ typedef struct render_query {
 /*
  * Parses the parameters of /render: volume, az, el, dist, fov, ortho,
  * w, h, tf, algo, interp, format, quality, step, compositing,
- * termination, skip, scalar, paper, cuboid, cuboid_budget. Defaults:
+ * termination, skip, scalar, paper, cuboid, cuboid_budget, isa. Defaults:
  * 512 x 512, cuboid order, nearest, PNG, grey, fit distance, the
  * library's other defaults (cb_render_params_default); paper=1 starts
  * from cb_render_params_paper() instead, whatever its position. Returns 0, 400

@@ -117,9 +117,10 @@ static inline char *fz_string(const uint8_t *data, size_t n)
 }
 
 /*
- * Renders vol at w x h with every algorithm (and the scalar loop) and
- * checks the library's promise that all of them give the same bytes.
- * Returns the cb_render result of the first (pixel order) render.
+ * Renders vol at w x h with every algorithm and every sample loop the CPU
+ * runs (scalar, AVX2, AVX-512) and checks the library's promise that all
+ * of them give the same bytes. Returns the cb_render result of the first
+ * (scalar pixel order) render.
  */
 static inline int fz_render_all_equal(const cb_volume *vol, cb_render_params p,
 				      int w, int h)
@@ -137,30 +138,35 @@ static inline int fz_render_all_equal(const cb_volume *vol, cb_render_params p,
 	if (rc == CB_OK) {
 		static const struct {
 			cb_algo algo;
-			int scalar;
-		} runs[] = {{CB_ALGO_PIXEL, 0},
-			    {CB_ALGO_TILED, 0},
-			    {CB_ALGO_CUBOID, 0},
-			    {CB_ALGO_CUBOID, 1}};
+			cb_isa isa;
+		} runs[] = {{CB_ALGO_PIXEL, CB_ISA_AVX2},
+			    {CB_ALGO_TILED, CB_ISA_AVX2},
+			    {CB_ALGO_CUBOID, CB_ISA_AVX2},
+			    {CB_ALGO_PIXEL, CB_ISA_AVX512},
+			    {CB_ALGO_TILED, CB_ISA_AVX512},
+			    {CB_ALGO_CUBOID, CB_ISA_AVX512},
+			    {CB_ALGO_CUBOID, CB_ISA_SCALAR}};
+		p.scalar = 0;
 		for (size_t i = 0; i < sizeof runs / sizeof runs[0]; i++) {
+			if (!cb_isa_available(runs[i].isa))
+				continue;
 			p.algo = runs[i].algo;
-			p.scalar = runs[i].scalar;
+			p.isa = runs[i].isa;
 			cb_error e2 = {0};
 			int rc2 = cb_render(vol, &p, NULL, img, NULL, &e2);
 			FZ_CHECK(rc2 == CB_OK,
-				 "%s%s fails (%d: %s) where "
+				 "%s %s fails (%d: %s) where "
 				 "pixel order renders",
-				 cb_algo_name(p.algo),
-				 p.scalar ? " scalar" : "", rc2, e2.message);
+				 cb_algo_name(p.algo), cb_isa_name(p.isa), rc2,
+				 e2.message);
 			size_t diff = 0;
 			while (diff < bytes && img[diff] == ref[diff])
 				diff++;
 			FZ_CHECK(diff == bytes,
-				 "%s%s differs from scalar pixel order at "
+				 "%s %s differs from scalar pixel order at "
 				 "byte %zu (pixel %zu of %dx%d)",
-				 cb_algo_name(p.algo),
-				 p.scalar ? " scalar" : "", diff, diff / 3, w,
-				 h);
+				 cb_algo_name(p.algo), cb_isa_name(p.isa), diff,
+				 diff / 3, w, h);
 		}
 	} else {
 		FZ_CHECK(err.message[0] != '\0',

@@ -82,6 +82,8 @@ for i, s in enumerate([
     "w=8&h=8&cuboid=auto&cuboid_budget=512", "cuboid_budget=511",
     "w=8&h=8&paper=1&algo=pixel", "termination=0", "termination=1.5",
     "cuboid=0x1x1", "cuboid=16384x16384x16384&w=4&h=4", "skip=2",
+    "w=12&h=10&isa=avx512&algo=tiled", "w=12&h=10&isa=avx2&interp=linear",
+    "isa=scalar&paper=1&w=8&h=8", "isa=sse2",
 ]):
     put(d, "seed%02d" % i, s)
 

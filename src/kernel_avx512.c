@@ -1,0 +1,387 @@
+/*
+ * kernel_avx512.c - the sample loop for 16 rays at once (AVX-512F/BW/DQ/VL).
+ *
+ * The float operations of each lane are those of the scalar loop in
+ * frame.h, in the same order, as in kernel_avx2.c: pos = p0 - (float)n * r
+ * as a multiply then a subtract, truncation to the voxel, the same
+ * interpolation steps, c = c * t + ca (or c + T * ca, T * t) as a multiply
+ * then an add; no fused multiply-add, no reciprocal or min/max
+ * approximations. Every ray therefore gets the same bytes in any lane of
+ * either vector loop or in the scalar one.
+ *
+ * What differs from the AVX2 loop is bookkeeping, not arithmetic:
+ * - Mask registers: a lane that is done keeps its colour through a masked
+ *   add/multiply (no identity table entry is needed) and reads voxel 0.
+ * - A ray that terminates (front to back) stops compositing through the
+ *   mask, but its sample index keeps advancing; the index is set to n_end
+ *   when the ray is written back. The position and the voxel loads of the
+ *   next sample therefore never wait for this sample's compositing, whose
+ *   latency (load, table, transpose, multiply, compare) the AVX2 loop puts
+ *   on its loop-carried chain.
+ * - Cuboid order refills a lane by masked broadcasts from the ray arrays
+ *   straight into the lane, rather than through memory.
+ *
+ * Voxel offsets are 32-bit, as in the AVX2 loop (cb_kernel_avx512_usable()
+ * refuses storage of 2 GiB or more).
+ */
+#include "kernel.h"
+
+#if defined(__x86_64__) || defined(__i386__)
+#include <immintrin.h>
+#include <string.h>
+
+#define TARGET_AVX512 target("avx512f,avx512bw,avx512dq,avx512vl")
+#define AVX512 __attribute__((TARGET_AVX512, always_inline)) inline
+
+static AVX512 __m512 lerp16(__m512 a, __m512 b, __m512 t)
+{
+	/* a + t * (b - a): subtract, multiply, add, as in frame.h */
+	return _mm512_add_ps(a, _mm512_mul_ps(t, _mm512_sub_ps(b, a)));
+}
+
+/* Colour and transmittance of 16 rays, one register per component. */
+typedef struct lanes16 {
+	__m512 r, g, b, t;
+} lanes16;
+
+/* Four table rows (16 bytes each) in the four 128-bit lanes. */
+static AVX512 __m512 rows4(const cb_rgbt *table, int32_t e0, int32_t e1,
+			   int32_t e2, int32_t e3)
+{
+	__m512 v = _mm512_castps128_ps512(_mm_load_ps(&table[e0].r));
+	v = _mm512_insertf32x4(v, _mm_load_ps(&table[e1].r), 1);
+	v = _mm512_insertf32x4(v, _mm_load_ps(&table[e2].r), 2);
+	return _mm512_insertf32x4(v, _mm_load_ps(&table[e3].r), 3);
+}
+
+/* The table entries of the 16 lanes: a 16 x 4 transpose of 16-byte rows,
+ * done within 128-bit lanes so that lane k gets entry ent[k]. */
+static AVX512 lanes16 load_entries16(const cb_rgbt *table, const int32_t *ent)
+{
+	const __m512 a = rows4(table, ent[0], ent[4], ent[8], ent[12]);
+	const __m512 b = rows4(table, ent[1], ent[5], ent[9], ent[13]);
+	const __m512 c = rows4(table, ent[2], ent[6], ent[10], ent[14]);
+	const __m512 d = rows4(table, ent[3], ent[7], ent[11], ent[15]);
+	const __m512 t0 = _mm512_unpacklo_ps(a, b); /* r0 r1 g0 g1 | ... */
+	const __m512 t1 = _mm512_unpackhi_ps(a, b); /* b0 b1 t0 t1 | ... */
+	const __m512 t2 = _mm512_unpacklo_ps(c, d);
+	const __m512 t3 = _mm512_unpackhi_ps(c, d);
+	lanes16 e;
+	e.r = _mm512_shuffle_ps(t0, t2, 0x44);
+	e.g = _mm512_shuffle_ps(t0, t2, 0xee);
+	e.b = _mm512_shuffle_ps(t1, t3, 0x44);
+	e.t = _mm512_shuffle_ps(t1, t3, 0xee);
+	return e;
+}
+
+/* Table entries of one sample of each lane in go at (x, y, z); the other
+ * lanes read voxel 0 and get entry 0, which the caller masks out. */
+static AVX512 lanes16 classify16(const cb_frame *f, cb_interp interp, __m512 x,
+				 __m512 y, __m512 z, __mmask16 go)
+{
+	const __m512i pitch_y = _mm512_set1_epi32((int)f->pitch_y),
+		      pitch_z = _mm512_set1_epi32((int)f->pitch_z);
+	_Alignas(64) int32_t ent[16];
+	if (interp == CB_INTERP_LINEAR) {
+		const __m512 half = _mm512_set1_ps(0.5f);
+		const __m512 ux = _mm512_add_ps(x, half),
+			     uy = _mm512_add_ps(y, half),
+			     uz = _mm512_add_ps(z, half);
+		const __m512i ix = _mm512_cvttps_epi32(ux),
+			      iy = _mm512_cvttps_epi32(uy),
+			      iz = _mm512_cvttps_epi32(uz);
+		const __m512 fx = _mm512_sub_ps(ux, _mm512_cvtepi32_ps(ix)),
+			     fy = _mm512_sub_ps(uy, _mm512_cvtepi32_ps(iy)),
+			     fz = _mm512_sub_ps(uz, _mm512_cvtepi32_ps(iz));
+		const __m512i idx = _mm512_maskz_add_epi32(
+		    go, ix,
+		    _mm512_add_epi32(_mm512_mullo_epi32(iy, pitch_y),
+				     _mm512_mullo_epi32(iz, pitch_z)));
+		/* Four gathers of a voxel and its +x neighbour (the low two
+		 * bytes of each dword; the storage has slack after its last
+		 * row for the two bytes beyond). */
+		const uint8_t *b = f->origin - 1 - f->pitch_y - f->pitch_z;
+		const __m512i zero = _mm512_setzero_si512();
+		const __m512i w00 =
+		    _mm512_mask_i32gather_epi32(zero, go, idx, b, 1);
+		const __m512i w10 = _mm512_mask_i32gather_epi32(
+		    zero, go, idx, b + f->pitch_y, 1);
+		const __m512i w01 = _mm512_mask_i32gather_epi32(
+		    zero, go, idx, b + f->pitch_z, 1);
+		const __m512i w11 = _mm512_mask_i32gather_epi32(
+		    zero, go, idx, b + f->pitch_y + f->pitch_z, 1);
+		const __m512i byte = _mm512_set1_epi32(0xff);
+#define LO(w) _mm512_cvtepi32_ps(_mm512_and_si512(w, byte))
+#define HI(w)                                                                  \
+	_mm512_cvtepi32_ps(_mm512_and_si512(_mm512_srli_epi32(w, 8), byte))
+		const __m512 a00 = lerp16(LO(w00), HI(w00), fx);
+		const __m512 a10 = lerp16(LO(w10), HI(w10), fx);
+		const __m512 a01 = lerp16(LO(w01), HI(w01), fx);
+		const __m512 a11 = lerp16(LO(w11), HI(w11), fx);
+#undef LO
+#undef HI
+		const __m512 b0 = lerp16(a00, a10, fy);
+		const __m512 b1 = lerp16(a01, a11, fy);
+		const __m512 v = lerp16(b0, b1, fz);
+		const __m512i e = _mm512_maskz_cvttps_epi32(
+		    go,
+		    _mm512_add_ps(
+			_mm512_mul_ps(v, _mm512_set1_ps(CB_LINEAR_TABLE_SCALE)),
+			half));
+		_mm512_store_si512(ent, e);
+	} else {
+		const __m512i idx = _mm512_maskz_add_epi32(
+		    go, _mm512_cvttps_epi32(x),
+		    _mm512_add_epi32(
+			_mm512_mullo_epi32(_mm512_cvttps_epi32(y), pitch_y),
+			_mm512_mullo_epi32(_mm512_cvttps_epi32(z), pitch_z)));
+		_Alignas(64) int32_t off[16];
+		_mm512_store_si512(off, idx);
+		const uint8_t *o = f->origin;
+		for (int k = 0; k < 16; k++)
+			ent[k] = o[off[k]];
+	}
+	return load_entries16(f->table, ent);
+}
+
+/*
+ * Composites entries e into the lanes of c in live, lane by lane the
+ * scalar cb_composite: back to front c = c * t + ca; front to back
+ * c = c + T * ca, T = T * t. Returns the live lanes that terminate (front
+ * to back, T < t_min).
+ */
+static AVX512 __mmask16 composite16(lanes16 *c, const lanes16 *e, int ftb,
+				    __m512 t_min, __mmask16 live)
+{
+	if (!ftb) {
+		c->r = _mm512_mask_add_ps(c->r, live, _mm512_mul_ps(c->r, e->t),
+					  e->r);
+		c->g = _mm512_mask_add_ps(c->g, live, _mm512_mul_ps(c->g, e->t),
+					  e->g);
+		c->b = _mm512_mask_add_ps(c->b, live, _mm512_mul_ps(c->b, e->t),
+					  e->b);
+		return 0;
+	}
+	c->r = _mm512_mask_add_ps(c->r, live, c->r, _mm512_mul_ps(c->t, e->r));
+	c->g = _mm512_mask_add_ps(c->g, live, c->g, _mm512_mul_ps(c->t, e->g));
+	c->b = _mm512_mask_add_ps(c->b, live, c->b, _mm512_mul_ps(c->t, e->b));
+	c->t = _mm512_mask_mul_ps(c->t, live, c->t, e->t);
+	return _mm512_mask_cmp_ps_mask(live, c->t, t_min, _CMP_LT_OQ);
+}
+
+/*
+ * Pixel and tiled order: rays i0..i0+15 of rs whose bit is set in mask, to
+ * their ends. go: lanes with samples left (drives the sample index and the
+ * loads); dead: lanes that terminated (they stop compositing, and end the
+ * loop once every lane in go is dead).
+ */
+static AVX512 void march16(const cb_frame *f, cb_interp interp, int ftb,
+			   cb_rays *rs, int i0, unsigned lane_mask)
+{
+	const __mmask16 mine = (__mmask16)lane_mask;
+	__m512i n = _mm512_maskz_loadu_epi32(mine, rs->n + i0);
+	const __m512i end = _mm512_maskz_loadu_epi32(mine, rs->n_end + i0);
+	__mmask16 go = _mm512_mask_cmpgt_epi32_mask(mine, end, n);
+	if (!go)
+		return;
+	const __m512 px = _mm512_maskz_loadu_ps(mine, rs->p0[0] + i0),
+		     py = _mm512_maskz_loadu_ps(mine, rs->p0[1] + i0),
+		     pz = _mm512_maskz_loadu_ps(mine, rs->p0[2] + i0);
+	const __m512 rx = _mm512_maskz_loadu_ps(mine, rs->r[0] + i0),
+		     ry = _mm512_maskz_loadu_ps(mine, rs->r[1] + i0),
+		     rz = _mm512_maskz_loadu_ps(mine, rs->r[2] + i0);
+	const __m512 t_min = _mm512_set1_ps(f->t_min);
+	const __m512i one = _mm512_set1_epi32(1);
+	lanes16 c = {_mm512_maskz_loadu_ps(mine, rs->c[0] + i0),
+		     _mm512_maskz_loadu_ps(mine, rs->c[1] + i0),
+		     _mm512_maskz_loadu_ps(mine, rs->c[2] + i0),
+		     _mm512_maskz_loadu_ps(mine, rs->c[3] + i0)};
+	__mmask16 dead = 0, live = go;
+	for (;;) {
+		const __m512 fn = _mm512_cvtepi32_ps(n);
+		const __m512 x = _mm512_sub_ps(px, _mm512_mul_ps(fn, rx));
+		const __m512 y = _mm512_sub_ps(py, _mm512_mul_ps(fn, ry));
+		const __m512 z = _mm512_sub_ps(pz, _mm512_mul_ps(fn, rz));
+		const lanes16 e = classify16(f, interp, x, y, z, go);
+		dead |= composite16(&c, &e, ftb, t_min, live);
+		n = _mm512_mask_add_epi32(n, go, n, one);
+		go = _mm512_mask_cmpgt_epi32_mask(go, end, n);
+		live = go & (__mmask16)~dead;
+		if (!live)
+			break;
+	}
+	/* a terminated ray is done: n = n_end (the others are there) */
+	n = _mm512_mask_mov_epi32(n, dead, end);
+	_mm512_mask_storeu_epi32(rs->n + i0, mine, n);
+	_mm512_mask_storeu_ps(rs->c[0] + i0, mine, c.r);
+	_mm512_mask_storeu_ps(rs->c[1] + i0, mine, c.g);
+	_mm512_mask_storeu_ps(rs->c[2] + i0, mine, c.b);
+	_mm512_mask_storeu_ps(rs->c[3] + i0, mine, c.t);
+}
+
+/* Lane k of v (a masked broadcast load of *p into that lane). */
+static AVX512 __m512 put_ps(__m512 v, __mmask16 k, const float *p)
+{
+	return _mm512_mask_broadcastss_ps(v, k, _mm_load_ss(p));
+}
+
+static AVX512 __m512i put_epi32(__m512i v, __mmask16 k, const int32_t *p)
+{
+	return _mm512_mask_set1_epi32(v, k, *p);
+}
+
+/*
+ * Cuboid order: marches a list of rays, each until it crosses the plane of
+ * the face it was listed for (or ends, or terminates), keeping all 16
+ * lanes busy: a lane whose ray leaves writes it back and takes the next ray
+ * of the list.
+ */
+static AVX512 void march_list16(const cb_frame *f, cb_interp interp, int ftb,
+				cb_rays *rs, const uint32_t *list, int count,
+				const cb_face_rule *rules)
+{
+	_Alignas(64) int32_t l_n[16];
+	_Alignas(64) float l_c[4][16];
+	int32_t l_idx[16];
+	const __m512 t_min = _mm512_set1_ps(f->t_min);
+	const __m512i one = _mm512_set1_epi32(1);
+	int next = 0;
+	/* valid: lanes holding a ray; ax0/ax1: the lane's rule tests x / y
+	 * (else z); side0: it leaves at pos < plane (else pos >= plane);
+	 * dead: its ray terminated (its n is then set to n_end) */
+	unsigned valid = 0, ax0 = 0, ax1 = 0, side0 = 0, dead = 0;
+	unsigned refill = 0xffff;
+	__m512i n = _mm512_setzero_si512(), end = n;
+	__m512 px = _mm512_setzero_ps(), py = px, pz = px, rx = px, ry = px,
+	       rz = px, plane = px;
+	lanes16 c = {px, px, px, px};
+	for (;;) {
+		if (refill) {
+			if (refill & valid) {
+				_mm512_store_si512(l_n, n);
+				_mm512_store_ps(l_c[0], c.r);
+				_mm512_store_ps(l_c[1], c.g);
+				_mm512_store_ps(l_c[2], c.b);
+				_mm512_store_ps(l_c[3], c.t);
+			}
+			for (unsigned m = refill; m; m &= m - 1) {
+				const int k = __builtin_ctz(m);
+				const unsigned bit = 1u << k;
+				if (valid & bit) { /* write back the ray */
+					const int i = l_idx[k];
+					rs->n[i] =
+					    dead & bit ? rs->n_end[i] : l_n[k];
+					for (int a = 0; a < 4; a++)
+						rs->c[a][i] = l_c[a][k];
+				}
+				dead &= ~bit;
+				if (next == count) {
+					valid &= ~bit;
+					continue;
+				}
+				const uint32_t e = list[next++];
+				const cb_face_rule *rule = &rules[e & 7];
+				const int i = (int)(e >> 3);
+				const __mmask16 kb = (__mmask16)bit;
+				l_idx[k] = i;
+				valid |= bit;
+				n = put_epi32(n, kb, &rs->n[i]);
+				end = put_epi32(end, kb, &rs->n_end[i]);
+				px = put_ps(px, kb, &rs->p0[0][i]);
+				py = put_ps(py, kb, &rs->p0[1][i]);
+				pz = put_ps(pz, kb, &rs->p0[2][i]);
+				rx = put_ps(rx, kb, &rs->r[0][i]);
+				ry = put_ps(ry, kb, &rs->r[1][i]);
+				rz = put_ps(rz, kb, &rs->r[2][i]);
+				c.r = put_ps(c.r, kb, &rs->c[0][i]);
+				c.g = put_ps(c.g, kb, &rs->c[1][i]);
+				c.b = put_ps(c.b, kb, &rs->c[2][i]);
+				c.t = put_ps(c.t, kb, &rs->c[3][i]);
+				plane = put_ps(plane, kb, &rule->plane);
+				ax0 = rule->axis == 0 ? ax0 | bit : ax0 & ~bit;
+				ax1 = rule->axis == 1 ? ax1 | bit : ax1 & ~bit;
+				side0 = rule->side ? side0 & ~bit : side0 | bit;
+			}
+			refill = 0;
+			if (!valid)
+				break;
+		}
+		const __m512 fn = _mm512_cvtepi32_ps(n);
+		const __m512 x = _mm512_sub_ps(px, _mm512_mul_ps(fn, rx));
+		const __m512 y = _mm512_sub_ps(py, _mm512_mul_ps(fn, ry));
+		const __m512 z = _mm512_sub_ps(pz, _mm512_mul_ps(fn, rz));
+		__m512 q = _mm512_mask_blend_ps((__mmask16)ax1, z, y);
+		q = _mm512_mask_blend_ps((__mmask16)ax0, q, x);
+		/* side 1 leaves at q >= plane, side 0 at q < plane */
+		const unsigned ge = _mm512_cmp_ps_mask(q, plane, _CMP_GE_OQ);
+		const unsigned more = _mm512_cmpgt_epi32_mask(end, n);
+		const unsigned done = valid & ((ge ^ side0) | ~more | dead);
+		if (done) {
+			refill = done;
+			continue;
+		}
+		const __mmask16 go = (__mmask16)valid;
+		const lanes16 e = classify16(f, interp, x, y, z, go);
+		dead = composite16(&c, &e, ftb, t_min, go);
+		n = _mm512_mask_add_epi32(n, go, n, one);
+	}
+}
+
+/* One specialised loop per (interp, compositing), chosen per call. */
+#define VARIANTS(NAME, INTERP, FTB)                                            \
+	__attribute__((TARGET_AVX512)) static void march16_##NAME(             \
+	    const cb_frame *f, cb_rays *rs, int i0, unsigned mask)             \
+	{                                                                      \
+		march16(f, INTERP, FTB, rs, i0, mask);                         \
+	}                                                                      \
+	__attribute__((TARGET_AVX512)) static void list16_##NAME(              \
+	    const cb_frame *f, cb_rays *rs, const uint32_t *list, int count,   \
+	    const cb_face_rule *rules)                                         \
+	{                                                                      \
+		march_list16(f, INTERP, FTB, rs, list, count, rules);          \
+	}
+VARIANTS(nearest_btf, CB_INTERP_NEAREST, 0)
+VARIANTS(nearest_ftb, CB_INTERP_NEAREST, 1)
+VARIANTS(linear_btf, CB_INTERP_LINEAR, 0)
+VARIANTS(linear_ftb, CB_INTERP_LINEAR, 1)
+
+void cb_march16_avx512(const cb_frame *f, cb_rays *rs, int i0, unsigned mask)
+{
+	CB_KERNEL_PICK(f, march16)(f, rs, i0, mask);
+}
+
+void cb_march_list_avx512(const cb_frame *f, cb_rays *rs, const uint32_t *list,
+			  int count, const cb_face_rule *rules)
+{
+	CB_KERNEL_PICK(f, list16)(f, rs, list, count, rules);
+}
+
+int cb_kernel_avx512_usable(const cb_volume *vol)
+{
+	if (vol && !cb_kernel_offsets_fit(vol))
+		return 0;
+	__builtin_cpu_init();
+	return __builtin_cpu_supports("avx512f") &&
+	       __builtin_cpu_supports("avx512bw") &&
+	       __builtin_cpu_supports("avx512dq") &&
+	       __builtin_cpu_supports("avx512vl");
+}
+
+#else
+void cb_march16_avx512(const cb_frame *f, cb_rays *rs, int i0, unsigned mask)
+{
+	(void)f, (void)rs, (void)i0, (void)mask;
+}
+
+void cb_march_list_avx512(const cb_frame *f, cb_rays *rs, const uint32_t *list,
+			  int count, const cb_face_rule *rules)
+{
+	(void)f, (void)rs, (void)list, (void)count, (void)rules;
+}
+
+int cb_kernel_avx512_usable(const cb_volume *vol)
+{
+	(void)vol;
+	return 0;
+}
+#endif
