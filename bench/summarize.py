@@ -31,6 +31,19 @@ def main(paths):
               f" | {s['best_cuboid_over_best_pixel']:.2f} | {s['worst_cuboid_over_best_pixel']:.2f}"
               f" | {s['worst_cuboid_over_worst_tiled']:.2f} |")
         details.append((name, rows))
+    print("\n| run | median ms pixel | tiled | cuboid | slowest view ms pixel | tiled | cuboid"
+          " | cuboid / pixel (median) | cuboid / pixel (slowest) | cuboid / tiled (slowest) |")
+    print("|" + "---|" * 10)
+    for name, rows in details:
+        med, worst = {}, {}
+        for algo in ("pixel", "tiled", "cuboid"):
+            ms = sorted(r["median_ms"] for r in rows if r["algo"] == algo)
+            med[algo] = ms[len(ms) // 2] if ms else float("nan")
+            worst[algo] = ms[-1] if ms else float("nan")
+        print(f"| {name} | {med['pixel']:.1f} | {med['tiled']:.1f} | {med['cuboid']:.1f}"
+              f" | {worst['pixel']:.1f} | {worst['tiled']:.1f} | {worst['cuboid']:.1f}"
+              f" | {med['cuboid'] / med['pixel']:.2f} | {worst['cuboid'] / worst['pixel']:.2f}"
+              f" | {worst['cuboid'] / worst['tiled']:.2f} |")
     for name, rows in details:
         by_view = defaultdict(dict)
         for r in rows:
