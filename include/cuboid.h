@@ -321,7 +321,9 @@ typedef struct cb_camera {
 
 /* Injected parallel-for: run(self, n, fn, ctx) calls fn(ctx, i) for every
  * i in 0..n-1, in any order on any threads, and returns when all are done.
- * A NULL cb_parallel_for (or NULL run) runs the tasks serially. */
+ * A NULL cb_parallel_for (or NULL run) runs the tasks serially. To cancel a
+ * frame, run may skip tasks: cb_render then still returns safely (no crash,
+ * no leak), but the image is undefined and must be thrown away. */
 typedef void (*cb_task_fn)(void *ctx, int index);
 typedef struct cb_parallel_for {
 	void (*run)(void *self, int n, cb_task_fn fn, void *ctx);

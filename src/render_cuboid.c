@@ -890,6 +890,14 @@ int cb_render_cuboid_order(const cb_frame *f, const cb_render_params *p,
 		cf.skip = &grid;
 	}
 	memset(cf.stats, 0, (size_t)ntiles * sizeof *cf.stats);
+	/* Every box starts empty: the parallel-for may skip tasks (a cancelled
+	 * frame, see cb_parallel_for), and binning must then see no cuboid,
+	 * not what the allocation held (finding F11: out-of-bounds bins). */
+	for (int32_t i = 0; i < ncub; i++) {
+		int32_t *b = &cf.bbox[4 * (size_t)i];
+		b[0] = b[1] = 1;
+		b[2] = b[3] = 0;
+	}
 	rc = visit_order(&cf, p);
 	if (rc)
 		goto out;

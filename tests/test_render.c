@@ -779,6 +779,76 @@ static void test_render_allocation_failure(void **state)
 	}
 }
 
+/* An allocator whose memory starts as junk (0xA5 bytes), counting live
+ * blocks: uninitialised state then shows as wrong indices at once. */
+typedef struct junk_alloc {
+	cb_allocator base;
+	long live;
+} junk_alloc;
+
+static void *junk_malloc(void *ctx, size_t size, size_t align)
+{
+	junk_alloc *ja = ctx;
+	size_t rounded = (size + align - 1) / align * align;
+	void *p = aligned_alloc(align, rounded ? rounded : align);
+	if (p) {
+		memset(p, 0xA5, rounded);
+		ja->live++;
+	}
+	return p;
+}
+
+static void junk_free(void *ctx, void *ptr)
+{
+	junk_alloc *ja = ctx;
+	if (ptr)
+		ja->live--;
+	free(ptr);
+}
+
+/* A parallel-for that cancels: runs only the tasks i with i % 2 == keep
+ * (keep = 2: none), as the server does for a frame past its deadline. */
+static void skipping_run(void *self, int n, cb_task_fn fn, void *ctx)
+{
+	const int keep = *(const int *)self;
+	for (int i = 0; i < n; i++)
+		if (i % 2 == keep)
+			fn(ctx, i);
+}
+
+/* Finding F11: a frame whose tasks are skipped must still return safely
+ * (cuboid order's binning read projection boxes that no task wrote). */
+static void test_skipped_tasks(void **state)
+{
+	fixture *fx = *state;
+	static const double views[][2] = {{30, 20}, {0, 90}, {135, -35}};
+	for (int keep = 0; keep <= 2; keep++)
+		for (int algo = 0; algo < 3; algo++)
+			for (size_t v = 0; v < sizeof views / sizeof views[0];
+			     v++) {
+				cb_render_params p;
+				cb_render_params_default(&p);
+				p.tf = &fx->tf;
+				p.algo = (cb_algo)algo;
+				p.camera.azimuth_deg = views[v][0];
+				p.camera.elevation_deg = views[v][1];
+				p.camera.width = 96;
+				p.camera.height = 80;
+				p.task_tile = 32;
+				junk_alloc ja = {{junk_malloc, junk_free, NULL},
+						 0};
+				ja.base.ctx = &ja;
+				p.alloc = &ja.base;
+				int k = keep;
+				cb_parallel_for pf = {skipping_run, &k};
+				uint8_t rgb[96 * 80 * 3];
+				assert_int_equal(cb_render(fx->vol[0], &p, &pf,
+							   rgb, NULL, NULL),
+						 CB_OK);
+				assert_int_equal(ja.live, 0);
+			}
+}
+
 /* Ray state is per tile, not per frame: the bytes a frame allocates do
  * not grow with the image (beyond the tile bins). */
 static void test_stats_and_state_size(void **state)
@@ -812,6 +882,7 @@ int main(void)
 	    cmocka_unit_test(test_camera_orientation),
 	    cmocka_unit_test(test_params_rejected),
 	    cmocka_unit_test(test_render_allocation_failure),
+	    cmocka_unit_test(test_skipped_tasks),
 	    cmocka_unit_test(test_stats_and_state_size),
 	};
 	return cmocka_run_group_tests(tests, setup, teardown);
