@@ -201,20 +201,40 @@ static AVX2 void march8(const cb_frame *f, cb_interp interp, int ftb,
 	lanes8 c = {
 	    _mm256_loadu_ps(rs->c[0] + i0), _mm256_loadu_ps(rs->c[1] + i0),
 	    _mm256_loadu_ps(rs->c[2] + i0), _mm256_loadu_ps(rs->c[3] + i0)};
+	__m256i dead = _mm256_setzero_si256(); /* terminated (front to back) */
 	for (;;) {
 		const __m256 fn = _mm256_cvtepi32_ps(n);
 		const __m256 x = _mm256_sub_ps(px, _mm256_mul_ps(fn, rx));
 		const __m256 y = _mm256_sub_ps(py, _mm256_mul_ps(fn, ry));
 		const __m256 z = _mm256_sub_ps(pz, _mm256_mul_ps(fn, rz));
 		const lanes8 e = classify8(f, interp, x, y, z, active);
-		const __m256i term = composite8(&c, &e, ftb, t_min);
+		if (ftb) {
+			/* A ray that terminated keeps its colour while its
+			 * index runs on with the others: the next sample's
+			 * position and loads then never wait for this
+			 * sample's compositing (loads, table, multiply,
+			 * compare), which would otherwise be the loop's
+			 * carried dependency. */
+			const lanes8 before = c;
+			const __m256i term = composite8(&c, &e, ftb, t_min);
+			const __m256 keep = _mm256_castsi256_ps(dead);
+			c.r = _mm256_blendv_ps(c.r, before.r, keep);
+			c.g = _mm256_blendv_ps(c.g, before.g, keep);
+			c.b = _mm256_blendv_ps(c.b, before.b, keep);
+			c.t = _mm256_blendv_ps(c.t, before.t, keep);
+			dead = _mm256_or_si256(dead,
+					       _mm256_and_si256(term, active));
+		} else {
+			composite8(&c, &e, ftb, t_min);
+		}
 		n = _mm256_sub_epi32(n, active); /* active lanes are -1 */
-		/* a terminated ray is done: n = n_end */
-		n = _mm256_blendv_epi8(n, end, _mm256_and_si256(term, active));
 		active = _mm256_and_si256(active, _mm256_cmpgt_epi32(end, n));
-		if (_mm256_testz_si256(active, active))
+		const __m256i live = _mm256_andnot_si256(dead, active);
+		if (_mm256_testz_si256(live, live))
 			break;
 	}
+	/* a terminated ray is done: n = n_end */
+	n = _mm256_blendv_epi8(n, end, dead);
 	_mm256_maskstore_epi32(rs->n + i0, mine, n);
 	_mm256_maskstore_ps(rs->c[0] + i0, mine, c.r);
 	_mm256_maskstore_ps(rs->c[1] + i0, mine, c.g);
@@ -241,13 +261,17 @@ static AVX2 void march_list(const cb_frame *f, cb_interp interp, int ftb,
 	for (int k = 0; k < 8; k++)
 		l_idx[k] = -1;
 	unsigned refill = 0xff;
-	__m256i n = _mm256_setzero_si256(), end = n, valid = n, ax0 = n,
-		ax1 = n, side0 = n;
+	__m256i n = _mm256_setzero_si256(), end = n, valid = n, dead = n,
+		ax0 = n, ax1 = n, side0 = n;
 	__m256 px = _mm256_setzero_ps(), py = px, pz = px, rx = px, ry = px,
 	       rz = px, plane = px;
 	lanes8 c = {px, px, px, px};
 	for (;;) {
 		if (refill) {
+			/* a terminated ray is done: n = n_end; every dead
+			 * lane is among the refilled ones */
+			n = _mm256_blendv_epi8(n, end, dead);
+			dead = _mm256_setzero_si256();
 			_mm256_store_si256((__m256i *)l_n, n);
 			_mm256_store_ps(l_c[0], c.r);
 			_mm256_store_ps(l_c[1], c.g);
@@ -317,8 +341,8 @@ static AVX2 void march_list(const cb_frame *f, cb_interp interp, int ftb,
 		    _mm256_castps_si256(_mm256_cmp_ps(q, plane, _CMP_GE_OQ));
 		const __m256i ended = _mm256_xor_si256(
 		    _mm256_cmpgt_epi32(end, n), _mm256_set1_epi32(-1));
-		const __m256i leave =
-		    _mm256_or_si256(_mm256_xor_si256(ge, side0), ended);
+		const __m256i leave = _mm256_or_si256(
+		    _mm256_or_si256(_mm256_xor_si256(ge, side0), ended), dead);
 		const __m256i done = _mm256_and_si256(valid, leave);
 		if (!_mm256_testz_si256(done, done)) {
 			refill = (unsigned)_mm256_movemask_ps(
@@ -328,8 +352,9 @@ static AVX2 void march_list(const cb_frame *f, cb_interp interp, int ftb,
 		const lanes8 e = classify8(f, interp, x, y, z, valid);
 		const __m256i term = composite8(&c, &e, ftb, t_min);
 		n = _mm256_sub_epi32(n, valid); /* valid lanes are -1 */
-		/* a terminated ray is done: n = n_end */
-		n = _mm256_blendv_epi8(n, end, term);
+		/* A terminated ray leaves at the next step (refill sets its n
+		 * to n_end); n itself never waits for the compositing. */
+		dead = _mm256_and_si256(term, valid);
 	}
 }
 
