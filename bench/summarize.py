@@ -12,17 +12,22 @@ def main(paths):
           " | worst cuboid / best pixel | worst cuboid / worst tiled |")
     print("|" + "---|" * 13)
     details = []
+    runs = []
     for path in paths:
-        rows, summary = [], None
+        # One run per file, or per sample loop when cuboid-bench ran
+        # several side by side (--isa a,b: rows and summaries carry "isa").
+        rows, summaries = defaultdict(list), {}
         for line in open(path):
             d = json.loads(line)
             if d.get("summary"):
-                summary = d
+                summaries[d.get("isa")] = d
             else:
-                rows.append(d)
-        if not summary:
-            continue
-        name = path.rsplit("/", 1)[-1].rsplit(".", 1)[0]
+                rows[d.get("isa")].append(d)
+        base = path.rsplit("/", 1)[-1].rsplit(".", 1)[0]
+        for isa, summary in summaries.items():
+            name = f"{base} [{isa}]" if len(summaries) > 1 else base
+            runs.append((name, rows[isa], summary))
+    for name, rows, summary in runs:
         s = summary
         print(f"| {name} | {s['views']} | {s['best_pixel_ns']:.2f} | {s['worst_pixel_ns']:.2f}"
               f" | {s['best_tiled_ns']:.2f} | {s['worst_tiled_ns']:.2f}"
