@@ -6,7 +6,9 @@
 #   brute   the same brute-force work with this project's loops: 8-ray
 #           vector loop, view-dependent cuboid shape (back to front, no
 #           termination, no skipping)
-#   product the defaults: front to back, termination at 0.99, skipping
+#   product the defaults: front to back, termination at 0.99, the widest
+#           vector loop (no skipping: off by default)
+#   skip    the defaults plus empty-space skipping (--skip)
 #   bench/run-benchmarks.sh [OUTDIR]      (default build/bench)
 # Environment: SIZES="256 512 1024", FRAMES=5, THREADS=1, VIEWS=all,
 # CH2=volumes/ch2.nii.gz (skipped if missing), MODES="paper brute".
@@ -25,6 +27,7 @@ run() { # name volume mode
 	paper) flags="$flags --paper" ;;
 	brute) flags="$flags --compositing back-to-front --no-skip" ;;
 	product) ;;
+	skip) flags="$flags --skip" ;;
 	*) echo "unknown mode $3" >&2; exit 2 ;;
 	esac
 	echo "== $1 $3: build/cuboid-bench --volume $2 $flags" >&2

@@ -348,9 +348,11 @@ typedef struct cb_render_params {
 	int tile;		   /* tiled pixel order: tile side (8) */
 	int task_tile;		   /* side of the screen tiles handed to the
 				      parallel-for (128) */
-	int skip;		   /* empty-space skipping (1): samples in
-				      cuboids the TF makes fully transparent
-				      are skipped; the image is unchanged */
+	int skip;		   /* empty-space skipping (0 by default: as
+				      built it costs more than it saves, see
+				      docs/BENCHMARKS.md): samples in cuboids
+				      the TF makes fully transparent are
+				      skipped; the image is unchanged */
 	int scalar;		   /* 1: the paper's scalar loop, one ray at a
 				      time, even where a vector loop exists
 				      (the same as isa = CB_ISA_SCALAR) */

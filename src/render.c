@@ -130,7 +130,10 @@ void cb_render_params_default(cb_render_params *p)
 	p->sample_distance = 1.0;
 	p->tile = 8;
 	p->cuboid_budget = CB_DEFAULT_CUBOID_BUDGET;
-	p->skip = 1;
+	/* Off by default: as built, a ray's leading and trailing empty
+	 * cuboids are found by a walk at ray set-up that costs more than the
+	 * samples it saves on every volume measured (docs/BENCHMARKS.md). */
+	p->skip = 0;
 	p->task_tile = 128;
 }
 

@@ -1370,13 +1370,13 @@ static void test_query_library_params(void **state)
 	assert_int_equal(rq.params.cuboid_budget, d.cuboid_budget);
 
 	assert_int_equal(qparse("compositing=back-to-front&termination=0.5&"
-				"skip=0&scalar=1&cuboid=64x16x8&cuboid_budget="
+				"skip=1&scalar=1&cuboid=64x16x8&cuboid_budget="
 				"4096",
 				&rq, err, sizeof err),
 			 0);
 	assert_int_equal(rq.params.compositing, CB_BACK_TO_FRONT);
 	assert_true(rq.params.termination == 0.5);
-	assert_int_equal(rq.params.skip, 0);
+	assert_int_equal(rq.params.skip, 1);
 	assert_int_equal(rq.params.scalar, 1);
 	assert_int_equal(rq.params.cuboid[0], 64);
 	assert_int_equal(rq.params.cuboid[1], 16);
@@ -1410,7 +1410,7 @@ static void test_query_library_params(void **state)
 	const char *differ[] = {
 	    "compositing=back-to-front",
 	    "termination=0.5",
-	    "skip=0",
+	    "skip=1",
 	    "scalar=1",
 	    "cuboid=32x8x8",
 	    "cuboid_budget=0",
@@ -1428,7 +1428,7 @@ static void test_query_library_params(void **state)
 	       "skip=0&scalar=1",
 	       b, sizeof b);
 	assert_string_equal(a, b);
-	qcanon("termination=0.99&compositing=front-to-back&skip=1", a,
+	qcanon("termination=0.99&compositing=front-to-back&skip=0", a,
 	       sizeof a);
 	qcanon("", b, sizeof b);
 	assert_string_equal(a, b);
@@ -1492,7 +1492,7 @@ static void test_render_library_params(void **state)
 	 * tags. */
 	const char *same[] = {
 	    "/render?az=40&el=10&w=96&h=80",
-	    "/render?az=40&el=10&w=96&h=80&skip=0",
+	    "/render?az=40&el=10&w=96&h=80&skip=1",
 	    "/render?az=40&el=10&w=96&h=80&scalar=1",
 	    "/render?az=40&el=10&w=96&h=80&cuboid=32x8x8",
 	    "/render?az=40&el=10&w=96&h=80&cuboid_budget=0",

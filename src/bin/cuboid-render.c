@@ -35,7 +35,9 @@ static const char USAGE[] =
     "                   back-to-front (the paper's)\n"
     "  --termination A  front to back: stop a ray at opacity A (default\n"
     "                   0.99; 1 = never)\n"
-    "  --no-skip        no empty-space skipping (the image is the same)\n"
+    "  --skip           empty-space skipping (off by default: slower as\n"
+    "                   built; the image is the same)\n"
+    "  --no-skip        no empty-space skipping (the default)\n"
     "  --paper          the published algorithm: back to front, no\n"
     "                   termination, 128x8x8 cuboids, scalar loop\n"
     "  --scalar         the paper's scalar loop, one ray at a time\n"
@@ -118,6 +120,8 @@ int main(int argc, char **argv)
 					"expected an opacity in (0, 1]");
 		} else if (!strcmp(a, "--no-skip")) {
 			p.skip = 0;
+		} else if (!strcmp(a, "--skip")) {
+			p.skip = 1;
 		} else if (!strcmp(a, "--paper")) {
 			paper = 1;
 		} else if (!strcmp(a, "--scalar")) {

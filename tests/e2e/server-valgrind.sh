@@ -76,7 +76,7 @@ expect 200 "/stats"
 expect 200 "/metrics"
 expect 200 "/readyz"
 expect 200 "/render?w=32&h=32&paper=1"
-expect 200 "/render?w=32&h=32&compositing=back-to-front&termination=0.5&skip=0&scalar=1&cuboid=32x8x8"
+expect 200 "/render?w=32&h=32&compositing=back-to-front&termination=0.5&skip=1&scalar=1&cuboid=32x8x8"
 expect 400 "/render?cuboid=1x2"
 expect 414 "/render?az=$(head -c 5000 /dev/zero | tr '\0' 1)"
 got=$(curl -s -o /dev/null -w '%{http_code}' -H "X-Big: $(head -c 9000 /dev/zero | tr '\0' a)" "$URL/healthz" || true)
