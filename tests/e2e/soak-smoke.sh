@@ -7,4 +7,18 @@
 # are in docs/RELIABILITY.md.
 set -eu
 cd "$(dirname "$0")/../.."
-SEGMENT=5 RSS_MAX_PCT=10 P99_MAX_RATIO=4 exec tests/load/soak.sh 20
+RSS_MAX_PCT=10
+P99_MAX_RATIO=4
+case "${CUBOID_SANITIZER:-}" in
+address)
+	# ASan keeps freed blocks in a quarantine (256 MiB) and maps shadow
+	# memory as it goes: RSS grows by design and says nothing of leaks,
+	# which LeakSanitizer checks at exit instead.
+	echo "soak-smoke.sh: RSS growth not checked under ASan (quarantine); LeakSanitizer checks leaks"
+	RSS_MAX_PCT=100000 ;;
+thread)
+	# TSan frames take seconds: no p99 comparison, no RSS (shadow memory).
+	RSS_MAX_PCT=100000
+	P99_MAX_RATIO=1000 ;;
+esac
+SEGMENT=5 RSS_MAX_PCT=$RSS_MAX_PCT P99_MAX_RATIO=$P99_MAX_RATIO exec tests/load/soak.sh 20
