@@ -25,6 +25,7 @@
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
+#include <sys/mman.h>
 #include <time.h>
 
 static double now_s(void)
@@ -66,6 +67,9 @@ int main(int argc, char **argv)
 		fprintf(stderr, "bounds: out of memory for %zu MiB\n", mib);
 		return 1;
 	}
+	/* Huge pages, as cuboid's volumes get: the random-line figures then
+	 * measure the caches and memory, not 4 KiB TLB misses. */
+	madvise(buf, bytes, MADV_HUGEPAGE);
 	memset(buf, 1, bytes);
 
 	/* A random cyclic permutation of the lines (Sattolo), used both as

@@ -2,9 +2,9 @@
 # The machine's own bounds (docs/BENCHMARKS.md, "Machine bounds"), one core:
 # memory (build/bounds: sequential bandwidth, independent and dependent
 # random-line loads over 1 GiB) and compute (cuboid-bench's brute-force
-# loop on a 24^3 volume, 14 KiB, resident in L1, sampled at 1/25 voxel so
-# each ray takes ~600 samples and per-ray set-up is amortised), for the
-# vector and the scalar loop, nearest and trilinear.
+# loop on a 24^3 volume, 14 KiB, resident in L1, sampled at 1/20 voxel so
+# each ray takes ~500 samples and per-ray set-up is amortised), for the
+# scalar loop and each vector loop the CPU has, nearest and trilinear.
 #   bench/run-bounds.sh [OUTDIR]     (default build/bench-bounds)
 set -eu
 OUT=${1:-build/bench-bounds}
@@ -13,9 +13,8 @@ cc -std=c11 -O2 -Wall -Wextra -Werror -o build/bounds bench/bounds.c
 echo "== build/bounds 1024" >&2
 build/bounds 1024 | tee "$OUT/memory.json"
 for interp in nearest linear; do
-	for loop in vector scalar; do
-		flags="--volume phantom:shells:24 --size 256x256 --frames 5 --threads 1 --views quick --algos pixel --compositing back-to-front --no-skip --step 0.04 --interp $interp"
-		[ "$loop" = scalar ] && flags="$flags --scalar"
+	for loop in scalar avx2 avx512; do
+		flags="--volume phantom:shells:24 --size 256x256 --frames 5 --threads 1 --views quick --algos pixel --compositing back-to-front --no-skip --step 0.05 --interp $interp --isa $loop"
 		echo "== build/cuboid-bench $flags" >&2
 		build/cuboid-bench $flags >"$OUT/compute-$interp-$loop.jsonl"
 		python3 - "$OUT/compute-$interp-$loop.jsonl" "$interp" "$loop" <<'PY'
