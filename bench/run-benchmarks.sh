@@ -7,8 +7,8 @@
 #           vector loop, view-dependent cuboid shape (back to front, no
 #           termination, no skipping)
 #   product the defaults: front to back, termination at 0.99, the widest
-#           vector loop (no skipping: off by default)
-#   skip    the defaults plus empty-space skipping (--skip)
+#           vector loop, skipping by volume size (on from 256 MiB)
+#   skip    the defaults with empty-space skipping forced on (--skip)
 #   bench/run-benchmarks.sh [OUTDIR]      (default build/bench)
 # Environment: SIZES="256 512 1024", FRAMES=5, THREADS=1, VIEWS=all,
 # CH2=volumes/ch2.nii.gz (skipped if missing), MODES="paper brute".

@@ -348,9 +348,9 @@ typedef struct cb_render_params {
 	int tile;		   /* tiled pixel order: tile side (8) */
 	int task_tile;		   /* side of the screen tiles handed to the
 				      parallel-for (128) */
-	int skip;		   /* empty-space skipping (0 by default: as
-				      built it costs more than it saves, see
-				      docs/BENCHMARKS.md): samples in cuboids
+	int skip;		   /* empty-space skipping: 1 on, 0 off,
+				      CB_SKIP_AUTO (default) by volume size
+				      (cb_skip_wanted); samples in cuboids
 				      the TF makes fully transparent are
 				      skipped; the image is unchanged */
 	int scalar;		   /* 1: the paper's scalar loop, one ray at a
@@ -384,6 +384,19 @@ typedef struct cb_render_stats {
 				  the final sweep completed (should be 0) */
 	cb_isa isa;	       /* the sample loop that ran (never auto) */
 } cb_render_stats;
+
+/* cb_render_params.skip: skip empty space where it pays. As built, the
+ * walk over a ray's leading and trailing empty cuboids costs more than the
+ * samples it saves on volumes that fit the caches' reach and less on large
+ * ones: measured (docs/BENCHMARKS.md) 1.2-1.5x slower at 256^3 and on a
+ * 181x217x181 MRI, even at 512^3 (128 MiB), 0.80-0.86x at 1024^3. */
+#define CB_SKIP_AUTO (-1)
+#define CB_SKIP_AUTO_BYTES (256.0 * 1024 * 1024)
+
+/* Whether a frame of vol with params skips empty space: params->skip, or
+ * for CB_SKIP_AUTO whether the volume's storage is CB_SKIP_AUTO_BYTES or
+ * more. */
+int cb_skip_wanted(const cb_volume *vol, const cb_render_params *params);
 
 /*
  * Renders vol with params into rgb (width * height * 3 bytes, rows top to

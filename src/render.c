@@ -130,10 +130,10 @@ void cb_render_params_default(cb_render_params *p)
 	p->sample_distance = 1.0;
 	p->tile = 8;
 	p->cuboid_budget = CB_DEFAULT_CUBOID_BUDGET;
-	/* Off by default: as built, a ray's leading and trailing empty
-	 * cuboids are found by a walk at ray set-up that costs more than the
-	 * samples it saves on every volume measured (docs/BENCHMARKS.md). */
-	p->skip = 0;
+	/* Chosen per volume (cb_skip_wanted): the walk over a ray's leading
+	 * and trailing empty cuboids at set-up costs more than the samples it
+	 * saves on small volumes and less on large ones (docs/BENCHMARKS.md). */
+	p->skip = CB_SKIP_AUTO;
 	p->task_tile = 128;
 }
 
@@ -291,6 +291,13 @@ void cb_parallel_run(const cb_parallel_for *pf, int n, cb_task_fn fn, void *ctx)
 		fn(ctx, i);
 }
 
+int cb_skip_wanted(const cb_volume *vol, const cb_render_params *params)
+{
+	if (params->skip != CB_SKIP_AUTO)
+		return params->skip != 0;
+	return (double)vol->pitch_z * vol->dims[2] >= CB_SKIP_AUTO_BYTES;
+}
+
 int cb_render(const cb_volume *vol, const cb_render_params *params,
 	      const cb_parallel_for *pf, uint8_t *rgb, cb_render_stats *stats,
 	      cb_error *err)
@@ -333,7 +340,7 @@ int cb_render(const cb_volume *vol, const cb_render_params *params,
 	 * shared by every traversal. */
 	cb_grid grid;
 	void *grid_mem = NULL;
-	if (params->skip) {
+	if (cb_skip_wanted(vol, params)) {
 		grid_mem = cb_alloc(params->alloc,
 				    cb_grid_bytes(vol->dims, vol->cuboid), 64);
 		if (!grid_mem) {

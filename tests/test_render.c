@@ -779,6 +779,27 @@ static void test_render_allocation_failure(void **state)
 	}
 }
 
+/* skip = auto turns skipping on from CB_SKIP_AUTO_BYTES of storage. */
+static void test_skip_auto(void **state)
+{
+	(void)state;
+	cb_render_params p;
+	cb_render_params_default(&p);
+	assert_int_equal(p.skip, CB_SKIP_AUTO);
+	cb_volume v;
+	memset(&v, 0, sizeof v);
+	v.pitch_z = (size_t)1 << 20; /* 1 MiB per slice */
+	v.dims[2] = 256;	     /* 256 MiB */
+	assert_true(cb_skip_wanted(&v, &p));
+	v.dims[2] = 255;
+	assert_false(cb_skip_wanted(&v, &p));
+	p.skip = 1;
+	assert_true(cb_skip_wanted(&v, &p));
+	p.skip = 0;
+	v.dims[2] = 4096;
+	assert_false(cb_skip_wanted(&v, &p));
+}
+
 /* An allocator whose memory starts as junk (0xA5 bytes), counting live
  * blocks: uninitialised state then shows as wrong indices at once. */
 typedef struct junk_alloc {
@@ -883,6 +904,7 @@ int main(void)
 	    cmocka_unit_test(test_params_rejected),
 	    cmocka_unit_test(test_render_allocation_failure),
 	    cmocka_unit_test(test_skipped_tasks),
+	    cmocka_unit_test(test_skip_auto),
 	    cmocka_unit_test(test_stats_and_state_size),
 	};
 	return cmocka_run_group_tests(tests, setup, teardown);

@@ -1428,7 +1428,7 @@ static void test_query_library_params(void **state)
 	       "skip=0&scalar=1",
 	       b, sizeof b);
 	assert_string_equal(a, b);
-	qcanon("termination=0.99&compositing=front-to-back&skip=0", a,
+	qcanon("termination=0.99&compositing=front-to-back&skip=auto", a,
 	       sizeof a);
 	qcanon("", b, sizeof b);
 	assert_string_equal(a, b);

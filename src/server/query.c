@@ -364,6 +364,11 @@ static int apply(int which, const char *v, render_query *rq, char *err,
 		return 0;
 	}
 	case P_SKIP:
+		/* auto: by volume size (cb_skip_wanted), the default */
+		if (strcmp(v, "auto") == 0) {
+			rq->params.skip = CB_SKIP_AUTO;
+			return 0;
+		}
 		return parse_flag(name, v, &rq->params.skip, err, errlen);
 	case P_SCALAR:
 		return parse_flag(name, v, &rq->params.scalar, err, errlen);
