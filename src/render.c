@@ -132,7 +132,8 @@ void cb_render_params_default(cb_render_params *p)
 	p->cuboid_budget = CB_DEFAULT_CUBOID_BUDGET;
 	/* Chosen per volume (cb_skip_wanted): the walk over a ray's leading
 	 * and trailing empty cuboids at set-up costs more than the samples it
-	 * saves on small volumes and less on large ones (docs/BENCHMARKS.md). */
+	 * saves on small volumes and less on large ones (docs/BENCHMARKS.md).
+	 */
 	p->skip = CB_SKIP_AUTO;
 	p->task_tile = 128;
 }
