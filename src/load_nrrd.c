@@ -19,11 +19,13 @@
 #include "load_internal.h"
 
 #include <errno.h>
+#include <limits.h>
 #include <math.h>
 #include <pthread.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
+#include <strings.h>
 #include <sys/stat.h>
 #include <teem/nrrd.h>
 
@@ -210,8 +212,8 @@ static void swap_bytes(uint8_t *p, size_t bytes, size_t elem)
 }
 
 /* How much of a file prescan_header reads: NRRD headers are a few
- * hundred bytes; a longer one is scanned only this far (teem reads the
- * rest and its data-file rules below still hold for what we saw). */
+ * hundred bytes. A header that does not end (blank line) within this is
+ * refused: its data-file lines could not all be checked. */
 #define PRESCAN_BYTES 65536
 
 /* True if name, a relative path, has a ".." component. */
@@ -228,36 +230,60 @@ static int has_dotdot(const char *name)
 }
 
 /* Checks a "data file:" value before teem sees it: one file, relative to
- * the header's directory and inside it, and a regular file. Teem opens
- * whatever the header names (a FIFO would block start-up for ever,
- * /dev/zero would load as a volume) and leaks on multi-file forms it
- * cannot use (finding F3), and cuboid only needs single data files. */
+ * the header's directory and (after resolving symlinks) inside it, and a
+ * regular file. Teem opens whatever the header names (a FIFO would block
+ * start-up for ever, /dev/zero would load as a volume, "-" is stdin) and
+ * leaks on multi-file forms it cannot use (finding F3); cuboid only needs
+ * single data files. */
 static int check_data_file(const char *path, const char *value, size_t len,
 			   cb_error *err)
 {
 	char name[256];
+	if (len == 0)
+		return cb_error_set(err, CB_E_INVALID,
+				    "%s: empty data file name", path);
 	if (len >= sizeof name)
 		return cb_error_set(err, CB_E_INVALID,
 				    "%s: data file name longer than %zu bytes",
 				    path, sizeof name - 1);
 	memcpy(name, value, len);
 	name[len] = '\0';
-	if (strcmp(name, "LIST") == 0 || strpbrk(name, " \t"))
+	/* Teem's other forms: LIST..., a %d pattern with min max step (or
+	 * without), and any blank inside or after the name. */
+	if (strncasecmp(name, "LIST", 4) == 0 || strchr(name, '%') ||
+	    strpbrk(name, " \t"))
 		return cb_error_set(err, CB_E_INVALID,
 				    "%s: multi-file data (data file: %s) is "
 				    "not supported; use one data file",
 				    path, name);
-	if (name[0] == '/' || has_dotdot(name))
+	if (name[0] == '/' || has_dotdot(name) || strcmp(name, "-") == 0 ||
+	    (name[0] && name[1] == ':'))
 		return cb_error_set(err, CB_E_INVALID,
 				    "%s: data file %s must lie in the header's "
-				    "directory (no absolute path, no ..)",
+				    "directory (no absolute path, no .., no "
+				    "stdin)",
 				    path, name);
 	const char *slash = strrchr(path, '/');
-	char full[4096 + 256];
-	snprintf(full, sizeof full, "%.*s%s", slash ? (int)(slash - path + 1) : 0,
-		 path, name);
+	char dir[4096], full[4096 + 256];
+	snprintf(dir, sizeof dir, "%.*s", slash ? (int)(slash - path) : 1,
+		 slash ? path : ".");
+	if (slash == path)
+		snprintf(dir, sizeof dir, "/");
+	snprintf(full, sizeof full, "%s/%s", dir, name);
+	char real_dir[PATH_MAX], real_full[PATH_MAX];
+	if (!realpath(dir, real_dir) || !realpath(full, real_full))
+		return cb_error_set(err, CB_E_IO, "%s: data file %s: %s", path,
+				    name, strerror(errno));
+	size_t dl = strlen(real_dir);
+	if (strncmp(real_full, real_dir, dl) != 0 ||
+	    (real_full[dl] != '/' && real_full[dl] != '\0' &&
+	     !(dl == 1 && real_dir[0] == '/')))
+		return cb_error_set(err, CB_E_INVALID,
+				    "%s: data file %s leads out of the "
+				    "header's directory (a symlink)",
+				    path, name);
 	struct stat st;
-	if (stat(full, &st) != 0)
+	if (stat(real_full, &st) != 0)
 		return cb_error_set(err, CB_E_IO, "%s: data file %s: %s", path,
 				    name, strerror(errno));
 	if (!S_ISREG(st.st_mode))
@@ -267,10 +293,28 @@ static int check_data_file(const char *path, const char *value, size_t len,
 	return CB_OK;
 }
 
+/* End of the line that starts at i (at n at most), and where the next one
+ * starts: teem ends a line at "\n", "\r" or "\r\n". */
+static size_t line_end(const char *buf, size_t i, size_t n, size_t *next)
+{
+	size_t e = i;
+	while (e < n && buf[e] != '\n' && buf[e] != '\r')
+		e++;
+	size_t k = e;
+	if (k < n && buf[k] == '\r')
+		k++;
+	if (k < n && buf[k] == '\n' && (k == e || buf[e] == '\r'))
+		k++;
+	*next = k;
+	return e;
+}
+
 /* Reads the start of the file and refuses, before teem parses it, what
  * teem would mishandle: a first line other than exactly the magic
  * NRRD000N (teem would also try PNG, PNM, VTK and text, and leaks on
- * "NRRD0004pi", F3), and a data file that check_data_file refuses. */
+ * "NRRD0004pi", F3), a data file that check_data_file refuses (field
+ * names in any case, as teem reads them), and a header too long to
+ * check. */
 static int prescan_header(const char *path, const cb_allocator *alloc,
 			  cb_error *err)
 {
@@ -289,46 +333,45 @@ static int prescan_header(const char *path, const cb_allocator *alloc,
 	fclose(f);
 	buf[n] = '\0';
 	int rc = CB_OK;
-	size_t eol = 0;
-	while (eol < n && buf[eol] != '\n')
-		eol++;
-	size_t magic_len = eol > 0 && buf[eol - 1] == '\r' ? eol - 1 : eol;
-	if (magic_len != 8 || memcmp(buf, "NRRD000", 7) != 0 ||
-	    buf[7] < '0' || buf[7] > '9' || eol >= n) {
+	size_t next;
+	size_t eol = line_end(buf, 0, n, &next);
+	if (eol != 8 || memcmp(buf, "NRRD000", 7) != 0 || buf[7] < '0' ||
+	    buf[7] > '9' || eol >= n) {
 		rc = cb_error_set(err, CB_E_FORMAT,
 				  "%s: not an NRRD file (the first line must "
 				  "be the magic NRRD000N)",
 				  path);
 		goto done;
 	}
-	for (size_t i = eol + 1; i < n;) {
-		size_t e = i;
-		while (e < n && buf[e] != '\n')
-			e++;
+	int ended = 0;
+	for (size_t i = next; i < n; i = next) {
+		const size_t e = line_end(buf, i, n, &next);
 		const char *line = buf + i;
-		size_t len = e - i;
-		if (len > 0 && line[len - 1] == '\r')
-			len--;
-		if (len == 0)
-			break; /* the blank line that ends the header */
+		const size_t len = e - i;
+		if (len == 0 && e < n) {
+			ended = 1; /* the blank line that ends the header */
+			break;
+		}
 		size_t key = 0;
-		if (len >= 10 && memcmp(line, "data file:", 10) == 0)
+		if (len >= 10 && strncasecmp(line, "data file:", 10) == 0)
 			key = 10;
-		else if (len >= 9 && memcmp(line, "datafile:", 9) == 0)
+		else if (len >= 9 && strncasecmp(line, "datafile:", 9) == 0)
 			key = 9;
 		if (key) {
-			size_t v = key, end = len;
-			while (v < end && (line[v] == ' ' || line[v] == '\t'))
+			size_t v = key;
+			while (v < len && (line[v] == ' ' || line[v] == '\t'))
 				v++;
-			while (end > v &&
-			       (line[end - 1] == ' ' || line[end - 1] == '\t'))
-				end--;
-			if (end > v &&
-			    (rc = check_data_file(path, line + v, end - v, err)))
+			/* Trailing blanks stay: teem keeps them in the name,
+			 * and check_data_file refuses them. */
+			if ((rc =
+				 check_data_file(path, line + v, len - v, err)))
 				goto done;
 		}
-		i = e + 1;
 	}
+	if (!ended && n == PRESCAN_BYTES)
+		rc = cb_error_set(err, CB_E_FORMAT,
+				  "%s: NRRD header longer than %d bytes", path,
+				  PRESCAN_BYTES);
 done:
 	cb_free(alloc, buf);
 	return rc;

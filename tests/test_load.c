@@ -983,6 +983,25 @@ static void test_nrrd(void **state)
 		   "not a regular file");
 	alarm(0);
 
+	/* A symlink out of the header's directory is refused, one inside it
+	 * is fine. */
+	char outside[300];
+	snprintf(outside, sizeof outside, "%s-outside.raw", tmpdir);
+	write_file(outside, bytes, N);
+	assert_int_equal(symlink(outside, tpath("out.raw")), 0);
+	write_text(tpath("out.nhdr"),
+		   "NRRD0004\ntype: uchar\ndimension: 3\nsizes: 3 4 5\n"
+		   "encoding: raw\ndata file: out.raw\n");
+	load_fails(tpath("out.nhdr"), NULL, CB_E_INVALID, "leads out");
+	assert_int_equal(unlink(outside), 0);
+	assert_int_equal(symlink("det.raw", tpath("in.raw")), 0);
+	write_text(tpath("in.nhdr"),
+		   "NRRD0004\ntype: uchar\ndimension: 3\nsizes: 3 4 5\n"
+		   "encoding: raw\ndata file: in.raw\n");
+	v = load_ok(tpath("in.nhdr"), NULL);
+	check_voxels(v, bytes);
+	cb_volume_free(v);
+
 	/* Detached gzip data, signed char, explicit window. */
 	for (int i = 0; i < N; i++)
 		bytes[i] = (uint8_t)(int8_t)(i * 4 - 120);
@@ -1305,6 +1324,11 @@ static const struct bad_case {
     {"absdata.nhdr", CB_E_INVALID, "header's directory"},
     {"escape.nhdr", CB_E_INVALID, "header's directory"},
     {"dirdata.nhdr", CB_E_INVALID, "not a regular file"},
+    {"upperkey.nhdr", CB_E_INVALID, "header's directory"},
+    {"crline.nhdr", CB_E_INVALID, "header's directory"},
+    {"longheader.nhdr", CB_E_FORMAT, "longer than"},
+    {"trailblank.nhdr", CB_E_INVALID, "multi-file"},
+    {"stdin.nhdr", CB_E_INVALID, "stdin"},
     {"unknown.xyz", CB_E_INVALID, "unknown volume format"},
 };
 

@@ -98,6 +98,13 @@ nrrd uchar 3 '2 2 2' raw 'data file: part%d.raw 1 2 1' > pattern.nhdr
 nrrd uchar 3 '2 2 2' raw 'data file: /dev/zero' > absdata.nhdr
 nrrd uchar 3 '2 2 2' raw 'data file: ../escape.raw' > escape.nhdr
 nrrd uchar 3 '2 2 2' raw 'data file: .' > dirdata.nhdr
+nrrd uchar 3 '2 2 2' raw 'Data File: /dev/zero' > upperkey.nhdr
+printf 'NRRD0004\ntype: uchar\ndimension: 3\nsizes: 2 2 2\nencoding: raw\rdata file: /dev/zero\n' > crline.nhdr
+{ printf 'NRRD0004\n'; i=0; while [ $i -lt 1400 ]; do
+	printf '# a comment line that makes the header longer than 64 KiB\n'; i=$((i + 1)); done
+  printf 'type: uchar\ndimension: 3\nsizes: 2 2 2\nencoding: raw\ndata file: /dev/zero\n'; } > longheader.nhdr
+nrrd uchar 3 '2 2 2' raw 'data file: shortdata.raw ' > trailblank.nhdr
+nrrd uchar 3 '2 2 2' raw 'data file: -' > stdin.nhdr
 
 # ---- no known extension ----
 bytes 16 > unknown.xyz
