@@ -26,7 +26,9 @@ static int name_index(const char *const *names, int n, const char *s)
 }
 
 /* Auto prefers the AVX-512 loop where the CPU has it: measured on the
- * Zen 5 of docs/DESIGN.md, it is at least as fast as AVX2 on every view. */
+ * Zen 5 of docs/DESIGN.md, it takes 0.6-0.97x the AVX2 loop's median
+ * frame time in every mode and size (a few single views are slower:
+ * docs/BENCHMARKS.md, section 3). */
 #define AUTO_PREFERS_AVX512 1
 
 const char *cb_isa_name(cb_isa i)

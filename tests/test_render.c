@@ -860,6 +860,7 @@ static void test_skipped_tasks(void **state)
 						 0};
 				ja.base.ctx = &ja;
 				p.alloc = &ja.base;
+				p.skip = (int)(v & 1); /* the grid too */
 				int k = keep;
 				cb_parallel_for pf = {skipping_run, &k};
 				uint8_t rgb[96 * 80 * 3];

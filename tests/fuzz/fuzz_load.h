@@ -20,8 +20,8 @@
 
 /* Frames rendered on a loaded volume: small, and only for volumes whose
  * spacing is not wildly anisotropic. The sample step is the smallest
- * spacing, so a spacing ratio of 1e9 (which the loaders accept) makes one
- * frame take up to ~1e9 samples per ray: a separate finding
+ * spacing, so a spacing ratio of 100 (CB_MAX_SPACING_RATIO, the most the
+ * loaders accept since F2) makes one frame take 100 samples per voxel
  * (docs/RELIABILITY.md), kept out of the fuzzer's way here so that it does
  * not time out on every such input. */
 #define FZ_RENDER_W 12
