@@ -12,7 +12,10 @@
  * scalar loop (one multiply-add chain per sample). Lanes that are done
  * read voxel offset 0 (always valid) and composite the identity entry, so
  * a finished lane's position (possibly outside the volume) is never used
- * and its colour does not change.
+ * and its colour does not change. A ray that terminated (front to back)
+ * is not done: it keeps reading the real voxels of its remaining samples
+ * (inside its interval, so valid) while its colour is blended back, and
+ * its index is set to n_end when it is written back.
  *
  * Voxel offsets are computed in 32 bits: cb_kernel_avx2_usable() refuses
  * volumes whose storage is 2 GiB or more, which then take the scalar loop.
