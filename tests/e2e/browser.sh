@@ -72,6 +72,7 @@ for (let z = 0; z < n; z++) for (let y = 0; y < n; y++) for (let x = 0; x < n; x
 }
 require("fs").writeFileSync(process.argv[1], b);' "$TMP/vols/shells_96x96x96_uint8.raw"
 
+: >"$TMP/out" # before the server starts: the wait below reads it at once
 "$CUBOIDD" --port 0 --volumes "$TMP/vols" --web "$ROOT/web" --threads 2 \
 	>"$TMP/out" 2>"$TMP/log" &
 PID=$!

@@ -35,6 +35,7 @@ LC_ALL=C awk 'BEGIN { for (z = 0; z < 48; z++) for (y = 0; y < 48; y++) for (x =
 	printf "%c", ((x + y + z) * 2) % 251 + 1 }' >"$TMP/vols/ramp_48x48x48_uint8.raw"
 printf 'short' >"$TMP/vols/broken_9x9x9_uint8.raw"
 
+: >"$TMP/out" # before the server starts: the wait below reads it at once
 valgrind --quiet --leak-check=full --show-leak-kinds=definite,indirect \
 	--errors-for-leak-kinds=definite,indirect --error-exitcode=99 \
 	--log-file="$TMP/vg" \

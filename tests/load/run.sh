@@ -45,6 +45,7 @@ if [ -z "${URL:-}" ]; then
 	fi
 	THREADS=${THREADS:-$(nproc)}
 	# shellcheck disable=SC2086
+	: >"$TMP/out" # before the server starts: the wait below reads it at once
 	"$BUILD/cuboidd" --port 0 --volumes "$VOLUMES" --web "$ROOT/web" \
 		--threads "$THREADS" --quiet ${SERVER_ARGS:-} >"$TMP/out" 2>"$TMP/log" &
 	PID=$!
