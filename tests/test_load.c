@@ -878,6 +878,18 @@ static void test_nifti_library_writer(void **state)
 
 /* ---- NRRD --------------------------------------------------------------- */
 
+/* Writes tpath(name): a detached NRRD header of uchar 3x4x5 whose data
+ * file is data_file. */
+static void write_det_header(const char *name, const char *data_file)
+{
+	char text[512];
+	snprintf(text, sizeof text,
+		 "NRRD0004\ntype: uchar\ndimension: 3\nsizes: 3 4 5\n"
+		 "encoding: raw\ndata file: %s\n",
+		 data_file);
+	write_text(tpath(name), text);
+}
+
 static void test_nrrd(void **state)
 {
 	(void)state;
@@ -950,9 +962,7 @@ static void test_nrrd(void **state)
 	for (int i = 0; i < N; i++)
 		bytes[i] = (uint8_t)(i * 4);
 	write_file(tpath("det.raw"), bytes, N);
-	write_text(tpath("det.nhdr"),
-		   "NRRD0004\ntype: uchar\ndimension: 3\nsizes: 3 4 5\n"
-		   "encoding: raw\ndata file: det.raw\n");
+	write_det_header("det.nhdr", "det.raw");
 	v = load_ok(tpath("det.nhdr"), NULL);
 	check_voxels(v, bytes);
 	assert_true(v->spacing[0] == 1);
@@ -964,9 +974,7 @@ static void test_nrrd(void **state)
 	snprintf(sub, sizeof sub, "%s", tpath("sub"));
 	assert_int_equal(mkdir(sub, 0700), 0);
 	write_file(tpath("sub/det.raw"), bytes, N);
-	write_text(tpath("subdet.nhdr"),
-		   "NRRD0004\ntype: uchar\ndimension: 3\nsizes: 3 4 5\n"
-		   "encoding: raw\ndata file: sub/det.raw\n");
+	write_det_header("subdet.nhdr", "sub/det.raw");
 	v = load_ok(tpath("subdet.nhdr"), NULL);
 	check_voxels(v, bytes);
 	cb_volume_free(v);
@@ -975,9 +983,7 @@ static void test_nrrd(void **state)
 	 * open would block start-up for ever; the alarm turns such a hang
 	 * into a failure). */
 	assert_int_equal(mkfifo(tpath("fifo.raw"), 0600), 0);
-	write_text(tpath("fifo.nhdr"),
-		   "NRRD0004\ntype: uchar\ndimension: 3\nsizes: 3 4 5\n"
-		   "encoding: raw\ndata file: fifo.raw\n");
+	write_det_header("fifo.nhdr", "fifo.raw");
 	alarm(10);
 	load_fails(tpath("fifo.nhdr"), NULL, CB_E_INVALID,
 		   "not a regular file");
@@ -989,15 +995,11 @@ static void test_nrrd(void **state)
 	snprintf(outside, sizeof outside, "%s-outside.raw", tmpdir);
 	write_file(outside, bytes, N);
 	assert_int_equal(symlink(outside, tpath("out.raw")), 0);
-	write_text(tpath("out.nhdr"),
-		   "NRRD0004\ntype: uchar\ndimension: 3\nsizes: 3 4 5\n"
-		   "encoding: raw\ndata file: out.raw\n");
+	write_det_header("out.nhdr", "out.raw");
 	load_fails(tpath("out.nhdr"), NULL, CB_E_INVALID, "leads out");
 	assert_int_equal(unlink(outside), 0);
 	assert_int_equal(symlink("det.raw", tpath("in.raw")), 0);
-	write_text(tpath("in.nhdr"),
-		   "NRRD0004\ntype: uchar\ndimension: 3\nsizes: 3 4 5\n"
-		   "encoding: raw\ndata file: in.raw\n");
+	write_det_header("in.nhdr", "in.raw");
 	v = load_ok(tpath("in.nhdr"), NULL);
 	check_voxels(v, bytes);
 	cb_volume_free(v);

@@ -1083,16 +1083,22 @@ static void test_concurrent_frames(void **state)
 			fail_msg("request %d: status %d", i, b[i].status);
 }
 
+/* The number at path in r's JSON body (r must be a 200); frees r. */
+static double take_json_num(resp *r, const char *path)
+{
+	assert_int_equal(r->status, 200);
+	cJSON *j = json_body(r);
+	double n = json_num(j, path);
+	cJSON_Delete(j);
+	resp_free(r);
+	return n;
+}
+
 static double stats_num(int port, const char *path)
 {
 	resp r;
 	get(port, "/stats", &r);
-	assert_int_equal(r.status, 200);
-	cJSON *j = json_body(&r);
-	double n = json_num(j, path);
-	cJSON_Delete(j);
-	resp_free(&r);
-	return n;
+	return take_json_num(&r, path);
 }
 
 static void test_client_disconnect_cancels(void **state)
@@ -1287,34 +1293,27 @@ static void get_on(int fd, const char *target, resp *r)
 	read_resp(fd, r, 0);
 }
 
-/* A keep-alive connection from src that got a 200. A connection the
- * server has answered and closed still counts until the server has
- * cleaned it up, so a request just under a limit may see 503 for a
- * moment: retry for up to 2 s. */
-/* stats_num_from for a server at its connection limit: a 503 (over the
- * limit until the server has seen other connections close) is retried
- * for up to 2 s, any other status fails. */
+/* A number from /stats asked from source address src of a server at its
+ * connection limit: a 503 (over the limit until the server has seen other
+ * connections close) is retried for up to 2 s, any other status fails. */
 static double stats_num_when_room(const char *src, int port, const char *path)
 {
 	for (int i = 0; i < 100; i++) {
 		resp r;
 		request_from(src, port, "GET", "/stats", NULL, &r);
-		if (r.status == 503) {
-			resp_free(&r);
-			sleep_ms(20);
-			continue;
-		}
-		assert_int_equal(r.status, 200);
-		cJSON *j = json_body(&r);
-		double n = json_num(j, path);
-		cJSON_Delete(j);
+		if (r.status != 503)
+			return take_json_num(&r, path);
 		resp_free(&r);
-		return n;
+		sleep_ms(20);
 	}
 	fail_msg("/stats from %s: 503 for 2 s", src);
 	return -1;
 }
 
+/* A keep-alive connection from src that got a 200. A connection the
+ * server has answered and closed still counts until the server has
+ * cleaned it up, so a request just under a limit may see 503 for a
+ * moment: retry for up to 2 s. */
 static int open_served(const char *src, int port)
 {
 	for (int i = 0; i < 100; i++) {
@@ -1842,7 +1841,8 @@ static void test_connection_limits(void **state)
 	 * (asking from another address, which is the 5th of 6). */
 	double open = 0;
 	for (int i = 0; i < 200 && open < 5; i++) {
-		open = stats_num_when_room("127.0.0.9", s.port, "connections.open");
+		open = stats_num_when_room("127.0.0.9", s.port,
+					   "connections.open");
 		if (open < 5)
 			sleep_ms(10);
 	}
@@ -1881,13 +1881,13 @@ static void test_connection_limits(void **state)
 	for (int i = 1; i < 4; i++)
 		close(a[i]);
 	for (int i = 0; i < 200; i++) {
-		if (stats_num_when_room("127.0.0.9", s.port, "connections.open") <=
-		    1)
+		if (stats_num_when_room("127.0.0.9", s.port,
+					"connections.open") <= 1)
 			break;
 		sleep_ms(10);
 	}
-	assert_true(
-	    stats_num_when_room("127.0.0.9", s.port, "connections.refused") >= 2);
+	assert_true(stats_num_when_room("127.0.0.9", s.port,
+					"connections.refused") >= 2);
 	srv_stop(&s);
 }
 
