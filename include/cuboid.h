@@ -91,8 +91,14 @@ const char *cb_type_name(cb_type t);
 /* Default voxels per cuboid when its shape follows the view direction. */
 #define CB_DEFAULT_CUBOID_BUDGET 131072
 
-/* Value range of one cuboid: `lo..hi` over its own voxels (what nearest
- * sampling can see) and `lo_halo..hi_halo` including a one-voxel border
+/* Side of the bricks of the fine value-range grid (a power of two): the
+ * sample loops jump over empty bricks (empty-space skipping), so small
+ * bricks fit the empty space around and inside objects closely. */
+#define CB_BRICK_SHIFT 3
+#define CB_BRICK (1 << CB_BRICK_SHIFT)
+
+/* Value range of one cuboid or brick: `lo..hi` over its own voxels (what
+ * nearest sampling can see) and `lo_halo..hi_halo` including a one-voxel border
  * (what trilinear sampling can see). */
 typedef struct cb_range {
 	uint8_t lo, hi, lo_halo, hi_halo;
@@ -119,6 +125,8 @@ typedef struct cb_volume {
 	int cuboid[3];	  /* cuboid size of the metadata below */
 	int ncuboids[3];  /* cuboids along each axis (last ones may be short) */
 	cb_range *ranges; /* ncuboids[0]*ncuboids[1]*ncuboids[2], x fastest */
+	int nbricks[3];	  /* bricks of CB_BRICK^3 voxels along each axis */
+	cb_range *brick_ranges; /* per brick, x fastest */
 
 	/* Where the data came from. */
 	char name[128];	     /* display name (file name without extensions) */
@@ -173,7 +181,8 @@ static inline uint8_t cb_volume_voxel(const cb_volume *v, int x, int y, int z)
 			 (ptrdiff_t)z * (ptrdiff_t)v->pitch_z];
 }
 
-/* Fills the replicated border and computes the per-cuboid ranges.
+/* Fills the replicated border and computes the per-cuboid and per-brick
+ * ranges.
  * Call once after the data is written; the volume is read-only after. */
 int cb_volume_finish(cb_volume *v, cb_error *err);
 
@@ -349,10 +358,10 @@ typedef struct cb_render_params {
 	int task_tile;		   /* side of the screen tiles handed to the
 				      parallel-for (128) */
 	int skip;		   /* empty-space skipping: 1 on, 0 off,
-				      CB_SKIP_AUTO (default) by volume size
-				      (cb_skip_wanted); samples in cuboids
-				      the TF makes fully transparent are
-				      skipped; the image is unchanged */
+				      CB_SKIP_AUTO (default) per frame where
+				      it pays; samples in bricks the TF makes
+				      fully transparent are jumped over; the
+				      image is unchanged */
 	int scalar;		   /* 1: the paper's scalar loop, one ray at a
 				      time, even where a vector loop exists
 				      (the same as isa = CB_ISA_SCALAR) */
@@ -376,27 +385,25 @@ void cb_render_params_paper(cb_render_params *p);
 
 /* What a frame did; filled by cb_render when not NULL. */
 typedef struct cb_render_stats {
-	long long rays;	       /* pixels whose ray meets the volume */
-	long long samples;     /* samples composited */
-	long long cuboids;     /* cuboid visits (cuboid order) */
-	long long ray_resumes; /* ray suspensions + resumptions (cuboid) */
-	long long late_rays;   /* rays the cuboid pass left unfinished and
-				  the final sweep completed (should be 0) */
-	cb_isa isa;	       /* the sample loop that ran (never auto) */
+	long long rays;		   /* pixels whose ray meets the volume */
+	long long samples;	   /* samples in the rays' intervals */
+	long long samples_skipped; /* of those, jumped over in empty space
+				      (samples past a terminated ray's end
+				      are neither composited nor counted) */
+	int skipping;		   /* empty-space skipping was on */
+	long long cuboids;	   /* cuboid visits (cuboid order) */
+	long long ray_resumes;	   /* ray suspensions + resumptions (cuboid) */
+	long long late_rays;	   /* rays the cuboid pass left unfinished and
+				      the final sweep completed (should be 0) */
+	cb_isa isa;		   /* the sample loop that ran (never auto) */
 } cb_render_stats;
 
-/* cb_render_params.skip: skip empty space where it pays. As built, the
- * walk over a ray's leading and trailing empty cuboids costs more than the
- * samples it saves on volumes that fit the caches' reach and less on large
- * ones: measured (docs/BENCHMARKS.md) 1.2-1.5x slower at 256^3 and on a
- * 181x217x181 MRI, even at 512^3 (128 MiB), 0.80-0.86x at 1024^3. */
+/* cb_render_params.skip: skip empty space where it pays. Per frame, from
+ * the share of the volume's bricks that the transfer function leaves
+ * empty: at least 5 % (docs/BENCHMARKS.md, section 4, measures the cost of
+ * the lookup where nothing is empty). cb_render_stats.skipping says which
+ * way a frame went. */
 #define CB_SKIP_AUTO (-1)
-#define CB_SKIP_AUTO_BYTES (256.0 * 1024 * 1024)
-
-/* Whether a frame of vol with params skips empty space: params->skip, or
- * for CB_SKIP_AUTO whether the volume's storage is CB_SKIP_AUTO_BYTES or
- * more. */
-int cb_skip_wanted(const cb_volume *vol, const cb_render_params *params);
 
 /*
  * Renders vol with params into rgb (width * height * 3 bytes, rows top to

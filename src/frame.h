@@ -71,8 +71,14 @@ typedef struct cb_frame {
 	float t_min;	    /* front to back: a ray terminates once its
 			       transmittance falls below this (0: never) */
 	const cb_volume *vol;
-	const struct cb_grid *skip; /* empty-space skipping: rays are clipped
-				       to non-empty cuboids; NULL: off */
+	/* Empty-space skipping inside the vector loops, per brick of
+	 * CB_BRICK^3 voxels (x fastest): 0 if the brick may hold a sample
+	 * that is not the identity for this frame's table, else log2 of the
+	 * side, in voxels, of the largest aligned empty block (a cube of
+	 * 2^k bricks, aligned to its side) that holds it. NULL: off. Four
+	 * bytes of slack follow the last brick (lanes load a dword). */
+	const uint8_t *leap_shift;
+	int32_t brick_pitch_y, brick_pitch_z; /* bricks per row, per slice */
 } cb_frame;
 
 /* Sets up the ray through the centre of pixel (px, py). The ray meets the
@@ -147,14 +153,36 @@ cb_composite(const cb_frame *f, cb_interp interp, const float p0[3],
 	return 0;
 }
 
-/* Composites the rest of a ray, from ray->n to ray->n_end. */
+/*
+ * Empty-space skipping (f->leap_shift set): if sample n (< n_end) lies in
+ * an empty block, the index past the samples of that block that it may
+ * skip (> n, <= n_end; every one skipped is the identity), else n.
+ * skip.c; the vector loops do the same lane by lane.
+ */
+int32_t cb_leap(const cb_frame *f, const float p0[3], const float r[3],
+		int32_t n, int32_t n_end);
+
+/* Composites the rest of a ray, from ray->n to ray->n_end, skipping empty
+ * space if the frame does (adding the samples skipped to *leapt). */
 static inline __attribute__((always_inline)) void
-cb_march_to_end(const cb_frame *f, cb_interp interp, cb_ray *ray)
+cb_march_to_end(const cb_frame *f, cb_interp interp, cb_ray *ray,
+		long long *leapt)
 {
 	float c[4] = {ray->c[0], ray->c[1], ray->c[2], ray->c[3]};
-	for (int32_t n = ray->n; n < ray->n_end; n++)
+	for (int32_t n = ray->n; n < ray->n_end;) {
+		if (f->leap_shift) {
+			const int32_t m =
+			    cb_leap(f, ray->p0, ray->r, n, ray->n_end);
+			if (m != n) {
+				*leapt += m - n;
+				n = m;
+				continue;
+			}
+		}
 		if (cb_composite(f, interp, ray->p0, ray->r, n, c))
 			break;
+		n++;
+	}
 	for (int k = 0; k < 4; k++)
 		ray->c[k] = c[k];
 	ray->n = ray->n_end;
@@ -172,7 +200,7 @@ static inline void cb_store_pixel(const cb_ray *ray, uint8_t *rgb)
 
 /* Per-task counters, summed by cb_render. */
 typedef struct cb_task_stats {
-	long long rays, samples, cuboids, resumes, late_rays;
+	long long rays, samples, skipped, cuboids, resumes, late_rays;
 } cb_task_stats;
 
 /* Traversals (render_pixel.c, render_cuboid.c). Each renders the whole

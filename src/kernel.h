@@ -16,6 +16,7 @@ typedef struct cb_rays {
 	float *p0[3], *r[3], *c[4];
 	int32_t *n, *n_end;
 	int capacity;
+	long long leapt; /* samples the vector loops skipped (empty space) */
 } cb_rays;
 
 /* Bytes of memory cb_rays_init needs for count rays. */
@@ -45,6 +46,7 @@ static inline void cb_rays_init(cb_rays *rs, void *mem, int count)
 	rs->n = (int32_t *)(void *)(p + (size_t)cap * 10);
 	rs->n_end = (int32_t *)(void *)(p + (size_t)cap * 11);
 	rs->capacity = cap;
+	rs->leapt = 0;
 }
 
 static inline void cb_rays_put(cb_rays *rs, int i, const cb_ray *ray)
@@ -112,12 +114,16 @@ void cb_march_list_avx512(const cb_frame *f, cb_rays *rs, const uint32_t *list,
 			  int count, const cb_face_rule *rules);
 int cb_kernel_avx512_usable(const cb_volume *vol);
 
-/* Of four loops NAME_nearest_btf, _nearest_ftb, _linear_btf, _linear_ftb
- * specialised for interpolation and compositing order, the one for f. */
-#define CB_KERNEL_PICK(f, NAME)                                                \
+/* Of eight loops NAME[_leap]_nearest_btf, _nearest_ftb, _linear_btf,
+ * _linear_ftb specialised for interpolation, compositing order and
+ * skipping inside the loop (f->leap_shift), the one for f. */
+#define CB_KERNEL_PICK4(f, NAME)                                               \
 	((f)->interp == CB_INTERP_LINEAR                                       \
 	     ? ((f)->ftb ? NAME##_linear_ftb : NAME##_linear_btf)              \
 	     : ((f)->ftb ? NAME##_nearest_ftb : NAME##_nearest_btf))
+#define CB_KERNEL_PICK(f, NAME)                                                \
+	((f)->leap_shift ? CB_KERNEL_PICK4(f, NAME##_leap)                     \
+			 : CB_KERNEL_PICK4(f, NAME))
 
 /* Rays per call of the frame's vector loop (f->isa AVX2 or AVX512). */
 static inline int cb_lanes(const cb_frame *f)

@@ -175,6 +175,91 @@ static AVX2 __m256i composite8(lanes8 *c, const lanes8 *e, int ftb,
 	return _mm256_castps_si256(_mm256_cmp_ps(c->t, t_min, _CMP_LT_OQ));
 }
 
+/* Samples from x to the boundary of the block [lo, lo + side) along an
+ * axis on which positions move by -r per sample (+inf if r = 0). */
+static AVX2 __m256 steps8(__m256 x, __m256i lo, __m256i side, __m256 r)
+{
+	const __m256 flo = _mm256_cvtepi32_ps(lo);
+	const __m256 fhi = _mm256_cvtepi32_ps(_mm256_add_epi32(lo, side));
+	const __m256 down = _mm256_cmp_ps(r, _mm256_setzero_ps(), _CMP_GT_OQ);
+	const __m256 d = _mm256_blendv_ps(_mm256_sub_ps(fhi, x),
+					  _mm256_sub_ps(x, flo), down);
+	const __m256 abs_r = _mm256_andnot_ps(_mm256_set1_ps(-0.0f), r);
+	return _mm256_div_ps(d, abs_r);
+}
+
+/* Start of the aligned block of 2^s voxels that holds voxel i. */
+static AVX2 __m256i block8(__m256i i, __m256i s)
+{
+	return _mm256_sllv_epi32(_mm256_srlv_epi32(i, s), s);
+}
+
+/*
+ * Empty-space skipping inside the loop, as leap16 in kernel_avx512.c (the
+ * comment there says why it is exact): the active lanes whose sample n
+ * lies in an empty block move n past the samples that lie in it; returns
+ * them (all bits of a lane set).
+ */
+static AVX2 __m256i leap8(const cb_frame *f, __m256 x, __m256 y, __m256 z,
+			  __m256 px, __m256 py, __m256 pz, __m256 rx, __m256 ry,
+			  __m256 rz, __m256i *n, __m256i end, __m256i active,
+			  long long *leapt)
+{
+	const __m256i ix = _mm256_cvttps_epi32(x), iy = _mm256_cvttps_epi32(y),
+		      iz = _mm256_cvttps_epi32(z);
+	__m256i idx = _mm256_add_epi32(
+	    _mm256_srli_epi32(ix, CB_BRICK_SHIFT),
+	    _mm256_add_epi32(
+		_mm256_mullo_epi32(_mm256_srli_epi32(iy, CB_BRICK_SHIFT),
+				   _mm256_set1_epi32(f->brick_pitch_y)),
+		_mm256_mullo_epi32(_mm256_srli_epi32(iz, CB_BRICK_SHIFT),
+				   _mm256_set1_epi32(f->brick_pitch_z))));
+	/* finished lanes (positions possibly outside) look up brick 0 */
+	idx = _mm256_and_si256(idx, active);
+	_Alignas(32) int32_t off[8], shift[8];
+	_mm256_store_si256((__m256i *)off, idx);
+	for (int k = 0; k < 8; k++)
+		shift[k] = f->leap_shift[off[k]];
+	const __m256i s =
+	    _mm256_and_si256(active, _mm256_load_si256((const __m256i *)shift));
+	const __m256i empty =
+	    _mm256_xor_si256(_mm256_cmpeq_epi32(s, _mm256_setzero_si256()),
+			     _mm256_set1_epi32(-1));
+	if (_mm256_testz_si256(empty, empty))
+		return empty;
+	const __m256i one = _mm256_set1_epi32(1);
+	const __m256i side = _mm256_sllv_epi32(one, s);
+	const __m256i lx = block8(ix, s), ly = block8(iy, s),
+		      lz = block8(iz, s);
+	__m256 k =
+	    _mm256_min_ps(steps8(x, lx, side, rx), steps8(y, ly, side, ry));
+	k = _mm256_min_ps(k, steps8(z, lz, side, rz));
+	k = _mm256_min_ps(k, _mm256_set1_ps(16777216.0f));
+	__m256i kk = _mm256_sub_epi32(_mm256_cvttps_epi32(k), one);
+	kk = _mm256_max_epi32(kk, _mm256_setzero_si256());
+	kk = _mm256_min_epi32(kk,
+			      _mm256_sub_epi32(_mm256_sub_epi32(end, *n), one));
+	const __m256i m = _mm256_add_epi32(*n, kk);
+	const __m256 fm = _mm256_cvtepi32_ps(m);
+	const __m256 xm = _mm256_sub_ps(px, _mm256_mul_ps(fm, rx)),
+		     ym = _mm256_sub_ps(py, _mm256_mul_ps(fm, ry)),
+		     zm = _mm256_sub_ps(pz, _mm256_mul_ps(fm, rz));
+	const __m256i same = _mm256_and_si256(
+	    _mm256_cmpeq_epi32(lx, block8(_mm256_cvttps_epi32(xm), s)),
+	    _mm256_and_si256(
+		_mm256_cmpeq_epi32(ly, block8(_mm256_cvttps_epi32(ym), s)),
+		_mm256_cmpeq_epi32(lz, block8(_mm256_cvttps_epi32(zm), s))));
+	kk = _mm256_and_si256(kk, same);
+	const __m256i skipped =
+	    _mm256_and_si256(empty, _mm256_add_epi32(kk, one));
+	_Alignas(32) int32_t lane[8];
+	_mm256_store_si256((__m256i *)lane, skipped);
+	for (int i = 0; i < 8; i++)
+		*leapt += lane[i];
+	*n = _mm256_add_epi32(*n, skipped);
+	return empty;
+}
+
 /*
  * Pixel and tiled order: rays i0..i0+7 of rs whose bit is set in mask, to
  * their ends. Positions, voxel offsets and interpolation weights are
@@ -182,7 +267,7 @@ static AVX2 __m256i composite8(lanes8 *c, const lanes8 *e, int ftb,
  * Zen 5 measured, an 8-lane gather costs ~12 cycles, more than the loads it
  * replaces); compositing is 8-wide again.
  */
-static AVX2 void march8(const cb_frame *f, cb_interp interp, int ftb,
+static AVX2 void march8(const cb_frame *f, cb_interp interp, int ftb, int leap,
 			cb_rays *rs, int i0, unsigned lane_mask)
 {
 	const __m256i bits = _mm256_setr_epi32(1, 2, 4, 8, 16, 32, 64, 128);
@@ -205,12 +290,24 @@ static AVX2 void march8(const cb_frame *f, cb_interp interp, int ftb,
 	    _mm256_loadu_ps(rs->c[0] + i0), _mm256_loadu_ps(rs->c[1] + i0),
 	    _mm256_loadu_ps(rs->c[2] + i0), _mm256_loadu_ps(rs->c[3] + i0)};
 	__m256i dead = _mm256_setzero_si256(); /* terminated (front to back) */
+	long long leapt = 0;
 	for (;;) {
 		const __m256 fn = _mm256_cvtepi32_ps(n);
 		const __m256 x = _mm256_sub_ps(px, _mm256_mul_ps(fn, rx));
 		const __m256 y = _mm256_sub_ps(py, _mm256_mul_ps(fn, ry));
 		const __m256 z = _mm256_sub_ps(pz, _mm256_mul_ps(fn, rz));
-		const lanes8 e = classify8(f, interp, x, y, z, active);
+		/* work: the active lanes that sample this step (the others
+		 * composite the identity entry) */
+		__m256i work = active;
+		if (leap) {
+			work = _mm256_andnot_si256(leap8(f, x, y, z, px, py, pz,
+							 rx, ry, rz, &n, end,
+							 active, &leapt),
+						   active);
+			if (_mm256_testz_si256(work, work))
+				goto next;
+		}
+		const lanes8 e = classify8(f, interp, x, y, z, work);
 		if (ftb) {
 			/* A ray that terminated keeps its colour while its
 			 * index runs on with the others: the next sample's
@@ -225,12 +322,13 @@ static AVX2 void march8(const cb_frame *f, cb_interp interp, int ftb,
 			c.g = _mm256_blendv_ps(c.g, before.g, keep);
 			c.b = _mm256_blendv_ps(c.b, before.b, keep);
 			c.t = _mm256_blendv_ps(c.t, before.t, keep);
-			dead = _mm256_or_si256(dead,
-					       _mm256_and_si256(term, active));
+			dead =
+			    _mm256_or_si256(dead, _mm256_and_si256(term, work));
 		} else {
 			composite8(&c, &e, ftb, t_min);
 		}
-		n = _mm256_sub_epi32(n, active); /* active lanes are -1 */
+		n = _mm256_sub_epi32(n, work); /* working lanes are -1 */
+	next:
 		active = _mm256_and_si256(active, _mm256_cmpgt_epi32(end, n));
 		const __m256i live = _mm256_andnot_si256(dead, active);
 		if (_mm256_testz_si256(live, live))
@@ -243,6 +341,7 @@ static AVX2 void march8(const cb_frame *f, cb_interp interp, int ftb,
 	_mm256_maskstore_ps(rs->c[1] + i0, mine, c.g);
 	_mm256_maskstore_ps(rs->c[2] + i0, mine, c.b);
 	_mm256_maskstore_ps(rs->c[3] + i0, mine, c.t);
+	rs->leapt += leapt;
 }
 
 /*
@@ -253,8 +352,8 @@ static AVX2 void march8(const cb_frame *f, cb_interp interp, int ftb,
  * groups of 8 would idle half their lanes (51 % lane use measured).
  */
 static AVX2 void march_list(const cb_frame *f, cb_interp interp, int ftb,
-			    cb_rays *rs, const uint32_t *list, int count,
-			    const cb_face_rule *rules)
+			    int leap, cb_rays *rs, const uint32_t *list,
+			    int count, const cb_face_rule *rules)
 {
 	_Alignas(32) int32_t l_idx[8], l_n[8], l_end[8], l_ax0[8], l_ax1[8],
 	    l_side0[8];
@@ -264,6 +363,7 @@ static AVX2 void march_list(const cb_frame *f, cb_interp interp, int ftb,
 	for (int k = 0; k < 8; k++)
 		l_idx[k] = -1;
 	unsigned refill = 0xff;
+	long long leapt = 0;
 	__m256i n = _mm256_setzero_si256(), end = n, valid = n, dead = n,
 		ax0 = n, ax1 = n, side0 = n;
 	__m256 px = _mm256_setzero_ps(), py = px, pz = px, rx = px, ry = px,
@@ -316,8 +416,10 @@ static AVX2 void march_list(const cb_frame *f, cb_interp interp, int ftb,
 			valid = _mm256_cmpgt_epi32(
 			    _mm256_load_si256((const __m256i *)l_idx),
 			    _mm256_set1_epi32(-1));
-			if (_mm256_testz_si256(valid, valid))
+			if (_mm256_testz_si256(valid, valid)) {
+				rs->leapt += leapt;
 				break;
+			}
 			ax0 = _mm256_load_si256((const __m256i *)l_ax0);
 			ax1 = _mm256_load_si256((const __m256i *)l_ax1);
 			side0 = _mm256_load_si256((const __m256i *)l_side0);
@@ -352,32 +454,49 @@ static AVX2 void march_list(const cb_frame *f, cb_interp interp, int ftb,
 			    _mm256_castsi256_ps(done));
 			continue;
 		}
-		const lanes8 e = classify8(f, interp, x, y, z, valid);
+		__m256i work = valid;
+		if (leap) {
+			/* a lane may leap past the face: the next step's test
+			 * sees it and refills the lane */
+			work = _mm256_andnot_si256(leap8(f, x, y, z, px, py, pz,
+							 rx, ry, rz, &n, end,
+							 valid, &leapt),
+						   valid);
+			if (_mm256_testz_si256(work, work)) {
+				dead = _mm256_setzero_si256();
+				continue;
+			}
+		}
+		const lanes8 e = classify8(f, interp, x, y, z, work);
 		const __m256i term = composite8(&c, &e, ftb, t_min);
-		n = _mm256_sub_epi32(n, valid); /* valid lanes are -1 */
+		n = _mm256_sub_epi32(n, work); /* working lanes are -1 */
 		/* A terminated ray leaves at the next step (refill sets its n
 		 * to n_end); n itself never waits for the compositing. */
-		dead = _mm256_and_si256(term, valid);
+		dead = _mm256_and_si256(term, work);
 	}
 }
 
-/* One specialised loop per (interp, compositing), chosen per call. */
-#define VARIANTS(NAME, INTERP, FTB)                                            \
+/* One specialised loop per (interp, compositing, leap), chosen per call. */
+#define VARIANTS(NAME, INTERP, FTB, LEAP)                                      \
 	__attribute__((target("avx2"))) static void march8_##NAME(             \
 	    const cb_frame *f, cb_rays *rs, int i0, unsigned mask)             \
 	{                                                                      \
-		march8(f, INTERP, FTB, rs, i0, mask);                          \
+		march8(f, INTERP, FTB, LEAP, rs, i0, mask);                    \
 	}                                                                      \
 	__attribute__((target("avx2"))) static void list_##NAME(               \
 	    const cb_frame *f, cb_rays *rs, const uint32_t *list, int count,   \
 	    const cb_face_rule *rules)                                         \
 	{                                                                      \
-		march_list(f, INTERP, FTB, rs, list, count, rules);            \
+		march_list(f, INTERP, FTB, LEAP, rs, list, count, rules);      \
 	}
-VARIANTS(nearest_btf, CB_INTERP_NEAREST, 0)
-VARIANTS(nearest_ftb, CB_INTERP_NEAREST, 1)
-VARIANTS(linear_btf, CB_INTERP_LINEAR, 0)
-VARIANTS(linear_ftb, CB_INTERP_LINEAR, 1)
+VARIANTS(nearest_btf, CB_INTERP_NEAREST, 0, 0)
+VARIANTS(nearest_ftb, CB_INTERP_NEAREST, 1, 0)
+VARIANTS(linear_btf, CB_INTERP_LINEAR, 0, 0)
+VARIANTS(linear_ftb, CB_INTERP_LINEAR, 1, 0)
+VARIANTS(leap_nearest_btf, CB_INTERP_NEAREST, 0, 1)
+VARIANTS(leap_nearest_ftb, CB_INTERP_NEAREST, 1, 1)
+VARIANTS(leap_linear_btf, CB_INTERP_LINEAR, 0, 1)
+VARIANTS(leap_linear_ftb, CB_INTERP_LINEAR, 1, 1)
 
 void cb_march8_avx2(const cb_frame *f, cb_rays *rs, int i0, unsigned mask)
 {

@@ -169,6 +169,87 @@ static AVX512 __mmask16 composite16(lanes16 *c, const lanes16 *e, int ftb,
 	return _mm512_mask_cmp_ps_mask(live, c->t, t_min, _CMP_LT_OQ);
 }
 
+/* Samples from x to the boundary of the block [lo, lo + side) along an
+ * axis on which positions move by -r per sample (+inf if r = 0). */
+static AVX512 __m512 steps16(__m512 x, __m512i lo, __m512i side, __m512 r)
+{
+	const __m512 flo = _mm512_cvtepi32_ps(lo);
+	const __m512 fhi = _mm512_cvtepi32_ps(_mm512_add_epi32(lo, side));
+	const __mmask16 down =
+	    _mm512_cmp_ps_mask(r, _mm512_setzero_ps(), _CMP_GT_OQ);
+	const __m512 d =
+	    _mm512_mask_sub_ps(_mm512_sub_ps(fhi, x), down, x, flo);
+	return _mm512_div_ps(d, _mm512_abs_ps(r));
+}
+
+/* Start of the aligned block of 2^s voxels that holds voxel i. */
+static AVX512 __m512i block16(__m512i i, __m512i s)
+{
+	return _mm512_sllv_epi32(_mm512_srlv_epi32(i, s), s);
+}
+
+/*
+ * Empty-space skipping inside the loop: the lanes of go whose sample n
+ * lies in an empty block (f->leap_shift: the largest aligned empty block
+ * that holds the sample's brick) jump past the samples that lie in it,
+ * and are returned. Exact without margins: the jump goes to the last
+ * sample m estimated to lie in the block, and is taken only if pos(m),
+ * computed as the loop computes it, does lie in the block; every
+ * coordinate of pos is monotone in the sample index, so the samples n..m
+ * all lie in the block, and every one is the identity. Otherwise just
+ * sample n (whose block was looked up) is skipped. n moves to m + 1.
+ */
+static AVX512 __mmask16 leap16(const cb_frame *f, __m512 x, __m512 y, __m512 z,
+			       __m512 px, __m512 py, __m512 pz, __m512 rx,
+			       __m512 ry, __m512 rz, __m512i *n, __m512i end,
+			       __mmask16 go, long long *leapt)
+{
+	const __m512i ix = _mm512_cvttps_epi32(x), iy = _mm512_cvttps_epi32(y),
+		      iz = _mm512_cvttps_epi32(z);
+	const __m512i idx = _mm512_add_epi32(
+	    _mm512_srli_epi32(ix, CB_BRICK_SHIFT),
+	    _mm512_add_epi32(
+		_mm512_mullo_epi32(_mm512_srli_epi32(iy, CB_BRICK_SHIFT),
+				   _mm512_set1_epi32(f->brick_pitch_y)),
+		_mm512_mullo_epi32(_mm512_srli_epi32(iz, CB_BRICK_SHIFT),
+				   _mm512_set1_epi32(f->brick_pitch_z))));
+	const __m512i s = _mm512_and_si512(
+	    _mm512_mask_i32gather_epi32(_mm512_setzero_si512(), go, idx,
+					f->leap_shift, 1),
+	    _mm512_set1_epi32(0xff));
+	const __mmask16 empty = _mm512_mask_test_epi32_mask(go, s, s);
+	if (!empty)
+		return 0;
+	const __m512i side = _mm512_sllv_epi32(_mm512_set1_epi32(1), s);
+	const __m512i lx = block16(ix, s), ly = block16(iy, s),
+		      lz = block16(iz, s);
+	__m512 k =
+	    _mm512_min_ps(steps16(x, lx, side, rx), steps16(y, ly, side, ry));
+	k = _mm512_min_ps(k, steps16(z, lz, side, rz));
+	k = _mm512_min_ps(k, _mm512_set1_ps(16777216.0f));
+	const __m512i one = _mm512_set1_epi32(1);
+	__m512i kk = _mm512_sub_epi32(_mm512_cvttps_epi32(k), one);
+	kk = _mm512_max_epi32(kk, _mm512_setzero_si512());
+	kk = _mm512_min_epi32(kk,
+			      _mm512_sub_epi32(_mm512_sub_epi32(end, *n), one));
+	const __m512i m = _mm512_add_epi32(*n, kk);
+	const __m512 fm = _mm512_cvtepi32_ps(m);
+	const __m512 xm = _mm512_sub_ps(px, _mm512_mul_ps(fm, rx)),
+		     ym = _mm512_sub_ps(py, _mm512_mul_ps(fm, ry)),
+		     zm = _mm512_sub_ps(pz, _mm512_mul_ps(fm, rz));
+	__mmask16 same =
+	    _mm512_cmpeq_epi32_mask(lx, block16(_mm512_cvttps_epi32(xm), s));
+	same = _mm512_mask_cmpeq_epi32_mask(
+	    same, ly, block16(_mm512_cvttps_epi32(ym), s));
+	same = _mm512_mask_cmpeq_epi32_mask(
+	    same, lz, block16(_mm512_cvttps_epi32(zm), s));
+	kk = _mm512_maskz_mov_epi32(same, kk);
+	const __m512i skipped = _mm512_maskz_add_epi32(empty, kk, one);
+	*leapt += _mm512_reduce_add_epi32(skipped);
+	*n = _mm512_add_epi32(*n, skipped);
+	return empty;
+}
+
 /*
  * Pixel and tiled order: rays i0..i0+15 of rs whose bit is set in mask, to
  * their ends. go: lanes with samples left (drives the sample index and the
@@ -176,7 +257,7 @@ static AVX512 __mmask16 composite16(lanes16 *c, const lanes16 *e, int ftb,
  * loop once every lane in go is dead).
  */
 static AVX512 void march16(const cb_frame *f, cb_interp interp, int ftb,
-			   cb_rays *rs, int i0, unsigned lane_mask)
+			   int leap, cb_rays *rs, int i0, unsigned lane_mask)
 {
 	const __mmask16 mine = (__mmask16)lane_mask;
 	__m512i n = _mm512_maskz_loadu_epi32(mine, rs->n + i0);
@@ -197,14 +278,21 @@ static AVX512 void march16(const cb_frame *f, cb_interp interp, int ftb,
 		     _mm512_maskz_loadu_ps(mine, rs->c[2] + i0),
 		     _mm512_maskz_loadu_ps(mine, rs->c[3] + i0)};
 	__mmask16 dead = 0, live = go;
+	long long leapt = 0;
 	for (;;) {
 		const __m512 fn = _mm512_cvtepi32_ps(n);
 		const __m512 x = _mm512_sub_ps(px, _mm512_mul_ps(fn, rx));
 		const __m512 y = _mm512_sub_ps(py, _mm512_mul_ps(fn, ry));
 		const __m512 z = _mm512_sub_ps(pz, _mm512_mul_ps(fn, rz));
-		const lanes16 e = classify16(f, interp, x, y, z, go);
-		dead |= composite16(&c, &e, ftb, t_min, live);
-		n = _mm512_mask_add_epi32(n, go, n, one);
+		__mmask16 work = go;
+		if (leap)
+			work &= (__mmask16)~leap16(f, x, y, z, px, py, pz, rx,
+						   ry, rz, &n, end, go, &leapt);
+		if (work) {
+			const lanes16 e = classify16(f, interp, x, y, z, work);
+			dead |= composite16(&c, &e, ftb, t_min, live & work);
+			n = _mm512_mask_add_epi32(n, work, n, one);
+		}
 		go = _mm512_mask_cmpgt_epi32_mask(go, end, n);
 		live = go & (__mmask16)~dead;
 		if (!live)
@@ -217,6 +305,7 @@ static AVX512 void march16(const cb_frame *f, cb_interp interp, int ftb,
 	_mm512_mask_storeu_ps(rs->c[1] + i0, mine, c.g);
 	_mm512_mask_storeu_ps(rs->c[2] + i0, mine, c.b);
 	_mm512_mask_storeu_ps(rs->c[3] + i0, mine, c.t);
+	rs->leapt += leapt;
 }
 
 /* Lane k of v (a masked broadcast load of *p into that lane). */
@@ -237,8 +326,8 @@ static AVX512 __m512i put_epi32(__m512i v, __mmask16 k, const int32_t *p)
  * of the list.
  */
 static AVX512 void march_list16(const cb_frame *f, cb_interp interp, int ftb,
-				cb_rays *rs, const uint32_t *list, int count,
-				const cb_face_rule *rules)
+				int leap, cb_rays *rs, const uint32_t *list,
+				int count, const cb_face_rule *rules)
 {
 	_Alignas(64) int32_t l_n[16];
 	_Alignas(64) float l_c[4][16];
@@ -251,6 +340,7 @@ static AVX512 void march_list16(const cb_frame *f, cb_interp interp, int ftb,
 	 * dead: its ray terminated (its n is then set to n_end) */
 	unsigned valid = 0, ax0 = 0, ax1 = 0, side0 = 0, dead = 0;
 	unsigned refill = 0xffff;
+	long long leapt = 0;
 	__m512i n = _mm512_setzero_si512(), end = n;
 	__m512 px = _mm512_setzero_ps(), py = px, pz = px, rx = px, ry = px,
 	       rz = px, plane = px;
@@ -303,8 +393,10 @@ static AVX512 void march_list16(const cb_frame *f, cb_interp interp, int ftb,
 				side0 = rule->side ? side0 & ~bit : side0 | bit;
 			}
 			refill = 0;
-			if (!valid)
+			if (!valid) {
+				rs->leapt += leapt;
 				break;
+			}
 		}
 		const __m512 fn = _mm512_cvtepi32_ps(n);
 		const __m512 x = _mm512_sub_ps(px, _mm512_mul_ps(fn, rx));
@@ -320,30 +412,44 @@ static AVX512 void march_list16(const cb_frame *f, cb_interp interp, int ftb,
 			refill = done;
 			continue;
 		}
-		const __mmask16 go = (__mmask16)valid;
+		__mmask16 go = (__mmask16)valid;
+		if (leap) {
+			/* a lane may leap past the face: the next step's test
+			 * sees it and refills the lane */
+			go &= (__mmask16)~leap16(f, x, y, z, px, py, pz, rx, ry,
+						 rz, &n, end, go, &leapt);
+			if (!go) {
+				dead = 0;
+				continue;
+			}
+		}
 		const lanes16 e = classify16(f, interp, x, y, z, go);
 		dead = composite16(&c, &e, ftb, t_min, go);
 		n = _mm512_mask_add_epi32(n, go, n, one);
 	}
 }
 
-/* One specialised loop per (interp, compositing), chosen per call. */
-#define VARIANTS(NAME, INTERP, FTB)                                            \
+/* One specialised loop per (interp, compositing, leap), chosen per call. */
+#define VARIANTS(NAME, INTERP, FTB, LEAP)                                      \
 	__attribute__((TARGET_AVX512)) static void march16_##NAME(             \
 	    const cb_frame *f, cb_rays *rs, int i0, unsigned mask)             \
 	{                                                                      \
-		march16(f, INTERP, FTB, rs, i0, mask);                         \
+		march16(f, INTERP, FTB, LEAP, rs, i0, mask);                   \
 	}                                                                      \
 	__attribute__((TARGET_AVX512)) static void list16_##NAME(              \
 	    const cb_frame *f, cb_rays *rs, const uint32_t *list, int count,   \
 	    const cb_face_rule *rules)                                         \
 	{                                                                      \
-		march_list16(f, INTERP, FTB, rs, list, count, rules);          \
+		march_list16(f, INTERP, FTB, LEAP, rs, list, count, rules);    \
 	}
-VARIANTS(nearest_btf, CB_INTERP_NEAREST, 0)
-VARIANTS(nearest_ftb, CB_INTERP_NEAREST, 1)
-VARIANTS(linear_btf, CB_INTERP_LINEAR, 0)
-VARIANTS(linear_ftb, CB_INTERP_LINEAR, 1)
+VARIANTS(nearest_btf, CB_INTERP_NEAREST, 0, 0)
+VARIANTS(nearest_ftb, CB_INTERP_NEAREST, 1, 0)
+VARIANTS(linear_btf, CB_INTERP_LINEAR, 0, 0)
+VARIANTS(linear_ftb, CB_INTERP_LINEAR, 1, 0)
+VARIANTS(leap_nearest_btf, CB_INTERP_NEAREST, 0, 1)
+VARIANTS(leap_nearest_ftb, CB_INTERP_NEAREST, 1, 1)
+VARIANTS(leap_linear_btf, CB_INTERP_LINEAR, 0, 1)
+VARIANTS(leap_linear_ftb, CB_INTERP_LINEAR, 1, 1)
 
 void cb_march16_avx512(const cb_frame *f, cb_rays *rs, int i0, unsigned mask)
 {

@@ -19,7 +19,6 @@
  * every axis a ray's samples move toward the eye, never past it.
  */
 #include "frame.h"
-#include "skip.h"
 
 #include <math.h>
 
@@ -213,14 +212,6 @@ void cb_ray_setup(const cb_frame *f, int px, int py, cb_ray *ray)
 	if (lo > hi)
 		return;
 	int32_t end = hi + 1;
-	if (f->skip) {
-		/* Leading and trailing samples in empty cuboids change
-		 * nothing (skip.h). */
-		lo = cb_skip_forward(f->skip, p0, rf, lo, end);
-		end = cb_skip_backward(f->skip, p0, rf, lo, end);
-		if (lo >= end)
-			return;
-	}
 	for (int a = 0; a < 3; a++) {
 		ray->p0[a] = p0[a];
 		ray->r[a] = rf[a];

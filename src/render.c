@@ -132,10 +132,8 @@ void cb_render_params_default(cb_render_params *p)
 	p->sample_distance = 1.0;
 	p->tile = 8;
 	p->cuboid_budget = CB_DEFAULT_CUBOID_BUDGET;
-	/* Chosen per volume (cb_skip_wanted): the walk over a ray's leading
-	 * and trailing empty cuboids at set-up costs more than the samples it
-	 * saves on small volumes and less on large ones (docs/BENCHMARKS.md).
-	 */
+	/* Chosen per frame (cb_leap_pays): the lookup costs every sample a
+	 * little, the jumps save many where space is empty. */
 	p->skip = CB_SKIP_AUTO;
 	p->task_tile = 128;
 }
@@ -294,13 +292,6 @@ void cb_parallel_run(const cb_parallel_for *pf, int n, cb_task_fn fn, void *ctx)
 		fn(ctx, i);
 }
 
-int cb_skip_wanted(const cb_volume *vol, const cb_render_params *params)
-{
-	if (params->skip != CB_SKIP_AUTO)
-		return params->skip != 0;
-	return (double)vol->pitch_z * vol->dims[2] >= CB_SKIP_AUTO_BYTES;
-}
-
 int cb_render(const cb_volume *vol, const cb_render_params *params,
 	      const cb_parallel_for *pf, uint8_t *rgb, cb_render_stats *stats,
 	      cb_error *err)
@@ -339,20 +330,24 @@ int cb_render(const cb_volume *vol, const cb_render_params *params,
 	build_table(tf, params->interp, params->sample_distance, table);
 	f.table = table;
 
-	/* Ray clipping to the non-empty cuboids of the volume's metadata grid,
-	 * shared by every traversal. */
-	cb_grid grid;
-	void *grid_mem = NULL;
-	if (cb_skip_wanted(vol, params)) {
-		grid_mem = cb_alloc(params->alloc,
-				    cb_grid_bytes(vol->dims, vol->cuboid), 64);
-		if (!grid_mem) {
+	/* Empty-space skipping, shared by every traversal and loop: the
+	 * bricks whose samples are all the identity for this frame. */
+	uint8_t *leap_mem = NULL;
+	if (params->skip != 0) {
+		leap_mem = cb_alloc(params->alloc, cb_leap_bytes(vol), 64);
+		if (!leap_mem) {
 			cb_free(params->alloc, table);
-			return cb_error_set(err, CB_E_NOMEM,
-					    "out of memory for the skip grid");
+			return cb_error_set(
+			    err, CB_E_NOMEM,
+			    "out of memory for the skip bricks");
 		}
-		cb_grid_build(&grid, grid_mem, vol, &f, vol->cuboid);
-		f.skip = &grid;
+		const size_t bricks = (size_t)vol->nbricks[0] *
+				      (size_t)vol->nbricks[1] *
+				      (size_t)vol->nbricks[2];
+		const size_t empty = cb_leap_build(leap_mem, vol, &f);
+		if (params->skip == CB_SKIP_AUTO &&
+		    !cb_leap_pays(empty, bricks))
+			f.leap_shift = NULL;
 	}
 
 	cb_task_stats total;
@@ -361,13 +356,15 @@ int cb_render(const cb_volume *vol, const cb_render_params *params,
 		rc = cb_render_cuboid_order(&f, params, pf, rgb, &total);
 	else
 		rc = cb_render_pixel_order(&f, params, pf, rgb, &total);
-	cb_free(params->alloc, grid_mem);
+	cb_free(params->alloc, leap_mem);
 	cb_free(params->alloc, table);
 	if (rc)
 		return cb_error_set(err, rc, "out of memory for frame scratch");
 	if (stats) {
 		stats->rays = total.rays;
 		stats->samples = total.samples;
+		stats->samples_skipped = total.skipped;
+		stats->skipping = f.leap_shift != NULL;
 		stats->cuboids = total.cuboids;
 		stats->ray_resumes = total.resumes;
 		stats->late_rays = total.late_rays;

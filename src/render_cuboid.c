@@ -66,8 +66,6 @@ typedef struct cuboid_frame {
 	int32_t *bin;	    /* cuboid indices per tile, in visit order */
 	uint8_t *rgb;
 	cb_task_stats *stats;
-	const cb_grid *skip; /* this frame's cuboids, empty ones flagged;
-				NULL: no skipping */
 	atomic_int failed;
 } cuboid_frame;
 
@@ -246,19 +244,28 @@ static int row_span(const double *xs, const double *ys, int n, double yc,
  * (side 1: stop at pos >= plane; side 0: stop at pos < plane). */
 static inline __attribute__((always_inline)) void
 march_face(const cb_frame *f, cb_interp interp, cb_ray *ray, int axis, int side,
-	   float plane)
+	   float plane, long long *leapt)
 {
 	float c[4] = {ray->c[0], ray->c[1], ray->c[2], ray->c[3]};
 	const int32_t end = ray->n_end;
 	int32_t n = ray->n;
-	for (; n < end; n++) {
+	while (n < end) {
 		float q = cb_pos(ray->p0[axis], ray->r[axis], n);
 		if (side ? q >= plane : q < plane)
 			break;
+		if (f->leap_shift) { /* may leap past the plane */
+			const int32_t m = cb_leap(f, ray->p0, ray->r, n, end);
+			if (m != n) {
+				*leapt += m - n;
+				n = m;
+				continue;
+			}
+		}
 		if (cb_composite(f, interp, ray->p0, ray->r, n, c)) {
 			n = end; /* terminated */
 			break;
 		}
+		n++;
 	}
 	ray->n = n;
 	for (int k = 0; k < 4; k++)
@@ -268,12 +275,12 @@ march_face(const cb_frame *f, cb_interp interp, cb_ray *ray, int axis, int side,
 /* Composites samples while their cell lies in the box [lo, hi). */
 static inline __attribute__((always_inline)) void
 march_box(const cb_frame *f, cb_interp interp, cb_ray *ray, const int lo[3],
-	  const int hi[3])
+	  const int hi[3], long long *leapt)
 {
 	float c[4] = {ray->c[0], ray->c[1], ray->c[2], ray->c[3]};
 	const int32_t end = ray->n_end;
 	int32_t n = ray->n;
-	for (; n < end; n++) {
+	while (n < end) {
 		int in = 1;
 		for (int a = 0; a < 3; a++) {
 			int cell = (int)cb_pos(ray->p0[a], ray->r[a], n);
@@ -281,10 +288,19 @@ march_box(const cb_frame *f, cb_interp interp, cb_ray *ray, const int lo[3],
 		}
 		if (!in)
 			break;
+		if (f->leap_shift) { /* may leap out of the box */
+			const int32_t m = cb_leap(f, ray->p0, ray->r, n, end);
+			if (m != n) {
+				*leapt += m - n;
+				n = m;
+				continue;
+			}
+		}
 		if (cb_composite(f, interp, ray->p0, ray->r, n, c)) {
 			n = end; /* terminated */
 			break;
 		}
+		n++;
 	}
 	ray->n = n;
 	for (int k = 0; k < 4; k++)
@@ -294,26 +310,26 @@ march_box(const cb_frame *f, cb_interp interp, cb_ray *ray, const int lo[3],
 /* Dispatches march_face to a loop specialised for its axis and side. */
 static inline __attribute__((always_inline)) void
 march_face_any(const cb_frame *f, cb_interp interp, cb_ray *ray, int axis,
-	       int side, float plane)
+	       int side, float plane, long long *leapt)
 {
 	switch (axis * 2 + side) {
 	case 0:
-		march_face(f, interp, ray, 0, 0, plane);
+		march_face(f, interp, ray, 0, 0, plane, leapt);
 		break;
 	case 1:
-		march_face(f, interp, ray, 0, 1, plane);
+		march_face(f, interp, ray, 0, 1, plane, leapt);
 		break;
 	case 2:
-		march_face(f, interp, ray, 1, 0, plane);
+		march_face(f, interp, ray, 1, 0, plane, leapt);
 		break;
 	case 3:
-		march_face(f, interp, ray, 1, 1, plane);
+		march_face(f, interp, ray, 1, 1, plane, leapt);
 		break;
 	case 4:
-		march_face(f, interp, ray, 2, 0, plane);
+		march_face(f, interp, ray, 2, 0, plane, leapt);
 		break;
 	default:
-		march_face(f, interp, ray, 2, 1, plane);
+		march_face(f, interp, ray, 2, 1, plane, leapt);
 		break;
 	}
 }
@@ -331,19 +347,17 @@ typedef struct tile_scratch {
 	int32_t visit;
 } tile_scratch;
 
-/* Moves ray i past samples in empty cuboids (exact, skip.h). Returns its
- * next sample. Empty cuboids are never visited, so a ray that reaches one
- * would otherwise wait at its edge. */
+/* Moves ray i past the samples in empty blocks (exact, skip.h). Returns
+ * its next sample. Empty cuboids are never visited, so a ray that reaches
+ * one would otherwise wait at its edge. */
 static inline int32_t skip_empty(const cuboid_frame *cf, cb_rays *rs, int i)
 {
 	int32_t n = rs->n[i];
-	if (!cf->skip || n >= rs->n_end[i])
+	if (!cf->f->leap_shift || n >= rs->n_end[i])
 		return n;
 	const float p0[3] = {rs->p0[0][i], rs->p0[1][i], rs->p0[2][i]};
 	const float r[3] = {rs->r[0][i], rs->r[1][i], rs->r[2][i]};
-	if (!cf->skip->empty[cb_grid_index(cf->skip, p0, r, n)])
-		return n;
-	n = cb_skip_forward(cf->skip, p0, r, n, rs->n_end[i]);
+	n = cb_leap_through(cf->f, p0, r, n, rs->n_end[i], &rs->leapt);
 	rs->n[i] = n;
 	return n;
 }
@@ -376,7 +390,8 @@ resume_span(const cuboid_frame *cf, cb_interp interp, cb_rays *rs, int i0,
 			continue;
 		cb_ray ray;
 		cb_rays_get(rs, i, &ray);
-		march_face_any(f, interp, &ray, axis, side, plane);
+		march_face_any(f, interp, &ray, axis, side, plane,
+			       &st->skipped);
 		cb_rays_put(rs, i, &ray);
 		st->resumes++;
 	}
@@ -400,7 +415,7 @@ visit_cuboid(const cuboid_frame *cf, cb_interp interp, int32_t index,
 				continue;
 			cb_ray ray;
 			cb_rays_get(rs, i, &ray);
-			march_box(f, interp, &ray, cb.lo, cb.hi);
+			march_box(f, interp, &ray, cb.lo, cb.hi, &st->skipped);
 			cb_rays_put(rs, i, &ray);
 			st->resumes++;
 		}
@@ -525,7 +540,7 @@ render_tile(const cuboid_frame *cf, cb_interp interp, const tile_rect *t,
 		cb_rays_get(rs, i, &ray);
 		if (ray.n < ray.n_end) {
 			st->late_rays++;
-			cb_march_to_end(f, interp, &ray);
+			cb_march_to_end(f, interp, &ray, &st->skipped);
 		}
 		int x = t->x0 + i % tw, y = t->y0 + i / tw;
 		cb_store_pixel(&ray, cf->rgb + ((size_t)y * f->width + x) * 3);
@@ -566,6 +581,7 @@ static void tile_task(void *ctx, int index)
 	else
 		render_tile(cf, CB_INTERP_NEAREST, &t, index, &rs, &ts,
 			    &cf->stats[index]);
+	cf->stats[index].skipped += rs.leapt;
 	cb_free(cf->p->alloc, mem);
 }
 
@@ -637,7 +653,7 @@ static void cuboid_bbox(const cuboid_frame *cf, int32_t index, int32_t *box)
 	cuboid_faces_of(cf, index, &cb);
 	box[0] = box[1] = 1;
 	box[2] = box[3] = 0; /* empty */
-	if (cf->skip && cf->skip->empty[index])
+	if (f->leap_shift && cb_leap_box_empty(f, cb.lo, cb.hi))
 		return; /* never visited: rays jump over it */
 	if (cb.near) {
 		box[0] = box[1] = 0;
@@ -874,27 +890,17 @@ int cb_render_cuboid_order(const cb_frame *f, const cb_render_params *p,
 	cf.tiles_y = (f->height + cf.task_tile - 1) / cf.task_tile;
 	const int ntiles = cf.tiles_x * cf.tiles_y;
 	int rc = CB_E_NOMEM;
-	void *grid_mem = NULL;
 	cf.visit = cb_alloc(p->alloc, (size_t)ncub * sizeof *cf.visit, 64);
 	cf.bbox = cb_alloc(p->alloc, (size_t)ncub * 4 * sizeof *cf.bbox, 64);
 	cf.stats = cb_alloc(p->alloc, (size_t)ntiles * sizeof *cf.stats, 64);
 	if (!cf.visit || !cf.bbox || !cf.stats)
 		goto out;
-	cb_grid grid;
-	if (f->skip) {
-		grid_mem =
-		    cb_alloc(p->alloc, cb_grid_bytes(f->dims, cf.size), 64);
-		if (!grid_mem)
-			goto out;
-		cb_grid_build(&grid, grid_mem, f->vol, f, cf.size);
-		cf.skip = &grid;
-	}
 	memset(cf.stats, 0, (size_t)ntiles * sizeof *cf.stats);
 	/* Every box starts empty: the parallel-for may skip tasks (a cancelled
 	 * frame, see cb_parallel_for), and binning must then see no cuboid,
 	 * not what the allocation held (finding F11: out-of-bounds bins). */
 	for (int32_t i = 0; i < ncub; i++) {
-		int32_t *b = &cf.bbox[4 * (size_t)i];
+		int32_t *b = cf.bbox + 4 * (size_t)i;
 		b[0] = b[1] = 1;
 		b[2] = b[3] = 0;
 	}
@@ -917,13 +923,13 @@ int cb_render_cuboid_order(const cb_frame *f, const cb_render_params *p,
 	for (int t = 0; t < ntiles; t++) {
 		total->rays += cf.stats[t].rays;
 		total->samples += cf.stats[t].samples;
+		total->skipped += cf.stats[t].skipped;
 		total->cuboids += cf.stats[t].cuboids;
 		total->resumes += cf.stats[t].resumes;
 		total->late_rays += cf.stats[t].late_rays;
 	}
 	rc = CB_OK;
 out:
-	cb_free(p->alloc, grid_mem);
 	cb_free(p->alloc, cf.bin);
 	cb_free(p->alloc, cf.bin_start);
 	cb_free(p->alloc, cf.stats);

@@ -35,7 +35,7 @@ static inline __attribute__((always_inline)) void cast(const cb_frame *f,
 	if (ray.n < ray.n_end) {
 		st->rays++;
 		st->samples += ray.n_end - ray.n;
-		cb_march_to_end(f, interp, &ray);
+		cb_march_to_end(f, interp, &ray, &st->skipped);
 	}
 	cb_store_pixel(&ray, rgb + ((size_t)py * f->width + px) * 3);
 }
@@ -109,6 +109,7 @@ static void scanline_task(void *ctx, int index)
 	else
 		rect(f, CB_INTERP_NEAREST, 0, y0, f->width, y1, job->rgb, st,
 		     &rs);
+	st->skipped += rs.leapt;
 }
 
 static void tiled_task(void *ctx, int index)
@@ -136,6 +137,7 @@ static void tiled_task(void *ctx, int index)
 				rect(f, CB_INTERP_NEAREST, tx, ty, x1, y1,
 				     job->rgb, st, &rs);
 		}
+	st->skipped += rs.leapt;
 }
 
 int cb_render_pixel_order(const cb_frame *f, const cb_render_params *p,
@@ -167,6 +169,7 @@ int cb_render_pixel_order(const cb_frame *f, const cb_render_params *p,
 	for (int i = 0; i < tasks; i++) {
 		total->rays += job.stats[i].rays;
 		total->samples += job.stats[i].samples;
+		total->skipped += job.stats[i].skipped;
 	}
 	cb_free(p->alloc, job.stats);
 	return CB_OK;

@@ -1,29 +1,13 @@
 /*
- * skip.c - empty-space skipping (see skip.h for why it is exact).
- *
- * A jump over an empty cuboid is computed on the exact line through the
- * float samples and kept 1/16 voxel short of the cuboid's boundary, far
- * more than the float error of a sample position (a few ulps of at most
- * 2 * 16384, i.e. < 0.008): every sample jumped over lies in the cuboid.
- * When the jump cannot advance, one sample is skipped (its cuboid was just
- * looked up and is empty), so the walk always progresses.
+ * skip.c - empty-space skipping (see skip.h for why it is exact): the
+ * per-frame brick pyramid, and the scalar jump that the vector loops'
+ * leap16 (kernel_avx512.c) and leap8 (kernel_avx2.c) mirror lane by lane.
  */
 #include "skip.h"
 
+#include <assert.h>
 #include <math.h>
 #include <string.h>
-
-#define SAFE 0.0625 /* voxels kept between a jump and a boundary */
-
-size_t cb_grid_bytes(const int dims[3], const int size[3])
-{
-	size_t bytes = 0, cells = 1;
-	for (int a = 0; a < 3; a++) {
-		bytes += (size_t)dims[a] * sizeof(uint16_t);
-		cells *= (size_t)((dims[a] + size[a] - 1) / size[a]);
-	}
-	return bytes + cells;
-}
 
 /* Whether table entries lo..hi (inclusive) are all the identity. */
 static int all_identity(const int32_t *opaque_before, int lo, int hi)
@@ -31,149 +15,226 @@ static int all_identity(const int32_t *opaque_before, int lo, int hi)
 	return opaque_before[hi + 1] - opaque_before[lo] == 0;
 }
 
-void cb_grid_build(cb_grid *g, void *mem, const cb_volume *vol,
-		   const cb_frame *f, const int size[3])
+/* Prefix counts of the frame's non-identity table entries (size + 1),
+ * for O(1) range tests; returns whether sampling is trilinear. */
+static int opaque_prefix(const cb_frame *f, int32_t *opaque_before)
 {
-	uint8_t *p = mem;
-	for (int a = 0; a < 3; a++) {
-		g->size[a] = size[a];
-		g->count[a] = (f->dims[a] + size[a] - 1) / size[a];
-		uint16_t *col = (uint16_t *)(void *)p;
-		for (int v = 0; v < f->dims[a]; v++)
-			col[v] = (uint16_t)(v / size[a]);
-		g->col_of[a] = col;
-		p += (size_t)f->dims[a] * sizeof(uint16_t);
-	}
-	uint8_t *empty = p;
-	g->empty = empty;
-
-	/* Prefix counts of non-identity entries, for O(1) range tests. */
 	const int linear = f->interp == CB_INTERP_LINEAR;
-	const int size_t_ = linear ? CB_LINEAR_TABLE_SIZE : 256;
-	int32_t opaque_before[CB_LINEAR_TABLE_SIZE + 1];
+	const int entries = linear ? CB_LINEAR_TABLE_SIZE : 256;
 	opaque_before[0] = 0;
-	for (int i = 0; i < size_t_; i++)
+	for (int i = 0; i < entries; i++)
 		opaque_before[i + 1] =
 		    opaque_before[i] + (f->table[i].t != 1.0f);
+	return linear;
+}
 
-	/* Metadata cuboids overlapped by each grid cuboid. */
-	const int *mc = vol->cuboid, *mn = vol->ncuboids;
-	for (int cz = 0; cz < g->count[2]; cz++)
-		for (int cy = 0; cy < g->count[1]; cy++)
-			for (int cx = 0; cx < g->count[0]; cx++) {
-				int c[3] = {cx, cy, cz}, m0[3], m1[3];
-				for (int a = 0; a < 3; a++) {
-					int lo = c[a] * size[a];
-					int hi = lo + size[a] - 1;
-					hi = hi < f->dims[a] - 1
-						 ? hi
-						 : f->dims[a] - 1;
-					m0[a] = lo / mc[a];
-					m1[a] = hi / mc[a];
-				}
-				int is_empty = 1;
-				for (int z = m0[2]; z <= m1[2] && is_empty; z++)
-					for (int y = m0[1];
-					     y <= m1[1] && is_empty; y++)
-						for (int x = m0[0]; x <= m1[0];
-						     x++) {
-							const cb_range *r =
-							    &vol->ranges
-								 [((size_t)z *
-								       mn[1] +
-								   (size_t)y) *
-								      mn[0] +
-								  (size_t)x];
-							int lo =
-							    linear
-								? r->lo_halo * 4
-								: r->lo;
-							int hi =
-							    linear
-								? r->hi_halo * 4
-								: r->hi;
-							if (!all_identity(
-								opaque_before,
-								lo, hi)) {
-								is_empty = 0;
-								break;
-							}
-						}
-				*empty++ = (uint8_t)is_empty;
-			}
+/* Whether every sample a range can produce is the identity. */
+static int range_empty(const int32_t *opaque_before, int linear,
+		       const cb_range *r)
+{
+	return linear
+		   ? all_identity(opaque_before, r->lo_halo * 4, r->hi_halo * 4)
+		   : all_identity(opaque_before, r->lo, r->hi);
+}
+
+/* Coarser levels of the brick pyramid: cells per axis of level k. */
+static int level_count(const int nbricks[3], int k, int count[3])
+{
+	int all_one = 1;
+	for (int a = 0; a < 3; a++) {
+		count[a] = (int)(((long long)nbricks[a] + (1ll << k) - 1) >> k);
+		all_one &= count[a] == 1;
+	}
+	return all_one;
+}
+
+static size_t cells_of(const int count[3])
+{
+	return (size_t)count[0] * (size_t)count[1] * (size_t)count[2];
 }
 
 /*
- * How many further samples (k) after n, walking in direction dir (+1
- * forward, -1 backward), provably lie in the cuboid [lo, hi) that sample n
- * lies in: the exact line through them stays SAFE inside every boundary.
- * Negative when none is provable.
+ * A frame skips (CB_SKIP_AUTO) when at least this share of its bricks is
+ * empty. The lookup costs every sample a few percent where nothing is
+ * empty (docs/BENCHMARKS.md, section 4); below this share the samples it
+ * saves do not make up for it.
  */
-static double further_inside(const float p0[3], const float r[3], int32_t n,
-			     const int lo[3], const int hi[3], int dir)
+#define LEAP_MIN_EMPTY_SHARE 0.05
+
+int cb_leap_pays(size_t empty_bricks, size_t total_bricks)
 {
-	double limit = INFINITY;
+	return (double)empty_bricks >=
+	       LEAP_MIN_EMPTY_SHARE * (double)total_bricks;
+}
+
+size_t cb_leap_bytes(const cb_volume *vol)
+{
+	int count[3];
+	level_count(vol->nbricks, 0, count);
+	size_t bytes = cells_of(count) + 4;
+	for (int k = 1; !level_count(vol->nbricks, k - 1, count); k++) {
+		level_count(vol->nbricks, k, count);
+		bytes += cells_of(count);
+	}
+	return bytes;
+}
+
+size_t cb_leap_build(uint8_t *mem, const cb_volume *vol, cb_frame *f)
+{
+	int32_t opaque_before[CB_LINEAR_TABLE_SIZE + 1];
+	const int linear = opaque_prefix(f, opaque_before);
+	const int *nb = vol->nbricks;
+	const size_t bricks = cells_of(nb);
+	uint8_t *shift = mem;
+	size_t empty = 0;
+	for (size_t i = 0; i < bricks; i++) {
+		shift[i] = (uint8_t)range_empty(opaque_before, linear,
+						&vol->brick_ranges[i]);
+		empty += shift[i];
+	}
+	memset(shift + bricks, 0, 4);
+
+	/* Level k cell (x, y, z) is empty iff its 8 children at level k - 1
+	 * are; level 0 is the bricks' 0/1 flags for now. */
+	enum { MAX_LEVELS = 16 };
+	const uint8_t *level[MAX_LEVELS];
+	int lcount[MAX_LEVELS][3];
+	level[0] = shift;
+	level_count(nb, 0, lcount[0]);
+	uint8_t *next = shift + bricks + 4;
+	int levels = 1;
+	while (levels < MAX_LEVELS &&
+	       !level_count(nb, levels - 1, lcount[levels - 1])) {
+		const int k = levels;
+		level_count(nb, k, lcount[k]);
+		const int *c = lcount[k], *pc = lcount[k - 1];
+		const uint8_t *prev = level[k - 1];
+		uint8_t *out = next;
+		for (int z = 0; z < c[2]; z++)
+			for (int y = 0; y < c[1]; y++)
+				for (int x = 0; x < c[0]; x++) {
+					int e = 1;
+					for (int dz = 0; dz < 2 && e; dz++)
+						for (int dy = 0; dy < 2 && e;
+						     dy++)
+							for (int dx = 0; dx < 2;
+							     dx++) {
+								int cx = 2 * x +
+									 dx,
+								    cy = 2 * y +
+									 dy,
+								    cz = 2 * z +
+									 dz;
+								if (cx >=
+									pc[0] ||
+								    cy >=
+									pc[1] ||
+								    cz >= pc[2])
+									continue;
+								if (!prev
+									[((size_t)cz *
+									      pc[1] +
+									  (size_t)
+									      cy) *
+									     pc[0] +
+									 (size_t)
+									     cx]) {
+									e = 0;
+									break;
+								}
+							}
+					*out++ = (uint8_t)e;
+				}
+		level[k] = next;
+		next = out;
+		levels++;
+	}
+	/* Per brick: the largest empty level that holds it. */
+	for (int z = 0; z < nb[2]; z++)
+		for (int y = 0; y < nb[1]; y++)
+			for (int x = 0; x < nb[0]; x++) {
+				uint8_t *s =
+				    &shift[((size_t)z * nb[1] + (size_t)y) *
+					       nb[0] +
+					   (size_t)x];
+				if (!*s)
+					continue;
+				int k = 1;
+				for (; k < levels; k++) {
+					const int *c = lcount[k];
+					if (!level[k][((size_t)(z >> k) * c[1] +
+						       (size_t)(y >> k)) *
+							  c[0] +
+						      (size_t)(x >> k)])
+						break;
+				}
+				*s = (uint8_t)(CB_BRICK_SHIFT + k - 1);
+			}
+	f->leap_shift = shift;
+	f->brick_pitch_y = nb[0];
+	f->brick_pitch_z = nb[0] * nb[1];
+	return empty;
+}
+
+int cb_leap_box_empty(const cb_frame *f, const int lo[3], const int hi[3])
+{
+	int b0[3], b1[3];
 	for (int a = 0; a < 3; a++) {
-		if (r[a] == 0.0f)
-			continue; /* pos = p0 exactly: the same cell */
-		const double rr = (double)r[a] * dir;
-		/* pos(n + dir k) = start - k rr on the exact line */
-		const double start = (double)p0[a] - (double)n * r[a];
-		double k;
-		if (rr > 0.0) { /* moving down: toward lo, away from hi */
-			if (start > hi[a] - SAFE)
-				return -1.0;
-			k = (start - (lo[a] + SAFE)) / rr;
-		} else { /* moving up: toward hi, away from lo */
-			if (start < lo[a] + SAFE)
-				return -1.0;
-			k = ((hi[a] - SAFE) - start) / -rr;
-		}
-		limit = k < limit ? k : limit;
+		b0[a] = lo[a] >> CB_BRICK_SHIFT;
+		b1[a] = (hi[a] - 1) >> CB_BRICK_SHIFT;
 	}
-	return limit;
+	for (int z = b0[2]; z <= b1[2]; z++)
+		for (int y = b0[1]; y <= b1[1]; y++)
+			for (int x = b0[0]; x <= b1[0]; x++)
+				if (!f->leap_shift[(size_t)z *
+						       f->brick_pitch_z +
+						   (size_t)y *
+						       f->brick_pitch_y +
+						   (size_t)x])
+					return 0;
+	return 1;
 }
 
-static int32_t skip(const cb_grid *g, const float p0[3], const float r[3],
-		    int32_t n, int32_t stop, int dir)
+/*
+ * If sample n lies in an empty block, the samples n..m that lie in it
+ * are skipped: m is estimated from the distance to the block's faces and
+ * taken only if pos(m), computed as every loop computes it, lies in the
+ * block too. Each coordinate of pos is monotone in the sample index, so
+ * then every sample n..m lies in the block (a box); otherwise only sample
+ * n, whose block was looked up, is skipped.
+ */
+int32_t cb_leap(const cb_frame *f, const float p0[3], const float r[3],
+		int32_t n, int32_t n_end)
 {
-	/* forward: n in [n, stop); backward: n in (stop, n] */
-	while (dir > 0 ? n < stop : n > stop) {
-		int c[3], lo[3], hi[3];
-		for (int a = 0; a < 3; a++) {
-			c[a] = g->col_of[a][(int)cb_pos(p0[a], r[a], n)];
-			lo[a] = c[a] * g->size[a];
-			hi[a] = lo[a] + g->size[a];
-		}
-		if (!g->empty[(c[2] * g->count[1] + c[1]) * g->count[0] + c[0]])
-			return n;
-		/* sample n and the k after it are in this empty cuboid */
-		const double k = further_inside(p0, r, n, lo, hi, dir);
-		int64_t step = 1;
-		if (k > (double)INT32_MAX)
-			step = INT32_MAX;
-		else if (k >= 0.0)
-			step = (int64_t)floor(k) + 1;
-		int64_t next = (int64_t)n + dir * step;
-		if (dir > 0)
-			n = next < stop ? (int32_t)next : stop;
-		else
-			n = next > stop ? (int32_t)next : stop;
+	int ix[3];
+	float pos[3];
+	for (int a = 0; a < 3; a++) {
+		pos[a] = cb_pos(p0[a], r[a], n);
+		ix[a] = (int)pos[a];
 	}
-	return n;
-}
-
-int32_t cb_skip_forward(const cb_grid *g, const float p0[3], const float r[3],
-			int32_t n, int32_t n_end)
-{
-	return skip(g, p0, r, n, n_end, 1);
-}
-
-int32_t cb_skip_backward(const cb_grid *g, const float p0[3], const float r[3],
-			 int32_t n, int32_t n_end)
-{
-	if (n >= n_end)
+	const int s =
+	    f->leap_shift[(size_t)(ix[2] >> CB_BRICK_SHIFT) * f->brick_pitch_z +
+			  (size_t)(ix[1] >> CB_BRICK_SHIFT) * f->brick_pitch_y +
+			  (size_t)(ix[0] >> CB_BRICK_SHIFT)];
+	if (!s)
 		return n;
-	int32_t last = skip(g, p0, r, n_end - 1, n - 1, -1);
-	return last + 1;
+	float k = 16777216.0f;
+	for (int a = 0; a < 3; a++) {
+		const int lo = ix[a] >> s << s;
+		const float d = r[a] > 0.0f ? pos[a] - (float)lo
+					    : (float)(lo + (1 << s)) - pos[a];
+		const float steps = d / fabsf(r[a]);
+		k = steps < k ? steps : k;
+	}
+	int32_t kk = (int32_t)k - 1;
+	kk = kk > 0 ? kk : 0;
+	kk = kk < n_end - n - 1 ? kk : n_end - n - 1;
+	const int32_t m = n + kk;
+	for (int a = 0; a < 3; a++)
+		if ((int)cb_pos(p0[a], r[a], m) >> s != ix[a] >> s) {
+			kk = 0;
+			break;
+		}
+	assert(n + kk + 1 <= n_end);
+	return n + kk + 1;
 }

@@ -1,57 +1,60 @@
 /*
- * skip.h - empty-space skipping over a grid of cuboids (internal).
+ * skip.h - empty-space skipping over a pyramid of bricks (internal).
  *
- * A cuboid is empty for a frame when every table entry its voxels can
- * select (its value range; with the one-voxel halo for trilinear sampling)
- * is the identity: zero opacity, so t = 1 and ca = 0. Compositing such a
- * sample leaves a ray unchanged bit for bit in both orders (c * 1 + 0 and
- * c + T * 0, T * 1), so skipping it is exact: images with and without
- * skipping are identical, in every traversal.
+ * A brick (CB_BRICK^3 voxels) is empty for a frame when every table entry
+ * its voxels can select (its value range; with the one-voxel halo for
+ * trilinear sampling) is the identity: zero opacity, so t = 1 and ca = 0.
+ * Compositing such a sample leaves a ray unchanged bit for bit in both
+ * orders (c * 1 + 0 and c + T * 0, T * 1), so skipping it is exact: images
+ * with and without skipping are identical, in every traversal and loop.
+ *
+ * Aligned blocks of 2^k bricks whose bricks are all empty form an octree;
+ * per brick, f->leap_shift (frame.h) holds the size of the largest empty
+ * block around it, so one lookup per sample tells a ray how far it may
+ * jump. The jump itself is checked on the float positions the loops
+ * compute (cb_leap, and leap16/leap8 in the vector loops), not on the
+ * exact line: no margin, no double precision.
  */
 #ifndef CUBOID_SKIP_H
 #define CUBOID_SKIP_H
 
 #include "frame.h"
 
-typedef struct cb_grid {
-	int size[3];		   /* cuboid size in voxels */
-	int count[3];		   /* cuboids per axis */
-	const uint16_t *col_of[3]; /* voxel coordinate -> cuboid column */
-	const uint8_t *empty;	   /* per cuboid, x fastest */
-} cb_grid;
-
-/* Bytes cb_grid_build needs for a grid of this size over dims voxels. */
-size_t cb_grid_bytes(const int dims[3], const int size[3]);
+/* Bytes cb_leap_build needs for vol. */
+size_t cb_leap_bytes(const cb_volume *vol);
 
 /*
- * Builds the grid of cuboids of `size` over the volume in mem
- * (cb_grid_bytes), deciding emptiness from the volume's per-cuboid ranges
- * and the frame's table: a grid cuboid is empty iff every metadata cuboid
- * it overlaps is.
+ * Builds f->leap_shift (frame.h) in mem (cb_leap_bytes): a brick is empty
+ * when every table entry its range can select (with the halo for
+ * trilinear sampling) is the identity; an aligned block of 2^k bricks is
+ * empty when its 8 halves are (parts outside the volume hold no samples,
+ * so they count as empty). Returns the number of empty bricks.
  */
-void cb_grid_build(cb_grid *g, void *mem, const cb_volume *vol,
-		   const cb_frame *f, const int size[3]);
+size_t cb_leap_build(uint8_t *mem, const cb_volume *vol, cb_frame *f);
 
-/*
- * First sample index >= n (and <= n_end) whose cuboid is not empty: skips
- * the samples of empty cuboids, several at a time. Exact (see above).
- */
-int32_t cb_skip_forward(const cb_grid *g, const float p0[3], const float r[3],
-			int32_t n, int32_t n_end);
+/* Whether a frame whose bricks are empty_bricks of total_bricks empty
+ * should skip (CB_SKIP_AUTO): where enough space is empty to pay for the
+ * lookup every sample costs. */
+int cb_leap_pays(size_t empty_bricks, size_t total_bricks);
 
-/* One past the last sample index in [n, n_end) whose cuboid is not empty
- * (n if none): the trailing empty samples of a ray. */
-int32_t cb_skip_backward(const cb_grid *g, const float p0[3], const float r[3],
-			 int32_t n, int32_t n_end);
+/* Whether every sample of the box [lo, hi) (voxel coordinates) lies in
+ * an empty brick of f (f->leap_shift set). */
+int cb_leap_box_empty(const cb_frame *f, const int lo[3], const int hi[3]);
 
-/* Cuboid index of sample n (x fastest). */
-static inline int32_t cb_grid_index(const cb_grid *g, const float p0[3],
-				    const float r[3], int32_t n)
+/* The first sample >= n (and <= n_end) that does not lie in an empty
+ * block: cb_leap until it stops moving. */
+static inline int32_t cb_leap_through(const cb_frame *f, const float p0[3],
+				      const float r[3], int32_t n,
+				      int32_t n_end, long long *leapt)
 {
-	int c[3];
-	for (int a = 0; a < 3; a++)
-		c[a] = g->col_of[a][(int)cb_pos(p0[a], r[a], n)];
-	return (c[2] * g->count[1] + c[1]) * g->count[0] + c[0];
+	while (n < n_end) {
+		const int32_t m = cb_leap(f, p0, r, n, n_end);
+		if (m == n)
+			break;
+		*leapt += m - n;
+		n = m;
+	}
+	return n;
 }
 
 #endif

@@ -1,6 +1,6 @@
 /*
  * volume.c - volume storage: aligned, padded, bordered, with per-cuboid
- * value ranges.
+ * and per-brick value ranges.
  *
  * Layout. Rows of x are contiguous; every row and slice starts on a 64-byte
  * line. Around the data lies a one-voxel border replicating the edge voxels
@@ -110,7 +110,8 @@ int cb_volume_create(cb_volume **out, const int dims[3],
 			    err, CB_E_INVALID,
 			    "volume spacing %g x %g x %g: the largest is %.4g "
 			    "times the smallest, more than the %g allowed "
-			    "(every ray would take that many samples per voxel)",
+			    "(every ray would take that many samples per "
+			    "voxel)",
 			    spacing[0], spacing[1], spacing[2], hi / lo,
 			    CB_MAX_SPACING_RATIO);
 	}
@@ -176,6 +177,18 @@ int cb_volume_create(cb_volume **out, const int dims[3],
 				    "out of memory for cuboid metadata");
 	}
 	memset(v->ranges, 0, ncub * sizeof *v->ranges);
+	size_t nbrick = 1;
+	for (int a = 0; a < 3; a++) {
+		v->nbricks[a] = (dims[a] + CB_BRICK - 1) / CB_BRICK;
+		nbrick *= (size_t)v->nbricks[a];
+	}
+	v->brick_ranges = cb_alloc(va, nbrick * sizeof *v->brick_ranges, 64);
+	if (!v->brick_ranges) {
+		cb_volume_free(v);
+		return cb_error_set(err, CB_E_NOMEM,
+				    "out of memory for brick metadata");
+	}
+	memset(v->brick_ranges, 0, nbrick * sizeof *v->brick_ranges);
 	snprintf(v->name, sizeof v->name, "volume");
 	v->source_type = CB_TYPE_UINT8;
 	v->window_lo = 0;
@@ -246,6 +259,82 @@ static void range_of(const cb_volume *v, const int lo[3], const int hi[3],
 	*out_hi = mx;
 }
 
+/* Bytes i < len of a 16-byte mask set, the others clear. */
+static __m128i first_bytes(int len)
+{
+	const __m128i index =
+	    _mm_setr_epi8(0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15);
+	return _mm_cmplt_epi8(index, _mm_set1_epi8((char)len));
+}
+
+static uint8_t min_byte(__m128i v)
+{
+	_Alignas(16) uint8_t b[16];
+	_mm_store_si128((__m128i *)b, v);
+	uint8_t m = b[0];
+	for (int i = 1; i < 16; i++)
+		m = b[i] < m ? b[i] : m;
+	return m;
+}
+
+static uint8_t max_byte(__m128i v)
+{
+	_Alignas(16) uint8_t b[16];
+	_mm_store_si128((__m128i *)b, v);
+	uint8_t m = b[0];
+	for (int i = 1; i < 16; i++)
+		m = b[i] > m ? b[i] : m;
+	return m;
+}
+
+/*
+ * Range of one brick: its own voxels, and with the one-voxel halo that
+ * trilinear samples inside it read (voxels lo-1 .. hi+1, the border
+ * included). One 16-byte load per row covers the brick's 8 + 2 bytes; it
+ * never leaves the storage (rows are padded, and the storage has a line
+ * of slack after its last row).
+ */
+static void brick_range(const cb_volume *v, int bx, int by, int bz,
+			cb_range *out)
+{
+	int lo[3], hi[3];
+	const int b[3] = {bx, by, bz};
+	for (int a = 0; a < 3; a++) {
+		lo[a] = b[a] * CB_BRICK;
+		hi[a] = lo[a] + CB_BRICK - 1;
+		hi[a] = hi[a] < v->dims[a] - 1 ? hi[a] : v->dims[a] - 1;
+	}
+	/* byte 0 of a load is voxel lo[0] - 1 */
+	const __m128i halo = first_bytes(hi[0] - lo[0] + 3);
+	const __m128i own =
+	    _mm_andnot_si128(first_bytes(1), first_bytes(hi[0] - lo[0] + 2));
+	/* outside bytes become 255 for the minimum, 0 for the maximum */
+	const __m128i ones = _mm_set1_epi8((char)0xff);
+	const __m128i not_halo = _mm_andnot_si128(halo, ones),
+		      not_own = _mm_andnot_si128(own, ones);
+	__m128i hmin = ones, hmax = _mm_setzero_si128();
+	__m128i omin = hmin, omax = hmax;
+	for (int z = lo[2] - 1; z <= hi[2] + 1; z++)
+		for (int y = lo[1] - 1; y <= hi[1] + 1; y++) {
+			const uint8_t *row =
+			    v->origin + lo[0] - 1 +
+			    (ptrdiff_t)y * (ptrdiff_t)v->pitch_y +
+			    (ptrdiff_t)z * (ptrdiff_t)v->pitch_z;
+			const __m128i w = _mm_loadu_si128((const __m128i *)row);
+			hmin = _mm_min_epu8(hmin, _mm_or_si128(w, not_halo));
+			hmax = _mm_max_epu8(hmax, _mm_and_si128(w, halo));
+			if (z < lo[2] || z > hi[2] || y < lo[1] || y > hi[1])
+				continue;
+			omin = _mm_min_epu8(omin, _mm_or_si128(w, not_own));
+			omax = _mm_max_epu8(omax, _mm_and_si128(w, own));
+		}
+	out->lo = min_byte(omin);
+	out->hi = max_byte(omax);
+	out->lo_halo = min_byte(hmin);
+	out->hi_halo = max_byte(hmax);
+	assert(out->lo_halo <= out->lo && out->hi <= out->hi_halo);
+}
+
 int cb_volume_finish(cb_volume *v, cb_error *err)
 {
 	if (!v || !v->storage_)
@@ -299,6 +388,12 @@ int cb_volume_finish(cb_volume *v, cb_error *err)
 				       r->hi <= r->hi_halo);
 			}
 #undef RANGE
+	const int *nb = v->nbricks;
+	cb_range *br = v->brick_ranges;
+	for (int bz = 0; bz < nb[2]; bz++)
+		for (int by = 0; by < nb[1]; by++)
+			for (int bx = 0; bx < nb[0]; bx++)
+				brick_range(v, bx, by, bz, br++);
 	return CB_OK;
 }
 
@@ -308,7 +403,9 @@ size_t cb_volume_resident_bytes(const cb_volume *v)
 		return 0;
 	return v->storage_bytes_ + sizeof *v +
 	       (size_t)v->ncuboids[0] * (size_t)v->ncuboids[1] *
-		   (size_t)v->ncuboids[2] * sizeof *v->ranges;
+		   (size_t)v->ncuboids[2] * sizeof *v->ranges +
+	       (size_t)v->nbricks[0] * (size_t)v->nbricks[1] *
+		   (size_t)v->nbricks[2] * sizeof *v->brick_ranges;
 }
 
 void cb_volume_free(cb_volume *v)
@@ -317,6 +414,7 @@ void cb_volume_free(cb_volume *v)
 		return;
 	cb_allocator a = v->alloc_;
 	const cb_allocator *va = v->has_alloc_ ? &a : NULL;
+	cb_free(va, v->brick_ranges);
 	cb_free(va, v->ranges);
 	cb_free(va, v->storage_);
 	cb_free(va, v);

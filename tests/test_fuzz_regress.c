@@ -96,8 +96,10 @@ static const char *fuzz_dir(void)
 static uint8_t *read_all(const char *path, size_t *size)
 {
 	FILE *f = fopen(path, "rb");
-	if (!f)
+	if (!f) {
 		fail_msg("cannot open %s: %s", path, strerror(errno));
+		return NULL;
+	}
 	size_t cap = 4096, n = 0;
 	uint8_t *buf = malloc(cap);
 	assert_non_null(buf);
@@ -106,8 +108,11 @@ static uint8_t *read_all(const char *path, size_t *size)
 		n += got;
 		if (n == cap) {
 			cap *= 2;
-			buf = realloc(buf, cap);
-			assert_non_null(buf);
+			uint8_t *bigger = realloc(buf, cap);
+			if (!bigger)
+				free(buf);
+			assert_non_null(bigger);
+			buf = bigger;
 		}
 	}
 	fclose(f);

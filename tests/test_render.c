@@ -226,10 +226,9 @@ static void check_cuboid(const cb_volume *v, cb_render_params *p,
 			 (int)p->interp, variant);
 	if (p->isa != CB_ISA_AUTO)
 		assert_int_equal(st.isa, p->isa);
-	assert_int_equal(st.samples,
-			 p->skip ? skip_st->samples : ref_st->samples);
-	assert_true(st.rays <= ref_st->rays);
-	assert_int_equal(st.rays, p->skip ? skip_st->rays : ref_st->rays);
+	assert_int_equal(st.samples, ref_st->samples);
+	assert_int_equal(st.rays, ref_st->rays);
+	(void)skip_st;
 	if (st.late_rays != 0)
 		fail_msg("%s cuboid %dx%dx%d left %lld rays to the final sweep "
 			 "at az %g el %g dist %g",
@@ -292,8 +291,10 @@ static void check_view(const fixture *fx, const cb_volume *v, const view *vw,
 			if (isa != CB_ISA_AUTO)
 				assert_int_equal(skip_st.isa, isa);
 			free(img);
+			assert_int_equal(skip_st.samples, ref_st.samples);
+			assert_true(skip_st.samples_skipped <= skip_st.samples);
 			if (li == 0)
-				*skipped += ref_st.samples - skip_st.samples;
+				*skipped += skip_st.samples_skipped;
 
 			cb_render_stats st;
 			p.algo = CB_ALGO_TILED;
@@ -779,25 +780,52 @@ static void test_render_allocation_failure(void **state)
 	}
 }
 
-/* skip = auto turns skipping on from CB_SKIP_AUTO_BYTES of storage. */
+/* skip = auto decides per frame: on where the transfer function leaves
+ * enough bricks empty, off where it leaves none; 1 and 0 force it. The
+ * image is the same every way. */
 static void test_skip_auto(void **state)
 {
-	(void)state;
+	fixture *fx = *state;
 	cb_render_params p;
 	cb_render_params_default(&p);
 	assert_int_equal(p.skip, CB_SKIP_AUTO);
-	cb_volume v;
-	memset(&v, 0, sizeof v);
-	v.pitch_z = (size_t)1 << 20; /* 1 MiB per slice */
-	v.dims[2] = 256;	     /* 256 MiB */
-	assert_true(cb_skip_wanted(&v, &p));
-	v.dims[2] = 255;
-	assert_false(cb_skip_wanted(&v, &p));
-	p.skip = 1;
-	assert_true(cb_skip_wanted(&v, &p));
-	p.skip = 0;
-	v.dims[2] = 4096;
-	assert_false(cb_skip_wanted(&v, &p));
+	p.camera.width = 48;
+	p.camera.height = 40;
+	p.camera.azimuth_deg = 30;
+	p.camera.elevation_deg = 20;
+	p.interp = CB_INTERP_LINEAR;
+	struct {
+		const cb_tf *tf;
+		int skip, skipping;
+	} cases[] = {{&fx->tf, CB_SKIP_AUTO, 1},
+		     {&fx->tf_opaque_zero, CB_SKIP_AUTO, 0},
+		     {&fx->tf, 0, 0},
+		     {&fx->tf_opaque_zero, 1, 1},
+		     {&fx->tf, 1, 1}};
+	uint8_t *ref[2] = {NULL, NULL};
+	for (size_t i = 0; i < sizeof cases / sizeof cases[0]; i++) {
+		p.tf = cases[i].tf;
+		p.skip = cases[i].skip;
+		cb_render_stats st;
+		uint8_t *img = render(fx->vol[0], &p, NULL, &st);
+		assert_int_equal(st.skipping, cases[i].skipping);
+		/* the sphere's outside is empty with tf, nothing with the
+		 * other; skipping jumps over samples only where it is on */
+		if (st.skipping && p.tf == &fx->tf)
+			assert_true(st.samples_skipped > st.samples / 10);
+		else
+			assert_int_equal(st.samples_skipped, 0);
+		const int which = p.tf == &fx->tf;
+		if (!ref[which])
+			ref[which] = img;
+		else {
+			assert_memory_equal(ref[which], img,
+					    (size_t)48 * 40 * 3);
+			free(img);
+		}
+	}
+	free(ref[0]);
+	free(ref[1]);
 }
 
 /* An allocator whose memory starts as junk (0xA5 bytes), counting live
@@ -881,6 +909,8 @@ static void test_stats_and_state_size(void **state)
 	p.tf = &fx->tf;
 	p.camera.width = 64;
 	p.camera.height = 64;
+	p.skip = 0;
+	p.cuboid_budget = 1000; /* cuboids small enough to be empty */
 	cb_render_stats st;
 	uint8_t *img = render(fx->vol[0], &p, NULL, &st);
 	assert_true(st.rays > 64 * 64 / 3);
@@ -888,6 +918,16 @@ static void test_stats_and_state_size(void **state)
 	assert_true(st.cuboids > 0);
 	assert_true(st.ray_resumes >= st.rays);
 	assert_int_equal(st.late_rays, 0);
+	free(img);
+	/* Skipping: empty cuboids are not visited, and the rays that cross
+	 * only empty space are never resumed, yet none is left over. */
+	p.skip = 1;
+	cb_render_stats sk;
+	img = render(fx->vol[0], &p, NULL, &sk);
+	assert_int_equal(sk.rays, st.rays);
+	assert_true(sk.cuboids < st.cuboids);
+	assert_true(sk.ray_resumes < st.ray_resumes);
+	assert_int_equal(sk.late_rays, 0);
 	free(img);
 }
 

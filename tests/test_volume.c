@@ -91,6 +91,62 @@ static void test_pitches_spread_cuboid_lines(void **state)
 	cb_volume_free(v);
 }
 
+/* Brute-force range of block c of the given size: its own voxels, and
+ * with the one-voxel halo (the replicated border included). */
+static cb_range scan_range(const cb_volume *v, const int c[3],
+			   const int size[3])
+{
+	int lo[3], hi[3];
+	for (int a = 0; a < 3; a++) {
+		lo[a] = c[a] * size[a];
+		hi[a] = lo[a] + size[a] - 1;
+		if (hi[a] >= v->dims[a])
+			hi[a] = v->dims[a] - 1;
+	}
+	int mn = 255, mx = 0, hmn = 255, hmx = 0;
+	for (int z = lo[2] - 1; z <= hi[2] + 1; z++)
+		for (int y = lo[1] - 1; y <= hi[1] + 1; y++)
+			for (int x = lo[0] - 1; x <= hi[0] + 1; x++) {
+				int val = cb_volume_voxel(v, x, y, z);
+				hmn = val < hmn ? val : hmn;
+				hmx = val > hmx ? val : hmx;
+				if (x < lo[0] || x > hi[0] || y < lo[1] ||
+				    y > hi[1] || z < lo[2] || z > hi[2])
+					continue;
+				mn = val < mn ? val : mn;
+				mx = val > mx ? val : mx;
+			}
+	cb_range r = {(uint8_t)mn, (uint8_t)mx, (uint8_t)hmn, (uint8_t)hmx};
+	return r;
+}
+
+/* Brick ranges against a brute-force scan: own voxels, and with the
+ * one-voxel halo, for bricks cut short by the volume's edge too. */
+static void test_brick_ranges(void **state)
+{
+	(void)state;
+	cb_volume *v = random_volume(50, 23, 11, NULL, 7);
+	const int *nb = v->nbricks;
+	assert_int_equal(nb[0], 7);
+	assert_int_equal(nb[1], 3);
+	assert_int_equal(nb[2], 2);
+	const int size[3] = {CB_BRICK, CB_BRICK, CB_BRICK};
+	for (int bz = 0; bz < nb[2]; bz++)
+		for (int by = 0; by < nb[1]; by++)
+			for (int bx = 0; bx < nb[0]; bx++) {
+				const int b[3] = {bx, by, bz};
+				const cb_range want = scan_range(v, b, size);
+				const cb_range *r =
+				    &v->brick_ranges[(bz * nb[1] + by) * nb[0] +
+						     bx];
+				assert_int_equal(r->lo, want.lo);
+				assert_int_equal(r->hi, want.hi);
+				assert_int_equal(r->lo_halo, want.lo_halo);
+				assert_int_equal(r->hi_halo, want.hi_halo);
+			}
+	cb_volume_free(v);
+}
+
 static void test_ranges(void **state)
 {
 	(void)state;
@@ -106,44 +162,14 @@ static void test_ranges(void **state)
 				    &v->ranges[(cz * v->ncuboids[1] + cy) *
 						   v->ncuboids[0] +
 					       cx];
-				int c[3] = {cx, cy, cz}, lo[3], hi[3];
-				for (int a = 0; a < 3; a++) {
-					lo[a] = c[a] * cuboid[a];
-					hi[a] = lo[a] + cuboid[a] - 1;
-					if (hi[a] >= v->dims[a])
-						hi[a] = v->dims[a] - 1;
-				}
-				int mn = 255, mx = 0, hmn = 255, hmx = 0;
-				for (int z = lo[2] - 1; z <= hi[2] + 1; z++)
-					for (int y = lo[1] - 1; y <= hi[1] + 1;
-					     y++)
-						for (int x = lo[0] - 1;
-						     x <= hi[0] + 1; x++) {
-							int val =
-							    cb_volume_voxel(
-								v, x, y, z);
-							hmn = val < hmn ? val
-									: hmn;
-							hmx = val > hmx ? val
-									: hmx;
-							if (x < lo[0] ||
-							    x > hi[0] ||
-							    y < lo[1] ||
-							    y > hi[1] ||
-							    z < lo[2] ||
-							    z > hi[2])
-								continue;
-							mn =
-							    val < mn ? val : mn;
-							mx =
-							    val > mx ? val : mx;
-						}
+				const int c[3] = {cx, cy, cz};
+				const cb_range want = scan_range(v, c, cuboid);
 				/* exact inside; the halo range may be wider
 				 * (conservative), never narrower */
-				assert_int_equal(r->lo, mn);
-				assert_int_equal(r->hi, mx);
-				assert_true(r->lo_halo <= hmn);
-				assert_true(r->hi_halo >= hmx);
+				assert_int_equal(r->lo, want.lo);
+				assert_int_equal(r->hi, want.hi);
+				assert_true(r->lo_halo <= want.lo_halo);
+				assert_true(r->hi_halo >= want.hi_halo);
 			}
 	cb_volume_free(v);
 }
@@ -182,7 +208,7 @@ static void test_create_errors(void **state)
 	assert_null(v);
 	assert_non_null(strstr(err.message, "times the smallest"));
 	cb_failing_allocator fa;
-	for (long k = 0; k < 3; k++) {
+	for (long k = 0; k < 4; k++) {
 		cb_failing_allocator_init(&fa, k);
 		assert_int_equal(
 		    cb_volume_create(&v, small, NULL, NULL, 0, &fa.base, &err),
@@ -193,7 +219,7 @@ static void test_create_errors(void **state)
 	cb_failing_allocator_init(&fa, -1);
 	assert_int_equal(
 	    cb_volume_create(&v, small, NULL, NULL, 0, &fa.base, &err), CB_OK);
-	assert_int_equal(fa.count, 3);
+	assert_int_equal(fa.count, 4);
 	assert_true(cb_volume_resident_bytes(v) >= 64 * 64 * 64);
 	cb_volume_free(v);
 	assert_int_equal(fa.live, 0);
@@ -205,6 +231,7 @@ int main(void)
 	    cmocka_unit_test(test_layout_and_border),
 	    cmocka_unit_test(test_pitches_spread_cuboid_lines),
 	    cmocka_unit_test(test_ranges),
+	    cmocka_unit_test(test_brick_ranges),
 	    cmocka_unit_test(test_create_errors),
 	};
 	return cmocka_run_group_tests(tests, NULL, NULL);

@@ -33,8 +33,8 @@ static const char USAGE[] =
     "  --termination A front to back: stop a ray at opacity A (default\n"
     "                  0.99; 1 = never)\n"
     "  --skip            empty-space skipping on (the image is the same)\n"
-    "  --no-skip         off (default: on for volumes of 256 MiB or more,\n"
-    "                  where it pays)\n"
+    "  --no-skip        off (default: on per frame where the transfer\n"
+    "                  function leaves 5 % or more of the bricks empty)\n"
     "  --paper         the published algorithm: back to front, no\n"
     "                  termination, 128x8x8 cuboids, scalar loop\n"
     "  --scalar        the paper's scalar loop, one ray at a time\n"
@@ -305,7 +305,7 @@ int main(int argc, char **argv)
 	for (int v = 0; v < nviews; v++) {
 		p.camera.azimuth_deg = views[v].az;
 		p.camera.elevation_deg = views[v].el;
-		long long samples[3] = {0, 0, 0};
+		long long samples[3] = {0, 0, 0}, skipped[3] = {0, 0, 0};
 		for (int round = -1; round < frames; round++)
 			for (int al = 0; al < 3; al++)
 				for (int is = 0; is < nisa && use[al]; is++) {
@@ -321,6 +321,7 @@ int main(int argc, char **argv)
 					}
 					double ms = cli_now_ms() - t0;
 					samples[al] = st.samples;
+					skipped[al] = st.samples_skipped;
 					ran[is] = st.isa;
 					if (round >= 0)
 						t[(al * 4 + is) * frames +
@@ -340,11 +341,12 @@ int main(int argc, char **argv)
 				       "\"view\":\"%s\",\"az\":%.2f,"
 				       "\"el\":%.2f,\"median_ms\":%.3f,"
 				       "\"min_ms\":%.3f,\"samples\":%lld,"
+				       "\"skipped\":%lld,"
 				       "\"ns_per_sample\":%.4f}\n",
 				       cb_algo_name((cb_algo)al),
 				       cb_isa_name(ran[is]), views[v].name,
 				       views[v].az, views[v].el, med, mn,
-				       samples[al], ns);
+				       samples[al], skipped[al], ns);
 				fflush(stdout);
 			}
 	}

@@ -186,9 +186,9 @@ static void frame_run(jobs_item *item, int cancelled)
 			  "Server-Timing, ETag, X-Cuboid-Frame");
 	http_reply_header(&rep, "X-Cuboid-Frame",
 			  "volume=%s; algo=%s; rays=%lld; samples=%lld; "
-			  "cuboids=%lld",
+			  "skipped=%lld; cuboids=%lld",
 			  f->entry->name, cb_algo_name(rq->params.algo),
-			  rs.rays, rs.samples, rs.cuboids);
+			  rs.rays, rs.samples, rs.samples_skipped, rs.cuboids);
 	stats_frame(s->stats, (int)rq->params.algo, lat);
 done:
 	free(rgb);

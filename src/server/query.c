@@ -364,7 +364,7 @@ static int apply(int which, const char *v, render_query *rq, char *err,
 		return 0;
 	}
 	case P_SKIP:
-		/* auto: by volume size (cb_skip_wanted), the default */
+		/* auto: per frame where it pays (the default) */
 		if (strcmp(v, "auto") == 0) {
 			rq->params.skip = CB_SKIP_AUTO;
 			return 0;
