@@ -7,8 +7,9 @@
 #           vector loop, view-dependent cuboid shape (back to front, no
 #           termination, no skipping)
 #   product the defaults: front to back, termination at 0.99, the widest
-#           vector loop, skipping by volume size (on from 256 MiB)
+#           vector loop, empty-space skipping where it pays (skip=auto)
 #   skip    the defaults with empty-space skipping forced on (--skip)
+#   noskip  the defaults with empty-space skipping off (--no-skip)
 #   bench/run-benchmarks.sh [OUTDIR]      (default build/bench)
 # Environment: SIZES="256 512 1024", FRAMES=5, THREADS=1, VIEWS=all,
 # CH2=volumes/ch2.nii.gz (skipped if missing), MODES="paper brute".
@@ -28,6 +29,7 @@ run() { # name volume mode
 	brute) flags="$flags --compositing back-to-front --no-skip" ;;
 	product) ;;
 	skip) flags="$flags --skip" ;;
+	noskip) flags="$flags --no-skip" ;;
 	*) echo "unknown mode $3" >&2; exit 2 ;;
 	esac
 	echo "== $1 $3: build/cuboid-bench --volume $2 $flags" >&2

@@ -388,8 +388,9 @@ typedef struct cb_render_stats {
 	long long rays;		   /* pixels whose ray meets the volume */
 	long long samples;	   /* samples in the rays' intervals */
 	long long samples_skipped; /* of those, jumped over in empty space
-				      (samples past a terminated ray's end
-				      are neither composited nor counted) */
+				      (the vector loops may count some past
+				      a ray's termination, which they walk
+				      with the rays still going) */
 	int skipping;		   /* empty-space skipping was on */
 	long long cuboids;	   /* cuboid visits (cuboid order) */
 	long long ray_resumes;	   /* ray suspensions + resumptions (cuboid) */

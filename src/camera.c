@@ -64,6 +64,8 @@ void cb_camera_setup(const cb_camera *cam, const cb_volume *vol,
 	for (int a = 0; a < 3; a++) {
 		f->dims[a] = vol->dims[a];
 		f->spacing[a] = vol->spacing[a];
+		f->inv_spacing[a] = 1.0 / vol->spacing[a];
+		f->step_voxels[a] = f->step / vol->spacing[a];
 		f->eye_voxel[a] = (float)(f->eye[a] / vol->spacing[a]);
 	}
 	f->origin = vol->origin;

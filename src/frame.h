@@ -60,16 +60,19 @@ typedef struct cb_frame {
 	int ortho;
 	double eye[3];
 	double fwd[3], right[3], up[3];
-	double pixel_size;  /* world units per pixel (at unit depth if
-			       perspective) */
-	double step;	    /* world units between samples */
-	float eye_voxel[3]; /* eye in voxel coordinates, for the camera-side
-			       clip of perspective rays */
-	cb_isa isa;	    /* the sample loop: scalar, or 8 (AVX2) or 16
-			       (AVX-512) rays at a time; never auto */
-	int ftb;	    /* front to back: samples from the eye outward */
-	float t_min;	    /* front to back: a ray terminates once its
-			       transmittance falls below this (0: never) */
+	double pixel_size;     /* world units per pixel (at unit depth if
+				  perspective) */
+	double step;	       /* world units between samples */
+	double inv_spacing[3]; /* 1 / spacing: world to voxel units */
+	double step_voxels[3]; /* step / spacing: a unit ray's step in
+				  voxels along each axis */
+	float eye_voxel[3];    /* eye in voxel coordinates, for the camera-side
+				  clip of perspective rays */
+	cb_isa isa;	       /* the sample loop: scalar, or 8 (AVX2) or 16
+				  (AVX-512) rays at a time; never auto */
+	int ftb;	       /* front to back: samples from the eye outward */
+	float t_min;	       /* front to back: a ray terminates once its
+				  transmittance falls below this (0: never) */
 	const cb_volume *vol;
 	/* Empty-space skipping inside the vector loops, per brick of
 	 * CB_BRICK^3 voxels (x fastest): 0 if the brick may hold a sample
@@ -84,6 +87,12 @@ typedef struct cb_frame {
 /* Sets up the ray through the centre of pixel (px, py). The ray meets the
  * volume iff ray->n < ray->n_end afterwards. Defined in ray.c. */
 void cb_ray_setup(const cb_frame *f, int px, int py, cb_ray *ray);
+
+/* The rays of pixels px0 .. px0 + count - 1 of row py, the same bits as
+ * cb_ray_setup one by one, set up several at a time (vector code where
+ * f->isa is not scalar: the frame's CPU has AVX2 then). */
+void cb_ray_setup_row(const cb_frame *f, int px0, int py, int count,
+		      cb_ray *rays);
 
 /* The sample position along one axis (see the contract above). */
 static inline float cb_pos(float p0, float r, int32_t n)

@@ -44,8 +44,9 @@ static inline int holds(enum pred op, float pos, float bound)
  * which the callers ensure by choosing the predicate from the sign of r.
  * guess is where the exact line crosses the bound.
  */
-static int32_t first_where(float p0, float r, enum pred op, float bound,
-			   int32_t lo, int32_t hi, double guess)
+static inline __attribute__((always_inline)) int32_t
+first_where(float p0, float r, enum pred op, float bound, int32_t lo,
+	    int32_t hi, double guess)
 {
 	if (lo > hi)
 		return hi + 1;
@@ -53,6 +54,19 @@ static int32_t first_where(float p0, float r, enum pred op, float bound,
 		    : guess < (double)lo ? lo
 		    : guess > (double)hi ? hi
 					 : (int64_t)guess;
+	/* Nearly always the crossing is at g or g + 1 (float rounding moves
+	 * it by a fraction of a step). Testing g - 1, g and g + 1 at once
+	 * settles that without a branch on which way rounding went, which
+	 * mispredicts half the time and dominated a ray's set-up. */
+	if (g > lo && g < hi) {
+		const int before =
+		    holds(op, cb_pos(p0, r, (int32_t)g - 1), bound);
+		const int at = holds(op, cb_pos(p0, r, (int32_t)g), bound);
+		const int after =
+		    holds(op, cb_pos(p0, r, (int32_t)g + 1), bound);
+		if ((!before) & after)
+			return (int32_t)g + !at;
+	}
 	/* Bracket: a = last index known false (or lo - 1), b = first known
 	 * true (or hi + 1). */
 	int64_t a, b;
@@ -90,15 +104,24 @@ static int32_t first_where(float p0, float r, enum pred op, float bound,
 	return (int32_t)b;
 }
 
-void cb_ray_setup(const cb_frame *f, int px, int py, cb_ray *ray)
-{
-	ray->c[0] = ray->c[1] = ray->c[2] = 0.0f;
-	ray->c[3] = 1.0f; /* transmittance, front to back */
-	ray->n = ray->n_end = 0;
+/* The ray's line in voxel coordinates: origin o and step r (o + k r is
+ * the k-th sample from the eye), and 1 / r. */
+typedef struct ray_line {
+	double o[3], r[3], inv_r[3];
+} ray_line;
 
-	const double sx = ((double)px + 0.5 - 0.5 * f->width) * f->pixel_size;
-	const double sy =
-	    (0.5 * f->height - ((double)py + 0.5)) * f->pixel_size;
+/*
+ * The double-precision part of a ray's set-up, in which the divisions and
+ * the square root are most of its cost. A pure function of the pixel, so
+ * the batched set-up (cb_ray_setup_row) runs it for many pixels at once,
+ * with the same operations in the same order (IEEE arithmetic, no fused
+ * multiply-add): the same bits as one at a time.
+ */
+static inline __attribute__((always_inline)) void
+line_of(const cb_frame *f, double px, double py, ray_line *l)
+{
+	const double sx = (px + 0.5 - 0.5 * f->width) * f->pixel_size;
+	const double sy = (0.5 * f->height - (py + 0.5)) * f->pixel_size;
 	double origin_w[3], dir_w[3];
 	for (int a = 0; a < 3; a++) {
 		if (f->ortho) {
@@ -110,14 +133,24 @@ void cb_ray_setup(const cb_frame *f, int px, int py, cb_ray *ray)
 			dir_w[a] = f->fwd[a] + sx * f->right[a] + sy * f->up[a];
 		}
 	}
-	double len = sqrt(dir_w[0] * dir_w[0] + dir_w[1] * dir_w[1] +
-			  dir_w[2] * dir_w[2]);
+	const double inv_len =
+	    1.0 / sqrt(dir_w[0] * dir_w[0] + dir_w[1] * dir_w[1] +
+		       dir_w[2] * dir_w[2]);
 	/* In voxel coordinates (world / spacing), per step. */
-	double o[3], r[3];
 	for (int a = 0; a < 3; a++) {
-		o[a] = origin_w[a] / f->spacing[a];
-		r[a] = dir_w[a] / len * f->step / f->spacing[a];
+		l->o[a] = origin_w[a] * f->inv_spacing[a];
+		l->r[a] = dir_w[a] * inv_len * f->step_voxels[a];
+		l->inv_r[a] = 1.0 / l->r[a]; /* inf for r = 0, unused then */
 	}
+}
+
+/* The rest of the set-up: the float samples and their interval. */
+static void interval_of(const cb_frame *f, const ray_line *l, cb_ray *ray)
+{
+	ray->c[0] = ray->c[1] = ray->c[2] = 0.0f;
+	ray->c[3] = 1.0f; /* transmittance, front to back */
+	ray->n = ray->n_end = 0;
+	const double *o = l->o, *r = l->r, *inv_r = l->inv_r;
 
 	/* Exact intersection of o + k r with the box [0, dims), k >= 0. */
 	double kmin = 0.0, kmax = INFINITY;
@@ -127,8 +160,8 @@ void cb_ray_setup(const cb_frame *f, int px, int py, cb_ray *ray)
 				return;
 			continue;
 		}
-		double k1 = (0.0 - o[a]) / r[a];
-		double k2 = ((double)f->dims[a] - o[a]) / r[a];
+		double k1 = (0.0 - o[a]) * inv_r[a];
+		double k2 = ((double)f->dims[a] - o[a]) * inv_r[a];
 		if (k1 > k2) {
 			double t = k1;
 			k1 = k2;
@@ -170,7 +203,8 @@ void cb_ray_setup(const cb_frame *f, int px, int py, cb_ray *ray)
 				return;
 			continue;
 		}
-		const double inv = 1.0 / (double)rf[a];
+		/* only a guess for the search: 1 / rf to rounding */
+		const double inv = ftb ? -inv_r[a] : inv_r[a];
 		const double far_guess = ((double)p0[a] - dim) * inv;
 		const double near_guess = (double)p0[a] * inv;
 		int32_t end;
@@ -218,4 +252,107 @@ void cb_ray_setup(const cb_frame *f, int px, int py, cb_ray *ray)
 	}
 	ray->n = lo;
 	ray->n_end = end;
+}
+
+void cb_ray_setup(const cb_frame *f, int px, int py, cb_ray *ray)
+{
+	ray_line l;
+	line_of(f, (double)px, (double)py, &l);
+	interval_of(f, &l, ray);
+}
+
+#define ROW_BATCH 16
+
+/* Lines of ROW_BATCH pixels px[i] of row py, one at a time. */
+static void lines_plain(const cb_frame *f, const double *px, double py,
+			ray_line *l)
+{
+	for (int i = 0; i < ROW_BATCH; i++)
+		line_of(f, px[i], py, &l[i]);
+}
+
+#if defined(__x86_64__) || defined(__i386__)
+#include <immintrin.h>
+
+/*
+ * The same lines four pixels per instruction: line_of's operations in
+ * line_of's order (each a correctly rounded IEEE operation, as in scalar
+ * code), so every lane gets line_of's bits.
+ */
+__attribute__((target("avx2"))) static void
+lines_avx2(const cb_frame *f, const double *px, double py, ray_line *l)
+{
+	const __m256d half = _mm256_set1_pd(0.5), one = _mm256_set1_pd(1.0);
+	const __m256d hw = _mm256_set1_pd(0.5 * f->width);
+	const __m256d ps = _mm256_set1_pd(f->pixel_size);
+	const double sy = (0.5 * f->height - (py + 0.5)) * f->pixel_size;
+	for (int i = 0; i < ROW_BATCH; i += 4) {
+		const __m256d x = _mm256_loadu_pd(px + i);
+		const __m256d sx = _mm256_mul_pd(
+		    _mm256_sub_pd(_mm256_add_pd(x, half), hw), ps);
+		__m256d origin[3], dir[3];
+		for (int a = 0; a < 3; a++) {
+			if (f->ortho) {
+				origin[a] = _mm256_add_pd(
+				    _mm256_add_pd(
+					_mm256_set1_pd(f->eye[a]),
+					_mm256_mul_pd(
+					    sx, _mm256_set1_pd(f->right[a]))),
+				    _mm256_set1_pd(sy * f->up[a]));
+				dir[a] = _mm256_set1_pd(f->fwd[a]);
+			} else {
+				origin[a] = _mm256_set1_pd(f->eye[a]);
+				dir[a] = _mm256_add_pd(
+				    _mm256_add_pd(
+					_mm256_set1_pd(f->fwd[a]),
+					_mm256_mul_pd(
+					    sx, _mm256_set1_pd(f->right[a]))),
+				    _mm256_set1_pd(sy * f->up[a]));
+			}
+		}
+		const __m256d sq =
+		    _mm256_add_pd(_mm256_add_pd(_mm256_mul_pd(dir[0], dir[0]),
+						_mm256_mul_pd(dir[1], dir[1])),
+				  _mm256_mul_pd(dir[2], dir[2]));
+		const __m256d inv_len = _mm256_div_pd(one, _mm256_sqrt_pd(sq));
+		_Alignas(32) double o[3][4], r[3][4], inv_r[3][4];
+		for (int a = 0; a < 3; a++) {
+			const __m256d oa = _mm256_mul_pd(
+			    origin[a], _mm256_set1_pd(f->inv_spacing[a]));
+			const __m256d ra =
+			    _mm256_mul_pd(_mm256_mul_pd(dir[a], inv_len),
+					  _mm256_set1_pd(f->step_voxels[a]));
+			_mm256_store_pd(o[a], oa);
+			_mm256_store_pd(r[a], ra);
+			_mm256_store_pd(inv_r[a], _mm256_div_pd(one, ra));
+		}
+		for (int k = 0; k < 4; k++)
+			for (int a = 0; a < 3; a++) {
+				l[i + k].o[a] = o[a][k];
+				l[i + k].r[a] = r[a][k];
+				l[i + k].inv_r[a] = inv_r[a][k];
+			}
+	}
+}
+#endif
+
+void cb_ray_setup_row(const cb_frame *f, int px0, int py, int count,
+		      cb_ray *rays)
+{
+	ray_line l[ROW_BATCH];
+	double px[ROW_BATCH];
+	for (int done = 0; done < count; done += ROW_BATCH) {
+		for (int i = 0; i < ROW_BATCH; i++)
+			px[i] = (double)(px0 + done + i);
+#if defined(__x86_64__) || defined(__i386__)
+		if (f->isa != CB_ISA_SCALAR)
+			lines_avx2(f, px, (double)py, l);
+		else
+#endif
+			lines_plain(f, px, (double)py, l);
+		const int n =
+		    count - done < ROW_BATCH ? count - done : ROW_BATCH;
+		for (int i = 0; i < n; i++)
+			interval_of(f, &l[i], &rays[done + i]);
+	}
 }

@@ -362,19 +362,34 @@ static inline int32_t skip_empty(const cuboid_frame *cf, cb_rays *rs, int i)
 	return n;
 }
 
-/* Is ray i's next sample (past empty space) inside the box [lo, hi)? */
-static inline int soa_next_in_box(const cuboid_frame *cf, cb_rays *rs, int i,
-				  const int lo[3], const int hi[3])
+/* Whether ray i's next sample, n, is inside the box [lo, hi). */
+static inline int soa_sample_in_box(const cb_rays *rs, int i, int32_t n,
+				    const int lo[3], const int hi[3])
 {
-	const int32_t n = skip_empty(cf, rs, i);
-	if (n >= rs->n_end[i])
-		return 0;
 	for (int a = 0; a < 3; a++) {
 		int cell = (int)cb_pos(rs->p0[a][i], rs->r[a][i], n);
 		if (cell < lo[a] || cell >= hi[a])
 			return 0;
 	}
 	return 1;
+}
+
+/* Is ray i's next sample (past empty space) inside the box [lo, hi)? A
+ * ray found inside is left where it is (its loop jumps over the empty
+ * space it meets, several rays at a time); one found outside may wait at
+ * the edge of an empty cuboid, which is never visited, and is moved past
+ * the empty space first. */
+static inline int soa_next_in_box(const cuboid_frame *cf, cb_rays *rs, int i,
+				  const int lo[3], const int hi[3])
+{
+	int32_t n = rs->n[i];
+	if (n >= rs->n_end[i])
+		return 0;
+	if (soa_sample_in_box(rs, i, n, lo, hi))
+		return 1;
+	const int32_t moved = skip_empty(cf, rs, i);
+	return moved != n && moved < rs->n_end[i] &&
+	       soa_sample_in_box(rs, i, moved, lo, hi);
 }
 
 /* Resumes the rays at tile indices i0..i1 (inclusive) through a face,
@@ -508,13 +523,19 @@ render_tile(const cuboid_frame *cf, cb_interp interp, const tile_rect *t,
 	const int tw = t->x1 - t->x0;
 	const int count = tw * (t->y1 - t->y0);
 	for (int y = t->y0; y < t->y1; y++)
-		for (int x = t->x0; x < t->x1; x++) {
-			cb_ray ray;
-			cb_ray_setup(f, x, y, &ray);
-			cb_rays_put(rs, (y - t->y0) * tw + (x - t->x0), &ray);
-			if (ray.n < ray.n_end) {
-				st->rays++;
-				st->samples += ray.n_end - ray.n;
+		for (int x = t->x0; x < t->x1; x += 16) {
+			cb_ray rays[16];
+			const int seg = t->x1 - x < 16 ? t->x1 - x : 16;
+			cb_ray_setup_row(f, x, y, seg, rays);
+			for (int j = 0; j < seg; j++) {
+				cb_rays_put(rs,
+					    (y - t->y0) * tw + (x + j - t->x0),
+					    &rays[j]);
+				if (rays[j].n < rays[j].n_end) {
+					st->rays++;
+					st->samples +=
+					    rays[j].n_end - rays[j].n;
+				}
 			}
 		}
 	/* The bin is in back-to-front order; front to back walks it the

@@ -53,20 +53,28 @@ static void cast_rect_vector(const cb_frame *f, int x0, int y0, int x1, int y1,
 	while (y < y1) {
 		int k = 0;
 		unsigned mask = 0;
-		for (; k < lanes && y < y1; k++) {
-			cb_ray ray;
-			cb_ray_setup(f, x, y, &ray);
-			cb_rays_put(rs, k, &ray);
-			if (ray.n < ray.n_end) {
-				st->rays++;
-				st->samples += ray.n_end - ray.n;
-				mask |= 1u << k;
+		cb_ray rays[16];
+		while (k < lanes && y < y1) {
+			/* the rest of this row, up to the free lanes */
+			const int seg = lanes - k < x1 - x ? lanes - k : x1 - x;
+			cb_ray_setup_row(f, x, y, seg, rays + k);
+			for (int j = 0; j < seg; j++) {
+				gx[k + j] = x + j;
+				gy[k + j] = y;
 			}
-			gx[k] = x;
-			gy[k] = y;
-			if (++x == x1) {
+			k += seg;
+			x += seg;
+			if (x == x1) {
 				x = x0;
 				y++;
+			}
+		}
+		for (int i = 0; i < k; i++) {
+			cb_rays_put(rs, i, &rays[i]);
+			if (rays[i].n < rays[i].n_end) {
+				st->rays++;
+				st->samples += rays[i].n_end - rays[i].n;
+				mask |= 1u << i;
 			}
 		}
 		if (mask)

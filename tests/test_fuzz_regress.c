@@ -96,6 +96,7 @@ static const char *fuzz_dir(void)
 static uint8_t *read_all(const char *path, size_t *size)
 {
 	FILE *f = fopen(path, "rb");
+	*size = 0;
 	if (!f) {
 		fail_msg("cannot open %s: %s", path, strerror(errno));
 		return NULL;

@@ -33,14 +33,17 @@ static const char USAGE[] =
     "  --termination A front to back: stop a ray at opacity A (default\n"
     "                  0.99; 1 = never)\n"
     "  --skip            empty-space skipping on (the image is the same)\n"
-    "  --no-skip        off (default: on per frame where the transfer\n"
+    "  --no-skip         off (default: on per frame where the transfer\n"
     "                  function leaves 5 % or more of the bricks empty)\n"
+    "  --skip-list LIST  comma list of auto,on,off: skip settings to run\n"
+    "                  side by side, interleaved like --isa\n"
     "  --paper         the published algorithm: back to front, no\n"
     "                  termination, 128x8x8 cuboids, scalar loop\n"
     "  --scalar        the paper's scalar loop, one ray at a time\n"
     "  --isa LIST      comma list of auto,scalar,avx2,avx512: sample loops\n"
     "                  to run side by side, interleaved (default auto)\n"
-    "Prints one JSON object per (algo, isa, view), then a summary object\n"
+    "Prints one JSON object per (algo, isa, skip, view), then a summary "
+    "object\n"
     "per isa.\n";
 
 typedef struct view {
@@ -97,12 +100,17 @@ static int make_views(const char *set, view *out)
 	return n;
 }
 
+static const char *skip_name(int skip)
+{
+	return skip == CB_SKIP_AUTO ? "auto" : skip ? "on" : "off";
+}
+
 /* The summary object of one isa: best and worst ns per sample per
  * algorithm over the views, and their ratios. */
 static void summary(const char *volume, const cb_volume *vol,
 		    const cb_render_params *p, int threads, int frames,
 		    int nviews, const int use[3], const char *isa,
-		    double nsps[3][64])
+		    const char *skip, double nsps[3][64])
 {
 	double best[3], worst[3];
 	for (int al = 0; al < 3; al++) {
@@ -117,10 +125,10 @@ static void summary(const char *volume, const cb_volume *vol,
 	}
 	printf("{\"summary\":true,\"volume\":\"%s\",\"dims\":[%d,%d,%d],"
 	       "\"size\":[%d,%d],\"threads\":%d,\"interp\":\"%s\","
-	       "\"frames\":%d,\"views\":%d,\"isa\":\"%s\"",
+	       "\"frames\":%d,\"views\":%d,\"isa\":\"%s\",\"skip\":\"%s\"",
 	       volume, vol->dims[0], vol->dims[1], vol->dims[2],
 	       p->camera.width, p->camera.height, threads,
-	       cb_interp_name(p->interp), frames, nviews, isa);
+	       cb_interp_name(p->interp), frames, nviews, isa, skip);
 	for (int al = 0; al < 3; al++)
 		if (use[al])
 			printf(",\"best_%s_ns\":%.4f,\"worst_%s_ns\":%.4f",
@@ -153,6 +161,8 @@ int main(int argc, char **argv)
 	int use[3] = {1, 1, 1};
 	cb_isa isas[4] = {CB_ISA_AUTO};
 	int nisa = 1;
+	/* skip settings to run side by side; none given: p.skip alone */
+	int skips[3], nskip = 0;
 	cb_render_params p;
 	cb_render_params_default(&p);
 	int paper = 0;
@@ -247,6 +257,30 @@ int main(int argc, char **argv)
 			if (!(p.termination > 0 && p.termination <= 1))
 				cli_bad(prog, a, argv[i],
 					"expected an opacity in (0, 1]");
+		} else if (!strcmp(a, "--skip-list")) {
+			const char *v = cli_value(prog, argc, argv, &i);
+			char buf[64];
+			snprintf(buf, sizeof buf, "%s", v);
+			nskip = 0;
+			for (char *t = strtok(buf, ","); t;
+			     t = strtok(NULL, ",")) {
+				if (nskip == 3)
+					cli_bad(prog, a, v,
+						"expected up to 3 of "
+						"auto,on,off");
+				if (!strcmp(t, "auto"))
+					skips[nskip++] = CB_SKIP_AUTO;
+				else if (!strcmp(t, "on"))
+					skips[nskip++] = 1;
+				else if (!strcmp(t, "off"))
+					skips[nskip++] = 0;
+				else
+					cli_bad(prog, a, v,
+						"expected a list of "
+						"auto,on,off");
+			}
+			if (nskip == 0)
+				cli_bad(prog, a, v, "expected a setting");
 		} else if (!strcmp(a, "--no-skip")) {
 			p.skip = 0;
 		} else if (!strcmp(a, "--skip")) {
@@ -266,6 +300,10 @@ int main(int argc, char **argv)
 		cli_bad(prog, "--volume", "", "is required");
 	if (paper)
 		cb_render_params_paper(&p);
+	if (nskip == 0)
+		skips[nskip++] = p.skip;
+	/* Variants run side by side: every isa with every skip setting. */
+	const int nvar = nisa * nskip;
 	cb_error err;
 	cb_tf tf;
 	if (cb_tf_parse(tf_spec, &tf, &err))
@@ -289,13 +327,13 @@ int main(int argc, char **argv)
 	int nviews = make_views(views_set, views);
 	size_t bytes = (size_t)p.camera.width * p.camera.height * 3;
 	uint8_t *rgb = malloc(bytes);
-	double *t = malloc(sizeof(double) * (size_t)frames * 3 * 4);
-	/* ns per sample of each (isa, algo, view), for the summary. */
-	double nsps[4][3][64];
-	/* The loop each isa of the list ran (auto resolved). */
-	cb_isa ran[4];
-	for (int is = 0; is < nisa; is++)
-		ran[is] = isas[is];
+	double *t = malloc(sizeof(double) * (size_t)frames * 3 * 12);
+	/* ns per sample of each (variant, algo, view), for the summary. */
+	double nsps[12][3][64];
+	/* The loop each variant ran (auto resolved). */
+	cb_isa ran[12];
+	for (int is = 0; is < nvar; is++)
+		ran[is] = isas[is % nisa];
 	if (!pool || !rgb || !t) {
 		fprintf(stderr, "%s: out of memory or threads\n", prog);
 		return 1;
@@ -305,12 +343,14 @@ int main(int argc, char **argv)
 	for (int v = 0; v < nviews; v++) {
 		p.camera.azimuth_deg = views[v].az;
 		p.camera.elevation_deg = views[v].el;
-		long long samples[3] = {0, 0, 0}, skipped[3] = {0, 0, 0};
+		long long samples[3] = {0, 0, 0}, skipped[12][3];
+		int skipping[12][3];
 		for (int round = -1; round < frames; round++)
 			for (int al = 0; al < 3; al++)
-				for (int is = 0; is < nisa && use[al]; is++) {
+				for (int is = 0; is < nvar && use[al]; is++) {
 					p.algo = (cb_algo)al;
-					p.isa = isas[is];
+					p.isa = isas[is % nisa];
+					p.skip = skips[is / nisa];
 					cb_render_stats st;
 					double t0 = cli_now_ms();
 					if (cb_render(vol, &p, &pf, rgb, &st,
@@ -321,15 +361,16 @@ int main(int argc, char **argv)
 					}
 					double ms = cli_now_ms() - t0;
 					samples[al] = st.samples;
-					skipped[al] = st.samples_skipped;
+					skipped[is][al] = st.samples_skipped;
+					skipping[is][al] = st.skipping;
 					ran[is] = st.isa;
 					if (round >= 0)
-						t[(al * 4 + is) * frames +
+						t[(al * 12 + is) * frames +
 						  round] = ms;
 				}
 		for (int al = 0; al < 3; al++)
-			for (int is = 0; is < nisa && use[al]; is++) {
-				double *ts = &t[(al * 4 + is) * frames];
+			for (int is = 0; is < nvar && use[al]; is++) {
+				double *ts = &t[(al * 12 + is) * frames];
 				double mn = ts[0];
 				for (int k = 1; k < frames; k++)
 					mn = ts[k] < mn ? ts[k] : mn;
@@ -341,18 +382,21 @@ int main(int argc, char **argv)
 				       "\"view\":\"%s\",\"az\":%.2f,"
 				       "\"el\":%.2f,\"median_ms\":%.3f,"
 				       "\"min_ms\":%.3f,\"samples\":%lld,"
+				       "\"skip\":\"%s\",\"skipping\":%d,"
 				       "\"skipped\":%lld,"
 				       "\"ns_per_sample\":%.4f}\n",
 				       cb_algo_name((cb_algo)al),
 				       cb_isa_name(ran[is]), views[v].name,
 				       views[v].az, views[v].el, med, mn,
-				       samples[al], skipped[al], ns);
+				       samples[al], skip_name(skips[is / nisa]),
+				       skipping[is][al], skipped[is][al], ns);
 				fflush(stdout);
 			}
 	}
-	for (int is = 0; is < nisa; is++)
+	for (int is = 0; is < nvar; is++)
 		summary(volume, vol, &p, threads, frames, nviews, use,
-			cb_isa_name(ran[is]), nsps[is]);
+			cb_isa_name(ran[is]), skip_name(skips[is / nisa]),
+			nsps[is]);
 	free(t);
 	free(rgb);
 	cb_pool_destroy(pool);
