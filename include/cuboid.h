@@ -399,10 +399,11 @@ typedef struct cb_render_stats {
 	cb_isa isa;		   /* the sample loop that ran (never auto) */
 } cb_render_stats;
 
-/* cb_render_params.skip: skip empty space where it pays. Per frame, from
- * the share of the volume's bricks that the transfer function leaves
- * empty: at least 5 % (docs/BENCHMARKS.md, section 4, measures the cost of
- * the lookup where nothing is empty). cb_render_stats.skipping says which
+/* cb_render_params.skip: skip empty space where it pays. Per frame: when
+ * the transfer function leaves at least 5 % of the volume's bricks empty,
+ * and for nearest sampling only on volumes of 64 MiB or more (below that a
+ * sample costs about as little as the lookup that would skip it; measured
+ * in docs/BENCHMARKS.md, section 4). cb_render_stats.skipping says which
  * way a frame went. */
 #define CB_SKIP_AUTO (-1)
 

@@ -55,16 +55,25 @@ static size_t cells_of(const int count[3])
 
 /*
  * A frame skips (CB_SKIP_AUTO) when at least this share of its bricks is
- * empty. The lookup costs every sample a few percent where nothing is
- * empty (docs/BENCHMARKS.md, section 4); below this share the samples it
- * saves do not make up for it.
+ * empty, and, for nearest sampling, when the volume is too large to stay
+ * in the caches. Measured side by side (docs/BENCHMARKS.md, section 4):
+ * with trilinear sampling skipping paid on every volume tried (0.42-0.94x
+ * the frame time); with nearest sampling, whose samples cost about as
+ * little as the block lookup, it did not pay on volumes of 7 and 16 MiB
+ * (1.0-1.15x, 35-59 % of the samples skipped) and did at 128 MiB
+ * (0.65-0.83x).
  */
 #define LEAP_MIN_EMPTY_SHARE 0.05
+#define LEAP_NEAREST_MIN_BYTES (64.0 * 1024 * 1024)
 
-int cb_leap_pays(size_t empty_bricks, size_t total_bricks)
+int cb_leap_pays(const cb_volume *vol, cb_interp interp, size_t empty_bricks)
 {
-	return (double)empty_bricks >=
-	       LEAP_MIN_EMPTY_SHARE * (double)total_bricks;
+	const double bricks =
+	    (double)vol->nbricks[0] * vol->nbricks[1] * vol->nbricks[2];
+	if ((double)empty_bricks < LEAP_MIN_EMPTY_SHARE * bricks)
+		return 0;
+	return interp == CB_INTERP_LINEAR ||
+	       (double)vol->pitch_z * vol->dims[2] >= LEAP_NEAREST_MIN_BYTES;
 }
 
 size_t cb_leap_bytes(const cb_volume *vol)

@@ -32,10 +32,10 @@ size_t cb_leap_bytes(const cb_volume *vol);
  */
 size_t cb_leap_build(uint8_t *mem, const cb_volume *vol, cb_frame *f);
 
-/* Whether a frame whose bricks are empty_bricks of total_bricks empty
- * should skip (CB_SKIP_AUTO): where enough space is empty to pay for the
- * lookup every sample costs. */
-int cb_leap_pays(size_t empty_bricks, size_t total_bricks);
+/* Whether a frame of vol with empty_bricks empty bricks should skip
+ * (CB_SKIP_AUTO): where the samples it saves pay for the lookup every
+ * sample costs (skip.c says where that was measured to hold). */
+int cb_leap_pays(const cb_volume *vol, cb_interp interp, size_t empty_bricks);
 
 /* Whether every sample of the box [lo, hi) (voxel coordinates) lies in
  * an empty brick of f (f->leap_shift set). */

@@ -793,18 +793,24 @@ static void test_skip_auto(void **state)
 	p.camera.height = 40;
 	p.camera.azimuth_deg = 30;
 	p.camera.elevation_deg = 20;
-	p.interp = CB_INTERP_LINEAR;
+	/* nearest sampling on a small volume: a sample costs about as
+	 * little as the lookup that would skip it, so auto stays off */
+	const cb_interp L = CB_INTERP_LINEAR, N = CB_INTERP_NEAREST;
 	struct {
 		const cb_tf *tf;
+		cb_interp interp;
 		int skip, skipping;
-	} cases[] = {{&fx->tf, CB_SKIP_AUTO, 1},
-		     {&fx->tf_opaque_zero, CB_SKIP_AUTO, 0},
-		     {&fx->tf, 0, 0},
-		     {&fx->tf_opaque_zero, 1, 1},
-		     {&fx->tf, 1, 1}};
-	uint8_t *ref[2] = {NULL, NULL};
+	} cases[] = {{&fx->tf, L, CB_SKIP_AUTO, 1},
+		     {&fx->tf_opaque_zero, L, CB_SKIP_AUTO, 0},
+		     {&fx->tf, L, 0, 0},
+		     {&fx->tf_opaque_zero, L, 1, 1},
+		     {&fx->tf, L, 1, 1},
+		     {&fx->tf, N, CB_SKIP_AUTO, 0},
+		     {&fx->tf, N, 1, 1}};
+	uint8_t *ref[4] = {NULL, NULL, NULL, NULL};
 	for (size_t i = 0; i < sizeof cases / sizeof cases[0]; i++) {
 		p.tf = cases[i].tf;
+		p.interp = cases[i].interp;
 		p.skip = cases[i].skip;
 		cb_render_stats st;
 		uint8_t *img = render(fx->vol[0], &p, NULL, &st);
@@ -815,7 +821,7 @@ static void test_skip_auto(void **state)
 			assert_true(st.samples_skipped > st.samples / 10);
 		else
 			assert_int_equal(st.samples_skipped, 0);
-		const int which = p.tf == &fx->tf;
+		const int which = (p.tf == &fx->tf) + 2 * (p.interp == N);
 		if (!ref[which])
 			ref[which] = img;
 		else {
@@ -824,8 +830,8 @@ static void test_skip_auto(void **state)
 			free(img);
 		}
 	}
-	free(ref[0]);
-	free(ref[1]);
+	for (int i = 0; i < 4; i++)
+		free(ref[i]);
 }
 
 /* An allocator whose memory starts as junk (0xA5 bytes), counting live
