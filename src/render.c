@@ -341,7 +341,7 @@ int cb_render(const cb_volume *vol, const cb_render_params *params,
 			    err, CB_E_NOMEM,
 			    "out of memory for the skip bricks");
 		}
-		const size_t empty = cb_leap_build(leap_mem, vol, &f);
+		const size_t empty = cb_leap_build(leap_mem, vol, &f, pf);
 		if (params->skip == CB_SKIP_AUTO &&
 		    !cb_leap_pays(vol, f.interp, empty))
 			f.leap_shift = NULL;

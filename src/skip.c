@@ -7,6 +7,7 @@
 
 #include <assert.h>
 #include <math.h>
+#include <stdatomic.h>
 #include <string.h>
 
 /* Whether table entries lo..hi (inclusive) are all the identity. */
@@ -76,7 +77,23 @@ int cb_leap_pays(const cb_volume *vol, cb_interp interp, size_t empty_bricks)
 	       (double)vol->pitch_z * vol->dims[2] >= LEAP_NEAREST_MIN_BYTES;
 }
 
-size_t cb_leap_bytes(const cb_volume *vol)
+enum { MAX_LEVELS = 16 };
+
+/* One frame's pyramid build, in tasks over slabs of one z each. */
+typedef struct leap_job {
+	const cb_volume *vol;
+	int32_t opaque_before[CB_LINEAR_TABLE_SIZE + 1];
+	int linear;
+	const uint8_t *level[MAX_LEVELS]; /* level[0]: the bricks' flags */
+	uint8_t *out;			  /* the level being built */
+	int count[MAX_LEVELS][3];	  /* cells per axis of each level */
+	int levels, k;			  /* levels built; the one building */
+	atomic_size_t empty;		  /* empty bricks */
+} leap_job;
+
+/* Bytes of the pyramid: the bricks' shifts (with the slack frame.h asks
+ * for), then every coarser level. */
+static size_t pyramid_bytes(const cb_volume *vol)
 {
 	int count[3];
 	level_count(vol->nbricks, 0, count);
@@ -85,104 +102,111 @@ size_t cb_leap_bytes(const cb_volume *vol)
 		level_count(vol->nbricks, k, count);
 		bytes += cells_of(count);
 	}
-	return bytes;
+	return (bytes + 63) / 64 * 64;
 }
 
-size_t cb_leap_build(uint8_t *mem, const cb_volume *vol, cb_frame *f)
+size_t cb_leap_bytes(const cb_volume *vol)
 {
-	int32_t opaque_before[CB_LINEAR_TABLE_SIZE + 1];
-	const int linear = opaque_prefix(f, opaque_before);
-	const int *nb = vol->nbricks;
-	const size_t bricks = cells_of(nb);
-	uint8_t *shift = mem;
-	size_t empty = 0;
-	for (size_t i = 0; i < bricks; i++) {
-		shift[i] = (uint8_t)range_empty(opaque_before, linear,
-						&vol->brick_ranges[i]);
-		empty += shift[i];
-	}
-	memset(shift + bricks, 0, 4);
+	return pyramid_bytes(vol) + sizeof(leap_job); /* the build's state */
+}
 
-	/* Level k cell (x, y, z) is empty iff its 8 children at level k - 1
-	 * are; level 0 is the bricks' 0/1 flags for now. */
-	enum { MAX_LEVELS = 16 };
-	const uint8_t *level[MAX_LEVELS];
-	int lcount[MAX_LEVELS][3];
-	level[0] = shift;
-	level_count(nb, 0, lcount[0]);
-	uint8_t *next = shift + bricks + 4;
-	int levels = 1;
-	while (levels < MAX_LEVELS &&
-	       !level_count(nb, levels - 1, lcount[levels - 1])) {
-		const int k = levels;
-		level_count(nb, k, lcount[k]);
-		const int *c = lcount[k], *pc = lcount[k - 1];
-		const uint8_t *prev = level[k - 1];
-		uint8_t *out = next;
-		for (int z = 0; z < c[2]; z++)
-			for (int y = 0; y < c[1]; y++)
-				for (int x = 0; x < c[0]; x++) {
-					int e = 1;
-					for (int dz = 0; dz < 2 && e; dz++)
-						for (int dy = 0; dy < 2 && e;
-						     dy++)
-							for (int dx = 0; dx < 2;
-							     dx++) {
-								int cx = 2 * x +
-									 dx,
-								    cy = 2 * y +
-									 dy,
-								    cz = 2 * z +
-									 dz;
-								if (cx >=
-									pc[0] ||
-								    cy >=
-									pc[1] ||
-								    cz >= pc[2])
-									continue;
-								if (!prev
-									[((size_t)cz *
-									      pc[1] +
-									  (size_t)
-									      cy) *
-									     pc[0] +
-									 (size_t)
-									     cx]) {
-									e = 0;
-									break;
-								}
-							}
-					*out++ = (uint8_t)e;
-				}
-		level[k] = next;
-		next = out;
-		levels++;
+static size_t cell_index(const int count[3], int x, int y, int z)
+{
+	return ((size_t)z * (size_t)count[1] + (size_t)y) * (size_t)count[0] +
+	       (size_t)x;
+}
+
+/* Level 0, slab z: 1 for an empty brick, else 0. */
+static void flag_task(void *ctx, int z)
+{
+	leap_job *job = ctx;
+	const int *nb = job->vol->nbricks;
+	const size_t first = cell_index(nb, 0, 0, z);
+	const size_t n = (size_t)nb[0] * (size_t)nb[1];
+	uint8_t *flag = (uint8_t *)job->level[0];
+	size_t empty = 0;
+	for (size_t i = first; i < first + n; i++) {
+		flag[i] = (uint8_t)range_empty(job->opaque_before, job->linear,
+					       &job->vol->brick_ranges[i]);
+		empty += flag[i];
 	}
-	/* Per brick: the largest empty level that holds it. */
-	for (int z = 0; z < nb[2]; z++)
-		for (int y = 0; y < nb[1]; y++)
-			for (int x = 0; x < nb[0]; x++) {
-				uint8_t *s =
-				    &shift[((size_t)z * nb[1] + (size_t)y) *
-					       nb[0] +
-					   (size_t)x];
-				if (!*s)
-					continue;
-				int k = 1;
-				for (; k < levels; k++) {
-					const int *c = lcount[k];
-					if (!level[k][((size_t)(z >> k) * c[1] +
-						       (size_t)(y >> k)) *
-							  c[0] +
-						      (size_t)(x >> k)])
-						break;
-				}
-				*s = (uint8_t)(CB_BRICK_SHIFT + k - 1);
+	atomic_fetch_add(&job->empty, empty);
+}
+
+/* Level k, slab z: a cell is empty iff its (up to) 8 children are. */
+static void level_task(void *ctx, int z)
+{
+	leap_job *job = ctx;
+	const int k = job->k;
+	const int *c = job->count[k], *pc = job->count[k - 1];
+	const uint8_t *prev = job->level[k - 1];
+	uint8_t *out = job->out + cell_index(c, 0, 0, z);
+	for (int y = 0; y < c[1]; y++)
+		for (int x = 0; x < c[0]; x++) {
+			int e = 1;
+			for (int d = 0; d < 8 && e; d++) {
+				const int cx = 2 * x + (d & 1),
+					  cy = 2 * y + (d >> 1 & 1),
+					  cz = 2 * z + (d >> 2);
+				if (cx < pc[0] && cy < pc[1] && cz < pc[2])
+					e = prev[cell_index(pc, cx, cy, cz)];
 			}
+			*out++ = (uint8_t)e;
+		}
+}
+
+/* Slab z of bricks: the flag becomes the shift of the largest empty
+ * level that holds the brick. */
+static void shift_task(void *ctx, int z)
+{
+	leap_job *job = ctx;
+	const int *nb = job->vol->nbricks;
+	uint8_t *shift = (uint8_t *)job->level[0];
+	for (int y = 0; y < nb[1]; y++)
+		for (int x = 0; x < nb[0]; x++) {
+			uint8_t *s = &shift[cell_index(nb, x, y, z)];
+			if (!*s)
+				continue;
+			int k = 1;
+			while (k < job->levels &&
+			       job->level[k][cell_index(job->count[k], x >> k,
+							y >> k, z >> k)])
+				k++;
+			*s = (uint8_t)(CB_BRICK_SHIFT + k - 1);
+		}
+}
+
+size_t cb_leap_build(uint8_t *mem, const cb_volume *vol, cb_frame *f,
+		     const cb_parallel_for *pf)
+{
+	leap_job *job = (leap_job *)(void *)(mem + pyramid_bytes(vol));
+	job->vol = vol;
+	job->linear = opaque_prefix(f, job->opaque_before);
+	atomic_init(&job->empty, 0);
+	const int *nb = vol->nbricks;
+	uint8_t *shift = mem;
+	job->level[0] = shift;
+	level_count(nb, 0, job->count[0]);
+	cb_parallel_run(pf, nb[2], flag_task, job);
+	memset(shift + cells_of(nb), 0, 4);
+
+	uint8_t *next = shift + cells_of(nb) + 4;
+	job->levels = 1;
+	while (job->levels < MAX_LEVELS &&
+	       !level_count(nb, job->levels - 1, job->count[job->levels - 1])) {
+		job->k = job->levels;
+		level_count(nb, job->k, job->count[job->k]);
+		job->out = next;
+		cb_parallel_run(pf, job->count[job->k][2], level_task, job);
+		job->level[job->k] = next;
+		next += cells_of(job->count[job->k]);
+		job->levels++;
+	}
+	cb_parallel_run(pf, nb[2], shift_task, job);
 	f->leap_shift = shift;
 	f->brick_pitch_y = nb[0];
 	f->brick_pitch_z = nb[0] * nb[1];
-	return empty;
+	return atomic_load(&job->empty);
 }
 
 int cb_leap_box_empty(const cb_frame *f, const int lo[3], const int hi[3])

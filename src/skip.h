@@ -28,9 +28,11 @@ size_t cb_leap_bytes(const cb_volume *vol);
  * when every table entry its range can select (with the halo for
  * trilinear sampling) is the identity; an aligned block of 2^k bricks is
  * empty when its 8 halves are (parts outside the volume hold no samples,
- * so they count as empty). Returns the number of empty bricks.
+ * so they count as empty). Runs its tasks over pf (NULL: serially).
+ * Returns the number of empty bricks.
  */
-size_t cb_leap_build(uint8_t *mem, const cb_volume *vol, cb_frame *f);
+size_t cb_leap_build(uint8_t *mem, const cb_volume *vol, cb_frame *f,
+		     const cb_parallel_for *pf);
 
 /* Whether a frame of vol with empty_bricks empty bricks should skip
  * (CB_SKIP_AUTO): where the samples it saves pay for the lookup every

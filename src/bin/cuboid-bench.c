@@ -15,7 +15,9 @@ static const char USAGE[] =
     "                    [--frames K] [--threads N] [options]\n"
     "  --frames K      timed frames per (algorithm, view), K >= 1\n"
     "                  (default 5), after one warm-up frame each\n"
-    "  --threads N     worker threads (default 1)\n"
+    "  --threads LIST  worker threads, or a comma list of up to 4 counts\n"
+    "                  to run side by side, interleaved like --isa\n"
+    "                  (default 1)\n"
     "  --algos LIST    comma list of pixel,tiled,cuboid (default all)\n"
     "  --views SET     all (26 axis/edge/corner directions + 6 oblique),\n"
     "                  axis, oblique or quick (6 views) (default all)\n"
@@ -43,9 +45,8 @@ static const char USAGE[] =
     "  --scalar        the paper's scalar loop, one ray at a time\n"
     "  --isa LIST      comma list of auto,scalar,avx2,avx512: sample loops\n"
     "                  to run side by side, interleaved (default auto)\n"
-    "Prints one JSON object per (algo, isa, skip, view), then a summary "
-    "object\n"
-    "per isa.\n";
+    "Prints one JSON object per (algo, isa, skip, threads, view), then a\n"
+    "summary object per (isa, skip, threads).\n";
 
 typedef struct view {
 	char name[16];
@@ -158,7 +159,7 @@ int main(int argc, char **argv)
 {
 	const char *prog = "cuboid-bench";
 	const char *volume = NULL, *tf_spec = "grey", *views_set = "all";
-	int frames = 5, threads = 1;
+	int frames = 5, threads[4] = {1}, nthr = 1;
 	int use[3] = {1, 1, 1};
 	cb_isa isas[4] = {CB_ISA_AUTO};
 	int nisa = 1;
@@ -184,8 +185,19 @@ int main(int argc, char **argv)
 			frames = cli_int(
 			    prog, a, cli_value(prog, argc, argv, &i), 1, 10000);
 		} else if (!strcmp(a, "--threads")) {
-			threads = cli_int(
-			    prog, a, cli_value(prog, argc, argv, &i), 1, 1024);
+			const char *v = cli_value(prog, argc, argv, &i);
+			char buf[64];
+			snprintf(buf, sizeof buf, "%s", v);
+			nthr = 0;
+			for (char *t = strtok(buf, ","); t;
+			     t = strtok(NULL, ",")) {
+				if (nthr == 4)
+					cli_bad(prog, a, v,
+						"expected up to 4 counts");
+				threads[nthr++] = cli_int(prog, a, t, 1, 1024);
+			}
+			if (nthr == 0)
+				cli_bad(prog, a, v, "expected a count");
 		} else if (!strcmp(a, "--algos")) {
 			const char *v = cli_value(prog, argc, argv, &i);
 			char buf[64];
@@ -303,8 +315,9 @@ int main(int argc, char **argv)
 		cb_render_params_paper(&p);
 	if (nskip == 0)
 		skips[nskip++] = p.skip;
-	/* Variants run side by side: every isa with every skip setting. */
-	const int nvar = nisa * nskip;
+	/* Variants run side by side: every isa with every skip setting and
+	 * thread count; variant is = isa + nisa * (skip + nskip * threads). */
+	const int nvar = nisa * nskip * nthr;
 	cb_error err;
 	cb_tf tf;
 	if (cb_tf_parse(tf_spec, &tf, &err))
@@ -322,20 +335,26 @@ int main(int argc, char **argv)
 		cb_volume_free(vol);
 		return 2;
 	}
-	cb_pool *pool = cb_pool_create(threads > 1 ? threads : 0);
-	cb_parallel_for pf = {cb_pool_parallel_for, pool};
+	cb_pool *pools[4] = {NULL, NULL, NULL, NULL};
+	cb_parallel_for pfs[4];
+	int pools_ok = 1;
+	for (int k = 0; k < nthr; k++) {
+		pools[k] = cb_pool_create(threads[k] > 1 ? threads[k] : 0);
+		pfs[k] = (cb_parallel_for){cb_pool_parallel_for, pools[k]};
+		pools_ok &= pools[k] != NULL;
+	}
 	view views[64];
 	int nviews = make_views(views_set, views);
 	size_t bytes = (size_t)p.camera.width * p.camera.height * 3;
 	uint8_t *rgb = malloc(bytes);
-	double *t = malloc(sizeof(double) * (size_t)frames * 3 * 12);
+	double *t = malloc(sizeof(double) * (size_t)frames * 3 * 48);
 	/* ns per sample of each (variant, algo, view), for the summary. */
-	double nsps[12][3][64];
+	static double nsps[48][3][64];
 	/* The loop each variant ran (auto resolved). */
-	cb_isa ran[12];
+	cb_isa ran[48];
 	for (int is = 0; is < nvar; is++)
 		ran[is] = isas[is % nisa];
-	if (!pool || !rgb || !t) {
+	if (!pools_ok || !rgb || !t) {
 		fprintf(stderr, "%s: out of memory or threads\n", prog);
 		return 1;
 	}
@@ -344,18 +363,19 @@ int main(int argc, char **argv)
 	for (int v = 0; v < nviews; v++) {
 		p.camera.azimuth_deg = views[v].az;
 		p.camera.elevation_deg = views[v].el;
-		long long samples[3] = {0, 0, 0}, skipped[12][3];
-		int skipping[12][3];
+		long long samples[3] = {0, 0, 0}, skipped[48][3];
+		int skipping[48][3];
 		for (int round = -1; round < frames; round++)
 			for (int al = 0; al < 3; al++)
 				for (int is = 0; is < nvar && use[al]; is++) {
 					p.algo = (cb_algo)al;
 					p.isa = isas[is % nisa];
-					p.skip = skips[is / nisa];
+					p.skip = skips[is / nisa % nskip];
+					const int thr = is / nisa / nskip;
 					cb_render_stats st;
 					double t0 = cli_now_ms();
-					if (cb_render(vol, &p, &pf, rgb, &st,
-						      &err)) {
+					if (cb_render(vol, &p, &pfs[thr], rgb,
+						      &st, &err)) {
 						fprintf(stderr, "%s: %s\n",
 							prog, err.message);
 						return 1;
@@ -366,12 +386,12 @@ int main(int argc, char **argv)
 					skipping[is][al] = st.skipping;
 					ran[is] = st.isa;
 					if (round >= 0)
-						t[(al * 12 + is) * frames +
+						t[(al * 48 + is) * frames +
 						  round] = ms;
 				}
 		for (int al = 0; al < 3; al++)
 			for (int is = 0; is < nvar && use[al]; is++) {
-				double *ts = &t[(al * 12 + is) * frames];
+				double *ts = &t[(al * 48 + is) * frames];
 				double mn = ts[0];
 				for (int k = 1; k < frames; k++)
 					mn = ts[k] < mn ? ts[k] : mn;
@@ -384,23 +404,26 @@ int main(int argc, char **argv)
 				       "\"el\":%.2f,\"median_ms\":%.3f,"
 				       "\"min_ms\":%.3f,\"samples\":%lld,"
 				       "\"skip\":\"%s\",\"skipping\":%d,"
-				       "\"skipped\":%lld,"
+				       "\"skipped\":%lld,\"threads\":%d,"
 				       "\"ns_per_sample\":%.4f}\n",
 				       cb_algo_name((cb_algo)al),
 				       cb_isa_name(ran[is]), views[v].name,
 				       views[v].az, views[v].el, med, mn,
-				       samples[al], skip_name(skips[is / nisa]),
-				       skipping[is][al], skipped[is][al], ns);
+				       samples[al],
+				       skip_name(skips[is / nisa % nskip]),
+				       skipping[is][al], skipped[is][al],
+				       threads[is / nisa / nskip], ns);
 				fflush(stdout);
 			}
 	}
 	for (int is = 0; is < nvar; is++)
-		summary(volume, vol, &p, threads, frames, nviews, use,
-			cb_isa_name(ran[is]), skip_name(skips[is / nisa]),
-			nsps[is]);
+		summary(volume, vol, &p, threads[is / nisa / nskip], frames,
+			nviews, use, cb_isa_name(ran[is]),
+			skip_name(skips[is / nisa % nskip]), nsps[is]);
 	free(t);
 	free(rgb);
-	cb_pool_destroy(pool);
+	for (int k = 0; k < nthr; k++)
+		cb_pool_destroy(pools[k]);
 	cb_volume_free(vol);
 	return 0;
 }
