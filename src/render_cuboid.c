@@ -66,6 +66,10 @@ typedef struct cuboid_frame {
 	int32_t *bin;	    /* cuboid indices per tile, in visit order */
 	uint8_t *rgb;
 	cb_task_stats *stats;
+	/* skipping: per cuboid, 1 if all its bricks are empty (it is never
+	 * visited); per axis, the cuboid column of each voxel coordinate */
+	uint8_t *culled;
+	int32_t *col_of[3];
 	atomic_int failed;
 } cuboid_frame;
 
@@ -374,22 +378,34 @@ static inline int soa_sample_in_box(const cb_rays *rs, int i, int32_t n,
 	return 1;
 }
 
-/* Is ray i's next sample (past empty space) inside the box [lo, hi)? A
- * ray found inside is left where it is (its loop jumps over the empty
- * space it meets, several rays at a time); one found outside may wait at
- * the edge of an empty cuboid, which is never visited, and is moved past
- * the empty space first. */
+/* Whether ray i's sample n lies in a cuboid that is never visited. */
+static inline int soa_sample_culled(const cuboid_frame *cf, const cb_rays *rs,
+				    int i, int32_t n)
+{
+	int c[3];
+	for (int a = 0; a < 3; a++)
+		c[a] = cf->col_of[a][(int)cb_pos(rs->p0[a][i], rs->r[a][i], n)];
+	return cf->culled[((size_t)c[2] * (size_t)cf->count[1] + (size_t)c[1]) *
+			      (size_t)cf->count[0] +
+			  (size_t)c[0]];
+}
+
+/*
+ * Whether a visit of the box [lo, hi) resumes ray i: its next sample lies
+ * in the box, or in a cuboid that is never visited (all its bricks empty),
+ * where it would otherwise wait. Such a ray lies before the box along its
+ * path (visits follow every ray's order, and its coordinates are monotone),
+ * so the loop jumps it over the empty space and into the box, several rays
+ * at a time, and stops it at the box's face as any other.
+ */
 static inline int soa_next_in_box(const cuboid_frame *cf, cb_rays *rs, int i,
 				  const int lo[3], const int hi[3])
 {
-	int32_t n = rs->n[i];
+	const int32_t n = rs->n[i];
 	if (n >= rs->n_end[i])
 		return 0;
-	if (soa_sample_in_box(rs, i, n, lo, hi))
-		return 1;
-	const int32_t moved = skip_empty(cf, rs, i);
-	return moved != n && moved < rs->n_end[i] &&
-	       soa_sample_in_box(rs, i, moved, lo, hi);
+	return soa_sample_in_box(rs, i, n, lo, hi) ||
+	       (cf->culled && soa_sample_culled(cf, rs, i, n));
 }
 
 /* Resumes the rays at tile indices i0..i1 (inclusive) through a face,
@@ -515,6 +531,38 @@ static void prefetch_cuboid(const cuboid_frame *cf, int32_t index)
 		}
 }
 
+/* The vector loop over the rays of a tile that are not done, which the
+ * cuboid pass leaves only with empty space ahead: they leap to their
+ * ends. One whose colour changes had samples left to composite and counts
+ * as late (the tests require none). */
+static void finish_empty(const cb_frame *f, cb_rays *rs, int count,
+			 cb_task_stats *st)
+{
+	const int lanes = cb_lanes(f);
+	for (int i0 = 0; i0 < count; i0 += lanes) {
+		unsigned mask = 0;
+		float before[16][4];
+		for (int k = 0; k < lanes && i0 + k < count; k++) {
+			const int i = i0 + k;
+			if (rs->n[i] >= rs->n_end[i])
+				continue;
+			mask |= 1u << k;
+			for (int a = 0; a < 4; a++)
+				before[k][a] = rs->c[a][i];
+		}
+		if (!mask)
+			continue;
+		cb_march_group(f, rs, i0, mask);
+		for (unsigned m = mask; m; m &= m - 1) {
+			const int k = __builtin_ctz(m);
+			int changed = 0;
+			for (int a = 0; a < 4; a++)
+				changed |= before[k][a] != rs->c[a][i0 + k];
+			st->late_rays += changed;
+		}
+	}
+}
+
 static inline __attribute__((always_inline)) void
 render_tile(const cuboid_frame *cf, cb_interp interp, const tile_rect *t,
 	    int tile_index, cb_rays *rs, tile_scratch *ts, cb_task_stats *st)
@@ -553,6 +601,11 @@ render_tile(const cuboid_frame *cf, cb_interp interp, const tile_rect *t,
 			prefetch_cuboid(cf, bin[rev ? i - 1 : i + 1]);
 		visit_cuboid(cf, interp, bin[i], t, rs, ts, st);
 	}
+	/* Rays that only have empty space left (they wait at the edge of a
+	 * cuboid that is never visited) jump over it several at a time. A
+	 * ray whose colour changes here had work left: it is late. */
+	if (cf->culled && f->isa != CB_ISA_SCALAR)
+		finish_empty(f, rs, count, st);
 	/* Safety sweep: complete any ray the cuboid pass left unfinished
 	 * (after trailing empty space, which is no unfinished work). */
 	for (int i = 0; i < count; i++) {
@@ -674,8 +727,10 @@ static void cuboid_bbox(const cuboid_frame *cf, int32_t index, int32_t *box)
 	cuboid_faces_of(cf, index, &cb);
 	box[0] = box[1] = 1;
 	box[2] = box[3] = 0; /* empty */
-	if (f->leap_shift && cb_leap_box_empty(f, cb.lo, cb.hi))
+	if (cf->culled && cb_leap_box_empty(f, cb.lo, cb.hi)) {
+		cf->culled[index] = 1;
 		return; /* never visited: rays jump over it */
+	}
 	if (cb.near) {
 		box[0] = box[1] = 0;
 		box[2] = f->width - 1;
@@ -916,6 +971,21 @@ int cb_render_cuboid_order(const cb_frame *f, const cb_render_params *p,
 	cf.stats = cb_alloc(p->alloc, (size_t)ntiles * sizeof *cf.stats, 64);
 	if (!cf.visit || !cf.bbox || !cf.stats)
 		goto out;
+	if (f->leap_shift) {
+		const size_t cols = (size_t)f->dims[0] + (size_t)f->dims[1] +
+				    (size_t)f->dims[2];
+		cf.culled = cb_alloc(p->alloc, (size_t)ncub, 64);
+		cf.col_of[0] =
+		    cb_alloc(p->alloc, cols * sizeof *cf.col_of[0], 64);
+		if (!cf.culled || !cf.col_of[0])
+			goto out;
+		memset(cf.culled, 0, (size_t)ncub);
+		cf.col_of[1] = cf.col_of[0] + f->dims[0];
+		cf.col_of[2] = cf.col_of[1] + f->dims[1];
+		for (int a = 0; a < 3; a++)
+			for (int v = 0; v < f->dims[a]; v++)
+				cf.col_of[a][v] = v / cf.size[a];
+	}
 	memset(cf.stats, 0, (size_t)ntiles * sizeof *cf.stats);
 	/* Every box starts empty: the parallel-for may skip tasks (a cancelled
 	 * frame, see cb_parallel_for), and binning must then see no cuboid,
@@ -951,6 +1021,8 @@ int cb_render_cuboid_order(const cb_frame *f, const cb_render_params *p,
 	}
 	rc = CB_OK;
 out:
+	cb_free(p->alloc, cf.col_of[0]);
+	cb_free(p->alloc, cf.culled);
 	cb_free(p->alloc, cf.bin);
 	cb_free(p->alloc, cf.bin_start);
 	cb_free(p->alloc, cf.stats);
