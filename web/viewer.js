@@ -14,7 +14,8 @@
   const img = $('frame');
   const ui = {
     volume: $('volume'), tf: $('tf'), algo: $('algo'), interp: $('interp'),
-    compositing: $('compositing'), ortho: $('ortho'), orbit: $('orbit'), reset: $('reset'),
+    compositing: $('compositing'), skip: $('skip'), ortho: $('ortho'), orbit: $('orbit'),
+    reset: $('reset'), skipped: $('t-skipped'),
     error: $('error'), hint: $('hint'), mode: $('mode'),
     queue: $('t-queue'), render: $('t-render'), encode: $('t-encode'),
     rtt: $('t-rtt'), fps: $('t-fps'), size: $('t-size'),
@@ -74,6 +75,7 @@
     p.set('algo', ui.algo.value);
     p.set('interp', ui.interp.value);
     p.set('compositing', ui.compositing.value);
+    p.set('skip', ui.skip.value);
     if (ui.ortho.checked) p.set('ortho', '1');
     const [w, h] = frameSize(kind === 'drag' ? 0.5 : 1);
     p.set('w', w);
@@ -104,7 +106,7 @@
     const kind = currentKind();
     state.needFinal = kind !== 'final';
     const { url, w, h } = buildUrl(kind);
-    const algo = ui.algo.value;
+    const algo = ui.algo.value, skip = ui.skip.value;
     state.inFlight = true;
     const t0 = performance.now();
     let retryMs = 0;
@@ -123,7 +125,7 @@
         if (resp.status >= 500 && !retryMs) retryMs = 1000;
       } else {
         hideError();
-        show(body, resp, { algo, rtt, w, h, kind });
+        show(body, resp, { algo, skip, rtt, w, h, kind });
       }
     } catch (e) {
       showError('cannot reach the server: ' + e.message);
@@ -159,6 +161,17 @@
     return out;
   }
 
+  // X-Cuboid-Frame: "volume=..; algo=..; rays=..; samples=..; skipped=..; ..."
+  function parseFrameHeader(header) {
+    const out = {};
+    if (!header) return out;
+    for (const part of header.split(';')) {
+      const [k, v] = part.trim().split('=');
+      if (k) out[k] = v;
+    }
+    return out;
+  }
+
   function fmt(x) {
     if (x === undefined || Number.isNaN(x)) return '–';
     return x < 10 ? x.toFixed(2) : x < 100 ? x.toFixed(1) : x.toFixed(0);
@@ -185,6 +198,11 @@
     ui.rtt.textContent = fmt(f.rtt);
     ui.fps.textContent = fps ? fps.toFixed(1) : '–';
     ui.size.textContent = `${f.w}×${f.h} ${f.kind === 'final' ? 'PNG' : 'JPEG'}`;
+    // The share of the rays' samples jumped over in empty space.
+    const fh = parseFrameHeader(resp.headers.get('X-Cuboid-Frame'));
+    const samples = parseInt(fh.samples, 10), skipped = parseInt(fh.skipped, 10);
+    const share = samples > 0 && skipped >= 0 ? (100 * skipped) / samples : NaN;
+    ui.skipped.textContent = Number.isFinite(share) ? `${share.toFixed(0)} %` : '–';
     ui.frames.textContent = String(state.frames);
     ui.mode.textContent = f.kind === 'final' ? 'full' : f.kind;
 
@@ -195,7 +213,7 @@
       drawSpark();
     }
     window.cuboidViewer.last = { timing: st, rtt: f.rtt, fps, w: f.w, h: f.h,
-      kind: f.kind, algo: f.algo, bytes: blob.size };
+      kind: f.kind, algo: f.algo, bytes: blob.size, skip: f.skip, skippedShare: share };
   }
 
   function median(a) {
@@ -356,7 +374,7 @@
     request();
   });
 
-  for (const el of [ui.volume, ui.tf, ui.algo, ui.interp, ui.compositing, ui.ortho]) {
+  for (const el of [ui.volume, ui.tf, ui.algo, ui.interp, ui.compositing, ui.skip, ui.ortho]) {
     el.addEventListener('change', () => { showInfo(); request(); });
   }
 

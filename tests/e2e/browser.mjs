@@ -138,6 +138,20 @@ try {
   await page.selectOption('#interp', 'linear');
   await waitFrames((await viewer()).frames + 1, "v.last.algo === 'cuboid'");
 
+  // Empty-space skipping: on, the panel shows the share of samples jumped
+  // over; off, none.
+  for (const [skip, want] of [['1', (x) => x > 0], ['0', (x) => x === 0]]) {
+    const n = (await viewer()).frames;
+    await page.selectOption('#skip', skip);
+    await waitFrames(n + 1, `v.last.skip === '${skip}' && v.last.kind === 'final'`);
+    v = await viewer();
+    const shown = await page.textContent('#t-skipped');
+    check(`skip=${skip} shows the samples skipped`,
+      want(v.last.skippedShare) && shown.includes('%'), `"${shown}"`);
+  }
+  await page.selectOption('#skip', 'auto');
+  await waitFrames((await viewer()).frames + 1, "v.last.skip === 'auto'");
+
   // A server error must be shown, not swallowed.
   await page.evaluate(() => {
     const s = document.getElementById('volume');
