@@ -394,8 +394,11 @@ typedef struct cb_render_stats {
 	int skipping;		   /* empty-space skipping was on */
 	long long cuboids;	   /* cuboid visits (cuboid order) */
 	long long ray_resumes;	   /* ray suspensions + resumptions (cuboid) */
-	long long late_rays;	   /* rays the cuboid pass left unfinished and
-				      the final sweep completed (should be 0) */
+	long long late_rays;	   /* rays the cuboid pass left with samples
+				      to composite, completed by the final
+				      sweep (should be 0; with skipping and a
+				      vector loop: those whose colour or
+				      transmittance the sweep changed) */
 	cb_isa isa;		   /* the sample loop that ran (never auto) */
 } cb_render_stats;
 

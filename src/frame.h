@@ -74,7 +74,7 @@ typedef struct cb_frame {
 	float t_min;	       /* front to back: a ray terminates once its
 				  transmittance falls below this (0: never) */
 	const cb_volume *vol;
-	/* Empty-space skipping inside the vector loops, per brick of
+	/* Empty-space skipping inside the sample loops, per brick of
 	 * CB_BRICK^3 voxels (x fastest): 0 if the brick may hold a sample
 	 * that is not the identity for this frame's table, else log2 of the
 	 * side, in voxels, of the largest aligned empty block (a cube of

@@ -89,8 +89,8 @@ typedef struct cb_face_rule {
  * Marches the rays of list[0..count): entry e names ray e >> 3 of rs and
  * rule rules[e & 7]. Each composites from its n while n < n_end and it has
  * not crossed its rule's plane. A ray must appear at most once; its next
- * sample lies in the cuboid, or before it in empty space that the loop
- * jumps over. Bit-identical to the scalar loop.
+ * sample lies in the cuboid, or in empty space that the loop jumps over.
+ * Bit-identical to the scalar loop.
  */
 void cb_march_list_avx2(const cb_frame *f, cb_rays *rs, const uint32_t *list,
 			int count, const cb_face_rule *rules);

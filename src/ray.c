@@ -263,11 +263,12 @@ void cb_ray_setup(const cb_frame *f, int px, int py, cb_ray *ray)
 
 #define ROW_BATCH 16
 
-/* Lines of ROW_BATCH pixels px[i] of row py, one at a time. */
+/* Lines of the count (<= ROW_BATCH) pixels px[i] of row py, one at a
+ * time. */
 static void lines_plain(const cb_frame *f, const double *px, double py,
-			ray_line *l)
+			ray_line *l, int count)
 {
-	for (int i = 0; i < ROW_BATCH; i++)
+	for (int i = 0; i < count; i++)
 		line_of(f, px[i], py, &l[i]);
 }
 
@@ -279,14 +280,16 @@ static void lines_plain(const cb_frame *f, const double *px, double py,
  * line_of's order (each a correctly rounded IEEE operation, as in scalar
  * code), so every lane gets line_of's bits.
  */
-__attribute__((target("avx2"))) static void
-lines_avx2(const cb_frame *f, const double *px, double py, ray_line *l)
+__attribute__((target("avx2"))) static void lines_avx2(const cb_frame *f,
+						       const double *px,
+						       double py, ray_line *l,
+						       int count)
 {
 	const __m256d half = _mm256_set1_pd(0.5), one = _mm256_set1_pd(1.0);
 	const __m256d hw = _mm256_set1_pd(0.5 * f->width);
 	const __m256d ps = _mm256_set1_pd(f->pixel_size);
 	const double sy = (0.5 * f->height - (py + 0.5)) * f->pixel_size;
-	for (int i = 0; i < ROW_BATCH; i += 4) {
+	for (int i = 0; i < count; i += 4) { /* px has room for 4 past */
 		const __m256d x = _mm256_loadu_pd(px + i);
 		const __m256d sx = _mm256_mul_pd(
 		    _mm256_sub_pd(_mm256_add_pd(x, half), hw), ps);
@@ -342,16 +345,16 @@ void cb_ray_setup_row(const cb_frame *f, int px0, int py, int count,
 	ray_line l[ROW_BATCH];
 	double px[ROW_BATCH];
 	for (int done = 0; done < count; done += ROW_BATCH) {
+		const int n =
+		    count - done < ROW_BATCH ? count - done : ROW_BATCH;
 		for (int i = 0; i < ROW_BATCH; i++)
 			px[i] = (double)(px0 + done + i);
 #if defined(__x86_64__) || defined(__i386__)
 		if (f->isa != CB_ISA_SCALAR)
-			lines_avx2(f, px, (double)py, l);
+			lines_avx2(f, px, (double)py, l, n);
 		else
 #endif
-			lines_plain(f, px, (double)py, l);
-		const int n =
-		    count - done < ROW_BATCH ? count - done : ROW_BATCH;
+			lines_plain(f, px, (double)py, l, n);
 		for (int i = 0; i < n; i++)
 			interval_of(f, &l[i], &rays[done + i]);
 	}

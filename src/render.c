@@ -333,7 +333,8 @@ int cb_render(const cb_volume *vol, const cb_render_params *params,
 	/* Empty-space skipping, shared by every traversal and loop: the
 	 * bricks whose samples are all the identity for this frame. */
 	uint8_t *leap_mem = NULL;
-	if (params->skip != 0) {
+	if (params->skip != 0 &&
+	    (params->skip != CB_SKIP_AUTO || cb_leap_may_pay(vol, f.interp))) {
 		leap_mem = cb_alloc(params->alloc, cb_leap_bytes(vol), 64);
 		if (!leap_mem) {
 			cb_free(params->alloc, table);

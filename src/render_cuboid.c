@@ -393,10 +393,13 @@ static inline int soa_sample_culled(const cuboid_frame *cf, const cb_rays *rs,
 /*
  * Whether a visit of the box [lo, hi) resumes ray i: its next sample lies
  * in the box, or in a cuboid that is never visited (all its bricks empty),
- * where it would otherwise wait. Such a ray lies before the box along its
- * path (visits follow every ray's order, and its coordinates are monotone),
- * so the loop jumps it over the empty space and into the box, several rays
- * at a time, and stops it at the box's face as any other.
+ * where it would otherwise wait. The loop jumps such a ray over the empty
+ * space, several rays at a time, and stops it at the box's face as any
+ * other. If the ray passes through the box, the empty cuboid lies before
+ * the box along it (visits follow every ray's order) and the ray arrives
+ * in the box; if it was only enumerated by the conservative scan, it may
+ * composite samples beyond the box, still in order, which is exact (see
+ * the top of this file) and only costs locality.
  */
 static inline int soa_next_in_box(const cuboid_frame *cf, cb_rays *rs, int i,
 				  const int lo[3], const int hi[3])
@@ -442,7 +445,9 @@ visit_cuboid(const cuboid_frame *cf, cb_interp interp, int32_t index,
 		/* Rare (next to the eye): the plain loop, whole tile. */
 		const int count = tw * (t->y1 - t->y0);
 		for (int i = 0; i < count; i++) {
-			if (!soa_next_in_box(cf, rs, i, cb.lo, cb.hi))
+			/* only rays inside: march_box stops at the box */
+			if (rs->n[i] >= rs->n_end[i] ||
+			    !soa_sample_in_box(rs, i, rs->n[i], cb.lo, cb.hi))
 				continue;
 			cb_ray ray;
 			cb_rays_get(rs, i, &ray);
@@ -531,10 +536,13 @@ static void prefetch_cuboid(const cuboid_frame *cf, int32_t index)
 		}
 }
 
-/* The vector loop over the rays of a tile that are not done, which the
- * cuboid pass leaves only with empty space ahead: they leap to their
- * ends. One whose colour changes had samples left to composite and counts
- * as late (the tests require none). */
+/* The vector loop over the rays of a tile that are not done: with
+ * skipping, the cuboid pass leaves rays whose remaining samples lie in
+ * never-visited empty cuboids, and they leap to their ends here. One whose
+ * colour or transmittance changes had samples left to composite and counts
+ * as late (the tests require none). A left-over sample that changes
+ * neither (opaque black over black, back to front) goes uncounted: it
+ * changes no pixel either. */
 static void finish_empty(const cb_frame *f, cb_rays *rs, int count,
 			 cb_task_stats *st)
 {
@@ -601,9 +609,8 @@ render_tile(const cuboid_frame *cf, cb_interp interp, const tile_rect *t,
 			prefetch_cuboid(cf, bin[rev ? i - 1 : i + 1]);
 		visit_cuboid(cf, interp, bin[i], t, rs, ts, st);
 	}
-	/* Rays that only have empty space left (they wait at the edge of a
-	 * cuboid that is never visited) jump over it several at a time. A
-	 * ray whose colour changes here had work left: it is late. */
+	/* Rays that wait at the edge of a cuboid that is never visited jump
+	 * over the empty space several at a time (finish_empty). */
 	if (cf->culled && f->isa != CB_ISA_SCALAR)
 		finish_empty(f, rs, count, st);
 	/* Safety sweep: complete any ray the cuboid pass left unfinished

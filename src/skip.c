@@ -58,23 +58,28 @@ static size_t cells_of(const int count[3])
  * A frame skips (CB_SKIP_AUTO) when at least this share of its bricks is
  * empty, and, for nearest sampling, when the volume is too large to stay
  * in the caches. Measured side by side (docs/BENCHMARKS.md, section 4):
- * with trilinear sampling skipping paid on every volume tried (0.42-0.94x
+ * with trilinear sampling skipping paid on every volume tried (0.23-0.84x
  * the frame time); with nearest sampling, whose samples cost about as
- * little as the block lookup, it did not pay on volumes of 7 and 16 MiB
- * (1.0-1.15x, 35-59 % of the samples skipped) and did at 128 MiB
- * (0.65-0.83x).
+ * little as the block lookup, it cost 3 % on the 7 MiB MRI, gained 5-13 %
+ * on a 16 MiB phantom in one run and lost up to 15 % in an earlier one,
+ * and paid from 128 MiB (0.40-0.70x). The size rule is decided before the
+ * pyramid is built (cb_leap_may_pay), the share after.
  */
 #define LEAP_MIN_EMPTY_SHARE 0.05
 #define LEAP_NEAREST_MIN_BYTES (64.0 * 1024 * 1024)
+
+int cb_leap_may_pay(const cb_volume *vol, cb_interp interp)
+{
+	return interp == CB_INTERP_LINEAR ||
+	       (double)vol->pitch_z * vol->dims[2] >= LEAP_NEAREST_MIN_BYTES;
+}
 
 int cb_leap_pays(const cb_volume *vol, cb_interp interp, size_t empty_bricks)
 {
 	const double bricks =
 	    (double)vol->nbricks[0] * vol->nbricks[1] * vol->nbricks[2];
-	if ((double)empty_bricks < LEAP_MIN_EMPTY_SHARE * bricks)
-		return 0;
-	return interp == CB_INTERP_LINEAR ||
-	       (double)vol->pitch_z * vol->dims[2] >= LEAP_NEAREST_MIN_BYTES;
+	return cb_leap_may_pay(vol, interp) &&
+	       (double)empty_bricks >= LEAP_MIN_EMPTY_SHARE * bricks;
 }
 
 enum { MAX_LEVELS = 16 };
@@ -179,6 +184,11 @@ static void shift_task(void *ctx, int z)
 size_t cb_leap_build(uint8_t *mem, const cb_volume *vol, cb_frame *f,
 		     const cb_parallel_for *pf)
 {
+	/* Zeroed first: the parallel-for may skip tasks (a cancelled frame,
+	 * whose image is thrown away), and then every byte must still be a
+	 * valid shift, 0 (not empty) or at most CB_BRICK_SHIFT + MAX_LEVELS:
+	 * a loop shifts by it. */
+	memset(mem, 0, pyramid_bytes(vol));
 	leap_job *job = (leap_job *)(void *)(mem + pyramid_bytes(vol));
 	job->vol = vol;
 	job->linear = opaque_prefix(f, job->opaque_before);

@@ -27,7 +27,7 @@ size_t cb_leap_bytes(const cb_volume *vol);
  * Builds f->leap_shift (frame.h) in mem (cb_leap_bytes): a brick is empty
  * when every table entry its range can select (with the halo for
  * trilinear sampling) is the identity; an aligned block of 2^k bricks is
- * empty when its 8 halves are (parts outside the volume hold no samples,
+ * empty when its 8 octants are (parts outside the volume hold no samples,
  * so they count as empty). Runs its tasks over pf (NULL: serially).
  * Returns the number of empty bricks.
  */
@@ -38,6 +38,10 @@ size_t cb_leap_build(uint8_t *mem, const cb_volume *vol, cb_frame *f,
  * (CB_SKIP_AUTO): where the samples it saves pay for the lookup every
  * sample costs (skip.c says where that was measured to hold). */
 int cb_leap_pays(const cb_volume *vol, cb_interp interp, size_t empty_bricks);
+
+/* The part of cb_leap_pays known before the pyramid is built: whether
+ * skipping can pay for this volume and interpolation at all. */
+int cb_leap_may_pay(const cb_volume *vol, cb_interp interp);
 
 /* Whether every sample of the box [lo, hi) (voxel coordinates) lies in
  * an empty brick of f (f->leap_shift set). */

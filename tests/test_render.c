@@ -270,6 +270,23 @@ static void check_view(const fixture *fx, const cb_volume *v, const view *vw,
 						     p.camera.height);
 		const size_t bytes =
 		    (size_t)p.camera.width * p.camera.height * 3;
+		/* The scalar loop's jumps over empty space, every other
+		 * viewpoint (the scalar loop is the slowest). */
+		if (variant % 2 == 0) {
+			p.skip = 1;
+			cb_render_stats sst;
+			uint8_t *img = render(v, &p, NULL, &sst);
+			if (memcmp(ref, img, bytes) != 0)
+				fail_msg("scalar pixel with skipping != "
+					 "without at az %g el %g dist %g "
+					 "interp %d variant %d",
+					 vw->az, vw->el, vw->dist, interp,
+					 variant);
+			assert_int_equal(sst.samples, ref_st.samples);
+			*skipped += sst.samples_skipped;
+			free(img);
+			p.skip = 0;
+		}
 		/* Every other image, with each vector loop the CPU runs:
 		 * skipping on except in one cuboid-order image; one scalar
 		 * cuboid-order image per viewpoint. */
@@ -894,7 +911,14 @@ static void test_skipped_tasks(void **state)
 						 0};
 				ja.base.ctx = &ja;
 				p.alloc = &ja.base;
-				p.skip = (int)(v & 1); /* the grid too */
+				/* skipping too, with its pyramid built over
+				 * the cancelling parallel-for, in the scalar
+				 * loop (which shifts by the pyramid's bytes)
+				 * and the vector one */
+				p.skip = (int)(v & 1) || keep == 2;
+				p.interp = keep == 2 ? CB_INTERP_LINEAR
+						     : CB_INTERP_NEAREST;
+				p.isa = v == 2 ? CB_ISA_SCALAR : CB_ISA_AUTO;
 				int k = keep;
 				cb_parallel_for pf = {skipping_run, &k};
 				uint8_t rgb[96 * 80 * 3];

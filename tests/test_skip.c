@@ -168,7 +168,7 @@ static void check_jumps(cb_interp interp)
 
 	/* Every block a shift names is made of empty bricks. */
 	const int *nb = v->nbricks;
-	size_t counted = 0;
+	size_t counted = 0, merged = 0;
 	for (int bz = 0; bz < nb[2]; bz++)
 		for (int by = 0; by < nb[1]; by++)
 			for (int bx = 0; bx < nb[0]; bx++) {
@@ -183,6 +183,7 @@ static void check_jumps(cb_interp interp)
 					continue;
 				assert_true(s >= CB_BRICK_SHIFT);
 				const int k = s - CB_BRICK_SHIFT;
+				merged += k > 0;
 				const int b[3] = {bx, by, bz};
 				int lo[3], hi[3];
 				for (int a = 0; a < 3; a++) {
@@ -198,6 +199,7 @@ static void check_jumps(cb_interp interp)
 							    &f, v, x, y, z));
 			}
 	assert_int_equal(counted, empty);
+	assert_true(merged > 0); /* blocks larger than a brick occur */
 
 	/* Jumps along random rays, including axis-parallel ones and steps
 	 * far below and above a voxel. */
@@ -212,8 +214,11 @@ static void check_jumps(cb_interp interp)
 		for (int a = 0; a < 3; a++) {
 			p0[a] = rand_in(&seed, 0.0f, dims[a]);
 			r[a] = rand_in(&seed, -scale, scale);
-			if (next_rand(&seed) % 5 == 0)
+			const unsigned pick = next_rand(&seed) % 10;
+			if (pick < 2)
 				r[a] = 0.0f;
+			else if (pick == 2)
+				r[a] = -0.0f; /* front to back negates r */
 		}
 		const int32_t n_end = inside_count(p0, r);
 		int32_t n = 0;

@@ -152,8 +152,8 @@ static inline int fz_render_all_equal(const cb_volume *vol, cb_render_params p,
 				continue;
 			p.algo = runs[i].algo;
 			p.isa = runs[i].isa;
-			/* skip=auto is off for volumes this small: alternate
-			 * so the skip grid is exercised too. */
+			/* skipping on and off alternately, whatever auto
+			 * would decide for this volume and interpolation */
 			p.skip = (int)(i & 1);
 			cb_error e2 = {0};
 			int rc2 = cb_render(vol, &p, NULL, img, NULL, &e2);

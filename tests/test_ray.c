@@ -1,0 +1,139 @@
+/*
+ * test_ray.c - the ray set-up that every traversal shares (ray.c), checked
+ * directly: the bit-exact sweep of test_render cannot see a set-up bug,
+ * since every traversal and loop would share it. The batched set-up
+ * (cb_ray_setup_row, AVX2 and plain) gives cb_ray_setup's bytes, and every
+ * sample of a ray's interval lies in the volume, the interval being as
+ * long as the box allows for orthographic rays.
+ */
+#include <setjmp.h>
+#include <stdarg.h>
+#include <stddef.h>
+#include <stdint.h>
+#include <stdlib.h>
+#include <string.h>
+
+#include <cmocka.h>
+
+#include "camera.h"
+#include "cuboid.h"
+#include "frame.h"
+
+#define W 37
+#define H 29
+
+static int inside(const cb_frame *f, const cb_ray *ray, int32_t n)
+{
+	for (int a = 0; a < 3; a++) {
+		const float q = cb_pos(ray->p0[a], ray->r[a], n);
+		if (!(q >= 0.0f && q < (float)f->dims[a]))
+			return 0;
+	}
+	return 1;
+}
+
+static void check_camera(const cb_volume *v, double az, double el, double dist,
+			 int ortho, int ftb, long *hits)
+{
+	cb_camera cam = {.azimuth_deg = az,
+			 .elevation_deg = el,
+			 .distance = dist,
+			 .fov_deg = 30,
+			 .orthographic = ortho,
+			 .width = W,
+			 .height = H};
+	cb_frame f;
+	memset(&f, 0, sizeof f);
+	cb_camera_setup(&cam, v, 0.7, &f);
+	f.ftb = ftb;
+	const cb_isa isas[2] = {CB_ISA_SCALAR, CB_ISA_AVX2};
+	for (int li = 0; li < 2; li++) {
+		if (!cb_isa_available(isas[li]))
+			continue;
+		f.isa = isas[li];
+		for (int y = 0; y < H; y++) {
+			/* a ray that misses leaves its line unset: zero both
+			 * sides first */
+			cb_ray row[W];
+			memset(row, 0, sizeof row);
+			/* in pieces, as the traversals ask: 5, 16, the rest */
+			cb_ray_setup_row(&f, 0, y, 5, row);
+			cb_ray_setup_row(&f, 5, y, 16, row + 5);
+			cb_ray_setup_row(&f, 21, y, W - 21, row + 21);
+			for (int x = 0; x < W; x++) {
+				cb_ray one;
+				memset(&one, 0, sizeof one);
+				cb_ray_setup(&f, x, y, &one);
+				if (memcmp(&one, &row[x], sizeof one))
+					fail_msg("row set-up != one ray at "
+						 "(%d, %d), isa %d, az %g el "
+						 "%g",
+						 x, y, (int)f.isa, az, el);
+				if (li)
+					continue;
+				const cb_ray *r = &one;
+				if (r->n >= r->n_end)
+					continue;
+				(*hits)++;
+				for (int32_t n = r->n; n < r->n_end; n++)
+					if (!inside(&f, r, n))
+						fail_msg(
+						    "sample %d of ray (%d, "
+						    "%d) outside the "
+						    "volume",
+						    (int)n, x, y);
+				/* orthographic rays have no eye side: with
+				 * the image plane outside the volume, the
+				 * interval is all the box allows */
+				if (ortho && (dist == 0 || dist > 1)) {
+					assert_false(inside(&f, r, r->n_end));
+					assert_true(r->n == 0 ||
+						    !inside(&f, r, r->n - 1));
+				}
+			}
+		}
+	}
+}
+
+static cb_volume *empty_volume(const double spacing[3])
+{
+	const int dims[3] = {41, 23, 30};
+	cb_volume *v;
+	cb_error err;
+	assert_int_equal(
+	    cb_volume_create(&v, dims, spacing, NULL, 0, NULL, &err), CB_OK);
+	assert_int_equal(cb_volume_finish(v, &err), CB_OK);
+	return v;
+}
+
+static void test_setup_row_and_interval(void **state)
+{
+	(void)state;
+	static const double aniso[3] = {1.0, 1.7, 2.3};
+	const double *spacings[2] = {NULL, aniso};
+	static const double views[][3] = {
+	    {0, 0, 0},	   {90, 0, 0},	   {0, 90, 0},	  {30, 20, 0},
+	    {160, -40, 0}, {45, 35.26, 0}, {30, 20, 0.6}, /* eye inside */
+	    {200, 10, 3},  {-90, 89.9, 0}};
+	long hits = 0;
+	for (int sp = 0; sp < 2; sp++) {
+		cb_volume *v = empty_volume(spacings[sp]);
+		for (size_t i = 0; i < sizeof views / sizeof views[0]; i++)
+			for (int ortho = 0; ortho < 2; ortho++)
+				for (int ftb = 0; ftb < 2; ftb++)
+					check_camera(v, views[i][0],
+						     views[i][1], views[i][2],
+						     ortho, ftb, &hits);
+		cb_volume_free(v);
+	}
+	/* most rays of a fitted view meet the volume */
+	assert_true(hits > 2 * 9 * 4 * W * H / 4);
+}
+
+int main(void)
+{
+	const struct CMUnitTest tests[] = {
+	    cmocka_unit_test(test_setup_row_and_interval),
+	};
+	return cmocka_run_group_tests(tests, NULL, NULL);
+}
