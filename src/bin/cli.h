@@ -57,6 +57,32 @@ static inline int cli_int(const char *prog, const char *opt, const char *s,
 	return (int)v;
 }
 
+/* Longest item of a comma list (cli_list), with its terminator. */
+#define CLI_ITEM 16
+
+/* Splits the comma list s of option opt into 1..max items (each shorter
+ * than CLI_ITEM) in out; returns how many, or a usage error. */
+static inline int cli_list(const char *prog, const char *opt, const char *s,
+			   int max, char out[][CLI_ITEM])
+{
+	int n = 0;
+	const char *p = s;
+	for (;;) {
+		const size_t len = strcspn(p, ",");
+		if (len == 0 || len >= CLI_ITEM || n == max) {
+			char why[64];
+			snprintf(why, sizeof why,
+				 "expected 1 to %d comma-separated items", max);
+			cli_bad(prog, opt, s, why);
+		}
+		memcpy(out[n], p, len);
+		out[n++][len] = '\0';
+		if (!p[len])
+			return n;
+		p += len + 1;
+	}
+}
+
 /* Parses "AxB" or "AxBxC" (count = 2 or 3) of positive integers. */
 static inline void cli_dims(const char *prog, const char *opt, const char *s,
 			    int count, int *out)

@@ -186,27 +186,18 @@ int main(int argc, char **argv)
 			    prog, a, cli_value(prog, argc, argv, &i), 1, 10000);
 		} else if (!strcmp(a, "--threads")) {
 			const char *v = cli_value(prog, argc, argv, &i);
-			char buf[64];
-			snprintf(buf, sizeof buf, "%s", v);
-			nthr = 0;
-			for (char *t = strtok(buf, ","); t;
-			     t = strtok(NULL, ",")) {
-				if (nthr == 4)
-					cli_bad(prog, a, v,
-						"expected up to 4 counts");
-				threads[nthr++] = cli_int(prog, a, t, 1, 1024);
-			}
-			if (nthr == 0)
-				cli_bad(prog, a, v, "expected a count");
+			char item[4][CLI_ITEM];
+			nthr = cli_list(prog, a, v, 4, item);
+			for (int k = 0; k < nthr; k++)
+				threads[k] = cli_int(prog, a, item[k], 1, 1024);
 		} else if (!strcmp(a, "--algos")) {
 			const char *v = cli_value(prog, argc, argv, &i);
-			char buf[64];
-			snprintf(buf, sizeof buf, "%s", v);
+			char item[3][CLI_ITEM];
+			const int n = cli_list(prog, a, v, 3, item);
 			use[0] = use[1] = use[2] = 0;
-			for (char *t = strtok(buf, ","); t;
-			     t = strtok(NULL, ",")) {
+			for (int k = 0; k < n; k++) {
 				cb_algo al;
-				if (cb_algo_parse(t, &al))
+				if (cb_algo_parse(item[k], &al))
 					cli_bad(prog, a, v,
 						"expected a list of "
 						"pixel,tiled,cuboid");
@@ -214,22 +205,17 @@ int main(int argc, char **argv)
 			}
 		} else if (!strcmp(a, "--isa")) {
 			const char *v = cli_value(prog, argc, argv, &i);
-			char buf[64];
-			snprintf(buf, sizeof buf, "%s", v);
-			nisa = 0;
-			for (char *t = strtok(buf, ","); t;
-			     t = strtok(NULL, ",")) {
-				if (nisa == 4 || cb_isa_parse(t, &isas[nisa]))
+			char item[4][CLI_ITEM];
+			nisa = cli_list(prog, a, v, 4, item);
+			for (int k = 0; k < nisa; k++) {
+				if (cb_isa_parse(item[k], &isas[k]))
 					cli_bad(prog, a, v,
-						"expected a list of up to 4 of "
+						"expected a list of "
 						"auto,scalar,avx2,avx512");
-				if (!cb_isa_available(isas[nisa]))
+				if (!cb_isa_available(isas[k]))
 					cli_bad(prog, a, v,
 						"this CPU lacks one of them");
-				nisa++;
 			}
-			if (nisa == 0)
-				cli_bad(prog, a, v, "expected an isa");
 		} else if (!strcmp(a, "--views")) {
 			views_set = cli_value(prog, argc, argv, &i);
 			if (strcmp(views_set, "all") &&
@@ -272,28 +258,21 @@ int main(int argc, char **argv)
 					"expected an opacity in (0, 1]");
 		} else if (!strcmp(a, "--skip-list")) {
 			const char *v = cli_value(prog, argc, argv, &i);
-			char buf[64];
-			snprintf(buf, sizeof buf, "%s", v);
-			nskip = 0;
-			for (char *t = strtok(buf, ","); t;
-			     t = strtok(NULL, ",")) {
-				if (nskip == 3)
-					cli_bad(prog, a, v,
-						"expected up to 3 of "
-						"auto,on,off");
+			char item[3][CLI_ITEM];
+			nskip = cli_list(prog, a, v, 3, item);
+			for (int k = 0; k < nskip; k++) {
+				const char *t = item[k];
 				if (!strcmp(t, "auto"))
-					skips[nskip++] = CB_SKIP_AUTO;
+					skips[k] = CB_SKIP_AUTO;
 				else if (!strcmp(t, "on"))
-					skips[nskip++] = 1;
+					skips[k] = 1;
 				else if (!strcmp(t, "off"))
-					skips[nskip++] = 0;
+					skips[k] = 0;
 				else
 					cli_bad(prog, a, v,
 						"expected a list of "
 						"auto,on,off");
 			}
-			if (nskip == 0)
-				cli_bad(prog, a, v, "expected a setting");
 		} else if (!strcmp(a, "--no-skip")) {
 			p.skip = 0;
 		} else if (!strcmp(a, "--skip")) {
