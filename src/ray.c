@@ -17,10 +17,16 @@
  * search. The eye-side condition only drops samples within rounding
  * distance of the eye; it guarantees what cuboid order relies on: along
  * every axis a ray's samples move toward the eye, never past it.
+ *
+ * Set-up is a tenth of a frame once empty space is skipped, so rows of
+ * rays are set up in batches: their lines four at a time (AVX2), their
+ * intervals eight at a time (AVX-512), each lane with the scalar
+ * operations, so every ray gets the bytes cb_ray_setup gives it.
  */
 #include "frame.h"
 
 #include <math.h>
+#include <string.h>
 
 enum pred { POS_LT, POS_GE, POS_GT, POS_LE };
 
@@ -263,13 +269,34 @@ void cb_ray_setup(const cb_frame *f, int px, int py, cb_ray *ray)
 
 #define ROW_BATCH 16
 
+/* The lines of a batch of pixels, one array per field (vector loads). */
+typedef struct row_lines {
+	double o[3][ROW_BATCH], r[3][ROW_BATCH], inv_r[3][ROW_BATCH];
+} row_lines;
+
+static void line_get(const row_lines *rl, int i, ray_line *l)
+{
+	for (int a = 0; a < 3; a++) {
+		l->o[a] = rl->o[a][i];
+		l->r[a] = rl->r[a][i];
+		l->inv_r[a] = rl->inv_r[a][i];
+	}
+}
+
 /* Lines of the count (<= ROW_BATCH) pixels px[i] of row py, one at a
  * time. */
 static void lines_plain(const cb_frame *f, const double *px, double py,
-			ray_line *l, int count)
+			row_lines *rl, int count)
 {
-	for (int i = 0; i < count; i++)
-		line_of(f, px[i], py, &l[i]);
+	for (int i = 0; i < count; i++) {
+		ray_line l;
+		line_of(f, px[i], py, &l);
+		for (int a = 0; a < 3; a++) {
+			rl->o[a][i] = l.o[a];
+			rl->r[a][i] = l.r[a];
+			rl->inv_r[a][i] = l.inv_r[a];
+		}
+	}
 }
 
 #if defined(__x86_64__) || defined(__i386__)
@@ -282,14 +309,14 @@ static void lines_plain(const cb_frame *f, const double *px, double py,
  */
 __attribute__((target("avx2"))) static void lines_avx2(const cb_frame *f,
 						       const double *px,
-						       double py, ray_line *l,
+						       double py, row_lines *rl,
 						       int count)
 {
 	const __m256d half = _mm256_set1_pd(0.5), one = _mm256_set1_pd(1.0);
 	const __m256d hw = _mm256_set1_pd(0.5 * f->width);
 	const __m256d ps = _mm256_set1_pd(f->pixel_size);
 	const double sy = (0.5 * f->height - (py + 0.5)) * f->pixel_size;
-	for (int i = 0; i < count; i += 4) { /* px has room for 4 past */
+	for (int i = 0; i < count; i += 4) { /* px and rl have room */
 		const __m256d x = _mm256_loadu_pd(px + i);
 		const __m256d sx = _mm256_mul_pd(
 		    _mm256_sub_pd(_mm256_add_pd(x, half), hw), ps);
@@ -318,23 +345,236 @@ __attribute__((target("avx2"))) static void lines_avx2(const cb_frame *f,
 						_mm256_mul_pd(dir[1], dir[1])),
 				  _mm256_mul_pd(dir[2], dir[2]));
 		const __m256d inv_len = _mm256_div_pd(one, _mm256_sqrt_pd(sq));
-		_Alignas(32) double o[3][4], r[3][4], inv_r[3][4];
 		for (int a = 0; a < 3; a++) {
 			const __m256d oa = _mm256_mul_pd(
 			    origin[a], _mm256_set1_pd(f->inv_spacing[a]));
 			const __m256d ra =
 			    _mm256_mul_pd(_mm256_mul_pd(dir[a], inv_len),
 					  _mm256_set1_pd(f->step_voxels[a]));
-			_mm256_store_pd(o[a], oa);
-			_mm256_store_pd(r[a], ra);
-			_mm256_store_pd(inv_r[a], _mm256_div_pd(one, ra));
+			_mm256_storeu_pd(rl->o[a] + i, oa);
+			_mm256_storeu_pd(rl->r[a] + i, ra);
+			_mm256_storeu_pd(rl->inv_r[a] + i,
+					 _mm256_div_pd(one, ra));
 		}
-		for (int k = 0; k < 4; k++)
-			for (int a = 0; a < 3; a++) {
-				l[i + k].o[a] = o[a][k];
-				l[i + k].r[a] = r[a][k];
-				l[i + k].inv_r[a] = inv_r[a][k];
+	}
+}
+
+#define TARGET_AVX512 target("avx512f,avx512vl,avx512dq")
+#define AVX512 __attribute__((TARGET_AVX512, always_inline)) inline
+
+/* Of the predicates of first_where, in eight lanes at sample n: lanes in
+ * dec (pos decreases with n) test pos LT_A bound, the others pos GE_B
+ * bound, each compare given as a _CMP_ constant. */
+#define PRED8(pos, bound, dec, LT_A, GE_B)                                     \
+	(__mmask8)(((dec)&_mm256_cmp_ps_mask(pos, bound, LT_A)) |              \
+		   (~(dec)&_mm256_cmp_ps_mask(pos, bound, GE_B)))
+
+static AVX512 __m256 pos8(__m256 p0, __m256 r, __m256i n)
+{
+	return _mm256_sub_ps(p0, _mm256_mul_ps(_mm256_cvtepi32_ps(n), r));
+}
+
+/*
+ * first_where over the whole interval [0, h] of eight rays at once: the
+ * first n in [0, h] where the predicate holds, h + 1 if none. Settles the
+ * lanes where it holds at 0, fails at h, or switches at the guess or one
+ * past it; the lanes of act it cannot settle are added to *unsettled.
+ * Any way of finding that n gives the same n, since the predicate is
+ * monotone, so the caller may finish those lanes with first_where.
+ */
+#define SEARCH8(p0, r, bound, dec, LT_A, GE_B, guess, h, act, unsettled)       \
+	__extension__({                                                        \
+		const __m256i one_ = _mm256_set1_epi32(1);                     \
+		const __m256i h1_ = _mm256_add_epi32(h, one_);                 \
+		const __mmask8 at0_ = PRED8(p0, bound, dec, LT_A, GE_B);       \
+		const __mmask8 ath_ =                                          \
+		    PRED8(pos8(p0, r, h), bound, dec, LT_A, GE_B);             \
+		const __m512d gd_ =                                            \
+		    _mm512_min_pd(_mm512_max_pd(guess, _mm512_set1_pd(1.0)),   \
+				  _mm512_cvtepi32_pd(h));                      \
+		const __m256i g_ = _mm512_cvttpd_epi32(gd_);                   \
+		const __m256i g1_ = _mm256_add_epi32(g_, one_);                \
+		const __mmask8 before_ =                                       \
+		    PRED8(pos8(p0, r, _mm256_sub_epi32(g_, one_)), bound, dec, \
+			  LT_A, GE_B);                                         \
+		const __mmask8 at_ =                                           \
+		    PRED8(pos8(p0, r, g_), bound, dec, LT_A, GE_B);            \
+		const __mmask8 after_ =                                        \
+		    PRED8(pos8(p0, r, g1_), bound, dec, LT_A, GE_B);           \
+		const __mmask8 at_g_ = ath_ & ~before_ & at_;                  \
+		const __mmask8 at_g1_ = ath_ & ~at_ & after_;                  \
+		__m256i first_ = _mm256_mask_mov_epi32(h1_, at_g_, g_);        \
+		first_ = _mm256_mask_mov_epi32(first_, at_g1_, g1_);           \
+		first_ = _mm256_mask_mov_epi32(first_, at0_,                   \
+					       _mm256_setzero_si256());        \
+		*(unsettled) |= (act) & ~at0_ & ath_ & ~(at_g_ | at_g1_);      \
+		first_;                                                        \
+	})
+
+/*
+ * interval_of for eight rays: lines j .. j + 7 of rl, the lanes in valid.
+ * The same operations as interval_of (the box in double, p0 and r in
+ * float), and the interval as interval_of's sequence of narrowing searches
+ * leaves it: each first_where(lo, hi) equals its search over the whole
+ * interval clamped to [lo, hi + 1], so lo is the largest and the end the
+ * smallest of the whole-interval searches. Rays whose searches the fast
+ * path does not settle go through interval_of.
+ */
+__attribute__((TARGET_AVX512)) static void
+intervals_avx512(const cb_frame *f, const row_lines *rl, int j, __mmask8 valid,
+		 cb_ray *rays)
+{
+	const __m512d zero = _mm512_setzero_pd();
+	const __m256 zf = _mm256_setzero_ps();
+	__m512d o[3], r[3];
+	__m512d kmin = zero, kmax = _mm512_set1_pd(INFINITY);
+	__mmask8 hit = valid;
+	for (int a = 0; a < 3; a++) {
+		o[a] = _mm512_loadu_pd(rl->o[a] + j);
+		r[a] = _mm512_loadu_pd(rl->r[a] + j);
+		const __m512d inv = _mm512_loadu_pd(rl->inv_r[a] + j);
+		const __m512d dim = _mm512_set1_pd((double)f->dims[a]);
+		const __mmask8 flat =
+		    _mm512_cmp_pd_mask(r[a], zero, _CMP_EQ_OQ);
+		const __mmask8 out =
+		    _mm512_cmp_pd_mask(o[a], zero, _CMP_LT_OQ) |
+		    _mm512_cmp_pd_mask(o[a], dim, _CMP_GE_OQ);
+		hit &= (__mmask8) ~(flat & out);
+		const __m512d k1 =
+		    _mm512_mul_pd(_mm512_sub_pd(zero, o[a]), inv);
+		const __m512d k2 = _mm512_mul_pd(_mm512_sub_pd(dim, o[a]), inv);
+		const __mmask8 swap = _mm512_cmp_pd_mask(k1, k2, _CMP_GT_OQ);
+		const __m512d lo = _mm512_mask_blend_pd(swap, k1, k2);
+		const __m512d hi = _mm512_mask_blend_pd(swap, k2, k1);
+		kmin = _mm512_mask_mov_pd(
+		    kmin,
+		    (__mmask8)(~flat &
+			       _mm512_cmp_pd_mask(lo, kmin, _CMP_GT_OQ)),
+		    lo);
+		kmax = _mm512_mask_mov_pd(
+		    kmax,
+		    (__mmask8)(~flat &
+			       _mm512_cmp_pd_mask(hi, kmax, _CMP_LT_OQ)),
+		    hi);
+	}
+	kmax = _mm512_add_pd(kmax, _mm512_set1_pd(1.0));
+	kmin = _mm512_sub_pd(kmin, _mm512_set1_pd(1.0));
+	kmin = _mm512_mask_mov_pd(
+	    kmin, _mm512_cmp_pd_mask(kmin, zero, _CMP_LT_OQ), zero);
+	hit &= _mm512_cmp_pd_mask(kmax, kmin, _CMP_GE_OQ);
+	const __m512d kcap = _mm512_set1_pd((double)INT32_MAX / 2);
+	kmax = _mm512_mask_mov_pd(
+	    kmax, _mm512_cmp_pd_mask(kmax, kcap, _CMP_GT_OQ), kcap);
+	/* lanes that missed may hold anything: keep their conversions quiet */
+	kmax = _mm512_mask_mov_pd(zero, hit, kmax);
+	kmin = _mm512_mask_mov_pd(zero, hit, kmin);
+	const __m256i k_far = _mm512_cvttpd_epi32(_mm512_roundscale_pd(
+	    kmax, _MM_FROUND_TO_NEG_INF | _MM_FROUND_NO_EXC));
+	const __m256i k_near = _mm512_cvttpd_epi32(_mm512_roundscale_pd(
+	    kmin, _MM_FROUND_TO_POS_INF | _MM_FROUND_NO_EXC));
+	hit &= (__mmask8)~_mm256_cmpgt_epi32_mask(k_near, k_far);
+	const int ftb = f->ftb;
+	const __m512d k0 = _mm512_cvtepi32_pd(ftb ? k_near : k_far);
+	const __m256i h = _mm256_sub_epi32(k_far, k_near);
+	__m256 p0[3], rf[3];
+	for (int a = 0; a < 3; a++) {
+		p0[a] = _mm512_cvtpd_ps(
+		    _mm512_add_pd(o[a], _mm512_mul_pd(k0, r[a])));
+		rf[a] = _mm512_cvtpd_ps(r[a]);
+		if (ftb)
+			rf[a] = _mm256_xor_ps(rf[a], _mm256_set1_ps(-0.0f));
+	}
+	__m256i lo = _mm256_setzero_si256();
+	__m256i end = _mm256_add_epi32(h, _mm256_set1_epi32(1));
+	__mmask8 unsettled = 0;
+	for (int a = 0; a < 3; a++) {
+		const __m256 dim = _mm256_set1_ps((float)f->dims[a]);
+		const __mmask8 flat = _mm256_cmp_ps_mask(rf[a], zf, _CMP_EQ_OQ);
+		const __mmask8 inside =
+		    _mm256_cmp_ps_mask(p0[a], zf, _CMP_GE_OQ) &
+		    _mm256_cmp_ps_mask(p0[a], dim, _CMP_LT_OQ);
+		hit &= (__mmask8) ~(flat & ~inside);
+		const __mmask8 act = hit & (__mmask8)~flat;
+		if (!act)
+			continue;
+		const __mmask8 dec = _mm256_cmp_ps_mask(rf[a], zf, _CMP_GT_OQ);
+		__m512d inv = _mm512_loadu_pd(rl->inv_r[a] + j);
+		if (ftb)
+			inv = _mm512_xor_pd(inv, _mm512_set1_pd(-0.0));
+		const __m512d p0d = _mm512_cvtps_pd(p0[a]);
+		const __m512d far_guess = _mm512_mul_pd(
+		    _mm512_sub_pd(p0d,
+				  _mm512_set1_pd((double)(float)f->dims[a])),
+		    inv);
+		const __m512d near_guess = _mm512_mul_pd(p0d, inv);
+		/* decreasing: from pos < dim on, until pos < 0; increasing:
+		 * from pos >= 0 on, until pos >= dim */
+		const __m256 enter = _mm256_mask_blend_ps(dec, zf, dim);
+		const __m256 leave = _mm256_mask_blend_ps(dec, dim, zf);
+		const __m256i first =
+		    SEARCH8(p0[a], rf[a], enter, dec, _CMP_LT_OQ, _CMP_GE_OQ,
+			    _mm512_mask_blend_pd(dec, near_guess, far_guess), h,
+			    act, &unsettled);
+		const __m256i past =
+		    SEARCH8(p0[a], rf[a], leave, dec, _CMP_LT_OQ, _CMP_GE_OQ,
+			    _mm512_mask_blend_pd(dec, far_guess, near_guess), h,
+			    act, &unsettled);
+		lo = _mm256_mask_max_epi32(lo, act, lo, first);
+		end = _mm256_mask_min_epi32(end, act, end, past);
+		if (!f->ortho) {
+			const float eye_voxel = f->eye_voxel[a];
+			const __m256 eye = _mm256_set1_ps(eye_voxel);
+			const __m512d guess = _mm512_mul_pd(
+			    _mm512_sub_pd(p0d,
+					  _mm512_set1_pd((double)eye_voxel)),
+			    inv);
+			if (!ftb) {
+				/* a prefix is valid: until pos < eye
+				 * (decreasing) or pos > eye */
+				const __m256i e = SEARCH8(
+				    p0[a], rf[a], eye, dec, _CMP_LT_OQ,
+				    _CMP_GT_OQ, guess, h, act, &unsettled);
+				end = _mm256_mask_min_epi32(end, act, end, e);
+			} else {
+				/* a suffix: from pos <= eye (decreasing) or
+				 * pos >= eye on */
+				const __m256i e = SEARCH8(
+				    p0[a], rf[a], eye, dec, _CMP_LE_OQ,
+				    _CMP_GE_OQ, guess, h, act, &unsettled);
+				lo = _mm256_mask_max_epi32(lo, act, lo, e);
 			}
+		}
+	}
+	hit &= _mm256_cmplt_epi32_mask(lo, end);
+	_Alignas(32) float p0s[3][8], rs[3][8];
+	_Alignas(32) int32_t los[8], ends[8];
+	for (int a = 0; a < 3; a++) {
+		_mm256_store_ps(p0s[a], p0[a]);
+		_mm256_store_ps(rs[a], rf[a]);
+	}
+	_mm256_store_si256((__m256i *)(void *)los, lo);
+	_mm256_store_si256((__m256i *)(void *)ends, end);
+	for (unsigned m = valid; m; m &= m - 1) {
+		const int k = __builtin_ctz(m);
+		cb_ray *ray = &rays[j + k];
+		if (unsettled >> k & 1) {
+			ray_line l;
+			line_get(rl, j + k, &l);
+			interval_of(f, &l, ray);
+			continue;
+		}
+		ray->c[0] = ray->c[1] = ray->c[2] = 0.0f;
+		ray->c[3] = 1.0f;
+		if (!(hit >> k & 1)) {
+			ray->n = ray->n_end = 0;
+			continue;
+		}
+		for (int a = 0; a < 3; a++) {
+			ray->p0[a] = p0s[a][k];
+			ray->r[a] = rs[a][k];
+		}
+		ray->n = los[k];
+		ray->n_end = ends[k];
 	}
 }
 #endif
@@ -342,20 +582,36 @@ __attribute__((target("avx2"))) static void lines_avx2(const cb_frame *f,
 void cb_ray_setup_row(const cb_frame *f, int px0, int py, int count,
 		      cb_ray *rays)
 {
-	ray_line l[ROW_BATCH];
-	double px[ROW_BATCH];
+	/* zeroed once, so that lanes past count hold numbers */
+	row_lines rl;
+	memset(&rl, 0, sizeof rl);
+	double px[ROW_BATCH + 4];
 	for (int done = 0; done < count; done += ROW_BATCH) {
 		const int n =
 		    count - done < ROW_BATCH ? count - done : ROW_BATCH;
-		for (int i = 0; i < ROW_BATCH; i++)
+		for (int i = 0; i < ROW_BATCH + 4; i++)
 			px[i] = (double)(px0 + done + i);
 #if defined(__x86_64__) || defined(__i386__)
+		if (f->isa == CB_ISA_AVX512) {
+			lines_avx2(f, px, (double)py, &rl, n);
+			const unsigned all = n >= 16 ? 0xffffu : (1u << n) - 1;
+			intervals_avx512(f, &rl, 0, (__mmask8)(all & 0xff),
+					 rays + done);
+			if (all >> 8)
+				intervals_avx512(f, &rl, 8,
+						 (__mmask8)(all >> 8),
+						 rays + done);
+			continue;
+		}
 		if (f->isa != CB_ISA_SCALAR)
-			lines_avx2(f, px, (double)py, l, n);
+			lines_avx2(f, px, (double)py, &rl, n);
 		else
 #endif
-			lines_plain(f, px, (double)py, l, n);
-		for (int i = 0; i < n; i++)
-			interval_of(f, &l[i], &rays[done + i]);
+			lines_plain(f, px, (double)py, &rl, n);
+		for (int i = 0; i < n; i++) {
+			ray_line l;
+			line_get(&rl, i, &l);
+			interval_of(f, &l, &rays[done + i]);
+		}
 	}
 }

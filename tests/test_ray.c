@@ -32,8 +32,9 @@ static int inside(const cb_frame *f, const cb_ray *ray, int32_t n)
 	return 1;
 }
 
-static void check_camera(const cb_volume *v, double az, double el, double dist,
-			 int ortho, int ftb, long *hits)
+static void check_camera_step(const cb_volume *v, double az, double el,
+			      double dist, int ortho, int ftb, double step,
+			      long *hits)
 {
 	cb_camera cam = {.azimuth_deg = az,
 			 .elevation_deg = el,
@@ -44,10 +45,10 @@ static void check_camera(const cb_volume *v, double az, double el, double dist,
 			 .height = H};
 	cb_frame f;
 	memset(&f, 0, sizeof f);
-	cb_camera_setup(&cam, v, 0.7, &f);
+	cb_camera_setup(&cam, v, step, &f);
 	f.ftb = ftb;
-	const cb_isa isas[2] = {CB_ISA_SCALAR, CB_ISA_AVX2};
-	for (int li = 0; li < 2; li++) {
+	const cb_isa isas[3] = {CB_ISA_SCALAR, CB_ISA_AVX2, CB_ISA_AVX512};
+	for (int li = 0; li < 3; li++) {
 		if (!cb_isa_available(isas[li]))
 			continue;
 		f.isa = isas[li];
@@ -75,6 +76,8 @@ static void check_camera(const cb_volume *v, double az, double el, double dist,
 				if (r->n >= r->n_end)
 					continue;
 				(*hits)++;
+				if (step < 0.01)
+					continue;
 				for (int32_t n = r->n; n < r->n_end; n++)
 					if (!inside(&f, r, n))
 						fail_msg(
@@ -93,6 +96,12 @@ static void check_camera(const cb_volume *v, double az, double el, double dist,
 			}
 		}
 	}
+}
+
+static void check_camera(const cb_volume *v, double az, double el, double dist,
+			 int ortho, int ftb, long *hits)
+{
+	check_camera_step(v, az, el, dist, ortho, ftb, 0.7, hits);
 }
 
 static cb_volume *empty_volume(const double spacing[3])
@@ -130,10 +139,65 @@ static void test_setup_row_and_interval(void **state)
 	assert_true(hits > 2 * 9 * 4 * W * H / 4);
 }
 
+static uint32_t next_random(uint32_t *seed)
+{
+	*seed = *seed * 1664525u + 1013904223u;
+	return *seed >> 8;
+}
+
+/* Many cameras drawn at random (a fixed seed): the vector interval
+ * search's fast path and its fallback must both give cb_ray_setup's
+ * bytes, whatever the view, distance and spacing. */
+static void test_random_cameras(void **state)
+{
+	(void)state;
+	uint32_t seed = 12345;
+#define NEXT() next_random(&seed)
+	long hits = 0;
+	for (int i = 0; i < 120; i++) {
+		double spacing[3];
+		for (int a = 0; a < 3; a++)
+			spacing[a] = 0.5 + NEXT() % 1000 / 500.0;
+		cb_volume *v = empty_volume(spacing);
+		const double az = NEXT() % 36000 / 100.0 - 180.0;
+		const double el = NEXT() % 18000 / 100.0 - 90.0;
+		/* 0 (fit), inside the volume, or far */
+		const double dists[4] = {0, 0.3, 0.9, 2.5};
+		const double dist = dists[NEXT() % 4];
+		const int ortho = (int)(NEXT() % 2);
+		const int ftb = (int)(NEXT() % 2);
+		check_camera(v, az, el, dist, ortho, ftb, &hits);
+		cb_volume_free(v);
+	}
+#undef NEXT
+	assert_true(hits > 0);
+}
+
+/* Samples far closer than a float's resolution at the volume's far side:
+ * many samples share a position, so where the float positions leave the
+ * box is far from where the exact line does, and the vector search falls
+ * back to the scalar one. (Its samples are not walked: too many.) */
+static void test_tiny_step(void **state)
+{
+	(void)state;
+	cb_volume *v = empty_volume(NULL);
+	long hits = 0;
+	for (int ortho = 0; ortho < 2; ortho++)
+		for (int ftb = 0; ftb < 2; ftb++) {
+			check_camera_step(v, 30, 20, 0, ortho, ftb, 1e-6,
+					  &hits);
+			check_camera_step(v, 90, 0, 0, ortho, ftb, 1e-6, &hits);
+		}
+	cb_volume_free(v);
+	assert_true(hits > 0);
+}
+
 int main(void)
 {
 	const struct CMUnitTest tests[] = {
 	    cmocka_unit_test(test_setup_row_and_interval),
+	    cmocka_unit_test(test_random_cameras),
+	    cmocka_unit_test(test_tiny_step),
 	};
 	return cmocka_run_group_tests(tests, NULL, NULL);
 }
