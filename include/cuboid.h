@@ -356,7 +356,7 @@ typedef struct cb_render_params {
 				      fixed 128 x 8 x 8 */
 	int tile;		   /* tiled pixel order: tile side (8) */
 	int task_tile;		   /* side of the screen tiles handed to the
-				      parallel-for (128) */
+				      parallel-for (64) */
 	int skip;		   /* empty-space skipping: 1 on, 0 off,
 				      CB_SKIP_AUTO (default) per frame where
 				      it pays; samples in bricks the TF makes
@@ -372,7 +372,7 @@ typedef struct cb_render_params {
 
 /* Defaults: az 0, el 0, fit distance, fov 30, perspective, 512 x 512,
  * grey, cuboid order, nearest, front to back with termination at opacity
- * 0.99, sample distance 1, the view-dependent cuboid shape, tiles 8 and 128,
+ * 0.99, sample distance 1, the view-dependent cuboid shape, tiles 8 and 64,
  * vector loop. cb_render_params_paper() gives the published algorithm. */
 void cb_render_params_default(cb_render_params *p);
 

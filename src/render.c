@@ -135,7 +135,11 @@ void cb_render_params_default(cb_render_params *p)
 	/* Chosen per frame (cb_leap_pays): the lookup costs every sample a
 	 * little, the jumps save many where space is empty. */
 	p->skip = CB_SKIP_AUTO;
-	p->task_tile = 128;
+	/* 64 tasks per 512 x 512 frame: cuboid order measured 0.95x the
+	 * frame time of 128 x 128 tiles on 2 threads (better balance) and
+	 * 0.97x on one (a tile's ray state, 192 KiB, stays in L2); pixel
+	 * and tiled order the same within noise (docs/BENCHMARKS.md). */
+	p->task_tile = 64;
 }
 
 void cb_render_params_paper(cb_render_params *p)

@@ -26,7 +26,7 @@ static const char USAGE[] =
     "  --cuboid XxYxZ  fixed cuboid size (default: a shape chosen per\n"
     "                  frame, long along the view direction)\n"
     "  --tile N        tiled order's tile side (default 8)\n"
-    "  --task-tile N   screen tile per thread task (default 128)\n"
+    "  --task-tile N   screen tile per thread task (default 64)\n"
     "  --step D        sample distance in voxels (default 1)\n"
     "  --cuboid-budget N voxels per cuboid when its shape follows the view\n"
     "                  (default 131072; 0: the paper's fixed 128x8x8)\n"

@@ -28,7 +28,7 @@ static const char USAGE[] =
     "  --cuboid XxYxZ   fixed cuboid size (default: a shape chosen per\n"
     "                   frame, long along the view direction)\n"
     "  --tile N         tile side for --algo tiled (default 8)\n"
-    "  --task-tile N    screen tile per thread task (default 128)\n"
+    "  --task-tile N    screen tile per thread task (default 64)\n"
     "  --cuboid-budget N voxels per cuboid when its shape follows the view\n"
     "                   (default 131072; 0: the paper's fixed 128x8x8)\n"
     "  --compositing C  front-to-back (default; early ray termination) or\n"
