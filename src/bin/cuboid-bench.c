@@ -30,6 +30,8 @@ static const char USAGE[] =
     "  --step D        sample distance in voxels (default 1)\n"
     "  --cuboid-budget N voxels per cuboid when its shape follows the view\n"
     "                  (default 131072; 0: the paper's fixed 128x8x8)\n"
+    "  --budget-list LIST comma list of up to 4 cuboid budgets to run\n"
+    "                  side by side, interleaved like --isa\n"
     "  --compositing C front-to-back (default; early ray termination) or\n"
     "                  back-to-front (the paper's)\n"
     "  --termination A front to back: stop a ray at opacity A (default\n"
@@ -45,8 +47,9 @@ static const char USAGE[] =
     "  --scalar        the paper's scalar loop, one ray at a time\n"
     "  --isa LIST      comma list of auto,scalar,avx2,avx512: sample loops\n"
     "                  to run side by side, interleaved (default auto)\n"
-    "Prints one JSON object per (algo, isa, skip, threads, view), then a\n"
-    "summary object per (isa, skip, threads).\n";
+    "Prints one JSON object per (algo, isa, skip, threads, budget, view),\n"
+    "then a summary object per (isa, skip, threads, budget). At most 48\n"
+    "variants (isa x skip x threads x budget).\n";
 
 typedef struct view {
 	char name[16];
@@ -127,10 +130,12 @@ static void summary(const char *volume, const cb_volume *vol,
 	}
 	printf("{\"summary\":true,\"volume\":\"%s\",\"dims\":[%d,%d,%d],"
 	       "\"size\":[%d,%d],\"threads\":%d,\"interp\":\"%s\","
-	       "\"frames\":%d,\"views\":%d,\"isa\":\"%s\",\"skip\":\"%s\"",
+	       "\"frames\":%d,\"views\":%d,\"isa\":\"%s\",\"skip\":\"%s\","
+	       "\"budget\":%d",
 	       volume, vol->dims[0], vol->dims[1], vol->dims[2],
 	       p->camera.width, p->camera.height, threads,
-	       cb_interp_name(p->interp), frames, nviews, isa, skip);
+	       cb_interp_name(p->interp), frames, nviews, isa, skip,
+	       p->cuboid_budget);
 	for (int al = 0; al < 3; al++)
 		if (use[al])
 			printf(",\"best_%s_ns\":%.4f,\"worst_%s_ns\":%.4f",
@@ -165,6 +170,8 @@ int main(int argc, char **argv)
 	int nisa = 1;
 	/* skip settings to run side by side; none given: p.skip alone */
 	int skips[3], nskip = 0;
+	/* cuboid budgets to run side by side; none given: p's alone */
+	int budgets[4], nbud = 0;
 	cb_render_params p;
 	cb_render_params_default(&p);
 	int paper = 0;
@@ -244,6 +251,13 @@ int main(int argc, char **argv)
 			p.cuboid_budget =
 			    cli_int(prog, a, cli_value(prog, argc, argv, &i), 0,
 				    1 << 24);
+		} else if (!strcmp(a, "--budget-list")) {
+			const char *v = cli_value(prog, argc, argv, &i);
+			char item[4][CLI_ITEM];
+			nbud = cli_list(prog, a, v, 4, item);
+			for (int k = 0; k < nbud; k++)
+				budgets[k] =
+				    cli_int(prog, a, item[k], 0, 1 << 24);
 		} else if (!strcmp(a, "--compositing")) {
 			const char *v = cli_value(prog, argc, argv, &i);
 			if (cb_compositing_parse(v, &p.compositing))
@@ -294,9 +308,16 @@ int main(int argc, char **argv)
 		cb_render_params_paper(&p);
 	if (nskip == 0)
 		skips[nskip++] = p.skip;
-	/* Variants run side by side: every isa with every skip setting and
-	 * thread count; variant is = isa + nisa * (skip + nskip * threads). */
-	const int nvar = nisa * nskip * nthr;
+	if (nbud == 0)
+		budgets[nbud++] = p.cuboid_budget;
+	/* Variants run side by side: every isa with every skip setting,
+	 * thread count and cuboid budget; variant is = isa + nisa * (skip +
+	 * nskip * (threads + nthr * budget)). */
+	const int nvar = nisa * nskip * nthr * nbud;
+	if (nvar > 48)
+		cli_bad(
+		    prog, "--budget-list", "",
+		    "more than 48 variants (isa x skip x threads x budget)");
 	cb_error err;
 	cb_tf tf;
 	if (cb_tf_parse(tf_spec, &tf, &err))
@@ -350,7 +371,10 @@ int main(int argc, char **argv)
 					p.algo = (cb_algo)al;
 					p.isa = isas[is % nisa];
 					p.skip = skips[is / nisa % nskip];
-					const int thr = is / nisa / nskip;
+					p.cuboid_budget =
+					    budgets[is / nisa / nskip / nthr];
+					const int thr =
+					    is / nisa / nskip % nthr;
 					cb_render_stats st;
 					double t0 = cli_now_ms();
 					if (cb_render(vol, &p, &pfs[thr], rgb,
@@ -384,6 +408,7 @@ int main(int argc, char **argv)
 				       "\"min_ms\":%.3f,\"samples\":%lld,"
 				       "\"skip\":\"%s\",\"skipping\":%d,"
 				       "\"skipped\":%lld,\"threads\":%d,"
+				       "\"budget\":%d,"
 				       "\"ns_per_sample\":%.4f}\n",
 				       cb_algo_name((cb_algo)al),
 				       cb_isa_name(ran[is]), views[v].name,
@@ -391,14 +416,17 @@ int main(int argc, char **argv)
 				       samples[al],
 				       skip_name(skips[is / nisa % nskip]),
 				       skipping[is][al], skipped[is][al],
-				       threads[is / nisa / nskip], ns);
+				       threads[is / nisa / nskip % nthr],
+				       budgets[is / nisa / nskip / nthr], ns);
 				fflush(stdout);
 			}
 	}
-	for (int is = 0; is < nvar; is++)
-		summary(volume, vol, &p, threads[is / nisa / nskip], frames,
-			nviews, use, cb_isa_name(ran[is]),
+	for (int is = 0; is < nvar; is++) {
+		p.cuboid_budget = budgets[is / nisa / nskip / nthr];
+		summary(volume, vol, &p, threads[is / nisa / nskip % nthr],
+			frames, nviews, use, cb_isa_name(ran[is]),
 			skip_name(skips[is / nisa % nskip]), nsps[is]);
+	}
 	free(t);
 	free(rgb);
 	for (int k = 0; k < nthr; k++)
