@@ -19,6 +19,16 @@ typedef struct cb_rays {
 	long long leapt; /* samples the vector loops skipped (empty space) */
 } cb_rays;
 
+/* Empty-space lookups the vector loops leave out after one that found no
+ * lane in empty space. A lookup is a gather, about a tenth of a sample's
+ * cost, and inside occupied space it rarely finds anything; a lookup that
+ * finds something is followed by one every step, as before. Leaving one
+ * out only composites identity samples, so the image is the same. 3
+ * measured 0.91-0.95x the frame time of a lookup every step (ch2, 256^3
+ * and 512^3 phantoms, linear); 7 and a doubling back-off were no better
+ * on the phantoms. */
+#define CB_LEAP_IDLE 3
+
 /* Bytes of memory cb_rays_init needs for count rays. */
 static inline int cb_rays_capacity(int count)
 {

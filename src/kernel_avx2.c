@@ -291,6 +291,7 @@ static AVX2 void march8(const cb_frame *f, cb_interp interp, int ftb, int leap,
 	    _mm256_loadu_ps(rs->c[2] + i0), _mm256_loadu_ps(rs->c[3] + i0)};
 	__m256i dead = _mm256_setzero_si256(); /* terminated (front to back) */
 	long long leapt = 0;
+	int idle = 0; /* empty-space lookups still to leave out */
 	for (;;) {
 		const __m256 fn = _mm256_cvtepi32_ps(n);
 		const __m256 x = _mm256_sub_ps(px, _mm256_mul_ps(fn, rx));
@@ -299,11 +300,11 @@ static AVX2 void march8(const cb_frame *f, cb_interp interp, int ftb, int leap,
 		/* work: the active lanes that sample this step (the others
 		 * composite the identity entry) */
 		__m256i work = active;
-		if (leap) {
-			work = _mm256_andnot_si256(leap8(f, x, y, z, px, py, pz,
-							 rx, ry, rz, &n, end,
-							 active, &leapt),
-						   active);
+		if (leap && !idle--) {
+			const __m256i m = leap8(f, x, y, z, px, py, pz, rx, ry,
+						rz, &n, end, active, &leapt);
+			idle = _mm256_testz_si256(m, m) ? CB_LEAP_IDLE : 0;
+			work = _mm256_andnot_si256(m, active);
 			if (_mm256_testz_si256(work, work))
 				goto next;
 		}
@@ -364,6 +365,7 @@ static AVX2 void march_list(const cb_frame *f, cb_interp interp, int ftb,
 		l_idx[k] = -1;
 	unsigned refill = 0xff;
 	long long leapt = 0;
+	int idle = 0; /* empty-space lookups still to leave out */
 	__m256i n = _mm256_setzero_si256(), end = n, valid = n, dead = n,
 		ax0 = n, ax1 = n, side0 = n;
 	__m256 px = _mm256_setzero_ps(), py = px, pz = px, rx = px, ry = px,
@@ -455,13 +457,13 @@ static AVX2 void march_list(const cb_frame *f, cb_interp interp, int ftb,
 			continue;
 		}
 		__m256i work = valid;
-		if (leap) {
+		if (leap && !idle--) {
 			/* a lane may leap past the face: the next step's test
 			 * sees it and refills the lane */
-			work = _mm256_andnot_si256(leap8(f, x, y, z, px, py, pz,
-							 rx, ry, rz, &n, end,
-							 valid, &leapt),
-						   valid);
+			const __m256i m = leap8(f, x, y, z, px, py, pz, rx, ry,
+						rz, &n, end, valid, &leapt);
+			idle = _mm256_testz_si256(m, m) ? CB_LEAP_IDLE : 0;
+			work = _mm256_andnot_si256(m, valid);
 			if (_mm256_testz_si256(work, work)) {
 				dead = _mm256_setzero_si256();
 				continue;

@@ -279,15 +279,19 @@ static AVX512 void march16(const cb_frame *f, cb_interp interp, int ftb,
 		     _mm512_maskz_loadu_ps(mine, rs->c[3] + i0)};
 	__mmask16 dead = 0, live = go;
 	long long leapt = 0;
+	int idle = 0; /* empty-space lookups still to leave out */
 	for (;;) {
 		const __m512 fn = _mm512_cvtepi32_ps(n);
 		const __m512 x = _mm512_sub_ps(px, _mm512_mul_ps(fn, rx));
 		const __m512 y = _mm512_sub_ps(py, _mm512_mul_ps(fn, ry));
 		const __m512 z = _mm512_sub_ps(pz, _mm512_mul_ps(fn, rz));
 		__mmask16 work = go;
-		if (leap)
-			work &= (__mmask16)~leap16(f, x, y, z, px, py, pz, rx,
+		if (leap && !idle--) {
+			const __mmask16 m = leap16(f, x, y, z, px, py, pz, rx,
 						   ry, rz, &n, end, go, &leapt);
+			work &= (__mmask16)~m;
+			idle = m ? 0 : CB_LEAP_IDLE;
+		}
 		if (work) {
 			const lanes16 e = classify16(f, interp, x, y, z, work);
 			dead |= composite16(&c, &e, ftb, t_min, live & work);
@@ -341,6 +345,7 @@ static AVX512 void march_list16(const cb_frame *f, cb_interp interp, int ftb,
 	unsigned valid = 0, ax0 = 0, ax1 = 0, side0 = 0, dead = 0;
 	unsigned refill = 0xffff;
 	long long leapt = 0;
+	int idle = 0; /* empty-space lookups still to leave out */
 	__m512i n = _mm512_setzero_si512(), end = n;
 	__m512 px = _mm512_setzero_ps(), py = px, pz = px, rx = px, ry = px,
 	       rz = px, plane = px;
@@ -413,11 +418,13 @@ static AVX512 void march_list16(const cb_frame *f, cb_interp interp, int ftb,
 			continue;
 		}
 		__mmask16 go = (__mmask16)valid;
-		if (leap) {
+		if (leap && !idle--) {
 			/* a lane may leap past the face: the next step's test
 			 * sees it and refills the lane */
-			go &= (__mmask16)~leap16(f, x, y, z, px, py, pz, rx, ry,
-						 rz, &n, end, go, &leapt);
+			const __mmask16 m = leap16(f, x, y, z, px, py, pz, rx,
+						   ry, rz, &n, end, go, &leapt);
+			go &= (__mmask16)~m;
+			idle = m ? 0 : CB_LEAP_IDLE;
 			if (!go) {
 				dead = 0;
 				continue;
