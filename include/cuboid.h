@@ -403,11 +403,9 @@ typedef struct cb_render_stats {
 } cb_render_stats;
 
 /* cb_render_params.skip: skip empty space where it pays. Per frame: when
- * the transfer function leaves at least 5 % of the volume's bricks empty,
- * and for nearest sampling only on volumes of 64 MiB or more (below that a
- * sample costs about as little as the lookup that would skip it; measured
- * in docs/BENCHMARKS.md, section 4). cb_render_stats.skipping says which
- * way a frame went. */
+ * the transfer function leaves at least 5 % of the volume's bricks empty
+ * (measured in docs/BENCHMARKS.md, section 4). cb_render_stats.skipping
+ * says which way a frame went. */
 #define CB_SKIP_AUTO (-1)
 
 /*

@@ -337,8 +337,7 @@ int cb_render(const cb_volume *vol, const cb_render_params *params,
 	/* Empty-space skipping, shared by every traversal and loop: the
 	 * bricks whose samples are all the identity for this frame. */
 	uint8_t *leap_mem = NULL;
-	if (params->skip != 0 &&
-	    (params->skip != CB_SKIP_AUTO || cb_leap_may_pay(vol, f.interp))) {
+	if (params->skip != 0) {
 		leap_mem = cb_alloc(params->alloc, cb_leap_bytes(vol), 64);
 		if (!leap_mem) {
 			cb_free(params->alloc, table);
@@ -347,8 +346,7 @@ int cb_render(const cb_volume *vol, const cb_render_params *params,
 			    "out of memory for the skip bricks");
 		}
 		const size_t empty = cb_leap_build(leap_mem, vol, &f, pf);
-		if (params->skip == CB_SKIP_AUTO &&
-		    !cb_leap_pays(vol, f.interp, empty))
+		if (params->skip == CB_SKIP_AUTO && !cb_leap_pays(vol, empty))
 			f.leap_shift = NULL;
 	}
 

@@ -56,30 +56,21 @@ static size_t cells_of(const int count[3])
 
 /*
  * A frame skips (CB_SKIP_AUTO) when at least this share of its bricks is
- * empty, and, for nearest sampling, when the volume is too large to stay
- * in the caches. Measured side by side (docs/BENCHMARKS.md, section 4):
- * with trilinear sampling skipping paid on every volume tried (0.23-0.84x
- * the frame time); with nearest sampling, whose samples cost about as
- * little as the block lookup, it cost 3 % on the 7 MiB MRI, gained 5-13 %
- * on a 16 MiB phantom in one run and lost up to 15 % in an earlier one,
- * and paid from 128 MiB (0.40-0.70x). The size rule is decided before the
- * pyramid is built (cb_leap_may_pay), the share after.
+ * empty. Measured side by side (docs/BENCHMARKS.md, section 4), skipping
+ * paid on every volume tried with trilinear sampling (0.25-0.80x the
+ * frame time). With nearest sampling, whose samples cost about as little
+ * as the block lookup, it cost 3 % on the 7 MiB MRI while the loops looked
+ * up every step, and auto left it off below 64 MiB; since they leave out
+ * lookups in occupied space (CB_LEAP_IDLE) it is 0.92-1.00x there and
+ * 0.85-0.95x on a 16 MiB phantom, so the size rule is gone.
  */
 #define LEAP_MIN_EMPTY_SHARE 0.05
-#define LEAP_NEAREST_MIN_BYTES (64.0 * 1024 * 1024)
 
-int cb_leap_may_pay(const cb_volume *vol, cb_interp interp)
-{
-	return interp == CB_INTERP_LINEAR ||
-	       (double)vol->pitch_z * vol->dims[2] >= LEAP_NEAREST_MIN_BYTES;
-}
-
-int cb_leap_pays(const cb_volume *vol, cb_interp interp, size_t empty_bricks)
+int cb_leap_pays(const cb_volume *vol, size_t empty_bricks)
 {
 	const double bricks =
 	    (double)vol->nbricks[0] * vol->nbricks[1] * vol->nbricks[2];
-	return cb_leap_may_pay(vol, interp) &&
-	       (double)empty_bricks >= LEAP_MIN_EMPTY_SHARE * bricks;
+	return (double)empty_bricks >= LEAP_MIN_EMPTY_SHARE * bricks;
 }
 
 enum { MAX_LEVELS = 16 };

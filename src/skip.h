@@ -35,13 +35,9 @@ size_t cb_leap_build(uint8_t *mem, const cb_volume *vol, cb_frame *f,
 		     const cb_parallel_for *pf);
 
 /* Whether a frame of vol with empty_bricks empty bricks should skip
- * (CB_SKIP_AUTO): where the samples it saves pay for the lookup every
- * sample costs (skip.c says where that was measured to hold). */
-int cb_leap_pays(const cb_volume *vol, cb_interp interp, size_t empty_bricks);
-
-/* The part of cb_leap_pays known before the pyramid is built: whether
- * skipping can pay for this volume and interpolation at all. */
-int cb_leap_may_pay(const cb_volume *vol, cb_interp interp);
+ * (CB_SKIP_AUTO): where the samples it saves pay for the lookups (skip.c
+ * says where that was measured to hold). */
+int cb_leap_pays(const cb_volume *vol, size_t empty_bricks);
 
 /* Whether every sample of the box [lo, hi) (voxel coordinates) lies in
  * an empty brick of f (f->leap_shift set). */

@@ -810,8 +810,7 @@ static void test_skip_auto(void **state)
 	p.camera.height = 40;
 	p.camera.azimuth_deg = 30;
 	p.camera.elevation_deg = 20;
-	/* nearest sampling on a small volume: a sample costs about as
-	 * little as the lookup that would skip it, so auto stays off */
+	/* the share of empty bricks decides, whatever the sampling */
 	const cb_interp L = CB_INTERP_LINEAR, N = CB_INTERP_NEAREST;
 	struct {
 		const cb_tf *tf;
@@ -822,7 +821,8 @@ static void test_skip_auto(void **state)
 		     {&fx->tf, L, 0, 0},
 		     {&fx->tf_opaque_zero, L, 1, 1},
 		     {&fx->tf, L, 1, 1},
-		     {&fx->tf, N, CB_SKIP_AUTO, 0},
+		     {&fx->tf, N, CB_SKIP_AUTO, 1},
+		     {&fx->tf_opaque_zero, N, CB_SKIP_AUTO, 0},
 		     {&fx->tf, N, 1, 1}};
 	uint8_t *ref[4] = {NULL, NULL, NULL, NULL};
 	for (size_t i = 0; i < sizeof cases / sizeof cases[0]; i++) {
