@@ -83,6 +83,13 @@ static inline void cb_rays_get(const cb_rays *rs, int i, cb_ray *ray)
 	ray->n_end = rs->n_end[i];
 }
 
+/* The rays of pixels px0 .. px0 + count - 1 of row py, as
+ * cb_ray_setup_row sets them up, stored as rays i0 .. i0 + count - 1 of rs
+ * (AVX-512 frames store them straight from the vector registers). A ray
+ * that misses (n = n_end = 0) may get any p0 and r. Defined in ray.c. */
+void cb_ray_setup_row_soa(const cb_frame *f, int px0, int py, int count,
+			  cb_rays *rs, int i0);
+
 /* Marches the rays i0..i0+7 of rs whose bit is set in mask (bit k = ray
  * i0 + k) to their ends, 8 at a time. Bit-identical to the scalar loop.
  * Needs AVX2. */
@@ -124,6 +131,19 @@ void cb_march16_avx512(const cb_frame *f, cb_rays *rs, int i0, unsigned mask);
 void cb_march_list_avx512(const cb_frame *f, cb_rays *rs, const uint32_t *list,
 			  int count, const cb_face_rule *rules);
 int cb_kernel_avx512_usable(const cb_volume *vol);
+
+/* The bytes cb_store_pixel gives the colours of rays i0 .. i0 + 15 of rs:
+ * channel a of ray i0 + k in out[a][k]. Needs AVX-512. */
+void cb_pixel_bytes16_avx512(const cb_rays *rs, int i0, uint8_t out[3][16]);
+
+/* Whether rays i0 .. i0 + 15 of rs have no samples left. */
+static inline int cb_rays_done16(const cb_rays *rs, int i0)
+{
+	int left = 0;
+	for (int k = 0; k < 16; k++)
+		left |= rs->n[i0 + k] < rs->n_end[i0 + k];
+	return !left;
+}
 
 /* Of eight loops NAME[_leap]_nearest_btf, _nearest_ftb, _linear_btf,
  * _linear_ftb specialised for interpolation, compositing order and

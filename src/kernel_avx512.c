@@ -469,6 +469,22 @@ void cb_march_list_avx512(const cb_frame *f, cb_rays *rs, const uint32_t *list,
 	CB_KERNEL_PICK(f, list16)(f, rs, list, count, rules);
 }
 
+__attribute__((TARGET_AVX512)) void
+cb_pixel_bytes16_avx512(const cb_rays *rs, int i0, uint8_t out[3][16])
+{
+	/* cb_store_pixel's clamp (max then min give its bytes, -0 and all),
+	 * multiply, add and truncation, sixteen at a time */
+	for (int a = 0; a < 3; a++) {
+		__m512 v = _mm512_loadu_ps(rs->c[a] + i0);
+		v = _mm512_min_ps(_mm512_max_ps(v, _mm512_setzero_ps()),
+				  _mm512_set1_ps(1.0f));
+		v = _mm512_add_ps(_mm512_mul_ps(v, _mm512_set1_ps(255.0f)),
+				  _mm512_set1_ps(0.5f));
+		_mm_storeu_si128((__m128i *)(void *)out[a],
+				 _mm512_cvtepi32_epi8(_mm512_cvttps_epi32(v)));
+	}
+}
+
 int cb_kernel_avx512_usable(const cb_volume *vol)
 {
 	if (vol && !cb_kernel_offsets_fit(vol))
@@ -490,6 +506,11 @@ void cb_march_list_avx512(const cb_frame *f, cb_rays *rs, const uint32_t *list,
 			  int count, const cb_face_rule *rules)
 {
 	(void)f, (void)rs, (void)list, (void)count, (void)rules;
+}
+
+void cb_pixel_bytes16_avx512(const cb_rays *rs, int i0, uint8_t out[3][16])
+{
+	(void)rs, (void)i0, (void)out;
 }
 
 int cb_kernel_avx512_usable(const cb_volume *vol)

@@ -24,6 +24,7 @@
  * operations, so every ray gets the bytes cb_ray_setup gives it.
  */
 #include "frame.h"
+#include "kernel.h"
 
 #include <math.h>
 #include <string.h>
@@ -269,6 +270,22 @@ void cb_ray_setup(const cb_frame *f, int px, int py, cb_ray *ray)
 
 #define ROW_BATCH 16
 
+/* Where a batch of rays goes: rays (one struct each), or rays i0.. of the
+ * structure-of-arrays rs. */
+typedef struct row_out {
+	cb_ray *rays;
+	cb_rays *rs;
+	int i0;
+} row_out;
+
+static void out_put(const row_out *out, int i, const cb_ray *ray)
+{
+	if (out->rs)
+		cb_rays_put(out->rs, out->i0 + i, ray);
+	else
+		out->rays[i] = *ray;
+}
+
 /* The lines of a batch of pixels, one array per field (vector loads). */
 typedef struct row_lines {
 	double o[3][ROW_BATCH], r[3][ROW_BATCH], inv_r[3][ROW_BATCH];
@@ -422,7 +439,7 @@ static AVX512 __m256 pos8(__m256 p0, __m256 r, __m256i n)
  */
 __attribute__((TARGET_AVX512)) static void
 intervals_avx512(const cb_frame *f, const row_lines *rl, int j, __mmask8 valid,
-		 cb_ray *rays)
+		 const row_out *out)
 {
 	const __m512d zero = _mm512_setzero_pd();
 	const __m256 zf = _mm256_setzero_ps();
@@ -436,10 +453,10 @@ intervals_avx512(const cb_frame *f, const row_lines *rl, int j, __mmask8 valid,
 		const __m512d dim = _mm512_set1_pd((double)f->dims[a]);
 		const __mmask8 flat =
 		    _mm512_cmp_pd_mask(r[a], zero, _CMP_EQ_OQ);
-		const __mmask8 out =
+		const __mmask8 outside =
 		    _mm512_cmp_pd_mask(o[a], zero, _CMP_LT_OQ) |
 		    _mm512_cmp_pd_mask(o[a], dim, _CMP_GE_OQ);
-		hit &= (__mmask8) ~(flat & out);
+		hit &= (__mmask8) ~(flat & outside);
 		const __m512d k1 =
 		    _mm512_mul_pd(_mm512_sub_pd(zero, o[a]), inv);
 		const __m512d k2 = _mm512_mul_pd(_mm512_sub_pd(dim, o[a]), inv);
@@ -546,6 +563,34 @@ intervals_avx512(const cb_frame *f, const row_lines *rl, int j, __mmask8 valid,
 		}
 	}
 	hit &= _mm256_cmplt_epi32_mask(lo, end);
+	if (out->rs) {
+		/* Straight into the arrays. A ray that misses gets n = n_end
+		 * = 0 and the colour; its p0 and r are never read. */
+		cb_rays *rs = out->rs;
+		const int b = out->i0 + j;
+		const __mmask8 ok = valid & (__mmask8)~unsettled;
+		for (int a = 0; a < 3; a++) {
+			_mm256_mask_storeu_ps(rs->p0[a] + b, ok, p0[a]);
+			_mm256_mask_storeu_ps(rs->r[a] + b, ok, rf[a]);
+			_mm256_mask_storeu_ps(rs->c[a] + b, ok, zf);
+		}
+		_mm256_mask_storeu_ps(rs->c[3] + b, ok, _mm256_set1_ps(1.0f));
+		_mm256_mask_storeu_epi32(rs->n + b, ok,
+					 _mm256_maskz_mov_epi32(hit, lo));
+		_mm256_mask_storeu_epi32(rs->n_end + b, ok,
+					 _mm256_maskz_mov_epi32(hit, end));
+		for (unsigned m = unsettled & valid; m; m &= m - 1) {
+			const int k = __builtin_ctz(m);
+			ray_line l;
+			cb_ray ray;
+			memset(&ray, 0, sizeof ray);
+			line_get(rl, j + k, &l);
+			interval_of(f, &l, &ray);
+			cb_rays_put(rs, b + k, &ray);
+		}
+		return;
+	}
+	cb_ray *rays = out->rays;
 	_Alignas(32) float p0s[3][8], rs[3][8];
 	_Alignas(32) int32_t los[8], ends[8];
 	for (int a = 0; a < 3; a++) {
@@ -579,8 +624,8 @@ intervals_avx512(const cb_frame *f, const row_lines *rl, int j, __mmask8 valid,
 }
 #endif
 
-void cb_ray_setup_row(const cb_frame *f, int px0, int py, int count,
-		      cb_ray *rays)
+static void setup_row(const cb_frame *f, int px0, int py, int count,
+		      const row_out *out)
 {
 	/* zeroed once, so that lanes past count hold numbers */
 	row_lines rl;
@@ -595,12 +640,14 @@ void cb_ray_setup_row(const cb_frame *f, int px0, int py, int count,
 		if (f->isa == CB_ISA_AVX512) {
 			lines_avx2(f, px, (double)py, &rl, n);
 			const unsigned all = n >= 16 ? 0xffffu : (1u << n) - 1;
+			const row_out part = {out->rays ? out->rays + done
+							: NULL,
+					      out->rs, out->i0 + done};
 			intervals_avx512(f, &rl, 0, (__mmask8)(all & 0xff),
-					 rays + done);
+					 &part);
 			if (all >> 8)
 				intervals_avx512(f, &rl, 8,
-						 (__mmask8)(all >> 8),
-						 rays + done);
+						 (__mmask8)(all >> 8), &part);
 			continue;
 		}
 		if (f->isa != CB_ISA_SCALAR)
@@ -611,7 +658,28 @@ void cb_ray_setup_row(const cb_frame *f, int px0, int py, int count,
 		for (int i = 0; i < n; i++) {
 			ray_line l;
 			line_get(&rl, i, &l);
-			interval_of(f, &l, &rays[done + i]);
+			if (out->rs) {
+				cb_ray ray;
+				memset(&ray, 0, sizeof ray);
+				interval_of(f, &l, &ray);
+				out_put(out, done + i, &ray);
+			} else {
+				interval_of(f, &l, &out->rays[done + i]);
+			}
 		}
 	}
+}
+
+void cb_ray_setup_row(const cb_frame *f, int px0, int py, int count,
+		      cb_ray *rays)
+{
+	const row_out out = {rays, NULL, 0};
+	setup_row(f, px0, py, count, &out);
+}
+
+void cb_ray_setup_row_soa(const cb_frame *f, int px0, int py, int count,
+			  cb_rays *rs, int i0)
+{
+	const row_out out = {NULL, rs, i0};
+	setup_row(f, px0, py, count, &out);
 }

@@ -578,22 +578,15 @@ render_tile(const cuboid_frame *cf, cb_interp interp, const tile_rect *t,
 	const cb_frame *f = cf->f;
 	const int tw = t->x1 - t->x0;
 	const int count = tw * (t->y1 - t->y0);
-	for (int y = t->y0; y < t->y1; y++)
-		for (int x = t->x0; x < t->x1; x += 16) {
-			cb_ray rays[16];
-			const int seg = t->x1 - x < 16 ? t->x1 - x : 16;
-			cb_ray_setup_row(f, x, y, seg, rays);
-			for (int j = 0; j < seg; j++) {
-				cb_rays_put(rs,
-					    (y - t->y0) * tw + (x + j - t->x0),
-					    &rays[j]);
-				if (rays[j].n < rays[j].n_end) {
-					st->rays++;
-					st->samples +=
-					    rays[j].n_end - rays[j].n;
-				}
+	for (int y = t->y0; y < t->y1; y++) {
+		const int row = (y - t->y0) * tw;
+		cb_ray_setup_row_soa(f, t->x0, y, tw, rs, row);
+		for (int i = row; i < row + tw; i++)
+			if (rs->n[i] < rs->n_end[i]) {
+				st->rays++;
+				st->samples += rs->n_end[i] - rs->n[i];
 			}
-		}
+	}
 	/* The bin is in back-to-front order; front to back walks it the
 	 * other way. */
 	const int32_t first = cf->bin_start[tile_index],
@@ -615,7 +608,22 @@ render_tile(const cuboid_frame *cf, cb_interp interp, const tile_rect *t,
 		finish_empty(f, rs, count, st);
 	/* Safety sweep: complete any ray the cuboid pass left unfinished
 	 * (after trailing empty space, which is no unfinished work). */
-	for (int i = 0; i < count; i++) {
+	for (int i = 0; i < count;) {
+		const int col = i % tw;
+		uint8_t *px =
+		    cf->rgb +
+		    ((size_t)(t->y0 + i / tw) * f->width + t->x0 + col) * 3;
+		if (f->isa == CB_ISA_AVX512 && col + 16 <= tw &&
+		    cb_rays_done16(rs, i)) {
+			/* the common case: sixteen finished rays of a row */
+			uint8_t bytes[3][16];
+			cb_pixel_bytes16_avx512(rs, i, bytes);
+			for (int k = 0; k < 16; k++)
+				for (int a = 0; a < 3; a++)
+					px[3 * k + a] = bytes[a][k];
+			i += 16;
+			continue;
+		}
 		skip_empty(cf, rs, i);
 		cb_ray ray;
 		cb_rays_get(rs, i, &ray);
@@ -623,8 +631,8 @@ render_tile(const cuboid_frame *cf, cb_interp interp, const tile_rect *t,
 			st->late_rays++;
 			cb_march_to_end(f, interp, &ray, &st->skipped);
 		}
-		int x = t->x0 + i % tw, y = t->y0 + i / tw;
-		cb_store_pixel(&ray, cf->rgb + ((size_t)y * f->width + x) * 3);
+		cb_store_pixel(&ray, px);
+		i++;
 	}
 }
 

@@ -53,11 +53,10 @@ static void cast_rect_vector(const cb_frame *f, int x0, int y0, int x1, int y1,
 	while (y < y1) {
 		int k = 0;
 		unsigned mask = 0;
-		cb_ray rays[16];
 		while (k < lanes && y < y1) {
 			/* the rest of this row, up to the free lanes */
 			const int seg = lanes - k < x1 - x ? lanes - k : x1 - x;
-			cb_ray_setup_row(f, x, y, seg, rays + k);
+			cb_ray_setup_row_soa(f, x, y, seg, rs, k);
 			for (int j = 0; j < seg; j++) {
 				gx[k + j] = x + j;
 				gy[k + j] = y;
@@ -70,15 +69,26 @@ static void cast_rect_vector(const cb_frame *f, int x0, int y0, int x1, int y1,
 			}
 		}
 		for (int i = 0; i < k; i++) {
-			cb_rays_put(rs, i, &rays[i]);
-			if (rays[i].n < rays[i].n_end) {
+			if (rs->n[i] < rs->n_end[i]) {
 				st->rays++;
-				st->samples += rays[i].n_end - rays[i].n;
+				st->samples += rs->n_end[i] - rs->n[i];
 				mask |= 1u << i;
 			}
 		}
 		if (mask)
 			cb_march_group(f, rs, 0, mask);
+		if (f->isa == CB_ISA_AVX512) {
+			uint8_t bytes[3][16];
+			cb_pixel_bytes16_avx512(rs, 0, bytes);
+			for (int i = 0; i < k; i++) {
+				uint8_t *px =
+				    rgb +
+				    ((size_t)gy[i] * f->width + gx[i]) * 3;
+				for (int a = 0; a < 3; a++)
+					px[a] = bytes[a][i];
+			}
+			continue;
+		}
 		for (int i = 0; i < k; i++) {
 			cb_ray ray;
 			cb_rays_get(rs, i, &ray);

@@ -18,6 +18,7 @@
 #include "camera.h"
 #include "cuboid.h"
 #include "frame.h"
+#include "kernel.h"
 
 #define W 37
 #define H 29
@@ -48,6 +49,10 @@ static void check_camera_step(const cb_volume *v, double az, double el,
 	cb_camera_setup(&cam, v, step, &f);
 	f.ftb = ftb;
 	const cb_isa isas[3] = {CB_ISA_SCALAR, CB_ISA_AVX2, CB_ISA_AVX512};
+	void *soa_mem = aligned_alloc(64, cb_rays_bytes(W + 3));
+	assert_non_null(soa_mem);
+	cb_rays soa;
+	cb_rays_init(&soa, soa_mem, W + 3);
 	for (int li = 0; li < 3; li++) {
 		if (!cb_isa_available(isas[li]))
 			continue;
@@ -61,6 +66,25 @@ static void check_camera_step(const cb_volume *v, double az, double el,
 			cb_ray_setup_row(&f, 0, y, 5, row);
 			cb_ray_setup_row(&f, 5, y, 16, row + 5);
 			cb_ray_setup_row(&f, 21, y, W - 21, row + 21);
+			/* and straight into arrays, from lane 3 on, in two
+			 * pieces: every field a traversal reads */
+			cb_ray_setup_row_soa(&f, 0, y, 19, &soa, 3);
+			cb_ray_setup_row_soa(&f, 19, y, W - 19, &soa, 22);
+			for (int x = 0; x < W; x++) {
+				cb_ray got;
+				cb_rays_get(&soa, 3 + x, &got);
+				const cb_ray *want = &row[x];
+				assert_int_equal(got.n, want->n);
+				assert_int_equal(got.n_end, want->n_end);
+				assert_memory_equal(got.c, want->c,
+						    sizeof got.c);
+				if (want->n < want->n_end) {
+					assert_memory_equal(got.p0, want->p0,
+							    sizeof got.p0);
+					assert_memory_equal(got.r, want->r,
+							    sizeof got.r);
+				}
+			}
 			for (int x = 0; x < W; x++) {
 				cb_ray one;
 				memset(&one, 0, sizeof one);
@@ -96,6 +120,7 @@ static void check_camera_step(const cb_volume *v, double az, double el,
 			}
 		}
 	}
+	free(soa_mem);
 }
 
 static void check_camera(const cb_volume *v, double az, double el, double dist,
