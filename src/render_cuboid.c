@@ -664,13 +664,16 @@ static void tile_task(void *ctx, int index)
 			   (int32_t *)(void *)(mem + ray_bytes + list_bytes),
 			   0};
 	memset(ts.listed, 0, listed_bytes);
+	/* counted here, stored once: the tasks' slots share cache lines,
+	 * and counting into them made the threads' caches fight per ray */
+	cb_task_stats st;
+	memset(&st, 0, sizeof st);
 	if (f->interp == CB_INTERP_LINEAR)
-		render_tile(cf, CB_INTERP_LINEAR, &t, index, &rs, &ts,
-			    &cf->stats[index]);
+		render_tile(cf, CB_INTERP_LINEAR, &t, index, &rs, &ts, &st);
 	else
-		render_tile(cf, CB_INTERP_NEAREST, &t, index, &rs, &ts,
-			    &cf->stats[index]);
-	cf->stats[index].skipped += rs.leapt;
+		render_tile(cf, CB_INTERP_NEAREST, &t, index, &rs, &ts, &st);
+	st.skipped += rs.leapt;
+	cf->stats[index] = st;
 	cb_free(cf->p->alloc, mem);
 }
 

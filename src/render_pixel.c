@@ -117,7 +117,10 @@ static void scanline_task(void *ctx, int index)
 	const cb_frame *f = job->f;
 	int y0 = index * BAND_ROWS;
 	int y1 = y0 + BAND_ROWS < f->height ? y0 + BAND_ROWS : f->height;
-	cb_task_stats *st = &job->stats[index];
+	/* counted here, stored once: the tasks' slots share cache lines,
+	 * and counting into them made the threads' caches fight per ray */
+	cb_task_stats local, *st = &local;
+	memset(&local, 0, sizeof local);
 	_Alignas(64) float mem[12 * 32]; /* cb_rays_bytes(16) */
 	cb_rays rs;
 	cb_rays_init(&rs, mem, 16);
@@ -128,6 +131,7 @@ static void scanline_task(void *ctx, int index)
 		rect(f, CB_INTERP_NEAREST, 0, y0, f->width, y1, job->rgb, st,
 		     &rs);
 	st->skipped += rs.leapt;
+	job->stats[index] = local;
 }
 
 static void tiled_task(void *ctx, int index)
@@ -140,7 +144,10 @@ static void tiled_task(void *ctx, int index)
 	    bx0 + job->task_tile < f->width ? bx0 + job->task_tile : f->width;
 	const int by1 =
 	    by0 + job->task_tile < f->height ? by0 + job->task_tile : f->height;
-	cb_task_stats *st = &job->stats[index];
+	/* counted here, stored once: the tasks' slots share cache lines,
+	 * and counting into them made the threads' caches fight per ray */
+	cb_task_stats local, *st = &local;
+	memset(&local, 0, sizeof local);
 	_Alignas(64) float mem[12 * 32]; /* cb_rays_bytes(16) */
 	cb_rays rs;
 	cb_rays_init(&rs, mem, 16);
@@ -156,6 +163,7 @@ static void tiled_task(void *ctx, int index)
 				     job->rgb, st, &rs);
 		}
 	st->skipped += rs.leapt;
+	job->stats[index] = local;
 }
 
 int cb_render_pixel_order(const cb_frame *f, const cb_render_params *p,
