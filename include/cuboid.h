@@ -390,7 +390,10 @@ typedef struct cb_render_stats {
 	long long samples_skipped; /* of those, jumped over in empty space
 				      (the vector loops may count some past
 				      a ray's termination, which they walk
-				      with the rays still going) */
+				      with the rays still going, and
+				      composite a few identity samples that
+				      the scalar loop jumps: the count
+				      depends on the loop, the image not) */
 	int skipping;		   /* empty-space skipping was on */
 	long long cuboids;	   /* cuboid visits (cuboid order) */
 	long long ray_resumes;	   /* ray suspensions + resumptions (cuboid) */

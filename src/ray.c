@@ -333,7 +333,7 @@ __attribute__((target("avx2"))) static void lines_avx2(const cb_frame *f,
 	const __m256d hw = _mm256_set1_pd(0.5 * f->width);
 	const __m256d ps = _mm256_set1_pd(f->pixel_size);
 	const double sy = (0.5 * f->height - (py + 0.5)) * f->pixel_size;
-	for (int i = 0; i < count; i += 4) { /* px and rl have room */
+	for (int i = 0; i < count; i += 4) { /* px has room; lanes < 16 */
 		const __m256d x = _mm256_loadu_pd(px + i);
 		const __m256d sx = _mm256_mul_pd(
 		    _mm256_sub_pd(_mm256_add_pd(x, half), hw), ps);
@@ -380,11 +380,11 @@ __attribute__((target("avx2"))) static void lines_avx2(const cb_frame *f,
 #define AVX512 __attribute__((TARGET_AVX512, always_inline)) inline
 
 /* Of the predicates of first_where, in eight lanes at sample n: lanes in
- * dec (pos decreases with n) test pos LT_A bound, the others pos GE_B
- * bound, each compare given as a _CMP_ constant. */
-#define PRED8(pos, bound, dec, LT_A, GE_B)                                     \
-	(__mmask8)(((dec)&_mm256_cmp_ps_mask(pos, bound, LT_A)) |              \
-		   (~(dec)&_mm256_cmp_ps_mask(pos, bound, GE_B)))
+ * dec (pos decreases with n) test pos DEC_CMP bound (LT or LE), the others
+ * pos INC_CMP bound (GE or GT), each a _CMP_ constant. */
+#define PRED8(pos, bound, dec, DEC_CMP, INC_CMP)                               \
+	(__mmask8)(((dec)&_mm256_cmp_ps_mask(pos, bound, DEC_CMP)) |           \
+		   (~(dec)&_mm256_cmp_ps_mask(pos, bound, INC_CMP)))
 
 static AVX512 __m256 pos8(__m256 p0, __m256 r, __m256i n)
 {
@@ -399,13 +399,13 @@ static AVX512 __m256 pos8(__m256 p0, __m256 r, __m256i n)
  * Any way of finding that n gives the same n, since the predicate is
  * monotone, so the caller may finish those lanes with first_where.
  */
-#define SEARCH8(p0, r, bound, dec, LT_A, GE_B, guess, h, act, unsettled)       \
+#define SEARCH8(p0, r, bound, dec, DEC_CMP, INC_CMP, guess, h, act, unsettled) \
 	__extension__({                                                        \
 		const __m256i one_ = _mm256_set1_epi32(1);                     \
 		const __m256i h1_ = _mm256_add_epi32(h, one_);                 \
-		const __mmask8 at0_ = PRED8(p0, bound, dec, LT_A, GE_B);       \
+		const __mmask8 at0_ = PRED8(p0, bound, dec, DEC_CMP, INC_CMP); \
 		const __mmask8 ath_ =                                          \
-		    PRED8(pos8(p0, r, h), bound, dec, LT_A, GE_B);             \
+		    PRED8(pos8(p0, r, h), bound, dec, DEC_CMP, INC_CMP);       \
 		const __m512d gd_ =                                            \
 		    _mm512_min_pd(_mm512_max_pd(guess, _mm512_set1_pd(1.0)),   \
 				  _mm512_cvtepi32_pd(h));                      \
@@ -413,11 +413,11 @@ static AVX512 __m256 pos8(__m256 p0, __m256 r, __m256i n)
 		const __m256i g1_ = _mm256_add_epi32(g_, one_);                \
 		const __mmask8 before_ =                                       \
 		    PRED8(pos8(p0, r, _mm256_sub_epi32(g_, one_)), bound, dec, \
-			  LT_A, GE_B);                                         \
+			  DEC_CMP, INC_CMP);                                   \
 		const __mmask8 at_ =                                           \
-		    PRED8(pos8(p0, r, g_), bound, dec, LT_A, GE_B);            \
+		    PRED8(pos8(p0, r, g_), bound, dec, DEC_CMP, INC_CMP);      \
 		const __mmask8 after_ =                                        \
-		    PRED8(pos8(p0, r, g1_), bound, dec, LT_A, GE_B);           \
+		    PRED8(pos8(p0, r, g1_), bound, dec, DEC_CMP, INC_CMP);     \
 		const __mmask8 at_g_ = ath_ & ~before_ & at_;                  \
 		const __mmask8 at_g1_ = ath_ & ~at_ & after_;                  \
 		__m256i first_ = _mm256_mask_mov_epi32(h1_, at_g_, g_);        \
@@ -627,9 +627,7 @@ intervals_avx512(const cb_frame *f, const row_lines *rl, int j, __mmask8 valid,
 static void setup_row(const cb_frame *f, int px0, int py, int count,
 		      const row_out *out)
 {
-	/* zeroed once, so that lanes past count hold numbers */
 	row_lines rl;
-	memset(&rl, 0, sizeof rl);
 	double px[ROW_BATCH + 4];
 	for (int done = 0; done < count; done += ROW_BATCH) {
 		const int n =
@@ -639,6 +637,12 @@ static void setup_row(const cb_frame *f, int px0, int py, int count,
 #if defined(__x86_64__) || defined(__i386__)
 		if (f->isa == CB_ISA_AVX512) {
 			lines_avx2(f, px, (double)py, &rl, n);
+			/* lanes past n go through the vector search too
+			 * (masked out at the end): give them numbers */
+			for (int a = 0; a < 3; a++)
+				for (int i = n; i < ROW_BATCH; i++)
+					rl.o[a][i] = rl.r[a][i] =
+					    rl.inv_r[a][i] = 1.0;
 			const unsigned all = n >= 16 ? 0xffffu : (1u << n) - 1;
 			const row_out part = {out->rays ? out->rays + done
 							: NULL,

@@ -132,8 +132,9 @@ void cb_render_params_default(cb_render_params *p)
 	p->sample_distance = 1.0;
 	p->tile = 8;
 	p->cuboid_budget = CB_DEFAULT_CUBOID_BUDGET;
-	/* Chosen per frame (cb_leap_pays): the lookup costs every sample a
-	 * little, the jumps save many where space is empty. */
+	/* Chosen per frame (cb_leap_pays): the lookups cost a little (the
+	 * vector loops leave most out in occupied space, the scalar loop
+	 * looks up every step), the jumps save many where space is empty. */
 	p->skip = CB_SKIP_AUTO;
 	/* 64 tasks per 512 x 512 frame: cuboid order measured 0.95x the
 	 * frame time of 128 x 128 tiles on 2 threads (better balance) and

@@ -62,7 +62,9 @@ static size_t cells_of(const int count[3])
  * as the block lookup, it cost 3 % on the 7 MiB MRI while the loops looked
  * up every step, and auto left it off below 64 MiB; since they leave out
  * lookups in occupied space (CB_LEAP_IDLE) it is 0.92-1.00x there and
- * 0.85-0.95x on a 16 MiB phantom, so the size rule is gone.
+ * 0.85-0.95x on a 16 MiB phantom, so the size rule is gone. (The
+ * scalar loop still looks up every step: it is the reference, not the
+ * fast path, and pays the 3 % there.)
  */
 #define LEAP_MIN_EMPTY_SHARE 0.05
 

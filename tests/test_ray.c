@@ -2,7 +2,9 @@
  * test_ray.c - the ray set-up that every traversal shares (ray.c), checked
  * directly: the bit-exact sweep of test_render cannot see a set-up bug,
  * since every traversal and loop would share it. The batched set-up
- * (cb_ray_setup_row, AVX2 and plain) gives cb_ray_setup's bytes, and every
+ * (cb_ray_setup_row: plain, AVX2 lines, AVX-512 intervals with their
+ * scalar fallback; and cb_ray_setup_row_soa into the arrays) gives
+ * cb_ray_setup's bytes, and every
  * sample of a ray's interval lies in the volume, the interval being as
  * long as the box allows for orthographic rays.
  */
@@ -67,9 +69,29 @@ static void check_camera_step(const cb_volume *v, double az, double el,
 			cb_ray_setup_row(&f, 5, y, 16, row + 5);
 			cb_ray_setup_row(&f, 21, y, W - 21, row + 21);
 			/* and straight into arrays, from lane 3 on, in two
-			 * pieces: every field a traversal reads */
-			cb_ray_setup_row_soa(&f, 0, y, 19, &soa, 3);
+			 * pieces (the second first, so that the first
+			 * writing past its end would show): every field a
+			 * traversal reads, and nothing outside the lanes */
+			for (int i = 0; i < soa.capacity; i++) {
+				soa.n[i] = soa.n_end[i] = -7;
+				for (int a = 0; a < 4; a++)
+					soa.c[a][i] = -7.0f;
+				for (int a = 0; a < 3; a++)
+					soa.p0[a][i] = soa.r[a][i] = -7.0f;
+			}
 			cb_ray_setup_row_soa(&f, 19, y, W - 19, &soa, 22);
+			cb_ray_setup_row_soa(&f, 0, y, 19, &soa, 3);
+			for (int i = 0; i < soa.capacity; i++) {
+				if (i >= 3 && i < 3 + W)
+					continue;
+				assert_int_equal(soa.n[i], -7);
+				assert_int_equal(soa.n_end[i], -7);
+				for (int a = 0; a < 4; a++)
+					assert_true(soa.c[a][i] == -7.0f);
+				for (int a = 0; a < 3; a++)
+					assert_true(soa.p0[a][i] == -7.0f &&
+						    soa.r[a][i] == -7.0f);
+			}
 			for (int x = 0; x < W; x++) {
 				cb_ray got;
 				cb_rays_get(&soa, 3 + x, &got);

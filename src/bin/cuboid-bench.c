@@ -170,7 +170,7 @@ int main(int argc, char **argv)
 	/* skip settings to run side by side; none given: p.skip alone */
 	int skips[3], nskip = 0;
 	/* cuboid budgets to run side by side; none given: p's alone */
-	int budgets[4], nbud = 0;
+	int budgets[4], nbud = 0, budget_list = 0;
 	cb_render_params p;
 	cb_render_params_default(&p);
 	int paper = 0;
@@ -254,6 +254,7 @@ int main(int argc, char **argv)
 			const char *v = cli_value(prog, argc, argv, &i);
 			char item[4][CLI_ITEM];
 			nbud = cli_list(prog, a, v, 4, item);
+			budget_list = 1;
 			for (int k = 0; k < nbud; k++)
 				budgets[k] =
 				    cli_int(prog, a, item[k], 0, 1 << 24);
@@ -333,6 +334,18 @@ int main(int argc, char **argv)
 		fprintf(stderr, "%s: %s\n", prog, err.message);
 		cb_volume_free(vol);
 		return 2;
+	}
+	/* every budget of the list by the library's own rule, before any
+	 * frame; a fixed shape (--cuboid, --paper) would ignore them all */
+	for (int k = 0; k < nbud && budget_list; k++) {
+		if (paper || p.cuboid[0] || p.cuboid[1] || p.cuboid[2])
+			cli_bad(prog, "--budget-list", "",
+				"has no effect with a fixed cuboid shape "
+				"(--cuboid or --paper)");
+		cb_render_params q = p;
+		q.cuboid_budget = budgets[k];
+		if (cb_render_params_check(vol, &q, &err))
+			cli_bad(prog, "--budget-list", "", err.message);
 	}
 	cb_pool *pools[4] = {NULL, NULL, NULL, NULL};
 	cb_parallel_for pfs[4];
