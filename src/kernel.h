@@ -145,6 +145,18 @@ static inline int cb_rays_done16(const cb_rays *rs, int i0)
 	return !left;
 }
 
+/* The eight specialised loops each vector file defines, as
+ * V(name, interpolation, front to back, leap) (CB_KERNEL_PICK picks). */
+#define CB_KERNEL_VARIANTS(V)                                                  \
+	V(nearest_btf, CB_INTERP_NEAREST, 0, 0)                                \
+	V(nearest_ftb, CB_INTERP_NEAREST, 1, 0)                                \
+	V(linear_btf, CB_INTERP_LINEAR, 0, 0)                                  \
+	V(linear_ftb, CB_INTERP_LINEAR, 1, 0)                                  \
+	V(leap_nearest_btf, CB_INTERP_NEAREST, 0, 1)                           \
+	V(leap_nearest_ftb, CB_INTERP_NEAREST, 1, 1)                           \
+	V(leap_linear_btf, CB_INTERP_LINEAR, 0, 1)                             \
+	V(leap_linear_ftb, CB_INTERP_LINEAR, 1, 1)
+
 /* Of eight loops NAME[_leap]_nearest_btf, _nearest_ftb, _linear_btf,
  * _linear_ftb specialised for interpolation, compositing order and
  * skipping inside the loop (f->leap_shift), the one for f. */

@@ -196,15 +196,19 @@ static AVX2 __m256i block8(__m256i i, __m256i s)
 
 /*
  * Empty-space skipping inside the loop, as leap16 in kernel_avx512.c (the
- * comment there says why it is exact): the active lanes whose sample n
- * lies in an empty block move n past the samples that lie in it; returns
- * them (all bits of a lane set).
+ * comment there says why it is exact, and how *idle leaves lookups out):
+ * the active lanes whose sample n lies in an empty block move n past the
+ * samples that lie in it; returns them (all bits of a lane set).
  */
 static AVX2 __m256i leap8(const cb_frame *f, __m256 x, __m256 y, __m256 z,
 			  __m256 px, __m256 py, __m256 pz, __m256 rx, __m256 ry,
 			  __m256 rz, __m256i *n, __m256i end, __m256i active,
-			  long long *leapt)
+			  long long *leapt, int *idle)
 {
+	if (*idle > 0) {
+		--*idle;
+		return _mm256_setzero_si256();
+	}
 	const __m256i ix = _mm256_cvttps_epi32(x), iy = _mm256_cvttps_epi32(y),
 		      iz = _mm256_cvttps_epi32(z);
 	__m256i idx = _mm256_add_epi32(
@@ -225,7 +229,8 @@ static AVX2 __m256i leap8(const cb_frame *f, __m256 x, __m256 y, __m256 z,
 	const __m256i empty =
 	    _mm256_xor_si256(_mm256_cmpeq_epi32(s, _mm256_setzero_si256()),
 			     _mm256_set1_epi32(-1));
-	if (_mm256_testz_si256(empty, empty))
+	*idle = _mm256_testz_si256(empty, empty) ? CB_LEAP_IDLE : 0;
+	if (*idle)
 		return empty;
 	const __m256i one = _mm256_set1_epi32(1);
 	const __m256i side = _mm256_sllv_epi32(one, s);
@@ -300,11 +305,11 @@ static AVX2 void march8(const cb_frame *f, cb_interp interp, int ftb, int leap,
 		/* work: the active lanes that sample this step (the others
 		 * composite the identity entry) */
 		__m256i work = active;
-		if (leap && !idle--) {
-			const __m256i m = leap8(f, x, y, z, px, py, pz, rx, ry,
-						rz, &n, end, active, &leapt);
-			idle = _mm256_testz_si256(m, m) ? CB_LEAP_IDLE : 0;
-			work = _mm256_andnot_si256(m, active);
+		if (leap) {
+			work = _mm256_andnot_si256(leap8(f, x, y, z, px, py, pz,
+							 rx, ry, rz, &n, end,
+							 active, &leapt, &idle),
+						   active);
 			if (_mm256_testz_si256(work, work))
 				goto next;
 		}
@@ -457,13 +462,13 @@ static AVX2 void march_list(const cb_frame *f, cb_interp interp, int ftb,
 			continue;
 		}
 		__m256i work = valid;
-		if (leap && !idle--) {
+		if (leap) {
 			/* a lane may leap past the face: the next step's test
 			 * sees it and refills the lane */
-			const __m256i m = leap8(f, x, y, z, px, py, pz, rx, ry,
-						rz, &n, end, valid, &leapt);
-			idle = _mm256_testz_si256(m, m) ? CB_LEAP_IDLE : 0;
-			work = _mm256_andnot_si256(m, valid);
+			work = _mm256_andnot_si256(leap8(f, x, y, z, px, py, pz,
+							 rx, ry, rz, &n, end,
+							 valid, &leapt, &idle),
+						   valid);
 			if (_mm256_testz_si256(work, work)) {
 				dead = _mm256_setzero_si256();
 				continue;
@@ -491,14 +496,7 @@ static AVX2 void march_list(const cb_frame *f, cb_interp interp, int ftb,
 	{                                                                      \
 		march_list(f, INTERP, FTB, LEAP, rs, list, count, rules);      \
 	}
-VARIANTS(nearest_btf, CB_INTERP_NEAREST, 0, 0)
-VARIANTS(nearest_ftb, CB_INTERP_NEAREST, 1, 0)
-VARIANTS(linear_btf, CB_INTERP_LINEAR, 0, 0)
-VARIANTS(linear_ftb, CB_INTERP_LINEAR, 1, 0)
-VARIANTS(leap_nearest_btf, CB_INTERP_NEAREST, 0, 1)
-VARIANTS(leap_nearest_ftb, CB_INTERP_NEAREST, 1, 1)
-VARIANTS(leap_linear_btf, CB_INTERP_LINEAR, 0, 1)
-VARIANTS(leap_linear_ftb, CB_INTERP_LINEAR, 1, 1)
+CB_KERNEL_VARIANTS(VARIANTS)
 
 void cb_march8_avx2(const cb_frame *f, cb_rays *rs, int i0, unsigned mask)
 {

@@ -198,12 +198,18 @@ static AVX512 __m512i block16(__m512i i, __m512i s)
  * coordinate of pos is monotone in the sample index, so the samples n..m
  * all lie in the block, and every one is the identity. Otherwise just
  * sample n (whose block was looked up) is skipped. n moves to m + 1.
+ * *idle counts the lookups still to leave out: after one that finds no
+ * lane in empty space, the next CB_LEAP_IDLE are (kernel.h says why).
  */
 static AVX512 __mmask16 leap16(const cb_frame *f, __m512 x, __m512 y, __m512 z,
 			       __m512 px, __m512 py, __m512 pz, __m512 rx,
 			       __m512 ry, __m512 rz, __m512i *n, __m512i end,
-			       __mmask16 go, long long *leapt)
+			       __mmask16 go, long long *leapt, int *idle)
 {
+	if (*idle > 0) {
+		--*idle;
+		return 0;
+	}
 	const __m512i ix = _mm512_cvttps_epi32(x), iy = _mm512_cvttps_epi32(y),
 		      iz = _mm512_cvttps_epi32(z);
 	const __m512i idx = _mm512_add_epi32(
@@ -218,6 +224,7 @@ static AVX512 __mmask16 leap16(const cb_frame *f, __m512 x, __m512 y, __m512 z,
 					f->leap_shift, 1),
 	    _mm512_set1_epi32(0xff));
 	const __mmask16 empty = _mm512_mask_test_epi32_mask(go, s, s);
+	*idle = empty ? 0 : CB_LEAP_IDLE;
 	if (!empty)
 		return 0;
 	const __m512i side = _mm512_sllv_epi32(_mm512_set1_epi32(1), s);
@@ -286,12 +293,10 @@ static AVX512 void march16(const cb_frame *f, cb_interp interp, int ftb,
 		const __m512 y = _mm512_sub_ps(py, _mm512_mul_ps(fn, ry));
 		const __m512 z = _mm512_sub_ps(pz, _mm512_mul_ps(fn, rz));
 		__mmask16 work = go;
-		if (leap && !idle--) {
-			const __mmask16 m = leap16(f, x, y, z, px, py, pz, rx,
-						   ry, rz, &n, end, go, &leapt);
-			work &= (__mmask16)~m;
-			idle = m ? 0 : CB_LEAP_IDLE;
-		}
+		if (leap)
+			work &=
+			    (__mmask16)~leap16(f, x, y, z, px, py, pz, rx, ry,
+					       rz, &n, end, go, &leapt, &idle);
 		if (work) {
 			const lanes16 e = classify16(f, interp, x, y, z, work);
 			dead |= composite16(&c, &e, ftb, t_min, live & work);
@@ -418,13 +423,12 @@ static AVX512 void march_list16(const cb_frame *f, cb_interp interp, int ftb,
 			continue;
 		}
 		__mmask16 go = (__mmask16)valid;
-		if (leap && !idle--) {
+		if (leap) {
 			/* a lane may leap past the face: the next step's test
 			 * sees it and refills the lane */
-			const __mmask16 m = leap16(f, x, y, z, px, py, pz, rx,
-						   ry, rz, &n, end, go, &leapt);
-			go &= (__mmask16)~m;
-			idle = m ? 0 : CB_LEAP_IDLE;
+			go &=
+			    (__mmask16)~leap16(f, x, y, z, px, py, pz, rx, ry,
+					       rz, &n, end, go, &leapt, &idle);
 			if (!go) {
 				dead = 0;
 				continue;
@@ -449,14 +453,7 @@ static AVX512 void march_list16(const cb_frame *f, cb_interp interp, int ftb,
 	{                                                                      \
 		march_list16(f, INTERP, FTB, LEAP, rs, list, count, rules);    \
 	}
-VARIANTS(nearest_btf, CB_INTERP_NEAREST, 0, 0)
-VARIANTS(nearest_ftb, CB_INTERP_NEAREST, 1, 0)
-VARIANTS(linear_btf, CB_INTERP_LINEAR, 0, 0)
-VARIANTS(linear_ftb, CB_INTERP_LINEAR, 1, 0)
-VARIANTS(leap_nearest_btf, CB_INTERP_NEAREST, 0, 1)
-VARIANTS(leap_nearest_ftb, CB_INTERP_NEAREST, 1, 1)
-VARIANTS(leap_linear_btf, CB_INTERP_LINEAR, 0, 1)
-VARIANTS(leap_linear_ftb, CB_INTERP_LINEAR, 1, 1)
+CB_KERNEL_VARIANTS(VARIANTS)
 
 void cb_march16_avx512(const cb_frame *f, cb_rays *rs, int i0, unsigned mask)
 {
