@@ -90,8 +90,8 @@ void cb_ray_setup(const cb_frame *f, int px, int py, cb_ray *ray);
 
 /* The rays of pixels px0 .. px0 + count - 1 of row py, the same bits as
  * cb_ray_setup one by one, set up several at a time (vector code where
- * f->isa is not scalar: the lines with AVX2, and the intervals with
- * AVX-512 where f->isa is AVX512). */
+ * f->isa is not scalar: the lines with AVX2, the intervals with f->isa's
+ * instruction set). */
 void cb_ray_setup_row(const cb_frame *f, int px0, int py, int count,
 		      cb_ray *rays);
 

@@ -20,8 +20,8 @@
  *
  * Set-up is a tenth of a frame once empty space is skipped, so rows of
  * rays are set up in batches: their lines four at a time (AVX2), their
- * intervals eight at a time (AVX-512), each lane with the scalar
- * operations, so every ray gets the bytes cb_ray_setup gives it.
+ * intervals eight at a time (AVX-512) or four (AVX2), each lane with the
+ * scalar operations, so every ray gets the bytes cb_ray_setup gives it.
  */
 #include "frame.h"
 #include "kernel.h"
@@ -376,6 +376,235 @@ __attribute__((target("avx2"))) static void lines_avx2(const cb_frame *f,
 	}
 }
 
+#define AVX2 __attribute__((target("avx2"), always_inline)) inline
+
+/* The lanes of a 4-bit mask as all-ones lanes of a vector (AVX2 has no
+ * mask registers: the search keeps its masks as bits, as the AVX-512 one
+ * does, and widens them where it blends). */
+static AVX2 __m128i lanes4(unsigned m)
+{
+	const __m128i bits = _mm_setr_epi32(1, 2, 4, 8);
+	return _mm_cmpeq_epi32(_mm_and_si128(_mm_set1_epi32((int)m), bits),
+			       bits);
+}
+
+static AVX2 __m256d lanes4d(unsigned m)
+{
+	const __m256i bits = _mm256_setr_epi64x(1, 2, 4, 8);
+	return _mm256_castsi256_pd(_mm256_cmpeq_epi64(
+	    _mm256_and_si256(_mm256_set1_epi64x((long long)m), bits), bits));
+}
+
+/* b in the lanes of m, a in the others. */
+static AVX2 __m128 blend4(unsigned m, __m128 a, __m128 b)
+{
+	return _mm_blendv_ps(a, b, _mm_castsi128_ps(lanes4(m)));
+}
+
+static AVX2 __m128i blend4i(unsigned m, __m128i a, __m128i b)
+{
+	return _mm_blendv_epi8(a, b, lanes4(m));
+}
+
+static AVX2 __m256d blend4d(unsigned m, __m256d a, __m256d b)
+{
+	return _mm256_blendv_pd(a, b, lanes4d(m));
+}
+
+#define CMP4(a, b, CMP) ((unsigned)_mm_movemask_ps(_mm_cmp_ps(a, b, CMP)))
+#define CMP4D(a, b, CMP)                                                       \
+	((unsigned)_mm256_movemask_pd(_mm256_cmp_pd(a, b, CMP)))
+
+/* PRED8 for four lanes, as bits. */
+#define PRED4(pos, bound, dec, DEC_CMP, INC_CMP)                               \
+	((((dec)&CMP4(pos, bound, DEC_CMP)) |                                  \
+	  (~(dec)&CMP4(pos, bound, INC_CMP))) &                                \
+	 0xfu)
+
+static AVX2 __m128 pos4(__m128 p0, __m128 r, __m128i n)
+{
+	return _mm_sub_ps(p0, _mm_mul_ps(_mm_cvtepi32_ps(n), r));
+}
+
+/* SEARCH8 for four lanes (h: __m128i, guess: __m256d, masks as bits). */
+#define SEARCH4(p0, r, bound, dec, DEC_CMP, INC_CMP, guess, h, act, unsettled) \
+	__extension__({                                                        \
+		const __m128i one_ = _mm_set1_epi32(1);                        \
+		const __m128i h1_ = _mm_add_epi32(h, one_);                    \
+		const unsigned at0_ = PRED4(p0, bound, dec, DEC_CMP, INC_CMP); \
+		const unsigned ath_ =                                          \
+		    PRED4(pos4(p0, r, h), bound, dec, DEC_CMP, INC_CMP);       \
+		const __m256d gd_ =                                            \
+		    _mm256_min_pd(_mm256_max_pd(guess, _mm256_set1_pd(1.0)),   \
+				  _mm256_cvtepi32_pd(h));                      \
+		const __m128i g_ = _mm256_cvttpd_epi32(gd_);                   \
+		const __m128i g1_ = _mm_add_epi32(g_, one_);                   \
+		const unsigned before_ =                                       \
+		    PRED4(pos4(p0, r, _mm_sub_epi32(g_, one_)), bound, dec,    \
+			  DEC_CMP, INC_CMP);                                   \
+		const unsigned at_ =                                           \
+		    PRED4(pos4(p0, r, g_), bound, dec, DEC_CMP, INC_CMP);      \
+		const unsigned after_ =                                        \
+		    PRED4(pos4(p0, r, g1_), bound, dec, DEC_CMP, INC_CMP);     \
+		const unsigned at_g_ = ath_ & ~before_ & at_;                  \
+		const unsigned at_g1_ = ath_ & ~at_ & after_;                  \
+		__m128i first_ = blend4i(at_g_, h1_, g_);                      \
+		first_ = blend4i(at_g1_, first_, g1_);                         \
+		first_ = blend4i(at0_, first_, _mm_setzero_si128());           \
+		*(unsettled) |= (act) & ~at0_ & ath_ & ~(at_g_ | at_g1_);      \
+		first_;                                                        \
+	})
+
+/* Lanes of m where a > b (signed 32-bit). */
+static AVX2 unsigned gt4i(__m128i a, __m128i b)
+{
+	return (unsigned)_mm_movemask_ps(
+	    _mm_castsi128_ps(_mm_cmpgt_epi32(a, b)));
+}
+
+/*
+ * intervals_avx512 for four rays with AVX2: lines j .. j + 3 of rl, the
+ * lanes in valid (bits 0-3). The same operations, searches and fallback,
+ * so every ray gets interval_of's bytes.
+ */
+__attribute__((target("avx2"))) static void
+intervals_avx2(const cb_frame *f, const row_lines *rl, int j, unsigned valid,
+	       const row_out *out)
+{
+	const __m256d zero = _mm256_setzero_pd();
+	const __m128 zf = _mm_setzero_ps();
+	__m256d o[3], r[3];
+	__m256d kmin = zero, kmax = _mm256_set1_pd(INFINITY);
+	unsigned hit = valid;
+	for (int a = 0; a < 3; a++) {
+		o[a] = _mm256_loadu_pd(rl->o[a] + j);
+		r[a] = _mm256_loadu_pd(rl->r[a] + j);
+		const __m256d inv = _mm256_loadu_pd(rl->inv_r[a] + j);
+		const __m256d dim = _mm256_set1_pd((double)f->dims[a]);
+		const unsigned flat = CMP4D(r[a], zero, _CMP_EQ_OQ);
+		const unsigned outside = CMP4D(o[a], zero, _CMP_LT_OQ) |
+					 CMP4D(o[a], dim, _CMP_GE_OQ);
+		hit &= ~(flat & outside);
+		const __m256d k1 =
+		    _mm256_mul_pd(_mm256_sub_pd(zero, o[a]), inv);
+		const __m256d k2 = _mm256_mul_pd(_mm256_sub_pd(dim, o[a]), inv);
+		const unsigned swap = CMP4D(k1, k2, _CMP_GT_OQ);
+		const __m256d lo = blend4d(swap, k1, k2);
+		const __m256d hi = blend4d(swap, k2, k1);
+		kmin = blend4d(~flat & CMP4D(lo, kmin, _CMP_GT_OQ), kmin, lo);
+		kmax = blend4d(~flat & CMP4D(hi, kmax, _CMP_LT_OQ), kmax, hi);
+	}
+	kmax = _mm256_add_pd(kmax, _mm256_set1_pd(1.0));
+	kmin = _mm256_sub_pd(kmin, _mm256_set1_pd(1.0));
+	kmin = blend4d(CMP4D(kmin, zero, _CMP_LT_OQ), kmin, zero);
+	hit &= CMP4D(kmax, kmin, _CMP_GE_OQ);
+	const __m256d kcap = _mm256_set1_pd((double)INT32_MAX / 2);
+	kmax = blend4d(CMP4D(kmax, kcap, _CMP_GT_OQ), kmax, kcap);
+	/* lanes that missed may hold anything: keep their conversions quiet */
+	kmax = blend4d(hit, zero, kmax);
+	kmin = blend4d(hit, zero, kmin);
+	const __m128i k_far = _mm256_cvttpd_epi32(_mm256_floor_pd(kmax));
+	const __m128i k_near = _mm256_cvttpd_epi32(_mm256_ceil_pd(kmin));
+	hit &= ~gt4i(k_near, k_far);
+	const int ftb = f->ftb;
+	const __m256d k0 = _mm256_cvtepi32_pd(ftb ? k_near : k_far);
+	const __m128i h = _mm_sub_epi32(k_far, k_near);
+	__m128 p0[3], rf[3];
+	for (int a = 0; a < 3; a++) {
+		p0[a] = _mm256_cvtpd_ps(
+		    _mm256_add_pd(o[a], _mm256_mul_pd(k0, r[a])));
+		rf[a] = _mm256_cvtpd_ps(r[a]);
+		if (ftb)
+			rf[a] = _mm_xor_ps(rf[a], _mm_set1_ps(-0.0f));
+	}
+	__m128i lo = _mm_setzero_si128();
+	__m128i end = _mm_add_epi32(h, _mm_set1_epi32(1));
+	unsigned unsettled = 0;
+	for (int a = 0; a < 3; a++) {
+		const __m128 dim = _mm_set1_ps((float)f->dims[a]);
+		const unsigned flat = CMP4(rf[a], zf, _CMP_EQ_OQ);
+		const unsigned inside =
+		    CMP4(p0[a], zf, _CMP_GE_OQ) & CMP4(p0[a], dim, _CMP_LT_OQ);
+		hit &= ~(flat & ~inside);
+		const unsigned act = hit & ~flat;
+		if (!act)
+			continue;
+		const unsigned dec = CMP4(rf[a], zf, _CMP_GT_OQ);
+		__m256d inv = _mm256_loadu_pd(rl->inv_r[a] + j);
+		if (ftb)
+			inv = _mm256_xor_pd(inv, _mm256_set1_pd(-0.0));
+		const __m256d p0d = _mm256_cvtps_pd(p0[a]);
+		const __m256d far_guess = _mm256_mul_pd(
+		    _mm256_sub_pd(p0d,
+				  _mm256_set1_pd((double)(float)f->dims[a])),
+		    inv);
+		const __m256d near_guess = _mm256_mul_pd(p0d, inv);
+		const __m128 enter = blend4(dec, zf, dim);
+		const __m128 leave = blend4(dec, dim, zf);
+		const __m128i first = SEARCH4(
+		    p0[a], rf[a], enter, dec, _CMP_LT_OQ, _CMP_GE_OQ,
+		    blend4d(dec, near_guess, far_guess), h, act, &unsettled);
+		const __m128i past = SEARCH4(
+		    p0[a], rf[a], leave, dec, _CMP_LT_OQ, _CMP_GE_OQ,
+		    blend4d(dec, far_guess, near_guess), h, act, &unsettled);
+		lo = blend4i(act, lo, _mm_max_epi32(lo, first));
+		end = blend4i(act, end, _mm_min_epi32(end, past));
+		if (!f->ortho) {
+			const float eye_voxel = f->eye_voxel[a];
+			const __m128 eye = _mm_set1_ps(eye_voxel);
+			const __m256d guess = _mm256_mul_pd(
+			    _mm256_sub_pd(p0d,
+					  _mm256_set1_pd((double)eye_voxel)),
+			    inv);
+			if (!ftb) {
+				const __m128i e = SEARCH4(
+				    p0[a], rf[a], eye, dec, _CMP_LT_OQ,
+				    _CMP_GT_OQ, guess, h, act, &unsettled);
+				end = blend4i(act, end, _mm_min_epi32(end, e));
+			} else {
+				const __m128i e = SEARCH4(
+				    p0[a], rf[a], eye, dec, _CMP_LE_OQ,
+				    _CMP_GE_OQ, guess, h, act, &unsettled);
+				lo = blend4i(act, lo, _mm_max_epi32(lo, e));
+			}
+		}
+	}
+	hit &= gt4i(end, lo);
+	_Alignas(16) float p0s[3][4], rs[3][4];
+	_Alignas(16) int32_t los[4], ends[4];
+	for (int a = 0; a < 3; a++) {
+		_mm_store_ps(p0s[a], p0[a]);
+		_mm_store_ps(rs[a], rf[a]);
+	}
+	_mm_store_si128((__m128i *)(void *)los, lo);
+	_mm_store_si128((__m128i *)(void *)ends, end);
+	for (unsigned m = valid; m; m &= m - 1) {
+		const int k = __builtin_ctz(m);
+		cb_ray ray;
+		memset(&ray, 0, sizeof ray);
+		cb_ray *dst = out->rs ? &ray : &out->rays[j + k];
+		if (unsettled >> k & 1) {
+			ray_line l;
+			line_get(rl, j + k, &l);
+			interval_of(f, &l, dst);
+		} else {
+			dst->c[0] = dst->c[1] = dst->c[2] = 0.0f;
+			dst->c[3] = 1.0f;
+			dst->n = dst->n_end = 0;
+			if (hit >> k & 1) {
+				for (int a = 0; a < 3; a++) {
+					dst->p0[a] = p0s[a][k];
+					dst->r[a] = rs[a][k];
+				}
+				dst->n = los[k];
+				dst->n_end = ends[k];
+			}
+		}
+		if (out->rs)
+			cb_rays_put(out->rs, out->i0 + j + k, dst);
+	}
+}
+
 #define TARGET_AVX512 target("avx512f,avx512vl,avx512dq")
 #define AVX512 __attribute__((TARGET_AVX512, always_inline)) inline
 
@@ -635,7 +864,7 @@ static void setup_row(const cb_frame *f, int px0, int py, int count,
 		for (int i = 0; i < ROW_BATCH + 4; i++)
 			px[i] = (double)(px0 + done + i);
 #if defined(__x86_64__) || defined(__i386__)
-		if (f->isa == CB_ISA_AVX512) {
+		if (f->isa != CB_ISA_SCALAR) {
 			lines_avx2(f, px, (double)py, &rl, n);
 			/* lanes past n go through the vector search too
 			 * (masked out at the end): give them numbers */
@@ -647,18 +876,22 @@ static void setup_row(const cb_frame *f, int px0, int py, int count,
 			const row_out part = {out->rays ? out->rays + done
 							: NULL,
 					      out->rs, out->i0 + done};
-			intervals_avx512(f, &rl, 0, (__mmask8)(all & 0xff),
-					 &part);
-			if (all >> 8)
-				intervals_avx512(f, &rl, 8,
-						 (__mmask8)(all >> 8), &part);
+			if (f->isa == CB_ISA_AVX512) {
+				intervals_avx512(f, &rl, 0,
+						 (__mmask8)(all & 0xff), &part);
+				if (all >> 8)
+					intervals_avx512(f, &rl, 8,
+							 (__mmask8)(all >> 8),
+							 &part);
+			} else {
+				for (int j = 0; j < n; j += 4)
+					intervals_avx2(f, &rl, j,
+						       all >> j & 0xfu, &part);
+			}
 			continue;
 		}
-		if (f->isa != CB_ISA_SCALAR)
-			lines_avx2(f, px, (double)py, &rl, n);
-		else
 #endif
-			lines_plain(f, px, (double)py, &rl, n);
+		lines_plain(f, px, (double)py, &rl, n);
 		for (int i = 0; i < n; i++) {
 			ray_line l;
 			line_get(&rl, i, &l);

@@ -2,8 +2,8 @@
  * test_ray.c - the ray set-up that every traversal shares (ray.c), checked
  * directly: the bit-exact sweep of test_render cannot see a set-up bug,
  * since every traversal and loop would share it. The batched set-up
- * (cb_ray_setup_row: plain, AVX2 lines, AVX-512 intervals with their
- * scalar fallback; and cb_ray_setup_row_soa into the arrays) gives
+ * (cb_ray_setup_row: plain, AVX2 lines, AVX2 and AVX-512 intervals with
+ * their scalar fallback; and cb_ray_setup_row_soa into the arrays) gives
  * cb_ray_setup's bytes, and every
  * sample of a ray's interval lies in the volume, the interval being as
  * long as the box allows for orthographic rays.
