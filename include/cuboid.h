@@ -2,7 +2,7 @@
  * cuboid.h - public API of libcuboid, the cuboid-order volume renderer.
  *
  * Data flows one way:
- *   file -> loader -> cb_volume (aligned, padded, per-cuboid ranges)
+ *   file -> loader -> cb_volume (aligned, padded, per-brick ranges)
  *        -> cb_render_params (camera + transfer function + traversal)
  *        -> cb_render() -> RGB image -> cb_png_encode() -> bytes.
  *
@@ -83,21 +83,24 @@ typedef enum cb_type {
 /* Name of a type as in the Open SciVis raw naming ("uint8", ...). */
 const char *cb_type_name(cb_type t);
 
-/* Default cuboid: 128 voxels along x (the contiguous axis) by 8 by 8:
- * 8 KiB, a quarter of a 32 KiB L1 data cache. */
+/* The paper's cuboid: 128 voxels along x (the contiguous axis) by 8 by 8:
+ * 8 KiB, a quarter of a 32 KiB L1 data cache (--paper's fixed shape, and
+ * the shape the storage pitches spread over the L1 sets). */
 #define CB_DEFAULT_CUBOID_X 128
 #define CB_DEFAULT_CUBOID_Y 8
 #define CB_DEFAULT_CUBOID_Z 8
 /* Default voxels per cuboid when its shape follows the view direction. */
 #define CB_DEFAULT_CUBOID_BUDGET 131072
 
-/* Side of the bricks of the fine value-range grid (a power of two): the
+/* Side of the bricks of the value-range grid (a power of two): the
  * sample loops jump over empty bricks (empty-space skipping), so small
- * bricks fit the empty space around and inside objects closely. */
+ * bricks fit the empty space around and inside objects closely; a frame's
+ * cuboids, whatever their shape, are culled when all their bricks are
+ * empty. */
 #define CB_BRICK_SHIFT 3
 #define CB_BRICK (1 << CB_BRICK_SHIFT)
 
-/* Value range of one cuboid or brick: `lo..hi` over its own voxels (what
+/* Value range of one brick: `lo..hi` over its own voxels (what
  * nearest sampling can see) and `lo_halo..hi_halo` including a one-voxel border
  * (what trilinear sampling can see). */
 typedef struct cb_range {
@@ -122,10 +125,7 @@ typedef struct cb_volume {
 	size_t pitch_z;	   /* bytes from (x,y,z) to (x,y,z+1) */
 	uint8_t *origin;   /* voxel (0,0,0) */
 
-	int cuboid[3];	  /* cuboid size of the metadata below */
-	int ncuboids[3];  /* cuboids along each axis (last ones may be short) */
-	cb_range *ranges; /* ncuboids[0]*ncuboids[1]*ncuboids[2], x fastest */
-	int nbricks[3];	  /* bricks of CB_BRICK^3 voxels along each axis */
+	int nbricks[3]; /* bricks of CB_BRICK^3 voxels along each axis */
 	cb_range *brick_ranges; /* per brick, x fastest */
 
 	/* Where the data came from. */
@@ -154,7 +154,7 @@ typedef struct cb_volume {
 
 /*
  * Creates an empty (all zero) volume of dims voxels with the given spacing
- * (NULL = 1,1,1) and metadata cuboid size (NULL = default; clamped to dims).
+ * (NULL = 1,1,1).
  * max_bytes limits the storage (0 = no limit beyond overflow checks).
  * On success *out owns the volume; fill it with cb_volume_row(), then call
  * cb_volume_finish(). Fails with CB_E_TOO_LARGE on overflow or over budget,
@@ -162,9 +162,8 @@ typedef struct cb_volume {
  * largest/smallest ratio exceeds CB_MAX_SPACING_RATIO.
  */
 int cb_volume_create(cb_volume **out, const int dims[3],
-		     const double spacing[3], const int cuboid[3],
-		     size_t max_bytes, const cb_allocator *alloc,
-		     cb_error *err);
+		     const double spacing[3], size_t max_bytes,
+		     const cb_allocator *alloc, cb_error *err);
 
 /* Writable pointer to the nx voxels of row (y, z); valid until finish.
  * y and z may be -1 (the border): the offsets are signed. */
@@ -181,8 +180,7 @@ static inline uint8_t cb_volume_voxel(const cb_volume *v, int x, int y, int z)
 			 (ptrdiff_t)z * (ptrdiff_t)v->pitch_z];
 }
 
-/* Fills the replicated border and computes the per-cuboid and per-brick
- * ranges.
+/* Fills the replicated border and computes the per-brick ranges.
  * Call once after the data is written; the volume is read-only after. */
 int cb_volume_finish(cb_volume *v, cb_error *err);
 
@@ -200,7 +198,6 @@ typedef struct cb_load_options {
 	int window_set;
 	double window_lo, window_hi;
 	size_t max_bytes;	   /* volume storage budget, 0 = default */
-	const int *cuboid;	   /* metadata cuboid size, NULL = default */
 	const cb_allocator *alloc; /* NULL = system allocator */
 } cb_load_options;
 

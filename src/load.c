@@ -656,7 +656,7 @@ int cb__load_source(const cb__source *src, const cb_load_options *opt,
 				    src->path, opt->window_lo, opt->window_hi);
 	cb_volume *v;
 	cb_error inner = {0};
-	int rc = cb_volume_create(&v, src->dims, src->spacing, opt->cuboid,
+	int rc = cb_volume_create(&v, src->dims, src->spacing,
 				  cb__max_bytes(opt), opt->alloc, &inner);
 	if (rc)
 		return cb__error_wrap(err, src->path, &inner);
@@ -683,7 +683,6 @@ void cb_load_options_default(cb_load_options *o)
 	o->window_lo = 0;
 	o->window_hi = 0;
 	o->max_bytes = 0;
-	o->cuboid = NULL;
 	o->alloc = NULL;
 }
 

@@ -155,8 +155,8 @@ int cb_phantom_create(const char *kind, int n, const cb_load_options *opt,
 	const int dims[3] = {n, n, n};
 	cb_volume *v;
 	cb_error inner = {0};
-	int rc = cb_volume_create(&v, dims, NULL, opt->cuboid,
-				  cb__max_bytes(opt), opt->alloc, &inner);
+	int rc = cb_volume_create(&v, dims, NULL, cb__max_bytes(opt),
+				  opt->alloc, &inner);
 	if (rc)
 		return cb__error_wrap(err, spec, &inner);
 	rc = shells ? gen_shells(v, n, opt->alloc, &inner)

@@ -1,6 +1,7 @@
 /*
- * volume.c - volume storage: aligned, padded, bordered, with per-cuboid
- * and per-brick value ranges.
+ * volume.c - volume storage: aligned, padded, bordered, with per-brick
+ * value ranges (the metadata empty-space skipping and a frame's cuboid
+ * culling read, whatever shape the frame gives its cuboids).
  *
  * Layout. Rows of x are contiguous; every row and slice starts on a 64-byte
  * line. Around the data lies a one-voxel border replicating the edge voxels
@@ -13,7 +14,7 @@
  * slices are multiples of 4 KiB apart and every row of a cuboid maps to the
  * same few L1 sets: the cuboid evicts itself. pick_pitches() pads the row
  * pitch to an odd number of lines and searches the slice pitch (within 64
- * extra lines) for the one that spreads the lines of a default cuboid most
+ * extra lines) for the one that spreads the lines of the paper's cuboid most
  * evenly over the 64 sets of a 32 KiB, 8-way L1.
  */
 #include "cuboid.h"
@@ -82,8 +83,8 @@ static int checked_mul(size_t a, size_t b, size_t *out)
 }
 
 int cb_volume_create(cb_volume **out, const int dims[3],
-		     const double spacing[3], const int cuboid[3],
-		     size_t max_bytes, const cb_allocator *alloc, cb_error *err)
+		     const double spacing[3], size_t max_bytes,
+		     const cb_allocator *alloc, cb_error *err)
 {
 	*out = NULL;
 	for (int a = 0; a < 3; a++) {
@@ -97,10 +98,6 @@ int cb_volume_create(cb_volume **out, const int dims[3],
 					    "volume spacing %c = %g is not a "
 					    "positive finite number",
 					    "xyz"[a], spacing[a]);
-		if (cuboid && cuboid[a] < 0)
-			return cb_error_set(err, CB_E_INVALID,
-					    "cuboid size %c = %d is negative",
-					    "xyz"[a], cuboid[a]);
 	}
 	if (spacing) {
 		double lo = fmin(spacing[0], fmin(spacing[1], spacing[2]));
@@ -161,22 +158,7 @@ int cb_volume_create(cb_volume **out, const int dims[3],
 	for (int a = 0; a < 3; a++) {
 		v->dims[a] = dims[a];
 		v->spacing[a] = spacing ? spacing[a] : 1.0;
-		static const int def[3] = {CB_DEFAULT_CUBOID_X,
-					   CB_DEFAULT_CUBOID_Y,
-					   CB_DEFAULT_CUBOID_Z};
-		int c = cuboid && cuboid[a] ? cuboid[a] : def[a];
-		v->cuboid[a] = c < dims[a] ? c : dims[a];
-		v->ncuboids[a] = (dims[a] + v->cuboid[a] - 1) / v->cuboid[a];
 	}
-	size_t ncub = (size_t)v->ncuboids[0] * (size_t)v->ncuboids[1] *
-		      (size_t)v->ncuboids[2];
-	v->ranges = cb_alloc(va, ncub * sizeof *v->ranges, 64);
-	if (!v->ranges) {
-		cb_volume_free(v);
-		return cb_error_set(err, CB_E_NOMEM,
-				    "out of memory for cuboid metadata");
-	}
-	memset(v->ranges, 0, ncub * sizeof *v->ranges);
 	size_t nbrick = 1;
 	for (int a = 0; a < 3; a++) {
 		v->nbricks[a] = (dims[a] + CB_BRICK - 1) / CB_BRICK;
@@ -221,42 +203,6 @@ static void fill_border(cb_volume *v)
 		memcpy(first - v->pitch_z, first, (size_t)nx + 2);
 		memcpy(last + v->pitch_z, last, (size_t)nx + 2);
 	}
-}
-
-/* Min/max over voxels lo..hi (inclusive) per axis, 16 bytes at a time. */
-static void range_of(const cb_volume *v, const int lo[3], const int hi[3],
-		     uint8_t *out_lo, uint8_t *out_hi)
-{
-	__m128i vmin = _mm_set1_epi8((char)0xff), vmax = _mm_setzero_si128();
-	uint8_t mn = 255, mx = 0;
-	const int len = hi[0] - lo[0] + 1;
-	for (int z = lo[2]; z <= hi[2]; z++)
-		for (int y = lo[1]; y <= hi[1]; y++) {
-			const uint8_t *row =
-			    v->origin + lo[0] +
-			    (ptrdiff_t)y * (ptrdiff_t)v->pitch_y +
-			    (ptrdiff_t)z * (ptrdiff_t)v->pitch_z;
-			int x = 0;
-			for (; x + 16 <= len; x += 16) {
-				__m128i b =
-				    _mm_loadu_si128((const __m128i *)(row + x));
-				vmin = _mm_min_epu8(vmin, b);
-				vmax = _mm_max_epu8(vmax, b);
-			}
-			for (; x < len; x++) {
-				mn = row[x] < mn ? row[x] : mn;
-				mx = row[x] > mx ? row[x] : mx;
-			}
-		}
-	_Alignas(16) uint8_t lane_min[16], lane_max[16];
-	_mm_store_si128((__m128i *)lane_min, vmin);
-	_mm_store_si128((__m128i *)lane_max, vmax);
-	for (int i = 0; i < 16; i++) {
-		mn = lane_min[i] < mn ? lane_min[i] : mn;
-		mx = lane_max[i] > mx ? lane_max[i] : mx;
-	}
-	*out_lo = mn;
-	*out_hi = mx;
 }
 
 /* Bytes i < len of a 16-byte mask set, the others clear. */
@@ -340,54 +286,6 @@ int cb_volume_finish(cb_volume *v, cb_error *err)
 	if (!v || !v->storage_)
 		return cb_error_set(err, CB_E_INVALID, "no volume to finish");
 	fill_border(v);
-	const int *n = v->ncuboids;
-#define RANGE(x, y, z)                                                         \
-	v->ranges[((size_t)(z) * (size_t)n[1] + (size_t)(y)) * (size_t)n[0] +  \
-		  (size_t)(x)]
-	for (int cz = 0; cz < n[2]; cz++)
-		for (int cy = 0; cy < n[1]; cy++)
-			for (int cx = 0; cx < n[0]; cx++) {
-				int c[3] = {cx, cy, cz}, lo[3], hi[3];
-				for (int a = 0; a < 3; a++) {
-					lo[a] = c[a] * v->cuboid[a];
-					hi[a] = lo[a] + v->cuboid[a] - 1;
-					if (hi[a] > v->dims[a] - 1)
-						hi[a] = v->dims[a] - 1;
-				}
-				cb_range *r = &RANGE(cx, cy, cz);
-				range_of(v, lo, hi, &r->lo, &r->hi);
-			}
-	/* The one-voxel halo of a cuboid lies in it and its 26 neighbours
-	 * (the border replicates edge voxels of the same cuboids), so their
-	 * union bounds it: conservative, which is all skipping needs. */
-	for (int cz = 0; cz < n[2]; cz++)
-		for (int cy = 0; cy < n[1]; cy++)
-			for (int cx = 0; cx < n[0]; cx++) {
-				uint8_t mn = 255, mx = 0;
-				for (int z = cz - 1; z <= cz + 1; z++)
-					for (int y = cy - 1; y <= cy + 1; y++)
-						for (int x = cx - 1;
-						     x <= cx + 1; x++) {
-							if (x < 0 || y < 0 ||
-							    z < 0 ||
-							    x >= n[0] ||
-							    y >= n[1] ||
-							    z >= n[2])
-								continue;
-							const cb_range *q =
-							    &RANGE(x, y, z);
-							mn = q->lo < mn ? q->lo
-									: mn;
-							mx = q->hi > mx ? q->hi
-									: mx;
-						}
-				cb_range *r = &RANGE(cx, cy, cz);
-				r->lo_halo = mn;
-				r->hi_halo = mx;
-				assert(r->lo_halo <= r->lo &&
-				       r->hi <= r->hi_halo);
-			}
-#undef RANGE
 	const int *nb = v->nbricks;
 	cb_range *br = v->brick_ranges;
 	for (int bz = 0; bz < nb[2]; bz++)
@@ -402,8 +300,6 @@ size_t cb_volume_resident_bytes(const cb_volume *v)
 	if (!v)
 		return 0;
 	return v->storage_bytes_ + sizeof *v +
-	       (size_t)v->ncuboids[0] * (size_t)v->ncuboids[1] *
-		   (size_t)v->ncuboids[2] * sizeof *v->ranges +
 	       (size_t)v->nbricks[0] * (size_t)v->nbricks[1] *
 		   (size_t)v->nbricks[2] * sizeof *v->brick_ranges;
 }
@@ -415,7 +311,6 @@ void cb_volume_free(cb_volume *v)
 	cb_allocator a = v->alloc_;
 	const cb_allocator *va = v->has_alloc_ ? &a : NULL;
 	cb_free(va, v->brick_ranges);
-	cb_free(va, v->ranges);
 	cb_free(va, v->storage_);
 	cb_free(va, v);
 }

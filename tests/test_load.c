@@ -559,14 +559,6 @@ static void test_raw_size_and_budget(void **state)
 	cb_volume *v = load_ok(tpath("fits_4x4x4_uint16.raw"), &o);
 	assert_true(cb_volume_resident_bytes(v) > 64);
 	cb_volume_free(v);
-
-	/* The cuboid option reaches the volume. */
-	const int cub[3] = {2, 2, 2};
-	o.cuboid = cub;
-	v = load_ok(tpath("fits_4x4x4_uint16.raw"), &o);
-	assert_int_equal(v->cuboid[0], 2);
-	assert_int_equal(v->ncuboids[2], 2);
-	cb_volume_free(v);
 }
 
 /* ---- allocation failures ---------------------------------------------- */
@@ -1083,10 +1075,8 @@ static void check_cube_symmetry(const cb_volume *v)
 static void test_phantom_shells(void **state)
 {
 	(void)state;
-	const int cub[3] = {8, 8, 8};
 	cb_load_options o;
 	cb_load_options_default(&o);
-	o.cuboid = cub;
 	for (int n = 31; n <= 32; n++) {
 		cb_volume *v;
 		cb_error err = {0};
@@ -1117,14 +1107,14 @@ static void test_phantom_shells(void **state)
 		assert_int_equal(nruns, 10);
 		for (int i = 0; i < nruns; i++)
 			assert_int_equal(runs[i], runs_want[i]);
-		/* Empty-space skipping has work: some cuboids are empty, and
+		/* Empty-space skipping has work: some bricks are empty, and
 		 * some are not. */
 		int empty = 0, full = 0;
-		size_t nc =
-		    (size_t)v->ncuboids[0] * v->ncuboids[1] * v->ncuboids[2];
-		for (size_t c = 0; c < nc; c++) {
-			empty += v->ranges[c].hi == 0;
-			full += v->ranges[c].hi > 0;
+		size_t nb =
+		    (size_t)v->nbricks[0] * v->nbricks[1] * v->nbricks[2];
+		for (size_t b = 0; b < nb; b++) {
+			empty += v->brick_ranges[b].hi == 0;
+			full += v->brick_ranges[b].hi > 0;
 		}
 		assert_true(empty > 0 && full > 0);
 		cb_volume_free(v);
@@ -1257,7 +1247,6 @@ static void test_load_arguments(void **state)
 	cb_load_options_default(&o);
 	assert_int_equal(o.window_set, 0);
 	assert_int_equal(o.max_bytes, 0);
-	assert_null(o.cuboid);
 	assert_null(o.alloc);
 }
 

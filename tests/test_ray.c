@@ -156,8 +156,8 @@ static cb_volume *empty_volume(const double spacing[3])
 	const int dims[3] = {41, 23, 30};
 	cb_volume *v;
 	cb_error err;
-	assert_int_equal(
-	    cb_volume_create(&v, dims, spacing, NULL, 0, NULL, &err), CB_OK);
+	assert_int_equal(cb_volume_create(&v, dims, spacing, 0, NULL, &err),
+			 CB_OK);
 	assert_int_equal(cb_volume_finish(v, &err), CB_OK);
 	return v;
 }

@@ -29,8 +29,8 @@ static cb_volume *make_volume(int nx, int ny, int nz, const double *spacing,
 	int dims[3] = {nx, ny, nz};
 	cb_volume *v = NULL;
 	cb_error err;
-	assert_int_equal(
-	    cb_volume_create(&v, dims, spacing, NULL, 0, NULL, &err), CB_OK);
+	assert_int_equal(cb_volume_create(&v, dims, spacing, 0, NULL, &err),
+			 CB_OK);
 	unsigned s = seed * 2654435761u + 1u;
 	for (int z = 0; z < nz; z++)
 		for (int y = 0; y < ny; y++) {
@@ -668,8 +668,7 @@ static void test_camera_orientation(void **state)
 	int dims[3] = {32, 32, 32};
 	cb_volume *v;
 	cb_error err;
-	assert_int_equal(cb_volume_create(&v, dims, NULL, NULL, 0, NULL, &err),
-			 0);
+	assert_int_equal(cb_volume_create(&v, dims, NULL, 0, NULL, &err), 0);
 	for (int z = 0; z < 32; z++)
 		for (int y = 0; y < 32; y++)
 			for (int x = 0; x < 32; x++) {

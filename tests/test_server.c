@@ -588,9 +588,11 @@ static void test_volumes(void **state)
 			    "uint8");
 			assert_true(json_num(v, "resident_bytes") >=
 				    64.0 * 64 * 64);
-			assert_int_equal(cJSON_GetArraySize(
-					     cJSON_GetObjectItem(v, "cuboid")),
-					 3);
+			assert_int_equal((int)json_num(v, "brick"), CB_BRICK);
+			cJSON *nb = cJSON_GetObjectItem(v, "nbricks");
+			assert_int_equal(cJSON_GetArraySize(nb), 3);
+			assert_int_equal(cJSON_GetArrayItem(nb, 0)->valueint,
+					 64 / CB_BRICK);
 			assert_int_equal(cJSON_GetArraySize(
 					     cJSON_GetObjectItem(v, "spacing")),
 					 3);

@@ -30,7 +30,7 @@ static cb_volume *blob_volume(void)
 	const int dims[3] = {NX, NY, NZ};
 	cb_volume *v;
 	cb_error err;
-	assert_int_equal(cb_volume_create(&v, dims, NULL, NULL, 0, NULL, &err),
+	assert_int_equal(cb_volume_create(&v, dims, NULL, 0, NULL, &err),
 			 CB_OK);
 	for (int z = 0; z < NZ; z++)
 		for (int y = 0; y < NY; y++) {

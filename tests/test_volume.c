@@ -1,6 +1,6 @@
 /*
  * test_volume.c - volume storage: alignment, padding, the replicated
- * border, per-cuboid ranges, limits and allocation failure.
+ * border, per-brick ranges, limits and allocation failure.
  */
 #include <setjmp.h>
 #include <stdarg.h>
@@ -13,14 +13,13 @@
 
 #include "cuboid.h"
 
-static cb_volume *random_volume(int nx, int ny, int nz, const int *cuboid,
-				unsigned seed)
+static cb_volume *random_volume(int nx, int ny, int nz, unsigned seed)
 {
 	int dims[3] = {nx, ny, nz};
 	cb_volume *v;
 	cb_error err;
-	assert_int_equal(
-	    cb_volume_create(&v, dims, NULL, cuboid, 0, NULL, &err), CB_OK);
+	assert_int_equal(cb_volume_create(&v, dims, NULL, 0, NULL, &err),
+			 CB_OK);
 	unsigned s = seed;
 	for (int z = 0; z < nz; z++)
 		for (int y = 0; y < ny; y++) {
@@ -28,7 +27,7 @@ static cb_volume *random_volume(int nx, int ny, int nz, const int *cuboid,
 			for (int x = 0; x < nx; x++) {
 				s = s * 1103515245u + 12345u;
 				/* mostly low values with sparse peaks, so
-				 * ranges differ between cuboids */
+				 * ranges differ between bricks */
 				row[x] = (uint8_t)((s >> 16) % 7 == 0
 						       ? (s >> 8) & 0xff
 						       : (s >> 20) % 16);
@@ -46,7 +45,7 @@ static int clampi(int v, int lo, int hi)
 static void test_layout_and_border(void **state)
 {
 	(void)state;
-	cb_volume *v = random_volume(67, 13, 9, NULL, 7);
+	cb_volume *v = random_volume(67, 13, 9, 7);
 	assert_int_equal((uintptr_t)v->origin % 64, 0);
 	assert_int_equal(v->pitch_y % 64, 0);
 	assert_int_equal(v->pitch_z % 64, 0);
@@ -71,7 +70,7 @@ static void test_pitches_spread_cuboid_lines(void **state)
 	int dims[3] = {512, 512, 16};
 	cb_volume *v;
 	cb_error err;
-	assert_int_equal(cb_volume_create(&v, dims, NULL, NULL, 0, NULL, &err),
+	assert_int_equal(cb_volume_create(&v, dims, NULL, 0, NULL, &err),
 			 CB_OK);
 	int load[64] = {0}, worst = 0;
 	for (int z = 0; z < 8; z++)
@@ -120,16 +119,13 @@ static cb_range scan_range(const cb_volume *v, const int c[3],
 	return r;
 }
 
-/* Brick ranges against a brute-force scan: own voxels, and with the
- * one-voxel halo, for bricks cut short by the volume's edge too. */
-static void test_brick_ranges(void **state)
+static void check_brick_ranges(int nx, int ny, int nz, unsigned seed)
 {
-	(void)state;
-	cb_volume *v = random_volume(50, 23, 11, NULL, 7);
+	cb_volume *v = random_volume(nx, ny, nz, seed);
 	const int *nb = v->nbricks;
-	assert_int_equal(nb[0], 7);
-	assert_int_equal(nb[1], 3);
-	assert_int_equal(nb[2], 2);
+	assert_int_equal(nb[0], (nx + CB_BRICK - 1) / CB_BRICK);
+	assert_int_equal(nb[1], (ny + CB_BRICK - 1) / CB_BRICK);
+	assert_int_equal(nb[2], (nz + CB_BRICK - 1) / CB_BRICK);
 	const int size[3] = {CB_BRICK, CB_BRICK, CB_BRICK};
 	for (int bz = 0; bz < nb[2]; bz++)
 		for (int by = 0; by < nb[1]; by++)
@@ -147,31 +143,17 @@ static void test_brick_ranges(void **state)
 	cb_volume_free(v);
 }
 
-static void test_ranges(void **state)
+/* Brick ranges against a brute-force scan: own voxels, and with the
+ * one-voxel halo, for bricks cut short by the volume's edge too, and for
+ * a volume thinner than a brick. */
+static void test_brick_ranges(void **state)
 {
 	(void)state;
-	const int cuboid[3] = {16, 5, 3};
-	cb_volume *v = random_volume(50, 23, 11, cuboid, 99);
-	assert_int_equal(v->ncuboids[0], 4);
-	assert_int_equal(v->ncuboids[1], 5);
-	assert_int_equal(v->ncuboids[2], 4);
-	for (int cz = 0; cz < v->ncuboids[2]; cz++)
-		for (int cy = 0; cy < v->ncuboids[1]; cy++)
-			for (int cx = 0; cx < v->ncuboids[0]; cx++) {
-				const cb_range *r =
-				    &v->ranges[(cz * v->ncuboids[1] + cy) *
-						   v->ncuboids[0] +
-					       cx];
-				const int c[3] = {cx, cy, cz};
-				const cb_range want = scan_range(v, c, cuboid);
-				/* exact inside; the halo range may be wider
-				 * (conservative), never narrower */
-				assert_int_equal(r->lo, want.lo);
-				assert_int_equal(r->hi, want.hi);
-				assert_true(r->lo_halo <= want.lo_halo);
-				assert_true(r->hi_halo >= want.hi_halo);
-			}
-	cb_volume_free(v);
+	static const int shapes[][4] = {
+	    {50, 23, 11, 7}, {50, 23, 11, 99}, {3, 17, 5, 3}};
+	for (size_t k = 0; k < sizeof shapes / sizeof shapes[0]; k++)
+		check_brick_ranges(shapes[k][0], shapes[k][1], shapes[k][2],
+				   (unsigned)shapes[k][3]);
 }
 
 static void test_create_errors(void **state)
@@ -182,44 +164,42 @@ static void test_create_errors(void **state)
 	int zero[3] = {0, 4, 4}, huge[3] = {16384, 16384, 16384},
 	    over[3] = {16385, 1, 1}, small[3] = {64, 64, 64};
 	double bad_spacing[3] = {1, -2, 1};
-	assert_int_equal(cb_volume_create(&v, zero, NULL, NULL, 0, NULL, &err),
+	assert_int_equal(cb_volume_create(&v, zero, NULL, 0, NULL, &err),
 			 CB_E_TOO_LARGE);
 	assert_null(v);
 	assert_non_null(strstr(err.message, "dimension"));
-	assert_int_equal(cb_volume_create(&v, over, NULL, NULL, 0, NULL, &err),
+	assert_int_equal(cb_volume_create(&v, over, NULL, 0, NULL, &err),
 			 CB_E_TOO_LARGE);
 	/* 4 TiB: refused by the budget before any allocation */
-	assert_int_equal(
-	    cb_volume_create(&v, huge, NULL, NULL, 1u << 30, NULL, &err),
-	    CB_E_TOO_LARGE);
+	assert_int_equal(cb_volume_create(&v, huge, NULL, 1u << 30, NULL, &err),
+			 CB_E_TOO_LARGE);
 	assert_non_null(strstr(err.message, "allowed"));
 	assert_int_equal(
-	    cb_volume_create(&v, small, bad_spacing, NULL, 0, NULL, &err),
+	    cb_volume_create(&v, small, bad_spacing, 0, NULL, &err),
 	    CB_E_INVALID);
 	assert_non_null(strstr(err.message, "spacing"));
 	/* Anisotropy up to CB_MAX_SPACING_RATIO is fine, beyond it refused. */
 	double at_limit[3] = {0.01, 1, 0.5}, past_limit[3] = {1, 0.0099, 1};
-	assert_int_equal(
-	    cb_volume_create(&v, small, at_limit, NULL, 0, NULL, &err), CB_OK);
+	assert_int_equal(cb_volume_create(&v, small, at_limit, 0, NULL, &err),
+			 CB_OK);
 	cb_volume_free(v);
-	assert_int_equal(
-	    cb_volume_create(&v, small, past_limit, NULL, 0, NULL, &err),
-	    CB_E_INVALID);
+	assert_int_equal(cb_volume_create(&v, small, past_limit, 0, NULL, &err),
+			 CB_E_INVALID);
 	assert_null(v);
 	assert_non_null(strstr(err.message, "times the smallest"));
 	cb_failing_allocator fa;
-	for (long k = 0; k < 4; k++) {
+	for (long k = 0; k < 3; k++) {
 		cb_failing_allocator_init(&fa, k);
 		assert_int_equal(
-		    cb_volume_create(&v, small, NULL, NULL, 0, &fa.base, &err),
+		    cb_volume_create(&v, small, NULL, 0, &fa.base, &err),
 		    CB_E_NOMEM);
 		assert_null(v);
 		assert_int_equal(fa.live, 0);
 	}
 	cb_failing_allocator_init(&fa, -1);
-	assert_int_equal(
-	    cb_volume_create(&v, small, NULL, NULL, 0, &fa.base, &err), CB_OK);
-	assert_int_equal(fa.count, 4);
+	assert_int_equal(cb_volume_create(&v, small, NULL, 0, &fa.base, &err),
+			 CB_OK);
+	assert_int_equal(fa.count, 3); /* header, voxels, brick ranges */
 	assert_true(cb_volume_resident_bytes(v) >= 64 * 64 * 64);
 	cb_volume_free(v);
 	assert_int_equal(fa.live, 0);
@@ -230,7 +210,6 @@ int main(void)
 	const struct CMUnitTest tests[] = {
 	    cmocka_unit_test(test_layout_and_border),
 	    cmocka_unit_test(test_pitches_spread_cuboid_lines),
-	    cmocka_unit_test(test_ranges),
 	    cmocka_unit_test(test_brick_ranges),
 	    cmocka_unit_test(test_create_errors),
 	};

@@ -71,7 +71,6 @@ static uint64_t identity_of(const char *path, const struct stat *st,
 	h = catalog_hash(h, v->spacing, sizeof v->spacing);
 	h = catalog_hash(h, &v->window_lo, sizeof v->window_lo);
 	h = catalog_hash(h, &v->window_hi, sizeof v->window_hi);
-	h = catalog_hash(h, v->cuboid, sizeof v->cuboid);
 	return h;
 }
 

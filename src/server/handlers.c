@@ -98,8 +98,8 @@ static int handle_volumes(server *s, http_reply *rep)
 				      cJSON_CreateDoubleArray(win, 2));
 		cJSON_AddNumberToObject(o, "resident_bytes",
 					(double)cb_volume_resident_bytes(v));
-		cJSON_AddItemToObject(o, "cuboid", int3(v->cuboid));
-		cJSON_AddItemToObject(o, "ncuboids", int3(v->ncuboids));
+		cJSON_AddNumberToObject(o, "brick", CB_BRICK);
+		cJSON_AddItemToObject(o, "nbricks", int3(v->nbricks));
 		cJSON_AddNumberToObject(o, "load_ms",
 					(double)(long)(e->load_ms * 10) / 10);
 	}

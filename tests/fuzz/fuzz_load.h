@@ -42,8 +42,8 @@ static inline void fz_check_volume(const cb_volume *v)
 			 "dims[%d] = %d", a, v->dims[a]);
 		FZ_CHECK(isfinite(v->spacing[a]) && v->spacing[a] > 0,
 			 "spacing[%d] = %g", a, v->spacing[a]);
-		FZ_CHECK(v->cuboid[a] >= 1 && v->cuboid[a] <= v->dims[a],
-			 "cuboid[%d] = %d", a, v->cuboid[a]);
+		FZ_CHECK(v->nbricks[a] == (v->dims[a] + CB_BRICK - 1) / CB_BRICK,
+			 "nbricks[%d] = %d", a, v->nbricks[a]);
 	}
 	FZ_CHECK(memchr(v->name, '\0', sizeof v->name) != NULL,
 		 "name not terminated");
@@ -53,7 +53,7 @@ static inline void fz_check_volume(const cb_volume *v)
 		     v->window_lo <= v->window_hi,
 		 "window %g..%g", v->window_lo, v->window_hi);
 	/* Every voxel (and the replicated border, a copy of the edge)
-	 * within its cuboid's range: what empty-space skipping relies on. */
+	 * within its brick's range: what empty-space skipping relies on. */
 	if ((double)v->dims[0] * v->dims[1] * v->dims[2] > FZ_RENDER_MAX_VOXELS)
 		return;
 	for (int z = -1; z <= v->dims[2]; z++)
@@ -65,19 +65,20 @@ static inline void fz_check_volume(const cb_volume *v)
 					c[a] = c[a] >= v->dims[a]
 						   ? v->dims[a] - 1
 						   : c[a];
-					c[a] /= v->cuboid[a];
+					c[a] /= CB_BRICK;
 				}
 				const cb_range *r =
-				    &v->ranges[((size_t)c[2] * v->ncuboids[1] +
-						(size_t)c[1]) *
-						   v->ncuboids[0] +
-					       (size_t)c[0]];
+				    &v->brick_ranges[((size_t)c[2] *
+							  v->nbricks[1] +
+						      (size_t)c[1]) *
+							 v->nbricks[0] +
+						     (size_t)c[0]];
 				uint8_t s = cb_volume_voxel(v, x, y, z);
 				FZ_CHECK(s >= r->lo && s <= r->hi &&
 					     r->lo_halo <= r->lo &&
 					     r->hi <= r->hi_halo,
 					 "voxel (%d,%d,%d) = %d outside its "
-					 "cuboid's range %d..%d (halo %d..%d)",
+					 "brick's range %d..%d (halo %d..%d)",
 					 x, y, z, s, r->lo, r->hi, r->lo_halo,
 					 r->hi_halo);
 			}

@@ -22,8 +22,7 @@ int LLVMFuzzerInitialize(int *argc, char ***argv)
 	(void)argv;
 	const int dims[3] = {9, 7, 5};
 	const double spacing[3] = {1.0, 1.5, 0.75};
-	const int cuboid[3] = {4, 2, 2};
-	if (cb_volume_create(&g_vol, dims, spacing, cuboid, 0, NULL, NULL))
+	if (cb_volume_create(&g_vol, dims, spacing, 0, NULL, NULL))
 		abort();
 	for (int z = 0; z < dims[2]; z++)
 		for (int y = 0; y < dims[1]; y++) {
