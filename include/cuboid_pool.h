@@ -16,7 +16,9 @@ typedef struct cb_pool cb_pool;
 typedef void (*cb_pool_fn)(void *ctx, int index);
 
 /* Starts a pool of `threads` workers (>= 0; 0 runs every job on the
- * submitting thread alone). Returns NULL if threads cannot be created. */
+ * submitting thread alone). The submitting thread works on its job too,
+ * so a job runs on threads + 1 threads: for N threads in all, create
+ * N - 1 workers. Returns NULL if threads cannot be created. */
 cb_pool *cb_pool_create(int threads);
 
 /* Runs fn(ctx, i) for i in 0..n-1 and returns when all have finished.

@@ -12,6 +12,7 @@
 #include <stdatomic.h>
 #include <stdlib.h>
 #include <string.h>
+#include <time.h>
 
 /* Counts how often each index ran. */
 typedef struct counts {
@@ -269,6 +270,71 @@ static void test_results_visible(void **state)
 }
 
 /* Destroying a pool right after creating it joins idle workers. */
+/* The threads that ran a job's tasks. */
+typedef struct crew {
+	pthread_mutex_t lock;
+	pthread_t seen[16];
+	int distinct, want;
+	double give_up; /* when waiting tasks stop waiting */
+} crew;
+
+static double now_s(void)
+{
+	struct timespec ts;
+	clock_gettime(CLOCK_MONOTONIC, &ts);
+	return (double)ts.tv_sec + (double)ts.tv_nsec * 1e-9;
+}
+
+/* Notes the thread, then holds its task until `want` threads have shown
+ * up (or the job's 10 s have passed), so that no thread can run every
+ * task alone. */
+static void crew_task(void *ctx, int index)
+{
+	(void)index;
+	crew *c = ctx;
+	pthread_mutex_lock(&c->lock);
+	int known = 0;
+	for (int i = 0; i < c->distinct; i++)
+		known |= pthread_equal(c->seen[i], pthread_self());
+	if (!known && c->distinct < 16)
+		c->seen[c->distinct++] = pthread_self();
+	pthread_mutex_unlock(&c->lock);
+	for (;;) {
+		pthread_mutex_lock(&c->lock);
+		const int enough = c->distinct >= c->want;
+		pthread_mutex_unlock(&c->lock);
+		if (enough || now_s() > c->give_up)
+			return;
+		const struct timespec pause = {0, 100000};
+		nanosleep(&pause, NULL);
+	}
+}
+
+/* A pool of k workers runs a job on k + 1 threads: the workers and the
+ * caller. The tools rely on it (a pool for N threads in all is
+ * cb_pool_create(N - 1)); counting the caller twice had them run N + 1
+ * threads on N cores. */
+static void test_workers_plus_caller(void **state)
+{
+	(void)state;
+	for (int k = 1; k <= 3; k += 2) {
+		cb_pool *pool = cb_pool_create(k);
+		assert_non_null(pool);
+		crew c = {.distinct = 0};
+		pthread_mutex_init(&c.lock, NULL);
+		c.want = k + 1;
+		c.give_up = now_s() + 10.0;
+		cb_pool_run(pool, 4 * (k + 1), crew_task, &c);
+		assert_int_equal(c.distinct, k + 1);
+		int caller = 0;
+		for (int i = 0; i < c.distinct; i++)
+			caller |= pthread_equal(c.seen[i], pthread_self());
+		assert_true(caller);
+		pthread_mutex_destroy(&c.lock);
+		cb_pool_destroy(pool);
+	}
+}
+
 static void test_create_destroy(void **state)
 {
 	(void)state;
@@ -288,6 +354,7 @@ int main(void)
 	    cmocka_unit_test(test_concurrent_submitters),
 	    cmocka_unit_test(test_nested),
 	    cmocka_unit_test(test_results_visible),
+	    cmocka_unit_test(test_workers_plus_caller),
 	    cmocka_unit_test(test_create_destroy),
 	};
 	return cmocka_run_group_tests(tests, NULL, NULL);

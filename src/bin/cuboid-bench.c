@@ -15,9 +15,9 @@ static const char USAGE[] =
     "                    [--frames K] [--threads N] [options]\n"
     "  --frames K      timed frames per (algorithm, view), K >= 1\n"
     "                  (default 5), after one warm-up frame each\n"
-    "  --threads LIST  worker threads, or a comma list of up to 4 counts\n"
-    "                  to run side by side, interleaved like --isa\n"
-    "                  (default 1)\n"
+    "  --threads LIST  threads rendering a frame, or a comma list of up to\n"
+    "                  4 counts to run side by side, interleaved like\n"
+    "                  --isa (default 1)\n"
     "  --algos LIST    comma list of pixel,tiled,cuboid (default all)\n"
     "  --views SET     all (26 axis/edge/corner directions + 6 oblique),\n"
     "                  axis, oblique or quick (6 views) (default all)\n"
@@ -351,7 +351,7 @@ int main(int argc, char **argv)
 	cb_parallel_for pfs[4];
 	int pools_ok = 1;
 	for (int k = 0; k < nthr; k++) {
-		pools[k] = cb_pool_create(threads[k] > 1 ? threads[k] : 0);
+		pools[k] = cb_pool_create(threads[k] - 1);
 		pfs[k] = (cb_parallel_for){cb_pool_parallel_for, pools[k]};
 		pools_ok &= pools[k] != NULL;
 	}

@@ -43,7 +43,8 @@ static const char USAGE[] =
     "  --scalar         the paper's scalar loop, one ray at a time\n"
     "  --isa I          sample loop: auto (default), scalar, avx2 or avx512\n"
     "                   (the same image; one the CPU lacks is an error)\n"
-    "  --threads N      worker threads (default: online cores)\n"
+    "  --threads N      threads rendering the frame (default: online\n"
+    "                   cores)\n"
     "  --window LO:HI   source values mapped to 0..255 for non-uint8 data\n"
     "                   (default: 0.5-99.5 percentile range)\n"
     "  --repeat K       render K times after a warm-up and print the\n"
@@ -197,7 +198,7 @@ int main(int argc, char **argv)
 		cb_volume_free(vol);
 		return 2;
 	}
-	cb_pool *pool = cb_pool_create(threads > 1 ? threads : 0);
+	cb_pool *pool = cb_pool_create(threads - 1);
 	if (!pool) {
 		fprintf(stderr, "%s: cannot start %d threads\n", prog, threads);
 		cb_volume_free(vol);
