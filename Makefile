@@ -31,9 +31,10 @@ TEST_SRC   := $(wildcard tests/test_*.c)
 TEST_BIN   := $(TEST_SRC:tests/%.c=$(BUILD)/tests/%)
 TOOLS      := $(BUILD)/cuboid-render $(BUILD)/cuboid-bench $(BUILD)/cuboid-phantom
 SERVER_BIN := $(if $(wildcard src/server/main.c),$(BUILD)/cuboidd)
+BENCH_BIN  := $(BUILD)/schedule
 
 .PHONY: all tools tests test run deps volumes clean format lint
-all: $(BUILD)/libcuboid.a $(TOOLS) $(SERVER_BIN) $(TEST_BIN)
+all: $(BUILD)/libcuboid.a $(TOOLS) $(SERVER_BIN) $(TEST_BIN) $(BENCH_BIN)
 tools: $(TOOLS)
 tests: $(TEST_BIN)
 
@@ -50,6 +51,11 @@ $(BUILD)/libcuboidd.a: $(SERVER_OBJ)
 	ar rcs $@ $^
 
 $(BUILD)/cuboid-%: $(BUILD)/obj/src/bin/cuboid-%.o $(BUILD)/libcuboid.a
+	$(CC) $(LDFLAGS) -o $@ $^ $(LIB_LIBS)
+
+# bench/schedule.c: the thread speed-up a frame's task split allows
+# (docs/BENCHMARKS.md, section 6).
+$(BUILD)/schedule: $(BUILD)/obj/bench/schedule.o $(BUILD)/libcuboid.a
 	$(CC) $(LDFLAGS) -o $@ $^ $(LIB_LIBS)
 
 $(BUILD)/cuboidd: $(BUILD)/obj/src/server/main.o $(BUILD)/libcuboidd.a $(BUILD)/libcuboid.a
@@ -76,7 +82,7 @@ run: deps
 	@scripts/run-server.sh $(BUILD)
 
 format:
-	clang-format -i include/*.h src/*.c src/*.h src/bin/*.c src/server/*.c src/server/*.h tests/*.c tests/*.h 2>/dev/null || true
+	clang-format -i include/*.h src/*.c src/*.h src/bin/*.c src/server/*.c src/server/*.h tests/*.c tests/*.h bench/schedule.c 2>/dev/null || true
 
 lint:
 	cppcheck --quiet --error-exitcode=1 --enable=warning,performance,portability \
