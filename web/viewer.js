@@ -391,7 +391,7 @@
     if (!v) { ui.info.textContent = ''; return; }
     const mib = (v.resident_bytes / 1048576).toFixed(1);
     ui.info.textContent = `${v.name}: ${v.dims.join('×')} ${v.source_type}, ` +
-      `cuboid ${v.cuboid.join('×')}, ${mib} MiB resident`;
+      `${v.nbricks.join('×')} bricks of ${v.brick}³, ${mib} MiB resident`;
   }
 
   function option(sel, value, text) {

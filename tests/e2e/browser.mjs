@@ -77,6 +77,9 @@ try {
   const presets = await page.$$eval('#tf option', (o) => o.map((x) => x.value));
   check('pickers populated from /volumes and /tf', volumes.length >= 1 && presets.includes('grey'),
     `volumes ${volumes.join(',')}; presets ${presets.join(',')}`);
+  // The info line is built from /volumes' fields: a renamed field shows here.
+  const info = await page.textContent('#info');
+  check('volume info line from /volumes', /^\S+: \d+×\d+×\d+ \w+, \d+×\d+×\d+ bricks of \d+³, [\d.]+ MiB resident$/.test(info), info);
   const render0 = await page.textContent('#t-render');
   check('timing panel shows render ms', Number.isFinite(parseFloat(render0)), render0);
 
