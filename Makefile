@@ -86,7 +86,8 @@ format:
 
 lint:
 	cppcheck --quiet --error-exitcode=1 --enable=warning,performance,portability \
-		--inline-suppr --suppress=missingIncludeSystem -Iinclude -Isrc src tests
+		--inline-suppr --suppress=missingIncludeSystem -Iinclude -Isrc src tests \
+		bench/schedule.c
 
 clean:
 	rm -rf $(BUILD)

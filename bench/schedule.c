@@ -24,7 +24,6 @@
 #include <stdlib.h>
 #include <time.h>
 
-#define MAX_TASKS 65536
 #define FRAMES 5
 
 static double now_s(void)
@@ -71,6 +70,14 @@ static void run_timed(void *self, int n, cb_task_fn fn, void *ctx)
 	t->tasks += n;
 }
 
+/* A whole number in lo..hi, or -1. */
+static long parse_count(const char *s, long lo, long hi)
+{
+	char *end;
+	const long v = strtol(s, &end, 10);
+	return end != s && *end == '\0' && v >= lo && v <= hi ? v : -1;
+}
+
 static int cmp_double(const void *a, const void *b)
 {
 	const double x = *(const double *)a, y = *(const double *)b;
@@ -84,11 +91,12 @@ int main(int argc, char **argv)
 			"usage: schedule VOLUME [THREADS] [TASK_TILE]\n");
 		return 2;
 	}
-	const int threads = argc > 2 ? atoi(argv[2]) : 2;
-	const int task_tile = argc > 3 ? atoi(argv[3]) : 64;
-	if (threads < 1 || threads > 1024 || task_tile < 1) {
+	const int threads = argc > 2 ? (int)parse_count(argv[2], 1, 1024) : 2;
+	const int task_tile =
+	    argc > 3 ? (int)parse_count(argv[3], 1, 4096) : 64;
+	if (threads < 0 || task_tile < 0) {
 		fprintf(stderr, "schedule: THREADS must be 1..1024 and "
-				"TASK_TILE positive\n");
+				"TASK_TILE 1..4096\n");
 		return 2;
 	}
 	cb_volume *vol;

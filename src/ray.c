@@ -455,7 +455,7 @@ static AVX2 __m128 pos4(__m128 p0, __m128 r, __m128i n)
 		first_;                                                        \
 	})
 
-/* Lanes of m where a > b (signed 32-bit). */
+/* The lanes where a > b (signed 32-bit), as bits. */
 static AVX2 unsigned gt4i(__m128i a, __m128i b)
 {
 	return (unsigned)_mm_movemask_ps(

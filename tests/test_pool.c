@@ -269,7 +269,6 @@ static void test_results_visible(void **state)
 	cb_pool_destroy(pool);
 }
 
-/* Destroying a pool right after creating it joins idle workers. */
 /* The threads that ran a job's tasks. */
 typedef struct crew {
 	pthread_mutex_t lock;
@@ -335,6 +334,7 @@ static void test_workers_plus_caller(void **state)
 	}
 }
 
+/* Destroying a pool right after creating it joins idle workers. */
 static void test_create_destroy(void **state)
 {
 	(void)state;

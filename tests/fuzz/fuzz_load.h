@@ -42,7 +42,8 @@ static inline void fz_check_volume(const cb_volume *v)
 			 "dims[%d] = %d", a, v->dims[a]);
 		FZ_CHECK(isfinite(v->spacing[a]) && v->spacing[a] > 0,
 			 "spacing[%d] = %g", a, v->spacing[a]);
-		FZ_CHECK(v->nbricks[a] == (v->dims[a] + CB_BRICK - 1) / CB_BRICK,
+		FZ_CHECK(v->nbricks[a] ==
+			     (v->dims[a] + CB_BRICK - 1) / CB_BRICK,
 			 "nbricks[%d] = %d", a, v->nbricks[a]);
 	}
 	FZ_CHECK(memchr(v->name, '\0', sizeof v->name) != NULL,
