@@ -100,17 +100,21 @@ first=$(perl -MIO::Socket::INET -e '
 	}
 	print((split /\r\n/, $got)[0] // "");' "$port" 2>/dev/null || true)
 case "$first" in "HTTP/1.1 408"*) ;; *) echo "server-valgrind.sh: trickling client got '$first', want 408" >&2; fail=1 ;; esac
-# Frames still rendering and queued (and some refused) at SIGTERM.
+# Frames still rendering and queued (and some refused) at SIGTERM. Each
+# frame must outlast a /stats round trip under memcheck: 512 x 512 at
+# half-voxel steps takes about a second there (256 x 256 at full steps
+# became short enough, once the AVX2 set-up sped up, to finish between
+# two polls), still inside the 3 s deadline.
 for a in 1 2 3 4 5 6; do
-	curl -s -o /dev/null "$URL/render?w=256&h=256&interp=linear&az=$a" &
+	curl -s -o /dev/null "$URL/render?w=512&h=512&interp=linear&step=0.5&az=$a" &
 done
 # Wait (at most 10 s) until frames are really rendering, then stop.
 i=0
 running=0
-while [ $i -lt 100 ]; do
+while [ $i -lt 200 ]; do
 	running=$(curl -s "$URL/stats" | sed -n 's/.*"running":\([0-9]*\).*/\1/p')
 	[ "${running:-0}" -ge 1 ] && break
-	sleep 0.1
+	sleep 0.05
 	i=$((i + 1))
 done
 [ "${running:-0}" -ge 1 ] || { echo "server-valgrind.sh: no frame in flight at SIGTERM" >&2; fail=1; }
