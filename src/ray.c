@@ -376,6 +376,49 @@ __attribute__((target("avx2"))) static void lines_avx2(const cb_frame *f,
 	}
 }
 
+/* What a vector interval search found for lanes k of lines j + k: p0, r
+ * and the interval [lo, end); the lanes that meet the volume, and those it
+ * left to interval_of. */
+typedef struct lane_results {
+	float p0[3][8], r[3][8];
+	int32_t lo[8], end[8];
+	unsigned hit, unsettled;
+} lane_results;
+
+/* Writes the lanes of valid to out with cb_ray_setup's bytes: unsettled
+ * ones through interval_of; a miss gets its colour and n = n_end = 0, and
+ * in out->rays keeps its p0 and r, as interval_of leaves them. */
+static void put_lanes(const cb_frame *f, const row_lines *rl, int j,
+		      unsigned valid, const lane_results *lr,
+		      const row_out *out)
+{
+	for (unsigned m = valid; m; m &= m - 1) {
+		const int k = __builtin_ctz(m);
+		cb_ray ray;
+		memset(&ray, 0, sizeof ray);
+		cb_ray *dst = out->rs ? &ray : &out->rays[j + k];
+		if (lr->unsettled >> k & 1) {
+			ray_line l;
+			line_get(rl, j + k, &l);
+			interval_of(f, &l, dst);
+		} else {
+			dst->c[0] = dst->c[1] = dst->c[2] = 0.0f;
+			dst->c[3] = 1.0f;
+			dst->n = dst->n_end = 0;
+			if (lr->hit >> k & 1) {
+				for (int a = 0; a < 3; a++) {
+					dst->p0[a] = lr->p0[a][k];
+					dst->r[a] = lr->r[a][k];
+				}
+				dst->n = lr->lo[k];
+				dst->n_end = lr->end[k];
+			}
+		}
+		if (out->rs)
+			cb_rays_put(out->rs, out->i0 + j + k, dst);
+	}
+}
+
 #define AVX2 __attribute__((target("avx2"), always_inline)) inline
 
 /* The lanes of a 4-bit mask as all-ones lanes of a vector (AVX2 has no
@@ -570,39 +613,16 @@ intervals_avx2(const cb_frame *f, const row_lines *rl, int j, unsigned valid,
 		}
 	}
 	hit &= gt4i(end, lo);
-	_Alignas(16) float p0s[3][4], rs[3][4];
-	_Alignas(16) int32_t los[4], ends[4];
+	_Alignas(32) lane_results lr;
 	for (int a = 0; a < 3; a++) {
-		_mm_store_ps(p0s[a], p0[a]);
-		_mm_store_ps(rs[a], rf[a]);
+		_mm_store_ps(lr.p0[a], p0[a]);
+		_mm_store_ps(lr.r[a], rf[a]);
 	}
-	_mm_store_si128((__m128i *)(void *)los, lo);
-	_mm_store_si128((__m128i *)(void *)ends, end);
-	for (unsigned m = valid; m; m &= m - 1) {
-		const int k = __builtin_ctz(m);
-		cb_ray ray;
-		memset(&ray, 0, sizeof ray);
-		cb_ray *dst = out->rs ? &ray : &out->rays[j + k];
-		if (unsettled >> k & 1) {
-			ray_line l;
-			line_get(rl, j + k, &l);
-			interval_of(f, &l, dst);
-		} else {
-			dst->c[0] = dst->c[1] = dst->c[2] = 0.0f;
-			dst->c[3] = 1.0f;
-			dst->n = dst->n_end = 0;
-			if (hit >> k & 1) {
-				for (int a = 0; a < 3; a++) {
-					dst->p0[a] = p0s[a][k];
-					dst->r[a] = rs[a][k];
-				}
-				dst->n = los[k];
-				dst->n_end = ends[k];
-			}
-		}
-		if (out->rs)
-			cb_rays_put(out->rs, out->i0 + j + k, dst);
-	}
+	_mm_store_si128((__m128i *)(void *)lr.lo, lo);
+	_mm_store_si128((__m128i *)(void *)lr.end, end);
+	lr.hit = hit;
+	lr.unsettled = unsettled;
+	put_lanes(f, rl, j, valid, &lr, out);
 }
 
 #define TARGET_AVX512 target("avx512f,avx512vl,avx512dq")
@@ -819,37 +839,16 @@ intervals_avx512(const cb_frame *f, const row_lines *rl, int j, __mmask8 valid,
 		}
 		return;
 	}
-	cb_ray *rays = out->rays;
-	_Alignas(32) float p0s[3][8], rs[3][8];
-	_Alignas(32) int32_t los[8], ends[8];
+	_Alignas(32) lane_results lr;
 	for (int a = 0; a < 3; a++) {
-		_mm256_store_ps(p0s[a], p0[a]);
-		_mm256_store_ps(rs[a], rf[a]);
+		_mm256_store_ps(lr.p0[a], p0[a]);
+		_mm256_store_ps(lr.r[a], rf[a]);
 	}
-	_mm256_store_si256((__m256i *)(void *)los, lo);
-	_mm256_store_si256((__m256i *)(void *)ends, end);
-	for (unsigned m = valid; m; m &= m - 1) {
-		const int k = __builtin_ctz(m);
-		cb_ray *ray = &rays[j + k];
-		if (unsettled >> k & 1) {
-			ray_line l;
-			line_get(rl, j + k, &l);
-			interval_of(f, &l, ray);
-			continue;
-		}
-		ray->c[0] = ray->c[1] = ray->c[2] = 0.0f;
-		ray->c[3] = 1.0f;
-		if (!(hit >> k & 1)) {
-			ray->n = ray->n_end = 0;
-			continue;
-		}
-		for (int a = 0; a < 3; a++) {
-			ray->p0[a] = p0s[a][k];
-			ray->r[a] = rs[a][k];
-		}
-		ray->n = los[k];
-		ray->n_end = ends[k];
-	}
+	_mm256_store_si256((__m256i *)(void *)lr.lo, lo);
+	_mm256_store_si256((__m256i *)(void *)lr.end, end);
+	lr.hit = hit;
+	lr.unsettled = unsettled;
+	put_lanes(f, rl, j, valid, &lr, out);
 }
 #endif
 
