@@ -388,9 +388,9 @@ typedef struct lane_results {
 /* Writes the lanes of valid to out with cb_ray_setup's bytes: unsettled
  * ones through interval_of; a miss gets its colour and n = n_end = 0, and
  * in out->rays keeps its p0 and r, as interval_of leaves them. */
-static void put_lanes(const cb_frame *f, const row_lines *rl, int j,
-		      unsigned valid, const lane_results *lr,
-		      const row_out *out)
+static inline __attribute__((always_inline)) void
+put_lanes(const cb_frame *f, const row_lines *rl, int j, unsigned valid,
+	  const lane_results *lr, const row_out *out)
 {
 	for (unsigned m = valid; m; m &= m - 1) {
 		const int k = __builtin_ctz(m);
