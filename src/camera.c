@@ -11,13 +11,13 @@
 
 static const double DEG = 3.14159265358979323846 / 180.0;
 
-double cb_camera_fit_distance(double fov_deg)
+double cb__camera_fit_distance(double fov_deg)
 {
 	return 1.0 / sin(0.5 * fov_deg * DEG);
 }
 
-void cb_camera_setup(const cb_camera *cam, const cb_volume *vol,
-		     double sample_distance, cb_frame *f)
+void cb__camera_setup(const cb_camera *cam, const cb_volume *vol,
+		      double sample_distance, cb__frame *f)
 {
 	double centre[3], radius2 = 0.0;
 	for (int a = 0; a < 3; a++) {
@@ -29,7 +29,7 @@ void cb_camera_setup(const cb_camera *cam, const cb_volume *vol,
 	const double az = cam->azimuth_deg * DEG, el = cam->elevation_deg * DEG;
 	/* From the centre toward the eye. */
 	const double out[3] = {cos(el) * sin(az), -cos(el) * cos(az), sin(el)};
-	const double fit = cb_camera_fit_distance(cam->fov_deg);
+	const double fit = cb__camera_fit_distance(cam->fov_deg);
 	const double dist = cam->distance > 0 ? cam->distance : fit;
 	for (int a = 0; a < 3; a++) {
 		f->eye[a] = centre[a] + dist * radius * out[a];
@@ -73,8 +73,8 @@ void cb_camera_setup(const cb_camera *cam, const cb_volume *vol,
 	f->pitch_z = (ptrdiff_t)vol->pitch_z;
 }
 
-void cb_camera_project(const cb_frame *f, const double p[3], double *depth,
-		       double *sx, double *sy)
+void cb__camera_project(const cb__frame *f, const double p[3], double *depth,
+			double *sx, double *sy)
 {
 	double rel[3] = {p[0] - f->eye[0], p[1] - f->eye[1], p[2] - f->eye[2]};
 	double z = rel[0] * f->fwd[0] + rel[1] * f->fwd[1] + rel[2] * f->fwd[2];
@@ -87,7 +87,7 @@ void cb_camera_project(const cb_frame *f, const double p[3], double *depth,
 	*sy = 0.5 * f->height - y / scale;
 }
 
-void cb_camera_to_view(const cb_frame *f, const double p[3], double v[3])
+void cb__camera_to_view(const cb__frame *f, const double p[3], double v[3])
 {
 	double rel[3] = {p[0] - f->eye[0], p[1] - f->eye[1], p[2] - f->eye[2]};
 	v[0] =
@@ -96,8 +96,8 @@ void cb_camera_to_view(const cb_frame *f, const double p[3], double v[3])
 	v[2] = rel[0] * f->fwd[0] + rel[1] * f->fwd[1] + rel[2] * f->fwd[2];
 }
 
-void cb_camera_view_to_screen(const cb_frame *f, const double v[3], double *sx,
-			      double *sy)
+void cb__camera_view_to_screen(const cb__frame *f, const double v[3],
+			       double *sx, double *sy)
 {
 	double scale = f->ortho ? f->pixel_size : v[2] * f->pixel_size;
 	*sx = 0.5 * f->width + v[0] / scale;

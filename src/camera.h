@@ -6,23 +6,23 @@
 
 /* Distance (in bounding-sphere radii) at which the sphere just fills the
  * shorter image side for a field of view of fov_deg. */
-double cb_camera_fit_distance(double fov_deg);
+double cb__camera_fit_distance(double fov_deg);
 
 /* Fills the camera, volume and step fields of f (not the table). */
-void cb_camera_setup(const cb_camera *cam, const cb_volume *vol,
-		     double sample_distance, cb_frame *f);
+void cb__camera_setup(const cb_camera *cam, const cb_volume *vol,
+		      double sample_distance, cb__frame *f);
 
 /* World point p -> depth along the view axis and continuous pixel
  * coordinates (pixel (i, j) has its centre at (i + 0.5, j + 0.5)).
  * For perspective the result is meaningful only for depth > 0. */
-void cb_camera_project(const cb_frame *f, const double p[3], double *depth,
-		       double *sx, double *sy);
+void cb__camera_project(const cb__frame *f, const double p[3], double *depth,
+			double *sx, double *sy);
 
 /* World point -> view coordinates (right, up, depth). */
-void cb_camera_to_view(const cb_frame *f, const double p[3], double v[3]);
+void cb__camera_to_view(const cb__frame *f, const double p[3], double v[3]);
 
 /* View coordinates (depth > 0 for perspective) -> pixel coordinates. */
-void cb_camera_view_to_screen(const cb_frame *f, const double v[3], double *sx,
-			      double *sy);
+void cb__camera_view_to_screen(const cb__frame *f, const double v[3],
+			       double *sx, double *sy);
 
 #endif

@@ -24,36 +24,44 @@
 #include <stdint.h>
 
 /* Classified sample: colour premultiplied by opacity, and transparency. */
-typedef struct cb_rgbt {
+typedef struct cb__rgbt {
 	float r, g, b, t;
-} cb_rgbt;
+} cb__rgbt;
 
 /* Linear interpolation classifies at quarter-value resolution. */
-#define CB_LINEAR_TABLE_SCALE 4.0f
-#define CB_LINEAR_TABLE_SIZE (255 * 4 + 1)
+#define CB__LINEAR_TABLE_SCALE 4.0f
+#define CB__LINEAR_TABLE_SIZE (255 * 4 + 1)
 /* Allocated table entries: the larger table plus its identity entries. */
-#define CB_TABLE_ENTRIES 1024
+#define CB__TABLE_ENTRIES 1024
 
 /* State of one ray: where its samples are and how far it has got. */
-typedef struct cb_ray {
+typedef struct cb__ray {
 	float p0[3];   /* sample 0: the far end (back to front) or the near
 			  end (front to back) */
 	float r[3];    /* pos(n) = p0 - n * r */
 	float c[4];    /* colour so far; c[3]: transmittance (front to back) */
 	int32_t n;     /* next sample to composite */
 	int32_t n_end; /* one past the last sample */
-} cb_ray;
+} cb__ray;
 
-typedef struct cb_frame {
+/* What a ray does with its samples: the kernels are specialised for each
+ * mode. Compositing back to front (the paper's c = c * t + ca) or front to
+ * back (c += T * ca, T *= t, with early ray termination). */
+typedef enum cb__mode {
+	CB__MODE_BTF, /* composite, far end first */
+	CB__MODE_FTB  /* composite, eye first, early termination */
+} cb__mode;
+
+typedef struct cb__frame {
 	/* Volume, as the kernels see it. */
 	const uint8_t *origin;
 	ptrdiff_t pitch_y, pitch_z;
 	int dims[3];
 	double spacing[3];
 
-	/* Classification: 256 entries (nearest) or CB_LINEAR_TABLE_SIZE. */
+	/* Classification: 256 entries (nearest) or CB__LINEAR_TABLE_SIZE. */
 	cb_interp interp;
-	const cb_rgbt *table;
+	const cb__rgbt *table;
 
 	/* Camera, in world units. */
 	int width, height;
@@ -70,7 +78,7 @@ typedef struct cb_frame {
 				  clip of perspective rays */
 	cb_isa isa;	       /* the sample loop: scalar, or 8 (AVX2) or 16
 				  (AVX-512) rays at a time; never auto */
-	int ftb;	       /* front to back: samples from the eye outward */
+	cb__mode mode;	       /* what a ray does with its samples */
 	float t_min;	       /* front to back: a ray terminates once its
 				  transmittance falls below this (0: never) */
 	const cb_volume *vol;
@@ -82,28 +90,35 @@ typedef struct cb_frame {
 	 * bytes of slack follow the last brick (lanes load a dword). */
 	const uint8_t *leap_shift;
 	int32_t brick_pitch_y, brick_pitch_z; /* bricks per row, per slice */
-} cb_frame;
+} cb__frame;
+
+/* Whether a ray's sample 0 is its near end (the eye's side): every mode
+ * but back-to-front compositing walks from the eye outward. */
+static inline int cb__near_first(const cb__frame *f)
+{
+	return f->mode != CB__MODE_BTF;
+}
 
 /* Sets up the ray through the centre of pixel (px, py). The ray meets the
  * volume iff ray->n < ray->n_end afterwards. Defined in ray.c. */
-void cb_ray_setup(const cb_frame *f, int px, int py, cb_ray *ray);
+void cb__ray_setup(const cb__frame *f, int px, int py, cb__ray *ray);
 
 /* The rays of pixels px0 .. px0 + count - 1 of row py, the same bits as
- * cb_ray_setup one by one, set up several at a time (vector code where
+ * cb__ray_setup one by one, set up several at a time (vector code where
  * f->isa is not scalar: the lines with AVX2, the intervals with f->isa's
  * instruction set). */
-void cb_ray_setup_row(const cb_frame *f, int px0, int py, int count,
-		      cb_ray *rays);
+void cb__ray_setup_row(const cb__frame *f, int px0, int py, int count,
+		       cb__ray *rays);
 
 /* The sample position along one axis (see the contract above). */
-static inline float cb_pos(float p0, float r, int32_t n)
+static inline float cb__pos(float p0, float r, int32_t n)
 {
 	return p0 - (float)n * r;
 }
 
 /* Nearest sampling: the voxel containing the point (x, y, z >= 0). */
-static inline const cb_rgbt *cb_classify_nearest(const cb_frame *f, float x,
-						 float y, float z)
+static inline const cb__rgbt *cb__classify_nearest(const cb__frame *f, float x,
+						   float y, float z)
 {
 	ptrdiff_t i = (ptrdiff_t)(int)x + (ptrdiff_t)(int)y * f->pitch_y +
 		      (ptrdiff_t)(int)z * f->pitch_z;
@@ -112,8 +127,8 @@ static inline const cb_rgbt *cb_classify_nearest(const cb_frame *f, float x,
 
 /* Trilinear sampling between voxel centres (voxel i's centre is at i+0.5),
  * then classification of the interpolated value. Reads the border. */
-static inline const cb_rgbt *cb_classify_linear(const cb_frame *f, float x,
-						float y, float z)
+static inline const cb__rgbt *cb__classify_linear(const cb__frame *f, float x,
+						  float y, float z)
 {
 	/* Shift by +1 into border-inclusive coordinates so that truncation
 	 * is floor (the coordinate is >= 0.5 there). */
@@ -134,22 +149,22 @@ static inline const cb_rgbt *cb_classify_linear(const cb_frame *f, float x,
 	float b0 = a00 + fy * (a10 - a00);
 	float b1 = a01 + fy * (a11 - a01);
 	float v = b0 + fz * (b1 - b0);
-	return &f->table[(int)(v * CB_LINEAR_TABLE_SCALE + 0.5f)];
+	return &f->table[(int)(v * CB__LINEAR_TABLE_SCALE + 0.5f)];
 }
 
 /* Composites sample n of ray state (p0, r) into colour c (c[3]: the
  * transmittance, front to back). Returns nonzero if the ray terminates. */
 static inline __attribute__((always_inline)) int
-cb_composite(const cb_frame *f, cb_interp interp, const float p0[3],
-	     const float r[3], int32_t n, float c[4])
+cb__composite(const cb__frame *f, cb_interp interp, const float p0[3],
+	      const float r[3], int32_t n, float c[4])
 {
-	float x = cb_pos(p0[0], r[0], n);
-	float y = cb_pos(p0[1], r[1], n);
-	float z = cb_pos(p0[2], r[2], n);
-	const cb_rgbt *s = interp == CB_INTERP_LINEAR
-			       ? cb_classify_linear(f, x, y, z)
-			       : cb_classify_nearest(f, x, y, z);
-	if (f->ftb) {
+	float x = cb__pos(p0[0], r[0], n);
+	float y = cb__pos(p0[1], r[1], n);
+	float z = cb__pos(p0[2], r[2], n);
+	const cb__rgbt *s = interp == CB_INTERP_LINEAR
+				? cb__classify_linear(f, x, y, z)
+				: cb__classify_nearest(f, x, y, z);
+	if (f->mode == CB__MODE_FTB) {
 		const float T = c[3];
 		c[0] = c[0] + T * s->r;
 		c[1] = c[1] + T * s->g;
@@ -169,27 +184,27 @@ cb_composite(const cb_frame *f, cb_interp interp, const float p0[3],
  * skip (> n, <= n_end; every one skipped is the identity), else n.
  * skip.c; the vector loops do the same lane by lane.
  */
-int32_t cb_leap(const cb_frame *f, const float p0[3], const float r[3],
-		int32_t n, int32_t n_end);
+int32_t cb__leap(const cb__frame *f, const float p0[3], const float r[3],
+		 int32_t n, int32_t n_end);
 
 /* Composites the rest of a ray, from ray->n to ray->n_end, skipping empty
  * space if the frame does (adding the samples skipped to *leapt). */
 static inline __attribute__((always_inline)) void
-cb_march_to_end(const cb_frame *f, cb_interp interp, cb_ray *ray,
-		long long *leapt)
+cb__march_to_end(const cb__frame *f, cb_interp interp, cb__ray *ray,
+		 long long *leapt)
 {
 	float c[4] = {ray->c[0], ray->c[1], ray->c[2], ray->c[3]};
 	for (int32_t n = ray->n; n < ray->n_end;) {
 		if (f->leap_shift) {
 			const int32_t m =
-			    cb_leap(f, ray->p0, ray->r, n, ray->n_end);
+			    cb__leap(f, ray->p0, ray->r, n, ray->n_end);
 			if (m != n) {
 				*leapt += m - n;
 				n = m;
 				continue;
 			}
 		}
-		if (cb_composite(f, interp, ray->p0, ray->r, n, c))
+		if (cb__composite(f, interp, ray->p0, ray->r, n, c))
 			break;
 		n++;
 	}
@@ -199,7 +214,7 @@ cb_march_to_end(const cb_frame *f, cb_interp interp, cb_ray *ray,
 }
 
 /* Final colour of a ray as bytes. */
-static inline void cb_store_pixel(const cb_ray *ray, uint8_t *rgb)
+static inline void cb__store_pixel(const cb__ray *ray, uint8_t *rgb)
 {
 	for (int k = 0; k < 3; k++) {
 		float v = ray->c[k];
@@ -209,27 +224,28 @@ static inline void cb_store_pixel(const cb_ray *ray, uint8_t *rgb)
 }
 
 /* Per-task counters, summed by cb_render. */
-typedef struct cb_task_stats {
+typedef struct cb__task_stats {
 	long long rays, samples, skipped, cuboids, resumes, late_rays;
-} cb_task_stats;
+} cb__task_stats;
 
 /* Traversals (render_pixel.c, render_cuboid.c). Each renders the whole
  * frame with tasks over pf and returns CB_OK or CB_E_NOMEM. */
-struct cb_render_job;
-int cb_render_pixel_order(const cb_frame *f, const cb_render_params *p,
-			  const cb_parallel_for *pf, uint8_t *rgb,
-			  cb_task_stats *total);
-int cb_render_cuboid_order(const cb_frame *f, const cb_render_params *p,
+struct cb__render_job;
+int cb__render_pixel_order(const cb__frame *f, const cb_render_params *p,
 			   const cb_parallel_for *pf, uint8_t *rgb,
-			   cb_task_stats *total);
+			   cb__task_stats *total);
+int cb__render_cuboid_order(const cb__frame *f, const cb_render_params *p,
+			    const cb_parallel_for *pf, uint8_t *rgb,
+			    cb__task_stats *total);
 
 /* The cuboid size cuboid order uses for this frame: params->cuboid when
  * given, else a view-dependent shape of params->cuboid_budget voxels, else
  * (budget 0) the paper's 128 x 8 x 8; clamped to the volume. */
-void cb_cuboid_shape(const cb_frame *f, const cb_render_params *p, int size[3]);
+void cb__cuboid_shape(const cb__frame *f, const cb_render_params *p,
+		      int size[3]);
 
 /* Runs fn over n tasks with pf, or serially when pf is NULL. */
-void cb_parallel_run(const cb_parallel_for *pf, int n, cb_task_fn fn,
-		     void *ctx);
+void cb__parallel_run(const cb_parallel_for *pf, int n, cb_task_fn fn,
+		      void *ctx);
 
 #endif /* CUBOID_FRAME_H */

@@ -12,12 +12,12 @@
 /* State of a block of rays, one array per field, so that the state of 8
  * consecutive rays loads as one vector. Arrays hold `capacity` entries:
  * a multiple of 16 with room for a vector load past the last ray. */
-typedef struct cb_rays {
+typedef struct cb__rays {
 	float *p0[3], *r[3], *c[4];
 	int32_t *n, *n_end;
 	int capacity;
 	long long leapt; /* samples the vector loops skipped (empty space) */
-} cb_rays;
+} cb__rays;
 
 /* Empty-space lookups the vector loops leave out after one that found no
  * lane in empty space. A lookup is a gather, about a tenth of a sample's
@@ -27,26 +27,26 @@ typedef struct cb_rays {
  * measured 0.91-0.95x the frame time of a lookup every step (ch2, 256^3
  * and 512^3 phantoms, linear); 7 and a doubling back-off were no better
  * on the phantoms. */
-#define CB_LEAP_IDLE 3
+#define CB__LEAP_IDLE 3
 
-/* Bytes of memory cb_rays_init needs for count rays. */
-static inline int cb_rays_capacity(int count)
+/* Bytes of memory cb__rays_init needs for count rays. */
+static inline int cb__rays_capacity(int count)
 {
 	/* Room for a vector load of 8 starting at the last ray. */
 	return (count + 8 + 15) / 16 * 16;
 }
 
-static inline size_t cb_rays_bytes(int count)
+static inline size_t cb__rays_bytes(int count)
 {
-	return (size_t)cb_rays_capacity(count) * 12 * sizeof(float);
+	return (size_t)cb__rays_capacity(count) * 12 * sizeof(float);
 }
 
-/* Carves the arrays out of mem (64-byte aligned, cb_rays_bytes(count)). */
-static inline void cb_rays_init(cb_rays *rs, void *mem, int count)
+/* Carves the arrays out of mem (64-byte aligned, cb__rays_bytes(count)). */
+static inline void cb__rays_init(cb__rays *rs, void *mem, int count)
 {
-	int cap = cb_rays_capacity(count);
+	int cap = cb__rays_capacity(count);
 	float *p = mem;
-	memset(mem, 0, cb_rays_bytes(count));
+	memset(mem, 0, cb__rays_bytes(count));
 	for (int a = 0; a < 3; a++) {
 		rs->p0[a] = p + (size_t)cap * a;
 		rs->r[a] = p + (size_t)cap * (3 + a);
@@ -59,7 +59,7 @@ static inline void cb_rays_init(cb_rays *rs, void *mem, int count)
 	rs->leapt = 0;
 }
 
-static inline void cb_rays_put(cb_rays *rs, int i, const cb_ray *ray)
+static inline void cb__rays_put(cb__rays *rs, int i, const cb__ray *ray)
 {
 	for (int a = 0; a < 3; a++) {
 		rs->p0[a][i] = ray->p0[a];
@@ -71,7 +71,7 @@ static inline void cb_rays_put(cb_rays *rs, int i, const cb_ray *ray)
 	rs->n_end[i] = ray->n_end;
 }
 
-static inline void cb_rays_get(const cb_rays *rs, int i, cb_ray *ray)
+static inline void cb__rays_get(const cb__rays *rs, int i, cb__ray *ray)
 {
 	for (int a = 0; a < 3; a++) {
 		ray->p0[a] = rs->p0[a][i];
@@ -84,23 +84,23 @@ static inline void cb_rays_get(const cb_rays *rs, int i, cb_ray *ray)
 }
 
 /* The rays of pixels px0 .. px0 + count - 1 of row py, as
- * cb_ray_setup_row sets them up, stored as rays i0 .. i0 + count - 1 of rs
+ * cb__ray_setup_row sets them up, stored as rays i0 .. i0 + count - 1 of rs
  * (AVX-512 frames store them straight from the vector registers). A ray
  * that misses (n = n_end = 0) may get any p0 and r. Defined in ray.c. */
-void cb_ray_setup_row_soa(const cb_frame *f, int px0, int py, int count,
-			  cb_rays *rs, int i0);
+void cb__ray_setup_row_soa(const cb__frame *f, int px0, int py, int count,
+			   cb__rays *rs, int i0);
 
 /* Marches the rays i0..i0+7 of rs whose bit is set in mask (bit k = ray
  * i0 + k) to their ends, 8 at a time. Bit-identical to the scalar loop.
  * Needs AVX2. */
-void cb_march8_avx2(const cb_frame *f, cb_rays *rs, int i0, unsigned mask);
+void cb__march8_avx2(const cb__frame *f, cb__rays *rs, int i0, unsigned mask);
 
 /* How a ray listed for a face leaves the cuboid: when pos[axis] crosses
  * plane (side 1: pos >= plane; side 0: pos < plane). */
-typedef struct cb_face_rule {
+typedef struct cb__face_rule {
 	int axis, side;
 	float plane;
-} cb_face_rule;
+} cb__face_rule;
 
 /*
  * Marches the rays of list[0..count): entry e names ray e >> 3 of rs and
@@ -109,12 +109,12 @@ typedef struct cb_face_rule {
  * sample lies in the cuboid, or in empty space that the loop jumps over.
  * Bit-identical to the scalar loop.
  */
-void cb_march_list_avx2(const cb_frame *f, cb_rays *rs, const uint32_t *list,
-			int count, const cb_face_rule *rules);
+void cb__march_list_avx2(const cb__frame *f, cb__rays *rs, const uint32_t *list,
+			 int count, const cb__face_rule *rules);
 
 /* Whether the voxel offsets of vol (from origin, with the border that
  * trilinear sampling reads) fit the 32-bit lanes of the vector loops. */
-static inline int cb_kernel_offsets_fit(const cb_volume *vol)
+static inline int cb__kernel_offsets_fit(const cb_volume *vol)
 {
 	return vol->pitch_z * ((size_t)vol->dims[2] + 2) <
 	       ((size_t)1 << 31) - 4096;
@@ -122,22 +122,24 @@ static inline int cb_kernel_offsets_fit(const cb_volume *vol)
 
 /* Whether the AVX2 loop may run: the CPU has it and the volume's offsets
  * fit in 32 bits (vol NULL: the CPU alone). */
-int cb_kernel_avx2_usable(const cb_volume *vol);
+int cb__kernel_avx2_usable(const cb_volume *vol);
 
 /* The same 16 rays at a time with AVX-512 (F, BW, DQ, VL): rays i0..i0+15
- * of rs in mask; a list as cb_march_list_avx2. Bit-identical to the scalar
+ * of rs in mask; a list as cb__march_list_avx2. Bit-identical to the scalar
  * loop. kernel_avx512.c. */
-void cb_march16_avx512(const cb_frame *f, cb_rays *rs, int i0, unsigned mask);
-void cb_march_list_avx512(const cb_frame *f, cb_rays *rs, const uint32_t *list,
-			  int count, const cb_face_rule *rules);
-int cb_kernel_avx512_usable(const cb_volume *vol);
+void cb__march16_avx512(const cb__frame *f, cb__rays *rs, int i0,
+			unsigned mask);
+void cb__march_list_avx512(const cb__frame *f, cb__rays *rs,
+			   const uint32_t *list, int count,
+			   const cb__face_rule *rules);
+int cb__kernel_avx512_usable(const cb_volume *vol);
 
-/* The bytes cb_store_pixel gives the colours of rays i0 .. i0 + 15 of rs:
+/* The bytes cb__store_pixel gives the colours of rays i0 .. i0 + 15 of rs:
  * channel a of ray i0 + k in out[a][k]. Needs AVX-512. */
-void cb_pixel_bytes16_avx512(const cb_rays *rs, int i0, uint8_t out[3][16]);
+void cb__pixel_bytes16_avx512(const cb__rays *rs, int i0, uint8_t out[3][16]);
 
 /* Whether rays i0 .. i0 + 15 of rs have no samples left. */
-static inline int cb_rays_done16(const cb_rays *rs, int i0)
+static inline int cb__rays_done16(const cb__rays *rs, int i0)
 {
 	int left = 0;
 	for (int k = 0; k < 16; k++)
@@ -146,53 +148,55 @@ static inline int cb_rays_done16(const cb_rays *rs, int i0)
 }
 
 /* The eight specialised loops each vector file defines, as
- * V(name, interpolation, front to back, leap) (CB_KERNEL_PICK picks). */
-#define CB_KERNEL_VARIANTS(V)                                                  \
-	V(nearest_btf, CB_INTERP_NEAREST, 0, 0)                                \
-	V(nearest_ftb, CB_INTERP_NEAREST, 1, 0)                                \
-	V(linear_btf, CB_INTERP_LINEAR, 0, 0)                                  \
-	V(linear_ftb, CB_INTERP_LINEAR, 1, 0)                                  \
-	V(leap_nearest_btf, CB_INTERP_NEAREST, 0, 1)                           \
-	V(leap_nearest_ftb, CB_INTERP_NEAREST, 1, 1)                           \
-	V(leap_linear_btf, CB_INTERP_LINEAR, 0, 1)                             \
-	V(leap_linear_ftb, CB_INTERP_LINEAR, 1, 1)
+ * V(name, interpolation, mode, leap) (CB__KERNEL_PICK picks). */
+#define CB__KERNEL_VARIANTS(V)                                                 \
+	V(nearest_btf, CB_INTERP_NEAREST, CB__MODE_BTF, 0)                     \
+	V(nearest_ftb, CB_INTERP_NEAREST, CB__MODE_FTB, 0)                     \
+	V(linear_btf, CB_INTERP_LINEAR, CB__MODE_BTF, 0)                       \
+	V(linear_ftb, CB_INTERP_LINEAR, CB__MODE_FTB, 0)                       \
+	V(leap_nearest_btf, CB_INTERP_NEAREST, CB__MODE_BTF, 1)                \
+	V(leap_nearest_ftb, CB_INTERP_NEAREST, CB__MODE_FTB, 1)                \
+	V(leap_linear_btf, CB_INTERP_LINEAR, CB__MODE_BTF, 1)                  \
+	V(leap_linear_ftb, CB_INTERP_LINEAR, CB__MODE_FTB, 1)
 
 /* Of eight loops NAME[_leap]_nearest_btf, _nearest_ftb, _linear_btf,
  * _linear_ftb specialised for interpolation, compositing order and
  * skipping inside the loop (f->leap_shift), the one for f. */
-#define CB_KERNEL_PICK4(f, NAME)                                               \
+#define CB__KERNEL_PICK4(f, NAME)                                              \
 	((f)->interp == CB_INTERP_LINEAR                                       \
-	     ? ((f)->ftb ? NAME##_linear_ftb : NAME##_linear_btf)              \
-	     : ((f)->ftb ? NAME##_nearest_ftb : NAME##_nearest_btf))
-#define CB_KERNEL_PICK(f, NAME)                                                \
-	((f)->leap_shift ? CB_KERNEL_PICK4(f, NAME##_leap)                     \
-			 : CB_KERNEL_PICK4(f, NAME))
+	     ? ((f)->mode == CB__MODE_FTB ? NAME##_linear_ftb                  \
+					  : NAME##_linear_btf)                 \
+	     : ((f)->mode == CB__MODE_FTB ? NAME##_nearest_ftb                 \
+					  : NAME##_nearest_btf))
+#define CB__KERNEL_PICK(f, NAME)                                               \
+	((f)->leap_shift ? CB__KERNEL_PICK4(f, NAME##_leap)                    \
+			 : CB__KERNEL_PICK4(f, NAME))
 
 /* Rays per call of the frame's vector loop (f->isa AVX2 or AVX512). */
-static inline int cb_lanes(const cb_frame *f)
+static inline int cb__lanes(const cb__frame *f)
 {
 	return f->isa == CB_ISA_AVX512 ? 16 : 8;
 }
 
-/* The frame's vector loop: rays i0..i0+cb_lanes(f)-1 of rs in mask. */
-static inline void cb_march_group(const cb_frame *f, cb_rays *rs, int i0,
-				  unsigned mask)
+/* The frame's vector loop: rays i0..i0+cb__lanes(f)-1 of rs in mask. */
+static inline void cb__march_group(const cb__frame *f, cb__rays *rs, int i0,
+				   unsigned mask)
 {
 	if (f->isa == CB_ISA_AVX512)
-		cb_march16_avx512(f, rs, i0, mask);
+		cb__march16_avx512(f, rs, i0, mask);
 	else
-		cb_march8_avx2(f, rs, i0, mask);
+		cb__march8_avx2(f, rs, i0, mask);
 }
 
 /* The frame's vector loop over a cuboid visit's list. */
-static inline void cb_march_list(const cb_frame *f, cb_rays *rs,
-				 const uint32_t *list, int count,
-				 const cb_face_rule *rules)
+static inline void cb__march_list(const cb__frame *f, cb__rays *rs,
+				  const uint32_t *list, int count,
+				  const cb__face_rule *rules)
 {
 	if (f->isa == CB_ISA_AVX512)
-		cb_march_list_avx512(f, rs, list, count, rules);
+		cb__march_list_avx512(f, rs, list, count, rules);
 	else
-		cb_march_list_avx2(f, rs, list, count, rules);
+		cb__march_list_avx2(f, rs, list, count, rules);
 }
 
 #endif

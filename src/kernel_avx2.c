@@ -17,7 +17,7 @@
  * (inside its interval, so valid) while its colour is blended back, and
  * its index is set to n_end when it is written back.
  *
- * Voxel offsets are computed in 32 bits: cb_kernel_avx2_usable() refuses
+ * Voxel offsets are computed in 32 bits: cb__kernel_avx2_usable() refuses
  * volumes whose storage is 2 GiB or more, which then take the scalar loop.
  */
 #include "kernel.h"
@@ -35,7 +35,7 @@
  * selects it. */
 static inline int identity_entry(cb_interp interp)
 {
-	return interp == CB_INTERP_LINEAR ? CB_LINEAR_TABLE_SIZE : 256;
+	return interp == CB_INTERP_LINEAR ? CB__LINEAR_TABLE_SIZE : 256;
 }
 
 static AVX2 __m256 lerp(__m256 a, __m256 b, __m256 t)
@@ -50,7 +50,7 @@ typedef struct lanes8 {
 } lanes8;
 
 /* The table entries of the 8 lanes (an 8 x 4 transpose of 16-byte rows). */
-static AVX2 lanes8 load_entries(const cb_rgbt *table, const int32_t *ent)
+static AVX2 lanes8 load_entries(const cb__rgbt *table, const int32_t *ent)
 {
 	__m256 r04 = _mm256_set_m128(_mm_load_ps(&table[ent[4]].r),
 				     _mm_load_ps(&table[ent[0]].r));
@@ -75,7 +75,7 @@ static AVX2 lanes8 load_entries(const cb_rgbt *table, const int32_t *ent)
 
 /* Table entries of one sample of each active lane at (x, y, z); finished
  * lanes get the identity entry. */
-static AVX2 lanes8 classify8(const cb_frame *f, cb_interp interp, __m256 x,
+static AVX2 lanes8 classify8(const cb__frame *f, cb_interp interp, __m256 x,
 			     __m256 y, __m256 z, __m256i active)
 {
 	const __m256i pitch_y = _mm256_set1_epi32((int)f->pitch_y),
@@ -132,7 +132,7 @@ static AVX2 lanes8 classify8(const cb_frame *f, cb_interp interp, __m256 x,
 		const __m256 b1 = lerp(a01, a11, fy);
 		const __m256 v = lerp(b0, b1, fz);
 		__m256i e = _mm256_cvttps_epi32(_mm256_add_ps(
-		    _mm256_mul_ps(v, _mm256_set1_ps(CB_LINEAR_TABLE_SCALE)),
+		    _mm256_mul_ps(v, _mm256_set1_ps(CB__LINEAR_TABLE_SCALE)),
 		    half));
 		e = _mm256_blendv_epi8(ident, e, active);
 		_mm256_store_si256((__m256i *)ent, e);
@@ -155,14 +155,14 @@ static AVX2 lanes8 classify8(const cb_frame *f, cb_interp interp, __m256 x,
 }
 
 /*
- * Composites entries e into c, lane by lane the scalar cb_composite:
+ * Composites entries e into c, lane by lane the scalar cb__composite:
  * back to front c = c * t + ca; front to back c = c + T * ca, T = T * t.
  * Returns the lanes that terminate (front to back, T < t_min).
  */
-static AVX2 __m256i composite8(lanes8 *c, const lanes8 *e, int ftb,
+static AVX2 __m256i composite8(lanes8 *c, const lanes8 *e, cb__mode mode,
 			       __m256 t_min)
 {
-	if (!ftb) {
+	if (mode == CB__MODE_BTF) {
 		c->r = _mm256_add_ps(_mm256_mul_ps(c->r, e->t), e->r);
 		c->g = _mm256_add_ps(_mm256_mul_ps(c->g, e->t), e->g);
 		c->b = _mm256_add_ps(_mm256_mul_ps(c->b, e->t), e->b);
@@ -200,7 +200,7 @@ static AVX2 __m256i block8(__m256i i, __m256i s)
  * the active lanes whose sample n lies in an empty block move n past the
  * samples that lie in it; returns them (all bits of a lane set).
  */
-static AVX2 __m256i leap8(const cb_frame *f, __m256 x, __m256 y, __m256 z,
+static AVX2 __m256i leap8(const cb__frame *f, __m256 x, __m256 y, __m256 z,
 			  __m256 px, __m256 py, __m256 pz, __m256 rx, __m256 ry,
 			  __m256 rz, __m256i *n, __m256i end, __m256i active,
 			  long long *leapt, int *idle)
@@ -229,7 +229,7 @@ static AVX2 __m256i leap8(const cb_frame *f, __m256 x, __m256 y, __m256 z,
 	const __m256i empty =
 	    _mm256_xor_si256(_mm256_cmpeq_epi32(s, _mm256_setzero_si256()),
 			     _mm256_set1_epi32(-1));
-	*idle = _mm256_testz_si256(empty, empty) ? CB_LEAP_IDLE : 0;
+	*idle = _mm256_testz_si256(empty, empty) ? CB__LEAP_IDLE : 0;
 	if (*idle)
 		return empty;
 	const __m256i one = _mm256_set1_epi32(1);
@@ -272,8 +272,8 @@ static AVX2 __m256i leap8(const cb_frame *f, __m256 x, __m256 y, __m256 z,
  * Zen 5 measured, an 8-lane gather costs ~12 cycles, more than the loads it
  * replaces); compositing is 8-wide again.
  */
-static AVX2 void march8(const cb_frame *f, cb_interp interp, int ftb, int leap,
-			cb_rays *rs, int i0, unsigned lane_mask)
+static AVX2 void march8(const cb__frame *f, cb_interp interp, cb__mode mode,
+			int leap, cb__rays *rs, int i0, unsigned lane_mask)
 {
 	const __m256i bits = _mm256_setr_epi32(1, 2, 4, 8, 16, 32, 64, 128);
 	const __m256i mine = _mm256_cmpeq_epi32(
@@ -314,7 +314,7 @@ static AVX2 void march8(const cb_frame *f, cb_interp interp, int ftb, int leap,
 				goto next;
 		}
 		const lanes8 e = classify8(f, interp, x, y, z, work);
-		if (ftb) {
+		if (mode == CB__MODE_FTB) {
 			/* A ray that terminated keeps its colour while its
 			 * index runs on with the others: the next sample's
 			 * position and loads then never wait for this
@@ -322,7 +322,7 @@ static AVX2 void march8(const cb_frame *f, cb_interp interp, int ftb, int leap,
 			 * compare), which would otherwise be the loop's
 			 * carried dependency. */
 			const lanes8 before = c;
-			const __m256i term = composite8(&c, &e, ftb, t_min);
+			const __m256i term = composite8(&c, &e, mode, t_min);
 			const __m256 keep = _mm256_castsi256_ps(dead);
 			c.r = _mm256_blendv_ps(c.r, before.r, keep);
 			c.g = _mm256_blendv_ps(c.g, before.g, keep);
@@ -331,7 +331,7 @@ static AVX2 void march8(const cb_frame *f, cb_interp interp, int ftb, int leap,
 			dead =
 			    _mm256_or_si256(dead, _mm256_and_si256(term, work));
 		} else {
-			composite8(&c, &e, ftb, t_min);
+			composite8(&c, &e, mode, t_min);
 		}
 		n = _mm256_sub_epi32(n, work); /* working lanes are -1 */
 	next:
@@ -357,9 +357,9 @@ static AVX2 void march8(const cb_frame *f, cb_interp interp, int ftb, int leap,
  * the list. Cuboid visits give short segments of varied length, so fixed
  * groups of 8 would idle half their lanes (51 % lane use measured).
  */
-static AVX2 void march_list(const cb_frame *f, cb_interp interp, int ftb,
-			    int leap, cb_rays *rs, const uint32_t *list,
-			    int count, const cb_face_rule *rules)
+static AVX2 void march_list(const cb__frame *f, cb_interp interp, cb__mode mode,
+			    int leap, cb__rays *rs, const uint32_t *list,
+			    int count, const cb__face_rule *rules)
 {
 	_Alignas(32) int32_t l_idx[8], l_n[8], l_end[8], l_ax0[8], l_ax1[8],
 	    l_side0[8];
@@ -401,7 +401,7 @@ static AVX2 void march_list(const cb_frame *f, cb_interp interp, int ftb,
 					continue;
 				}
 				const uint32_t e = list[next++];
-				const cb_face_rule *rule = &rules[e & 7];
+				const cb__face_rule *rule = &rules[e & 7];
 				i = (int)(e >> 3);
 				l_idx[k] = i;
 				l_n[k] = rs->n[i];
@@ -475,7 +475,7 @@ static AVX2 void march_list(const cb_frame *f, cb_interp interp, int ftb,
 			}
 		}
 		const lanes8 e = classify8(f, interp, x, y, z, work);
-		const __m256i term = composite8(&c, &e, ftb, t_min);
+		const __m256i term = composite8(&c, &e, mode, t_min);
 		n = _mm256_sub_epi32(n, work); /* working lanes are -1 */
 		/* A terminated ray leaves at the next step (refill sets its n
 		 * to n_end); n itself never waits for the compositing. */
@@ -484,52 +484,52 @@ static AVX2 void march_list(const cb_frame *f, cb_interp interp, int ftb,
 }
 
 /* One specialised loop per (interp, compositing, leap), chosen per call. */
-#define VARIANTS(NAME, INTERP, FTB, LEAP)                                      \
+#define VARIANTS(NAME, INTERP, MODE, LEAP)                                     \
 	__attribute__((target("avx2"))) static void march8_##NAME(             \
-	    const cb_frame *f, cb_rays *rs, int i0, unsigned mask)             \
+	    const cb__frame *f, cb__rays *rs, int i0, unsigned mask)           \
 	{                                                                      \
-		march8(f, INTERP, FTB, LEAP, rs, i0, mask);                    \
+		march8(f, INTERP, MODE, LEAP, rs, i0, mask);                   \
 	}                                                                      \
 	__attribute__((target("avx2"))) static void list_##NAME(               \
-	    const cb_frame *f, cb_rays *rs, const uint32_t *list, int count,   \
-	    const cb_face_rule *rules)                                         \
+	    const cb__frame *f, cb__rays *rs, const uint32_t *list, int count, \
+	    const cb__face_rule *rules)                                        \
 	{                                                                      \
-		march_list(f, INTERP, FTB, LEAP, rs, list, count, rules);      \
+		march_list(f, INTERP, MODE, LEAP, rs, list, count, rules);     \
 	}
-CB_KERNEL_VARIANTS(VARIANTS)
+CB__KERNEL_VARIANTS(VARIANTS)
 
-void cb_march8_avx2(const cb_frame *f, cb_rays *rs, int i0, unsigned mask)
+void cb__march8_avx2(const cb__frame *f, cb__rays *rs, int i0, unsigned mask)
 {
-	CB_KERNEL_PICK(f, march8)(f, rs, i0, mask);
+	CB__KERNEL_PICK(f, march8)(f, rs, i0, mask);
 }
 
-void cb_march_list_avx2(const cb_frame *f, cb_rays *rs, const uint32_t *list,
-			int count, const cb_face_rule *rules)
+void cb__march_list_avx2(const cb__frame *f, cb__rays *rs, const uint32_t *list,
+			 int count, const cb__face_rule *rules)
 {
-	CB_KERNEL_PICK(f, list)(f, rs, list, count, rules);
+	CB__KERNEL_PICK(f, list)(f, rs, list, count, rules);
 }
 
-int cb_kernel_avx2_usable(const cb_volume *vol)
+int cb__kernel_avx2_usable(const cb_volume *vol)
 {
-	if (vol && !cb_kernel_offsets_fit(vol))
+	if (vol && !cb__kernel_offsets_fit(vol))
 		return 0;
 	__builtin_cpu_init();
 	return __builtin_cpu_supports("avx2");
 }
 
 #else
-void cb_march8_avx2(const cb_frame *f, cb_rays *rs, int i0, unsigned mask)
+void cb__march8_avx2(const cb__frame *f, cb__rays *rs, int i0, unsigned mask)
 {
 	(void)f, (void)rs, (void)i0, (void)mask;
 }
 
-void cb_march_list_avx2(const cb_frame *f, cb_rays *rs, const uint32_t *list,
-			int count, const cb_face_rule *rules)
+void cb__march_list_avx2(const cb__frame *f, cb__rays *rs, const uint32_t *list,
+			 int count, const cb__face_rule *rules)
 {
 	(void)f, (void)rs, (void)list, (void)count, (void)rules;
 }
 
-int cb_kernel_avx2_usable(const cb_volume *vol)
+int cb__kernel_avx2_usable(const cb_volume *vol)
 {
 	(void)vol;
 	return 0;

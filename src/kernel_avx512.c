@@ -21,7 +21,7 @@
  * - Cuboid order refills a lane by masked broadcasts from the ray arrays
  *   straight into the lane, rather than through memory.
  *
- * Voxel offsets are 32-bit, as in the AVX2 loop (cb_kernel_avx512_usable()
+ * Voxel offsets are 32-bit, as in the AVX2 loop (cb__kernel_avx512_usable()
  * refuses storage of 2 GiB or more).
  */
 #include "kernel.h"
@@ -45,7 +45,7 @@ typedef struct lanes16 {
 } lanes16;
 
 /* Four table rows (16 bytes each) in the four 128-bit lanes. */
-static AVX512 __m512 rows4(const cb_rgbt *table, int32_t e0, int32_t e1,
+static AVX512 __m512 rows4(const cb__rgbt *table, int32_t e0, int32_t e1,
 			   int32_t e2, int32_t e3)
 {
 	__m512 v = _mm512_castps128_ps512(_mm_load_ps(&table[e0].r));
@@ -56,7 +56,7 @@ static AVX512 __m512 rows4(const cb_rgbt *table, int32_t e0, int32_t e1,
 
 /* The table entries of the 16 lanes: a 16 x 4 transpose of 16-byte rows,
  * done within 128-bit lanes so that lane k gets entry ent[k]. */
-static AVX512 lanes16 load_entries16(const cb_rgbt *table, const int32_t *ent)
+static AVX512 lanes16 load_entries16(const cb__rgbt *table, const int32_t *ent)
 {
 	const __m512 a = rows4(table, ent[0], ent[4], ent[8], ent[12]);
 	const __m512 b = rows4(table, ent[1], ent[5], ent[9], ent[13]);
@@ -76,7 +76,7 @@ static AVX512 lanes16 load_entries16(const cb_rgbt *table, const int32_t *ent)
 
 /* Table entries of one sample of each lane in go at (x, y, z); the other
  * lanes read voxel 0 and get entry 0, which the caller masks out. */
-static AVX512 lanes16 classify16(const cb_frame *f, cb_interp interp, __m512 x,
+static AVX512 lanes16 classify16(const cb__frame *f, cb_interp interp, __m512 x,
 				 __m512 y, __m512 z, __mmask16 go)
 {
 	const __m512i pitch_y = _mm512_set1_epi32((int)f->pitch_y),
@@ -125,9 +125,9 @@ static AVX512 lanes16 classify16(const cb_frame *f, cb_interp interp, __m512 x,
 		const __m512 v = lerp16(b0, b1, fz);
 		const __m512i e = _mm512_maskz_cvttps_epi32(
 		    go,
-		    _mm512_add_ps(
-			_mm512_mul_ps(v, _mm512_set1_ps(CB_LINEAR_TABLE_SCALE)),
-			half));
+		    _mm512_add_ps(_mm512_mul_ps(v, _mm512_set1_ps(
+						       CB__LINEAR_TABLE_SCALE)),
+				  half));
 		_mm512_store_si512(ent, e);
 	} else {
 		const __m512i idx = _mm512_maskz_add_epi32(
@@ -146,14 +146,14 @@ static AVX512 lanes16 classify16(const cb_frame *f, cb_interp interp, __m512 x,
 
 /*
  * Composites entries e into the lanes of c in live, lane by lane the
- * scalar cb_composite: back to front c = c * t + ca; front to back
+ * scalar cb__composite: back to front c = c * t + ca; front to back
  * c = c + T * ca, T = T * t. Returns the live lanes that terminate (front
  * to back, T < t_min).
  */
-static AVX512 __mmask16 composite16(lanes16 *c, const lanes16 *e, int ftb,
+static AVX512 __mmask16 composite16(lanes16 *c, const lanes16 *e, cb__mode mode,
 				    __m512 t_min, __mmask16 live)
 {
-	if (!ftb) {
+	if (mode == CB__MODE_BTF) {
 		c->r = _mm512_mask_add_ps(c->r, live, _mm512_mul_ps(c->r, e->t),
 					  e->r);
 		c->g = _mm512_mask_add_ps(c->g, live, _mm512_mul_ps(c->g, e->t),
@@ -199,9 +199,9 @@ static AVX512 __m512i block16(__m512i i, __m512i s)
  * all lie in the block, and every one is the identity. Otherwise just
  * sample n (whose block was looked up) is skipped. n moves to m + 1.
  * *idle counts the lookups still to leave out: after one that finds no
- * lane in empty space, the next CB_LEAP_IDLE are (kernel.h says why).
+ * lane in empty space, the next CB__LEAP_IDLE are (kernel.h says why).
  */
-static AVX512 __mmask16 leap16(const cb_frame *f, __m512 x, __m512 y, __m512 z,
+static AVX512 __mmask16 leap16(const cb__frame *f, __m512 x, __m512 y, __m512 z,
 			       __m512 px, __m512 py, __m512 pz, __m512 rx,
 			       __m512 ry, __m512 rz, __m512i *n, __m512i end,
 			       __mmask16 go, long long *leapt, int *idle)
@@ -224,7 +224,7 @@ static AVX512 __mmask16 leap16(const cb_frame *f, __m512 x, __m512 y, __m512 z,
 					f->leap_shift, 1),
 	    _mm512_set1_epi32(0xff));
 	const __mmask16 empty = _mm512_mask_test_epi32_mask(go, s, s);
-	*idle = empty ? 0 : CB_LEAP_IDLE;
+	*idle = empty ? 0 : CB__LEAP_IDLE;
 	if (!empty)
 		return 0;
 	const __m512i side = _mm512_sllv_epi32(_mm512_set1_epi32(1), s);
@@ -263,8 +263,8 @@ static AVX512 __mmask16 leap16(const cb_frame *f, __m512 x, __m512 y, __m512 z,
  * loads); dead: lanes that terminated (they stop compositing, and end the
  * loop once every lane in go is dead).
  */
-static AVX512 void march16(const cb_frame *f, cb_interp interp, int ftb,
-			   int leap, cb_rays *rs, int i0, unsigned lane_mask)
+static AVX512 void march16(const cb__frame *f, cb_interp interp, cb__mode mode,
+			   int leap, cb__rays *rs, int i0, unsigned lane_mask)
 {
 	const __mmask16 mine = (__mmask16)lane_mask;
 	__m512i n = _mm512_maskz_loadu_epi32(mine, rs->n + i0);
@@ -299,7 +299,7 @@ static AVX512 void march16(const cb_frame *f, cb_interp interp, int ftb,
 					       rz, &n, end, go, &leapt, &idle);
 		if (work) {
 			const lanes16 e = classify16(f, interp, x, y, z, work);
-			dead |= composite16(&c, &e, ftb, t_min, live & work);
+			dead |= composite16(&c, &e, mode, t_min, live & work);
 			n = _mm512_mask_add_epi32(n, work, n, one);
 		}
 		go = _mm512_mask_cmpgt_epi32_mask(go, end, n);
@@ -334,9 +334,10 @@ static AVX512 __m512i put_epi32(__m512i v, __mmask16 k, const int32_t *p)
  * lanes busy: a lane whose ray leaves writes it back and takes the next ray
  * of the list.
  */
-static AVX512 void march_list16(const cb_frame *f, cb_interp interp, int ftb,
-				int leap, cb_rays *rs, const uint32_t *list,
-				int count, const cb_face_rule *rules)
+static AVX512 void march_list16(const cb__frame *f, cb_interp interp,
+				cb__mode mode, int leap, cb__rays *rs,
+				const uint32_t *list, int count,
+				const cb__face_rule *rules)
 {
 	_Alignas(64) int32_t l_n[16];
 	_Alignas(64) float l_c[4][16];
@@ -380,7 +381,7 @@ static AVX512 void march_list16(const cb_frame *f, cb_interp interp, int ftb,
 					continue;
 				}
 				const uint32_t e = list[next++];
-				const cb_face_rule *rule = &rules[e & 7];
+				const cb__face_rule *rule = &rules[e & 7];
 				const int i = (int)(e >> 3);
 				const __mmask16 kb = (__mmask16)bit;
 				l_idx[k] = i;
@@ -435,41 +436,42 @@ static AVX512 void march_list16(const cb_frame *f, cb_interp interp, int ftb,
 			}
 		}
 		const lanes16 e = classify16(f, interp, x, y, z, go);
-		dead = composite16(&c, &e, ftb, t_min, go);
+		dead = composite16(&c, &e, mode, t_min, go);
 		n = _mm512_mask_add_epi32(n, go, n, one);
 	}
 }
 
 /* One specialised loop per (interp, compositing, leap), chosen per call. */
-#define VARIANTS(NAME, INTERP, FTB, LEAP)                                      \
+#define VARIANTS(NAME, INTERP, MODE, LEAP)                                     \
 	__attribute__((TARGET_AVX512)) static void march16_##NAME(             \
-	    const cb_frame *f, cb_rays *rs, int i0, unsigned mask)             \
+	    const cb__frame *f, cb__rays *rs, int i0, unsigned mask)           \
 	{                                                                      \
-		march16(f, INTERP, FTB, LEAP, rs, i0, mask);                   \
+		march16(f, INTERP, MODE, LEAP, rs, i0, mask);                  \
 	}                                                                      \
 	__attribute__((TARGET_AVX512)) static void list16_##NAME(              \
-	    const cb_frame *f, cb_rays *rs, const uint32_t *list, int count,   \
-	    const cb_face_rule *rules)                                         \
+	    const cb__frame *f, cb__rays *rs, const uint32_t *list, int count, \
+	    const cb__face_rule *rules)                                        \
 	{                                                                      \
-		march_list16(f, INTERP, FTB, LEAP, rs, list, count, rules);    \
+		march_list16(f, INTERP, MODE, LEAP, rs, list, count, rules);   \
 	}
-CB_KERNEL_VARIANTS(VARIANTS)
+CB__KERNEL_VARIANTS(VARIANTS)
 
-void cb_march16_avx512(const cb_frame *f, cb_rays *rs, int i0, unsigned mask)
+void cb__march16_avx512(const cb__frame *f, cb__rays *rs, int i0, unsigned mask)
 {
-	CB_KERNEL_PICK(f, march16)(f, rs, i0, mask);
+	CB__KERNEL_PICK(f, march16)(f, rs, i0, mask);
 }
 
-void cb_march_list_avx512(const cb_frame *f, cb_rays *rs, const uint32_t *list,
-			  int count, const cb_face_rule *rules)
+void cb__march_list_avx512(const cb__frame *f, cb__rays *rs,
+			   const uint32_t *list, int count,
+			   const cb__face_rule *rules)
 {
-	CB_KERNEL_PICK(f, list16)(f, rs, list, count, rules);
+	CB__KERNEL_PICK(f, list16)(f, rs, list, count, rules);
 }
 
 __attribute__((TARGET_AVX512)) void
-cb_pixel_bytes16_avx512(const cb_rays *rs, int i0, uint8_t out[3][16])
+cb__pixel_bytes16_avx512(const cb__rays *rs, int i0, uint8_t out[3][16])
 {
-	/* cb_store_pixel's clamp (max then min give its bytes, -0 and all),
+	/* cb__store_pixel's clamp (max then min give its bytes, -0 and all),
 	 * multiply, add and truncation, sixteen at a time */
 	for (int a = 0; a < 3; a++) {
 		__m512 v = _mm512_loadu_ps(rs->c[a] + i0);
@@ -482,9 +484,9 @@ cb_pixel_bytes16_avx512(const cb_rays *rs, int i0, uint8_t out[3][16])
 	}
 }
 
-int cb_kernel_avx512_usable(const cb_volume *vol)
+int cb__kernel_avx512_usable(const cb_volume *vol)
 {
-	if (vol && !cb_kernel_offsets_fit(vol))
+	if (vol && !cb__kernel_offsets_fit(vol))
 		return 0;
 	__builtin_cpu_init();
 	return __builtin_cpu_supports("avx512f") &&
@@ -494,23 +496,24 @@ int cb_kernel_avx512_usable(const cb_volume *vol)
 }
 
 #else
-void cb_march16_avx512(const cb_frame *f, cb_rays *rs, int i0, unsigned mask)
+void cb__march16_avx512(const cb__frame *f, cb__rays *rs, int i0, unsigned mask)
 {
 	(void)f, (void)rs, (void)i0, (void)mask;
 }
 
-void cb_march_list_avx512(const cb_frame *f, cb_rays *rs, const uint32_t *list,
-			  int count, const cb_face_rule *rules)
+void cb__march_list_avx512(const cb__frame *f, cb__rays *rs,
+			   const uint32_t *list, int count,
+			   const cb__face_rule *rules)
 {
 	(void)f, (void)rs, (void)list, (void)count, (void)rules;
 }
 
-void cb_pixel_bytes16_avx512(const cb_rays *rs, int i0, uint8_t out[3][16])
+void cb__pixel_bytes16_avx512(const cb__rays *rs, int i0, uint8_t out[3][16])
 {
 	(void)rs, (void)i0, (void)out;
 }
 
-int cb_kernel_avx512_usable(const cb_volume *vol)
+int cb__kernel_avx512_usable(const cb_volume *vol)
 {
 	(void)vol;
 	return 0;

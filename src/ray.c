@@ -21,7 +21,7 @@
  * Set-up is a tenth of a frame once empty space is skipped, so rows of
  * rays are set up in batches: their lines four at a time (AVX2), their
  * intervals eight at a time (AVX-512) or four (AVX2), each lane with the
- * scalar operations, so every ray gets the bytes cb_ray_setup gives it.
+ * scalar operations, so every ray gets the bytes cb__ray_setup gives it.
  */
 #include "frame.h"
 #include "kernel.h"
@@ -67,21 +67,22 @@ first_where(float p0, float r, enum pred op, float bound, int32_t lo,
 	 * mispredicts half the time and dominated a ray's set-up. */
 	if (g > lo && g < hi) {
 		const int before =
-		    holds(op, cb_pos(p0, r, (int32_t)g - 1), bound);
-		const int at = holds(op, cb_pos(p0, r, (int32_t)g), bound);
+		    holds(op, cb__pos(p0, r, (int32_t)g - 1), bound);
+		const int at = holds(op, cb__pos(p0, r, (int32_t)g), bound);
 		const int after =
-		    holds(op, cb_pos(p0, r, (int32_t)g + 1), bound);
+		    holds(op, cb__pos(p0, r, (int32_t)g + 1), bound);
 		if ((!before) & after)
 			return (int32_t)g + !at;
 	}
 	/* Bracket: a = last index known false (or lo - 1), b = first known
 	 * true (or hi + 1). */
 	int64_t a, b;
-	if (holds(op, cb_pos(p0, r, (int32_t)g), bound)) {
+	if (holds(op, cb__pos(p0, r, (int32_t)g), bound)) {
 		b = g;
 		int64_t step = 1;
 		a = b - step;
-		while (a >= lo && holds(op, cb_pos(p0, r, (int32_t)a), bound)) {
+		while (a >= lo &&
+		       holds(op, cb__pos(p0, r, (int32_t)a), bound)) {
 			b = a;
 			step *= 2;
 			a = b - step;
@@ -93,7 +94,7 @@ first_where(float p0, float r, enum pred op, float bound, int32_t lo,
 		int64_t step = 1;
 		b = a + step;
 		while (b <= hi &&
-		       !holds(op, cb_pos(p0, r, (int32_t)b), bound)) {
+		       !holds(op, cb__pos(p0, r, (int32_t)b), bound)) {
 			a = b;
 			step *= 2;
 			b = a + step;
@@ -103,7 +104,7 @@ first_where(float p0, float r, enum pred op, float bound, int32_t lo,
 	}
 	while (b - a > 1) {
 		int64_t m = a + (b - a) / 2;
-		if (holds(op, cb_pos(p0, r, (int32_t)m), bound))
+		if (holds(op, cb__pos(p0, r, (int32_t)m), bound))
 			b = m;
 		else
 			a = m;
@@ -120,12 +121,12 @@ typedef struct ray_line {
 /*
  * The double-precision part of a ray's set-up, in which the divisions and
  * the square root are most of its cost. A pure function of the pixel, so
- * the batched set-up (cb_ray_setup_row) runs it for many pixels at once,
+ * the batched set-up (cb__ray_setup_row) runs it for many pixels at once,
  * with the same operations in the same order (IEEE arithmetic, no fused
  * multiply-add): the same bits as one at a time.
  */
 static inline __attribute__((always_inline)) void
-line_of(const cb_frame *f, double px, double py, ray_line *l)
+line_of(const cb__frame *f, double px, double py, ray_line *l)
 {
 	const double sx = (px + 0.5 - 0.5 * f->width) * f->pixel_size;
 	const double sy = (0.5 * f->height - (py + 0.5)) * f->pixel_size;
@@ -152,7 +153,7 @@ line_of(const cb_frame *f, double px, double py, ray_line *l)
 }
 
 /* The rest of the set-up: the float samples and their interval. */
-static void interval_of(const cb_frame *f, const ray_line *l, cb_ray *ray)
+static void interval_of(const cb__frame *f, const ray_line *l, cb__ray *ray)
 {
 	ray->c[0] = ray->c[1] = ray->c[2] = 0.0f;
 	ray->c[3] = 1.0f; /* transmittance, front to back */
@@ -192,12 +193,12 @@ static void interval_of(const cb_frame *f, const ray_line *l, cb_ray *ray)
 		return;
 	/* Back to front, sample n is at k = k_far - n; front to back at
 	 * k = k_near + n (same points, walked the other way). */
-	const int ftb = f->ftb;
-	const int32_t k0 = ftb ? k_near : k_far;
+	const int near_first = cb__near_first(f);
+	const int32_t k0 = near_first ? k_near : k_far;
 	float p0[3], rf[3];
 	for (int a = 0; a < 3; a++) {
 		p0[a] = (float)(o[a] + (double)k0 * r[a]);
-		rf[a] = ftb ? -(float)r[a] : (float)r[a];
+		rf[a] = near_first ? -(float)r[a] : (float)r[a];
 	}
 
 	/* Samples n in [0, k_far - k_near], narrowed per axis. */
@@ -211,7 +212,7 @@ static void interval_of(const cb_frame *f, const ray_line *l, cb_ray *ray)
 			continue;
 		}
 		/* only a guess for the search: 1 / rf to rounding */
-		const double inv = ftb ? -inv_r[a] : inv_r[a];
+		const double inv = near_first ? -inv_r[a] : inv_r[a];
 		const double far_guess = ((double)p0[a] - dim) * inv;
 		const double near_guess = (double)p0[a] * inv;
 		int32_t end;
@@ -236,7 +237,7 @@ static void interval_of(const cb_frame *f, const ray_line *l, cb_ray *ray)
 			 * leave it (a suffix is). */
 			const float eye = f->eye_voxel[a];
 			const double g = ((double)p0[a] - eye) * inv;
-			if (!ftb) {
+			if (!near_first) {
 				int32_t e =
 				    first_where(p0[a], rf[a],
 						rf[a] > 0.0f ? POS_LT : POS_GT,
@@ -261,7 +262,7 @@ static void interval_of(const cb_frame *f, const ray_line *l, cb_ray *ray)
 	ray->n_end = end;
 }
 
-void cb_ray_setup(const cb_frame *f, int px, int py, cb_ray *ray)
+void cb__ray_setup(const cb__frame *f, int px, int py, cb__ray *ray)
 {
 	ray_line l;
 	line_of(f, (double)px, (double)py, &l);
@@ -273,15 +274,15 @@ void cb_ray_setup(const cb_frame *f, int px, int py, cb_ray *ray)
 /* Where a batch of rays goes: rays (one struct each), or rays i0.. of the
  * structure-of-arrays rs. */
 typedef struct row_out {
-	cb_ray *rays;
-	cb_rays *rs;
+	cb__ray *rays;
+	cb__rays *rs;
 	int i0;
 } row_out;
 
-static void out_put(const row_out *out, int i, const cb_ray *ray)
+static void out_put(const row_out *out, int i, const cb__ray *ray)
 {
 	if (out->rs)
-		cb_rays_put(out->rs, out->i0 + i, ray);
+		cb__rays_put(out->rs, out->i0 + i, ray);
 	else
 		out->rays[i] = *ray;
 }
@@ -302,7 +303,7 @@ static void line_get(const row_lines *rl, int i, ray_line *l)
 
 /* Lines of the count (<= ROW_BATCH) pixels px[i] of row py, one at a
  * time. */
-static void lines_plain(const cb_frame *f, const double *px, double py,
+static void lines_plain(const cb__frame *f, const double *px, double py,
 			row_lines *rl, int count)
 {
 	for (int i = 0; i < count; i++) {
@@ -324,7 +325,7 @@ static void lines_plain(const cb_frame *f, const double *px, double py,
  * line_of's order (each a correctly rounded IEEE operation, as in scalar
  * code), so every lane gets line_of's bits.
  */
-__attribute__((target("avx2"))) static void lines_avx2(const cb_frame *f,
+__attribute__((target("avx2"))) static void lines_avx2(const cb__frame *f,
 						       const double *px,
 						       double py, row_lines *rl,
 						       int count)
@@ -385,18 +386,18 @@ typedef struct lane_results {
 	unsigned hit, unsettled;
 } lane_results;
 
-/* Writes the lanes of valid to out with cb_ray_setup's bytes: unsettled
+/* Writes the lanes of valid to out with cb__ray_setup's bytes: unsettled
  * ones through interval_of; a miss gets its colour and n = n_end = 0, and
  * in out->rays keeps its p0 and r, as interval_of leaves them. */
 static inline __attribute__((always_inline)) void
-put_lanes(const cb_frame *f, const row_lines *rl, int j, unsigned valid,
+put_lanes(const cb__frame *f, const row_lines *rl, int j, unsigned valid,
 	  const lane_results *lr, const row_out *out)
 {
 	for (unsigned m = valid; m; m &= m - 1) {
 		const int k = __builtin_ctz(m);
-		cb_ray ray;
+		cb__ray ray;
 		memset(&ray, 0, sizeof ray);
-		cb_ray *dst = out->rs ? &ray : &out->rays[j + k];
+		cb__ray *dst = out->rs ? &ray : &out->rays[j + k];
 		if (lr->unsettled >> k & 1) {
 			ray_line l;
 			line_get(rl, j + k, &l);
@@ -415,7 +416,7 @@ put_lanes(const cb_frame *f, const row_lines *rl, int j, unsigned valid,
 			}
 		}
 		if (out->rs)
-			cb_rays_put(out->rs, out->i0 + j + k, dst);
+			cb__rays_put(out->rs, out->i0 + j + k, dst);
 	}
 }
 
@@ -511,7 +512,7 @@ static AVX2 unsigned gt4i(__m128i a, __m128i b)
  * so every ray gets interval_of's bytes.
  */
 __attribute__((target("avx2"))) static void
-intervals_avx2(const cb_frame *f, const row_lines *rl, int j, unsigned valid,
+intervals_avx2(const cb__frame *f, const row_lines *rl, int j, unsigned valid,
 	       const row_out *out)
 {
 	const __m256d zero = _mm256_setzero_pd();
@@ -549,15 +550,15 @@ intervals_avx2(const cb_frame *f, const row_lines *rl, int j, unsigned valid,
 	const __m128i k_far = _mm256_cvttpd_epi32(_mm256_floor_pd(kmax));
 	const __m128i k_near = _mm256_cvttpd_epi32(_mm256_ceil_pd(kmin));
 	hit &= ~gt4i(k_near, k_far);
-	const int ftb = f->ftb;
-	const __m256d k0 = _mm256_cvtepi32_pd(ftb ? k_near : k_far);
+	const int near_first = cb__near_first(f);
+	const __m256d k0 = _mm256_cvtepi32_pd(near_first ? k_near : k_far);
 	const __m128i h = _mm_sub_epi32(k_far, k_near);
 	__m128 p0[3], rf[3];
 	for (int a = 0; a < 3; a++) {
 		p0[a] = _mm256_cvtpd_ps(
 		    _mm256_add_pd(o[a], _mm256_mul_pd(k0, r[a])));
 		rf[a] = _mm256_cvtpd_ps(r[a]);
-		if (ftb)
+		if (near_first)
 			rf[a] = _mm_xor_ps(rf[a], _mm_set1_ps(-0.0f));
 	}
 	__m128i lo = _mm_setzero_si128();
@@ -574,7 +575,7 @@ intervals_avx2(const cb_frame *f, const row_lines *rl, int j, unsigned valid,
 			continue;
 		const unsigned dec = CMP4(rf[a], zf, _CMP_GT_OQ);
 		__m256d inv = _mm256_loadu_pd(rl->inv_r[a] + j);
-		if (ftb)
+		if (near_first)
 			inv = _mm256_xor_pd(inv, _mm256_set1_pd(-0.0));
 		const __m256d p0d = _mm256_cvtps_pd(p0[a]);
 		const __m256d far_guess = _mm256_mul_pd(
@@ -599,7 +600,7 @@ intervals_avx2(const cb_frame *f, const row_lines *rl, int j, unsigned valid,
 			    _mm256_sub_pd(p0d,
 					  _mm256_set1_pd((double)eye_voxel)),
 			    inv);
-			if (!ftb) {
+			if (!near_first) {
 				const __m128i e = SEARCH4(
 				    p0[a], rf[a], eye, dec, _CMP_LT_OQ,
 				    _CMP_GT_OQ, guess, h, act, &unsettled);
@@ -687,7 +688,7 @@ static AVX512 __m256 pos8(__m256 p0, __m256 r, __m256i n)
  * path does not settle go through interval_of.
  */
 __attribute__((TARGET_AVX512)) static void
-intervals_avx512(const cb_frame *f, const row_lines *rl, int j, __mmask8 valid,
+intervals_avx512(const cb__frame *f, const row_lines *rl, int j, __mmask8 valid,
 		 const row_out *out)
 {
 	const __m512d zero = _mm512_setzero_pd();
@@ -739,15 +740,15 @@ intervals_avx512(const cb_frame *f, const row_lines *rl, int j, __mmask8 valid,
 	const __m256i k_near = _mm512_cvttpd_epi32(_mm512_roundscale_pd(
 	    kmin, _MM_FROUND_TO_POS_INF | _MM_FROUND_NO_EXC));
 	hit &= (__mmask8)~_mm256_cmpgt_epi32_mask(k_near, k_far);
-	const int ftb = f->ftb;
-	const __m512d k0 = _mm512_cvtepi32_pd(ftb ? k_near : k_far);
+	const int near_first = cb__near_first(f);
+	const __m512d k0 = _mm512_cvtepi32_pd(near_first ? k_near : k_far);
 	const __m256i h = _mm256_sub_epi32(k_far, k_near);
 	__m256 p0[3], rf[3];
 	for (int a = 0; a < 3; a++) {
 		p0[a] = _mm512_cvtpd_ps(
 		    _mm512_add_pd(o[a], _mm512_mul_pd(k0, r[a])));
 		rf[a] = _mm512_cvtpd_ps(r[a]);
-		if (ftb)
+		if (near_first)
 			rf[a] = _mm256_xor_ps(rf[a], _mm256_set1_ps(-0.0f));
 	}
 	__m256i lo = _mm256_setzero_si256();
@@ -765,7 +766,7 @@ intervals_avx512(const cb_frame *f, const row_lines *rl, int j, __mmask8 valid,
 			continue;
 		const __mmask8 dec = _mm256_cmp_ps_mask(rf[a], zf, _CMP_GT_OQ);
 		__m512d inv = _mm512_loadu_pd(rl->inv_r[a] + j);
-		if (ftb)
+		if (near_first)
 			inv = _mm512_xor_pd(inv, _mm512_set1_pd(-0.0));
 		const __m512d p0d = _mm512_cvtps_pd(p0[a]);
 		const __m512d far_guess = _mm512_mul_pd(
@@ -794,7 +795,7 @@ intervals_avx512(const cb_frame *f, const row_lines *rl, int j, __mmask8 valid,
 			    _mm512_sub_pd(p0d,
 					  _mm512_set1_pd((double)eye_voxel)),
 			    inv);
-			if (!ftb) {
+			if (!near_first) {
 				/* a prefix is valid: until pos < eye
 				 * (decreasing) or pos > eye */
 				const __m256i e = SEARCH8(
@@ -815,7 +816,7 @@ intervals_avx512(const cb_frame *f, const row_lines *rl, int j, __mmask8 valid,
 	if (out->rs) {
 		/* Straight into the arrays. A ray that misses gets n = n_end
 		 * = 0 and the colour; its p0 and r are never read. */
-		cb_rays *rs = out->rs;
+		cb__rays *rs = out->rs;
 		const int b = out->i0 + j;
 		const __mmask8 ok = valid & (__mmask8)~unsettled;
 		for (int a = 0; a < 3; a++) {
@@ -831,11 +832,11 @@ intervals_avx512(const cb_frame *f, const row_lines *rl, int j, __mmask8 valid,
 		for (unsigned m = unsettled & valid; m; m &= m - 1) {
 			const int k = __builtin_ctz(m);
 			ray_line l;
-			cb_ray ray;
+			cb__ray ray;
 			memset(&ray, 0, sizeof ray);
 			line_get(rl, j + k, &l);
 			interval_of(f, &l, &ray);
-			cb_rays_put(rs, b + k, &ray);
+			cb__rays_put(rs, b + k, &ray);
 		}
 		return;
 	}
@@ -852,7 +853,7 @@ intervals_avx512(const cb_frame *f, const row_lines *rl, int j, __mmask8 valid,
 }
 #endif
 
-static void setup_row(const cb_frame *f, int px0, int py, int count,
+static void setup_row(const cb__frame *f, int px0, int py, int count,
 		      const row_out *out)
 {
 	row_lines rl;
@@ -895,7 +896,7 @@ static void setup_row(const cb_frame *f, int px0, int py, int count,
 			ray_line l;
 			line_get(&rl, i, &l);
 			if (out->rs) {
-				cb_ray ray;
+				cb__ray ray;
 				memset(&ray, 0, sizeof ray);
 				interval_of(f, &l, &ray);
 				out_put(out, done + i, &ray);
@@ -906,15 +907,15 @@ static void setup_row(const cb_frame *f, int px0, int py, int count,
 	}
 }
 
-void cb_ray_setup_row(const cb_frame *f, int px0, int py, int count,
-		      cb_ray *rays)
+void cb__ray_setup_row(const cb__frame *f, int px0, int py, int count,
+		       cb__ray *rays)
 {
 	const row_out out = {rays, NULL, 0};
 	setup_row(f, px0, py, count, &out);
 }
 
-void cb_ray_setup_row_soa(const cb_frame *f, int px0, int py, int count,
-			  cb_rays *rs, int i0)
+void cb__ray_setup_row_soa(const cb__frame *f, int px0, int py, int count,
+			   cb__rays *rs, int i0)
 {
 	const row_out out = {NULL, rs, i0};
 	setup_row(f, px0, py, count, &out);

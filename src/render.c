@@ -52,9 +52,9 @@ int cb_isa_available(cb_isa isa)
 	case CB_ISA_SCALAR:
 		return 1;
 	case CB_ISA_AVX2:
-		return cb_kernel_avx2_usable(NULL);
+		return cb__kernel_avx2_usable(NULL);
 	case CB_ISA_AVX512:
-		return cb_kernel_avx512_usable(NULL);
+		return cb__kernel_avx512_usable(NULL);
 	}
 	return 0;
 }
@@ -67,9 +67,9 @@ static cb_isa frame_isa(const cb_volume *vol, const cb_render_params *p)
 		return CB_ISA_SCALAR;
 	if (p->isa != CB_ISA_AUTO)
 		return p->isa;
-	if (AUTO_PREFERS_AVX512 && cb_kernel_avx512_usable(vol))
+	if (AUTO_PREFERS_AVX512 && cb__kernel_avx512_usable(vol))
 		return CB_ISA_AVX512;
-	return cb_kernel_avx2_usable(vol) ? CB_ISA_AVX2 : CB_ISA_SCALAR;
+	return cb__kernel_avx2_usable(vol) ? CB_ISA_AVX2 : CB_ISA_SCALAR;
 }
 
 const char *cb_compositing_name(cb_compositing c)
@@ -132,7 +132,7 @@ void cb_render_params_default(cb_render_params *p)
 	p->sample_distance = 1.0;
 	p->tile = 8;
 	p->cuboid_budget = CB_DEFAULT_CUBOID_BUDGET;
-	/* Chosen per frame (cb_leap_pays): the lookups cost a little (the
+	/* Chosen per frame (cb__leap_pays): the lookups cost a little (the
 	 * vector loops leave most out in occupied space, the scalar loop
 	 * looks up every step), the jumps save many where space is empty. */
 	p->skip = CB_SKIP_AUTO;
@@ -242,7 +242,7 @@ int cb_render_params_check(const cb_volume *vol, const cb_render_params *p,
 			    err, CB_E_INVALID, "isa: this CPU has no %s",
 			    p->isa == CB_ISA_AVX2 ? "AVX2"
 						  : "AVX-512F/BW/DQ/VL");
-		if (!cb_kernel_offsets_fit(vol))
+		if (!cb__kernel_offsets_fit(vol))
 			return cb_error_set(err, CB_E_INVALID,
 					    "isa: %s needs volume storage "
 					    "under 2 GiB (32-bit offsets)",
@@ -261,12 +261,12 @@ int cb_render_params_check(const cb_volume *vol, const cb_render_params *p,
  * user's change of d keeps the look: a' = 1 - (1 - a)^d.
  */
 static void build_table(const cb_tf *tf, cb_interp interp,
-			double sample_distance, cb_rgbt *table)
+			double sample_distance, cb__rgbt *table)
 {
 	const int size =
-	    interp == CB_INTERP_LINEAR ? CB_LINEAR_TABLE_SIZE : 256;
+	    interp == CB_INTERP_LINEAR ? CB__LINEAR_TABLE_SIZE : 256;
 	const float scale =
-	    interp == CB_INTERP_LINEAR ? CB_LINEAR_TABLE_SCALE : 1.0f;
+	    interp == CB_INTERP_LINEAR ? CB__LINEAR_TABLE_SCALE : 1.0f;
 	for (int i = 0; i < size; i++) {
 		float rgba[4];
 		cb_tf_eval(tf, (float)i / scale, rgba);
@@ -287,7 +287,8 @@ static void build_table(const cb_tf *tf, cb_interp interp,
 	}
 }
 
-void cb_parallel_run(const cb_parallel_for *pf, int n, cb_task_fn fn, void *ctx)
+void cb__parallel_run(const cb_parallel_for *pf, int n, cb_task_fn fn,
+		      void *ctx)
 {
 	if (pf && pf->run) {
 		pf->run(pf->self, n, fn, ctx);
@@ -319,16 +320,18 @@ int cb_render(const cb_volume *vol, const cb_render_params *params,
 			return rc;
 		tf = &grey;
 	}
-	cb_frame f;
+	cb__frame f;
 	memset(&f, 0, sizeof f);
-	cb_camera_setup(&params->camera, vol, params->sample_distance, &f);
+	cb__camera_setup(&params->camera, vol, params->sample_distance, &f);
 	f.interp = params->interp;
 	f.isa = frame_isa(vol, params);
 	f.vol = vol;
-	f.ftb = params->compositing == CB_FRONT_TO_BACK;
-	f.t_min = f.ftb ? (float)(1.0 - params->termination) : 0.0f;
-	cb_rgbt *table =
-	    cb_alloc(params->alloc, CB_TABLE_ENTRIES * sizeof *table, 64);
+	f.mode = params->compositing == CB_FRONT_TO_BACK ? CB__MODE_FTB
+							 : CB__MODE_BTF;
+	f.t_min =
+	    f.mode == CB__MODE_FTB ? (float)(1.0 - params->termination) : 0.0f;
+	cb__rgbt *table =
+	    cb_alloc(params->alloc, CB__TABLE_ENTRIES * sizeof *table, 64);
 	if (!table)
 		return cb_error_set(err, CB_E_NOMEM,
 				    "out of memory for the colour table");
@@ -339,24 +342,24 @@ int cb_render(const cb_volume *vol, const cb_render_params *params,
 	 * bricks whose samples are all the identity for this frame. */
 	uint8_t *leap_mem = NULL;
 	if (params->skip != 0) {
-		leap_mem = cb_alloc(params->alloc, cb_leap_bytes(vol), 64);
+		leap_mem = cb_alloc(params->alloc, cb__leap_bytes(vol), 64);
 		if (!leap_mem) {
 			cb_free(params->alloc, table);
 			return cb_error_set(
 			    err, CB_E_NOMEM,
 			    "out of memory for the skip bricks");
 		}
-		const size_t empty = cb_leap_build(leap_mem, vol, &f, pf);
-		if (params->skip == CB_SKIP_AUTO && !cb_leap_pays(vol, empty))
+		const size_t empty = cb__leap_build(leap_mem, vol, &f, pf);
+		if (params->skip == CB_SKIP_AUTO && !cb__leap_pays(vol, empty))
 			f.leap_shift = NULL;
 	}
 
-	cb_task_stats total;
+	cb__task_stats total;
 	memset(&total, 0, sizeof total);
 	if (params->algo == CB_ALGO_CUBOID)
-		rc = cb_render_cuboid_order(&f, params, pf, rgb, &total);
+		rc = cb__render_cuboid_order(&f, params, pf, rgb, &total);
 	else
-		rc = cb_render_pixel_order(&f, params, pf, rgb, &total);
+		rc = cb__render_pixel_order(&f, params, pf, rgb, &total);
 	cb_free(params->alloc, leap_mem);
 	cb_free(params->alloc, table);
 	if (rc)

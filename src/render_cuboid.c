@@ -44,7 +44,7 @@
 #define MAX_POLY 8
 
 typedef struct cuboid_frame {
-	const cb_frame *f;
+	const cb__frame *f;
 	const cb_render_params *p;
 	int size[3];	/* cuboid size in voxels */
 	int count[3];	/* cuboids per axis */
@@ -65,7 +65,7 @@ typedef struct cuboid_frame {
 	int32_t *bin_start; /* tiles + 1 offsets into bin */
 	int32_t *bin;	    /* cuboid indices per tile, in visit order */
 	uint8_t *rgb;
-	cb_task_stats *stats;
+	cb__task_stats *stats;
 	/* skipping: per cuboid, 1 if all its bricks are empty (it is never
 	 * visited); per axis, the cuboid column of each voxel coordinate */
 	uint8_t *culled;
@@ -107,7 +107,7 @@ static void cuboid_faces_of(const cuboid_frame *cf, int32_t index,
 	 * either face, depending on the ray. */
 	for (int a = 0; a < 3; a++) {
 		const int e = cf->eye_col[a];
-		if (!cf->f->ftb) {
+		if (!cb__near_first(cf->f)) {
 			if (c[a] == e)
 				continue;
 			out->axis[out->n] = a;
@@ -166,7 +166,7 @@ static int face_polygon(const cuboid_frame *cf, const cuboid_faces *cb, int k,
 	}
 	if (cf->f->ortho) {
 		for (int i = 0; i < 4; i++)
-			cb_camera_view_to_screen(cf->f, v[i], &xs[i], &ys[i]);
+			cb__camera_view_to_screen(cf->f, v[i], &xs[i], &ys[i]);
 		return 4;
 	}
 	/* Sutherland-Hodgman against depth >= near_eps. */
@@ -187,7 +187,7 @@ static int face_polygon(const cuboid_frame *cf, const cuboid_faces *cb, int k,
 		}
 	}
 	for (int i = 0; i < n; i++)
-		cb_camera_view_to_screen(cf->f, out[i], &xs[i], &ys[i]);
+		cb__camera_view_to_screen(cf->f, out[i], &xs[i], &ys[i]);
 	return n;
 }
 
@@ -247,25 +247,25 @@ static int row_span(const double *xs, const double *ys, int n, double yc,
 /* Composites samples while they lie on this side of the face plane
  * (side 1: stop at pos >= plane; side 0: stop at pos < plane). */
 static inline __attribute__((always_inline)) void
-march_face(const cb_frame *f, cb_interp interp, cb_ray *ray, int axis, int side,
-	   float plane, long long *leapt)
+march_face(const cb__frame *f, cb_interp interp, cb__ray *ray, int axis,
+	   int side, float plane, long long *leapt)
 {
 	float c[4] = {ray->c[0], ray->c[1], ray->c[2], ray->c[3]};
 	const int32_t end = ray->n_end;
 	int32_t n = ray->n;
 	while (n < end) {
-		float q = cb_pos(ray->p0[axis], ray->r[axis], n);
+		float q = cb__pos(ray->p0[axis], ray->r[axis], n);
 		if (side ? q >= plane : q < plane)
 			break;
 		if (f->leap_shift) { /* may leap past the plane */
-			const int32_t m = cb_leap(f, ray->p0, ray->r, n, end);
+			const int32_t m = cb__leap(f, ray->p0, ray->r, n, end);
 			if (m != n) {
 				*leapt += m - n;
 				n = m;
 				continue;
 			}
 		}
-		if (cb_composite(f, interp, ray->p0, ray->r, n, c)) {
+		if (cb__composite(f, interp, ray->p0, ray->r, n, c)) {
 			n = end; /* terminated */
 			break;
 		}
@@ -278,7 +278,7 @@ march_face(const cb_frame *f, cb_interp interp, cb_ray *ray, int axis, int side,
 
 /* Composites samples while their cell lies in the box [lo, hi). */
 static inline __attribute__((always_inline)) void
-march_box(const cb_frame *f, cb_interp interp, cb_ray *ray, const int lo[3],
+march_box(const cb__frame *f, cb_interp interp, cb__ray *ray, const int lo[3],
 	  const int hi[3], long long *leapt)
 {
 	float c[4] = {ray->c[0], ray->c[1], ray->c[2], ray->c[3]};
@@ -287,20 +287,20 @@ march_box(const cb_frame *f, cb_interp interp, cb_ray *ray, const int lo[3],
 	while (n < end) {
 		int in = 1;
 		for (int a = 0; a < 3; a++) {
-			int cell = (int)cb_pos(ray->p0[a], ray->r[a], n);
+			int cell = (int)cb__pos(ray->p0[a], ray->r[a], n);
 			in &= cell >= lo[a] && cell < hi[a];
 		}
 		if (!in)
 			break;
 		if (f->leap_shift) { /* may leap out of the box */
-			const int32_t m = cb_leap(f, ray->p0, ray->r, n, end);
+			const int32_t m = cb__leap(f, ray->p0, ray->r, n, end);
 			if (m != n) {
 				*leapt += m - n;
 				n = m;
 				continue;
 			}
 		}
-		if (cb_composite(f, interp, ray->p0, ray->r, n, c)) {
+		if (cb__composite(f, interp, ray->p0, ray->r, n, c)) {
 			n = end; /* terminated */
 			break;
 		}
@@ -313,7 +313,7 @@ march_box(const cb_frame *f, cb_interp interp, cb_ray *ray, const int lo[3],
 
 /* Dispatches march_face to a loop specialised for its axis and side. */
 static inline __attribute__((always_inline)) void
-march_face_any(const cb_frame *f, cb_interp interp, cb_ray *ray, int axis,
+march_face_any(const cb__frame *f, cb_interp interp, cb__ray *ray, int axis,
 	       int side, float plane, long long *leapt)
 {
 	switch (axis * 2 + side) {
@@ -354,24 +354,24 @@ typedef struct tile_scratch {
 /* Moves ray i past the samples in empty blocks (exact, skip.h). Returns
  * its next sample. Empty cuboids are never visited, so a ray that reaches
  * one would otherwise wait at its edge. */
-static inline int32_t skip_empty(const cuboid_frame *cf, cb_rays *rs, int i)
+static inline int32_t skip_empty(const cuboid_frame *cf, cb__rays *rs, int i)
 {
 	int32_t n = rs->n[i];
 	if (!cf->f->leap_shift || n >= rs->n_end[i])
 		return n;
 	const float p0[3] = {rs->p0[0][i], rs->p0[1][i], rs->p0[2][i]};
 	const float r[3] = {rs->r[0][i], rs->r[1][i], rs->r[2][i]};
-	n = cb_leap_through(cf->f, p0, r, n, rs->n_end[i], &rs->leapt);
+	n = cb__leap_through(cf->f, p0, r, n, rs->n_end[i], &rs->leapt);
 	rs->n[i] = n;
 	return n;
 }
 
 /* Whether ray i's next sample, n, is inside the box [lo, hi). */
-static inline int soa_sample_in_box(const cb_rays *rs, int i, int32_t n,
+static inline int soa_sample_in_box(const cb__rays *rs, int i, int32_t n,
 				    const int lo[3], const int hi[3])
 {
 	for (int a = 0; a < 3; a++) {
-		int cell = (int)cb_pos(rs->p0[a][i], rs->r[a][i], n);
+		int cell = (int)cb__pos(rs->p0[a][i], rs->r[a][i], n);
 		if (cell < lo[a] || cell >= hi[a])
 			return 0;
 	}
@@ -379,12 +379,13 @@ static inline int soa_sample_in_box(const cb_rays *rs, int i, int32_t n,
 }
 
 /* Whether ray i's sample n lies in a cuboid that is never visited. */
-static inline int soa_sample_culled(const cuboid_frame *cf, const cb_rays *rs,
+static inline int soa_sample_culled(const cuboid_frame *cf, const cb__rays *rs,
 				    int i, int32_t n)
 {
 	int c[3];
 	for (int a = 0; a < 3; a++)
-		c[a] = cf->col_of[a][(int)cb_pos(rs->p0[a][i], rs->r[a][i], n)];
+		c[a] =
+		    cf->col_of[a][(int)cb__pos(rs->p0[a][i], rs->r[a][i], n)];
 	return cf->culled[((size_t)c[2] * (size_t)cf->count[1] + (size_t)c[1]) *
 			      (size_t)cf->count[0] +
 			  (size_t)c[0]];
@@ -401,7 +402,7 @@ static inline int soa_sample_culled(const cuboid_frame *cf, const cb_rays *rs,
  * composite samples beyond the box, still in order, which is exact (see
  * the top of this file) and only costs locality.
  */
-static inline int soa_next_in_box(const cuboid_frame *cf, cb_rays *rs, int i,
+static inline int soa_next_in_box(const cuboid_frame *cf, cb__rays *rs, int i,
 				  const int lo[3], const int hi[3])
 {
 	const int32_t n = rs->n[i];
@@ -414,29 +415,29 @@ static inline int soa_next_in_box(const cuboid_frame *cf, cb_rays *rs, int i,
 /* Resumes the rays at tile indices i0..i1 (inclusive) through a face,
  * one at a time (the scalar path). */
 static inline __attribute__((always_inline)) void
-resume_span(const cuboid_frame *cf, cb_interp interp, cb_rays *rs, int i0,
+resume_span(const cuboid_frame *cf, cb_interp interp, cb__rays *rs, int i0,
 	    int i1, const cuboid_faces *cb, int axis, int side, float plane,
-	    cb_task_stats *st)
+	    cb__task_stats *st)
 {
-	const cb_frame *f = cf->f;
+	const cb__frame *f = cf->f;
 	for (int i = i0; i <= i1; i++) {
 		if (!soa_next_in_box(cf, rs, i, cb->lo, cb->hi))
 			continue;
-		cb_ray ray;
-		cb_rays_get(rs, i, &ray);
+		cb__ray ray;
+		cb__rays_get(rs, i, &ray);
 		march_face_any(f, interp, &ray, axis, side, plane,
 			       &st->skipped);
-		cb_rays_put(rs, i, &ray);
+		cb__rays_put(rs, i, &ray);
 		st->resumes++;
 	}
 }
 
 static inline __attribute__((always_inline)) void
 visit_cuboid(const cuboid_frame *cf, cb_interp interp, int32_t index,
-	     const tile_rect *t, cb_rays *rs, tile_scratch *ts,
-	     cb_task_stats *st)
+	     const tile_rect *t, cb__rays *rs, tile_scratch *ts,
+	     cb__task_stats *st)
 {
-	const cb_frame *f = cf->f;
+	const cb__frame *f = cf->f;
 	const int tw = t->x1 - t->x0;
 	cuboid_faces cb;
 	cuboid_faces_of(cf, index, &cb);
@@ -449,15 +450,15 @@ visit_cuboid(const cuboid_frame *cf, cb_interp interp, int32_t index,
 			if (rs->n[i] >= rs->n_end[i] ||
 			    !soa_sample_in_box(rs, i, rs->n[i], cb.lo, cb.hi))
 				continue;
-			cb_ray ray;
-			cb_rays_get(rs, i, &ray);
+			cb__ray ray;
+			cb__rays_get(rs, i, &ray);
 			march_box(f, interp, &ray, cb.lo, cb.hi, &st->skipped);
-			cb_rays_put(rs, i, &ray);
+			cb__rays_put(rs, i, &ray);
 			st->resumes++;
 		}
 		return;
 	}
-	cb_face_rule rules[6];
+	cb__face_rule rules[6];
 	int listed = 0;
 	const int32_t visit = ++ts->visit;
 	for (int k = 0; k < cb.n; k++) {
@@ -476,7 +477,7 @@ visit_cuboid(const cuboid_frame *cf, cb_interp interp, int32_t index,
 		r1 = r1 > t->y1 - 1 ? t->y1 - 1 : r1;
 		const int axis = cb.axis[k], side = cb.side[k];
 		const float plane = (float)(side ? cb.hi[axis] : cb.lo[axis]);
-		rules[k] = (cb_face_rule){axis, side, plane};
+		rules[k] = (cb__face_rule){axis, side, plane};
 		for (int y = r0; y <= r1; y++) {
 			double xmin, xmax;
 			if (!row_span(xs, ys, nv, y + 0.5, cf->margin, &xmin,
@@ -505,7 +506,7 @@ visit_cuboid(const cuboid_frame *cf, cb_interp interp, int32_t index,
 		}
 	}
 	if (listed) {
-		cb_march_list(f, rs, ts->list, listed, rules);
+		cb__march_list(f, rs, ts->list, listed, rules);
 		st->resumes += listed;
 	}
 }
@@ -519,7 +520,7 @@ visit_cuboid(const cuboid_frame *cf, cb_interp interp, int32_t index,
  */
 static void prefetch_cuboid(const cuboid_frame *cf, int32_t index)
 {
-	const cb_frame *f = cf->f;
+	const cb__frame *f = cf->f;
 	cuboid_faces cb;
 	int c[3];
 	cuboid_extent(cf, index, c, &cb);
@@ -543,10 +544,10 @@ static void prefetch_cuboid(const cuboid_frame *cf, int32_t index)
  * as late (the tests require none). A left-over sample that changes
  * neither (opaque black over black, back to front) goes uncounted: it
  * changes no pixel either. */
-static void finish_empty(const cb_frame *f, cb_rays *rs, int count,
-			 cb_task_stats *st)
+static void finish_empty(const cb__frame *f, cb__rays *rs, int count,
+			 cb__task_stats *st)
 {
-	const int lanes = cb_lanes(f);
+	const int lanes = cb__lanes(f);
 	for (int i0 = 0; i0 < count; i0 += lanes) {
 		unsigned mask = 0;
 		float before[16][4];
@@ -560,7 +561,7 @@ static void finish_empty(const cb_frame *f, cb_rays *rs, int count,
 		}
 		if (!mask)
 			continue;
-		cb_march_group(f, rs, i0, mask);
+		cb__march_group(f, rs, i0, mask);
 		for (unsigned m = mask; m; m &= m - 1) {
 			const int k = __builtin_ctz(m);
 			int changed = 0;
@@ -573,14 +574,14 @@ static void finish_empty(const cb_frame *f, cb_rays *rs, int count,
 
 static inline __attribute__((always_inline)) void
 render_tile(const cuboid_frame *cf, cb_interp interp, const tile_rect *t,
-	    int tile_index, cb_rays *rs, tile_scratch *ts, cb_task_stats *st)
+	    int tile_index, cb__rays *rs, tile_scratch *ts, cb__task_stats *st)
 {
-	const cb_frame *f = cf->f;
+	const cb__frame *f = cf->f;
 	const int tw = t->x1 - t->x0;
 	const int count = tw * (t->y1 - t->y0);
 	for (int y = t->y0; y < t->y1; y++) {
 		const int row = (y - t->y0) * tw;
-		cb_ray_setup_row_soa(f, t->x0, y, tw, rs, row);
+		cb__ray_setup_row_soa(f, t->x0, y, tw, rs, row);
 		for (int i = row; i < row + tw; i++)
 			if (rs->n[i] < rs->n_end[i]) {
 				st->rays++;
@@ -593,7 +594,7 @@ render_tile(const cuboid_frame *cf, cb_interp interp, const tile_rect *t,
 		      last = cf->bin_start[tile_index + 1];
 	const int32_t visits = last - first;
 	const int32_t *bin = cf->bin + first;
-	const int rev = f->ftb;
+	const int rev = cb__near_first(f);
 	if (visits > 0)
 		prefetch_cuboid(cf, bin[rev ? visits - 1 : 0]);
 	for (int32_t j = 0; j < visits; j++) {
@@ -614,10 +615,10 @@ render_tile(const cuboid_frame *cf, cb_interp interp, const tile_rect *t,
 		    cf->rgb +
 		    ((size_t)(t->y0 + i / tw) * f->width + t->x0 + col) * 3;
 		if (f->isa == CB_ISA_AVX512 && col + 16 <= tw &&
-		    cb_rays_done16(rs, i)) {
+		    cb__rays_done16(rs, i)) {
 			/* the common case: sixteen finished rays of a row */
 			uint8_t bytes[3][16];
-			cb_pixel_bytes16_avx512(rs, i, bytes);
+			cb__pixel_bytes16_avx512(rs, i, bytes);
 			for (int k = 0; k < 16; k++)
 				for (int a = 0; a < 3; a++)
 					px[3 * k + a] = bytes[a][k];
@@ -625,13 +626,13 @@ render_tile(const cuboid_frame *cf, cb_interp interp, const tile_rect *t,
 			continue;
 		}
 		skip_empty(cf, rs, i);
-		cb_ray ray;
-		cb_rays_get(rs, i, &ray);
+		cb__ray ray;
+		cb__rays_get(rs, i, &ray);
 		if (ray.n < ray.n_end) {
 			st->late_rays++;
-			cb_march_to_end(f, interp, &ray, &st->skipped);
+			cb__march_to_end(f, interp, &ray, &st->skipped);
 		}
-		cb_store_pixel(&ray, px);
+		cb__store_pixel(&ray, px);
 		i++;
 	}
 }
@@ -639,7 +640,7 @@ render_tile(const cuboid_frame *cf, cb_interp interp, const tile_rect *t,
 static void tile_task(void *ctx, int index)
 {
 	cuboid_frame *cf = ctx;
-	const cb_frame *f = cf->f;
+	const cb__frame *f = cf->f;
 	tile_rect t;
 	t.x0 = (index % cf->tiles_x) * cf->task_tile;
 	t.y0 = (index / cf->tiles_x) * cf->task_tile;
@@ -648,7 +649,7 @@ static void tile_task(void *ctx, int index)
 	t.y1 =
 	    t.y0 + cf->task_tile < f->height ? t.y0 + cf->task_tile : f->height;
 	const int n = (t.x1 - t.x0) * (t.y1 - t.y0);
-	const size_t ray_bytes = cb_rays_bytes(n);
+	const size_t ray_bytes = cb__rays_bytes(n);
 	/* A pixel is listed at most once per visit, and at most n pixels. */
 	const size_t list_bytes = (size_t)n * sizeof(uint32_t);
 	const size_t listed_bytes = (size_t)n * sizeof(int32_t);
@@ -658,15 +659,15 @@ static void tile_task(void *ctx, int index)
 		atomic_store(&cf->failed, 1);
 		return;
 	}
-	cb_rays rs;
-	cb_rays_init(&rs, mem, n);
+	cb__rays rs;
+	cb__rays_init(&rs, mem, n);
 	tile_scratch ts = {(uint32_t *)(void *)(mem + ray_bytes),
 			   (int32_t *)(void *)(mem + ray_bytes + list_bytes),
 			   0};
 	memset(ts.listed, 0, listed_bytes);
 	/* counted here, stored once: the tasks' slots share cache lines,
 	 * and counting into them made the threads' caches fight per ray */
-	cb_task_stats st;
+	cb__task_stats st;
 	memset(&st, 0, sizeof st);
 	if (f->interp == CB_INTERP_LINEAR)
 		render_tile(cf, CB_INTERP_LINEAR, &t, index, &rs, &ts, &st);
@@ -693,7 +694,7 @@ static int axis_order(int count, int eye_col, int *out)
 
 static int visit_order(cuboid_frame *cf, const cb_render_params *p)
 {
-	const cb_frame *f = cf->f;
+	const cb__frame *f = cf->f;
 	/* Nesting: the axis along which the view vector is longest goes
 	 * innermost, so consecutive cuboids follow the rays. */
 	double view[3];
@@ -740,12 +741,12 @@ static int visit_order(cuboid_frame *cf, const cb_render_params *p)
 /* Screen bounding box (inclusive pixels, margin included) of a cuboid. */
 static void cuboid_bbox(const cuboid_frame *cf, int32_t index, int32_t *box)
 {
-	const cb_frame *f = cf->f;
+	const cb__frame *f = cf->f;
 	cuboid_faces cb;
 	cuboid_faces_of(cf, index, &cb);
 	box[0] = box[1] = 1;
 	box[2] = box[3] = 0; /* empty */
-	if (cf->culled && cb_leap_box_empty(f, cb.lo, cb.hi)) {
+	if (cf->culled && cb__leap_box_empty(f, cb.lo, cb.hi)) {
 		cf->culled[index] = 1;
 		return; /* never visited: rays jump over it */
 	}
@@ -841,7 +842,7 @@ static int bin_cuboids(cuboid_frame *cf, int32_t ncub)
 /* Float error bounds and the margins that cover them (see the top). */
 static void error_margins(cuboid_frame *cf)
 {
-	const cb_frame *f = cf->f;
+	const cb__frame *f = cf->f;
 	double diag2 = 0.0, max_spacing = 0.0;
 	for (int a = 0; a < 3; a++) {
 		diag2 += (double)f->dims[a] * f->dims[a];
@@ -880,7 +881,8 @@ static void error_margins(cuboid_frame *cf)
 	cf->near_eps = 0.5 * cf->near_dist * cos_max;
 }
 
-void cb_cuboid_shape(const cb_frame *f, const cb_render_params *p, int size[3])
+void cb__cuboid_shape(const cb__frame *f, const cb_render_params *p,
+		      int size[3])
 {
 	static const int paper[3] = {CB_DEFAULT_CUBOID_X, CB_DEFAULT_CUBOID_Y,
 				     CB_DEFAULT_CUBOID_Z};
@@ -936,9 +938,9 @@ void cb_cuboid_shape(const cb_frame *f, const cb_render_params *p, int size[3])
 	}
 }
 
-int cb_render_cuboid_order(const cb_frame *f, const cb_render_params *p,
-			   const cb_parallel_for *pf, uint8_t *rgb,
-			   cb_task_stats *total)
+int cb__render_cuboid_order(const cb__frame *f, const cb_render_params *p,
+			    const cb_parallel_for *pf, uint8_t *rgb,
+			    cb__task_stats *total)
 {
 	cuboid_frame cf;
 	memset(&cf, 0, sizeof cf);
@@ -947,7 +949,7 @@ int cb_render_cuboid_order(const cb_frame *f, const cb_render_params *p,
 	cf.rgb = rgb;
 	atomic_init(&cf.failed, 0);
 	int shape[3];
-	cb_cuboid_shape(f, p, shape);
+	cb__cuboid_shape(f, p, shape);
 	for (int a = 0; a < 3; a++) {
 		cf.size[a] = shape[a];
 		cf.count[a] = (f->dims[a] + cf.size[a] - 1) / cf.size[a];
@@ -1020,11 +1022,11 @@ int cb_render_cuboid_order(const cb_frame *f, const cb_render_params *p,
 	 * tens of thousands of cuboids, too many for one thread per frame. */
 	cf.bbox_chunks = ncub / 1024 + 1 < 64 ? ncub / 1024 + 1 : 64;
 	cf.ncub = ncub;
-	cb_parallel_run(pf, cf.bbox_chunks, bbox_task, &cf);
+	cb__parallel_run(pf, cf.bbox_chunks, bbox_task, &cf);
 	rc = bin_cuboids(&cf, ncub);
 	if (rc)
 		goto out;
-	cb_parallel_run(pf, ntiles, tile_task, &cf);
+	cb__parallel_run(pf, ntiles, tile_task, &cf);
 	if (atomic_load(&cf.failed)) {
 		rc = CB_E_NOMEM;
 		goto out;

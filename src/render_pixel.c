@@ -17,37 +17,37 @@
 #define BAND_ROWS 8
 
 typedef struct pixel_job {
-	const cb_frame *f;
+	const cb__frame *f;
 	uint8_t *rgb;
 	int tile;      /* tiled: tile side; scanline: 0 */
 	int task_tile; /* tiled: block side */
 	int blocks_x;
-	cb_task_stats *stats; /* one per task */
+	cb__task_stats *stats; /* one per task */
 } pixel_job;
 
-static inline __attribute__((always_inline)) void cast(const cb_frame *f,
+static inline __attribute__((always_inline)) void cast(const cb__frame *f,
 						       cb_interp interp, int px,
 						       int py, uint8_t *rgb,
-						       cb_task_stats *st)
+						       cb__task_stats *st)
 {
-	cb_ray ray;
-	cb_ray_setup(f, px, py, &ray);
+	cb__ray ray;
+	cb__ray_setup(f, px, py, &ray);
 	if (ray.n < ray.n_end) {
 		st->rays++;
 		st->samples += ray.n_end - ray.n;
-		cb_march_to_end(f, interp, &ray, &st->skipped);
+		cb__march_to_end(f, interp, &ray, &st->skipped);
 	}
-	cb_store_pixel(&ray, rgb + ((size_t)py * f->width + px) * 3);
+	cb__store_pixel(&ray, rgb + ((size_t)py * f->width + px) * 3);
 }
 
 /* The pixels of [x0, x1) x [y0, y1) in row-major order, 8 or 16 rays at a
  * time through the vector loop, each ray walked whole before its group
  * ends. A group may take the end of one row and the start of the next:
  * a tile row of 8 then fills the 16 lanes of the AVX-512 loop. */
-static void cast_rect_vector(const cb_frame *f, int x0, int y0, int x1, int y1,
-			     uint8_t *rgb, cb_task_stats *st, cb_rays *rs)
+static void cast_rect_vector(const cb__frame *f, int x0, int y0, int x1, int y1,
+			     uint8_t *rgb, cb__task_stats *st, cb__rays *rs)
 {
-	const int lanes = cb_lanes(f);
+	const int lanes = cb__lanes(f);
 	int gx[16], gy[16];
 	int x = x0, y = y0;
 	while (y < y1) {
@@ -56,7 +56,7 @@ static void cast_rect_vector(const cb_frame *f, int x0, int y0, int x1, int y1,
 		while (k < lanes && y < y1) {
 			/* the rest of this row, up to the free lanes */
 			const int seg = lanes - k < x1 - x ? lanes - k : x1 - x;
-			cb_ray_setup_row_soa(f, x, y, seg, rs, k);
+			cb__ray_setup_row_soa(f, x, y, seg, rs, k);
 			for (int j = 0; j < seg; j++) {
 				gx[k + j] = x + j;
 				gy[k + j] = y;
@@ -76,10 +76,10 @@ static void cast_rect_vector(const cb_frame *f, int x0, int y0, int x1, int y1,
 			}
 		}
 		if (mask)
-			cb_march_group(f, rs, 0, mask);
+			cb__march_group(f, rs, 0, mask);
 		if (f->isa == CB_ISA_AVX512) {
 			uint8_t bytes[3][16];
-			cb_pixel_bytes16_avx512(rs, 0, bytes);
+			cb__pixel_bytes16_avx512(rs, 0, bytes);
 			for (int i = 0; i < k; i++) {
 				uint8_t *px =
 				    rgb +
@@ -90,17 +90,17 @@ static void cast_rect_vector(const cb_frame *f, int x0, int y0, int x1, int y1,
 			continue;
 		}
 		for (int i = 0; i < k; i++) {
-			cb_ray ray;
-			cb_rays_get(rs, i, &ray);
-			cb_store_pixel(
+			cb__ray ray;
+			cb__rays_get(rs, i, &ray);
+			cb__store_pixel(
 			    &ray, rgb + ((size_t)gy[i] * f->width + gx[i]) * 3);
 		}
 	}
 }
 
 static inline __attribute__((always_inline)) void
-rect(const cb_frame *f, cb_interp interp, int x0, int y0, int x1, int y1,
-     uint8_t *rgb, cb_task_stats *st, cb_rays *rs)
+rect(const cb__frame *f, cb_interp interp, int x0, int y0, int x1, int y1,
+     uint8_t *rgb, cb__task_stats *st, cb__rays *rs)
 {
 	if (f->isa != CB_ISA_SCALAR) {
 		cast_rect_vector(f, x0, y0, x1, y1, rgb, st, rs);
@@ -114,16 +114,16 @@ rect(const cb_frame *f, cb_interp interp, int x0, int y0, int x1, int y1,
 static void scanline_task(void *ctx, int index)
 {
 	const pixel_job *job = ctx;
-	const cb_frame *f = job->f;
+	const cb__frame *f = job->f;
 	int y0 = index * BAND_ROWS;
 	int y1 = y0 + BAND_ROWS < f->height ? y0 + BAND_ROWS : f->height;
 	/* counted here, stored once: the tasks' slots share cache lines,
 	 * and counting into them made the threads' caches fight per ray */
-	cb_task_stats local, *st = &local;
+	cb__task_stats local, *st = &local;
 	memset(&local, 0, sizeof local);
-	_Alignas(64) float mem[12 * 32]; /* cb_rays_bytes(16) */
-	cb_rays rs;
-	cb_rays_init(&rs, mem, 16);
+	_Alignas(64) float mem[12 * 32]; /* cb__rays_bytes(16) */
+	cb__rays rs;
+	cb__rays_init(&rs, mem, 16);
 	if (f->interp == CB_INTERP_LINEAR)
 		rect(f, CB_INTERP_LINEAR, 0, y0, f->width, y1, job->rgb, st,
 		     &rs);
@@ -137,7 +137,7 @@ static void scanline_task(void *ctx, int index)
 static void tiled_task(void *ctx, int index)
 {
 	const pixel_job *job = ctx;
-	const cb_frame *f = job->f;
+	const cb__frame *f = job->f;
 	const int bx0 = (index % job->blocks_x) * job->task_tile;
 	const int by0 = (index / job->blocks_x) * job->task_tile;
 	const int bx1 =
@@ -146,11 +146,11 @@ static void tiled_task(void *ctx, int index)
 	    by0 + job->task_tile < f->height ? by0 + job->task_tile : f->height;
 	/* counted here, stored once: the tasks' slots share cache lines,
 	 * and counting into them made the threads' caches fight per ray */
-	cb_task_stats local, *st = &local;
+	cb__task_stats local, *st = &local;
 	memset(&local, 0, sizeof local);
-	_Alignas(64) float mem[12 * 32]; /* cb_rays_bytes(16) */
-	cb_rays rs;
-	cb_rays_init(&rs, mem, 16);
+	_Alignas(64) float mem[12 * 32]; /* cb__rays_bytes(16) */
+	cb__rays rs;
+	cb__rays_init(&rs, mem, 16);
 	for (int ty = by0; ty < by1; ty += job->tile)
 		for (int tx = bx0; tx < bx1; tx += job->tile) {
 			int x1 = tx + job->tile < bx1 ? tx + job->tile : bx1;
@@ -166,9 +166,9 @@ static void tiled_task(void *ctx, int index)
 	job->stats[index] = local;
 }
 
-int cb_render_pixel_order(const cb_frame *f, const cb_render_params *p,
-			  const cb_parallel_for *pf, uint8_t *rgb,
-			  cb_task_stats *total)
+int cb__render_pixel_order(const cb__frame *f, const cb_render_params *p,
+			   const cb_parallel_for *pf, uint8_t *rgb,
+			   cb__task_stats *total)
 {
 	pixel_job job = {.f = f, .rgb = rgb};
 	int tasks;
@@ -189,9 +189,9 @@ int cb_render_pixel_order(const cb_frame *f, const cb_render_params *p,
 	if (!job.stats)
 		return CB_E_NOMEM;
 	memset(job.stats, 0, (size_t)tasks * sizeof *job.stats);
-	cb_parallel_run(pf, tasks,
-			p->algo == CB_ALGO_TILED ? tiled_task : scanline_task,
-			&job);
+	cb__parallel_run(pf, tasks,
+			 p->algo == CB_ALGO_TILED ? tiled_task : scanline_task,
+			 &job);
 	for (int i = 0; i < tasks; i++) {
 		total->rays += job.stats[i].rays;
 		total->samples += job.stats[i].samples;

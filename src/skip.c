@@ -18,10 +18,10 @@ static int all_identity(const int32_t *opaque_before, int lo, int hi)
 
 /* Prefix counts of the frame's non-identity table entries (size + 1),
  * for O(1) range tests; returns whether sampling is trilinear. */
-static int opaque_prefix(const cb_frame *f, int32_t *opaque_before)
+static int opaque_prefix(const cb__frame *f, int32_t *opaque_before)
 {
 	const int linear = f->interp == CB_INTERP_LINEAR;
-	const int entries = linear ? CB_LINEAR_TABLE_SIZE : 256;
+	const int entries = linear ? CB__LINEAR_TABLE_SIZE : 256;
 	opaque_before[0] = 0;
 	for (int i = 0; i < entries; i++)
 		opaque_before[i + 1] =
@@ -61,14 +61,14 @@ static size_t cells_of(const int count[3])
  * frame time). With nearest sampling, whose samples cost about as little
  * as the block lookup, it cost 3 % on the 7 MiB MRI while the loops looked
  * up every step, and auto left it off below 64 MiB; since they leave out
- * lookups in occupied space (CB_LEAP_IDLE) it is 0.92-1.00x there and
+ * lookups in occupied space (CB__LEAP_IDLE) it is 0.92-1.00x there and
  * 0.85-0.95x on a 16 MiB phantom, so the size rule is gone. (The
  * scalar loop still looks up every step: it is the reference, not the
  * fast path, and pays the 3 % there.)
  */
 #define LEAP_MIN_EMPTY_SHARE 0.05
 
-int cb_leap_pays(const cb_volume *vol, size_t empty_bricks)
+int cb__leap_pays(const cb_volume *vol, size_t empty_bricks)
 {
 	const double bricks =
 	    (double)vol->nbricks[0] * vol->nbricks[1] * vol->nbricks[2];
@@ -80,7 +80,7 @@ enum { MAX_LEVELS = 16 };
 /* One frame's pyramid build, in tasks over slabs of one z each. */
 typedef struct leap_job {
 	const cb_volume *vol;
-	int32_t opaque_before[CB_LINEAR_TABLE_SIZE + 1];
+	int32_t opaque_before[CB__LINEAR_TABLE_SIZE + 1];
 	int linear;
 	const uint8_t *level[MAX_LEVELS]; /* level[0]: the bricks' flags */
 	uint8_t *out;			  /* the level being built */
@@ -103,7 +103,7 @@ static size_t pyramid_bytes(const cb_volume *vol)
 	return (bytes + 63) / 64 * 64;
 }
 
-size_t cb_leap_bytes(const cb_volume *vol)
+size_t cb__leap_bytes(const cb_volume *vol)
 {
 	return pyramid_bytes(vol) + sizeof(leap_job); /* the build's state */
 }
@@ -174,8 +174,8 @@ static void shift_task(void *ctx, int z)
 		}
 }
 
-size_t cb_leap_build(uint8_t *mem, const cb_volume *vol, cb_frame *f,
-		     const cb_parallel_for *pf)
+size_t cb__leap_build(uint8_t *mem, const cb_volume *vol, cb__frame *f,
+		      const cb_parallel_for *pf)
 {
 	/* Zeroed first: the parallel-for may skip tasks (a cancelled frame,
 	 * whose image is thrown away), and then every byte must still be a
@@ -190,7 +190,7 @@ size_t cb_leap_build(uint8_t *mem, const cb_volume *vol, cb_frame *f,
 	uint8_t *shift = mem;
 	job->level[0] = shift;
 	level_count(nb, 0, job->count[0]);
-	cb_parallel_run(pf, nb[2], flag_task, job);
+	cb__parallel_run(pf, nb[2], flag_task, job);
 	memset(shift + cells_of(nb), 0, 4);
 
 	uint8_t *next = shift + cells_of(nb) + 4;
@@ -200,19 +200,19 @@ size_t cb_leap_build(uint8_t *mem, const cb_volume *vol, cb_frame *f,
 		job->k = job->levels;
 		level_count(nb, job->k, job->count[job->k]);
 		job->out = next;
-		cb_parallel_run(pf, job->count[job->k][2], level_task, job);
+		cb__parallel_run(pf, job->count[job->k][2], level_task, job);
 		job->level[job->k] = next;
 		next += cells_of(job->count[job->k]);
 		job->levels++;
 	}
-	cb_parallel_run(pf, nb[2], shift_task, job);
+	cb__parallel_run(pf, nb[2], shift_task, job);
 	f->leap_shift = shift;
 	f->brick_pitch_y = nb[0];
 	f->brick_pitch_z = nb[0] * nb[1];
 	return atomic_load(&job->empty);
 }
 
-int cb_leap_box_empty(const cb_frame *f, const int lo[3], const int hi[3])
+int cb__leap_box_empty(const cb__frame *f, const int lo[3], const int hi[3])
 {
 	int b0[3], b1[3];
 	for (int a = 0; a < 3; a++) {
@@ -239,13 +239,13 @@ int cb_leap_box_empty(const cb_frame *f, const int lo[3], const int hi[3])
  * then every sample n..m lies in the block (a box); otherwise only sample
  * n, whose block was looked up, is skipped.
  */
-int32_t cb_leap(const cb_frame *f, const float p0[3], const float r[3],
-		int32_t n, int32_t n_end)
+int32_t cb__leap(const cb__frame *f, const float p0[3], const float r[3],
+		 int32_t n, int32_t n_end)
 {
 	int ix[3];
 	float pos[3];
 	for (int a = 0; a < 3; a++) {
-		pos[a] = cb_pos(p0[a], r[a], n);
+		pos[a] = cb__pos(p0[a], r[a], n);
 		ix[a] = (int)pos[a];
 	}
 	const int s =
@@ -267,7 +267,7 @@ int32_t cb_leap(const cb_frame *f, const float p0[3], const float r[3],
 	kk = kk < n_end - n - 1 ? kk : n_end - n - 1;
 	const int32_t m = n + kk;
 	for (int a = 0; a < 3; a++)
-		if ((int)cb_pos(p0[a], r[a], m) >> s != ix[a] >> s) {
+		if ((int)cb__pos(p0[a], r[a], m) >> s != ix[a] >> s) {
 			kk = 0;
 			break;
 		}

@@ -12,7 +12,7 @@
  * per brick, f->leap_shift (frame.h) holds the size of the largest empty
  * block around it, so one lookup per sample tells a ray how far it may
  * jump. The jump itself is checked on the float positions the loops
- * compute (cb_leap, and leap16/leap8 in the vector loops), not on the
+ * compute (cb__leap, and leap16/leap8 in the vector loops), not on the
  * exact line: no margin, no double precision.
  */
 #ifndef CUBOID_SKIP_H
@@ -20,37 +20,37 @@
 
 #include "frame.h"
 
-/* Bytes cb_leap_build needs for vol. */
-size_t cb_leap_bytes(const cb_volume *vol);
+/* Bytes cb__leap_build needs for vol. */
+size_t cb__leap_bytes(const cb_volume *vol);
 
 /*
- * Builds f->leap_shift (frame.h) in mem (cb_leap_bytes): a brick is empty
+ * Builds f->leap_shift (frame.h) in mem (cb__leap_bytes): a brick is empty
  * when every table entry its range can select (with the halo for
  * trilinear sampling) is the identity; an aligned block of 2^k bricks is
  * empty when its 8 octants are (parts outside the volume hold no samples,
  * so they count as empty). Runs its tasks over pf (NULL: serially).
  * Returns the number of empty bricks.
  */
-size_t cb_leap_build(uint8_t *mem, const cb_volume *vol, cb_frame *f,
-		     const cb_parallel_for *pf);
+size_t cb__leap_build(uint8_t *mem, const cb_volume *vol, cb__frame *f,
+		      const cb_parallel_for *pf);
 
 /* Whether a frame of vol with empty_bricks empty bricks should skip
  * (CB_SKIP_AUTO): where the samples it saves pay for the lookups (skip.c
  * says where that was measured to hold). */
-int cb_leap_pays(const cb_volume *vol, size_t empty_bricks);
+int cb__leap_pays(const cb_volume *vol, size_t empty_bricks);
 
 /* Whether every sample of the box [lo, hi) (voxel coordinates) lies in
  * an empty brick of f (f->leap_shift set). */
-int cb_leap_box_empty(const cb_frame *f, const int lo[3], const int hi[3]);
+int cb__leap_box_empty(const cb__frame *f, const int lo[3], const int hi[3]);
 
 /* The first sample >= n (and <= n_end) that does not lie in an empty
- * block: cb_leap until it stops moving. */
-static inline int32_t cb_leap_through(const cb_frame *f, const float p0[3],
-				      const float r[3], int32_t n,
-				      int32_t n_end, long long *leapt)
+ * block: cb__leap until it stops moving. */
+static inline int32_t cb__leap_through(const cb__frame *f, const float p0[3],
+				       const float r[3], int32_t n,
+				       int32_t n_end, long long *leapt)
 {
 	while (n < n_end) {
-		const int32_t m = cb_leap(f, p0, r, n, n_end);
+		const int32_t m = cb__leap(f, p0, r, n, n_end);
 		if (m == n)
 			break;
 		*leapt += m - n;

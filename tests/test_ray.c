@@ -2,9 +2,9 @@
  * test_ray.c - the ray set-up that every traversal shares (ray.c), checked
  * directly: the bit-exact sweep of test_render cannot see a set-up bug,
  * since every traversal and loop would share it. The batched set-up
- * (cb_ray_setup_row: plain, AVX2 lines, AVX2 and AVX-512 intervals with
- * their scalar fallback; and cb_ray_setup_row_soa into the arrays) gives
- * cb_ray_setup's bytes, and every
+ * (cb__ray_setup_row: plain, AVX2 lines, AVX2 and AVX-512 intervals with
+ * their scalar fallback; and cb__ray_setup_row_soa into the arrays) gives
+ * cb__ray_setup's bytes, and every
  * sample of a ray's interval lies in the volume, the interval being as
  * long as the box allows for orthographic rays.
  */
@@ -25,10 +25,10 @@
 #define W 37
 #define H 29
 
-static int inside(const cb_frame *f, const cb_ray *ray, int32_t n)
+static int inside(const cb__frame *f, const cb__ray *ray, int32_t n)
 {
 	for (int a = 0; a < 3; a++) {
-		const float q = cb_pos(ray->p0[a], ray->r[a], n);
+		const float q = cb__pos(ray->p0[a], ray->r[a], n);
 		if (!(q >= 0.0f && q < (float)f->dims[a]))
 			return 0;
 	}
@@ -46,15 +46,15 @@ static void check_camera_step(const cb_volume *v, double az, double el,
 			 .orthographic = ortho,
 			 .width = W,
 			 .height = H};
-	cb_frame f;
+	cb__frame f;
 	memset(&f, 0, sizeof f);
-	cb_camera_setup(&cam, v, step, &f);
-	f.ftb = ftb;
+	cb__camera_setup(&cam, v, step, &f);
+	f.mode = ftb ? CB__MODE_FTB : CB__MODE_BTF;
 	const cb_isa isas[3] = {CB_ISA_SCALAR, CB_ISA_AVX2, CB_ISA_AVX512};
-	void *soa_mem = aligned_alloc(64, cb_rays_bytes(W + 3));
+	void *soa_mem = aligned_alloc(64, cb__rays_bytes(W + 3));
 	assert_non_null(soa_mem);
-	cb_rays soa;
-	cb_rays_init(&soa, soa_mem, W + 3);
+	cb__rays soa;
+	cb__rays_init(&soa, soa_mem, W + 3);
 	for (int li = 0; li < 3; li++) {
 		if (!cb_isa_available(isas[li]))
 			continue;
@@ -62,12 +62,12 @@ static void check_camera_step(const cb_volume *v, double az, double el,
 		for (int y = 0; y < H; y++) {
 			/* a ray that misses leaves its line unset: zero both
 			 * sides first */
-			cb_ray row[W];
+			cb__ray row[W];
 			memset(row, 0, sizeof row);
 			/* in pieces, as the traversals ask: 5, 16, the rest */
-			cb_ray_setup_row(&f, 0, y, 5, row);
-			cb_ray_setup_row(&f, 5, y, 16, row + 5);
-			cb_ray_setup_row(&f, 21, y, W - 21, row + 21);
+			cb__ray_setup_row(&f, 0, y, 5, row);
+			cb__ray_setup_row(&f, 5, y, 16, row + 5);
+			cb__ray_setup_row(&f, 21, y, W - 21, row + 21);
 			/* and straight into arrays, from lane 3 on, in two
 			 * pieces (the second first, so that the first
 			 * writing past its end would show): every field a
@@ -79,8 +79,8 @@ static void check_camera_step(const cb_volume *v, double az, double el,
 				for (int a = 0; a < 3; a++)
 					soa.p0[a][i] = soa.r[a][i] = -7.0f;
 			}
-			cb_ray_setup_row_soa(&f, 19, y, W - 19, &soa, 22);
-			cb_ray_setup_row_soa(&f, 0, y, 19, &soa, 3);
+			cb__ray_setup_row_soa(&f, 19, y, W - 19, &soa, 22);
+			cb__ray_setup_row_soa(&f, 0, y, 19, &soa, 3);
 			for (int i = 0; i < soa.capacity; i++) {
 				if (i >= 3 && i < 3 + W)
 					continue;
@@ -93,9 +93,9 @@ static void check_camera_step(const cb_volume *v, double az, double el,
 						    soa.r[a][i] == -7.0f);
 			}
 			for (int x = 0; x < W; x++) {
-				cb_ray got;
-				cb_rays_get(&soa, 3 + x, &got);
-				const cb_ray *want = &row[x];
+				cb__ray got;
+				cb__rays_get(&soa, 3 + x, &got);
+				const cb__ray *want = &row[x];
 				assert_int_equal(got.n, want->n);
 				assert_int_equal(got.n_end, want->n_end);
 				assert_memory_equal(got.c, want->c,
@@ -108,9 +108,9 @@ static void check_camera_step(const cb_volume *v, double az, double el,
 				}
 			}
 			for (int x = 0; x < W; x++) {
-				cb_ray one;
+				cb__ray one;
 				memset(&one, 0, sizeof one);
-				cb_ray_setup(&f, x, y, &one);
+				cb__ray_setup(&f, x, y, &one);
 				if (memcmp(&one, &row[x], sizeof one))
 					fail_msg("row set-up != one ray at "
 						 "(%d, %d), isa %d, az %g el "
@@ -118,7 +118,7 @@ static void check_camera_step(const cb_volume *v, double az, double el,
 						 x, y, (int)f.isa, az, el);
 				if (li)
 					continue;
-				const cb_ray *r = &one;
+				const cb__ray *r = &one;
 				if (r->n >= r->n_end)
 					continue;
 				(*hits)++;
@@ -193,7 +193,7 @@ static uint32_t next_random(uint32_t *seed)
 }
 
 /* Many cameras drawn at random (a fixed seed): the vector interval
- * search's fast path and its fallback must both give cb_ray_setup's
+ * search's fast path and its fallback must both give cb__ray_setup's
  * bytes, whatever the view, distance and spacing. */
 static void test_random_cameras(void **state)
 {

@@ -1,6 +1,6 @@
 /*
  * test_skip.c - empty-space skipping's invariants, checked directly on the
- * scalar jump (cb_leap) and the per-frame pyramid (cb_leap_build), against
+ * scalar jump (cb__leap) and the per-frame pyramid (cb__leap_build), against
  * brute force: every sample a jump skips is the identity, a ray in an empty
  * brick always moves on, and every block a brick's shift names is empty.
  * The vector loops' jumps are checked through their images by test_render's
@@ -55,11 +55,11 @@ static cb_volume *blob_volume(void)
 }
 
 /* Entries 0..(40 in table units) transparent, the rest not. */
-static void make_table(cb_rgbt *table, cb_interp interp)
+static void make_table(cb__rgbt *table, cb_interp interp)
 {
 	const int linear = interp == CB_INTERP_LINEAR;
-	const int n = linear ? CB_LINEAR_TABLE_SIZE : 256;
-	for (int i = 0; i < CB_TABLE_ENTRIES; i++) {
+	const int n = linear ? CB__LINEAR_TABLE_SIZE : 256;
+	for (int i = 0; i < CB__TABLE_ENTRIES; i++) {
 		const int value = linear ? i / 4 : i;
 		const int clear = i >= n || value < 40;
 		table[i].r = table[i].g = table[i].b = clear ? 0.0f : 0.1f;
@@ -68,7 +68,7 @@ static void make_table(cb_rgbt *table, cb_interp interp)
 }
 
 static void make_frame(const cb_volume *v, cb_interp interp,
-		       const cb_rgbt *table, cb_frame *f)
+		       const cb__rgbt *table, cb__frame *f)
 {
 	memset(f, 0, sizeof *f);
 	f->origin = v->origin;
@@ -82,16 +82,16 @@ static void make_frame(const cb_volume *v, cb_interp interp,
 }
 
 /* The table entry sample (p0, r, n) selects, as the loops compute it. */
-static const cb_rgbt *sample_entry(const cb_frame *f, const float p0[3],
+static const cb__rgbt *sample_entry(const cb__frame *f, const float p0[3],
 				   const float r[3], int32_t n)
 {
-	const float x = cb_pos(p0[0], r[0], n), y = cb_pos(p0[1], r[1], n),
-		    z = cb_pos(p0[2], r[2], n);
-	return f->interp == CB_INTERP_LINEAR ? cb_classify_linear(f, x, y, z)
-					     : cb_classify_nearest(f, x, y, z);
+	const float x = cb__pos(p0[0], r[0], n), y = cb__pos(p0[1], r[1], n),
+		    z = cb__pos(p0[2], r[2], n);
+	return f->interp == CB_INTERP_LINEAR ? cb__classify_linear(f, x, y, z)
+					     : cb__classify_nearest(f, x, y, z);
 }
 
-static int brick_empty(const cb_frame *f, const cb_volume *v, int bx, int by,
+static int brick_empty(const cb__frame *f, const cb_volume *v, int bx, int by,
 		       int bz)
 {
 	const cb_range *r =
@@ -125,7 +125,7 @@ static int32_t inside_count(const float p0[3], const float r[3])
 	int32_t n = 0;
 	for (; n < 4000; n++)
 		for (int a = 0; a < 3; a++) {
-			const float q = cb_pos(p0[a], r[a], n);
+			const float q = cb__pos(p0[a], r[a], n);
 			if (!(q >= 0.0f && q < dims[a]))
 				return n;
 		}
@@ -135,8 +135,8 @@ static int32_t inside_count(const float p0[3], const float r[3])
 /* The blob volume, a frame over it and its pyramid. */
 typedef struct skip_fixture {
 	cb_volume *v;
-	cb_rgbt table[CB_TABLE_ENTRIES];
-	cb_frame f;
+	cb__rgbt table[CB__TABLE_ENTRIES];
+	cb__frame f;
 	uint8_t *mem;
 	size_t empty; /* empty bricks */
 } skip_fixture;
@@ -146,9 +146,9 @@ static void fixture_open(skip_fixture *fx, cb_interp interp)
 	fx->v = blob_volume();
 	make_table(fx->table, interp);
 	make_frame(fx->v, interp, fx->table, &fx->f);
-	fx->mem = aligned_alloc(64, (cb_leap_bytes(fx->v) + 63) / 64 * 64);
+	fx->mem = aligned_alloc(64, (cb__leap_bytes(fx->v) + 63) / 64 * 64);
 	assert_non_null(fx->mem);
-	fx->empty = cb_leap_build(fx->mem, fx->v, &fx->f, NULL);
+	fx->empty = cb__leap_build(fx->mem, fx->v, &fx->f, NULL);
 	assert_true(fx->empty > 0);
 }
 
@@ -163,7 +163,7 @@ static void check_jumps(cb_interp interp)
 	skip_fixture fx;
 	fixture_open(&fx, interp);
 	const cb_volume *v = fx.v;
-	const cb_frame f = fx.f;
+	const cb__frame f = fx.f;
 	const size_t empty = fx.empty;
 
 	/* Every block a shift names is made of empty bricks. */
@@ -223,18 +223,18 @@ static void check_jumps(cb_interp interp)
 		const int32_t n_end = inside_count(p0, r);
 		int32_t n = 0;
 		while (n < n_end) {
-			const int32_t m = cb_leap(&f, p0, r, n, n_end);
+			const int32_t m = cb__leap(&f, p0, r, n, n_end);
 			assert_true(m >= n && m <= n_end);
 			int ix[3];
 			for (int a = 0; a < 3; a++)
-				ix[a] = (int)cb_pos(p0[a], r[a], n) >>
+				ix[a] = (int)cb__pos(p0[a], r[a], n) >>
 					CB_BRICK_SHIFT;
 			const int in_empty =
 			    brick_empty(&f, v, ix[0], ix[1], ix[2]);
 			/* progress exactly where the brick is empty */
 			assert_int_equal(m > n, in_empty);
 			for (int32_t k = n; k < m; k++) {
-				const cb_rgbt *e = sample_entry(&f, p0, r, k);
+				const cb__rgbt *e = sample_entry(&f, p0, r, k);
 				if (e->t != 1.0f || e->r != 0.0f)
 					fail_msg("sample %d of ray %d skipped "
 						 "but not the identity",
@@ -275,7 +275,7 @@ static void test_box_empty(void **state)
 	skip_fixture fx;
 	fixture_open(&fx, CB_INTERP_LINEAR);
 	const cb_volume *v = fx.v;
-	const cb_frame f = fx.f;
+	const cb__frame f = fx.f;
 	unsigned seed = 7;
 	int empties = 0, fulls = 0;
 	for (int i = 0; i < 2000; i++) {
@@ -295,7 +295,7 @@ static void test_box_empty(void **state)
 				for (int x = lo[0] >> CB_BRICK_SHIFT;
 				     x <= (hi[0] - 1) >> CB_BRICK_SHIFT; x++)
 					want &= brick_empty(&f, v, x, y, z);
-		assert_int_equal(cb_leap_box_empty(&f, lo, hi), want);
+		assert_int_equal(cb__leap_box_empty(&f, lo, hi), want);
 		empties += want;
 		fulls += !want;
 	}
