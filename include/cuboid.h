@@ -400,6 +400,14 @@ typedef struct cb_render_stats {
 				      vector loop: those whose colour or
 				      transmittance the sweep changed) */
 	cb_isa isa;		   /* the sample loop that ran (never auto) */
+	/* Cuboid order's vector path (docs/DESIGN.md, Traversals): */
+	long long packet_visits; /* packets of 4 x 4 rays a visit marched
+				    or found with no ray in the cuboid */
+	long long cuboids_idle;	 /* binned cuboids not visited: no ray left
+				    in their footprint in that tile */
+	long long lane_steps;	 /* vector loop iterations x lanes */
+	long long lane_samples;	 /* samples those lanes composited (lane
+				    use = lane_samples / lane_steps) */
 } cb_render_stats;
 
 /* cb_render_params.skip: skip empty space where it pays. Per frame: when

@@ -226,6 +226,7 @@ static inline void cb__store_pixel(const cb__ray *ray, uint8_t *rgb)
 /* Per-task counters, summed by cb_render. */
 typedef struct cb__task_stats {
 	long long rays, samples, skipped, cuboids, resumes, late_rays;
+	long long packet_visits, cuboids_idle, lane_steps, lane_samples;
 } cb__task_stats;
 
 /* Traversals (render_pixel.c, render_cuboid.c). Each renders the whole

@@ -95,22 +95,23 @@ void cb__ray_setup_row_soa(const cb__frame *f, int px0, int py, int count,
  * Needs AVX2. */
 void cb__march8_avx2(const cb__frame *f, cb__rays *rs, int i0, unsigned mask);
 
-/* How a ray listed for a face leaves the cuboid: when pos[axis] crosses
- * plane (side 1: pos >= plane; side 0: pos < plane). */
-typedef struct cb__face_rule {
-	int axis, side;
-	float plane;
-} cb__face_rule;
+/* What the box marches of a cuboid visit did (cuboid order's breakdown). */
+typedef struct cb__box_stats {
+	long long entered; /* rays marched: next sample inside the box */
+	long long steps;   /* vector loop iterations */
+	long long samples; /* samples composited */
+} cb__box_stats;
 
 /*
- * Marches the rays of list[0..count): entry e names ray e >> 3 of rs and
- * rule rules[e & 7]. Each composites from its n while n < n_end and it has
- * not crossed its rule's plane. A ray must appear at most once; its next
- * sample lies in the cuboid, or in empty space that the loop jumps over.
- * Bit-identical to the scalar loop.
+ * Cuboid order: marches the rays i0..i0+7 of rs while their samples lie in
+ * the box [box[0..2], box[3..5]) (voxel coordinates; a ray's samples in a
+ * box are consecutive). A ray whose next sample lies outside the box is
+ * left alone, except that one in empty space first jumps over it (skipping
+ * frames). Returns the lanes with samples left (bit k = ray i0 + k); adds
+ * to *bs. Bit-identical to the scalar loop. Needs AVX2.
  */
-void cb__march_list_avx2(const cb__frame *f, cb__rays *rs, const uint32_t *list,
-			 int count, const cb__face_rule *rules);
+unsigned cb__march_box8_avx2(const cb__frame *f, cb__rays *rs, int i0,
+			     const float box[6], cb__box_stats *bs);
 
 /* Whether the voxel offsets of vol (from origin, with the border that
  * trilinear sampling reads) fit the 32-bit lanes of the vector loops. */
@@ -125,13 +126,12 @@ static inline int cb__kernel_offsets_fit(const cb_volume *vol)
 int cb__kernel_avx2_usable(const cb_volume *vol);
 
 /* The same 16 rays at a time with AVX-512 (F, BW, DQ, VL): rays i0..i0+15
- * of rs in mask; a list as cb__march_list_avx2. Bit-identical to the scalar
- * loop. kernel_avx512.c. */
+ * of rs in mask; a box as cb__march_box8_avx2 (all 16 rays). Bit-identical
+ * to the scalar loop. kernel_avx512.c. */
 void cb__march16_avx512(const cb__frame *f, cb__rays *rs, int i0,
 			unsigned mask);
-void cb__march_list_avx512(const cb__frame *f, cb__rays *rs,
-			   const uint32_t *list, int count,
-			   const cb__face_rule *rules);
+unsigned cb__march_box16_avx512(const cb__frame *f, cb__rays *rs, int i0,
+				const float box[6], cb__box_stats *bs);
 int cb__kernel_avx512_usable(const cb_volume *vol);
 
 /* The bytes cb__store_pixel gives the colours of rays i0 .. i0 + 15 of rs:
@@ -188,15 +188,16 @@ static inline void cb__march_group(const cb__frame *f, cb__rays *rs, int i0,
 		cb__march8_avx2(f, rs, i0, mask);
 }
 
-/* The frame's vector loop over a cuboid visit's list. */
-static inline void cb__march_list(const cb__frame *f, cb__rays *rs,
-				  const uint32_t *list, int count,
-				  const cb__face_rule *rules)
+/* Cuboid order: the frame's vector loop over the 16 rays i0..i0+15 while
+ * they are in the box (two calls of eight with AVX2). Returns the rays
+ * with samples left. */
+static inline unsigned cb__march_box16(const cb__frame *f, cb__rays *rs, int i0,
+				       const float box[6], cb__box_stats *bs)
 {
 	if (f->isa == CB_ISA_AVX512)
-		cb__march_list_avx512(f, rs, list, count, rules);
-	else
-		cb__march_list_avx2(f, rs, list, count, rules);
+		return cb__march_box16_avx512(f, rs, i0, box, bs);
+	return cb__march_box8_avx2(f, rs, i0, box, bs) |
+	       cb__march_box8_avx2(f, rs, i0 + 8, box, bs) << 8;
 }
 
 #endif

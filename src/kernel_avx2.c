@@ -265,15 +265,49 @@ static AVX2 __m256i leap8(const cb__frame *f, __m256 x, __m256 y, __m256 z,
 	return empty;
 }
 
+/* Lanes of active (all bits set) whose position lies in the box [lo, hi). */
+static AVX2 __m256i in_box8(__m256i active, __m256 x, __m256 y, __m256 z,
+			    const __m256 lo[3], const __m256 hi[3])
+{
+	__m256 in = _mm256_and_ps(_mm256_cmp_ps(x, lo[0], _CMP_GE_OQ),
+				  _mm256_cmp_ps(x, hi[0], _CMP_LT_OQ));
+	in = _mm256_and_ps(in, _mm256_cmp_ps(y, lo[1], _CMP_GE_OQ));
+	in = _mm256_and_ps(in, _mm256_cmp_ps(y, hi[1], _CMP_LT_OQ));
+	in = _mm256_and_ps(in, _mm256_cmp_ps(z, lo[2], _CMP_GE_OQ));
+	in = _mm256_and_ps(in, _mm256_cmp_ps(z, hi[2], _CMP_LT_OQ));
+	return _mm256_and_si256(active, _mm256_castps_si256(in));
+}
+
+/* Positions of sample n of the 8 rays (p, r). */
+static AVX2 void pos8(__m256i n, __m256 px, __m256 py, __m256 pz, __m256 rx,
+		      __m256 ry, __m256 rz, __m256 *x, __m256 *y, __m256 *z)
+{
+	const __m256 fn = _mm256_cvtepi32_ps(n);
+	*x = _mm256_sub_ps(px, _mm256_mul_ps(fn, rx));
+	*y = _mm256_sub_ps(py, _mm256_mul_ps(fn, ry));
+	*z = _mm256_sub_ps(pz, _mm256_mul_ps(fn, rz));
+}
+
+/* Bit k set where lane k of v has its bits set. */
+static AVX2 unsigned lane_bits8(__m256i v)
+{
+	return (unsigned)_mm256_movemask_ps(_mm256_castsi256_ps(v));
+}
+
 /*
- * Pixel and tiled order: rays i0..i0+7 of rs whose bit is set in mask, to
- * their ends. Positions, voxel offsets and interpolation weights are
- * computed 8-wide; voxels and table entries are loaded lane by lane (on the
- * Zen 5 measured, an 8-lane gather costs ~12 cycles, more than the loads it
- * replaces); compositing is 8-wide again.
+ * Rays i0..i0+7 of rs whose bit is set in mask, to their ends (box 0: pixel
+ * and tiled order) or while their samples lie in the box bx (box 1: a
+ * cuboid visit), as march16 in kernel_avx512.c (the comment there says why
+ * a lane waiting in empty space jumps first). Positions, voxel offsets and
+ * interpolation weights are computed 8-wide; voxels and table entries are
+ * loaded lane by lane (an 8-lane gather costs more than the loads it
+ * replaces on the Zen 5 measured: docs/DESIGN.md, Vector kernels);
+ * compositing is 8-wide again. Returns the lanes of mask with samples left.
  */
-static AVX2 void march8(const cb__frame *f, cb_interp interp, cb__mode mode,
-			int leap, cb__rays *rs, int i0, unsigned lane_mask)
+static AVX2 unsigned march8(const cb__frame *f, cb_interp interp, cb__mode mode,
+			    int leap, int box, cb__rays *rs, int i0,
+			    unsigned lane_mask, const float *bx,
+			    cb__box_stats *bs)
 {
 	const __m256i bits = _mm256_setr_epi32(1, 2, 4, 8, 16, 32, 64, 128);
 	const __m256i mine = _mm256_cmpeq_epi32(
@@ -283,7 +317,7 @@ static AVX2 void march8(const cb__frame *f, cb_interp interp, cb__mode mode,
 	    _mm256_loadu_si256((const __m256i *)(rs->n_end + i0));
 	__m256i active = _mm256_and_si256(mine, _mm256_cmpgt_epi32(end, n));
 	if (_mm256_testz_si256(active, active))
-		return;
+		return 0;
 	const __m256 px = _mm256_loadu_ps(rs->p0[0] + i0),
 		     py = _mm256_loadu_ps(rs->p0[1] + i0),
 		     pz = _mm256_loadu_ps(rs->p0[2] + i0);
@@ -291,17 +325,63 @@ static AVX2 void march8(const cb__frame *f, cb_interp interp, cb__mode mode,
 		     ry = _mm256_loadu_ps(rs->r[1] + i0),
 		     rz = _mm256_loadu_ps(rs->r[2] + i0);
 	const __m256 t_min = _mm256_set1_ps(f->t_min);
+	long long leapt = 0;
+	__m256 lo[3], hi[3];
+	if (box) {
+		for (int a = 0; a < 3; a++) {
+			lo[a] = _mm256_set1_ps(bx[a]);
+			hi[a] = _mm256_set1_ps(bx[3 + a]);
+		}
+		__m256 x, y, z;
+		pos8(n, px, py, pz, rx, ry, rz, &x, &y, &z);
+		__m256i in = in_box8(active, x, y, z, lo, hi);
+		__m256i wait = _mm256_andnot_si256(in, active);
+		if (leap && !_mm256_testz_si256(wait, wait)) {
+			const __m256i n_before = n;
+			for (;;) {
+				int look = 0; /* never leave a lookup out */
+				wait = leap8(f, x, y, z, px, py, pz, rx, ry, rz,
+					     &n, end, wait, &leapt, &look);
+				wait = _mm256_and_si256(
+				    wait, _mm256_cmpgt_epi32(end, n));
+				if (_mm256_testz_si256(wait, wait))
+					break;
+				pos8(n, px, py, pz, rx, ry, rz, &x, &y, &z);
+			}
+			const __m256i moved = _mm256_andnot_si256(
+			    _mm256_cmpeq_epi32(n, n_before), mine);
+			if (!_mm256_testz_si256(moved, moved)) {
+				_mm256_maskstore_epi32(rs->n + i0, moved, n);
+				active = _mm256_and_si256(
+				    mine, _mm256_cmpgt_epi32(end, n));
+				pos8(n, px, py, pz, rx, ry, rz, &x, &y, &z);
+				in = in_box8(active, x, y, z, lo, hi);
+			}
+			rs->leapt += leapt;
+			leapt = 0;
+		}
+		if (_mm256_testz_si256(in, in))
+			return lane_bits8(
+			    _mm256_and_si256(mine, _mm256_cmpgt_epi32(end, n)));
+		active = in;
+		bs->entered += __builtin_popcount(lane_bits8(in));
+	}
 	lanes8 c = {
 	    _mm256_loadu_ps(rs->c[0] + i0), _mm256_loadu_ps(rs->c[1] + i0),
 	    _mm256_loadu_ps(rs->c[2] + i0), _mm256_loadu_ps(rs->c[3] + i0)};
 	__m256i dead = _mm256_setzero_si256(); /* terminated (front to back) */
-	long long leapt = 0;
 	int idle = 0; /* empty-space lookups still to leave out */
+	long long steps = 0, samples = 0;
 	for (;;) {
-		const __m256 fn = _mm256_cvtepi32_ps(n);
-		const __m256 x = _mm256_sub_ps(px, _mm256_mul_ps(fn, rx));
-		const __m256 y = _mm256_sub_ps(py, _mm256_mul_ps(fn, ry));
-		const __m256 z = _mm256_sub_ps(pz, _mm256_mul_ps(fn, rz));
+		__m256 x, y, z;
+		pos8(n, px, py, pz, rx, ry, rz, &x, &y, &z);
+		if (box) {
+			active = in_box8(active, x, y, z, lo, hi);
+			const __m256i live = _mm256_andnot_si256(dead, active);
+			if (_mm256_testz_si256(live, live))
+				break;
+		}
+		steps++;
 		/* work: the active lanes that sample this step (the others
 		 * composite the identity entry) */
 		__m256i work = active;
@@ -314,6 +394,9 @@ static AVX2 void march8(const cb__frame *f, cb_interp interp, cb__mode mode,
 				goto next;
 		}
 		const lanes8 e = classify8(f, interp, x, y, z, work);
+		if (box)
+			samples += __builtin_popcount(
+			    lane_bits8(_mm256_andnot_si256(dead, work)));
 		if (mode == CB__MODE_FTB) {
 			/* A ray that terminated keeps its colour while its
 			 * index runs on with the others: the next sample's
@@ -340,7 +423,8 @@ static AVX2 void march8(const cb__frame *f, cb_interp interp, cb__mode mode,
 		if (_mm256_testz_si256(live, live))
 			break;
 	}
-	/* a terminated ray is done: n = n_end */
+	/* a terminated ray is done: n = n_end (the others are where they
+	 * stopped: at their end, or at their first sample past the box) */
 	n = _mm256_blendv_epi8(n, end, dead);
 	_mm256_maskstore_epi32(rs->n + i0, mine, n);
 	_mm256_maskstore_ps(rs->c[0] + i0, mine, c.r);
@@ -348,139 +432,11 @@ static AVX2 void march8(const cb__frame *f, cb_interp interp, cb__mode mode,
 	_mm256_maskstore_ps(rs->c[2] + i0, mine, c.b);
 	_mm256_maskstore_ps(rs->c[3] + i0, mine, c.t);
 	rs->leapt += leapt;
-}
-
-/*
- * Cuboid order: marches a list of rays, each until it crosses the plane of
- * the face it was listed for (or ends, or terminates), keeping all 8 lanes
- * busy: a lane whose ray leaves writes it back and takes the next ray of
- * the list. Cuboid visits give short segments of varied length, so fixed
- * groups of 8 would idle half their lanes (51 % lane use measured).
- */
-static AVX2 void march_list(const cb__frame *f, cb_interp interp, cb__mode mode,
-			    int leap, cb__rays *rs, const uint32_t *list,
-			    int count, const cb__face_rule *rules)
-{
-	_Alignas(32) int32_t l_idx[8], l_n[8], l_end[8], l_ax0[8], l_ax1[8],
-	    l_side0[8];
-	_Alignas(32) float l_p[3][8], l_r[3][8], l_c[4][8], l_plane[8];
-	const __m256 t_min = _mm256_set1_ps(f->t_min);
-	int next = 0;
-	for (int k = 0; k < 8; k++)
-		l_idx[k] = -1;
-	unsigned refill = 0xff;
-	long long leapt = 0;
-	int idle = 0; /* empty-space lookups still to leave out */
-	__m256i n = _mm256_setzero_si256(), end = n, valid = n, dead = n,
-		ax0 = n, ax1 = n, side0 = n;
-	__m256 px = _mm256_setzero_ps(), py = px, pz = px, rx = px, ry = px,
-	       rz = px, plane = px;
-	lanes8 c = {px, px, px, px};
-	for (;;) {
-		if (refill) {
-			/* a terminated ray is done: n = n_end; every dead
-			 * lane is among the refilled ones */
-			n = _mm256_blendv_epi8(n, end, dead);
-			dead = _mm256_setzero_si256();
-			_mm256_store_si256((__m256i *)l_n, n);
-			_mm256_store_ps(l_c[0], c.r);
-			_mm256_store_ps(l_c[1], c.g);
-			_mm256_store_ps(l_c[2], c.b);
-			_mm256_store_ps(l_c[3], c.t);
-			for (unsigned m = refill; m; m &= m - 1) {
-				const int k = __builtin_ctz(m);
-				int i = l_idx[k];
-				if (i >= 0) { /* write back the finished ray */
-					rs->n[i] = l_n[k];
-					for (int a = 0; a < 4; a++)
-						rs->c[a][i] = l_c[a][k];
-				}
-				if (next == count) {
-					l_idx[k] = -1;
-					l_n[k] = l_end[k] = 0;
-					continue;
-				}
-				const uint32_t e = list[next++];
-				const cb__face_rule *rule = &rules[e & 7];
-				i = (int)(e >> 3);
-				l_idx[k] = i;
-				l_n[k] = rs->n[i];
-				l_end[k] = rs->n_end[i];
-				for (int a = 0; a < 3; a++) {
-					l_p[a][k] = rs->p0[a][i];
-					l_r[a][k] = rs->r[a][i];
-				}
-				for (int a = 0; a < 4; a++)
-					l_c[a][k] = rs->c[a][i];
-				l_plane[k] = rule->plane;
-				l_ax0[k] = rule->axis == 0 ? -1 : 0;
-				l_ax1[k] = rule->axis == 1 ? -1 : 0;
-				l_side0[k] = rule->side ? 0 : -1;
-			}
-			refill = 0;
-			n = _mm256_load_si256((const __m256i *)l_n);
-			end = _mm256_load_si256((const __m256i *)l_end);
-			valid = _mm256_cmpgt_epi32(
-			    _mm256_load_si256((const __m256i *)l_idx),
-			    _mm256_set1_epi32(-1));
-			if (_mm256_testz_si256(valid, valid)) {
-				rs->leapt += leapt;
-				break;
-			}
-			ax0 = _mm256_load_si256((const __m256i *)l_ax0);
-			ax1 = _mm256_load_si256((const __m256i *)l_ax1);
-			side0 = _mm256_load_si256((const __m256i *)l_side0);
-			px = _mm256_load_ps(l_p[0]);
-			py = _mm256_load_ps(l_p[1]);
-			pz = _mm256_load_ps(l_p[2]);
-			rx = _mm256_load_ps(l_r[0]);
-			ry = _mm256_load_ps(l_r[1]);
-			rz = _mm256_load_ps(l_r[2]);
-			c.r = _mm256_load_ps(l_c[0]);
-			c.g = _mm256_load_ps(l_c[1]);
-			c.b = _mm256_load_ps(l_c[2]);
-			c.t = _mm256_load_ps(l_c[3]);
-			plane = _mm256_load_ps(l_plane);
-		}
-		const __m256 fn = _mm256_cvtepi32_ps(n);
-		const __m256 x = _mm256_sub_ps(px, _mm256_mul_ps(fn, rx));
-		const __m256 y = _mm256_sub_ps(py, _mm256_mul_ps(fn, ry));
-		const __m256 z = _mm256_sub_ps(pz, _mm256_mul_ps(fn, rz));
-		__m256 q = _mm256_blendv_ps(z, y, _mm256_castsi256_ps(ax1));
-		q = _mm256_blendv_ps(q, x, _mm256_castsi256_ps(ax0));
-		/* side 1 leaves at q >= plane, side 0 at q < plane */
-		const __m256i ge =
-		    _mm256_castps_si256(_mm256_cmp_ps(q, plane, _CMP_GE_OQ));
-		const __m256i ended = _mm256_xor_si256(
-		    _mm256_cmpgt_epi32(end, n), _mm256_set1_epi32(-1));
-		const __m256i leave = _mm256_or_si256(
-		    _mm256_or_si256(_mm256_xor_si256(ge, side0), ended), dead);
-		const __m256i done = _mm256_and_si256(valid, leave);
-		if (!_mm256_testz_si256(done, done)) {
-			refill = (unsigned)_mm256_movemask_ps(
-			    _mm256_castsi256_ps(done));
-			continue;
-		}
-		__m256i work = valid;
-		if (leap) {
-			/* a lane may leap past the face: the next step's test
-			 * sees it and refills the lane */
-			work = _mm256_andnot_si256(leap8(f, x, y, z, px, py, pz,
-							 rx, ry, rz, &n, end,
-							 valid, &leapt, &idle),
-						   valid);
-			if (_mm256_testz_si256(work, work)) {
-				dead = _mm256_setzero_si256();
-				continue;
-			}
-		}
-		const lanes8 e = classify8(f, interp, x, y, z, work);
-		const __m256i term = composite8(&c, &e, mode, t_min);
-		n = _mm256_sub_epi32(n, work); /* working lanes are -1 */
-		/* A terminated ray leaves at the next step (refill sets its n
-		 * to n_end); n itself never waits for the compositing. */
-		dead = _mm256_and_si256(term, work);
+	if (box) {
+		bs->steps += steps;
+		bs->samples += samples;
 	}
+	return lane_bits8(_mm256_and_si256(mine, _mm256_cmpgt_epi32(end, n)));
 }
 
 /* One specialised loop per (interp, compositing, leap), chosen per call. */
@@ -488,13 +444,14 @@ static AVX2 void march_list(const cb__frame *f, cb_interp interp, cb__mode mode,
 	__attribute__((target("avx2"))) static void march8_##NAME(             \
 	    const cb__frame *f, cb__rays *rs, int i0, unsigned mask)           \
 	{                                                                      \
-		march8(f, INTERP, MODE, LEAP, rs, i0, mask);                   \
+		march8(f, INTERP, MODE, LEAP, 0, rs, i0, mask, NULL, NULL);    \
 	}                                                                      \
-	__attribute__((target("avx2"))) static void list_##NAME(               \
-	    const cb__frame *f, cb__rays *rs, const uint32_t *list, int count, \
-	    const cb__face_rule *rules)                                        \
+	__attribute__((target("avx2"))) static unsigned box8_##NAME(           \
+	    const cb__frame *f, cb__rays *rs, int i0, const float *box,        \
+	    cb__box_stats *bs)                                                 \
 	{                                                                      \
-		march_list(f, INTERP, MODE, LEAP, rs, list, count, rules);     \
+		return march8(f, INTERP, MODE, LEAP, 1, rs, i0, 0xff, box,     \
+			      bs);                                             \
 	}
 CB__KERNEL_VARIANTS(VARIANTS)
 
@@ -503,10 +460,10 @@ void cb__march8_avx2(const cb__frame *f, cb__rays *rs, int i0, unsigned mask)
 	CB__KERNEL_PICK(f, march8)(f, rs, i0, mask);
 }
 
-void cb__march_list_avx2(const cb__frame *f, cb__rays *rs, const uint32_t *list,
-			 int count, const cb__face_rule *rules)
+unsigned cb__march_box8_avx2(const cb__frame *f, cb__rays *rs, int i0,
+			     const float box[6], cb__box_stats *bs)
 {
-	CB__KERNEL_PICK(f, list)(f, rs, list, count, rules);
+	return CB__KERNEL_PICK(f, box8)(f, rs, i0, box, bs);
 }
 
 int cb__kernel_avx2_usable(const cb_volume *vol)
@@ -523,10 +480,11 @@ void cb__march8_avx2(const cb__frame *f, cb__rays *rs, int i0, unsigned mask)
 	(void)f, (void)rs, (void)i0, (void)mask;
 }
 
-void cb__march_list_avx2(const cb__frame *f, cb__rays *rs, const uint32_t *list,
-			 int count, const cb__face_rule *rules)
+unsigned cb__march_box8_avx2(const cb__frame *f, cb__rays *rs, int i0,
+			     const float box[6], cb__box_stats *bs)
 {
-	(void)f, (void)rs, (void)list, (void)count, (void)rules;
+	(void)f, (void)rs, (void)i0, (void)box, (void)bs;
+	return 0;
 }
 
 int cb__kernel_avx2_usable(const cb_volume *vol)

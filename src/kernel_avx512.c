@@ -257,21 +257,55 @@ static AVX512 __mmask16 leap16(const cb__frame *f, __m512 x, __m512 y, __m512 z,
 	return empty;
 }
 
+/* Lanes of go whose position (x, y, z) lies in the box [lo, hi). */
+static AVX512 __mmask16 in_box16(__mmask16 go, __m512 x, __m512 y, __m512 z,
+				 const __m512 lo[3], const __m512 hi[3])
+{
+	go = _mm512_mask_cmp_ps_mask(go, x, lo[0], _CMP_GE_OQ);
+	go = _mm512_mask_cmp_ps_mask(go, x, hi[0], _CMP_LT_OQ);
+	go = _mm512_mask_cmp_ps_mask(go, y, lo[1], _CMP_GE_OQ);
+	go = _mm512_mask_cmp_ps_mask(go, y, hi[1], _CMP_LT_OQ);
+	go = _mm512_mask_cmp_ps_mask(go, z, lo[2], _CMP_GE_OQ);
+	return _mm512_mask_cmp_ps_mask(go, z, hi[2], _CMP_LT_OQ);
+}
+
+/* Positions of sample n of the 16 rays (p, r). */
+static AVX512 void pos16(__m512i n, __m512 px, __m512 py, __m512 pz, __m512 rx,
+			 __m512 ry, __m512 rz, __m512 *x, __m512 *y, __m512 *z)
+{
+	const __m512 fn = _mm512_cvtepi32_ps(n);
+	*x = _mm512_sub_ps(px, _mm512_mul_ps(fn, rx));
+	*y = _mm512_sub_ps(py, _mm512_mul_ps(fn, ry));
+	*z = _mm512_sub_ps(pz, _mm512_mul_ps(fn, rz));
+}
+
 /*
- * Pixel and tiled order: rays i0..i0+15 of rs whose bit is set in mask, to
- * their ends. go: lanes with samples left (drives the sample index and the
- * loads); dead: lanes that terminated (they stop compositing, and end the
- * loop once every lane in go is dead).
+ * Rays i0..i0+15 of rs whose bit is set in mask, to their ends (box 0:
+ * pixel and tiled order), or while their samples lie in the box
+ * bx = {lo[3], hi[3]} (box 1: a cuboid visit; every coordinate is monotone
+ * in n, so a ray's samples in a box are consecutive). go: lanes with
+ * samples left (in the box), which drives the sample index and the loads;
+ * dead: lanes that terminated (they stop compositing, and end the loop
+ * once every lane in go is dead). Returns the lanes of mask with samples
+ * left.
+ *
+ * In a cuboid visit, a lane whose next sample lies outside the box but in
+ * empty space first jumps over it: it may be waiting at a cuboid that is
+ * never visited because all its bricks are empty. That leaves out only
+ * identity samples; if the lane lands in the box it is marched now, else
+ * it waits where it landed, at a cuboid still to come.
  */
-static AVX512 void march16(const cb__frame *f, cb_interp interp, cb__mode mode,
-			   int leap, cb__rays *rs, int i0, unsigned lane_mask)
+static AVX512 unsigned march16(const cb__frame *f, cb_interp interp,
+			       cb__mode mode, int leap, int box, cb__rays *rs,
+			       int i0, unsigned lane_mask, const float *bx,
+			       cb__box_stats *bs)
 {
 	const __mmask16 mine = (__mmask16)lane_mask;
 	__m512i n = _mm512_maskz_loadu_epi32(mine, rs->n + i0);
 	const __m512i end = _mm512_maskz_loadu_epi32(mine, rs->n_end + i0);
 	__mmask16 go = _mm512_mask_cmpgt_epi32_mask(mine, end, n);
 	if (!go)
-		return;
+		return 0;
 	const __m512 px = _mm512_maskz_loadu_ps(mine, rs->p0[0] + i0),
 		     py = _mm512_maskz_loadu_ps(mine, rs->p0[1] + i0),
 		     pz = _mm512_maskz_loadu_ps(mine, rs->p0[2] + i0);
@@ -280,18 +314,57 @@ static AVX512 void march16(const cb__frame *f, cb_interp interp, cb__mode mode,
 		     rz = _mm512_maskz_loadu_ps(mine, rs->r[2] + i0);
 	const __m512 t_min = _mm512_set1_ps(f->t_min);
 	const __m512i one = _mm512_set1_epi32(1);
+	long long leapt = 0;
+	__m512 lo[3], hi[3];
+	if (box) {
+		for (int a = 0; a < 3; a++) {
+			lo[a] = _mm512_set1_ps(bx[a]);
+			hi[a] = _mm512_set1_ps(bx[3 + a]);
+		}
+		__m512 x, y, z;
+		pos16(n, px, py, pz, rx, ry, rz, &x, &y, &z);
+		__mmask16 in = in_box16(go, x, y, z, lo, hi);
+		__mmask16 wait = go & (__mmask16)~in;
+		if (leap && wait) {
+			const __m512i n_before = n;
+			for (;;) {
+				int look = 0; /* never leave a lookup out */
+				wait = leap16(f, x, y, z, px, py, pz, rx, ry,
+					      rz, &n, end, wait, &leapt, &look);
+				wait =
+				    _mm512_mask_cmpgt_epi32_mask(wait, end, n);
+				if (!wait)
+					break;
+				pos16(n, px, py, pz, rx, ry, rz, &x, &y, &z);
+			}
+			const __mmask16 moved =
+			    _mm512_mask_cmpneq_epi32_mask(mine, n, n_before);
+			if (moved) {
+				_mm512_mask_storeu_epi32(rs->n + i0, moved, n);
+				go = _mm512_mask_cmpgt_epi32_mask(mine, end, n);
+				pos16(n, px, py, pz, rx, ry, rz, &x, &y, &z);
+				in = in_box16(go, x, y, z, lo, hi);
+			}
+			rs->leapt += leapt;
+			leapt = 0;
+		}
+		if (!in)
+			return _mm512_mask_cmpgt_epi32_mask(mine, end, n);
+		bs->entered += __builtin_popcount(go);
+	}
 	lanes16 c = {_mm512_maskz_loadu_ps(mine, rs->c[0] + i0),
 		     _mm512_maskz_loadu_ps(mine, rs->c[1] + i0),
 		     _mm512_maskz_loadu_ps(mine, rs->c[2] + i0),
 		     _mm512_maskz_loadu_ps(mine, rs->c[3] + i0)};
 	__mmask16 dead = 0, live = go;
-	long long leapt = 0;
 	int idle = 0; /* empty-space lookups still to leave out */
+	long long steps = 0, samples = 0;
 	for (;;) {
-		const __m512 fn = _mm512_cvtepi32_ps(n);
-		const __m512 x = _mm512_sub_ps(px, _mm512_mul_ps(fn, rx));
-		const __m512 y = _mm512_sub_ps(py, _mm512_mul_ps(fn, ry));
-		const __m512 z = _mm512_sub_ps(pz, _mm512_mul_ps(fn, rz));
+		__m512 x, y, z;
+		pos16(n, px, py, pz, rx, ry, rz, &x, &y, &z);
+		if (box && !in_box16(live, x, y, z, lo, hi))
+			break;
+		steps++;
 		__mmask16 work = go;
 		if (leap)
 			work &=
@@ -300,6 +373,8 @@ static AVX512 void march16(const cb__frame *f, cb_interp interp, cb__mode mode,
 		if (work) {
 			const lanes16 e = classify16(f, interp, x, y, z, work);
 			dead |= composite16(&c, &e, mode, t_min, live & work);
+			if (box)
+				samples += __builtin_popcount(live & work);
 			n = _mm512_mask_add_epi32(n, work, n, one);
 		}
 		go = _mm512_mask_cmpgt_epi32_mask(go, end, n);
@@ -307,7 +382,8 @@ static AVX512 void march16(const cb__frame *f, cb_interp interp, cb__mode mode,
 		if (!live)
 			break;
 	}
-	/* a terminated ray is done: n = n_end (the others are there) */
+	/* a terminated ray is done: n = n_end (the others are where they
+	 * stopped: at their end, or at their first sample past the box) */
 	n = _mm512_mask_mov_epi32(n, dead, end);
 	_mm512_mask_storeu_epi32(rs->n + i0, mine, n);
 	_mm512_mask_storeu_ps(rs->c[0] + i0, mine, c.r);
@@ -315,130 +391,11 @@ static AVX512 void march16(const cb__frame *f, cb_interp interp, cb__mode mode,
 	_mm512_mask_storeu_ps(rs->c[2] + i0, mine, c.b);
 	_mm512_mask_storeu_ps(rs->c[3] + i0, mine, c.t);
 	rs->leapt += leapt;
-}
-
-/* Lane k of v (a masked broadcast load of *p into that lane). */
-static AVX512 __m512 put_ps(__m512 v, __mmask16 k, const float *p)
-{
-	return _mm512_mask_broadcastss_ps(v, k, _mm_load_ss(p));
-}
-
-static AVX512 __m512i put_epi32(__m512i v, __mmask16 k, const int32_t *p)
-{
-	return _mm512_mask_set1_epi32(v, k, *p);
-}
-
-/*
- * Cuboid order: marches a list of rays, each until it crosses the plane of
- * the face it was listed for (or ends, or terminates), keeping all 16
- * lanes busy: a lane whose ray leaves writes it back and takes the next ray
- * of the list.
- */
-static AVX512 void march_list16(const cb__frame *f, cb_interp interp,
-				cb__mode mode, int leap, cb__rays *rs,
-				const uint32_t *list, int count,
-				const cb__face_rule *rules)
-{
-	_Alignas(64) int32_t l_n[16];
-	_Alignas(64) float l_c[4][16];
-	int32_t l_idx[16];
-	const __m512 t_min = _mm512_set1_ps(f->t_min);
-	const __m512i one = _mm512_set1_epi32(1);
-	int next = 0;
-	/* valid: lanes holding a ray; ax0/ax1: the lane's rule tests x / y
-	 * (else z); side0: it leaves at pos < plane (else pos >= plane);
-	 * dead: its ray terminated (its n is then set to n_end) */
-	unsigned valid = 0, ax0 = 0, ax1 = 0, side0 = 0, dead = 0;
-	unsigned refill = 0xffff;
-	long long leapt = 0;
-	int idle = 0; /* empty-space lookups still to leave out */
-	__m512i n = _mm512_setzero_si512(), end = n;
-	__m512 px = _mm512_setzero_ps(), py = px, pz = px, rx = px, ry = px,
-	       rz = px, plane = px;
-	lanes16 c = {px, px, px, px};
-	for (;;) {
-		if (refill) {
-			if (refill & valid) {
-				_mm512_store_si512(l_n, n);
-				_mm512_store_ps(l_c[0], c.r);
-				_mm512_store_ps(l_c[1], c.g);
-				_mm512_store_ps(l_c[2], c.b);
-				_mm512_store_ps(l_c[3], c.t);
-			}
-			for (unsigned m = refill; m; m &= m - 1) {
-				const int k = __builtin_ctz(m);
-				const unsigned bit = 1u << k;
-				if (valid & bit) { /* write back the ray */
-					const int i = l_idx[k];
-					rs->n[i] =
-					    dead & bit ? rs->n_end[i] : l_n[k];
-					for (int a = 0; a < 4; a++)
-						rs->c[a][i] = l_c[a][k];
-				}
-				dead &= ~bit;
-				if (next == count) {
-					valid &= ~bit;
-					continue;
-				}
-				const uint32_t e = list[next++];
-				const cb__face_rule *rule = &rules[e & 7];
-				const int i = (int)(e >> 3);
-				const __mmask16 kb = (__mmask16)bit;
-				l_idx[k] = i;
-				valid |= bit;
-				n = put_epi32(n, kb, &rs->n[i]);
-				end = put_epi32(end, kb, &rs->n_end[i]);
-				px = put_ps(px, kb, &rs->p0[0][i]);
-				py = put_ps(py, kb, &rs->p0[1][i]);
-				pz = put_ps(pz, kb, &rs->p0[2][i]);
-				rx = put_ps(rx, kb, &rs->r[0][i]);
-				ry = put_ps(ry, kb, &rs->r[1][i]);
-				rz = put_ps(rz, kb, &rs->r[2][i]);
-				c.r = put_ps(c.r, kb, &rs->c[0][i]);
-				c.g = put_ps(c.g, kb, &rs->c[1][i]);
-				c.b = put_ps(c.b, kb, &rs->c[2][i]);
-				c.t = put_ps(c.t, kb, &rs->c[3][i]);
-				plane = put_ps(plane, kb, &rule->plane);
-				ax0 = rule->axis == 0 ? ax0 | bit : ax0 & ~bit;
-				ax1 = rule->axis == 1 ? ax1 | bit : ax1 & ~bit;
-				side0 = rule->side ? side0 & ~bit : side0 | bit;
-			}
-			refill = 0;
-			if (!valid) {
-				rs->leapt += leapt;
-				break;
-			}
-		}
-		const __m512 fn = _mm512_cvtepi32_ps(n);
-		const __m512 x = _mm512_sub_ps(px, _mm512_mul_ps(fn, rx));
-		const __m512 y = _mm512_sub_ps(py, _mm512_mul_ps(fn, ry));
-		const __m512 z = _mm512_sub_ps(pz, _mm512_mul_ps(fn, rz));
-		__m512 q = _mm512_mask_blend_ps((__mmask16)ax1, z, y);
-		q = _mm512_mask_blend_ps((__mmask16)ax0, q, x);
-		/* side 1 leaves at q >= plane, side 0 at q < plane */
-		const unsigned ge = _mm512_cmp_ps_mask(q, plane, _CMP_GE_OQ);
-		const unsigned more = _mm512_cmpgt_epi32_mask(end, n);
-		const unsigned done = valid & ((ge ^ side0) | ~more | dead);
-		if (done) {
-			refill = done;
-			continue;
-		}
-		__mmask16 go = (__mmask16)valid;
-		if (leap) {
-			/* a lane may leap past the face: the next step's test
-			 * sees it and refills the lane */
-			go &=
-			    (__mmask16)~leap16(f, x, y, z, px, py, pz, rx, ry,
-					       rz, &n, end, go, &leapt, &idle);
-			if (!go) {
-				dead = 0;
-				continue;
-			}
-		}
-		const lanes16 e = classify16(f, interp, x, y, z, go);
-		dead = composite16(&c, &e, mode, t_min, go);
-		n = _mm512_mask_add_epi32(n, go, n, one);
+	if (box) {
+		bs->steps += steps;
+		bs->samples += samples;
 	}
+	return _mm512_mask_cmpgt_epi32_mask(mine, end, n);
 }
 
 /* One specialised loop per (interp, compositing, leap), chosen per call. */
@@ -446,13 +403,14 @@ static AVX512 void march_list16(const cb__frame *f, cb_interp interp,
 	__attribute__((TARGET_AVX512)) static void march16_##NAME(             \
 	    const cb__frame *f, cb__rays *rs, int i0, unsigned mask)           \
 	{                                                                      \
-		march16(f, INTERP, MODE, LEAP, rs, i0, mask);                  \
+		march16(f, INTERP, MODE, LEAP, 0, rs, i0, mask, NULL, NULL);   \
 	}                                                                      \
-	__attribute__((TARGET_AVX512)) static void list16_##NAME(              \
-	    const cb__frame *f, cb__rays *rs, const uint32_t *list, int count, \
-	    const cb__face_rule *rules)                                        \
+	__attribute__((TARGET_AVX512)) static unsigned box16_##NAME(           \
+	    const cb__frame *f, cb__rays *rs, int i0, const float *box,        \
+	    cb__box_stats *bs)                                                 \
 	{                                                                      \
-		march_list16(f, INTERP, MODE, LEAP, rs, list, count, rules);   \
+		return march16(f, INTERP, MODE, LEAP, 1, rs, i0, 0xffff, box,  \
+			       bs);                                            \
 	}
 CB__KERNEL_VARIANTS(VARIANTS)
 
@@ -461,11 +419,10 @@ void cb__march16_avx512(const cb__frame *f, cb__rays *rs, int i0, unsigned mask)
 	CB__KERNEL_PICK(f, march16)(f, rs, i0, mask);
 }
 
-void cb__march_list_avx512(const cb__frame *f, cb__rays *rs,
-			   const uint32_t *list, int count,
-			   const cb__face_rule *rules)
+unsigned cb__march_box16_avx512(const cb__frame *f, cb__rays *rs, int i0,
+				const float box[6], cb__box_stats *bs)
 {
-	CB__KERNEL_PICK(f, list16)(f, rs, list, count, rules);
+	return CB__KERNEL_PICK(f, box16)(f, rs, i0, box, bs);
 }
 
 __attribute__((TARGET_AVX512)) void
@@ -501,11 +458,11 @@ void cb__march16_avx512(const cb__frame *f, cb__rays *rs, int i0, unsigned mask)
 	(void)f, (void)rs, (void)i0, (void)mask;
 }
 
-void cb__march_list_avx512(const cb__frame *f, cb__rays *rs,
-			   const uint32_t *list, int count,
-			   const cb__face_rule *rules)
+unsigned cb__march_box16_avx512(const cb__frame *f, cb__rays *rs, int i0,
+				const float box[6], cb__box_stats *bs)
 {
-	(void)f, (void)rs, (void)list, (void)count, (void)rules;
+	(void)f, (void)rs, (void)i0, (void)box, (void)bs;
+	return 0;
 }
 
 void cb__pixel_bytes16_avx512(const cb__rays *rs, int i0, uint8_t out[3][16])

@@ -372,6 +372,10 @@ int cb_render(const cb_volume *vol, const cb_render_params *params,
 		stats->cuboids = total.cuboids;
 		stats->ray_resumes = total.resumes;
 		stats->late_rays = total.late_rays;
+		stats->packet_visits = total.packet_visits;
+		stats->cuboids_idle = total.cuboids_idle;
+		stats->lane_steps = total.lane_steps;
+		stats->lane_samples = total.lane_samples;
 		stats->isa = f.isa;
 	}
 	return CB_OK;

@@ -342,15 +342,6 @@ typedef struct tile_rect {
 	int x0, y0, x1, y1; /* [x0, x1) x [y0, y1) */
 } tile_rect;
 
-/* Per-task scratch of the vector path: the rays a cuboid visit resumes,
- * and per pixel the visit that last listed it (a pixel found through two
- * faces must be listed once: two lanes must never march one ray). */
-typedef struct tile_scratch {
-	uint32_t *list;
-	int32_t *listed;
-	int32_t visit;
-} tile_scratch;
-
 /* Moves ray i past the samples in empty blocks (exact, skip.h). Returns
  * its next sample. Empty cuboids are never visited, so a ray that reaches
  * one would otherwise wait at its edge. */
@@ -434,8 +425,7 @@ resume_span(const cuboid_frame *cf, cb_interp interp, cb__rays *rs, int i0,
 
 static inline __attribute__((always_inline)) void
 visit_cuboid(const cuboid_frame *cf, cb_interp interp, int32_t index,
-	     const tile_rect *t, cb__rays *rs, tile_scratch *ts,
-	     cb__task_stats *st)
+	     const tile_rect *t, cb__rays *rs, cb__task_stats *st)
 {
 	const cb__frame *f = cf->f;
 	const int tw = t->x1 - t->x0;
@@ -458,9 +448,6 @@ visit_cuboid(const cuboid_frame *cf, cb_interp interp, int32_t index,
 		}
 		return;
 	}
-	cb__face_rule rules[6];
-	int listed = 0;
-	const int32_t visit = ++ts->visit;
 	for (int k = 0; k < cb.n; k++) {
 		double xs[MAX_POLY], ys[MAX_POLY];
 		int nv = face_polygon(cf, &cb, k, xs, ys);
@@ -477,7 +464,6 @@ visit_cuboid(const cuboid_frame *cf, cb_interp interp, int32_t index,
 		r1 = r1 > t->y1 - 1 ? t->y1 - 1 : r1;
 		const int axis = cb.axis[k], side = cb.side[k];
 		const float plane = (float)(side ? cb.hi[axis] : cb.lo[axis]);
-		rules[k] = (cb__face_rule){axis, side, plane};
 		for (int y = r0; y <= r1; y++) {
 			double xmin, xmax;
 			if (!row_span(xs, ys, nv, y + 0.5, cf->margin, &xmin,
@@ -490,24 +476,9 @@ visit_cuboid(const cuboid_frame *cf, cb_interp interp, int32_t index,
 			if (c0 > c1)
 				continue;
 			const int row = (y - t->y0) * tw - t->x0;
-			if (f->isa == CB_ISA_SCALAR) {
-				resume_span(cf, interp, rs, row + c0, row + c1,
-					    &cb, axis, side, plane, st);
-				continue;
-			}
-			for (int i = row + c0; i <= row + c1; i++) {
-				if (ts->listed[i] == visit ||
-				    !soa_next_in_box(cf, rs, i, cb.lo, cb.hi))
-					continue;
-				ts->listed[i] = visit;
-				ts->list[listed++] =
-				    (uint32_t)i << 3 | (uint32_t)k;
-			}
+			resume_span(cf, interp, rs, row + c0, row + c1, &cb,
+				    axis, side, plane, st);
 		}
-	}
-	if (listed) {
-		cb__march_list(f, rs, ts->list, listed, rules);
-		st->resumes += listed;
 	}
 }
 
@@ -572,9 +543,21 @@ static void finish_empty(const cb__frame *f, cb__rays *rs, int count,
 	}
 }
 
+/* Counts ray i and its samples if it meets the volume. */
+static inline void count_ray(const cb__rays *rs, int i, cb__task_stats *st)
+{
+	if (rs->n[i] < rs->n_end[i]) {
+		st->rays++;
+		st->samples += rs->n_end[i] - rs->n[i];
+	}
+}
+
+/* The paper's path (scalar loop): rays in row-major order, each visit
+ * enumerates the pixels of the cuboid's visible faces and marches each
+ * ray found until it crosses the face's plane. */
 static inline __attribute__((always_inline)) void
-render_tile(const cuboid_frame *cf, cb_interp interp, const tile_rect *t,
-	    int tile_index, cb__rays *rs, tile_scratch *ts, cb__task_stats *st)
+render_tile_faces(const cuboid_frame *cf, cb_interp interp, const tile_rect *t,
+		  int tile_index, cb__rays *rs, cb__task_stats *st)
 {
 	const cb__frame *f = cf->f;
 	const int tw = t->x1 - t->x0;
@@ -583,10 +566,7 @@ render_tile(const cuboid_frame *cf, cb_interp interp, const tile_rect *t,
 		const int row = (y - t->y0) * tw;
 		cb__ray_setup_row_soa(f, t->x0, y, tw, rs, row);
 		for (int i = row; i < row + tw; i++)
-			if (rs->n[i] < rs->n_end[i]) {
-				st->rays++;
-				st->samples += rs->n_end[i] - rs->n[i];
-			}
+			count_ray(rs, i, st);
 	}
 	/* The bin is in back-to-front order; front to back walks it the
 	 * other way. */
@@ -601,30 +581,15 @@ render_tile(const cuboid_frame *cf, cb_interp interp, const tile_rect *t,
 		const int32_t i = rev ? visits - 1 - j : j;
 		if (j + 1 < visits)
 			prefetch_cuboid(cf, bin[rev ? i - 1 : i + 1]);
-		visit_cuboid(cf, interp, bin[i], t, rs, ts, st);
+		visit_cuboid(cf, interp, bin[i], t, rs, st);
 	}
-	/* Rays that wait at the edge of a cuboid that is never visited jump
-	 * over the empty space several at a time (finish_empty). */
-	if (cf->culled && f->isa != CB_ISA_SCALAR)
-		finish_empty(f, rs, count, st);
 	/* Safety sweep: complete any ray the cuboid pass left unfinished
 	 * (after trailing empty space, which is no unfinished work). */
-	for (int i = 0; i < count;) {
+	for (int i = 0; i < count; i++) {
 		const int col = i % tw;
 		uint8_t *px =
 		    cf->rgb +
 		    ((size_t)(t->y0 + i / tw) * f->width + t->x0 + col) * 3;
-		if (f->isa == CB_ISA_AVX512 && col + 16 <= tw &&
-		    cb__rays_done16(rs, i)) {
-			/* the common case: sixteen finished rays of a row */
-			uint8_t bytes[3][16];
-			cb__pixel_bytes16_avx512(rs, i, bytes);
-			for (int k = 0; k < 16; k++)
-				for (int a = 0; a < 3; a++)
-					px[3 * k + a] = bytes[a][k];
-			i += 16;
-			continue;
-		}
 		skip_empty(cf, rs, i);
 		cb__ray ray;
 		cb__rays_get(rs, i, &ray);
@@ -633,7 +598,162 @@ render_tile(const cuboid_frame *cf, cb_interp interp, const tile_rect *t,
 			cb__march_to_end(f, interp, &ray, &st->skipped);
 		}
 		cb__store_pixel(&ray, px);
-		i++;
+	}
+}
+
+/*
+ * The vector path keeps a tile's rays in packets of PACKET_W x PACKET_H
+ * neighbouring pixels, 16 consecutive entries of the ray arrays (lane
+ * (ly % 4) * 4 + lx % 4 of packet (ly / 4) * packets_x + lx / 4). A visit
+ * marches the packets that its cuboid's screen box touches, all 16 rays
+ * of a packet at once while their samples are inside the cuboid: the
+ * rays' state loads and stores as whole vectors, and the lanes of a
+ * packet are neighbours, whose samples share the cuboid's cache lines.
+ * With one cuboid for the whole volume this is tiled order.
+ */
+#ifndef PACKET_W
+#define PACKET_W 4
+#endif
+#define PACKET_H (16 / PACKET_W)
+
+static inline int packet_slot(int packets_x, int lx, int ly)
+{
+	return (((ly / PACKET_H) * packets_x + lx / PACKET_W) << 4) +
+	       (ly % PACKET_H) * PACKET_W + lx % PACKET_W;
+}
+
+/* The rays of a tile's row in packet order (four pixels a run), from
+ * set-up into row (a scratch cb__rays of the tile's width). */
+static void packets_setup_row(const cb__frame *f, const tile_rect *t, int y,
+			      int packets_x, cb__rays *row, cb__rays *rs,
+			      cb__task_stats *st)
+{
+	const int tw = t->x1 - t->x0;
+	cb__ray_setup_row_soa(f, t->x0, y, tw, row, 0);
+	for (int lx = 0; lx < tw; lx += PACKET_W) {
+		const int i = packet_slot(packets_x, lx, y - t->y0);
+		const int k = tw - lx < PACKET_W ? tw - lx : PACKET_W;
+		const size_t bytes = (size_t)k * sizeof(float);
+		for (int a = 0; a < 3; a++) {
+			memcpy(rs->p0[a] + i, row->p0[a] + lx, bytes);
+			memcpy(rs->r[a] + i, row->r[a] + lx, bytes);
+		}
+		for (int a = 0; a < 4; a++)
+			memcpy(rs->c[a] + i, row->c[a] + lx, bytes);
+		memcpy(rs->n + i, row->n + lx, bytes);
+		memcpy(rs->n_end + i, row->n_end + lx, bytes);
+		for (int j = 0; j < k; j++)
+			count_ray(rs, i + j, st);
+	}
+}
+
+static inline __attribute__((always_inline)) void
+render_tile_packets(const cuboid_frame *cf, const tile_rect *t, int tile_index,
+		    cb__rays *rs, cb__rays *row, uint8_t *alive,
+		    cb__task_stats *st)
+{
+	const cb__frame *f = cf->f;
+	const int tw = t->x1 - t->x0, th = t->y1 - t->y0;
+	const int packets_x = (tw + PACKET_W - 1) / PACKET_W;
+	const int packets_y = (th + PACKET_H - 1) / PACKET_H;
+	const int packets = packets_x * packets_y;
+	for (int y = t->y0; y < t->y1; y++)
+		packets_setup_row(f, t, y, packets_x, row, rs, st);
+	int live = 0;
+	for (int p = 0; p < packets; p++) {
+		alive[p] = !cb__rays_done16(rs, p * 16);
+		live += alive[p];
+	}
+	/* The bin is in back-to-front order; front to back walks it the
+	 * other way. */
+	const int32_t first = cf->bin_start[tile_index],
+		      last = cf->bin_start[tile_index + 1];
+	const int32_t visits = last - first;
+	const int32_t *bin = cf->bin + first;
+	const int rev = cb__near_first(f);
+	cb__box_stats bs = {0, 0, 0};
+	int32_t j = 0;
+	for (; j < visits && live > 0; j++) {
+		const int32_t index = bin[rev ? visits - 1 - j : j];
+		/* The packets the cuboid's screen box touches in this tile. */
+		const int32_t *b = &cf->bbox[4 * (size_t)index];
+		const int qx0 = (b[0] > t->x0 ? b[0] - t->x0 : 0) / PACKET_W;
+		const int qy0 = (b[1] > t->y0 ? b[1] - t->y0 : 0) / PACKET_H;
+		const int qx1 =
+		    (b[2] < t->x1 - 1 ? b[2] - t->x0 : tw - 1) / PACKET_W;
+		const int qy1 =
+		    (b[3] < t->y1 - 1 ? b[3] - t->y0 : th - 1) / PACKET_H;
+		int any = 0;
+		for (int qy = qy0; qy <= qy1 && !any; qy++)
+			for (int qx = qx0; qx <= qx1; qx++)
+				any |= alive[qy * packets_x + qx];
+		if (!any) { /* no ray left to march in its footprint */
+			st->cuboids_idle++;
+			continue;
+		}
+		cuboid_faces cb;
+		int c[3];
+		cuboid_extent(cf, index, c, &cb);
+		const float box[6] = {(float)cb.lo[0], (float)cb.lo[1],
+				      (float)cb.lo[2], (float)cb.hi[0],
+				      (float)cb.hi[1], (float)cb.hi[2]};
+		st->cuboids++;
+		for (int qy = qy0; qy <= qy1; qy++)
+			for (int qx = qx0; qx <= qx1; qx++) {
+				const int p = qy * packets_x + qx;
+				if (!alive[p])
+					continue;
+				st->packet_visits++;
+				if (!cb__march_box16(f, rs, p * 16, box, &bs)) {
+					alive[p] = 0;
+					live--;
+				}
+			}
+	}
+	st->cuboids_idle += visits - j;
+	st->resumes += bs.entered;
+	st->lane_steps += bs.steps * cb__lanes(f);
+	st->lane_samples += bs.samples;
+	/* Rays that wait at the edge of a cuboid that is never visited (all
+	 * its bricks empty, at the end of their path) leap over the empty
+	 * space here, several at a time. */
+	if (cf->culled)
+		finish_empty(f, rs, packets * 16, st);
+	/* Store the pixels; safety sweep: complete any ray the cuboid pass
+	 * left unfinished (after trailing empty space, which is no
+	 * unfinished work). */
+	for (int p = 0; p < packets; p++) {
+		const int lx0 = (p % packets_x) * PACKET_W;
+		const int ly0 = (p / packets_x) * PACKET_H;
+		uint8_t bytes[3][16];
+		const int done =
+		    f->isa == CB_ISA_AVX512 && cb__rays_done16(rs, p * 16);
+		if (done) /* the common case */
+			cb__pixel_bytes16_avx512(rs, p * 16, bytes);
+		for (int k = 0; k < 16; k++) {
+			const int lx = lx0 + k % PACKET_W,
+				  ly = ly0 + k / PACKET_W;
+			if (lx >= tw || ly >= th)
+				continue;
+			uint8_t *px =
+			    cf->rgb +
+			    ((size_t)(t->y0 + ly) * f->width + t->x0 + lx) * 3;
+			if (done) {
+				for (int a = 0; a < 3; a++)
+					px[a] = bytes[a][k];
+				continue;
+			}
+			const int i = p * 16 + k;
+			skip_empty(cf, rs, i);
+			cb__ray ray;
+			cb__rays_get(rs, i, &ray);
+			if (ray.n < ray.n_end) {
+				st->late_rays++;
+				cb__march_to_end(f, f->interp, &ray,
+						 &st->skipped);
+			}
+			cb__store_pixel(&ray, px);
+		}
 	}
 }
 
@@ -648,31 +768,37 @@ static void tile_task(void *ctx, int index)
 	    t.x0 + cf->task_tile < f->width ? t.x0 + cf->task_tile : f->width;
 	t.y1 =
 	    t.y0 + cf->task_tile < f->height ? t.y0 + cf->task_tile : f->height;
-	const int n = (t.x1 - t.x0) * (t.y1 - t.y0);
+	const int tw = t.x1 - t.x0, th = t.y1 - t.y0;
+	const int scalar = f->isa == CB_ISA_SCALAR;
+	/* vector: whole packets, one row of set-up, a flag per packet */
+	const int packets =
+	    ((tw + PACKET_W - 1) / PACKET_W) * ((th + PACKET_H - 1) / PACKET_H);
+	const int n = scalar ? tw * th : packets * 16;
 	const size_t ray_bytes = cb__rays_bytes(n);
-	/* A pixel is listed at most once per visit, and at most n pixels. */
-	const size_t list_bytes = (size_t)n * sizeof(uint32_t);
-	const size_t listed_bytes = (size_t)n * sizeof(int32_t);
+	const size_t row_bytes = scalar ? 0 : cb__rays_bytes(tw);
+	const size_t alive_bytes = scalar ? 0 : (size_t)packets;
 	uint8_t *mem =
-	    cb_alloc(cf->p->alloc, ray_bytes + list_bytes + listed_bytes, 64);
+	    cb_alloc(cf->p->alloc, ray_bytes + row_bytes + alive_bytes, 64);
 	if (!mem) {
 		atomic_store(&cf->failed, 1);
 		return;
 	}
 	cb__rays rs;
 	cb__rays_init(&rs, mem, n);
-	tile_scratch ts = {(uint32_t *)(void *)(mem + ray_bytes),
-			   (int32_t *)(void *)(mem + ray_bytes + list_bytes),
-			   0};
-	memset(ts.listed, 0, listed_bytes);
 	/* counted here, stored once: the tasks' slots share cache lines,
 	 * and counting into them made the threads' caches fight per ray */
 	cb__task_stats st;
 	memset(&st, 0, sizeof st);
-	if (f->interp == CB_INTERP_LINEAR)
-		render_tile(cf, CB_INTERP_LINEAR, &t, index, &rs, &ts, &st);
-	else
-		render_tile(cf, CB_INTERP_NEAREST, &t, index, &rs, &ts, &st);
+	if (!scalar) {
+		cb__rays row;
+		cb__rays_init(&row, mem + ray_bytes, tw);
+		render_tile_packets(cf, &t, index, &rs, &row,
+				    mem + ray_bytes + row_bytes, &st);
+	} else if (f->interp == CB_INTERP_LINEAR) {
+		render_tile_faces(cf, CB_INTERP_LINEAR, &t, index, &rs, &st);
+	} else {
+		render_tile_faces(cf, CB_INTERP_NEAREST, &t, index, &rs, &st);
+	}
 	st.skipped += rs.leapt;
 	cf->stats[index] = st;
 	cb_free(cf->p->alloc, mem);
@@ -1038,6 +1164,10 @@ int cb__render_cuboid_order(const cb__frame *f, const cb_render_params *p,
 		total->cuboids += cf.stats[t].cuboids;
 		total->resumes += cf.stats[t].resumes;
 		total->late_rays += cf.stats[t].late_rays;
+		total->packet_visits += cf.stats[t].packet_visits;
+		total->cuboids_idle += cf.stats[t].cuboids_idle;
+		total->lane_steps += cf.stats[t].lane_steps;
+		total->lane_samples += cf.stats[t].lane_samples;
 	}
 	rc = CB_OK;
 out:

@@ -104,6 +104,30 @@ static int make_views(const char *set, view *out)
 	return n;
 }
 
+/* Cuboid order's per-view breakdown (the end of a JSON line): visits,
+ * rays resumed, samples per resume, packets marched, cuboids not visited
+ * for want of a live ray, and the vector lanes' use. */
+static void print_breakdown(const cb_render_stats *st)
+{
+	if (st->cuboids || st->ray_resumes) {
+		const double per =
+		    st->ray_resumes
+			? (double)(st->samples - st->samples_skipped) /
+			      (double)st->ray_resumes
+			: 0.0;
+		printf(",\"visits\":%lld,\"resumes\":%lld,"
+		       "\"samples_per_resume\":%.1f,\"packet_visits\":%lld,"
+		       "\"cuboids_idle\":%lld",
+		       st->cuboids, st->ray_resumes, per, st->packet_visits,
+		       st->cuboids_idle);
+		if (st->lane_steps)
+			printf(",\"lane_use\":%.3f",
+			       (double)st->lane_samples /
+				   (double)st->lane_steps);
+	}
+	printf("}\n");
+}
+
 static const char *skip_name(int skip)
 {
 	return skip == CB_SKIP_AUTO ? "auto" : skip ? "on" : "off";
@@ -377,6 +401,7 @@ int main(int argc, char **argv)
 		p.camera.elevation_deg = views[v].el;
 		long long samples[3] = {0, 0, 0}, skipped[48][3];
 		int skipping[48][3];
+		cb_render_stats last[48][3];
 		for (int round = -1; round < frames; round++)
 			for (int al = 0; al < 3; al++)
 				for (int is = 0; is < nvar && use[al]; is++) {
@@ -399,6 +424,7 @@ int main(int argc, char **argv)
 					samples[al] = st.samples;
 					skipped[is][al] = st.samples_skipped;
 					skipping[is][al] = st.skipping;
+					last[is][al] = st;
 					ran[is] = st.isa;
 					if (round >= 0)
 						t[(al * 48 + is) * frames +
@@ -421,7 +447,7 @@ int main(int argc, char **argv)
 				       "\"skip\":\"%s\",\"skipping\":%d,"
 				       "\"skipped\":%lld,\"threads\":%d,"
 				       "\"budget\":%d,"
-				       "\"ns_per_sample\":%.4f}\n",
+				       "\"ns_per_sample\":%.4f",
 				       cb_algo_name((cb_algo)al),
 				       cb_isa_name(ran[is]), views[v].name,
 				       views[v].az, views[v].el, med, mn,
@@ -430,6 +456,7 @@ int main(int argc, char **argv)
 				       skipping[is][al], skipped[is][al],
 				       threads[is / nisa / nskip % nthr],
 				       budgets[is / nisa / nskip / nthr], ns);
+				print_breakdown(&last[is][al]);
 				fflush(stdout);
 			}
 	}
