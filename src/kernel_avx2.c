@@ -102,6 +102,8 @@ static AVX2 lanes8 classify8(const cb__frame *f, cb_interp interp, __m256 x,
 		_mm256_store_si256((__m256i *)off, idx);
 		const uint8_t *b = f->origin - 1 - f->pitch_y - f->pitch_z;
 		const ptrdiff_t sy = f->pitch_y, sz = f->pitch_z;
+		/* unrolled: the loop overhead is half of each load */
+#pragma GCC unroll 8
 		for (int k = 0; k < 8; k++) {
 			/* a voxel and its +x neighbour in one load */
 			const uint8_t *p = b + off[k];
@@ -148,6 +150,8 @@ static AVX2 lanes8 classify8(const cb__frame *f, cb_interp interp, __m256 x,
 		_mm256_store_si256((__m256i *)ent,
 				   _mm256_andnot_si256(active, ident));
 		const uint8_t *o = f->origin;
+		/* unrolled: the loop overhead is half of each load */
+#pragma GCC unroll 8
 		for (int k = 0; k < 8; k++)
 			ent[k] |= o[off[k]];
 	}
@@ -222,6 +226,7 @@ static AVX2 __m256i leap8(const cb__frame *f, __m256 x, __m256 y, __m256 z,
 	idx = _mm256_and_si256(idx, active);
 	_Alignas(32) int32_t off[8], shift[8];
 	_mm256_store_si256((__m256i *)off, idx);
+#pragma GCC unroll 8
 	for (int k = 0; k < 8; k++)
 		shift[k] = f->leap_shift[off[k]];
 	const __m256i s =
@@ -265,6 +270,15 @@ static AVX2 __m256i leap8(const cb__frame *f, __m256 x, __m256 y, __m256 z,
 	return empty;
 }
 
+/* The planes of the box bx = {lo[3], hi[3]}, broadcast. */
+static AVX2 void box_planes8(const float *bx, __m256 lo[3], __m256 hi[3])
+{
+	for (int a = 0; a < 3; a++) {
+		lo[a] = _mm256_broadcast_ss(bx + a);
+		hi[a] = _mm256_broadcast_ss(bx + 3 + a);
+	}
+}
+
 /* Lanes of active (all bits set) whose position lies in the box [lo, hi). */
 static AVX2 __m256i in_box8(__m256i active, __m256 x, __m256 y, __m256 z,
 			    const __m256 lo[3], const __m256 hi[3])
@@ -276,6 +290,36 @@ static AVX2 __m256i in_box8(__m256i active, __m256 x, __m256 y, __m256 z,
 	in = _mm256_and_ps(in, _mm256_cmp_ps(z, lo[2], _CMP_GE_OQ));
 	in = _mm256_and_ps(in, _mm256_cmp_ps(z, hi[2], _CMP_LT_OQ));
 	return _mm256_and_si256(active, _mm256_castps_si256(in));
+}
+
+/* As exit_steps16 in kernel_avx512.c: an estimate of the samples the
+ * lanes of in still take inside the box (a stopping point only). */
+static AVX2 int exit_steps8(__m256i in, __m256 x, __m256 y, __m256 z, __m256 rx,
+			    __m256 ry, __m256 rz, const __m256 lo[3],
+			    const __m256 hi[3])
+{
+	const __m256 q[3] = {x, y, z}, r[3] = {rx, ry, rz};
+	const __m256 zero = _mm256_setzero_ps();
+	const __m256 sign = _mm256_set1_ps(-0.0f);
+	__m256 k = _mm256_set1_ps(16777216.0f);
+	for (int a = 0; a < 3; a++) {
+		/* positions move by -r a sample: down to lo if r > 0 */
+		const __m256 down = _mm256_cmp_ps(r[a], zero, _CMP_GT_OQ);
+		const __m256 moves = _mm256_cmp_ps(r[a], zero, _CMP_NEQ_OQ);
+		const __m256 d =
+		    _mm256_blendv_ps(_mm256_sub_ps(hi[a], q[a]),
+				     _mm256_sub_ps(q[a], lo[a]), down);
+		const __m256 s = _mm256_div_ps(d, _mm256_andnot_ps(sign, r[a]));
+		k = _mm256_blendv_ps(k, _mm256_min_ps(k, s), moves);
+	}
+	_Alignas(32) int32_t steps[8], mask[8];
+	_mm256_store_si256((__m256i *)steps, _mm256_cvttps_epi32(k));
+	_mm256_store_si256((__m256i *)mask, in);
+	int most = 0;
+	for (int i = 0; i < 8; i++)
+		if (mask[i] && steps[i] + 1 > most)
+			most = steps[i] + 1;
+	return most;
 }
 
 /* Positions of sample n of the 8 rays (p, r). */
@@ -326,16 +370,19 @@ static AVX2 unsigned march8(const cb__frame *f, cb_interp interp, cb__mode mode,
 		     rz = _mm256_loadu_ps(rs->r[2] + i0);
 	const __m256 t_min = _mm256_set1_ps(f->t_min);
 	long long leapt = 0;
-	__m256 lo[3], hi[3];
 	if (box) {
-		for (int a = 0; a < 3; a++) {
-			lo[a] = _mm256_set1_ps(bx[a]);
-			hi[a] = _mm256_set1_ps(bx[3 + a]);
-		}
+		/* broadcast where needed, not kept in registers across
+		 * the loop: it has none to spare */
+		__m256 lo[3], hi[3];
+		box_planes8(bx, lo, hi);
 		__m256 x, y, z;
 		pos8(n, px, py, pz, rx, ry, rz, &x, &y, &z);
 		__m256i in = in_box8(active, x, y, z, lo, hi);
-		__m256i wait = _mm256_andnot_si256(in, active);
+		/* as in march16: lanes in empty space leap first only if no
+		 * lane is in the box */
+		__m256i wait = _mm256_testz_si256(in, in)
+				   ? active
+				   : _mm256_setzero_si256();
 		if (leap && !_mm256_testz_si256(wait, wait)) {
 			const __m256i n_before = n;
 			for (;;) {
@@ -363,23 +410,31 @@ static AVX2 unsigned march8(const cb__frame *f, cb_interp interp, cb__mode mode,
 		if (_mm256_testz_si256(in, in))
 			return lane_bits8(
 			    _mm256_and_si256(mine, _mm256_cmpgt_epi32(end, n)));
-		active = in;
-		bs->entered += __builtin_popcount(lane_bits8(in));
+		bs->entered += __builtin_popcount(lane_bits8(active));
 	}
 	lanes8 c = {
 	    _mm256_loadu_ps(rs->c[0] + i0), _mm256_loadu_ps(rs->c[1] + i0),
 	    _mm256_loadu_ps(rs->c[2] + i0), _mm256_loadu_ps(rs->c[3] + i0)};
 	__m256i dead = _mm256_setzero_si256(); /* terminated (front to back) */
 	int idle = 0; /* empty-space lookups still to leave out */
-	long long steps = 0, samples = 0;
+	long long steps = 0;
+	__m256i composited = _mm256_setzero_si256();
+	int budget = 0; /* box: steps before the box is checked again */
 	for (;;) {
 		__m256 x, y, z;
 		pos8(n, px, py, pz, rx, ry, rz, &x, &y, &z);
-		if (box) {
-			active = in_box8(active, x, y, z, lo, hi);
-			const __m256i live = _mm256_andnot_si256(dead, active);
-			if (_mm256_testz_si256(live, live))
+		if (box && budget-- == 0) {
+			__m256 lo[3], hi[3];
+			box_planes8(bx, lo, hi);
+			/* The packet marches in step while any of its live
+			 * rays is in the box: the others go on beyond it
+			 * (in order, so exactly) rather than idle. */
+			const __m256i in = in_box8(
+			    _mm256_andnot_si256(dead, active), x, y, z, lo, hi);
+			if (_mm256_testz_si256(in, in))
 				break;
+			budget =
+			    exit_steps8(in, x, y, z, rx, ry, rz, lo, hi) - 1;
 		}
 		steps++;
 		/* work: the active lanes that sample this step (the others
@@ -394,9 +449,9 @@ static AVX2 unsigned march8(const cb__frame *f, cb_interp interp, cb__mode mode,
 				goto next;
 		}
 		const lanes8 e = classify8(f, interp, x, y, z, work);
-		if (box)
-			samples += __builtin_popcount(
-			    lane_bits8(_mm256_andnot_si256(dead, work)));
+		if (box) /* lanes that composite, counted per lane (-1) */
+			composited = _mm256_add_epi32(
+			    composited, _mm256_andnot_si256(dead, work));
 		if (mode == CB__MODE_FTB) {
 			/* A ray that terminated keeps its colour while its
 			 * index runs on with the others: the next sample's
@@ -434,7 +489,10 @@ static AVX2 unsigned march8(const cb__frame *f, cb_interp interp, cb__mode mode,
 	rs->leapt += leapt;
 	if (box) {
 		bs->steps += steps;
-		bs->samples += samples;
+		_Alignas(32) int32_t lane[8];
+		_mm256_store_si256((__m256i *)lane, composited);
+		for (int i = 0; i < 8; i++)
+			bs->samples -= lane[i];
 	}
 	return lane_bits8(_mm256_and_si256(mine, _mm256_cmpgt_epi32(end, n)));
 }

@@ -138,6 +138,8 @@ static AVX512 lanes16 classify16(const cb__frame *f, cb_interp interp, __m512 x,
 		_Alignas(64) int32_t off[16];
 		_mm512_store_si512(off, idx);
 		const uint8_t *o = f->origin;
+		/* unrolled: the loop overhead is half of each load */
+#pragma GCC unroll 16
 		for (int k = 0; k < 16; k++)
 			ent[k] = o[off[k]];
 	}
@@ -269,6 +271,34 @@ static AVX512 __mmask16 in_box16(__mmask16 go, __m512 x, __m512 y, __m512 z,
 	return _mm512_mask_cmp_ps_mask(go, z, hi[2], _CMP_LT_OQ);
 }
 
+/*
+ * An estimate of how many samples the lanes of in (whose position (x, y,
+ * z) lies in the box [lo, hi)) still take inside it: the most, over the
+ * lanes, of the samples to the plane each leaves through, plus one. Only
+ * a stopping point: the loop checks the box again when they are taken.
+ */
+static AVX512 int exit_steps16(__mmask16 in, __m512 x, __m512 y, __m512 z,
+			       __m512 rx, __m512 ry, __m512 rz,
+			       const __m512 lo[3], const __m512 hi[3])
+{
+	const __m512 q[3] = {x, y, z}, r[3] = {rx, ry, rz};
+	const __m512 zero = _mm512_setzero_ps();
+	__m512 k = _mm512_set1_ps(16777216.0f);
+	for (int a = 0; a < 3; a++) {
+		/* positions move by -r a sample: down to lo if r > 0 */
+		const __mmask16 down =
+		    _mm512_cmp_ps_mask(r[a], zero, _CMP_GT_OQ);
+		const __mmask16 up = _mm512_cmp_ps_mask(r[a], zero, _CMP_LT_OQ);
+		const __m512 d = _mm512_mask_sub_ps(_mm512_sub_ps(hi[a], q[a]),
+						    down, q[a], lo[a]);
+		k = _mm512_mask_min_ps(k, down | up, k,
+				       _mm512_div_ps(d, _mm512_abs_ps(r[a])));
+	}
+	const __m512i steps =
+	    _mm512_add_epi32(_mm512_cvttps_epi32(k), _mm512_set1_epi32(1));
+	return _mm512_mask_reduce_max_epi32(in, steps);
+}
+
 /* Positions of sample n of the 16 rays (p, r). */
 static AVX512 void pos16(__m512i n, __m512 px, __m512 py, __m512 pz, __m512 rx,
 			 __m512 ry, __m512 rz, __m512 *x, __m512 *y, __m512 *z)
@@ -289,11 +319,11 @@ static AVX512 void pos16(__m512i n, __m512 px, __m512 py, __m512 pz, __m512 rx,
  * once every lane in go is dead). Returns the lanes of mask with samples
  * left.
  *
- * In a cuboid visit, a lane whose next sample lies outside the box but in
- * empty space first jumps over it: it may be waiting at a cuboid that is
- * never visited because all its bricks are empty. That leaves out only
- * identity samples; if the lane lands in the box it is marched now, else
- * it waits where it landed, at a cuboid still to come.
+ * In a cuboid visit where no lane's next sample lies in the box, the lanes
+ * in empty space first jump over it: they may be waiting at a cuboid that
+ * is never visited because all its bricks are empty. That leaves out only
+ * identity samples; if a lane lands in the box the packet is marched now,
+ * else the lanes wait where they landed, at cuboids still to come.
  */
 static AVX512 unsigned march16(const cb__frame *f, cb_interp interp,
 			       cb__mode mode, int leap, int box, cb__rays *rs,
@@ -324,7 +354,10 @@ static AVX512 unsigned march16(const cb__frame *f, cb_interp interp,
 		__m512 x, y, z;
 		pos16(n, px, py, pz, rx, ry, rz, &x, &y, &z);
 		__mmask16 in = in_box16(go, x, y, z, lo, hi);
-		__mmask16 wait = go & (__mmask16)~in;
+		/* Lanes out of the box march along with those in it, leaping
+		 * in the loop; if none is in it, those in empty space leap
+		 * first (the comment above says why). */
+		__mmask16 wait = in ? 0 : go;
 		if (leap && wait) {
 			const __m512i n_before = n;
 			for (;;) {
@@ -358,12 +391,22 @@ static AVX512 unsigned march16(const cb__frame *f, cb_interp interp,
 		     _mm512_maskz_loadu_ps(mine, rs->c[3] + i0)};
 	__mmask16 dead = 0, live = go;
 	int idle = 0; /* empty-space lookups still to leave out */
-	long long steps = 0, samples = 0;
+	long long steps = 0;
+	__m512i composited = _mm512_setzero_si512();
+	int budget = 0; /* box: steps before the box is checked again */
 	for (;;) {
 		__m512 x, y, z;
 		pos16(n, px, py, pz, rx, ry, rz, &x, &y, &z);
-		if (box && !in_box16(live, x, y, z, lo, hi))
-			break;
+		if (box && budget-- == 0) {
+			/* The packet marches in step while any of its live
+			 * rays is in the box: the others go on beyond it
+			 * (in order, so exactly) rather than idle. */
+			const __mmask16 in = in_box16(live, x, y, z, lo, hi);
+			if (!in)
+				break;
+			budget =
+			    exit_steps16(in, x, y, z, rx, ry, rz, lo, hi) - 1;
+		}
 		steps++;
 		__mmask16 work = go;
 		if (leap)
@@ -373,8 +416,9 @@ static AVX512 unsigned march16(const cb__frame *f, cb_interp interp,
 		if (work) {
 			const lanes16 e = classify16(f, interp, x, y, z, work);
 			dead |= composite16(&c, &e, mode, t_min, live & work);
-			if (box)
-				samples += __builtin_popcount(live & work);
+			if (box) /* lanes that composited, counted per lane */
+				composited = _mm512_mask_add_epi32(
+				    composited, live & work, composited, one);
 			n = _mm512_mask_add_epi32(n, work, n, one);
 		}
 		go = _mm512_mask_cmpgt_epi32_mask(go, end, n);
@@ -393,7 +437,7 @@ static AVX512 unsigned march16(const cb__frame *f, cb_interp interp,
 	rs->leapt += leapt;
 	if (box) {
 		bs->steps += steps;
-		bs->samples += samples;
+		bs->samples += _mm512_reduce_add_epi32(composited);
 	}
 	return _mm512_mask_cmpgt_epi32_mask(mine, end, n);
 }

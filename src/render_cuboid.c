@@ -622,6 +622,21 @@ static inline int packet_slot(int packets_x, int lx, int ly)
 	       (ly % PACKET_H) * PACKET_W + lx % PACKET_W;
 }
 
+/* Copies rays src_i .. src_i + k - 1 of src to dst_i .. of dst. */
+static inline __attribute__((always_inline)) void
+copy_rays(cb__rays *dst, int dst_i, const cb__rays *src, int src_i, int k)
+{
+	const size_t bytes = (size_t)k * sizeof(float);
+	for (int a = 0; a < 3; a++) {
+		memcpy(dst->p0[a] + dst_i, src->p0[a] + src_i, bytes);
+		memcpy(dst->r[a] + dst_i, src->r[a] + src_i, bytes);
+	}
+	for (int a = 0; a < 4; a++)
+		memcpy(dst->c[a] + dst_i, src->c[a] + src_i, bytes);
+	memcpy(dst->n + dst_i, src->n + src_i, bytes);
+	memcpy(dst->n_end + dst_i, src->n_end + src_i, bytes);
+}
+
 /* The rays of a tile's row in packet order (four pixels a run), from
  * set-up into row (a scratch cb__rays of the tile's width). */
 static void packets_setup_row(const cb__frame *f, const tile_rect *t, int y,
@@ -633,15 +648,10 @@ static void packets_setup_row(const cb__frame *f, const tile_rect *t, int y,
 	for (int lx = 0; lx < tw; lx += PACKET_W) {
 		const int i = packet_slot(packets_x, lx, y - t->y0);
 		const int k = tw - lx < PACKET_W ? tw - lx : PACKET_W;
-		const size_t bytes = (size_t)k * sizeof(float);
-		for (int a = 0; a < 3; a++) {
-			memcpy(rs->p0[a] + i, row->p0[a] + lx, bytes);
-			memcpy(rs->r[a] + i, row->r[a] + lx, bytes);
-		}
-		for (int a = 0; a < 4; a++)
-			memcpy(rs->c[a] + i, row->c[a] + lx, bytes);
-		memcpy(rs->n + i, row->n + lx, bytes);
-		memcpy(rs->n_end + i, row->n_end + lx, bytes);
+		if (k == PACKET_W) /* whole runs: fixed-size copies */
+			copy_rays(rs, i, row, lx, PACKET_W);
+		else
+			copy_rays(rs, i, row, lx, k);
 		for (int j = 0; j < k; j++)
 			count_ray(rs, i + j, st);
 	}
