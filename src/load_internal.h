@@ -7,6 +7,14 @@
  * windowing, the mapping to 8 bits and the volume bookkeeping, so the
  * window rules (percentiles, NaN, constant volumes, scaling) live in one
  * place and behave the same for raw, NIfTI and NRRD.
+ *
+ * Layers, each calling only those below it (docs/DESIGN.md, "Layering"):
+ *   load.c             cb_volume_load: picks the loader by spec
+ *   load_raw.c, load_nifti.c, load_nrrd.c, phantom.c: the formats
+ *   load_convert.c     cb__load_source: window, map to 8 bits, finish
+ *   load_util.c        types, budget, errors, file and gzip reading,
+ *                      options; rawname.c: what file names say
+ * The declarations below are grouped by the file that defines them.
  */
 #ifndef CUBOID_LOAD_INTERNAL_H
 #define CUBOID_LOAD_INTERNAL_H
@@ -27,13 +35,6 @@ typedef enum cb__stype {
 	CB__I32,
 	CB__F64
 } cb__stype;
-
-/* Bytes per sample of t. */
-size_t cb__stype_size(cb__stype t);
-/* The public type recorded in cb_volume.source_type for t. */
-cb_type cb__stype_public(cb__stype t);
-/* The sample type of a public type. */
-cb__stype cb__stype_of(cb_type t);
 
 /*
  * A volume to convert, delivered one row of x at a time.
@@ -65,17 +66,18 @@ typedef struct cb__mem_rows {
 	size_t row_bytes; /* dims[0] * sample size */
 	int ny;
 } cb__mem_rows;
-int cb__mem_row(void *ctx, int y, int z, const void **samples, cb_error *err);
 
-/*
- * Creates the volume for src (budget cb__max_bytes(opt), opt's cuboid and
- * allocator), computes the window (opt's, or the 0.5..99.5 percentile
- * range), maps every sample to 0..255, finishes the volume and records
- * name, source, source type and window. opt is resolved (not NULL). On
- * error *out is NULL and nothing allocated here remains.
- */
-int cb__load_source(const cb__source *src, const cb_load_options *opt,
-		    cb_volume **out, cb_error *err);
+/* ---- load_util.c: below every loader ------------------------------------- */
+
+/* Bytes per sample of t. */
+size_t cb__stype_size(cb__stype t);
+/* The public type recorded in cb_volume.source_type for t. */
+cb_type cb__stype_public(cb__stype t);
+/* The sample type of a public type. */
+cb__stype cb__stype_of(cb_type t);
+
+/* cb__source.row for a cb__mem_rows source. */
+int cb__mem_row(void *ctx, int y, int z, const void **samples, cb_error *err);
 
 /* The storage budget for opt: opt->max_bytes, or 3/4 of physical memory
  * when that is 0 (or opt is NULL). */
@@ -84,24 +86,6 @@ size_t cb__max_bytes(const cb_load_options *opt);
 /* Copies a failed inner error into err, prefixed by "path: ". Returns the
  * inner code. */
 int cb__error_wrap(cb_error *err, const char *path, const cb_error *inner);
-
-/*
- * Splits the base name of path as name_XxYxZ_type.raw. On success fills
- * *out (name truncated to fit) and *name_len, the length of the name part
- * in the base name (for the sidecar, which must not be truncated). Returns
- * CB_E_INVALID (no match, zero dimension, unknown type) or CB_E_TOO_LARGE
- * (a dimension over CB_MAX_DIM) with err naming path.
- */
-int cb__raw_name_split(const char *path, cb_raw_name *out, size_t *name_len,
-		       cb_error *err);
-
-/* Format loaders, dispatched by cb_volume_load; opt is resolved. */
-int cb__load_raw(const char *path, const cb_load_options *opt, cb_volume **out,
-		 cb_error *err);
-int cb__load_nifti(const char *path, const cb_load_options *opt,
-		   cb_volume **out, cb_error *err);
-int cb__load_nrrd(const char *path, const cb_load_options *opt, cb_volume **out,
-		  cb_error *err);
 
 /* Checks that path is a regular file we can open; returns its size in
  * *size (which may be 0: each format words that error itself). CB_E_IO
@@ -135,5 +119,39 @@ static inline int cb__mul(size_t a, size_t b, size_t *out)
 {
 	return __builtin_mul_overflow(a, b, out) ? -1 : 0;
 }
+
+/* ---- load_convert.c: above load_util.c ----------------------------------- */
+
+/*
+ * Creates the volume for src (budget cb__max_bytes(opt), opt's cuboid and
+ * allocator), computes the window (opt's, or the 0.5..99.5 percentile
+ * range), maps every sample to 0..255, finishes the volume and records
+ * name, source, source type and window. opt is resolved (not NULL). On
+ * error *out is NULL and nothing allocated here remains.
+ */
+int cb__load_source(const cb__source *src, const cb_load_options *opt,
+		    cb_volume **out, cb_error *err);
+
+/* ---- rawname.c ----------------------------------------------------------- */
+
+/*
+ * Splits the base name of path as name_XxYxZ_type.raw. On success fills
+ * *out (name truncated to fit) and *name_len, the length of the name part
+ * in the base name (for the sidecar, which must not be truncated). Returns
+ * CB_E_INVALID (no match, zero dimension, unknown type) or CB_E_TOO_LARGE
+ * (a dimension over CB_MAX_DIM) with err naming path.
+ */
+int cb__raw_name_split(const char *path, cb_raw_name *out, size_t *name_len,
+		       cb_error *err);
+
+/* ---- the formats: load_raw.c, load_nifti.c, load_nrrd.c ------------------ */
+
+/* Format loaders, dispatched by cb_volume_load (load.c); opt is resolved. */
+int cb__load_raw(const char *path, const cb_load_options *opt, cb_volume **out,
+		 cb_error *err);
+int cb__load_nifti(const char *path, const cb_load_options *opt,
+		   cb_volume **out, cb_error *err);
+int cb__load_nrrd(const char *path, const cb_load_options *opt, cb_volume **out,
+		  cb_error *err);
 
 #endif /* CUBOID_LOAD_INTERNAL_H */

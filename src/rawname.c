@@ -1,7 +1,10 @@
 /*
- * rawname.c - the Open SciVis raw naming convention: name_XxYxZ_type.raw
- * (x fastest, little-endian). The name itself may contain underscores:
- * the dimensions and the type are the last two '_' fields.
+ * rawname.c - what a volume's file name says: the Open SciVis raw naming
+ * convention, name_XxYxZ_type.raw (x fastest, little-endian; the name
+ * itself may contain underscores: the dimensions and the type are the last
+ * two '_' fields), and the display name of any volume path. Below the
+ * loaders that use it (load_raw.c, load_nifti.c, load_nrrd.c); it calls
+ * none of them.
  */
 #include "load_internal.h"
 
@@ -132,4 +135,40 @@ int cb_raw_name_parse(const char *path, cb_raw_name *out, cb_error *err)
 		return cb_error_set(err, CB_E_INVALID, "no raw file name");
 	size_t name_len;
 	return cb__raw_name_split(path, out, &name_len, err);
+}
+
+void cb_volume_display_name(const char *path, char *out, size_t size)
+{
+	if (!out || size == 0)
+		return;
+	out[0] = '\0';
+	if (!path)
+		return;
+	if (strncmp(path, "phantom:", 8) == 0) {
+		const char *kind = path + 8;
+		size_t n = strcspn(kind, ":");
+		snprintf(out, size, "%.*s", (int)n, kind);
+		return;
+	}
+	const char *slash = strrchr(path, '/');
+	const char *base = slash ? slash + 1 : path;
+	cb_raw_name rn;
+	size_t name_len;
+	/* A raw name shows its name part even when its type is unknown. */
+	cb__raw_name_split(base, &rn, &name_len, NULL);
+	if (name_len > 0) {
+		snprintf(out, size, "%.*s", (int)name_len, base);
+		return;
+	}
+	size_t n = strlen(base);
+	/* A compression suffix, then one format extension. */
+	if (n > 3 && strcasecmp(base + n - 3, ".gz") == 0)
+		n -= 3;
+	for (size_t i = n; i > 0; i--)
+		if (base[i - 1] == '.') {
+			if (i - 1 > 0)
+				n = i - 1;
+			break;
+		}
+	snprintf(out, size, "%.*s", (int)n, base);
 }

@@ -99,7 +99,7 @@ static size_t type_size(cb_type t)
 							     : 1;
 }
 
-/* The mapping rule, written independently of src/load.c. */
+/* The mapping rule, written independently of src/load_convert.c. */
 static uint8_t ref_map(double v, double lo, double hi)
 {
 	if (isnan(v))
