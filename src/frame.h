@@ -20,6 +20,8 @@
 #define CUBOID_FRAME_H
 
 #include "cuboid.h"
+/* The traversals declared below run their tasks with cb__parallel_run. */
+#include "parallel.h"
 
 #include <stdint.h>
 
@@ -243,9 +245,5 @@ int cb__render_cuboid_order(const cb__frame *f, const cb_render_params *p,
  * (budget 0) the paper's 128 x 8 x 8; clamped to the volume. */
 void cb__cuboid_shape(const cb__frame *f, const cb_render_params *p,
 		      int size[3]);
-
-/* Runs fn over n tasks with pf, or serially when pf is NULL. */
-void cb__parallel_run(const cb_parallel_for *pf, int n, cb_task_fn fn,
-		      void *ctx);
 
 #endif /* CUBOID_FRAME_H */

@@ -287,17 +287,6 @@ static void build_table(const cb_tf *tf, cb_interp interp,
 	}
 }
 
-void cb__parallel_run(const cb_parallel_for *pf, int n, cb_task_fn fn,
-		      void *ctx)
-{
-	if (pf && pf->run) {
-		pf->run(pf->self, n, fn, ctx);
-		return;
-	}
-	for (int i = 0; i < n; i++)
-		fn(ctx, i);
-}
-
 int cb_render(const cb_volume *vol, const cb_render_params *params,
 	      const cb_parallel_for *pf, uint8_t *rgb, cb_render_stats *stats,
 	      cb_error *err)

@@ -11,6 +11,7 @@
  */
 #include "frame.h"
 #include "kernel.h"
+#include "parallel.h"
 
 #include <string.h>
 

@@ -3,6 +3,7 @@
  * per-frame brick pyramid, and the scalar jump that the vector loops'
  * leap16 (kernel_avx512.c) and leap8 (kernel_avx2.c) mirror lane by lane.
  */
+#include "parallel.h"
 #include "skip.h"
 
 #include <assert.h>
