@@ -18,6 +18,7 @@
  * one vDSO clock read per screen tile, so a frame overruns by at most
  * one tile's time per thread.
  */
+#include "server/reply.h"
 #include "server/server_internal.h"
 
 #include <stdio.h>

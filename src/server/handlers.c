@@ -3,6 +3,7 @@
  * http_reply; JSON is made with cJSON. Only cb_* calls reach the
  * renderer; only http_* calls reach the HTTP layer.
  */
+#include "server/reply.h"
 #include "server/server_internal.h"
 #include "server/webfiles.h"
 
@@ -10,53 +11,10 @@
 
 #include <inttypes.h>
 #include <math.h>
-#include <stdarg.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
 #include <unistd.h>
-
-void server_reply_error(http_reply *rep, int status, const char *fmt, ...)
-{
-	char msg[600];
-	va_list ap;
-	va_start(ap, fmt);
-	vsnprintf(msg, sizeof msg, fmt, ap);
-	va_end(ap);
-	cJSON *o = cJSON_CreateObject();
-	char *text = NULL;
-	if (o && cJSON_AddStringToObject(o, "error", msg))
-		text = cJSON_PrintUnformatted(o);
-	cJSON_Delete(o);
-	if (text) {
-		http_reply_take(rep, status, "application/json", text,
-				strlen(text));
-	} else {
-		static const char oom[] = "{\"error\": \"out of memory\"}";
-		http_reply_clear(rep);
-		rep->status = status;
-		snprintf(rep->content_type, sizeof rep->content_type,
-			 "application/json");
-		rep->body = (void *)oom;
-		rep->body_len = sizeof oom - 1;
-	}
-	http_reply_header(rep, "Cache-Control", "no-store");
-}
-
-/* Sends a cJSON document (consumed) as the reply. */
-static int reply_json(http_reply *rep, int status, cJSON *doc,
-		      const char *cache)
-{
-	char *text = doc ? cJSON_PrintUnformatted(doc) : NULL;
-	cJSON_Delete(doc);
-	if (!text) {
-		server_reply_error(rep, 500, "out of memory");
-		return HTTP_REPLY_NOW;
-	}
-	http_reply_take(rep, status, "application/json", text, strlen(text));
-	http_reply_header(rep, "Cache-Control", "%s", cache);
-	return HTTP_REPLY_NOW;
-}
 
 static cJSON *int3(const int v[3])
 {
@@ -103,7 +61,7 @@ static int handle_volumes(server *s, http_reply *rep)
 		cJSON_AddNumberToObject(o, "load_ms",
 					(double)(long)(e->load_ms * 10) / 10);
 	}
-	return reply_json(rep, 200, root, "no-cache");
+	return server_reply_json(rep, 200, root, "no-cache");
 }
 
 static int handle_tf(http_reply *rep)
@@ -133,7 +91,7 @@ static int handle_tf(http_reply *rep)
 					     cJSON_CreateDoubleArray(f, 5));
 		}
 	}
-	return reply_json(rep, 200, root, "public, max-age=300");
+	return server_reply_json(rep, 200, root, "public, max-age=300");
 }
 
 static void gauges(server *s, const http_request *req, stats_gauges *g)
@@ -200,7 +158,7 @@ static int handle_readyz(server *s, http_reply *rep)
 	if (!ready)
 		cJSON_AddStringToObject(
 		    o, "reason", draining ? "draining" : "no volume loaded");
-	return reply_json(rep, ready ? 200 : 503, o, "no-store");
+	return server_reply_json(rep, ready ? 200 : 503, o, "no-store");
 }
 
 /* Strong entity tag of a frame: the renderer build, the volume's identity
@@ -318,7 +276,7 @@ int server_handle(void *ctx, const http_request *req, http_reply *rep)
 	if (strcmp(path, "/healthz") == 0) {
 		cJSON *o = cJSON_CreateObject();
 		cJSON_AddStringToObject(o, "status", "ok");
-		return reply_json(rep, 200, o, "no-store");
+		return server_reply_json(rep, 200, o, "no-store");
 	}
 	if (strcmp(path, "/readyz") == 0)
 		return handle_readyz(s, rep);

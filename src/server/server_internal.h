@@ -1,6 +1,7 @@
 /*
  * server_internal.h - what server.c, handlers.c and frames.c share: the
- * server struct and the reply helpers. Not for outside src/server.
+ * server struct and their entry points. Not for outside src/server. (The
+ * reply builders of handlers.c and frames.c are in reply.h, below both.)
  */
 #ifndef CUBOIDD_SERVER_INTERNAL_H
 #define CUBOIDD_SERVER_INTERNAL_H
@@ -38,10 +39,6 @@ int server_handle(void *ctx, const http_request *req, http_reply *rep);
 
 /* Per-request completion: access log line and counters (handlers.c). */
 void server_request_done(void *ctx, const http_done_info *info);
-
-/* Fills rep with {"error": message} and status (handlers.c). */
-void server_reply_error(http_reply *rep, int status, const char *fmt, ...)
-    __attribute__((format(printf, 3, 4)));
 
 /*
  * Queues the frame of rq on vol (frames.c). Returns HTTP_REPLY_LATER
