@@ -58,18 +58,6 @@ void *cb_alloc(const cb_allocator *a, size_t size, size_t align);
 /* Frees memory from cb_alloc with the same allocator; ptr may be NULL. */
 void cb_free(const cb_allocator *a, void *ptr);
 
-/* A test allocator that fails the allocation numbered fail_at (0-based)
- * and every later one while fail_at >= 0; it counts every allocation. */
-typedef struct cb_failing_allocator {
-	cb_allocator base; /* pass &f.base */
-	long count;	   /* allocations attempted so far */
-	long fail_at;	   /* -1: never fail */
-	long live;	   /* allocations not yet freed */
-} cb_failing_allocator;
-
-/* Initialises f so that allocation number fail_at fails (-1: none). */
-void cb_failing_allocator_init(cb_failing_allocator *f, long fail_at);
-
 /* ---- volumes --------------------------------------------------------- */
 
 typedef enum cb_type {

@@ -1,4 +1,5 @@
-/* alloc.c - errors and the injectable allocator (system or failing). */
+/* alloc.c - errors and the injectable allocator (the system one when none
+ * is given; the tests' failing allocator is tests/failing_alloc.h). */
 #include "cuboid.h"
 
 #include <stdarg.h>
@@ -44,33 +45,4 @@ void cb_free(const cb_allocator *a, void *ptr)
 		a->free(a->ctx, ptr);
 	else
 		free(ptr);
-}
-
-static void *failing_alloc(void *ctx, size_t size, size_t align)
-{
-	cb_failing_allocator *f = ctx;
-	long n = f->count++;
-	if (f->fail_at >= 0 && n >= f->fail_at)
-		return NULL;
-	void *p = system_alloc(size, align);
-	if (p)
-		f->live++;
-	return p;
-}
-
-static void failing_free(void *ctx, void *ptr)
-{
-	cb_failing_allocator *f = ctx;
-	f->live--;
-	free(ptr);
-}
-
-void cb_failing_allocator_init(cb_failing_allocator *f, long fail_at)
-{
-	f->base.alloc = failing_alloc;
-	f->base.free = failing_free;
-	f->base.ctx = f;
-	f->count = 0;
-	f->fail_at = fail_at;
-	f->live = 0;
 }

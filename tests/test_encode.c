@@ -7,6 +7,7 @@
 #include <cmocka.h>
 
 #include "cuboid.h"
+#include "failing_alloc.h"
 
 #include <png.h>
 #include <turbojpeg.h>
@@ -105,8 +106,8 @@ static void test_png_round_trip(void **state)
 		uint8_t *out = NULL;
 		size_t size = 0;
 		cb_error err = {0};
-		cb_failing_allocator fa;
-		cb_failing_allocator_init(&fa, -1);
+		failing_allocator fa;
+		failing_allocator_init(&fa, -1);
 		assert_int_equal(
 		    cb_png_encode(rgb, w, h, &fa.base, &out, &size, &err), 0);
 		assert_non_null(out);
@@ -199,8 +200,8 @@ static int jpeg_enc(const uint8_t *rgb, int w, int h, const cb_allocator *a,
 static long walk_failures(encode_fn enc, int w, int h)
 {
 	uint8_t *rgb = make_image(w, h);
-	cb_failing_allocator fa;
-	cb_failing_allocator_init(&fa, -1);
+	failing_allocator fa;
+	failing_allocator_init(&fa, -1);
 	uint8_t *out = NULL;
 	size_t size = 0;
 	assert_int_equal(enc(rgb, w, h, &fa.base, &out, &size, NULL), 0);
@@ -210,7 +211,7 @@ static long walk_failures(encode_fn enc, int w, int h)
 	assert_int_equal(fa.live, 0);
 
 	for (long k = 0; k < total; k++) {
-		cb_failing_allocator_init(&fa, k);
+		failing_allocator_init(&fa, k);
 		cb_error err = {0};
 		out = (uint8_t *)1;
 		int rc = enc(rgb, w, h, &fa.base, &out, &size, &err);
@@ -293,8 +294,8 @@ static void test_jpeg_round_trip(void **state)
 				p[1] = (uint8_t)(y * 255 / (h > 64 ? h : 64));
 				p[2] = (uint8_t)(128 + (x + y) % 32);
 			}
-		cb_failing_allocator fa;
-		cb_failing_allocator_init(&fa, -1);
+		failing_allocator fa;
+		failing_allocator_init(&fa, -1);
 		uint8_t *out = NULL;
 		size_t size = 0;
 		cb_error err = {0};

@@ -14,6 +14,7 @@
 #include <cmocka.h>
 
 #include "cuboid.h"
+#include "failing_alloc.h"
 
 #include <dirent.h>
 #include <errno.h>
@@ -573,8 +574,8 @@ static long walk_failures(const char *spec, const cb_load_options *base)
 		o = *base;
 	else
 		cb_load_options_default(&o);
-	cb_failing_allocator fa;
-	cb_failing_allocator_init(&fa, -1);
+	failing_allocator fa;
+	failing_allocator_init(&fa, -1);
 	o.alloc = &fa.base;
 	cb_volume *v = load_ok(spec, &o);
 	long total = fa.count;
@@ -582,7 +583,7 @@ static long walk_failures(const char *spec, const cb_load_options *base)
 	cb_volume_free(v);
 	assert_int_equal(fa.live, 0);
 	for (long k = 0; k < total; k++) {
-		cb_failing_allocator_init(&fa, k);
+		failing_allocator_init(&fa, k);
 		o.alloc = &fa.base;
 		cb_error err = {0};
 		v = (cb_volume *)&v;
@@ -1387,8 +1388,8 @@ static void test_bad_corpus(void **state)
 		char path[1200];
 		snprintf(path, sizeof path, "%s/%s", dir, c->file);
 		/* Count our allocations: an error must leave none behind. */
-		cb_failing_allocator fa;
-		cb_failing_allocator_init(&fa, -1);
+		failing_allocator fa;
+		failing_allocator_init(&fa, -1);
 		cb_load_options o;
 		cb_load_options_default(&o);
 		o.alloc = &fa.base;

@@ -20,6 +20,7 @@
 
 #include "cuboid.h"
 #include "cuboid_pool.h"
+#include "failing_alloc.h"
 
 /* A volume with structure at several scales and transparent regions:
  * blobs, a shell and deterministic noise (xorshift). */
@@ -777,15 +778,15 @@ static void test_render_allocation_failure(void **state)
 		p.camera.height = 50;
 		p.task_tile = 32;
 		uint8_t rgb[70 * 50 * 3];
-		cb_failing_allocator fa;
-		cb_failing_allocator_init(&fa, -1);
+		failing_allocator fa;
+		failing_allocator_init(&fa, -1);
 		p.alloc = &fa.base;
 		assert_int_equal(
 		    cb_render(fx->vol[0], &p, NULL, rgb, NULL, NULL), CB_OK);
 		const long total = fa.count;
 		assert_true(total >= 2);
 		for (long k = 0; k < total; k++) {
-			cb_failing_allocator_init(&fa, k);
+			failing_allocator_init(&fa, k);
 			cb_error err = {0};
 			int rc =
 			    cb_render(fx->vol[0], &p, NULL, rgb, NULL, &err);

@@ -12,6 +12,7 @@
 #include <string.h>
 
 #include "cuboid.h"
+#include "failing_alloc.h"
 
 static cb_volume *random_volume(int nx, int ny, int nz, unsigned seed)
 {
@@ -187,16 +188,16 @@ static void test_create_errors(void **state)
 			 CB_E_INVALID);
 	assert_null(v);
 	assert_non_null(strstr(err.message, "times the smallest"));
-	cb_failing_allocator fa;
+	failing_allocator fa;
 	for (long k = 0; k < 3; k++) {
-		cb_failing_allocator_init(&fa, k);
+		failing_allocator_init(&fa, k);
 		assert_int_equal(
 		    cb_volume_create(&v, small, NULL, 0, &fa.base, &err),
 		    CB_E_NOMEM);
 		assert_null(v);
 		assert_int_equal(fa.live, 0);
 	}
-	cb_failing_allocator_init(&fa, -1);
+	failing_allocator_init(&fa, -1);
 	assert_int_equal(cb_volume_create(&v, small, NULL, 0, &fa.base, &err),
 			 CB_OK);
 	assert_int_equal(fa.count, 3); /* header, voxels, brick ranges */

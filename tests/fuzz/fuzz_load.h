@@ -12,6 +12,7 @@
 #ifndef CUBOID_FUZZ_LOAD_H
 #define CUBOID_FUZZ_LOAD_H
 
+#include "../failing_alloc.h"
 #include "fuzz_common.h"
 
 #include <math.h>
@@ -110,8 +111,8 @@ static inline void fz_render_volume(const cb_volume *v, uint8_t seed)
 /* Loads path and checks everything above; seed varies the view. */
 static inline void fz_load_check(const char *path, uint8_t seed)
 {
-	cb_failing_allocator fa;
-	cb_failing_allocator_init(&fa, -1);
+	failing_allocator fa;
+	failing_allocator_init(&fa, -1);
 	cb_load_options o;
 	cb_load_options_default(&o);
 	o.max_bytes = FZ_MAX_BYTES;

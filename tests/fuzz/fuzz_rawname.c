@@ -4,6 +4,7 @@
  * output sizes, and for inputs starting "phantom:" the phantom spec of
  * cb_volume_load (with a 1 MiB budget). The input is the path.
  */
+#include "../failing_alloc.h"
 #include "fuzz_common.h"
 
 static void check_display(const char *path, const cb_raw_name *rn, int ok)
@@ -55,8 +56,8 @@ int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size)
 	check_display(path, &rn, rc == CB_OK);
 
 	if (strncmp(path, "phantom:", 8) == 0) {
-		cb_failing_allocator fa;
-		cb_failing_allocator_init(&fa, -1);
+		failing_allocator fa;
+		failing_allocator_init(&fa, -1);
 		cb_load_options o;
 		cb_load_options_default(&o);
 		o.max_bytes = 1 << 20;
