@@ -84,10 +84,13 @@ run: deps
 format:
 	clang-format -i include/*.h src/*.c src/*.h src/bin/*.c src/server/*.c src/server/*.h tests/*.c tests/*.h bench/schedule.c 2>/dev/null || true
 
-lint:
+# cppcheck, then the naming rule on the built library (docs/DESIGN.md,
+# "Layering"): every global cb_ symbol declared in include/, cb__ in src/.
+lint: $(BUILD)/libcuboid.a
 	cppcheck --quiet --error-exitcode=1 --enable=warning,performance,portability \
 		--inline-suppr --suppress=missingIncludeSystem -Iinclude -Isrc src tests \
 		bench/schedule.c
+	@scripts/check-symbols.sh $(BUILD)/libcuboid.a
 
 clean:
 	rm -rf $(BUILD)
