@@ -29,6 +29,10 @@ LIB_OBJ    := $(LIB_SRC:%.c=$(BUILD)/obj/%.o)
 SERVER_OBJ := $(SERVER_SRC:%.c=$(BUILD)/obj/%.o)
 TEST_SRC   := $(wildcard tests/test_*.c)
 TEST_BIN   := $(TEST_SRC:tests/%.c=$(BUILD)/tests/%)
+# Code several tests share (every tests/*.c that is not a test_*.c: the
+# cuboidd harness), archived so that each test links only what it calls.
+TEST_LIB_SRC := $(filter-out $(TEST_SRC),$(wildcard tests/*.c))
+TEST_LIB_OBJ := $(TEST_LIB_SRC:%.c=$(BUILD)/obj/%.o)
 TOOLS      := $(BUILD)/cuboid-render $(BUILD)/cuboid-bench $(BUILD)/cuboid-phantom
 SERVER_BIN := $(if $(wildcard src/server/main.c),$(BUILD)/cuboidd)
 BENCH_BIN  := $(BUILD)/schedule
@@ -61,7 +65,11 @@ $(BUILD)/schedule: $(BUILD)/obj/bench/schedule.o $(BUILD)/libcuboid.a
 $(BUILD)/cuboidd: $(BUILD)/obj/src/server/main.o $(BUILD)/libcuboidd.a $(BUILD)/libcuboid.a
 	$(CC) $(LDFLAGS) -o $@ $^ $(SRV_LIBS) $(LIB_LIBS)
 
-$(BUILD)/tests/%: $(BUILD)/obj/tests/%.o $(if $(SERVER_OBJ),$(BUILD)/libcuboidd.a) $(BUILD)/libcuboid.a
+$(BUILD)/libcuboidtest.a: $(TEST_LIB_OBJ)
+	@rm -f $@
+	ar rcs $@ $^
+
+$(BUILD)/tests/%: $(BUILD)/obj/tests/%.o $(BUILD)/libcuboidtest.a $(if $(SERVER_OBJ),$(BUILD)/libcuboidd.a) $(BUILD)/libcuboid.a
 	@mkdir -p $(dir $@)
 	$(CC) $(LDFLAGS) -o $@ $^ $(TEST_LIBS) $(SRV_LIBS) $(LIB_LIBS)
 

@@ -8,8 +8,8 @@
 # VALGRIND_FLAGS overrides the memcheck flags (mk/check.mk passes
 # --leak-check=full --error-exitcode=1 ...). Each test's valgrind log is
 # BUILD/valgrind/<test>.log; a test fails on its own failure or on any
-# memcheck error or leak. Test binaries that start cuboidd (test_server) run
-# it natively: valgrind follows no child process.
+# memcheck error or leak. Test binaries that start cuboidd (test_server_*)
+# run it natively: valgrind follows no child process.
 # Prints one line per test with its wall time, then "N passed, N failed".
 set -u
 BUILD=${1:-build}

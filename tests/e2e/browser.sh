@@ -8,10 +8,10 @@
 # Never downloads a browser build of its own.
 set -eu
 # Under TSan a frame takes seconds and the page's waits (20 s) run out;
-# the server's races are TSan's job in test_server, the page's behaviour
-# is checked by the plain and the ASan runs.
+# the server's races are TSan's job in the test_server_* tests, the page's
+# behaviour is checked by the plain and the ASan runs.
 if [ "${CUBOID_SANITIZER:-}" = thread ]; then
-	echo "browser.sh: skipped under TSan (frames too slow for the page's waits; test_server covers the server under TSan)"
+	echo "browser.sh: skipped under TSan (frames too slow for the page's waits; the test_server_* tests cover the server under TSan)"
 	exit 0
 fi
 BUILD=${BUILD:-build}

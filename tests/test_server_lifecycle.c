@@ -1,0 +1,178 @@
+/*
+ * test_server_lifecycle.c - cuboidd as a process: the exit status and the
+ * one stderr line of every bad flag, and SIGTERM under load (every
+ * client answered, frames in flight finished, exit 0).
+ */
+#include <setjmp.h>
+#include <stdarg.h>
+#include <stddef.h>
+#include <stdint.h>
+
+#include <cmocka.h>
+
+#include "server_harness.h"
+
+#include <pthread.h>
+#include <signal.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+#include <sys/wait.h>
+
+/* ---- helpers ------------------------------------------------------------- */
+
+/* Requests the server holds or has answered, from one /stats: frames
+ * rendering and queued, frames done, and 503s sent. */
+typedef struct held {
+	double running, depth, done, n503;
+} held;
+
+static held stats_held(int port)
+{
+	resp r;
+	get(port, "/stats", &r);
+	assert_int_equal(r.status, 200);
+	cJSON *j = json_body(&r);
+	held h = {json_num(j, "queue.running"), json_num(j, "queue.depth"),
+		  json_num(j, "frames.total"), 0};
+	const cJSON *e = cJSON_GetObjectItem(
+	    cJSON_GetObjectItem(j, "errors_by_status"), "503");
+	if (cJSON_IsNumber(e))
+		h.n503 = e->valuedouble;
+	cJSON_Delete(j);
+	resp_free(&r);
+	return h;
+}
+
+/* ---- process tests ------------------------------------------------------- */
+
+static void test_process_flags(void **state)
+{
+	(void)state;
+	struct {
+		const char *args;
+		int want;
+	} cases[] = {
+	    {"--bogus", 2},
+	    {"--port 99999", 2},
+	    {"--port", 2},
+	    {"--threads 0", 2},
+	    {"--queue -1", 2},
+	    {"--help", 0},
+	    {"--volumes /nonexistent/dir --port 0", 1},
+	    {"--listen not-an-address --port 0", 1},
+	    {"--deadline-ms -1", 2},
+	    {"--deadline-ms 1e3", 2},
+	    {"--max-header-bytes 10", 2},
+	    {"--max-volume-bytes lots", 2},
+	    {"--max-conns 0", 2},
+	    {"--timeout 0", 2},
+	};
+	for (size_t i = 0; i < sizeof cases / sizeof cases[0]; i++) {
+		char cmd[2048];
+		snprintf(cmd, sizeof cmd,
+			 "'%s' %s --web '%s' >/dev/null 2>'%s/flags.err'",
+			 g_bin, cases[i].args, g_web, g_tmp);
+		int st = system(cmd);
+		assert_true(WIFEXITED(st));
+		if (WEXITSTATUS(st) != cases[i].want)
+			fail_msg("cuboidd %s: exit %d, want %d", cases[i].args,
+				 WEXITSTATUS(st), cases[i].want);
+		if (cases[i].want == 2) {
+			/* One line on stderr. */
+			char path[256];
+			snprintf(path, sizeof path, "%s/flags.err", g_tmp);
+			FILE *f = fopen(path, "r");
+			assert_non_null(f);
+			int lines = 0, c;
+			while ((c = fgetc(f)) != EOF)
+				lines += c == '\n';
+			fclose(f);
+			assert_int_equal(lines, 1);
+		}
+	}
+}
+
+static void test_shutdown_under_load(void **state)
+{
+	(void)state;
+	srv s = {0};
+	const char *extra[] = {"--threads", "2", "--queue", "8", NULL};
+	srv_start(&s, extra);
+	enum { N = 12 };
+	burst b[N];
+	pthread_t th[N];
+	for (int i = 0; i < N; i++) {
+		b[i] = (burst){.port = s.port,
+			       .target = "/render?w=1024&h=1024&interp=linear"
+					 "&az=%d",
+			       .idx = i};
+		pthread_create(&th[i], NULL, burst_main, &b[i]);
+	}
+	/* SIGTERM only once every request has reached the server (2 workers
+	 * + 8 queued hold 10, the rest got 503 at once) and frames are both
+	 * rendering and queued: nothing may be lost from there on. */
+	held h = {0};
+	double t0 = now_ms();
+	for (;;) {
+		h = stats_held(s.port);
+		if (h.running >= 1 && h.depth >= 1 &&
+		    h.running + h.depth + h.done + h.n503 >= N)
+			break;
+		if (now_ms() - t0 > 10000 * slack())
+			fail_msg("never saw all %d frames held: running %.0f, "
+				 "queued %.0f, done %.0f, 503 %.0f",
+				 N, h.running, h.depth, h.done, h.n503);
+		sleep_ms(5);
+	}
+	srv_stop(&s); /* asserts exit 0 within 10 s */
+	for (int i = 0; i < N; i++)
+		pthread_join(th[i], NULL);
+	/* Every client got a whole answer: the frames in flight finish (200;
+	 * 504 when a slow sanitizer build runs into the deadline), the
+	 * queued ones and those over the queue get 503 with Retry-After. No
+	 * connection closed without one, none refused. */
+	int finished = 0, refused = 0;
+	for (int i = 0; i < N; i++) {
+		if (b[i].status == -1 || b[i].closed_early)
+			fail_msg("client %d: no answer (status %d, closed "
+				 "early %d)",
+				 i, b[i].status, b[i].closed_early);
+		if (b[i].status == 200 || b[i].status == 504) {
+			finished++;
+		} else if (b[i].status == 503) {
+			refused++;
+			if (!b[i].retry_after)
+				fail_msg("client %d: 503 without Retry-After",
+					 i);
+		} else {
+			fail_msg("client %d: status %d", i, b[i].status);
+		}
+	}
+	if (finished < 1 || refused < 1)
+		fail_msg("%d finished, %d refused: want both", finished,
+			 refused);
+	/* And the server did not give up on a suspended connection. */
+	FILE *f = fopen(s.log, "r");
+	assert_non_null(f);
+	char line[1024];
+	while (fgets(line, sizeof line, f))
+		if (strstr(line, "suspended"))
+			fail_msg("cuboidd: %s", line);
+	fclose(f);
+	print_message("      SIGTERM with %.0f rendering, %.0f queued: %d "
+		      "finished, %d got 503\n",
+		      h.running, h.depth, finished, refused);
+}
+
+int main(void)
+{
+	const struct CMUnitTest processes[] = {
+	    cmocka_unit_test(test_shutdown_under_load),
+	    cmocka_unit_test(test_process_flags),
+	};
+	signal(SIGPIPE, SIG_IGN);
+	int fails = cmocka_run_group_tests_name("server lifecycle", processes,
+						setup_files, teardown_files);
+	return fails ? 1 : 0;
+}

@@ -1,0 +1,411 @@
+/*
+ * test_server_units.c - the pieces of cuboidd that need no socket, tested
+ * in-process: option parsing, the job queue, the stats (JSON and
+ * Prometheus), the volume catalog's rules and the /render parameters of
+ * the library (query.c).
+ */
+#include <setjmp.h>
+#include <stdarg.h>
+#include <stddef.h>
+#include <stdint.h>
+
+#include <cmocka.h>
+
+#include "server_harness.h"
+
+#include "cuboid.h"
+#include "server/catalog.h"
+#include "server/jobs.h"
+#include "server/query.h"
+#include "server/server.h"
+#include "server/stats.h"
+
+#include <signal.h>
+#include <stdatomic.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+#include <sys/stat.h>
+#include <time.h>
+
+/* ---- options, queue, stats, catalog -------------------------------------- */
+
+static void test_options_parse(void **state)
+{
+	(void)state;
+	server_options o;
+	server_options_default(&o);
+	assert_string_equal(o.listen, "127.0.0.1");
+	assert_int_equal(o.port, 8080);
+	assert_string_equal(o.volumes, "volumes");
+	assert_true(o.threads >= 1);
+	assert_int_equal(o.deadline_ms, 10000);
+	assert_int_equal(o.max_header, 8192);
+	assert_int_equal(o.max_uri, 4096);
+	assert_int_equal(o.timeout_s, 15);
+	assert_true(o.max_volume_bytes == 0);
+	char *lim[] = {"cuboidd",      "--deadline-ms",
+		       "250",	       "--max-header-bytes",
+		       "4096",	       "--max-volume-bytes",
+		       "123456789012", NULL};
+	char lerr[256];
+	FILE *null = fopen("/dev/null", "w");
+	assert_int_equal(
+	    server_options_parse(&o, 7, lim, null, lerr, sizeof lerr), 0);
+	fclose(null);
+	assert_int_equal(o.deadline_ms, 250);
+	assert_int_equal(o.max_header, 4096);
+	assert_true(o.max_volume_bytes == 123456789012LL);
+	char *argv[] = {"cuboidd", "--listen",	"::1", "--port",
+			"0",	   "--volumes", "v",   "--threads",
+			"3",	   "--queue",	"5",   "--max-pixels",
+			"1000",	   "--quiet",	NULL};
+	char err[256];
+	FILE *devnull = fopen("/dev/null", "w");
+	assert_int_equal(
+	    server_options_parse(&o, 14, argv, devnull, err, sizeof err), 0);
+	assert_string_equal(o.listen, "::1");
+	assert_int_equal(o.port, 0);
+	assert_string_equal(o.volumes, "v");
+	assert_int_equal(o.threads, 3);
+	assert_int_equal(o.queue, 5);
+	assert_int_equal(o.max_pixels, 1000);
+	assert_int_equal(o.quiet, 1);
+	char *bad[] = {"cuboidd", "--port", "12x"};
+	assert_int_equal(
+	    server_options_parse(&o, 3, bad, devnull, err, sizeof err), 2);
+	assert_non_null(strstr(err, "--port"));
+	char *help[] = {"cuboidd", "--help"};
+	assert_int_equal(
+	    server_options_parse(&o, 2, help, devnull, err, sizeof err), 1);
+	fclose(devnull);
+}
+
+typedef struct tjob {
+	jobs_item item;
+	atomic_int *ran, *cancelled;
+	int sleep_ms;
+} tjob;
+
+static void tjob_run(jobs_item *it, int cancelled)
+{
+	tjob *t = (tjob *)it;
+	if (cancelled) {
+		atomic_fetch_add(t->cancelled, 1);
+	} else {
+		struct timespec ts = {0, (long)t->sleep_ms * 1000000L};
+		nanosleep(&ts, NULL);
+		atomic_fetch_add(t->ran, 1);
+	}
+	free(t);
+}
+
+static void test_jobs_queue(void **state)
+{
+	(void)state;
+	atomic_int ran = 0, cancelled = 0;
+	jobs *j = jobs_create(1, 2);
+	assert_non_null(j);
+	assert_int_equal(jobs_capacity(j), 2);
+	assert_int_equal(jobs_workers(j), 1);
+	/* 1 running + 2 waiting fit; the 4th does not. */
+	int admitted = 0;
+	for (int i = 0; i < 4; i++) {
+		if (jobs_reserve(j) != 0)
+			continue;
+		tjob *t = calloc(1, sizeof *t);
+		t->item.run = tjob_run;
+		t->ran = &ran;
+		t->cancelled = &cancelled;
+		t->sleep_ms = 200;
+		jobs_commit(j, &t->item);
+		admitted++;
+	}
+	assert_int_equal(admitted, 3);
+	assert_int_equal(jobs_reserve(j), -1);
+	for (int i = 0; i < 500 && jobs_running(j) == 0; i++) {
+		struct timespec ts = {0, 1000000};
+		nanosleep(&ts, NULL);
+	}
+	assert_int_equal(jobs_running(j), 1);
+	assert_int_equal(jobs_depth(j), 2);
+	/* Stop while one runs and up to two wait: the waiting ones are
+	 * cancelled, the running one finishes. */
+	jobs_stop(j);
+	assert_int_equal(atomic_load(&ran), 1);
+	assert_int_equal(atomic_load(&cancelled), 2);
+	assert_int_equal(jobs_reserve(j), -1);
+	assert_int_equal(jobs_depth(j), 0);
+	assert_int_equal(jobs_running(j), 0);
+	jobs_free(j);
+
+	/* Reserve, then give the slot back. */
+	j = jobs_create(1, 0);
+	assert_int_equal(jobs_reserve(j), 0);
+	assert_int_equal(jobs_reserve(j), -1);
+	jobs_unreserve(j);
+	assert_int_equal(jobs_reserve(j), 0);
+	jobs_unreserve(j);
+	jobs_free(j);
+}
+
+static void test_stats_quantiles(void **state)
+{
+	(void)state;
+	const char *names[] = {"a", "b"};
+	stats *s = stats_create(2, names);
+	assert_non_null(s);
+	assert_true(stats_quantile(s, 0, STATS_RENDER, 0.5) == 0);
+	/* 1..1000 ms uniformly: p50 ~ 500, p90 ~ 900, p99 ~ 990. */
+	for (int i = 1; i <= 1000; i++) {
+		double ms[STATS_NLAT] = {0.01, (double)i, 1, (double)i + 1};
+		stats_frame(s, 0, ms);
+	}
+	double p50 = stats_quantile(s, 0, STATS_RENDER, 0.5);
+	double p90 = stats_quantile(s, 0, STATS_RENDER, 0.9);
+	double p99 = stats_quantile(s, 0, STATS_RENDER, 0.99);
+	assert_true(p50 > 470 && p50 < 530);
+	assert_true(p90 > 850 && p90 < 950);
+	assert_true(p99 > 940 && p99 <= 1000);
+	assert_true(stats_quantile(s, 0, STATS_RENDER, 1.0) == 1000);
+	assert_true(stats_quantile(s, 1, STATS_RENDER, 0.5) == 0);
+	stats_request(s, 200, 10);
+	stats_request(s, 503, 5);
+	stats_gauges g = {.queue_depth = 3, .queue_capacity = 9};
+	size_t len = 0;
+	char *js = stats_json(s, &g, &len);
+	assert_non_null(js);
+	assert_int_equal(strlen(js), len);
+	cJSON *j = cJSON_Parse(js);
+	assert_non_null(j);
+	assert_true(json_num(j, "frames.a") == 1000);
+	assert_true(json_num(j, "errors_by_status.503") == 1);
+	assert_true(json_num(j, "queue.depth") == 3);
+	cJSON_Delete(j);
+	free(js);
+	char *prom = stats_prometheus(s, &g, &len);
+	assert_non_null(prom);
+	/* Buckets are cumulative: le=1 (second) holds all 1000 frames,
+	 * le=0.5 about half. */
+	assert_non_null(strstr(
+	    prom, "cuboid_frame_render_seconds_bucket{algo=\"a\",le=\"1\"} "
+		  "1000\n"));
+	assert_non_null(strstr(
+	    prom, "cuboid_frame_render_seconds_bucket{algo=\"a\",le=\"0.5\"} "
+		  "500\n"));
+	assert_non_null(strstr(prom, "cuboid_queue_depth 3\n"));
+	free(prom);
+	stats_free(s);
+}
+
+static void test_catalog_rules(void **state)
+{
+	(void)state;
+	char dir[] = "/tmp/cuboid-test-catalog.XXXXXX";
+	assert_non_null(mkdtemp(dir));
+	unsigned char vox[8 * 8 * 8];
+	memset(vox, 7, sizeof vox);
+	write_file(dir, "a_8x8x8_uint8.raw", vox, sizeof vox);
+	write_file(dir, "a_4x4x4_uint8.raw", vox, 64);	/* name 'a' again */
+	write_file(dir, "b_8x8x8_uint8.raw", vox, 100); /* truncated */
+	write_file(dir, "x.nhdr", "not an nrrd header\n", 19);
+	write_file(dir, "x.raw", vox, 10); /* x.nhdr's data: skipped */
+	write_file(dir, "README.md", "# volumes", 9);
+	write_file(dir, "a.json", "{}", 2);
+	write_file(dir, ".a_8x8x8_uint8.raw", vox, sizeof vox);
+	char sub[300];
+	snprintf(sub, sizeof sub, "%s/sub_8x8x8_uint8.raw", dir);
+	assert_int_equal(mkdir(sub, 0755), 0);
+	catalog *c = NULL;
+	char err[256];
+	assert_int_equal(catalog_load(&c, dir, NULL, NULL, err, sizeof err), 0);
+	/* Sorted: a_4 (loads as 'a'), a_8 (duplicate), b (truncated), x. */
+	assert_int_equal(c->count, 4);
+	assert_int_equal(c->loaded, 1);
+	assert_string_equal(c->entries[0].file, "a_4x4x4_uint8.raw");
+	assert_string_equal(c->entries[0].name, "a");
+	assert_non_null(c->entries[0].vol);
+	assert_null(c->entries[1].vol);
+	assert_non_null(strstr(c->entries[1].error, "taken"));
+	assert_null(c->entries[2].vol);
+	assert_true(strlen(c->entries[2].error) > 0);
+	assert_string_equal(c->entries[3].file, "x.nhdr");
+	assert_null(c->entries[3].vol);
+	assert_ptr_equal(catalog_default(c), &c->entries[0]);
+	assert_ptr_equal(catalog_find(c, "a"), &c->entries[0]);
+	assert_null(catalog_find(c, "b")); /* failed: not found */
+	assert_null(catalog_find(c, "nope"));
+	assert_int_not_equal(c->entries[0].identity, 0);
+	catalog_free(c);
+	assert_int_equal(
+	    catalog_load(&c, "/nonexistent/dir", NULL, NULL, err, sizeof err),
+	    -1);
+	assert_null(c);
+	char cmd[128];
+	snprintf(cmd, sizeof cmd, "rm -rf '%s'", dir);
+	assert_int_equal(system(cmd), 0);
+}
+
+/* ---- the library's /render parameters ------------------------------------ */
+
+static int qparse(const char *raw, render_query *rq, char *err, size_t n)
+{
+	query_list *q = malloc(sizeof *q);
+	assert_non_null(q);
+	int rc = query_split(raw, q, err, n);
+	if (!rc)
+		rc = render_query_parse(q, 4096L * 4096L, rq, err, n);
+	free(q);
+	return rc;
+}
+
+static void qcanon(const char *raw, char *out, size_t n)
+{
+	render_query rq;
+	char err[600];
+	if (qparse(raw, &rq, err, sizeof err))
+		fail_msg("%s: %s", raw, err);
+	assert_true(render_query_canonical(&rq, out, n) > 0);
+}
+
+static void test_query_library_params(void **state)
+{
+	(void)state;
+	render_query rq;
+	char err[600];
+	assert_int_equal(qparse("", &rq, err, sizeof err), 0);
+	cb_render_params d;
+	cb_render_params_default(&d);
+	assert_int_equal(rq.params.compositing, d.compositing);
+	assert_true(rq.params.termination == d.termination);
+	assert_int_equal(rq.params.skip, d.skip);
+	assert_int_equal(rq.params.scalar, d.scalar);
+	assert_int_equal(rq.params.cuboid_budget, d.cuboid_budget);
+
+	assert_int_equal(qparse("compositing=back-to-front&termination=0.5&"
+				"skip=1&scalar=1&cuboid=64x16x8&cuboid_budget="
+				"4096",
+				&rq, err, sizeof err),
+			 0);
+	assert_int_equal(rq.params.compositing, CB_BACK_TO_FRONT);
+	assert_true(rq.params.termination == 0.5);
+	assert_int_equal(rq.params.skip, 1);
+	assert_int_equal(rq.params.scalar, 1);
+	assert_int_equal(rq.params.cuboid[0], 64);
+	assert_int_equal(rq.params.cuboid[1], 16);
+	assert_int_equal(rq.params.cuboid[2], 8);
+	assert_int_equal(rq.params.cuboid_budget, 4096);
+	assert_int_equal(qparse("cuboid=auto", &rq, err, sizeof err), 0);
+	assert_int_equal(
+	    rq.params.cuboid[0] + rq.params.cuboid[1] + rq.params.cuboid[2], 0);
+
+	/* paper=1 is the published loop; explicit parameters win whatever
+	 * their position. */
+	assert_int_equal(qparse("paper=1", &rq, err, sizeof err), 0);
+	cb_render_params p = d;
+	cb_render_params_paper(&p);
+	assert_int_equal(rq.params.compositing, p.compositing);
+	assert_true(rq.params.termination == p.termination);
+	assert_int_equal(rq.params.skip, p.skip);
+	assert_int_equal(rq.params.scalar, p.scalar);
+	assert_int_equal(rq.params.cuboid_budget, p.cuboid_budget);
+	assert_int_equal(
+	    qparse("compositing=front-to-back&paper=1", &rq, err, sizeof err),
+	    0);
+	assert_int_equal(rq.params.compositing, CB_FRONT_TO_BACK);
+	assert_int_equal(rq.params.scalar, 1);
+	assert_int_equal(qparse("paper=0", &rq, err, sizeof err), 0);
+	assert_int_equal(rq.params.compositing, d.compositing);
+
+	/* Each of them is its own frame in the ETag, even those that do
+	 * not change the image, so timing comparisons are rendered. */
+	char a[4096], b[4096];
+	const char *differ[] = {
+	    "compositing=back-to-front",
+	    "termination=0.5",
+	    "skip=1",
+	    "scalar=1",
+	    "cuboid=32x8x8",
+	    "cuboid_budget=0",
+	    "paper=1",
+	};
+	qcanon("", a, sizeof a);
+	for (size_t i = 0; i < sizeof differ / sizeof differ[0]; i++) {
+		qcanon(differ[i], b, sizeof b);
+		if (strcmp(a, b) == 0)
+			fail_msg("%s: same canonical form as the default",
+				 differ[i]);
+	}
+	qcanon("paper=1", a, sizeof a);
+	qcanon("compositing=back-to-front&termination=1&cuboid_budget=0&"
+	       "skip=0&scalar=1",
+	       b, sizeof b);
+	assert_string_equal(a, b);
+	qcanon("termination=0.99&compositing=front-to-back&skip=auto", a,
+	       sizeof a);
+	qcanon("", b, sizeof b);
+	assert_string_equal(a, b);
+
+	struct {
+		const char *raw, *name;
+	} bad[] = {
+	    {"compositing=sideways", "compositing"},
+	    {"compositing=", "compositing"},
+	    {"termination=0", "termination"},
+	    {"termination=1.01", "termination"},
+	    {"termination=-0.5", "termination"},
+	    {"termination=nan", "termination"},
+	    {"skip=2", "skip"},
+	    {"skip=true", "skip"},
+	    {"scalar=", "scalar"},
+	    {"paper=yes", "paper"},
+	    {"paper", "paper"},
+	    {"paper=1&paper=1", "paper"},
+	    {"cuboid=0x8x8", "cuboid"},
+	    {"cuboid=128x8", "cuboid"},
+	    {"cuboid=128x8x8x8", "cuboid"},
+	    {"cuboid=16385x8x8", "cuboid"},
+	    {"cuboid=-1x8x8", "cuboid"},
+	    {"cuboid=8X8X8", "cuboid"},
+	    {"cuboid=9999999999x1x1", "cuboid"},
+	    {"cuboid_budget=511", "cuboid_budget"},
+	    {"cuboid_budget=16777217", "cuboid_budget"},
+	    {"cuboid_budget=-1", "cuboid_budget"},
+	    /* Plain decimal numbers only. */
+	    {"az=0x10", "az"},
+	    {"az=0x1p4", "az"},
+	    {"az=infinity", "az"},
+	    {"az=nan(1)", "az"},
+	    {"az=1e", "az"},
+	    {"az=.", "az"},
+	    {"az=1e-320", "az"},
+	};
+	for (size_t i = 0; i < sizeof bad / sizeof bad[0]; i++) {
+		int rc = qparse(bad[i].raw, &rq, err, sizeof err);
+		if (rc != 400 ||
+		    strncmp(err, bad[i].name, strlen(bad[i].name)) != 0)
+			fail_msg("'%s': got %d '%s', want 400 naming '%s'",
+				 bad[i].raw, rc, err, bad[i].name);
+	}
+	const char *good[] = {
+	    "az=.5",  "az=5.",	       "az=%2B1",	   "az=-1.5e2",
+	    "az=1E3", "termination=1", "cuboid_budget=512"};
+	for (size_t i = 0; i < sizeof good / sizeof good[0]; i++)
+		if (qparse(good[i], &rq, err, sizeof err) != 0)
+			fail_msg("'%s': %s", good[i], err);
+}
+
+int main(void)
+{
+	const struct CMUnitTest units[] = {
+	    cmocka_unit_test(test_options_parse),
+	    cmocka_unit_test(test_jobs_queue),
+	    cmocka_unit_test(test_stats_quantiles),
+	    cmocka_unit_test(test_catalog_rules),
+	    cmocka_unit_test(test_query_library_params),
+	};
+	signal(SIGPIPE, SIG_IGN);
+	int fails =
+	    cmocka_run_group_tests_name("server units", units, NULL, NULL);
+	return fails ? 1 : 0;
+}
