@@ -20,13 +20,13 @@ typedef struct cb__rays {
 } cb__rays;
 
 /* Empty-space lookups the vector loops leave out after one that found no
- * lane in empty space. A lookup is a gather, about a tenth of a sample's
- * cost, and inside occupied space it rarely finds anything; a lookup that
+ * lane in empty space. A lookup is a gather, cheap beside a sample but not
+ * free, and inside occupied space it rarely finds anything; a lookup that
  * finds something is followed by one every step, as before. Leaving one
- * out only composites identity samples, so the image is the same. 3
- * measured 0.91-0.95x the frame time of a lookup every step (ch2, 256^3
- * and 512^3 phantoms, linear); 7 and a doubling back-off were no better
- * on the phantoms. */
+ * out only composites identity samples, so the image is the same. Leaving
+ * out 3 beat a lookup every step on the MRI and the phantoms; 7 and a
+ * doubling back-off did no better (docs/BENCHMARKS.md, section 8, "Each
+ * change" and "Tried and dropped"). */
 #define CB__LEAP_IDLE 3
 
 /* Bytes of memory cb__rays_init needs for count rays. */

@@ -268,9 +268,10 @@ static AVX2 __m256i leap8(const cb__frame *f, __m256 x, __m256 y, __m256 z,
 /*
  * Pixel and tiled order: rays i0..i0+7 of rs whose bit is set in mask, to
  * their ends. Positions, voxel offsets and interpolation weights are
- * computed 8-wide; voxels and table entries are loaded lane by lane (on the
- * Zen 5 measured, an 8-lane gather costs ~12 cycles, more than the loads it
- * replaces); compositing is 8-wide again.
+ * computed 8-wide; voxels and table entries are loaded lane by lane (an
+ * 8-lane gather costs more than the loads it replaces: docs/BENCHMARKS.md,
+ * section 5, "Gathers against lane-by-lane loads"); compositing is 8-wide
+ * again.
  */
 static AVX2 void march8(const cb__frame *f, cb_interp interp, cb__mode mode,
 			int leap, cb__rays *rs, int i0, unsigned lane_mask)
@@ -355,7 +356,8 @@ static AVX2 void march8(const cb__frame *f, cb_interp interp, cb__mode mode,
  * the face it was listed for (or ends, or terminates), keeping all 8 lanes
  * busy: a lane whose ray leaves writes it back and takes the next ray of
  * the list. Cuboid visits give short segments of varied length, so fixed
- * groups of 8 would idle half their lanes (51 % lane use measured).
+ * groups of 8 would idle about half their lanes (docs/BENCHMARKS.md,
+ * section 3, "Lane use in cuboid order").
  */
 static AVX2 void march_list(const cb__frame *f, cb_interp interp, cb__mode mode,
 			    int leap, cb__rays *rs, const uint32_t *list,

@@ -15,8 +15,8 @@
  *   rho(x,y,z) = (1 - sin(pi z / 2) + alpha (1 + rho_r(sqrt(x^2+y^2))))
  *                / (2 (1 + alpha)),   rho_r(r) = cos(2 pi fM cos(pi r / 2))
  * It separates into a z term and an (x, y) term, so both are tabulated
- * once and each voxel costs one add: a 512^3 volume takes well under a
- * second.
+ * once and each voxel costs one add rather than a square root, a sine
+ * and two cosines.
  */
 #include "load_internal.h"
 

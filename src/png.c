@@ -33,15 +33,12 @@
 #include <unistd.h>
 
 /*
- * Measured on rendered-looking 512x512 frames (a ray-cast ball with the
- * grey TF, a shaded sphere, both on black; zlib level 1, best of 50 on one
- * core): UP beat SUB in both size and time on each, e.g. grey frame
- *   SUB 71.9 KB 3.76 ms, UP 64.1 KB 3.61 ms;
- * with Z_RLE instead of libpng's default Z_FILTERED strategy
- *   SUB 85.4 KB 3.49 ms, UP 57.4 KB 3.24 ms.
- * Rows of a rendering repeat the row above (vertical smoothness, black
- * margins), so UP leaves long runs of zeros that RLE codes cheaply and
- * without a hash-chain search.
+ * One row filter and zlib strategy for every frame: rows of a rendering
+ * repeat the row above (vertical smoothness, black margins), so UP leaves
+ * long runs of zeros that RLE codes cheaply and without a hash-chain
+ * search. On rendered frames UP beat SUB in both size and time, and Z_RLE
+ * beat libpng's default Z_FILTERED (docs/BENCHMARKS.md, section 9, "PNG
+ * encoding").
  */
 #define PNG_ROW_FILTER PNG_FILTER_UP
 #define PNG_ZLIB_STRATEGY Z_RLE

@@ -25,10 +25,10 @@ static int name_index(const char *const *names, int n, const char *s)
 	return -1;
 }
 
-/* Auto prefers the AVX-512 loop where the CPU has it: measured on the
- * Zen 5 of docs/DESIGN.md, it takes 0.6-0.97x the AVX2 loop's median
- * frame time in every mode and size (a few single views are slower:
- * docs/BENCHMARKS.md, section 3). */
+/* Auto prefers the AVX-512 loop where the CPU has it: its median frame
+ * was faster than the AVX2 loop's in every mode and volume size measured,
+ * though a few single views were slower (docs/BENCHMARKS.md, section 3,
+ * "This project's loops"). */
 #define AUTO_PREFERS_AVX512 1
 
 const char *cb_isa_name(cb_isa i)
@@ -136,10 +136,11 @@ void cb_render_params_default(cb_render_params *p)
 	 * vector loops leave most out in occupied space, the scalar loop
 	 * looks up every step), the jumps save many where space is empty. */
 	p->skip = CB_SKIP_AUTO;
-	/* 64 tasks per 512 x 512 frame: cuboid order measured 0.95x the
-	 * frame time of 128 x 128 tiles on 2 threads (better balance) and
-	 * 0.97x on one (a tile's ray state, 192 KiB, stays in L2); pixel
-	 * and tiled order the same within noise (docs/BENCHMARKS.md). */
+	/* 64 x 64 task tiles, 64 tasks a 512 x 512 frame: enough to balance
+	 * two threads where 128 x 128 tiles (16 tasks) were not, and a
+	 * tile's ray state (192 KiB) stays in L2; cuboid order gained on
+	 * one thread and on two, pixel and tiled order did not mind
+	 * (docs/BENCHMARKS.md, section 8, "Each change"). */
 	p->task_tile = 64;
 }
 

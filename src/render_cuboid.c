@@ -1,8 +1,10 @@
 /*
  * render_cuboid.c - cuboid-order ray casting (Nukata et al., IPSJ 2003).
  *
- * The volume is split into cuboids (128 x 8 x 8 voxels by default, long
- * along the contiguous x axis). Cuboids are visited in an order in which
+ * The volume is split into cuboids: by default of a shape chosen per
+ * frame, long along the rays (cb__cuboid_shape(); docs/BENCHMARKS.md,
+ * section 8, on its size), or the paper's 128 x 8 x 8, long along the
+ * contiguous x axis. Cuboids are visited in an order in which
  * every ray meets its cuboids back to front: per axis, the columns below
  * the eye's column ascending, those above it descending, the eye's own
  * last; the axes nested with the largest component of the view vector

@@ -57,15 +57,15 @@ static size_t cells_of(const int count[3])
 
 /*
  * A frame skips (CB_SKIP_AUTO) when at least this share of its bricks is
- * empty. Measured side by side (docs/BENCHMARKS.md, section 4), skipping
- * paid on every volume tried with trilinear sampling (0.25-0.80x the
- * frame time). With nearest sampling, whose samples cost about as little
- * as the block lookup, it cost 3 % on the 7 MiB MRI while the loops looked
- * up every step, and auto left it off below 64 MiB; since they leave out
- * lookups in occupied space (CB__LEAP_IDLE) it is 0.92-1.00x there and
- * 0.85-0.95x on a 16 MiB phantom, so the size rule is gone. (The
- * scalar loop still looks up every step: it is the reference, not the
- * fast path, and pays the 3 % there.)
+ * empty. Skipping paid on every volume measured with trilinear sampling.
+ * With nearest sampling, whose samples cost about as little as the block
+ * lookup, it cost a little on the small MRI while the loops looked up
+ * every step, so auto used to leave small volumes alone; since the vector
+ * loops leave out lookups in occupied space (CB__LEAP_IDLE) it costs
+ * nothing there and pays on the phantoms, and the size rule is gone
+ * (docs/BENCHMARKS.md, section 4, "Empty-space skipping", has the
+ * measurements side by side). The scalar loop still looks up every step:
+ * it is the reference, not the fast path.
  */
 #define LEAP_MIN_EMPTY_SHARE 0.05
 

@@ -36,7 +36,7 @@ size_t cb__leap_build(uint8_t *mem, const cb_volume *vol, cb__frame *f,
 
 /* Whether a frame of vol with empty_bricks empty bricks should skip
  * (CB_SKIP_AUTO): where the samples it saves pay for the lookups (skip.c
- * says where that was measured to hold). */
+ * has the rule, docs/BENCHMARKS.md section 4 the measurements). */
 int cb__leap_pays(const cb_volume *vol, size_t empty_bricks);
 
 /* Whether every sample of the box [lo, hi) (voxel coordinates) lies in
