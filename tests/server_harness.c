@@ -79,6 +79,15 @@ static void make_ball(void)
 	make_ball_in(g_vols, "ball");
 }
 
+void self_dir(char *out, size_t cap)
+{
+	char self[900];
+	ssize_t n = readlink("/proc/self/exe", self, sizeof self - 1);
+	assert_true(n > 0);
+	self[n] = '\0';
+	snprintf(out, cap, "%s", dirname(self));
+}
+
 static void find_binary(void)
 {
 	const char *env = getenv("CUBOIDD");
@@ -92,11 +101,9 @@ static void find_binary(void)
 		if (access(g_bin, X_OK) == 0)
 			return;
 	}
-	char self[900];
-	ssize_t n = readlink("/proc/self/exe", self, sizeof self - 1);
-	assert_true(n > 0);
-	self[n] = '\0';
-	snprintf(g_bin, sizeof g_bin, "%s/../cuboidd", dirname(self));
+	char dir[900];
+	self_dir(dir, sizeof dir);
+	snprintf(g_bin, sizeof g_bin, "%s/../cuboidd", dir);
 }
 
 int setup_files(void **state)

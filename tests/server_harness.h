@@ -41,6 +41,9 @@ void write_file(const char *dir, const char *name, const void *data,
  * Written to dir as name_64x64x64_uint8.raw. */
 void make_ball_in(const char *dir, const char *name);
 
+/* The directory of the running test binary (BUILD/tests/), into out. */
+void self_dir(char *out, size_t cap);
+
 /* Group setup: finds cuboidd, makes a temp root with a volume directory
  * (the ball, a broken raw file, a note and a dotfile) and a web root
  * (pages, a dotfile, links out of the root, a FIFO). 0, or -1 when

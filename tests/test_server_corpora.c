@@ -16,7 +16,6 @@
 
 #include <ctype.h>
 #include <dirent.h>
-#include <libgen.h>
 #include <limits.h>
 #include <signal.h>
 #include <stdio.h>
@@ -42,11 +41,9 @@ static void repo_path(const char *rel, char *out, size_t cap)
 	snprintf(out, cap, "%s", rel);
 	if (access(out, R_OK) == 0)
 		return;
-	char self[900];
-	ssize_t n = readlink("/proc/self/exe", self, sizeof self - 1);
-	assert_true(n > 0);
-	self[n] = '\0';
-	snprintf(out, cap, "%s/../../%s", dirname(self), rel);
+	char dir[900];
+	self_dir(dir, sizeof dir);
+	snprintf(out, cap, "%s/../../%s", dir, rel);
 }
 
 /* Copies file src to directory dir. */
