@@ -345,8 +345,9 @@ static AVX2 unsigned lane_bits8(__m256i v)
  * a lane waiting in empty space jumps first). Positions, voxel offsets and
  * interpolation weights are computed 8-wide; voxels and table entries are
  * loaded lane by lane (an 8-lane gather costs more than the loads it
- * replaces on the Zen 5 measured: docs/DESIGN.md, Vector kernels);
- * compositing is 8-wide again. Returns the lanes of mask with samples left.
+ * replaces: docs/BENCHMARKS.md, section 5, "Gathers against lane-by-lane
+ * loads"); compositing is 8-wide again. Returns the lanes of mask with
+ * samples left.
  */
 static AVX2 unsigned march8(const cb__frame *f, cb_interp interp, cb__mode mode,
 			    int leap, int box, cb__rays *rs, int i0,

@@ -1,35 +1,44 @@
 /*
  * render_cuboid.c - cuboid-order ray casting (Nukata et al., IPSJ 2003).
  *
- * The volume is split into cuboids (128 x 8 x 8 voxels by default, long
- * along the contiguous x axis). Cuboids are visited in an order in which
+ * The volume is split into cuboids: by default of a shape chosen per
+ * frame, long along the rays (cb__cuboid_shape(); docs/BENCHMARKS.md,
+ * section 8, on its size), or the paper's 128 x 8 x 8, long along the
+ * contiguous x axis. Cuboids are visited in an order in which
  * every ray meets its cuboids back to front: per axis, the columns below
  * the eye's column ascending, those above it descending, the eye's own
  * last; the axes nested with the largest component of the view vector
  * innermost. That order is a table built once per frame (visit_order()).
  *
- * For each cuboid, the faces that face the eye are projected and scan
- * converted; each pixel so found resumes its ray from its saved state
- * (the ray's next sample index; the position is p0 - n r, see frame.h),
- * composites the samples inside the cuboid, stopping with one comparison
- * when the sample crosses the plane of the face it was found through, and
- * saves it. Every cache line fetched for a cuboid is then used up before
- * the next cuboid evicts it, whatever the viewpoint.
+ * Two paths visit a cuboid. The paper's (the scalar loop, --paper):
+ * the faces that face the eye are projected and scan converted; each
+ * pixel so found resumes its ray from its saved state (the ray's next
+ * sample index; the position is p0 - n r, see frame.h), composites the
+ * samples inside the cuboid, stopping with one comparison when the sample
+ * crosses the plane of the face it was found through, and saves it. The
+ * vector loops' (the default): a tile's rays live in packets of 4 x 4
+ * neighbouring pixels, and a visit marches every packet that the
+ * cuboid's screen box touches, all 16 rays at once, while any of them is
+ * inside the cuboid (render_tile_packets()). Either way every cache line
+ * fetched for a cuboid is used by all the rays that need it before the
+ * visits move on.
  *
  * Parallelism and state locality: the screen is cut into task tiles (64 x
  * 64 by default); each task renders its tile in cuboid order, with the
  * ray state of its own pixels only (48 bytes a pixel, 192 KiB a tile: it
- * stays in L2; one array per field, so eight
- * neighbours load as one vector). The cuboids are binned to tiles once per
- * frame by their projected bounding boxes.
+ * stays in L2; one array per field, so a packet's 16 rays load as one
+ * vector). The cuboids are binned to tiles once per frame by their
+ * projected bounding boxes.
  *
  * Exactness does not depend on the scan conversion. Each visit resumes a
  * ray at its next sample and composites consecutive samples in order, so
  * the result equals pixel order provided every sample is eventually
- * composited. Enumeration is conservative (a margin of a few pixels that
+ * composited; which visit composites a sample only decides locality, so
+ * the rays of a packet that march along with those inside the cuboid stay
+ * exact. Enumeration is conservative (a margin of a few pixels that
  * covers float error; cuboids next to the eye are enumerated over the whole
- * tile), a pixel only resumes if its next sample lies in the cuboid, and a
- * final sweep completes any ray left unfinished (counted in late_rays,
+ * tile), a visit resumes only rays (or packets) whose next sample lies in
+ * the cuboid, and a final sweep completes any ray left unfinished (counted in late_rays,
  * which the tests require to be 0: the sweep is a safety net, not a path).
  */
 #include "camera.h"
