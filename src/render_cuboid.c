@@ -38,8 +38,9 @@
  * exact. Enumeration is conservative (a margin of a few pixels that
  * covers float error; cuboids next to the eye are enumerated over the whole
  * tile), a visit resumes only rays (or packets) whose next sample lies in
- * the cuboid, and a final sweep completes any ray left unfinished (counted in late_rays,
- * which the tests require to be 0: the sweep is a safety net, not a path).
+ * the cuboid, and a final sweep completes any ray left unfinished (counted in
+ * late_rays, which the tests require to be 0: the sweep is a safety net, not a
+ * path).
  */
 #include "camera.h"
 #include "frame.h"
