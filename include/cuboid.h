@@ -353,6 +353,12 @@ typedef struct cb_render_params {
 	cb_isa isa;		   /* sample loop (auto); one the CPU lacks is
 				      CB_E_INVALID */
 	const cb_allocator *alloc; /* per-frame scratch, NULL = system */
+	int count_lanes;	   /* a diagnostic, not a picture parameter: 1
+				      makes cuboid order's vector loops count
+				      the samples their lanes composite
+				      (cb_render_stats.lane_samples), which
+				      costs a little time; benchmarks count
+				      in untimed frames */
 } cb_render_params;
 
 /* Defaults: az 0, el 0, fit distance, fov 30, perspective, 512 x 512,

@@ -81,6 +81,7 @@ typedef struct cb__frame {
 	cb_isa isa;	       /* the sample loop: scalar, or 8 (AVX2) or 16
 				  (AVX-512) rays at a time; never auto */
 	cb__mode mode;	       /* what a ray does with its samples */
+	int count_lanes;       /* cuboid order: count the lanes' samples */
 	float t_min;	       /* front to back: a ray terminates once its
 				  transmittance falls below this (0: never) */
 	const cb_volume *vol;

@@ -350,7 +350,7 @@ static AVX2 unsigned lane_bits8(__m256i v)
  * samples left.
  */
 static AVX2 unsigned march8(const cb__frame *f, cb_interp interp, cb__mode mode,
-			    int leap, int box, cb__rays *rs, int i0,
+			    int leap, int box, int count, cb__rays *rs, int i0,
 			    unsigned lane_mask, const float *bx,
 			    cb__box_stats *bs)
 {
@@ -417,8 +417,8 @@ static AVX2 unsigned march8(const cb__frame *f, cb_interp interp, cb__mode mode,
 	    _mm256_loadu_ps(rs->c[0] + i0), _mm256_loadu_ps(rs->c[1] + i0),
 	    _mm256_loadu_ps(rs->c[2] + i0), _mm256_loadu_ps(rs->c[3] + i0)};
 	__m256i dead = _mm256_setzero_si256(); /* terminated (front to back) */
-	int idle = 0; /* empty-space lookups still to leave out */
-	long long steps = 0;
+	int idle = 0;	       /* empty-space lookups still to leave out */
+	long long planned = 0; /* box: steps planned by the estimates */
 	__m256i composited = _mm256_setzero_si256();
 	int budget = 0; /* box: steps before the box is checked again */
 	for (;;) {
@@ -432,12 +432,13 @@ static AVX2 unsigned march8(const cb__frame *f, cb_interp interp, cb__mode mode,
 			 * (in order, so exactly) rather than idle. */
 			const __m256i in = in_box8(
 			    _mm256_andnot_si256(dead, active), x, y, z, lo, hi);
-			if (_mm256_testz_si256(in, in))
+			if (_mm256_testz_si256(in, in)) {
+				budget = 0;
 				break;
-			budget =
-			    exit_steps8(in, x, y, z, rx, ry, rz, lo, hi) - 1;
+			}
+			budget = exit_steps8(in, x, y, z, rx, ry, rz, lo, hi);
+			planned += budget--;
 		}
-		steps++;
 		/* work: the active lanes that sample this step (the others
 		 * composite the identity entry) */
 		__m256i work = active;
@@ -450,7 +451,7 @@ static AVX2 unsigned march8(const cb__frame *f, cb_interp interp, cb__mode mode,
 				goto next;
 		}
 		const lanes8 e = classify8(f, interp, x, y, z, work);
-		if (box) /* lanes that composite, counted per lane (-1) */
+		if (count) /* lanes that composite, counted per lane (-1) */
 			composited = _mm256_add_epi32(
 			    composited, _mm256_andnot_si256(dead, work));
 		if (mode == CB__MODE_FTB) {
@@ -489,11 +490,13 @@ static AVX2 unsigned march8(const cb__frame *f, cb_interp interp, cb__mode mode,
 	_mm256_maskstore_ps(rs->c[3] + i0, mine, c.t);
 	rs->leapt += leapt;
 	if (box) {
-		bs->steps += steps;
-		_Alignas(32) int32_t lane[8];
-		_mm256_store_si256((__m256i *)lane, composited);
-		for (int i = 0; i < 8; i++)
-			bs->samples -= lane[i];
+		bs->steps += planned - budget;
+		if (count) {
+			_Alignas(32) int32_t lane[8];
+			_mm256_store_si256((__m256i *)lane, composited);
+			for (int i = 0; i < 8; i++)
+				bs->samples -= lane[i];
+		}
 	}
 	return lane_bits8(_mm256_and_si256(mine, _mm256_cmpgt_epi32(end, n)));
 }
@@ -503,13 +506,20 @@ static AVX2 unsigned march8(const cb__frame *f, cb_interp interp, cb__mode mode,
 	__attribute__((target("avx2"))) static void march8_##NAME(             \
 	    const cb__frame *f, cb__rays *rs, int i0, unsigned mask)           \
 	{                                                                      \
-		march8(f, INTERP, MODE, LEAP, 0, rs, i0, mask, NULL, NULL);    \
+		march8(f, INTERP, MODE, LEAP, 0, 0, rs, i0, mask, NULL, NULL); \
 	}                                                                      \
 	__attribute__((target("avx2"))) static unsigned box8_##NAME(           \
 	    const cb__frame *f, cb__rays *rs, int i0, const float *box,        \
 	    cb__box_stats *bs)                                                 \
 	{                                                                      \
-		return march8(f, INTERP, MODE, LEAP, 1, rs, i0, 0xff, box,     \
+		return march8(f, INTERP, MODE, LEAP, 1, 0, rs, i0, 0xff, box,  \
+			      bs);                                             \
+	}                                                                      \
+	__attribute__((target("avx2"))) static unsigned count8_##NAME(         \
+	    const cb__frame *f, cb__rays *rs, int i0, const float *box,        \
+	    cb__box_stats *bs)                                                 \
+	{                                                                      \
+		return march8(f, INTERP, MODE, LEAP, 1, 1, rs, i0, 0xff, box,  \
 			      bs);                                             \
 	}
 CB__KERNEL_VARIANTS(VARIANTS)
@@ -522,6 +532,8 @@ void cb__march8_avx2(const cb__frame *f, cb__rays *rs, int i0, unsigned mask)
 unsigned cb__march_box8_avx2(const cb__frame *f, cb__rays *rs, int i0,
 			     const float box[6], cb__box_stats *bs)
 {
+	if (f->count_lanes)
+		return CB__KERNEL_PICK(f, count8)(f, rs, i0, box, bs);
 	return CB__KERNEL_PICK(f, box8)(f, rs, i0, box, bs);
 }
 

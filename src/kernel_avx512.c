@@ -326,9 +326,9 @@ static AVX512 void pos16(__m512i n, __m512 px, __m512 py, __m512 pz, __m512 rx,
  * else the lanes wait where they landed, at cuboids still to come.
  */
 static AVX512 unsigned march16(const cb__frame *f, cb_interp interp,
-			       cb__mode mode, int leap, int box, cb__rays *rs,
-			       int i0, unsigned lane_mask, const float *bx,
-			       cb__box_stats *bs)
+			       cb__mode mode, int leap, int box, int count,
+			       cb__rays *rs, int i0, unsigned lane_mask,
+			       const float *bx, cb__box_stats *bs)
 {
 	const __mmask16 mine = (__mmask16)lane_mask;
 	__m512i n = _mm512_maskz_loadu_epi32(mine, rs->n + i0);
@@ -390,8 +390,8 @@ static AVX512 unsigned march16(const cb__frame *f, cb_interp interp,
 		     _mm512_maskz_loadu_ps(mine, rs->c[2] + i0),
 		     _mm512_maskz_loadu_ps(mine, rs->c[3] + i0)};
 	__mmask16 dead = 0, live = go;
-	int idle = 0; /* empty-space lookups still to leave out */
-	long long steps = 0;
+	int idle = 0;	       /* empty-space lookups still to leave out */
+	long long planned = 0; /* box: steps planned by the estimates */
 	__m512i composited = _mm512_setzero_si512();
 	int budget = 0; /* box: steps before the box is checked again */
 	for (;;) {
@@ -402,12 +402,13 @@ static AVX512 unsigned march16(const cb__frame *f, cb_interp interp,
 			 * rays is in the box: the others go on beyond it
 			 * (in order, so exactly) rather than idle. */
 			const __mmask16 in = in_box16(live, x, y, z, lo, hi);
-			if (!in)
+			if (!in) {
+				budget = 0;
 				break;
-			budget =
-			    exit_steps16(in, x, y, z, rx, ry, rz, lo, hi) - 1;
+			}
+			budget = exit_steps16(in, x, y, z, rx, ry, rz, lo, hi);
+			planned += budget--;
 		}
-		steps++;
 		__mmask16 work = go;
 		if (leap)
 			work &=
@@ -416,7 +417,7 @@ static AVX512 unsigned march16(const cb__frame *f, cb_interp interp,
 		if (work) {
 			const lanes16 e = classify16(f, interp, x, y, z, work);
 			dead |= composite16(&c, &e, mode, t_min, live & work);
-			if (box) /* lanes that composited, counted per lane */
+			if (count) /* lanes that composited, counted per lane */
 				composited = _mm512_mask_add_epi32(
 				    composited, live & work, composited, one);
 			n = _mm512_mask_add_epi32(n, work, n, one);
@@ -436,8 +437,9 @@ static AVX512 unsigned march16(const cb__frame *f, cb_interp interp,
 	_mm512_mask_storeu_ps(rs->c[3] + i0, mine, c.t);
 	rs->leapt += leapt;
 	if (box) {
-		bs->steps += steps;
-		bs->samples += _mm512_reduce_add_epi32(composited);
+		bs->steps += planned - budget;
+		if (count)
+			bs->samples += _mm512_reduce_add_epi32(composited);
 	}
 	return _mm512_mask_cmpgt_epi32_mask(mine, end, n);
 }
@@ -447,14 +449,22 @@ static AVX512 unsigned march16(const cb__frame *f, cb_interp interp,
 	__attribute__((TARGET_AVX512)) static void march16_##NAME(             \
 	    const cb__frame *f, cb__rays *rs, int i0, unsigned mask)           \
 	{                                                                      \
-		march16(f, INTERP, MODE, LEAP, 0, rs, i0, mask, NULL, NULL);   \
+		march16(f, INTERP, MODE, LEAP, 0, 0, rs, i0, mask, NULL,       \
+			NULL);                                                 \
 	}                                                                      \
 	__attribute__((TARGET_AVX512)) static unsigned box16_##NAME(           \
 	    const cb__frame *f, cb__rays *rs, int i0, const float *box,        \
 	    cb__box_stats *bs)                                                 \
 	{                                                                      \
-		return march16(f, INTERP, MODE, LEAP, 1, rs, i0, 0xffff, box,  \
-			       bs);                                            \
+		return march16(f, INTERP, MODE, LEAP, 1, 0, rs, i0, 0xffff,    \
+			       box, bs);                                       \
+	}                                                                      \
+	__attribute__((TARGET_AVX512)) static unsigned count16_##NAME(         \
+	    const cb__frame *f, cb__rays *rs, int i0, const float *box,        \
+	    cb__box_stats *bs)                                                 \
+	{                                                                      \
+		return march16(f, INTERP, MODE, LEAP, 1, 1, rs, i0, 0xffff,    \
+			       box, bs);                                       \
 	}
 CB__KERNEL_VARIANTS(VARIANTS)
 
@@ -466,6 +476,8 @@ void cb__march16_avx512(const cb__frame *f, cb__rays *rs, int i0, unsigned mask)
 unsigned cb__march_box16_avx512(const cb__frame *f, cb__rays *rs, int i0,
 				const float box[6], cb__box_stats *bs)
 {
+	if (f->count_lanes)
+		return CB__KERNEL_PICK(f, count16)(f, rs, i0, box, bs);
 	return CB__KERNEL_PICK(f, box16)(f, rs, i0, box, bs);
 }
 

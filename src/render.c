@@ -316,6 +316,7 @@ int cb_render(const cb_volume *vol, const cb_render_params *params,
 	f.interp = params->interp;
 	f.isa = frame_isa(vol, params);
 	f.vol = vol;
+	f.count_lanes = params->count_lanes;
 	f.mode = params->compositing == CB_FRONT_TO_BACK ? CB__MODE_FTB
 							 : CB__MODE_BTF;
 	f.t_min =

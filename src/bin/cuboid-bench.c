@@ -412,6 +412,9 @@ int main(int argc, char **argv)
 					    budgets[is / nisa / nskip / nthr];
 					const int thr =
 					    is / nisa / nskip % nthr;
+					/* the warm-up frame counts lane use
+					 * (a little slower, so untimed) */
+					p.count_lanes = round < 0;
 					cb_render_stats st;
 					double t0 = cli_now_ms();
 					if (cb_render(vol, &p, &pfs[thr], rgb,
@@ -424,7 +427,8 @@ int main(int argc, char **argv)
 					samples[al] = st.samples;
 					skipped[is][al] = st.samples_skipped;
 					skipping[is][al] = st.skipping;
-					last[is][al] = st;
+					if (round < 0)
+						last[is][al] = st;
 					ran[is] = st.isa;
 					if (round >= 0)
 						t[(al * 48 + is) * frames +
