@@ -83,7 +83,7 @@ static void make_frame(const cb_volume *v, cb_interp interp,
 
 /* The table entry sample (p0, r, n) selects, as the loops compute it. */
 static const cb__rgbt *sample_entry(const cb__frame *f, const float p0[3],
-				   const float r[3], int32_t n)
+				    const float r[3], int32_t n)
 {
 	const float x = cb__pos(p0[0], r[0], n), y = cb__pos(p0[1], r[1], n),
 		    z = cb__pos(p0[2], r[2], n);
