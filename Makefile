@@ -61,6 +61,12 @@ $(BUILD)/schedule: $(BUILD)/obj/bench/schedule.o $(BUILD)/libcuboid.a
 $(BUILD)/cuboidd: $(BUILD)/obj/src/server/main.o $(BUILD)/libcuboidd.a $(BUILD)/libcuboid.a
 	$(CC) $(LDFLAGS) -o $@ $^ $(SRV_LIBS) $(LIB_LIBS)
 
+# tests/test_server.c still reads cb_render_params.scalar, which isa=scalar
+# replaced; the file is being split elsewhere, so until that lands it alone
+# sees `scalar` as another name of isa (include/cuboid.h). Delete this rule
+# with the last reader.
+$(BUILD)/obj/tests/test_server.o: CFLAGS += -DCB_DEPRECATED_SCALAR_ALIAS
+
 $(BUILD)/tests/%: $(BUILD)/obj/tests/%.o $(if $(SERVER_OBJ),$(BUILD)/libcuboidd.a) $(BUILD)/libcuboid.a
 	@mkdir -p $(dir $@)
 	$(CC) $(LDFLAGS) -o $@ $^ $(TEST_LIBS) $(SRV_LIBS) $(LIB_LIBS)

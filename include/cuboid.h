@@ -359,22 +359,34 @@ typedef struct cb_render_params {
 				      it pays; samples in bricks the TF makes
 				      fully transparent are jumped over; the
 				      image is unchanged */
-	int scalar;		   /* 1: the paper's scalar loop, one ray at a
-				      time, even where a vector loop exists
-				      (the same as isa = CB_ISA_SCALAR) */
-	cb_isa isa;		   /* sample loop (auto); one the CPU lacks is
-				      CB_E_INVALID */
 	const cb_allocator *alloc; /* per-frame scratch, NULL = system */
+#ifdef CB_DEPRECATED_SCALAR_ALIAS
+	/* Transitional, for tests/test_server.c only (its Makefile rule
+	 * defines the macro) until its split into several files lands:
+	 * `scalar` was a flag beside isa; here it is only another name of
+	 * isa's storage (1 = CB_ISA_SCALAR), never a second setting. The
+	 * layout is the same either way. */
+	union {
+		cb_isa isa;
+		int scalar;
+	};
+#else
+	cb_isa isa; /* sample loop (auto); CB_ISA_SCALAR is the paper's
+		       one ray at a time; one the CPU lacks is
+		       CB_E_INVALID */
+#endif
 } cb_render_params;
 
 /* Defaults: az 0, el 0, fit distance, fov 30, perspective, 512 x 512,
  * grey, cuboid order, nearest, front to back with termination at opacity
  * 0.99, sample distance 1, the view-dependent cuboid shape, tiles 8 and 64,
- * vector loop. cb_render_params_paper() gives the published algorithm. */
+ * the fastest loop. cb_render_params_paper() gives the published
+ * algorithm. */
 void cb_render_params_default(cb_render_params *p);
 
 /* The paper's published loop on top of p: back to front, no termination,
- * fixed 128 x 8 x 8 cuboids, scalar. Camera, TF and size are kept. */
+ * fixed 128 x 8 x 8 cuboids, no skipping, the scalar loop. Camera, TF,
+ * size and traversal are kept. */
 void cb_render_params_paper(cb_render_params *p);
 
 /* Largest width * height cb_render accepts. */

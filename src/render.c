@@ -63,7 +63,7 @@ int cb_isa_available(cb_isa isa)
  * an explicit vector loop is usable). */
 static cb_isa frame_isa(const cb_volume *vol, const cb_render_params *p)
 {
-	if (p->scalar || p->isa == CB_ISA_SCALAR)
+	if (p->isa == CB_ISA_SCALAR)
 		return CB_ISA_SCALAR;
 	if (p->isa != CB_ISA_AUTO)
 		return p->isa;
@@ -150,7 +150,7 @@ void cb_render_params_paper(cb_render_params *p)
 	p->cuboid[0] = p->cuboid[1] = p->cuboid[2] = 0;
 	p->cuboid_budget = 0;
 	p->skip = 0;
-	p->scalar = 1;
+	p->isa = CB_ISA_SCALAR;
 }
 
 /* Largest camera angle magnitude accepted: far beyond any orbit, small
@@ -236,7 +236,7 @@ int cb_render_params_check(const cb_volume *vol, const cb_render_params *p,
 	if ((unsigned)p->isa > CB_ISA_AVX512)
 		return cb_error_set(err, CB_E_INVALID, "isa: unknown (%d)",
 				    (int)p->isa);
-	if (!p->scalar && (p->isa == CB_ISA_AVX2 || p->isa == CB_ISA_AVX512)) {
+	if (p->isa == CB_ISA_AVX2 || p->isa == CB_ISA_AVX512) {
 		if (!cb_isa_available(p->isa))
 			return cb_error_set(
 			    err, CB_E_INVALID, "isa: this CPU has no %s",

@@ -262,7 +262,7 @@ static void check_view(const fixture *fx, const cb_volume *v, const view *vw,
 		p.algo = CB_ALGO_PIXEL;
 		/* The reference: the paper's scalar loop, one ray at a time,
 		 * no empty-space skipping. */
-		p.scalar = 1;
+		p.isa = CB_ISA_SCALAR;
 		p.skip = 0;
 		cb_render_stats ref_st;
 		uint8_t *ref = render(v, &p, NULL, &ref_st);
@@ -290,7 +290,6 @@ static void check_view(const fixture *fx, const cb_volume *v, const view *vw,
 		/* Every other image, with each vector loop the CPU runs:
 		 * skipping on except in one cuboid-order image; one scalar
 		 * cuboid-order image per viewpoint. */
-		p.scalar = 0;
 		cb_render_stats skip_st;
 		for (int li = 0; li < fx->nisa; li++) {
 			const cb_isa isa = fx->isas[li];
@@ -407,8 +406,8 @@ static void test_thread_count_independence(void **state)
 }
 
 /* The sample loop: each explicit one runs (stats name it) and gives the
- * scalar image; one the CPU lacks is refused naming isa; scalar = 1 wins
- * over isa; auto is a vector loop where the CPU has one. */
+ * scalar image; one the CPU lacks is refused naming isa; auto is a vector
+ * loop where the CPU has one. */
 static void test_isa_selection(void **state)
 {
 	fixture *fx = *state;
@@ -461,10 +460,6 @@ static void test_isa_selection(void **state)
 			assert_memory_equal(ref, img, bytes);
 			free(img);
 		}
-		p.scalar = 1;
-		free(render(fx->vol[1], &p, NULL, &st));
-		assert_int_equal(st.isa, CB_ISA_SCALAR);
-		p.scalar = 0;
 	}
 	p.isa = CB_ISA_AUTO;
 	uint8_t *img = render(fx->vol[1], &p, NULL, &st);

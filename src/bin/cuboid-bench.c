@@ -173,7 +173,7 @@ int main(int argc, char **argv)
 	int budgets[4], nbud = 0, budget_list = 0;
 	cb_render_params p;
 	cb_render_params_default(&p);
-	int paper = 0;
+	int paper = 0, scalar = 0;
 	for (int i = 1; i < argc; i++) {
 		const char *a = argv[i];
 		if (!strcmp(a, "--help") || !strcmp(a, "-h")) {
@@ -294,7 +294,7 @@ int main(int argc, char **argv)
 		} else if (!strcmp(a, "--paper")) {
 			paper = 1;
 		} else if (!strcmp(a, "--scalar")) {
-			p.scalar = 1;
+			scalar = 1;
 		} else if (!strcmp(a, "--step")) {
 			p.sample_distance = cli_double(
 			    prog, a, cli_value(prog, argc, argv, &i));
@@ -306,6 +306,10 @@ int main(int argc, char **argv)
 		cli_bad(prog, "--volume", "", "is required");
 	if (paper)
 		cb_render_params_paper(&p);
+	/* the paper's loop (--paper, --scalar) in every variant of --isa, as
+	 * when it was a field of its own that won over isa */
+	for (int k = 0; k < nisa && (scalar || paper); k++)
+		isas[k] = CB_ISA_SCALAR;
 	if (nskip == 0)
 		skips[nskip++] = p.skip;
 	if (nbud == 0)

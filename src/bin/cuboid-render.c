@@ -59,7 +59,7 @@ int main(int argc, char **argv)
 	int have_az = 0, have_el = 0, threads = cli_online_cores(), repeat = 0;
 	cb_render_params p;
 	cb_render_params_default(&p);
-	int paper = 0;
+	int paper = 0, scalar = 0;
 	cb_load_options lo;
 	cb_load_options_default(&lo);
 	for (int i = 1; i < argc; i++) {
@@ -126,7 +126,7 @@ int main(int argc, char **argv)
 		} else if (!strcmp(a, "--paper")) {
 			paper = 1;
 		} else if (!strcmp(a, "--scalar")) {
-			p.scalar = 1;
+			scalar = 1;
 		} else if (!strcmp(a, "--isa")) {
 			const char *v = cli_value(prog, argc, argv, &i);
 			if (cb_isa_parse(v, &p.isa))
@@ -182,6 +182,8 @@ int main(int argc, char **argv)
 		cli_bad(prog, "-o", "", "is required");
 	if (paper)
 		cb_render_params_paper(&p);
+	if (scalar) /* wins over --isa, as the field it was did */
+		p.isa = CB_ISA_SCALAR;
 	cb_error err;
 	cb_tf tf;
 	if (cb_tf_parse(tf_spec, &tf, &err))

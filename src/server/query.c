@@ -370,8 +370,15 @@ static int apply(int which, const char *v, render_query *rq, char *err,
 			return 0;
 		}
 		return parse_flag(name, v, &rq->params.skip, err, errlen);
-	case P_SCALAR:
-		return parse_flag(name, v, &rq->params.scalar, err, errlen);
+	case P_SCALAR: {
+		/* 1: the same as isa=scalar, and it wins over isa whatever
+		 * their order, as when it was a field of its own */
+		int on;
+		rc = parse_flag(name, v, &on, err, errlen);
+		if (rc == 0 && on)
+			rq->scalar = 1;
+		return rc;
+	}
 	case P_ISA:
 		/* One the CPU lacks is refused later, by the library's check
 		 * (400 naming isa). */
@@ -456,6 +463,8 @@ int render_query_parse(const query_list *q, long max_pixels, render_query *out,
 		if (rc)
 			return rc;
 	}
+	if (out->scalar)
+		out->params.isa = CB_ISA_SCALAR;
 	if (out->format == QUERY_JPEG && !out->quality)
 		out->quality = 85;
 	if (out->format == QUERY_PNG)
@@ -482,7 +491,7 @@ int render_query_canonical(const render_query *rq, char *buf, size_t len)
 	const cb_render_params *p = &rq->params;
 	const cb_camera *c = &p->camera;
 	/* %.17g round-trips a double exactly; %.9g a float. compositing and
-	 * termination change the image; skip, scalar, isa and the cuboid
+	 * termination change the image; skip, isa and the cuboid
 	 * shape do not (by design every traversal and loop gives the same
 	 * bytes), but they are in the tag anyway: a timing comparison between
 	 * them must render each frame, not be answered 304 from a cache. */
@@ -490,14 +499,14 @@ int render_query_canonical(const render_query *rq, char *buf, size_t len)
 	    buf, len,
 	    "az=%.17g&el=%.17g&dist=%.17g&fov=%.17g&ortho=%d&w=%d&h=%d"
 	    "&algo=%s&interp=%s&step=%.17g&compositing=%s&termination=%.17g"
-	    "&skip=%d&scalar=%d&isa=%s&cuboid=%d,%d,%d&cuboid_budget=%d"
+	    "&skip=%d&isa=%s&cuboid=%d,%d,%d&cuboid_budget=%d"
 	    "&tile=%d,%d&format=%s&quality=%d&tf=",
 	    c->azimuth_deg, c->elevation_deg, c->distance, c->fov_deg,
 	    c->orthographic, c->width, c->height, cb_algo_name(p->algo),
 	    cb_interp_name(p->interp), p->sample_distance,
 	    cb_compositing_name(p->compositing), p->termination, p->skip,
-	    p->scalar, cb_isa_name(p->isa), p->cuboid[0], p->cuboid[1],
-	    p->cuboid[2], p->cuboid_budget, p->tile, p->task_tile,
+	    cb_isa_name(p->isa), p->cuboid[0], p->cuboid[1], p->cuboid[2],
+	    p->cuboid_budget, p->tile, p->task_tile,
 	    rq->format == QUERY_PNG ? "png" : "jpeg", rq->quality);
 	if (n < 0 || (size_t)n >= len)
 		return -1;

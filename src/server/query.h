@@ -47,6 +47,7 @@ typedef struct render_query {
 	cb_tf tf;
 	query_format format;
 	int quality; /* JPEG quality 1..100 (85 by default; 0 for PNG) */
+	int scalar;  /* scalar=1 was given: isa is CB_ISA_SCALAR */
 } render_query;
 
 /*

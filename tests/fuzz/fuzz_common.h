@@ -133,7 +133,7 @@ static inline int fz_render_all_equal(const cb_volume *vol, cb_render_params p,
 	p.camera.height = h;
 	cb_error err = {0};
 	p.algo = CB_ALGO_PIXEL;
-	p.scalar = 1;
+	p.isa = CB_ISA_SCALAR;
 	int rc = cb_render(vol, &p, NULL, ref, NULL, &err);
 	if (rc == CB_OK) {
 		static const struct {
@@ -146,7 +146,6 @@ static inline int fz_render_all_equal(const cb_volume *vol, cb_render_params p,
 			    {CB_ALGO_TILED, CB_ISA_AVX512},
 			    {CB_ALGO_CUBOID, CB_ISA_AVX512},
 			    {CB_ALGO_CUBOID, CB_ISA_SCALAR}};
-		p.scalar = 0;
 		for (size_t i = 0; i < sizeof runs / sizeof runs[0]; i++) {
 			if (!cb_isa_available(runs[i].isa))
 				continue;
