@@ -261,6 +261,14 @@ const char *cb_tf_preset_name(int index);
  */
 int cb_tf_parse(const char *spec, cb_tf *out, cb_error *err);
 
+/*
+ * Writes tf's points as a custom spec, each number the shortest decimal
+ * that cb_tf_parse reads back to the same float: parsing the text gives
+ * the same points. Returns the length, or -1 when buf is too small or a
+ * point holds a number no spec can give (a TF from cb_tf_parse never does).
+ */
+int cb_tf_format(const cb_tf *tf, char *buf, size_t len);
+
 /* Evaluates the TF at value v (any float; clamped to the end points). */
 void cb_tf_eval(const cb_tf *tf, float v, float rgba[4]);
 
@@ -280,7 +288,8 @@ typedef enum cb_compositing {
 			     early ray termination */
 } cb_compositing;
 
-/* Name <-> value ("pixel", "tiled", "cuboid"; "nearest", "linear"). */
+/* Name <-> value ("pixel", "tiled", "cuboid"; "nearest", "linear"): the
+ * value lists of the parameter table's rows; an unknown value is "?". */
 const char *cb_algo_name(cb_algo a);
 int cb_algo_parse(const char *s, cb_algo *out);
 const char *cb_interp_name(cb_interp i);
@@ -377,16 +386,18 @@ typedef struct cb_render_params {
 #endif
 } cb_render_params;
 
-/* Defaults: az 0, el 0, fit distance, fov 30, perspective, 512 x 512,
- * grey, cuboid order, nearest, front to back with termination at opacity
- * 0.99, sample distance 1, the view-dependent cuboid shape, tiles 8 and 64,
- * the fastest loop. cb_render_params_paper() gives the published
+/* Sets every field to its default from the parameter table (src/params.c,
+ * the column "default" of GET /params): az 0, el 0, fit distance, fov 30,
+ * perspective, 512 x 512, grey (tf NULL), cuboid order, nearest, front to
+ * back with termination at opacity 0.99, sample distance 1, the
+ * view-dependent cuboid shape, tiles 8 and 64, skipping where it pays, the
+ * fastest loop; alloc NULL. cb_render_params_paper() gives the published
  * algorithm. */
 void cb_render_params_default(cb_render_params *p);
 
-/* The paper's published loop on top of p: back to front, no termination,
- * fixed 128 x 8 x 8 cuboids, no skipping, the scalar loop. Camera, TF,
- * size and traversal are kept. */
+/* The paper's published loop on top of p (the table's preset "paper"):
+ * back to front, no termination, fixed 128 x 8 x 8 cuboids, no skipping,
+ * the scalar loop. Camera, TF, size and traversal are kept. */
 void cb_render_params_paper(cb_render_params *p);
 
 /* Largest width * height cb_render accepts. */
@@ -431,9 +442,158 @@ int cb_render(const cb_volume *vol, const cb_render_params *params,
 	      const cb_parallel_for *pf, uint8_t *rgb, cb_render_stats *stats,
 	      cb_error *err);
 
-/* Checks params without rendering (same errors as cb_render). */
+/* Checks params without rendering (same errors as cb_render): every
+ * field against its row of the parameter table (cb_param_check: ranges,
+ * enum values, the TF's point count), then what no single row can say:
+ * the pixel count, whether this CPU runs the loop isa names and whether
+ * vol's storage suits it. */
 int cb_render_params_check(const cb_volume *vol, const cb_render_params *p,
 			   cb_error *err);
+
+/* ---- render parameters: the one table ---------------------------------- */
+
+/*
+ * Every parameter that describes the picture or its traversal is one row
+ * of one table (src/params.c): its name, which is `name=V` in a /render
+ * query and `--name V` on the command line alike, its kind, the field it
+ * sets, its range or values, its default and a line of help. The parser
+ * below, the canonical form (the server's ETag), the tools' --help, the
+ * server's GET /params and the per-field rules of cb_render_params_check
+ * all walk that table, so a new parameter is one row plus its use.
+ */
+typedef enum cb_param_kind {
+	CB_PARAM_NUMBER,  /* plain decimal ([-+]d[.d][e[-+]d]; no hex, inf
+			     or nan), finite, in min..max: a double */
+	CB_PARAM_INTEGER, /* decimal digits in min..max: an int */
+	CB_PARAM_ENUM,	  /* one of values by name: an int-sized enum */
+	CB_PARAM_FLAG,	  /* 0 or 1, or a spelling in values (all
+			     aliases): an int */
+	CB_PARAM_LIST,	  /* count whole numbers joined by 'x', each in
+			     min..max, or "auto" for all 0: int[count] */
+	CB_PARAM_TF,	  /* a cb_tf_parse spec: the const cb_tf * */
+	CB_PARAM_STRING,  /* 1..max bytes of text: char[max + 1] */
+	CB_PARAM_PRESET	  /* 0 or 1; 1 applies `preset` before any other
+			     parameter of the same request: no field */
+} cb_param_kind;
+
+/* cb_param.flags */
+#define CB_PARAM_ZERO_OK 1u  /* 0 is allowed besides min..max */
+#define CB_PARAM_MIN_OPEN 2u /* min itself is not: (min, max] */
+
+/* One value of an enum row. */
+typedef struct cb_param_value {
+	const char *name;
+	int value;
+	int alias; /* 1: another spelling of an earlier entry's value,
+		      accepted but never written */
+} cb_param_value;
+
+/* One row of a parameter table. */
+typedef struct cb_param {
+	const char *name;
+	cb_param_kind kind;
+	size_t offset; /* of the field in the struct the table fills
+			  (cb_render_params for the library's table) */
+	int count;     /* LIST: how many numbers */
+	double min, max;
+	unsigned flags;		      /* CB_PARAM_ZERO_OK, CB_PARAM_MIN_OPEN */
+	const cb_param_value *values; /* ENUM (FLAG: other spellings);
+					 ends with a NULL name */
+	const char *def;	      /* the default, as a request writes it */
+	const char *bare;   /* the value of a command-line --name given
+			       without one; NULL: a value is needed */
+	const char *preset; /* PRESET: what 1 sets, "name=v&name=v..." */
+	const char *arg;    /* what the value is called in --help */
+	const char *help;   /* one line */
+} cb_param;
+
+/* An older spelling that a request or a command line may still use. */
+typedef struct cb_param_alias {
+	const char *name;
+	const char *target;  /* the row it sets */
+	const char *target2; /* NULL, or a second row: then the value "AxB"
+				sets target to A and target2 to B */
+	const char *on;	     /* NULL: the value goes to target as it is;
+				else the alias is a flag: 1 sets target to
+				on, 0 to target's default */
+	const char *arg;     /* what the value is called in --help */
+} cb_param_alias;
+
+/* The rows of the table, in their canonical order: i in 0..count-1
+ * (cb_param_at gives NULL out of range). */
+int cb_param_count(void);
+const cb_param *cb_param_at(int i);
+/* The row spelled exactly name (aliases are not rows), or NULL. */
+const cb_param *cb_param_find(const char *name);
+
+/* The aliases, as the rows; cb_param_alias_find(name) or NULL. */
+int cb_param_alias_count(void);
+const cb_param_alias *cb_param_alias_at(int i);
+const cb_param_alias *cb_param_alias_find(const char *name);
+/* One line saying what alias a stands for ("the same as isa=scalar"). */
+int cb_param_alias_describe(const cb_param_alias *a, char *buf, size_t len);
+
+/* "number", "integer", "enum", "flag", "list", "tf", "string", "preset". */
+const char *cb_param_kind_name(cb_param_kind k);
+
+/* Writes the values row allows ("1..160", "0 or 512..16777216",
+ * "(0, 1]", "pixel, tiled, cuboid", "XxYxZ with sides 1..16384, or auto")
+ * to buf, the text every error and --help line uses. Returns the length
+ * (truncated to fit). */
+int cb_param_range(const cb_param *row, char *buf, size_t len);
+
+/*
+ * Parses value by row's rules into the field at base + row->offset; on
+ * error the field is unchanged and err says "NAME: 'VALUE' is ..." with
+ * the allowed range or values. Any row kind but TF and PRESET, of any
+ * table (base is the struct that table fills). CB_E_INVALID on error.
+ */
+int cb_param_parse(const cb_param *row, void *base, const char *value,
+		   cb_error *err);
+
+/* Checks the field at base + row->offset against row's range or values:
+ * the rule cb_param_parse applies, for values that did not come from
+ * text. TF rows check the point count; PRESET rows pass. */
+int cb_param_check(const cb_param *row, const void *base, cb_error *err);
+
+/* Writes the field at base + row->offset as canonical text, the one
+ * spelling cb_param_parse reads back to the same value (numbers exact:
+ * %.17g; enums by their first name; a TF as its points). Returns the
+ * length, or -1 when buf is too small (or a TF point has no spec). */
+int cb_param_format(const cb_param *row, const void *base, char *buf,
+		    size_t len);
+
+/*
+ * The one parser of a render parameter: sets the row (or alias) name of p
+ * from value by the table's rules, range included. A TF is parsed into
+ * *tf, caller-provided storage that p->tf then points at (NULL tf: a tf
+ * parameter is an error); the preset "paper" applies its settings.
+ * CB_E_INVALID for an unknown name or a bad value; err names the
+ * parameter as given and what it allows; p is unchanged then.
+ */
+int cb_render_params_set(cb_render_params *p, cb_tf *tf, const char *name,
+			 const char *value, cb_error *err);
+
+/*
+ * Sets the n pairs names[i] = values[i] on p as one request: presets
+ * first, whatever their position (so paper=1&compositing=front-to-back is
+ * the paper's loop composited front to back), then the others in order.
+ * An unknown name, a NULL value, or a row given twice (also through an
+ * alias: size and w) is CB_E_INVALID with err naming it; p may then be
+ * partly set.
+ */
+int cb_render_params_set_list(cb_render_params *p, cb_tf *tf, int n,
+			      const char *const *names,
+			      const char *const *values, cb_error *err);
+
+/*
+ * Writes every row of p but the presets as "name=value&name=value..." in
+ * table order, each value canonical (cb_param_format; tf NULL as grey's
+ * points). Two parameter sets give the same text exactly when every field
+ * is the same, and cb_render_params_set of each pair gives p back. Returns
+ * the length, or -1 when buf is too small.
+ */
+int cb_render_params_format(const cb_render_params *p, char *buf, size_t len);
 
 /* ---- image encoding --------------------------------------------------- */
 

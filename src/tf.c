@@ -252,6 +252,61 @@ static int parse_points(const char *spec, cb_tf *out, cb_error *err)
 	return 0;
 }
 
+/* Writes v as the shortest [digits][.digits] that parse_number reads back
+ * to the float v; returns the length, or -1 when none of at most
+ * MAX_DIGITS digits does (or it does not fit). Fixed point, because the
+ * spec grammar has no exponent. */
+static int format_number(float v, char *buf, size_t len)
+{
+	for (int frac = 0; frac <= MAX_DIGITS; frac++) {
+		char t[64];
+		const int n = snprintf(t, sizeof t, "%.*f", frac, (double)v);
+		if (n < 0 || (size_t)n >= sizeof t)
+			return -1;
+		int digits = 0;
+		for (const char *c = t; *c; c++)
+			digits += *c >= '0' && *c <= '9';
+		if (digits > MAX_DIGITS)
+			return -1;
+		const char *p = t;
+		double d;
+		if (parse_number(&p, t, 0, 0, &d, NULL) == 0 && *p == '\0' &&
+		    (float)d == v) {
+			if ((size_t)n >= len)
+				return -1;
+			memcpy(buf, t, (size_t)n + 1);
+			return n;
+		}
+	}
+	return -1;
+}
+
+int cb_tf_format(const cb_tf *tf, char *buf, size_t len)
+{
+	size_t used = 0;
+	if (len)
+		buf[0] = '\0';
+	for (int i = 0; i < tf->count; i++) {
+		const cb_tf_point *pt = &tf->points[i];
+		const float c[5] = {pt->value, pt->r, pt->g, pt->b, pt->a};
+		for (int k = 0; k < 5; k++) {
+			static const char sep[5] = {';', ':', ',', ',', ','};
+			if (i > 0 || k > 0) {
+				if (used + 1 >= len)
+					return -1;
+				buf[used++] = sep[k];
+				buf[used] = '\0';
+			}
+			const int n =
+			    format_number(c[k], buf + used, len - used);
+			if (n < 0)
+				return -1;
+			used += (size_t)n;
+		}
+	}
+	return (int)used;
+}
+
 static int is_letter(char c)
 {
 	return (c >= 'a' && c <= 'z') || (c >= 'A' && c <= 'Z');

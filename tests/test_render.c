@@ -744,8 +744,8 @@ static void test_params_rejected(void **state)
 	REJECT(p.camera.distance = -1, "dist");
 	REJECT(p.camera.fov_deg = 0, "fov");
 	REJECT(p.camera.fov_deg = 200, "fov");
-	REJECT(p.camera.width = 0, "size");
-	REJECT(p.camera.height = 100000, "size");
+	REJECT(p.camera.width = 0, "w");
+	REJECT(p.camera.height = 100000, "h");
 	REJECT(p.sample_distance = 0, "step");
 	REJECT(p.sample_distance = NAN, "step");
 	REJECT(p.cuboid[1] = -3, "cuboid");
