@@ -209,7 +209,7 @@ static void canon(const char *raw, char *out, size_t n)
 static void test_canonical(void **state)
 {
 	(void)state;
-	char a[4096], b[4096];
+	char a[8192], b[8192];
 	canon("az=30", a, sizeof a);
 	canon("az=30.0&w=512&h=512&algo=cuboid", b, sizeof b);
 	assert_string_equal(a, b);
@@ -258,7 +258,7 @@ static void test_isa(void **state)
 	assert_int_equal(parse("", &rq, err, sizeof err), 0);
 	assert_int_equal(rq.params.isa, CB_ISA_AUTO);
 	static const char *const names[] = {"auto", "scalar", "avx2", "avx512"};
-	char canons[4][4096];
+	char canons[4][8192];
 	for (int i = 0; i < 4; i++) {
 		char raw[32];
 		snprintf(raw, sizeof raw, "isa=%s", names[i]);
@@ -268,13 +268,76 @@ static void test_isa(void **state)
 		for (int j = 0; j < i; j++)
 			assert_string_not_equal(canons[i], canons[j]);
 	}
-	char def[4096];
+	char def[8192];
 	canon("", def, sizeof def);
 	assert_string_equal(def, canons[0]);
 	expect_error("isa=sse2", 400, "isa");
 	expect_error("isa=", 400, "isa");
 	expect_error("isa=AVX2", 400, "isa");
 	expect_error("isa=avx2&isa=avx512", 400, "isa");
+}
+
+/* /render takes the library's table (src/params.c) whole: every row
+ * (tile and task_tile too, once only the tools'), its aliases and value
+ * spellings, one repeat rule across aliases; the request's own rows
+ * besides; the canonical form holds every row. */
+static void test_table_params(void **state)
+{
+	(void)state;
+	render_query rq;
+	char err[600];
+	assert_int_equal(
+	    parse("tile=5&task_tile=16&skip=on", &rq, err, sizeof err), 0);
+	assert_int_equal(rq.params.tile, 5);
+	assert_int_equal(rq.params.task_tile, 16);
+	assert_int_equal(rq.params.skip, 1);
+	assert_int_equal(parse("skip=off&size=320x200&cuboid-budget=4096", &rq,
+			       err, sizeof err),
+			 0);
+	assert_int_equal(rq.params.skip, 0);
+	assert_int_equal(rq.params.camera.width, 320);
+	assert_int_equal(rq.params.camera.height, 200);
+	assert_int_equal(rq.params.cuboid_budget, 4096);
+	assert_int_equal(parse("scalar=1", &rq, err, sizeof err), 0);
+	assert_int_equal(rq.params.isa, CB_ISA_SCALAR);
+	assert_int_equal(parse("format=jpg", &rq, err, sizeof err), 0);
+	assert_int_equal(rq.format, QUERY_JPEG);
+	assert_null(rq.params.tf); /* bound by render_query_params only */
+	expect_error("w=100&size=2x2", 400, "size");
+	expect_error("isa=avx2&scalar=1", 400, "scalar");
+	expect_error("tile=0", 400, "tile");
+	expect_error("task_tile=4097", 400, "task_tile");
+	expect_error("volume=a&volume=b", 400, "volume");
+	expect_error("format", 400, "format");
+	expect_error("size=12", 400, "size");
+	expect_error("fov=200", 400, "1..160"); /* the range, from the table */
+	expect_error("foo=1", 400, "/params");
+
+	/* every row of the table is in the tag's text, then the request's
+	 * format and quality; not the volume (hashed by identity) */
+	char a[8192], b[8192];
+	canon("", a, sizeof a);
+	for (int i = 0; i < cb_param_count(); i++) {
+		const cb_param *row = cb_param_at(i);
+		char pair[64];
+		snprintf(pair, sizeof pair, "%s=", row->name);
+		if (row->kind != CB_PARAM_PRESET && !strstr(a, pair))
+			fail_msg("canonical form '%s' lacks %s", a, pair);
+	}
+	assert_non_null(strstr(a, "&format=png&quality=0"));
+	assert_null(strstr(a, "volume="));
+	canon("volume=x", b, sizeof b);
+	assert_string_equal(a, b);
+	canon("tile=5", b, sizeof b);
+	assert_string_not_equal(a, b);
+	canon("task_tile=32", b, sizeof b);
+	assert_string_not_equal(a, b);
+	canon("format=jpeg", a, sizeof a);
+	canon("format=jpg&quality=85", b, sizeof b);
+	assert_string_equal(a, b);
+	canon("skip=1", a, sizeof a);
+	canon("skip=on", b, sizeof b);
+	assert_string_equal(a, b);
 }
 
 static void test_unescape(void **state)
@@ -363,6 +426,7 @@ int main(void)
 	    cmocka_unit_test(test_custom_tf),
 	    cmocka_unit_test(test_canonical),
 	    cmocka_unit_test(test_isa),
+	    cmocka_unit_test(test_table_params),
 	    cmocka_unit_test(test_unescape),
 	    cmocka_unit_test(test_etag_match),
 	    cmocka_unit_test(test_static_paths),

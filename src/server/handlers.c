@@ -136,6 +136,104 @@ static int handle_tf(http_reply *rep)
 	return reply_json(rep, 200, root, "public, max-age=300");
 }
 
+/* An enum's "values" (its names) and either kind's "aliases", the other
+ * spellings by what they stand for: {"0": "off"}, {"true": "1"}. */
+static void value_json(cJSON *o, const cb_param *row)
+{
+	cJSON *vals = row->kind == CB_PARAM_ENUM
+			  ? cJSON_AddArrayToObject(o, "values")
+			  : NULL;
+	cJSON *also = NULL;
+	for (const cb_param_value *v = row->values; v && v->name; v++) {
+		if (!v->alias) {
+			cJSON_AddItemToArray(vals, cJSON_CreateString(v->name));
+			continue;
+		}
+		if (!also)
+			also = cJSON_AddObjectToObject(o, "aliases");
+		char flag[2] = {(char)('0' + (v->value != 0)), '\0'};
+		const char *canon = row->kind == CB_PARAM_FLAG ? flag : NULL;
+		for (const cb_param_value *c = row->values; !canon && c->name;
+		     c++)
+			if (!c->alias && c->value == v->value)
+				canon = c->name;
+		cJSON_AddStringToObject(also, v->name, canon ? canon : "?");
+	}
+}
+
+/* One row of a parameter table as JSON; scope: "render" (the library's
+ * table: the tools take it too) or "request" (/render only). */
+static cJSON *param_json(const cb_param *row, const char *scope)
+{
+	cJSON *o = cJSON_CreateObject();
+	cJSON_AddStringToObject(o, "name", row->name);
+	cJSON_AddStringToObject(o, "kind", cb_param_kind_name(row->kind));
+	cJSON_AddStringToObject(o, "scope", scope);
+	/* as a request writes it: "0.99" is exact, 0.99 might not be */
+	cJSON_AddStringToObject(o, "default", row->def);
+	char range[512];
+	cb_param_range(row, range, sizeof range);
+	cJSON_AddStringToObject(o, "range", range);
+	switch (row->kind) {
+	case CB_PARAM_NUMBER:
+	case CB_PARAM_INTEGER:
+	case CB_PARAM_LIST:
+		cJSON_AddNumberToObject(o, "min", row->min);
+		cJSON_AddNumberToObject(o, "max", row->max);
+		if (row->flags & CB_PARAM_ZERO_OK)
+			cJSON_AddBoolToObject(o, "zero_ok", 1);
+		if (row->flags & CB_PARAM_MIN_OPEN)
+			cJSON_AddBoolToObject(o, "min_open", 1);
+		if (row->kind == CB_PARAM_LIST)
+			cJSON_AddNumberToObject(o, "count", row->count);
+		break;
+	case CB_PARAM_STRING:
+		cJSON_AddNumberToObject(o, "max", row->max);
+		break;
+	case CB_PARAM_ENUM:
+	case CB_PARAM_FLAG:
+		value_json(o, row);
+		break;
+	case CB_PARAM_PRESET:
+		cJSON_AddStringToObject(o, "sets", row->preset);
+		break;
+	case CB_PARAM_TF:
+		break;
+	}
+	cJSON_AddStringToObject(o, "help", row->help);
+	return o;
+}
+
+/* GET /params: every parameter /render takes, walked from the tables. */
+static int handle_params(http_reply *rep)
+{
+	cJSON *root = cJSON_CreateObject();
+	cJSON *arr = cJSON_AddArrayToObject(root, "params");
+	for (int i = 0; i < cb_param_count(); i++)
+		cJSON_AddItemToArray(arr, param_json(cb_param_at(i), "render"));
+	for (int i = 0; i < render_query_param_count(); i++)
+		cJSON_AddItemToArray(
+		    arr, param_json(render_query_param_at(i), "request"));
+	cJSON *aliases = cJSON_AddArrayToObject(root, "aliases");
+	for (int i = 0; i < cb_param_alias_count(); i++) {
+		const cb_param_alias *a = cb_param_alias_at(i);
+		cJSON *o = cJSON_CreateObject();
+		cJSON_AddItemToArray(aliases, o);
+		cJSON_AddStringToObject(o, "name", a->name);
+		cJSON *sets = cJSON_AddArrayToObject(o, "sets");
+		cJSON_AddItemToArray(sets, cJSON_CreateString(a->target));
+		if (a->target2)
+			cJSON_AddItemToArray(sets,
+					     cJSON_CreateString(a->target2));
+		if (a->on)
+			cJSON_AddStringToObject(o, "on", a->on);
+		char help[200];
+		cb_param_alias_describe(a, help, sizeof help);
+		cJSON_AddStringToObject(o, "help", help);
+	}
+	return reply_json(rep, 200, root, "public, max-age=300");
+}
+
 static void gauges(server *s, const http_request *req, stats_gauges *g)
 {
 	g->queue_depth = jobs_depth(s->jobs);
@@ -258,7 +356,9 @@ static int handle_render(server *s, const http_request *req, http_reply *rep)
 				   cerr.message);
 		goto out;
 	}
-	char canon[4096], etag[40];
+	/* room for a TF of CB_TF_MAX_POINTS points, 5 numbers of up to 16
+	 * characters each, and every other parameter */
+	char canon[8192], etag[40];
 	if (render_query_canonical(rq, canon, sizeof canon) < 0) {
 		server_reply_error(rep, 500, "parameters too long to hash");
 		goto out;
@@ -300,7 +400,7 @@ int server_handle(void *ctx, const http_request *req, http_reply *rep)
 	/* The other API routes take no parameters: say so rather than
 	 * ignore them. */
 	int api = strcmp(path, "/volumes") == 0 || strcmp(path, "/tf") == 0 ||
-		  strcmp(path, "/stats") == 0 ||
+		  strcmp(path, "/params") == 0 || strcmp(path, "/stats") == 0 ||
 		  strcmp(path, "/metrics") == 0 ||
 		  strcmp(path, "/healthz") == 0 || strcmp(path, "/readyz") == 0;
 	if (api && req->raw_query[0]) {
@@ -311,6 +411,8 @@ int server_handle(void *ctx, const http_request *req, http_reply *rep)
 		return handle_volumes(s, rep);
 	if (strcmp(path, "/tf") == 0)
 		return handle_tf(rep);
+	if (strcmp(path, "/params") == 0)
+		return handle_params(rep);
 	if (strcmp(path, "/stats") == 0)
 		return handle_stats(s, req, rep, 0);
 	if (strcmp(path, "/metrics") == 0)

@@ -47,30 +47,39 @@ typedef struct render_query {
 	cb_tf tf;
 	query_format format;
 	int quality; /* JPEG quality 1..100 (85 by default; 0 for PNG) */
-	int scalar;  /* scalar=1 was given: isa is CB_ISA_SCALAR */
 } render_query;
 
 /*
- * Parses the parameters of /render: volume, az, el, dist, fov, ortho,
- * w, h, tf, algo, interp, format, quality, step, compositing,
- * termination, skip, scalar, paper, cuboid, cuboid_budget, isa. Defaults:
- * 512 x 512, cuboid order, nearest, PNG, grey, fit distance, the
- * library's other defaults (cb_render_params_default); paper=1 starts
- * from cb_render_params_paper() instead, whatever its position. Returns 0, 400
- * (unknown or repeated parameter, bad or non-finite number, unknown value; err
- * names the parameter) or 413 (w * h above max_pixels).
+ * Parses the parameters of /render: every render parameter of the
+ * library's table (src/params.c, cb_render_params_set_list: the same names
+ * and rules as the tools' options, the preset paper=1 first whatever its
+ * position, aliases included) and the request's own: volume, format and
+ * quality (render_query_param_at). Defaults: cb_render_params_default(),
+ * PNG, the first volume. Returns 0, 400 (unknown or repeated parameter,
+ * one without a value, a bad value; err names the parameter) or 413 (w * h
+ * above max_pixels).
  */
 int render_query_parse(const query_list *q, long max_pixels, render_query *out,
 		       char *err, size_t errlen);
+
+/* The rows of the parameters a /render request has besides the render
+ * parameters (volume, format, quality: they pick the data and the
+ * encoding, not the picture), in the library's row type; fields of
+ * render_query. i in 0..count-1, NULL out of range. */
+int render_query_param_count(void);
+const cb_param *render_query_param_at(int i);
 
 /* Copies rq's render parameters into p with p->tf pointing at rq->tf. */
 void render_query_params(const render_query *rq, cb_render_params *p);
 
 /*
- * Writes the normalised parameter set (every field, defaults included,
- * numbers printed exactly) to buf, so that two requests that give the
- * same frame give the same string: "az=30" and "az=30.0&w=512" agree.
- * Returns the length, or -1 when buf is too small.
+ * Writes the normalised parameter set to buf: the library's canonical
+ * form of every render parameter (cb_render_params_format: defaults
+ * included, numbers exact, the TF as its points), then format and
+ * quality. Two requests that give the same frame give the same string
+ * ("az=30" and "az=30.0&w=512" agree); the volume is not in it (the ETag
+ * hashes the volume's identity). Returns the length, or -1 when buf is
+ * too small.
  */
 int render_query_canonical(const render_query *rq, char *buf, size_t len);
 

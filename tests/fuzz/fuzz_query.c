@@ -1,6 +1,7 @@
 /*
  * fuzz_query.c - the /render query of cuboidd (src/server/query.h):
- * query_split, render_query_parse, render_query_canonical, then the
+ * query_split, render_query_parse, render_query_canonical, the library's
+ * canonical form read back through cb_render_params_set, then the
  * library's own parameter check and, for a request the server would
  * render, a small frame of a fixed 9x7x5 anisotropic volume with every
  * algorithm (they must give the same bytes). The input is the raw query
@@ -87,6 +88,29 @@ int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size)
 	cb_render_params p;
 	render_query_params(&rq, &p);
 	FZ_CHECK(p.tf == &rq.tf, "tf not bound");
+	/* The library's canonical form reads back to itself: each pair set
+	 * with cb_render_params_set on the defaults gives the same text. */
+	static char lib[8192], lib2[8192];
+	static cb_tf tf_back;
+	n = cb_render_params_format(&p, lib, sizeof lib);
+	FZ_CHECK(n > 0, "library canonical: %d", n);
+	cb_render_params back;
+	cb_render_params_default(&back);
+	for (char *save = NULL, *pair = strtok_r(lib, "&", &save); pair;
+	     pair = strtok_r(NULL, "&", &save)) {
+		char *eq = strchr(pair, '=');
+		FZ_CHECK(eq, "pair without '=': %s", pair);
+		*eq = '\0';
+		cb_error be = {0};
+		FZ_CHECK(cb_render_params_set(&back, &tf_back, pair, eq + 1,
+					      &be) == CB_OK,
+			 "canonical %s=%s refused: %s", pair, eq + 1,
+			 be.message);
+	}
+	cb_render_params_format(&p, lib, sizeof lib);
+	FZ_CHECK(cb_render_params_format(&back, lib2, sizeof lib2) == n &&
+		     strcmp(lib, lib2) == 0,
+		 "canonical form does not read back: '%s' -> '%s'", lib, lib2);
 	cb_error e = {0};
 	rc = cb_render_params_check(g_vol, &p, &e);
 	if (rc == CB_OK) {
