@@ -32,17 +32,6 @@ static inline const char *cli_value(const char *prog, int argc, char **argv,
 	return argv[++*i];
 }
 
-static inline double cli_double(const char *prog, const char *opt,
-				const char *s)
-{
-	char *end;
-	errno = 0;
-	double v = strtod(s, &end);
-	if (end == s || *end || errno || !isfinite(v))
-		cli_bad(prog, opt, s, "not a finite number");
-	return v;
-}
-
 static inline int cli_int(const char *prog, const char *opt, const char *s,
 			  long lo, long hi)
 {
@@ -83,30 +72,138 @@ static inline int cli_list(const char *prog, const char *opt, const char *s,
 	}
 }
 
-/* Parses "AxB" or "AxBxC" (count = 2 or 3) of positive integers. */
-static inline void cli_dims(const char *prog, const char *opt, const char *s,
-			    int count, int *out)
+/* ---- render parameters: the library's table (src/params.c) ---------- */
+
+/* The render parameters of one command line, as name/value pairs in the
+ * order given; cli_params_apply sets them all at once. */
+#define CLI_MAX_PARAMS 64
+typedef struct cli_params {
+	int n;
+	char names[CLI_MAX_PARAMS][32];
+	const char *values[CLI_MAX_PARAMS];
+} cli_params;
+
+/*
+ * If argv[*i] is a render parameter (--name V, --name=V, or --name alone
+ * where the row has a bare value: --ortho, --skip, --paper, and the flag
+ * aliases --scalar, --no-skip), records it in cp, advances *i past a
+ * separate value and returns 1; returns 0 for anything else (a tool's own
+ * option, or an unknown one). A row with a bare value takes the next
+ * argument as its value only when that does not start with '-'.
+ */
+static inline int cli_param(const char *prog, int argc, char **argv, int *i,
+			    cli_params *cp)
 {
-	const char *p = s;
-	for (int k = 0; k < count; k++) {
-		char *end;
-		errno = 0;
-		long v = strtol(p, &end, 10);
-		if (end == p || errno || v < 1 || v > 16384)
-			cli_bad(prog, opt, s,
-				count == 2 ? "expected WxH, sides 1..16384"
-					   : "expected XxYxZ, sides 1..16384");
-		out[k] = (int)v;
-		p = end;
-		if (k + 1 < count) {
-			if (*p != 'x')
-				cli_bad(prog, opt, s,
-					"expected 'x' between sides");
-			p++;
-		}
+	const char *a = argv[*i];
+	if (strncmp(a, "--", 2) != 0)
+		return 0;
+	const char *name = a + 2, *eq = strchr(name, '=');
+	const size_t len = eq ? (size_t)(eq - name) : strlen(name);
+	if (len == 0 || len >= sizeof cp->names[0])
+		return 0;
+	char key[sizeof cp->names[0]];
+	memcpy(key, name, len);
+	key[len] = '\0';
+	const cb_param *row = cb_param_find(key);
+	const cb_param_alias *al = row ? NULL : cb_param_alias_find(key);
+	if (!row && !al)
+		return 0;
+	const char *bare = row ? row->bare : al->on ? "1" : NULL;
+	const char *value;
+	if (eq)
+		value = eq + 1;
+	else if (bare && (*i + 1 >= argc || argv[*i + 1][0] == '-'))
+		value = bare;
+	else
+		value = cli_value(prog, argc, argv, i);
+	if (cp->n == CLI_MAX_PARAMS)
+		cli_bad(prog, a, "", "too many options");
+	memcpy(cp->names[cp->n], key, len + 1);
+	cp->values[cp->n++] = value;
+	return 1;
+}
+
+/* Sets cp's pairs on p by the table's rules (tf: storage for a TF), or a
+ * usage error naming the parameter. */
+static inline void cli_params_apply(const char *prog, const cli_params *cp,
+				    cb_render_params *p, cb_tf *tf)
+{
+	const char *names[CLI_MAX_PARAMS];
+	for (int k = 0; k < cp->n; k++)
+		names[k] = cp->names[k];
+	cb_error err;
+	if (cb_render_params_set_list(p, tf, cp->n, names, cp->values, &err)) {
+		fprintf(stderr, "%s: %s (see --help)\n", prog, err.message);
+		exit(2);
 	}
-	if (*p)
-		cli_bad(prog, opt, s, "trailing characters");
+}
+
+/* One --help entry: "  --name ARG" padded to a column, then text wrapped
+ * at words to 79 columns, continued in that column. */
+static inline void cli_help_line(FILE *f, const char *opt, const char *text)
+{
+	enum { COLUMN = 26, WIDTH = 79 };
+	int col = fprintf(f, "  %s", opt);
+	const char *w = text;
+	while (*w) {
+		const size_t len = strcspn(w, " ");
+		if (col >= COLUMN && col + 1 + (int)len > WIDTH) {
+			fprintf(f, "\n");
+			col = 0;
+		}
+		if (col < COLUMN)
+			col += fprintf(f, "%*s", COLUMN - col, "");
+		else
+			col += fprintf(f, " ");
+		col += fprintf(f, "%.*s", (int)len, w);
+		w += len;
+		while (*w == ' ')
+			w++;
+	}
+	fprintf(f, "\n");
+}
+
+/* The --help lines of every row of the table but those named in skip
+ * (NULL-terminated; rows a tool sweeps itself), then of the aliases:
+ * the option, its help, its range and default. */
+static inline void cli_params_help(FILE *f, const char *const *skip)
+{
+	fputs("Render parameters (the same names and values as GET "
+	      "/render?name=value;\n--name=value works too):\n",
+	      f);
+	for (int i = 0; i < cb_param_count(); i++) {
+		const cb_param *row = cb_param_at(i);
+		int skipped = 0;
+		for (int k = 0; skip && skip[k]; k++)
+			skipped |= strcmp(skip[k], row->name) == 0;
+		if (skipped)
+			continue;
+		char opt[64], range[400], text[600];
+		snprintf(opt, sizeof opt, row->bare ? "--%s [%s]" : "--%s %s",
+			 row->name, row->arg);
+		cb_param_range(row, range, sizeof range);
+		if (row->kind == CB_PARAM_PRESET) {
+			/* "a=1&b=2" as "a=1, b=2": words to wrap at */
+			int n = snprintf(text, sizeof text, "%s; 1 sets ",
+					 row->help);
+			for (const char *c = row->preset;
+			     *c && n < (int)sizeof text - 3; c++)
+				n += *c == '&' ? snprintf(text + n, 3, ", ")
+					       : snprintf(text + n, 2, "%c", *c);
+		} else
+			snprintf(text, sizeof text, "%s (%s; default %s)",
+				 row->help, range, row->def);
+		cli_help_line(f, opt, text);
+	}
+	fputs("Older spellings, still accepted:\n", f);
+	for (int i = 0; i < cb_param_alias_count(); i++) {
+		const cb_param_alias *a = cb_param_alias_at(i);
+		char opt[64], text[200];
+		snprintf(opt, sizeof opt, a->arg ? "--%s %s" : "--%s", a->name,
+			 a->arg ? a->arg : "");
+		cb_param_alias_describe(a, text, sizeof text);
+		cli_help_line(f, opt, text);
+	}
 }
 
 static inline double cli_now_ms(void)

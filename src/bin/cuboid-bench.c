@@ -11,44 +11,33 @@
 #include "cuboid_pool.h"
 
 static const char USAGE[] =
-    "usage: cuboid-bench --volume FILE|phantom:NAME:N [--size WxH]\n"
+    "usage: cuboid-bench --volume FILE|phantom:NAME:N [--w W --h H]\n"
     "                    [--frames K] [--threads N] [options]\n"
-    "  --frames K      timed frames per (algorithm, view), K >= 1\n"
-    "                  (default 5), after one warm-up frame each\n"
-    "  --threads LIST  threads rendering a frame, or a comma list of up to\n"
-    "                  4 counts to run side by side, interleaved like\n"
-    "                  --isa (default 1)\n"
-    "  --algos LIST    comma list of pixel,tiled,cuboid (default all)\n"
-    "  --views SET     all (26 axis/edge/corner directions + 6 oblique),\n"
-    "                  axis, oblique or quick (6 views) (default all)\n"
-    "  --interp I      nearest | linear (default nearest)\n"
-    "  --tf SPEC       transfer function (default grey)\n"
-    "  --cuboid XxYxZ  fixed cuboid size (default: a shape chosen per\n"
-    "                  frame, long along the view direction)\n"
-    "  --tile N        tiled order's tile side (default 8)\n"
-    "  --task-tile N   screen tile per thread task (default 64)\n"
-    "  --step D        sample distance in voxels (default 1)\n"
-    "  --cuboid-budget N voxels per cuboid when its shape follows the view\n"
-    "                  (default 131072; 0: the paper's fixed 128x8x8)\n"
-    "  --budget-list LIST comma list of up to 4 cuboid budgets to run\n"
-    "                  side by side, interleaved like --isa\n"
-    "  --compositing C front-to-back (default; early ray termination) or\n"
-    "                  back-to-front (the paper's)\n"
-    "  --termination A front to back: stop a ray at opacity A (default\n"
-    "                  0.99; 1 = never)\n"
-    "  --skip            empty-space skipping on (the image is the same)\n"
-    "  --no-skip         off (default: on per frame where it pays: 5 % or\n"
-    "                  more of the bricks empty)\n"
-    "  --skip-list LIST  comma list of auto,on,off: skip settings to run\n"
-    "                  side by side, interleaved like --isa\n"
-    "  --paper         the published algorithm: back to front, no\n"
-    "                  termination, 128x8x8 cuboids, scalar loop\n"
-    "  --scalar        the paper's scalar loop, one ray at a time\n"
-    "  --isa LIST      comma list of auto,scalar,avx2,avx512: sample loops\n"
-    "                  to run side by side, interleaved (default auto)\n"
-    "Prints one JSON object per (algo, isa, skip, threads, budget, view),\n"
-    "then a summary object per (isa, skip, threads, budget). At most 48\n"
-    "variants (isa x skip x threads x budget).\n";
+    "  --volume SPEC           as cuboid-render's\n"
+    "  --frames K              timed frames per (algorithm, view), K >= 1\n"
+    "                          (default 5), after one warm-up frame each\n"
+    "  --threads LIST          threads rendering a frame, or a comma list of\n"
+    "                          up to 4 counts to run side by side,\n"
+    "                          interleaved like --isa (default 1)\n"
+    "  --algos LIST            comma list of pixel,tiled,cuboid (default\n"
+    "                          all)\n"
+    "  --views SET             all (26 axis/edge/corner directions + 6\n"
+    "                          oblique), axis, oblique or quick (6 views)\n"
+    "                          (default all)\n"
+    "  --isa LIST              comma list of auto,scalar,avx2,avx512:\n"
+    "                          sample loops to run side by side,\n"
+    "                          interleaved (default auto; scalar with\n"
+    "                          --paper)\n"
+    "  --skip-list LIST        comma list of auto,on,off: skip settings to\n"
+    "                          run side by side, interleaved like --isa\n"
+    "  --budget-list LIST      comma list of up to 4 cuboid budgets to run\n"
+    "                          side by side, interleaved like --isa\n"
+    "  -h                      this text (also --help)\n";
+
+/* The render parameters the sweep sets itself: the views set az and el,
+ * --algos the traversal, --isa LIST the loop (this tool's own option of
+ * the same name, a list). */
+static const char *const SWEPT[] = {"az", "el", "algo", "isa", NULL};
 
 typedef struct view {
 	char name[16];
@@ -162,7 +151,7 @@ static void summary(const char *volume, const cb_volume *vol,
 int main(int argc, char **argv)
 {
 	const char *prog = "cuboid-bench";
-	const char *volume = NULL, *tf_spec = "grey", *views_set = "all";
+	const char *volume = NULL, *views_set = "all";
 	int frames = 5, threads[4] = {1}, nthr = 1;
 	int use[3] = {1, 1, 1};
 	cb_isa isas[4] = {CB_ISA_AUTO};
@@ -171,22 +160,21 @@ int main(int argc, char **argv)
 	int skips[3], nskip = 0;
 	/* cuboid budgets to run side by side; none given: p's alone */
 	int budgets[4], nbud = 0, budget_list = 0;
-	cb_render_params p;
-	cb_render_params_default(&p);
-	int paper = 0, scalar = 0;
+	int isa_list = 0;
+	cli_params cp = {0};
 	for (int i = 1; i < argc; i++) {
 		const char *a = argv[i];
 		if (!strcmp(a, "--help") || !strcmp(a, "-h")) {
 			fputs(USAGE, stdout);
+			cli_params_help(stdout, SWEPT);
+			fputs("Prints one JSON object per (algo, isa, skip, "
+			      "threads, budget, view), then a\nsummary object "
+			      "per (isa, skip, threads, budget). At most 48 "
+			      "variants\n(isa x skip x threads x budget).\n",
+			      stdout);
 			return 0;
 		} else if (!strcmp(a, "--volume")) {
 			volume = cli_value(prog, argc, argv, &i);
-		} else if (!strcmp(a, "--size")) {
-			int wh[2];
-			cli_dims(prog, a, cli_value(prog, argc, argv, &i), 2,
-				 wh);
-			p.camera.width = wh[0];
-			p.camera.height = wh[1];
 		} else if (!strcmp(a, "--frames")) {
 			frames = cli_int(
 			    prog, a, cli_value(prog, argc, argv, &i), 1, 10000);
@@ -213,6 +201,7 @@ int main(int argc, char **argv)
 			const char *v = cli_value(prog, argc, argv, &i);
 			char item[4][CLI_ITEM];
 			nisa = cli_list(prog, a, v, 4, item);
+			isa_list = 1;
 			for (int k = 0; k < nisa; k++) {
 				if (cb_isa_parse(item[k], &isas[k]))
 					cli_bad(prog, a, v,
@@ -230,26 +219,6 @@ int main(int argc, char **argv)
 			    strcmp(views_set, "quick"))
 				cli_bad(prog, a, views_set,
 					"expected all, axis, oblique or quick");
-		} else if (!strcmp(a, "--interp")) {
-			const char *v = cli_value(prog, argc, argv, &i);
-			if (cb_interp_parse(v, &p.interp))
-				cli_bad(prog, a, v,
-					"expected nearest or linear");
-		} else if (!strcmp(a, "--tf")) {
-			tf_spec = cli_value(prog, argc, argv, &i);
-		} else if (!strcmp(a, "--cuboid")) {
-			cli_dims(prog, a, cli_value(prog, argc, argv, &i), 3,
-				 p.cuboid);
-		} else if (!strcmp(a, "--tile")) {
-			p.tile = cli_int(
-			    prog, a, cli_value(prog, argc, argv, &i), 1, 4096);
-		} else if (!strcmp(a, "--task-tile")) {
-			p.task_tile = cli_int(
-			    prog, a, cli_value(prog, argc, argv, &i), 1, 4096);
-		} else if (!strcmp(a, "--cuboid-budget")) {
-			p.cuboid_budget =
-			    cli_int(prog, a, cli_value(prog, argc, argv, &i), 0,
-				    1 << 24);
 		} else if (!strcmp(a, "--budget-list")) {
 			const char *v = cli_value(prog, argc, argv, &i);
 			char item[4][CLI_ITEM];
@@ -258,18 +227,6 @@ int main(int argc, char **argv)
 			for (int k = 0; k < nbud; k++)
 				budgets[k] =
 				    cli_int(prog, a, item[k], 0, 1 << 24);
-		} else if (!strcmp(a, "--compositing")) {
-			const char *v = cli_value(prog, argc, argv, &i);
-			if (cb_compositing_parse(v, &p.compositing))
-				cli_bad(
-				    prog, a, v,
-				    "expected front-to-back or back-to-front");
-		} else if (!strcmp(a, "--termination")) {
-			p.termination = cli_double(
-			    prog, a, cli_value(prog, argc, argv, &i));
-			if (!(p.termination > 0 && p.termination <= 1))
-				cli_bad(prog, a, argv[i],
-					"expected an opacity in (0, 1]");
 		} else if (!strcmp(a, "--skip-list")) {
 			const char *v = cli_value(prog, argc, argv, &i);
 			char item[3][CLI_ITEM];
@@ -287,29 +244,27 @@ int main(int argc, char **argv)
 						"expected a list of "
 						"auto,on,off");
 			}
-		} else if (!strcmp(a, "--no-skip")) {
-			p.skip = 0;
-		} else if (!strcmp(a, "--skip")) {
-			p.skip = 1;
-		} else if (!strcmp(a, "--paper")) {
-			paper = 1;
-		} else if (!strcmp(a, "--scalar")) {
-			scalar = 1;
-		} else if (!strcmp(a, "--step")) {
-			p.sample_distance = cli_double(
-			    prog, a, cli_value(prog, argc, argv, &i));
+		} else if (cli_param(prog, argc, argv, &i, &cp)) {
+			const char *name = cp.names[cp.n - 1];
+			for (int k = 0; SWEPT[k]; k++)
+				if (!strcmp(name, SWEPT[k]))
+					cli_bad(prog, a, "",
+						"is set by the sweep (--views, "
+						"--algos, --isa LIST)");
 		} else {
 			cli_bad(prog, a, "", "unknown option");
 		}
 	}
 	if (!volume)
 		cli_bad(prog, "--volume", "", "is required");
-	if (paper)
-		cb_render_params_paper(&p);
-	/* the paper's loop (--paper, --scalar) in every variant of --isa, as
-	 * when it was a field of its own that won over isa */
-	for (int k = 0; k < nisa && (scalar || paper); k++)
-		isas[k] = CB_ISA_SCALAR;
+	cb_render_params p;
+	cb_render_params_default(&p);
+	cb_tf tf;
+	cli_params_apply(prog, &cp, &p, &tf);
+	/* Nothing given: the parameter's value alone (the paper preset's
+	 * scalar loop, or skip=off, or a cuboid_budget). */
+	if (!isa_list)
+		isas[0] = p.isa;
 	if (nskip == 0)
 		skips[nskip++] = p.skip;
 	if (nbud == 0)
@@ -323,10 +278,6 @@ int main(int argc, char **argv)
 		    prog, "--budget-list", "",
 		    "more than 48 variants (isa x skip x threads x budget)");
 	cb_error err;
-	cb_tf tf;
-	if (cb_tf_parse(tf_spec, &tf, &err))
-		cli_bad(prog, "--tf", tf_spec, err.message);
-	p.tf = &tf;
 	cb_volume *vol = NULL;
 	double t_load = cli_now_ms();
 	if (cb_volume_load(volume, NULL, &vol, &err)) {
@@ -340,12 +291,12 @@ int main(int argc, char **argv)
 		return 2;
 	}
 	/* every budget of the list by the library's own rule, before any
-	 * frame; a fixed shape (--cuboid, --paper) would ignore them all */
+	 * frame; a fixed shape (--cuboid) would ignore them all */
 	for (int k = 0; k < nbud && budget_list; k++) {
-		if (paper || p.cuboid[0] || p.cuboid[1] || p.cuboid[2])
+		if (p.cuboid[0] || p.cuboid[1] || p.cuboid[2])
 			cli_bad(prog, "--budget-list", "",
 				"has no effect with a fixed cuboid shape "
-				"(--cuboid or --paper)");
+				"(--cuboid)");
 		cb_render_params q = p;
 		q.cuboid_budget = budgets[k];
 		if (cb_render_params_check(vol, &q, &err))
