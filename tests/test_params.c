@@ -3,7 +3,13 @@
  * made from it: every row parses its default and its range ends and
  * refuses one past each end, garbage and unknown values with a message
  * naming it; the check agrees with the parser; the canonical form
- * round-trips and changes with every row; presets and aliases.
+ * round-trips and changes with every row; presets and aliases; then the
+ * outside: cuboid-render's and cuboid-bench's --help and what they accept,
+ * a real cuboidd's GET /params and /render, and the docs, all against the
+ * same table walk.
+ *
+ * The binaries are $BUILD/..., else next to this test's directory (as
+ * tests/test_server.c finds cuboidd).
  */
 #include <setjmp.h>
 #include <stdarg.h>
@@ -13,11 +19,28 @@
 #include <cmocka.h>
 
 #include "cuboid.h"
+#include "server/query.h"
 
+#include <cjson/cJSON.h>
+
+#include <arpa/inet.h>
+#include <fcntl.h>
+#include <libgen.h>
+#include <limits.h>
 #include <math.h>
+#include <netinet/in.h>
+#include <poll.h>
+#include <signal.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
+#include <sys/prctl.h>
+#include <sys/socket.h>
+#include <sys/stat.h>
+#include <sys/time.h>
+#include <sys/wait.h>
+#include <time.h>
+#include <unistd.h>
 
 /* ---- helpers --------------------------------------------------------- */
 
@@ -787,8 +810,477 @@ static void test_tf_format(void **state)
 	assert_int_equal(cb_tf_format(&t, text, sizeof text), -1);
 }
 
+/* ---- the outside: tools, server, docs -------------------------------- */
+
+static char g_build[900];
+
+static void find_build(void)
+{
+	const char *env = getenv("BUILD");
+	if (env) {
+		snprintf(g_build, sizeof g_build, "%s", env);
+		return;
+	}
+	char self[800];
+	ssize_t n = readlink("/proc/self/exe", self, sizeof self - 1);
+	assert_true(n > 0);
+	self[n] = '\0';
+	snprintf(g_build, sizeof g_build, "%s/..", dirname(self));
+}
+
+/* A list of names. */
+typedef struct names {
+	int n;
+	char v[128][32];
+} names;
+
+static int has(const names *s, const char *name)
+{
+	for (int i = 0; i < s->n; i++)
+		if (strcmp(s->v[i], name) == 0)
+			return 1;
+	return 0;
+}
+
+static void add(names *s, const char *name)
+{
+	assert_true(s->n < 128 && strlen(name) < sizeof s->v[0]);
+	if (!has(s, name))
+		snprintf(s->v[s->n++], sizeof s->v[0], "%s", name);
+}
+
+/* a and b hold the same names (what says which: the message). */
+static void same_names(const names *a, const names *b, const char *what)
+{
+	for (int i = 0; i < a->n; i++)
+		if (!has(b, a->v[i]))
+			fail_msg("%s: %s only on the left", what, a->v[i]);
+	for (int i = 0; i < b->n; i++)
+		if (!has(a, b->v[i]))
+			fail_msg("%s: %s only on the right", what, b->v[i]);
+}
+
+/* The options a tool's --help lists: each line "  --name ...". */
+static void help_names(const char *tool, names *out)
+{
+	char cmd[1100];
+	snprintf(cmd, sizeof cmd, "'%s/%s' --help", g_build, tool);
+	FILE *f = popen(cmd, "r");
+	assert_non_null(f);
+	char line[512];
+	out->n = 0;
+	while (fgets(line, sizeof line, f)) {
+		if (strncmp(line, "  --", 4) != 0)
+			continue;
+		char name[32];
+		size_t k = 0;
+		for (const char *c = line + 4;
+		     k + 1 < sizeof name && *c && !strchr(" =[\n", *c); c++)
+			name[k++] = *c;
+		name[k] = '\0';
+		add(out, name);
+	}
+	assert_int_equal(pclose(f), 0);
+}
+
+/* The table's walk: every row, and the aliases when asked. */
+static void table_names(names *out, int aliases, const char *const *but)
+{
+	out->n = 0;
+	for (int i = 0; i < cb_param_count(); i++) {
+		int skip = 0;
+		for (int k = 0; but && but[k]; k++)
+			skip |= strcmp(but[k], cb_param_at(i)->name) == 0;
+		if (!skip)
+			add(out, cb_param_at(i)->name);
+	}
+	for (int i = 0; aliases && i < cb_param_alias_count(); i++)
+		add(out, cb_param_alias_at(i)->name);
+}
+
+/* A value each name accepts: a row's default, an alias's from its
+ * target's (1 for a flag alias). */
+static void accepted_value(const char *name, char *buf, size_t len)
+{
+	const cb_param *row = cb_param_find(name);
+	if (row) {
+		snprintf(buf, len, "%s", row->def);
+		return;
+	}
+	const cb_param_alias *a = cb_param_alias_find(name);
+	assert_non_null(a);
+	if (a->on)
+		snprintf(buf, len, "1");
+	else if (a->target2)
+		snprintf(buf, len, "%sx%s", cb_param_find(a->target)->def,
+			 cb_param_find(a->target2)->def);
+	else
+		snprintf(buf, len, "%s", cb_param_find(a->target)->def);
+}
+
+/* Runs argv (argv[0] a path), output discarded; its exit status. */
+static int run(const char *const *argv)
+{
+	pid_t pid = fork();
+	assert_true(pid >= 0);
+	if (pid == 0) {
+		int fd = open("/dev/null", O_WRONLY);
+		if (fd >= 0) {
+			dup2(fd, STDOUT_FILENO);
+			dup2(fd, STDERR_FILENO);
+		}
+		execv(argv[0], (char *const *)argv);
+		_exit(127);
+	}
+	int st;
+	assert_int_equal(waitpid(pid, &st, 0), pid);
+	return WIFEXITED(st) ? WEXITSTATUS(st) : 128;
+}
+
+static void test_cli_names(void **state)
+{
+	(void)state;
+	find_build();
+	names help, want;
+	/* cuboid-render: every row and alias, and its own options */
+	help_names("cuboid-render", &help);
+	table_names(&want, 1, NULL);
+	static const char *const render_own[] = {"volume", "threads", "window",
+						 "repeat"};
+	for (size_t i = 0; i < 4; i++)
+		add(&want, render_own[i]);
+	same_names(&help, &want, "cuboid-render --help vs the table");
+	/* cuboid-bench: the rows but those its sweep sets, the aliases,
+	 * its own options (--isa among them, as a list) */
+	static const char *const swept[] = {"az", "el", "algo", "isa", NULL};
+	help_names("cuboid-bench", &help);
+	table_names(&want, 1, swept);
+	static const char *const bench_own[] = {
+	    "volume", "frames", "threads",   "algos",
+	    "views",  "isa",	"skip-list", "budget-list"};
+	for (size_t i = 0; i < 8; i++)
+		add(&want, bench_own[i]);
+	same_names(&help, &want, "cuboid-bench --help vs the table");
+
+	/* cuboid-render takes every name, as --name=V and --name V */
+	char tool[1000], out[64];
+	snprintf(tool, sizeof tool, "%s/cuboid-render", g_build);
+	snprintf(out, sizeof out, "/tmp/cuboid-test-params-%d.png",
+		 (int)getpid());
+	table_names(&want, 1, NULL);
+	for (int i = 0; i < want.n; i++) {
+		char opt[64], val[64], eq[160];
+		accepted_value(want.v[i], val, sizeof val);
+		snprintf(opt, sizeof opt, "--%s", want.v[i]);
+		snprintf(eq, sizeof eq, "--%s=%s", want.v[i], val);
+		const char *a1[] = {
+		    tool, "--volume", "phantom:shells:8", eq, "-o", out, NULL};
+		if (run(a1) != 0)
+			fail_msg("cuboid-render %s: refused", eq);
+		const char *a2[] = {tool, "--volume", "phantom:shells:8",
+				    opt,  val,	      "-o",
+				    out,  NULL};
+		if (run(a2) != 0)
+			fail_msg("cuboid-render %s %s: refused", opt, val);
+		/* one with a bare value also alone, even last */
+		const cb_param *row = cb_param_find(want.v[i]);
+		const cb_param_alias *al = cb_param_alias_find(want.v[i]);
+		if ((row && row->bare) || (al && al->on)) {
+			const char *a3[] = {
+			    tool, "--volume", "phantom:shells:8", "-o", out,
+			    opt,  NULL};
+			if (run(a3) != 0)
+				fail_msg("cuboid-render %s alone: refused",
+					 opt);
+		}
+	}
+	/* and refuses what the table refuses, with status 2 */
+	const char *bad1[] = {tool,	    "--volume", "phantom:shells:8",
+			      "--nosuch=1", "-o",	out,
+			      NULL};
+	assert_int_equal(run(bad1), 2);
+	const char *bad2[] = {tool,    "--volume", "phantom:shells:8",
+			      "--fov", "200",	   "-o",
+			      out,     NULL};
+	assert_int_equal(run(bad2), 2);
+	const char *bad3[] = {tool,  "--volume", "phantom:shells:8",
+			      "--w", "64",	 "--size",
+			      "8x8", "-o",	 out,
+			      NULL};
+	assert_int_equal(run(bad3), 2);
+	unlink(out);
+}
+
+/* ---- a real cuboidd -------------------------------------------------- */
+
+typedef struct srv {
+	pid_t pid;
+	int port;
+} srv;
+
+static char g_tmp[64];
+
+static void srv_start(srv *s)
+{
+	snprintf(g_tmp, sizeof g_tmp, "/tmp/cuboid-test-params.XXXXXX");
+	assert_non_null(mkdtemp(g_tmp));
+	/* one small volume: a bright 8^3 cube in a 16^3 box */
+	char path[PATH_MAX];
+	snprintf(path, sizeof path, "%s/box_16x16x16_uint8.raw", g_tmp);
+	FILE *f = fopen(path, "wb");
+	assert_non_null(f);
+	for (int z = 0; z < 16; z++)
+		for (int y = 0; y < 16; y++)
+			for (int x = 0; x < 16; x++)
+				fputc(x > 3 && x < 12 && y > 3 && y < 12 &&
+					      z > 3 && z < 12
+					  ? 200
+					  : 0,
+				      f);
+	fclose(f);
+	char bin[1000];
+	snprintf(bin, sizeof bin, "%s/cuboidd", g_build);
+	int out[2];
+	assert_int_equal(pipe(out), 0);
+	pid_t pid = fork();
+	assert_true(pid >= 0);
+	if (pid == 0) {
+		prctl(PR_SET_PDEATHSIG, SIGKILL);
+		dup2(out[1], STDOUT_FILENO);
+		int null = open("/dev/null", O_WRONLY);
+		if (null >= 0)
+			dup2(null, STDERR_FILENO);
+		close(out[0]);
+		close(out[1]);
+		execl(bin, bin, "--port", "0", "--volumes", g_tmp, "--web",
+		      "/nonexistent", "--quiet", "--threads", "1",
+		      (char *)NULL);
+		_exit(127);
+	}
+	close(out[1]);
+	char line[256];
+	size_t n = 0;
+	struct pollfd pfd = {.fd = out[0], .events = POLLIN};
+	while (n < sizeof line - 1 && poll(&pfd, 1, 10000) > 0 &&
+	       read(out[0], line + n, 1) == 1 && line[n] != '\n')
+		n++;
+	line[n] = '\0';
+	close(out[0]);
+	s->pid = pid;
+	const char *colon = strrchr(line, ':');
+	s->port = strstr(line, "listening on") && colon ? atoi(colon + 1) : 0;
+	if (s->port <= 0) {
+		kill(pid, SIGKILL);
+		waitpid(pid, NULL, 0);
+		fail_msg("cuboidd did not start: '%s'", line);
+	}
+}
+
+static void srv_stop(srv *s)
+{
+	kill(s->pid, SIGTERM);
+	int st = 0;
+	for (int i = 0; i < 1000; i++) {
+		if (waitpid(s->pid, &st, WNOHANG) == s->pid)
+			break;
+		struct timespec ts = {0, 10000000};
+		nanosleep(&ts, NULL);
+		if (i == 999) {
+			kill(s->pid, SIGKILL);
+			waitpid(s->pid, &st, 0);
+		}
+	}
+	char cmd[128];
+	snprintf(cmd, sizeof cmd, "rm -rf '%s'", g_tmp);
+	assert_int_equal(system(cmd), 0);
+	assert_true(WIFEXITED(st) && WEXITSTATUS(st) == 0);
+}
+
+/* GET target on a new connection (Connection: close); the status, and
+ * the body (malloc'd, NUL-terminated) in *body. */
+static int get(int port, const char *target, char **body)
+{
+	int fd = socket(AF_INET, SOCK_STREAM, 0);
+	assert_true(fd >= 0);
+	struct timeval tv = {30, 0};
+	setsockopt(fd, SOL_SOCKET, SO_RCVTIMEO, &tv, sizeof tv);
+	struct sockaddr_in a = {.sin_family = AF_INET,
+				.sin_port = htons((uint16_t)port)};
+	inet_pton(AF_INET, "127.0.0.1", &a.sin_addr);
+	assert_int_equal(connect(fd, (struct sockaddr *)&a, sizeof a), 0);
+	char req[2048];
+	int n = snprintf(req, sizeof req,
+			 "GET %s HTTP/1.1\r\nHost: 127.0.0.1\r\nConnection: "
+			 "close\r\n\r\n",
+			 target);
+	assert_true(n > 0 && (size_t)n < sizeof req);
+	assert_int_equal(send(fd, req, (size_t)n, MSG_NOSIGNAL), n);
+	size_t cap = 1 << 16, len = 0;
+	char *buf = malloc(cap);
+	assert_non_null(buf);
+	for (;;) {
+		if (len + 1 == cap) {
+			char *nb = realloc(buf, cap *= 2);
+			assert_non_null(nb);
+			buf = nb;
+		}
+		ssize_t got = recv(fd, buf + len, cap - len - 1, 0);
+		if (got <= 0)
+			break;
+		len += (size_t)got;
+	}
+	close(fd);
+	buf[len] = '\0';
+	int status = len > 12 ? atoi(buf + 9) : 0;
+	char *sep = strstr(buf, "\r\n\r\n");
+	*body = strdup(sep ? sep + 4 : "");
+	assert_non_null(*body);
+	free(buf);
+	return status;
+}
+
+static void test_http_params(void **state)
+{
+	(void)state;
+	find_build();
+	srv s;
+	srv_start(&s);
+	char *body;
+	assert_int_equal(get(s.port, "/params", &body), 200);
+	cJSON *j = cJSON_Parse(body);
+	free(body);
+	assert_non_null(j);
+	/* GET /params is the table: every row with its kind, default,
+	 * range and help, then the request's own rows, then the aliases */
+	names got, want;
+	got.n = 0;
+	cJSON *params = cJSON_GetObjectItem(j, "params"), *o;
+	assert_true(cJSON_IsArray(params));
+	int request_rows = 0;
+	for (o = params->child; o; o = o->next) {
+		const char *name =
+		    cJSON_GetStringValue(cJSON_GetObjectItem(o, "name"));
+		const char *scope =
+		    cJSON_GetStringValue(cJSON_GetObjectItem(o, "scope"));
+		assert_non_null(name);
+		assert_non_null(scope);
+		assert_non_null(
+		    cJSON_GetStringValue(cJSON_GetObjectItem(o, "help")));
+		const char *def =
+		    cJSON_GetStringValue(cJSON_GetObjectItem(o, "default"));
+		const char *kind =
+		    cJSON_GetStringValue(cJSON_GetObjectItem(o, "kind"));
+		assert_non_null(def);
+		assert_non_null(kind);
+		if (strcmp(scope, "request") == 0) {
+			request_rows++;
+			continue;
+		}
+		assert_string_equal(scope, "render");
+		add(&got, name);
+		const cb_param *row = cb_param_find(name);
+		assert_non_null(row);
+		assert_string_equal(def, row->def);
+		assert_string_equal(kind, cb_param_kind_name(row->kind));
+		if (row->kind == CB_PARAM_NUMBER ||
+		    row->kind == CB_PARAM_INTEGER) {
+			assert_true(cJSON_GetNumberValue(cJSON_GetObjectItem(
+					o, "min")) == row->min);
+			assert_true(cJSON_GetNumberValue(cJSON_GetObjectItem(
+					o, "max")) == row->max);
+		}
+		if (row->kind == CB_PARAM_ENUM) {
+			cJSON *vals = cJSON_GetObjectItem(o, "values"), *v;
+			int k = 0;
+			for (v = vals ? vals->child : NULL; v; v = v->next) {
+				while (row->values[k].alias)
+					k++;
+				assert_string_equal(cJSON_GetStringValue(v),
+						    row->values[k++].name);
+			}
+		}
+	}
+	assert_int_equal(request_rows, render_query_param_count());
+	table_names(&want, 0, NULL);
+	same_names(&got, &want, "GET /params vs the table");
+	got.n = 0;
+	/* (plain loops: cppcheck cannot see cJSON_ArrayForEach) */
+	cJSON *aliases = cJSON_GetObjectItem(j, "aliases");
+	assert_true(cJSON_IsArray(aliases));
+	for (o = aliases->child; o; o = o->next)
+		add(&got, cJSON_GetStringValue(cJSON_GetObjectItem(o, "name")));
+	want.n = 0;
+	for (int i = 0; i < cb_param_alias_count(); i++)
+		add(&want, cb_param_alias_at(i)->name);
+	same_names(&got, &want, "GET /params aliases vs the table");
+	cJSON_Delete(j);
+
+	/* /render takes every name the CLI takes (the same walk) */
+	table_names(&want, 1, NULL);
+	for (int i = 0; i < want.n; i++) {
+		char val[64], target[256];
+		accepted_value(want.v[i], val, sizeof val);
+		snprintf(target, sizeof target, "/render?%s=%s", want.v[i],
+			 val);
+		int st = get(s.port, target, &body);
+		if (st != 200)
+			fail_msg("%s: %d %s", target, st, body);
+		free(body);
+	}
+	/* and refuses the same way, naming the parameter */
+	assert_int_equal(get(s.port, "/render?nosuch=1", &body), 400);
+	assert_non_null(strstr(body, "nosuch"));
+	free(body);
+	assert_int_equal(get(s.port, "/render?fov=200", &body), 400);
+	assert_non_null(strstr(body, "fov:"));
+	assert_non_null(strstr(body, "1..160"));
+	free(body);
+	assert_int_equal(get(s.port, "/params?x=1", &body), 400);
+	free(body);
+	srv_stop(&s);
+}
+
+/* The docs list every parameter: README.md each row as --name, and
+ * docs/SERVER.md each row, alias and request parameter in its /render
+ * table ("| `name` |"). */
+static void test_docs(void **state)
+{
+	(void)state;
+	find_build();
+	const char *docs[] = {"README.md", "docs/SERVER.md"};
+	for (int d = 0; d < 2; d++) {
+		char path[1100];
+		snprintf(path, sizeof path, "%s/../%s", g_build, docs[d]);
+		FILE *f = fopen(path, "r");
+		if (!f) {
+			print_message("[  SKIPPED ] %s not found\n", path);
+			continue;
+		}
+		static char text[1 << 18];
+		size_t n = fread(text, 1, sizeof text - 1, f);
+		text[n] = '\0';
+		fclose(f);
+		names all;
+		table_names(&all, 1, NULL);
+		for (int i = 0; d == 1 && i < render_query_param_count(); i++)
+			add(&all, render_query_param_at(i)->name);
+		for (int i = 0; i < all.n; i++) {
+			char want[64];
+			if (d == 0)
+				snprintf(want, sizeof want, "`--%s", all.v[i]);
+			else
+				snprintf(want, sizeof want, "| `%s` |",
+					 all.v[i]);
+			if (!strstr(text, want))
+				fail_msg("%s does not list %s", docs[d], want);
+		}
+	}
+}
+
 int main(void)
 {
+	/* a server or tool that dies must not kill the test with SIGPIPE */
+	signal(SIGPIPE, SIG_IGN);
 	const struct CMUnitTest tests[] = {
 	    cmocka_unit_test(test_rows_well_formed),
 	    cmocka_unit_test(test_every_old_name_known),
@@ -801,6 +1293,9 @@ int main(void)
 	    cmocka_unit_test(test_presets_and_aliases),
 	    cmocka_unit_test(test_set_list_repeats),
 	    cmocka_unit_test(test_tf_format),
+	    cmocka_unit_test(test_cli_names),
+	    cmocka_unit_test(test_http_params),
+	    cmocka_unit_test(test_docs),
 	};
 	return cmocka_run_group_tests(tests, NULL, NULL);
 }
