@@ -279,7 +279,7 @@ static void test_query_library_params(void **state)
 	assert_int_equal(rq.params.compositing, d.compositing);
 	assert_true(rq.params.termination == d.termination);
 	assert_int_equal(rq.params.skip, d.skip);
-	assert_int_equal(rq.params.scalar, d.scalar);
+	assert_int_equal(rq.params.isa, d.isa);
 	assert_int_equal(rq.params.cuboid_budget, d.cuboid_budget);
 
 	assert_int_equal(qparse("compositing=back-to-front&termination=0.5&"
@@ -290,7 +290,7 @@ static void test_query_library_params(void **state)
 	assert_int_equal(rq.params.compositing, CB_BACK_TO_FRONT);
 	assert_true(rq.params.termination == 0.5);
 	assert_int_equal(rq.params.skip, 1);
-	assert_int_equal(rq.params.scalar, 1);
+	assert_int_equal(rq.params.isa, CB_ISA_SCALAR);
 	assert_int_equal(rq.params.cuboid[0], 64);
 	assert_int_equal(rq.params.cuboid[1], 16);
 	assert_int_equal(rq.params.cuboid[2], 8);
@@ -307,13 +307,13 @@ static void test_query_library_params(void **state)
 	assert_int_equal(rq.params.compositing, p.compositing);
 	assert_true(rq.params.termination == p.termination);
 	assert_int_equal(rq.params.skip, p.skip);
-	assert_int_equal(rq.params.scalar, p.scalar);
+	assert_int_equal(rq.params.isa, p.isa);
 	assert_int_equal(rq.params.cuboid_budget, p.cuboid_budget);
 	assert_int_equal(
 	    qparse("compositing=front-to-back&paper=1", &rq, err, sizeof err),
 	    0);
 	assert_int_equal(rq.params.compositing, CB_FRONT_TO_BACK);
-	assert_int_equal(rq.params.scalar, 1);
+	assert_int_equal(rq.params.isa, CB_ISA_SCALAR);
 	assert_int_equal(qparse("paper=0", &rq, err, sizeof err), 0);
 	assert_int_equal(rq.params.compositing, d.compositing);
 
