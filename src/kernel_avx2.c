@@ -309,7 +309,8 @@ static AVX2 int exit_steps8(__m256i in, __m256 x, __m256 y, __m256 z, __m256 rx,
 		const __m256 d =
 		    _mm256_blendv_ps(_mm256_sub_ps(hi[a], q[a]),
 				     _mm256_sub_ps(q[a], lo[a]), down);
-		const __m256 s = _mm256_div_ps(d, _mm256_andnot_ps(sign, r[a]));
+		const __m256 s = _mm256_mul_ps(
+		    d, _mm256_rcp_ps(_mm256_andnot_ps(sign, r[a])));
 		k = _mm256_blendv_ps(k, _mm256_min_ps(k, s), moves);
 	}
 	_Alignas(32) int32_t steps[8], mask[8];

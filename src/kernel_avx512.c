@@ -275,7 +275,9 @@ static AVX512 __mmask16 in_box16(__mmask16 go, __m512 x, __m512 y, __m512 z,
  * An estimate of how many samples the lanes of in (whose position (x, y,
  * z) lies in the box [lo, hi)) still take inside it: the most, over the
  * lanes, of the samples to the plane each leaves through, plus one. Only
- * a stopping point: the loop checks the box again when they are taken.
+ * a stopping point: the loop checks the box again when they are taken, so
+ * an approximate reciprocal does (and a division costs more than the
+ * rest).
  */
 static AVX512 int exit_steps16(__mmask16 in, __m512 x, __m512 y, __m512 z,
 			       __m512 rx, __m512 ry, __m512 rz,
@@ -291,8 +293,9 @@ static AVX512 int exit_steps16(__mmask16 in, __m512 x, __m512 y, __m512 z,
 		const __mmask16 up = _mm512_cmp_ps_mask(r[a], zero, _CMP_LT_OQ);
 		const __m512 d = _mm512_mask_sub_ps(_mm512_sub_ps(hi[a], q[a]),
 						    down, q[a], lo[a]);
-		k = _mm512_mask_min_ps(k, down | up, k,
-				       _mm512_div_ps(d, _mm512_abs_ps(r[a])));
+		k = _mm512_mask_min_ps(
+		    k, down | up, k,
+		    _mm512_mul_ps(d, _mm512_rcp14_ps(_mm512_abs_ps(r[a]))));
 	}
 	const __m512i steps =
 	    _mm512_add_epi32(_mm512_cvttps_epi32(k), _mm512_set1_epi32(1));
