@@ -23,7 +23,9 @@ def variants(lines):
         if d.get("summary"):
             volume, interp = d.get("volume"), d.get("interp")
             continue
-        key = (d.get("isa"), d.get("threads"), d.get("budget"), d.get("skip"))
+        # the loop is a column, not part of the key: at 2 GiB and more
+        # only cuboid order runs the vector loops (its isa is shown)
+        key = (d.get("threads"), d.get("budget"), d.get("skip"))
         rows[key].setdefault(d["view"], {})[d["algo"]] = d
         if key not in order:
             order.append(key)
@@ -43,7 +45,11 @@ def main(paths):
 def table(f):
     """One run's rows (one cuboid-bench invocation)."""
     volume, interp, vs = variants(l for l in f if l.startswith("{"))
-    for (isa, threads, budget, skip), views in vs:
+    for (threads, budget, skip), views in vs:
+        isas = {a: r.get("isa") for v in views.values() for a, r in v.items()}
+        isa = isas.get("cuboid", "?")
+        if isas.get("tiled") != isa:
+            isa += f" (tiled: {isas.get('tiled')})"
         ratios = []
         lanes, per = [], []
         for view, algos in views.items():

@@ -363,6 +363,12 @@ typedef struct cb_render_params {
 				      (cb_render_stats.lane_samples), which
 				      costs a little time; benchmarks count
 				      in untimed frames */
+	int offset_window;	   /* a diagnostic: > 0 makes cuboid order's
+				      AVX-512 visits count voxel offsets from
+				      each cuboid's corner, for samples within
+				      this many slices of it, as they do by
+				      themselves for volumes of 2 GiB or more
+				      (tests use it on small volumes) */
 	cb_isa isa; /* sample loop (auto); CB_ISA_SCALAR is the paper's
 		       one ray at a time; one the CPU lacks is
 		       CB_E_INVALID */

@@ -164,7 +164,9 @@ void cb__cuboid_tile_packets(const cuboid_frame *cf, const tile_rect *t,
 	/* Rays that wait at the edge of a cuboid that is never visited (all
 	 * its bricks empty, at the end of their path) leap over the empty
 	 * space here, several at a time. */
-	if (cf->culled)
+	if (cf->culled && !f->rel_window) /* (its group loop counts offsets
+					     from the origin; else the sweep
+					     below leaps them, one by one) */
 		finish_empty(f, rs, packets * 16, st);
 	/* Store the pixels; safety sweep: complete any ray the cuboid pass
 	 * left unfinished (after trailing empty space, which is no

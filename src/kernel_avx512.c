@@ -74,11 +74,22 @@ static AVX512 lanes16 load_entries16(const cb__rgbt *table, const int32_t *ent)
 	return e;
 }
 
+/* Where voxel offsets count from: f->origin (rb NULL), or, in a cuboid
+ * visit of a volume too large for 32-bit offsets from the origin, the
+ * box's corner lo (f->rel_window; docs/DESIGN.md, Vector kernels). */
+typedef struct rel_base16 {
+	const uint8_t *origin; /* voxel lo */
+	__m512i lx, ly, lz;
+} rel_base16;
+
 /* Table entries of one sample of each lane in go at (x, y, z); the other
- * lanes read voxel 0 and get entry 0, which the caller masks out. */
+ * lanes read voxel 0 (of rb's origin) and get entry 0, which the caller
+ * masks out. */
 static AVX512 lanes16 classify16(const cb__frame *f, cb_interp interp, __m512 x,
-				 __m512 y, __m512 z, __mmask16 go)
+				 __m512 y, __m512 z, __mmask16 go,
+				 const rel_base16 *rb)
 {
+	const uint8_t *origin = rb ? rb->origin : f->origin;
 	const __m512i pitch_y = _mm512_set1_epi32((int)f->pitch_y),
 		      pitch_z = _mm512_set1_epi32((int)f->pitch_z);
 	_Alignas(64) int32_t ent[16];
@@ -87,12 +98,17 @@ static AVX512 lanes16 classify16(const cb__frame *f, cb_interp interp, __m512 x,
 		const __m512 ux = _mm512_add_ps(x, half),
 			     uy = _mm512_add_ps(y, half),
 			     uz = _mm512_add_ps(z, half);
-		const __m512i ix = _mm512_cvttps_epi32(ux),
-			      iy = _mm512_cvttps_epi32(uy),
-			      iz = _mm512_cvttps_epi32(uz);
+		__m512i ix = _mm512_cvttps_epi32(ux),
+			iy = _mm512_cvttps_epi32(uy),
+			iz = _mm512_cvttps_epi32(uz);
 		const __m512 fx = _mm512_sub_ps(ux, _mm512_cvtepi32_ps(ix)),
 			     fy = _mm512_sub_ps(uy, _mm512_cvtepi32_ps(iy)),
 			     fz = _mm512_sub_ps(uz, _mm512_cvtepi32_ps(iz));
+		if (rb) {
+			ix = _mm512_sub_epi32(ix, rb->lx);
+			iy = _mm512_sub_epi32(iy, rb->ly);
+			iz = _mm512_sub_epi32(iz, rb->lz);
+		}
 		const __m512i idx = _mm512_maskz_add_epi32(
 		    go, ix,
 		    _mm512_add_epi32(_mm512_mullo_epi32(iy, pitch_y),
@@ -100,7 +116,7 @@ static AVX512 lanes16 classify16(const cb__frame *f, cb_interp interp, __m512 x,
 		/* Four gathers of a voxel and its +x neighbour (the low two
 		 * bytes of each dword; the storage has slack after its last
 		 * row for the two bytes beyond). */
-		const uint8_t *b = f->origin - 1 - f->pitch_y - f->pitch_z;
+		const uint8_t *b = origin - 1 - f->pitch_y - f->pitch_z;
 		const __m512i zero = _mm512_setzero_si512();
 		const __m512i w00 =
 		    _mm512_mask_i32gather_epi32(zero, go, idx, b, 1);
@@ -130,14 +146,21 @@ static AVX512 lanes16 classify16(const cb__frame *f, cb_interp interp, __m512 x,
 				  half));
 		_mm512_store_si512(ent, e);
 	} else {
+		__m512i ix = _mm512_cvttps_epi32(x),
+			iy = _mm512_cvttps_epi32(y),
+			iz = _mm512_cvttps_epi32(z);
+		if (rb) {
+			ix = _mm512_sub_epi32(ix, rb->lx);
+			iy = _mm512_sub_epi32(iy, rb->ly);
+			iz = _mm512_sub_epi32(iz, rb->lz);
+		}
 		const __m512i idx = _mm512_maskz_add_epi32(
-		    go, _mm512_cvttps_epi32(x),
-		    _mm512_add_epi32(
-			_mm512_mullo_epi32(_mm512_cvttps_epi32(y), pitch_y),
-			_mm512_mullo_epi32(_mm512_cvttps_epi32(z), pitch_z)));
+		    go, ix,
+		    _mm512_add_epi32(_mm512_mullo_epi32(iy, pitch_y),
+				     _mm512_mullo_epi32(iz, pitch_z)));
 		_Alignas(64) int32_t off[16];
 		_mm512_store_si512(off, idx);
-		const uint8_t *o = f->origin;
+		const uint8_t *o = origin;
 		/* unrolled: the loop overhead is half of each load */
 #pragma GCC unroll 16
 		for (int k = 0; k < 16; k++)
@@ -302,6 +325,15 @@ static AVX512 int exit_steps16(__mmask16 in, __m512 x, __m512 y, __m512 z,
 	return _mm512_mask_reduce_max_epi32(in, steps);
 }
 
+/* Lanes of go whose z lies in [lo, hi): the window in which offsets from
+ * a relative base fit 32 bits. */
+static AVX512 __mmask16 in_window16(__mmask16 go, __m512 z, __m512 lo,
+				    __m512 hi)
+{
+	go = _mm512_mask_cmp_ps_mask(go, z, lo, _CMP_GE_OQ);
+	return _mm512_mask_cmp_ps_mask(go, z, hi, _CMP_LT_OQ);
+}
+
 /* Positions of sample n of the 16 rays (p, r). */
 static AVX512 void pos16(__m512i n, __m512 px, __m512 py, __m512 pz, __m512 rx,
 			 __m512 ry, __m512 rz, __m512 *x, __m512 *y, __m512 *z)
@@ -330,8 +362,9 @@ static AVX512 void pos16(__m512i n, __m512 px, __m512 py, __m512 pz, __m512 rx,
  */
 static AVX512 unsigned march16(const cb__frame *f, cb_interp interp,
 			       cb__mode mode, int leap, int box, int count,
-			       cb__rays *rs, int i0, unsigned lane_mask,
-			       const float *bx, cb__box_stats *bs)
+			       int rel, cb__rays *rs, int i0,
+			       unsigned lane_mask, const float *bx,
+			       cb__box_stats *bs)
 {
 	const __mmask16 mine = (__mmask16)lane_mask;
 	__m512i n = _mm512_maskz_loadu_epi32(mine, rs->n + i0);
@@ -349,18 +382,38 @@ static AVX512 unsigned march16(const cb__frame *f, cb_interp interp,
 	const __m512i one = _mm512_set1_epi32(1);
 	long long leapt = 0;
 	__m512 lo[3], hi[3];
+	rel_base16 rb; /* rel: offsets from the box's corner */
+	__m512 win_lo = _mm512_setzero_ps(), win_hi = win_lo;
 	if (box) {
 		for (int a = 0; a < 3; a++) {
 			lo[a] = _mm512_set1_ps(bx[a]);
 			hi[a] = _mm512_set1_ps(bx[3 + a]);
+		}
+		if (rel) {
+			/* offsets from the box's corner, its z halfway (the
+			 * frame keeps boxes under 2 rel_window slices tall,
+			 * so the window holds the box) */
+			const int lx = (int)bx[0], ly = (int)bx[1],
+				  lz = ((int)bx[2] + (int)bx[5]) / 2;
+			rb.origin = f->origin + lx +
+				    (ptrdiff_t)ly * f->pitch_y +
+				    (ptrdiff_t)lz * f->pitch_z;
+			rb.lx = _mm512_set1_epi32(lx);
+			rb.ly = _mm512_set1_epi32(ly);
+			rb.lz = _mm512_set1_epi32(lz);
+			win_lo = _mm512_set1_ps((float)(lz - f->rel_window));
+			win_hi = _mm512_set1_ps((float)(lz + f->rel_window));
 		}
 		__m512 x, y, z;
 		pos16(n, px, py, pz, rx, ry, rz, &x, &y, &z);
 		__mmask16 in = in_box16(go, x, y, z, lo, hi);
 		/* Lanes out of the box march along with those in it, leaping
 		 * in the loop; if none is in it, those in empty space leap
-		 * first (the comment above says why). */
-		__mmask16 wait = in ? 0 : go;
+		 * first (the comment above says why). With offsets from the
+		 * box, lanes beyond its window do not march along, so those
+		 * in empty space leap here at every visit: otherwise one
+		 * could wait in a never-visited cuboid for good. */
+		__mmask16 wait = rel ? go & (__mmask16)~in : in ? 0 : go;
 		if (leap && wait) {
 			const __m512i n_before = n;
 			for (;;) {
@@ -384,6 +437,8 @@ static AVX512 unsigned march16(const cb__frame *f, cb_interp interp,
 			rs->leapt += leapt;
 			leapt = 0;
 		}
+		if (rel) /* the box lies in the window */
+			go = in_window16(go, z, win_lo, win_hi);
 		if (!in)
 			return _mm512_mask_cmpgt_epi32_mask(mine, end, n);
 		bs->entered += __builtin_popcount(go);
@@ -400,6 +455,12 @@ static AVX512 unsigned march16(const cb__frame *f, cb_interp interp,
 	for (;;) {
 		__m512 x, y, z;
 		pos16(n, px, py, pz, rx, ry, rz, &x, &y, &z);
+		if (rel) { /* a lane that leaves the window waits */
+			go = in_window16(go, z, win_lo, win_hi);
+			live = go & (__mmask16)~dead;
+			if (!live)
+				break;
+		}
 		if (box && budget-- == 0) {
 			/* The packet marches in step while any of its live
 			 * rays is in the box: the others go on beyond it
@@ -418,7 +479,8 @@ static AVX512 unsigned march16(const cb__frame *f, cb_interp interp,
 			    (__mmask16)~leap16(f, x, y, z, px, py, pz, rx, ry,
 					       rz, &n, end, go, &leapt, &idle);
 		if (work) {
-			const lanes16 e = classify16(f, interp, x, y, z, work);
+			const lanes16 e = classify16(f, interp, x, y, z, work,
+						     rel ? &rb : NULL);
 			dead |= composite16(&c, &e, mode, t_min, live & work);
 			if (count) /* lanes that composited, counted per lane */
 				composited = _mm512_mask_add_epi32(
@@ -447,28 +509,27 @@ static AVX512 unsigned march16(const cb__frame *f, cb_interp interp,
 	return _mm512_mask_cmpgt_epi32_mask(mine, end, n);
 }
 
-/* One specialised loop per (interp, compositing, leap), chosen per call. */
+/* One specialised loop per (interp, compositing, leap), chosen per call;
+ * the box loops also per (counting lanes, offsets from the box). */
+#define BOX_VARIANT(KIND, NAME, INTERP, MODE, LEAP, COUNT, REL)                \
+	__attribute__((TARGET_AVX512)) static unsigned KIND##_##NAME(          \
+	    const cb__frame *f, cb__rays *rs, int i0, const float *box,        \
+	    cb__box_stats *bs)                                                 \
+	{                                                                      \
+		return march16(f, INTERP, MODE, LEAP, 1, COUNT, REL, rs, i0,   \
+			       0xffff, box, bs);                               \
+	}
 #define VARIANTS(NAME, INTERP, MODE, LEAP)                                     \
 	__attribute__((TARGET_AVX512)) static void march16_##NAME(             \
 	    const cb__frame *f, cb__rays *rs, int i0, unsigned mask)           \
 	{                                                                      \
-		march16(f, INTERP, MODE, LEAP, 0, 0, rs, i0, mask, NULL,       \
+		march16(f, INTERP, MODE, LEAP, 0, 0, 0, rs, i0, mask, NULL,    \
 			NULL);                                                 \
 	}                                                                      \
-	__attribute__((TARGET_AVX512)) static unsigned box16_##NAME(           \
-	    const cb__frame *f, cb__rays *rs, int i0, const float *box,        \
-	    cb__box_stats *bs)                                                 \
-	{                                                                      \
-		return march16(f, INTERP, MODE, LEAP, 1, 0, rs, i0, 0xffff,    \
-			       box, bs);                                       \
-	}                                                                      \
-	__attribute__((TARGET_AVX512)) static unsigned count16_##NAME(         \
-	    const cb__frame *f, cb__rays *rs, int i0, const float *box,        \
-	    cb__box_stats *bs)                                                 \
-	{                                                                      \
-		return march16(f, INTERP, MODE, LEAP, 1, 1, rs, i0, 0xffff,    \
-			       box, bs);                                       \
-	}
+	BOX_VARIANT(box16, NAME, INTERP, MODE, LEAP, 0, 0)                     \
+	BOX_VARIANT(count16, NAME, INTERP, MODE, LEAP, 1, 0)                   \
+	BOX_VARIANT(rel16, NAME, INTERP, MODE, LEAP, 0, 1)                     \
+	BOX_VARIANT(relcount16, NAME, INTERP, MODE, LEAP, 1, 1)
 CB__KERNEL_VARIANTS(VARIANTS)
 
 void cb__march16_avx512(const cb__frame *f, cb__rays *rs, int i0, unsigned mask)
@@ -479,9 +540,12 @@ void cb__march16_avx512(const cb__frame *f, cb__rays *rs, int i0, unsigned mask)
 unsigned cb__march_box16_avx512(const cb__frame *f, cb__rays *rs, int i0,
 				const float box[6], cb__box_stats *bs)
 {
-	if (f->count_lanes)
-		return CB__KERNEL_PICK(f, count16)(f, rs, i0, box, bs);
-	return CB__KERNEL_PICK(f, box16)(f, rs, i0, box, bs);
+	if (f->rel_window)
+		return f->count_lanes
+			   ? CB__KERNEL_PICK(f, relcount16)(f, rs, i0, box, bs)
+			   : CB__KERNEL_PICK(f, rel16)(f, rs, i0, box, bs);
+	return f->count_lanes ? CB__KERNEL_PICK(f, count16)(f, rs, i0, box, bs)
+			      : CB__KERNEL_PICK(f, box16)(f, rs, i0, box, bs);
 }
 
 __attribute__((TARGET_AVX512)) void

@@ -30,6 +30,15 @@ int cb_isa_available(cb_isa isa)
 	return 0;
 }
 
+/* Whether p's frames of vol take cuboid order's AVX-512 visits with
+ * voxel offsets from each cuboid's corner: the volume is too large for
+ * 32-bit offsets from its origin (or a test asks for it). */
+static int relative_offsets(const cb_volume *vol, const cb_render_params *p)
+{
+	return p->algo == CB_ALGO_CUBOID &&
+	       (p->offset_window > 0 || !cb__kernel_offsets_fit(vol));
+}
+
 /* The loop a frame of vol runs with p (checked by cb_render_params_check:
  * an explicit vector loop is usable). */
 static cb_isa frame_isa(const cb_volume *vol, const cb_render_params *p)
@@ -38,9 +47,23 @@ static cb_isa frame_isa(const cb_volume *vol, const cb_render_params *p)
 		return CB_ISA_SCALAR;
 	if (p->isa != CB_ISA_AUTO)
 		return p->isa;
-	if (AUTO_PREFERS_AVX512 && cb__kernel_avx512_usable(vol))
+	if (AUTO_PREFERS_AVX512 &&
+	    cb__kernel_avx512_usable(relative_offsets(vol, p) ? NULL : vol))
 		return CB_ISA_AVX512;
 	return cb__kernel_avx2_usable(vol) ? CB_ISA_AVX2 : CB_ISA_SCALAR;
+}
+
+/* Slices either side of a cuboid's corner within which voxel offsets from
+ * it fit 32 bits, with room for the trilinear neighbours and a gather's
+ * dword. */
+static int offset_window(const cb_volume *vol, const cb_render_params *p)
+{
+	if (p->offset_window > 0)
+		return p->offset_window;
+	const double room = 2147483648.0 - 4096.0 - (vol->dims[0] + 2.0) -
+			    (vol->dims[1] + 2.0) * (double)vol->pitch_y;
+	const double slices = room / (double)vol->pitch_z - 2.0;
+	return slices < 1.0 ? 1 : (int)slices;
 }
 
 int cb_render_params_check(const cb_volume *vol, const cb_render_params *p,
@@ -65,11 +88,15 @@ int cb_render_params_check(const cb_volume *vol, const cb_render_params *p,
 			    err, CB_E_INVALID, "isa: this CPU has no %s",
 			    p->isa == CB_ISA_AVX2 ? "AVX2"
 						  : "AVX-512F/BW/DQ/VL");
-		if (!cb__kernel_offsets_fit(vol))
+		if (!cb__kernel_offsets_fit(vol) &&
+		    !(p->isa == CB_ISA_AVX512 && relative_offsets(vol, p)))
 			return cb_error_set(err, CB_E_INVALID,
 					    "isa: %s needs volume storage "
-					    "under 2 GiB (32-bit offsets)",
-					    cb_isa_name(p->isa));
+					    "under 2 GiB (32-bit offsets)%s",
+					    cb_isa_name(p->isa),
+					    p->isa == CB_ISA_AVX512
+						? " except in cuboid order"
+						: "");
 	}
 	return CB_OK;
 }
@@ -133,6 +160,9 @@ int cb_render(const cb_volume *vol, const cb_render_params *params,
 	cb__camera_setup(&params->camera, vol, params->sample_distance, &f);
 	f.interp = params->interp;
 	f.isa = frame_isa(vol, params);
+	f.rel_window = f.isa == CB_ISA_AVX512 && relative_offsets(vol, params)
+			   ? offset_window(vol, params)
+			   : 0;
 	f.vol = vol;
 	f.count_lanes = params->count_lanes;
 	f.mode = params->compositing == CB_FRONT_TO_BACK ? CB__MODE_FTB

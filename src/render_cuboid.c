@@ -364,6 +364,11 @@ int cb__render_cuboid_order(const cb__frame *f, const cb_render_params *p,
 	atomic_init(&cf.failed, 0);
 	int shape[3];
 	cb__cuboid_shape(f, p, shape);
+	if (f->rel_window) { /* the offset window must hold a cuboid */
+		const int tallest = 2 * f->rel_window - 2;
+		shape[2] = shape[2] < tallest ? shape[2] : tallest;
+		shape[2] = shape[2] > 1 ? shape[2] : 1;
+	}
 	for (int a = 0; a < 3; a++) {
 		cf.size[a] = shape[a];
 		cf.count[a] = (f->dims[a] + cf.size[a] - 1) / cf.size[a];

@@ -217,6 +217,12 @@ static void check_cuboid(const cb_volume *v, cb_render_params *p,
 		name = "scalar";
 	}
 	p->skip = k != 1;
+	/* AVX-512 visits with voxel offsets from each cuboid's corner (what
+	 * volumes of 2 GiB or more get), with windows so narrow that lanes
+	 * leave them and wait */
+	p->offset_window = p->isa == CB_ISA_AVX512 && k < 2 && variant % 3 == 2
+			       ? 1 + (variant / 3) % 6
+			       : 0;
 	cb_parallel_for rev = {reverse_run, NULL};
 	cb_render_stats st;
 	uint8_t *img = render(v, p, k ? &rev : NULL, &st);
@@ -237,6 +243,7 @@ static void check_cuboid(const cb_volume *v, cb_render_params *p,
 			 vw->dist);
 	free(img);
 	p->isa = isa;
+	p->offset_window = 0;
 }
 
 /* Renders one viewpoint with every traversal and compares bytes. */

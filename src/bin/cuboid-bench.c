@@ -341,10 +341,12 @@ int main(int argc, char **argv)
 	double *t = malloc(sizeof(double) * (size_t)frames * 3 * 48);
 	/* ns per sample of each (variant, algo, view), for the summary. */
 	static double nsps[48][3][64];
-	/* The loop each variant ran (auto resolved). */
-	cb_isa ran[48];
+	/* The loop each variant ran (auto resolved), per algorithm: volumes
+	 * of 2 GiB or more take the vector loops in cuboid order only. */
+	cb_isa ran[48][3];
 	for (int is = 0; is < nvar; is++)
-		ran[is] = isas[is % nisa];
+		for (int al = 0; al < 3; al++)
+			ran[is][al] = isas[is % nisa];
 	if (!pools_ok || !rgb || !t) {
 		fprintf(stderr, "%s: out of memory or threads\n", prog);
 		return 1;
@@ -384,7 +386,7 @@ int main(int argc, char **argv)
 					skipping[is][al] = st.skipping;
 					if (round < 0)
 						last[is][al] = st;
-					ran[is] = st.isa;
+					ran[is][al] = st.isa;
 					if (round >= 0)
 						t[(al * 48 + is) * frames +
 						  round] = ms;
@@ -408,7 +410,7 @@ int main(int argc, char **argv)
 				       "\"budget\":%d,"
 				       "\"ns_per_sample\":%.4f",
 				       cb_algo_name((cb_algo)al),
-				       cb_isa_name(ran[is]), views[v].name,
+				       cb_isa_name(ran[is][al]), views[v].name,
 				       views[v].az, views[v].el, med, mn,
 				       samples[al],
 				       skip_name(skips[is / nisa % nskip]),
@@ -422,7 +424,10 @@ int main(int argc, char **argv)
 	for (int is = 0; is < nvar; is++) {
 		p.cuboid_budget = budgets[is / nisa / nskip / nthr];
 		summary(volume, vol, &p, threads[is / nisa / nskip % nthr],
-			frames, nviews, use, cb_isa_name(ran[is]),
+			frames, nviews, use,
+			cb_isa_name(ran[is][use[2]   ? 2
+					    : use[1] ? 1
+						     : 0]),
 			skip_name(skips[is / nisa % nskip]), nsps[is]);
 	}
 	free(t);
