@@ -313,14 +313,12 @@ static AVX2 int exit_steps8(__m256i in, __m256 x, __m256 y, __m256 z, __m256 rx,
 		    d, _mm256_rcp_ps(_mm256_andnot_ps(sign, r[a])));
 		k = _mm256_blendv_ps(k, _mm256_min_ps(k, s), moves);
 	}
-	_Alignas(32) int32_t steps[8], mask[8];
-	_mm256_store_si256((__m256i *)steps, _mm256_cvttps_epi32(k));
-	_mm256_store_si256((__m256i *)mask, in);
-	int most = 0;
-	for (int i = 0; i < 8; i++)
-		if (mask[i] && steps[i] + 1 > most)
-			most = steps[i] + 1;
-	return most;
+	/* the most over the lanes of in (the others count 0) */
+	__m256i m = _mm256_and_si256(in, _mm256_cvttps_epi32(k));
+	m = _mm256_max_epi32(m, _mm256_permute2x128_si256(m, m, 1));
+	m = _mm256_max_epi32(m, _mm256_shuffle_epi32(m, 0x4e));
+	m = _mm256_max_epi32(m, _mm256_shuffle_epi32(m, 0xb1));
+	return _mm256_cvtsi256_si32(m) + 1;
 }
 
 /* Positions of sample n of the 8 rays (p, r). */
@@ -418,67 +416,84 @@ static AVX2 unsigned march8(const cb__frame *f, cb_interp interp, cb__mode mode,
 	    _mm256_loadu_ps(rs->c[0] + i0), _mm256_loadu_ps(rs->c[1] + i0),
 	    _mm256_loadu_ps(rs->c[2] + i0), _mm256_loadu_ps(rs->c[3] + i0)};
 	__m256i dead = _mm256_setzero_si256(); /* terminated (front to back) */
-	int idle = 0;	       /* empty-space lookups still to leave out */
-	long long planned = 0; /* box: steps planned by the estimates */
+	int idle = 0; /* empty-space lookups still to leave out */
+	long long steps = 0;
 	__m256i composited = _mm256_setzero_si256();
-	int budget = 0; /* box: steps before the box is checked again */
+	/* A box march goes in rounds, as march16's (kernel_avx512.c says
+	 * why): within a round the loop is pixel order's, up to end_k. */
+	__m256i end_k = end;
 	for (;;) {
-		__m256 x, y, z;
-		pos8(n, px, py, pz, rx, ry, rz, &x, &y, &z);
-		if (box && budget-- == 0) {
+		if (box) {
+			__m256 x, y, z;
+			pos8(n, px, py, pz, rx, ry, rz, &x, &y, &z);
 			__m256 lo[3], hi[3];
 			box_planes8(bx, lo, hi);
-			/* The packet marches in step while any of its live
-			 * rays is in the box: the others go on beyond it
-			 * (in order, so exactly) rather than idle. */
-			const __m256i in = in_box8(
-			    _mm256_andnot_si256(dead, active), x, y, z, lo, hi);
-			if (_mm256_testz_si256(in, in)) {
-				budget = 0;
+			const __m256i live = _mm256_andnot_si256(dead, active);
+			const __m256i in = in_box8(live, x, y, z, lo, hi);
+			if (_mm256_testz_si256(in, in))
 				break;
+			const int k =
+			    exit_steps8(in, x, y, z, rx, ry, rz, lo, hi);
+			end_k = _mm256_min_epi32(
+			    end, _mm256_add_epi32(n, _mm256_set1_epi32(k)));
+			active = _mm256_and_si256(live,
+						  _mm256_cmpgt_epi32(end_k, n));
+		}
+		for (;;) {
+			__m256 x, y, z;
+			pos8(n, px, py, pz, rx, ry, rz, &x, &y, &z);
+			if (count)
+				steps++;
+			/* work: the active lanes that sample this step (the
+			 * others composite the identity entry) */
+			__m256i work = active;
+			if (leap) {
+				work = _mm256_andnot_si256(
+				    leap8(f, x, y, z, px, py, pz, rx, ry, rz,
+					  &n, end, active, &leapt, &idle),
+				    active);
+				if (_mm256_testz_si256(work, work))
+					goto next;
 			}
-			budget = exit_steps8(in, x, y, z, rx, ry, rz, lo, hi);
-			planned += budget--;
+			const lanes8 e = classify8(f, interp, x, y, z, work);
+			if (count) /* lanes that composite (-1 each) */
+				composited = _mm256_add_epi32(
+				    composited,
+				    _mm256_andnot_si256(dead, work));
+			if (mode == CB__MODE_FTB) {
+				/* A ray that terminated keeps its colour while
+				 * its index runs on with the others: the next
+				 * sample's position and loads then never wait
+				 * for this sample's compositing (loads, table,
+				 * multiply, compare), which would otherwise be
+				 * the loop's carried dependency. */
+				const lanes8 before = c;
+				const __m256i term =
+				    composite8(&c, &e, mode, t_min);
+				const __m256 keep = _mm256_castsi256_ps(dead);
+				c.r = _mm256_blendv_ps(c.r, before.r, keep);
+				c.g = _mm256_blendv_ps(c.g, before.g, keep);
+				c.b = _mm256_blendv_ps(c.b, before.b, keep);
+				c.t = _mm256_blendv_ps(c.t, before.t, keep);
+				dead = _mm256_or_si256(
+				    dead, _mm256_and_si256(term, work));
+			} else {
+				composite8(&c, &e, mode, t_min);
+			}
+			n = _mm256_sub_epi32(n, work); /* working lanes: -1 */
+		next:
+			active = _mm256_and_si256(active,
+						  _mm256_cmpgt_epi32(end_k, n));
+			const __m256i live = _mm256_andnot_si256(dead, active);
+			if (_mm256_testz_si256(live, live))
+				break;
 		}
-		/* work: the active lanes that sample this step (the others
-		 * composite the identity entry) */
-		__m256i work = active;
-		if (leap) {
-			work = _mm256_andnot_si256(leap8(f, x, y, z, px, py, pz,
-							 rx, ry, rz, &n, end,
-							 active, &leapt, &idle),
-						   active);
-			if (_mm256_testz_si256(work, work))
-				goto next;
-		}
-		const lanes8 e = classify8(f, interp, x, y, z, work);
-		if (count) /* lanes that composite, counted per lane (-1) */
-			composited = _mm256_add_epi32(
-			    composited, _mm256_andnot_si256(dead, work));
-		if (mode == CB__MODE_FTB) {
-			/* A ray that terminated keeps its colour while its
-			 * index runs on with the others: the next sample's
-			 * position and loads then never wait for this
-			 * sample's compositing (loads, table, multiply,
-			 * compare), which would otherwise be the loop's
-			 * carried dependency. */
-			const lanes8 before = c;
-			const __m256i term = composite8(&c, &e, mode, t_min);
-			const __m256 keep = _mm256_castsi256_ps(dead);
-			c.r = _mm256_blendv_ps(c.r, before.r, keep);
-			c.g = _mm256_blendv_ps(c.g, before.g, keep);
-			c.b = _mm256_blendv_ps(c.b, before.b, keep);
-			c.t = _mm256_blendv_ps(c.t, before.t, keep);
-			dead =
-			    _mm256_or_si256(dead, _mm256_and_si256(term, work));
-		} else {
-			composite8(&c, &e, mode, t_min);
-		}
-		n = _mm256_sub_epi32(n, work); /* working lanes are -1 */
-	next:
-		active = _mm256_and_si256(active, _mm256_cmpgt_epi32(end, n));
-		const __m256i live = _mm256_andnot_si256(dead, active);
-		if (_mm256_testz_si256(live, live))
+		if (!box)
+			break;
+		/* the round is over: the live rays with samples left go on */
+		active = _mm256_andnot_si256(
+		    dead, _mm256_and_si256(mine, _mm256_cmpgt_epi32(end, n)));
+		if (_mm256_testz_si256(active, active))
 			break;
 	}
 	/* a terminated ray is done: n = n_end (the others are where they
@@ -490,14 +505,12 @@ static AVX2 unsigned march8(const cb__frame *f, cb_interp interp, cb__mode mode,
 	_mm256_maskstore_ps(rs->c[2] + i0, mine, c.b);
 	_mm256_maskstore_ps(rs->c[3] + i0, mine, c.t);
 	rs->leapt += leapt;
-	if (box) {
-		bs->steps += planned - budget;
-		if (count) {
-			_Alignas(32) int32_t lane[8];
-			_mm256_store_si256((__m256i *)lane, composited);
-			for (int i = 0; i < 8; i++)
-				bs->samples -= lane[i];
-		}
+	if (count) {
+		bs->steps += steps;
+		_Alignas(32) int32_t lane[8];
+		_mm256_store_si256((__m256i *)lane, composited);
+		for (int i = 0; i < 8; i++)
+			bs->samples -= lane[i];
 	}
 	return lane_bits8(_mm256_and_si256(mine, _mm256_cmpgt_epi32(end, n)));
 }

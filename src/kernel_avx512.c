@@ -448,47 +448,71 @@ static AVX512 unsigned march16(const cb__frame *f, cb_interp interp,
 		     _mm512_maskz_loadu_ps(mine, rs->c[2] + i0),
 		     _mm512_maskz_loadu_ps(mine, rs->c[3] + i0)};
 	__mmask16 dead = 0, live = go;
-	int idle = 0;	       /* empty-space lookups still to leave out */
-	long long planned = 0; /* box: steps planned by the estimates */
+	int idle = 0; /* empty-space lookups still to leave out */
+	long long steps = 0;
 	__m512i composited = _mm512_setzero_si512();
-	int budget = 0; /* box: steps before the box is checked again */
+	/* A box march goes in rounds. Each marches the packet in step while
+	 * any of its live rays is in the box, the others going on beyond it
+	 * (in order, so exactly) rather than idling: the round stops after
+	 * an estimate of the samples the rays inside still take (end_k), so
+	 * within a round the loop is pixel order's, with no box test. */
+	__m512i end_k = end;
 	for (;;) {
-		__m512 x, y, z;
-		pos16(n, px, py, pz, rx, ry, rz, &x, &y, &z);
-		if (rel) { /* a lane that leaves the window waits */
-			go = in_window16(go, z, win_lo, win_hi);
+		if (box) {
+			__m512 x, y, z;
+			pos16(n, px, py, pz, rx, ry, rz, &x, &y, &z);
+			const __mmask16 in = in_box16(live, x, y, z, lo, hi);
+			if (!in)
+				break;
+			const int k =
+			    exit_steps16(in, x, y, z, rx, ry, rz, lo, hi);
+			end_k = _mm512_min_epi32(
+			    end, _mm512_add_epi32(n, _mm512_set1_epi32(k)));
+			go = _mm512_mask_cmpgt_epi32_mask(live, end_k, n);
+		}
+		for (;;) {
+			__m512 x, y, z;
+			pos16(n, px, py, pz, rx, ry, rz, &x, &y, &z);
+			if (rel) { /* a lane that leaves the window waits */
+				go = in_window16(go, z, win_lo, win_hi);
+				live = go & (__mmask16)~dead;
+				if (!live)
+					break;
+			}
+			if (count)
+				steps++;
+			__mmask16 work = go;
+			if (leap)
+				work &= (__mmask16)~leap16(
+				    f, x, y, z, px, py, pz, rx, ry, rz, &n, end,
+				    go, &leapt, &idle);
+			if (work) {
+				const lanes16 e = classify16(
+				    f, interp, x, y, z, work, rel ? &rb : NULL);
+				dead |= composite16(&c, &e, mode, t_min,
+						    live & work);
+				if (count) /* lanes that composited */
+					composited = _mm512_mask_add_epi32(
+					    composited, live & work, composited,
+					    one);
+				n = _mm512_mask_add_epi32(n, work, n, one);
+			}
+			go = _mm512_mask_cmpgt_epi32_mask(go, end_k, n);
 			live = go & (__mmask16)~dead;
 			if (!live)
 				break;
 		}
-		if (box && budget-- == 0) {
-			/* The packet marches in step while any of its live
-			 * rays is in the box: the others go on beyond it
-			 * (in order, so exactly) rather than idle. */
-			const __mmask16 in = in_box16(live, x, y, z, lo, hi);
-			if (!in) {
-				budget = 0;
-				break;
-			}
-			budget = exit_steps16(in, x, y, z, rx, ry, rz, lo, hi);
-			planned += budget--;
+		if (!box)
+			break;
+		/* the round is over: the live rays with samples left go on
+		 * (within the window) */
+		live = _mm512_mask_cmpgt_epi32_mask(mine & (__mmask16)~dead,
+						    end, n);
+		if (rel) {
+			__m512 x, y, z;
+			pos16(n, px, py, pz, rx, ry, rz, &x, &y, &z);
+			live = in_window16(live, z, win_lo, win_hi);
 		}
-		__mmask16 work = go;
-		if (leap)
-			work &=
-			    (__mmask16)~leap16(f, x, y, z, px, py, pz, rx, ry,
-					       rz, &n, end, go, &leapt, &idle);
-		if (work) {
-			const lanes16 e = classify16(f, interp, x, y, z, work,
-						     rel ? &rb : NULL);
-			dead |= composite16(&c, &e, mode, t_min, live & work);
-			if (count) /* lanes that composited, counted per lane */
-				composited = _mm512_mask_add_epi32(
-				    composited, live & work, composited, one);
-			n = _mm512_mask_add_epi32(n, work, n, one);
-		}
-		go = _mm512_mask_cmpgt_epi32_mask(go, end, n);
-		live = go & (__mmask16)~dead;
 		if (!live)
 			break;
 	}
@@ -501,10 +525,9 @@ static AVX512 unsigned march16(const cb__frame *f, cb_interp interp,
 	_mm512_mask_storeu_ps(rs->c[2] + i0, mine, c.b);
 	_mm512_mask_storeu_ps(rs->c[3] + i0, mine, c.t);
 	rs->leapt += leapt;
-	if (box) {
-		bs->steps += planned - budget;
-		if (count)
-			bs->samples += _mm512_reduce_add_epi32(composited);
+	if (count) {
+		bs->steps += steps;
+		bs->samples += _mm512_reduce_add_epi32(composited);
 	}
 	return _mm512_mask_cmpgt_epi32_mask(mine, end, n);
 }
