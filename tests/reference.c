@@ -1,0 +1,383 @@
+/*
+ * reference.c - the tests' independent renderer (reference.h). Every
+ * formula is the definition in docs/DESIGN.md and include/cuboid.h,
+ * written out again in double precision without looking for speed:
+ *
+ *   camera   z up; out = (cos el sin az, -cos el cos az, sin el) from the
+ *            box centre to the eye; eye = centre + dist * radius * out,
+ *            dist = 1 / sin(fov / 2) radii when 0 (the bounding sphere
+ *            fills the shorter side); fwd = -out, right = (cos az, sin az,
+ *            0), up = right x fwd; the fov spans the shorter side
+ *            (perspective: 2 tan(fov / 2) / short per pixel at unit
+ *            depth; orthographic: the sphere's diameter / short at the fit
+ *            distance, scaled by dist / fit).
+ *   rays     through pixel centres (px + 0.5, py + 0.5); perspective from
+ *            the eye, orthographic from the image plane through the eye
+ *            along fwd; samples at k * step, k = 0, 1, ..., step = sample
+ *            distance * the smallest spacing, those inside the box
+ *            [0, dims) in voxel coordinates (world / spacing).
+ *   sampling nearest: the voxel containing the point; trilinear: between
+ *            voxel centres (voxel i at i + 0.5), edge voxels replicated.
+ *   TF       piecewise linear between the points, end points' colours
+ *            beyond them; opacity a clamped to 0..1 and corrected for the
+ *            sample distance d: a' = 1 - (1 - a)^d; the sample's colour
+ *            is a' * rgb and its transparency 1 - a'.
+ *   compose  back to front: c = c (1 - a') + a' rgb from the far end;
+ *            front to back: c += T a' rgb, T *= 1 - a' from the eye,
+ *            stopping after the first sample that leaves T < 1 -
+ *            termination.
+ *   bytes    clamp to 0..1, round(255 c) half up.
+ */
+#include "reference.h"
+
+#include <math.h>
+#include <stdlib.h>
+#include <string.h>
+
+static const double REF_PI = 3.14159265358979323846;
+
+void ref_tf_eval(const cb_tf *tf, double v, double rgba[4])
+{
+	const cb_tf_point *p = tf->points;
+	const int n = tf->count;
+	const cb_tf_point *a = &p[0], *b = &p[0];
+	double t = 0.0;
+	if (v >= p[n - 1].value) {
+		a = b = &p[n - 1];
+	} else if (v > p[0].value) {
+		/* a linear scan: the reference need not be fast */
+		int i = 0;
+		while (!(v < p[i + 1].value))
+			i++;
+		a = &p[i];
+		b = &p[i + 1];
+		t = (v - a->value) / ((double)b->value - a->value);
+	}
+	const double ca[4] = {a->r, a->g, a->b, a->a};
+	const double cb[4] = {b->r, b->g, b->b, b->a};
+	for (int k = 0; k < 4; k++)
+		rgba[k] = ca[k] + t * (cb[k] - ca[k]);
+}
+
+uint8_t ref_byte(double c)
+{
+	c = c < 0.0 ? 0.0 : (c > 1.0 ? 1.0 : c);
+	return (uint8_t)floor(c * 255.0 + 0.5);
+}
+
+void ref_frame_init(ref_frame *f, const cb_volume *vol,
+		    const cb_render_params *p)
+{
+	memset(f, 0, sizeof *f);
+	const cb_camera *c = &p->camera;
+	const double deg = REF_PI / 180.0;
+	f->vol = vol;
+	f->tf = p->tf;
+	f->interp = p->interp;
+	f->front_to_back = p->compositing == CB_FRONT_TO_BACK;
+	f->t_min = f->front_to_back ? 1.0 - p->termination : 0.0;
+	f->sample_distance = p->sample_distance;
+	f->width = c->width;
+	f->height = c->height;
+	f->ortho = c->orthographic != 0;
+
+	double centre[3], diag2 = 0.0, min_spacing = vol->spacing[0];
+	for (int a = 0; a < 3; a++) {
+		const double extent = vol->dims[a] * vol->spacing[a];
+		centre[a] = extent / 2.0;
+		diag2 += extent * extent;
+		if (vol->spacing[a] < min_spacing)
+			min_spacing = vol->spacing[a];
+	}
+	const double radius = sqrt(diag2) / 2.0;
+	const double half_fov = c->fov_deg * deg / 2.0;
+	const double fit = 1.0 / sin(half_fov);
+	const double dist = c->distance == 0.0 ? fit : c->distance;
+	const double az = c->azimuth_deg * deg, el = c->elevation_deg * deg;
+	const double out[3] = {cos(el) * sin(az), -cos(el) * cos(az), sin(el)};
+	for (int a = 0; a < 3; a++) {
+		f->eye[a] = centre[a] + dist * radius * out[a];
+		f->fwd[a] = -out[a];
+	}
+	f->right[0] = cos(az);
+	f->right[1] = sin(az);
+	f->right[2] = 0.0;
+	f->up[0] = f->right[1] * f->fwd[2] - f->right[2] * f->fwd[1];
+	f->up[1] = f->right[2] * f->fwd[0] - f->right[0] * f->fwd[2];
+	f->up[2] = f->right[0] * f->fwd[1] - f->right[1] * f->fwd[0];
+	const int short_side = c->width < c->height ? c->width : c->height;
+	f->pixel_size = f->ortho ? 2.0 * radius * (dist / fit) / short_side
+				 : 2.0 * tan(half_fov) / short_side;
+	f->step = p->sample_distance * min_spacing;
+}
+
+static int clampi(int i, int n)
+{
+	return i < 0 ? 0 : (i >= n ? n - 1 : i);
+}
+
+static double voxel(const cb_volume *v, int x, int y, int z)
+{
+	return cb_volume_voxel(v, clampi(x, v->dims[0]), clampi(y, v->dims[1]),
+			       clampi(z, v->dims[2]));
+}
+
+/* The value a sample at voxel coordinates q sees. */
+static double sample_value(const ref_frame *f, const double q[3])
+{
+	const cb_volume *v = f->vol;
+	if (f->interp == CB_INTERP_NEAREST)
+		return voxel(v, (int)floor(q[0]), (int)floor(q[1]),
+			     (int)floor(q[2]));
+	int i0[3];
+	double w[3];
+	for (int a = 0; a < 3; a++) {
+		const double u = q[a] - 0.5;
+		i0[a] = (int)floor(u);
+		w[a] = u - i0[a];
+	}
+	double sum = 0.0;
+	for (int corner = 0; corner < 8; corner++) {
+		double weight = 1.0;
+		int i[3];
+		for (int a = 0; a < 3; a++) {
+			const int o = corner >> a & 1;
+			i[a] = i0[a] + o;
+			weight *= o ? w[a] : 1.0 - w[a];
+		}
+		sum += weight * voxel(v, i[0], i[1], i[2]);
+	}
+	return sum;
+}
+
+/* Premultiplied colour and transparency of value v. */
+static void classify(const ref_frame *f, double v, double s[4])
+{
+	double rgba[4];
+	ref_tf_eval(f->tf, v, rgba);
+	double a = rgba[3] < 0.0 ? 0.0 : (rgba[3] > 1.0 ? 1.0 : rgba[3]);
+	a = 1.0 - pow(1.0 - a, f->sample_distance);
+	for (int k = 0; k < 3; k++)
+		s[k] = a * rgba[k];
+	s[3] = 1.0 - a;
+}
+
+static int same_class(const double s[4], const double t[4])
+{
+	for (int k = 0; k < 4; k++)
+		if (fabs(s[k] - t[k]) > 1e-12)
+			return 0;
+	return 1;
+}
+
+/* Nearest sampling: whether a voxel face within REF_POS_EPS of q has a
+ * neighbour that classifies differently (float may pick either). */
+static int nearest_doubt(const ref_frame *f, const double q[3],
+			 const double s[4])
+{
+	const int *dims = f->vol->dims;
+	int i[3];
+	for (int a = 0; a < 3; a++)
+		i[a] = (int)floor(q[a]);
+	for (int a = 0; a < 3; a++) {
+		const double fr = q[a] - i[a];
+		for (int side = -1; side <= 1; side += 2) {
+			if (side < 0 ? fr >= REF_POS_EPS
+				     : fr <= 1.0 - REF_POS_EPS)
+				continue;
+			int j[3] = {i[0], i[1], i[2]};
+			j[a] += side;
+			if (j[a] < 0 || j[a] >= dims[a])
+				continue; /* the box's face: sample_doubt */
+			double t[4];
+			classify(f, cb_volume_voxel(f->vol, j[0], j[1], j[2]),
+				 t);
+			if (!same_class(s, t))
+				return 1;
+		}
+	}
+	return 0;
+}
+
+/* Whether float rounding decides if voxel point q is a sample: within
+ * REF_POS_EPS of a face of the box (and within the box so widened), or,
+ * for perspective rays, of the eye on an axis the ray moves along (the
+ * product keeps only samples on the far side of the eye, decided in
+ * float: the eye's own sample, k = 0, is always in doubt). */
+static int sample_doubt(const ref_frame *f, const double q[3],
+			const double eye_q[3], const double dir[3])
+{
+	const int *dims = f->vol->dims;
+	int near_face = 0;
+	for (int a = 0; a < 3; a++) {
+		if (q[a] < -REF_POS_EPS || q[a] >= dims[a] + REF_POS_EPS)
+			return 0;
+		near_face |=
+		    q[a] < REF_POS_EPS || q[a] >= dims[a] - REF_POS_EPS;
+	}
+	if (near_face)
+		return 1;
+	if (!f->ortho)
+		for (int a = 0; a < 3; a++)
+			if (dir[a] != 0.0 &&
+			    fabs(q[a] - eye_q[a]) < REF_POS_EPS)
+				return 1;
+	return 0;
+}
+
+static int inside(const ref_frame *f, const double q[3])
+{
+	for (int a = 0; a < 3; a++)
+		if (!(q[a] >= 0.0 && q[a] < f->vol->dims[a]))
+			return 0;
+	return 1;
+}
+
+void ref_trace(const ref_frame *f, int px, int py, ref_pixel *out)
+{
+	memset(out, 0, sizeof *out);
+	const cb_volume *v = f->vol;
+	const double sx = (px + 0.5 - f->width / 2.0) * f->pixel_size;
+	const double sy = (f->height / 2.0 - (py + 0.5)) * f->pixel_size;
+	double o[3], dir[3], len = 0.0;
+	for (int a = 0; a < 3; a++) {
+		if (f->ortho) {
+			o[a] = f->eye[a] + sx * f->right[a] + sy * f->up[a];
+			dir[a] = f->fwd[a];
+		} else {
+			o[a] = f->eye[a];
+			dir[a] = f->fwd[a] + sx * f->right[a] + sy * f->up[a];
+		}
+		len += dir[a] * dir[a];
+	}
+	len = sqrt(len);
+	for (int a = 0; a < 3; a++)
+		dir[a] /= len;
+
+	/* The k whose points may be in the box (widened by a sample each
+	 * way; every candidate is then tested on its own). */
+	double kmin = 0.0, kmax = INFINITY;
+	for (int a = 0; a < 3; a++) {
+		const double extent = v->dims[a] * v->spacing[a];
+		if (fabs(dir[a]) < 1e-300) {
+			if (o[a] < -1.0 || o[a] > extent + 1.0)
+				return;
+			continue;
+		}
+		double k1 = (0.0 - o[a]) / (dir[a] * f->step);
+		double k2 = (extent - o[a]) / (dir[a] * f->step);
+		if (k1 > k2) {
+			const double t = k1;
+			k1 = k2;
+			k2 = t;
+		}
+		kmin = fmax(kmin, k1);
+		kmax = fmin(kmax, k2);
+	}
+	if (!(kmax >= kmin - 2.0))
+		return;
+	const long k_lo = (long)fmax(0.0, floor(kmin) - 1.0);
+	const long k_hi = (long)ceil(kmax) + 1;
+	double eye_q[3];
+	for (int a = 0; a < 3; a++)
+		eye_q[a] = f->eye[a] / v->spacing[a];
+
+	/* Back to front from the far end, front to back from the eye. */
+	const int ftb = f->front_to_back;
+	double c[3] = {0.0, 0.0, 0.0}, T = 1.0;
+	int stopped = 0;
+	for (long i = 0; i <= k_hi - k_lo; i++) {
+		const long k = ftb ? k_lo + i : k_hi - i;
+		double q[3];
+		for (int a = 0; a < 3; a++)
+			q[a] = (o[a] + (double)k * f->step * dir[a]) /
+			       v->spacing[a];
+		const int in = inside(f, q);
+		const int doubt = sample_doubt(f, q, eye_q, dir);
+		if (!in && !doubt)
+			continue;
+		double s[4];
+		classify(f, sample_value(f, q), s);
+		if (doubt) {
+			out->samples_doubtful++;
+			if (s[3] != 1.0 && !stopped)
+				out->ambiguous = 1;
+		}
+		if (!in)
+			continue;
+		out->samples++;
+		if (stopped)
+			continue; /* counted, as the product counts them */
+		if (f->interp == CB_INTERP_NEAREST && nearest_doubt(f, q, s))
+			out->ambiguous = 1;
+		if (ftb) {
+			for (int ch = 0; ch < 3; ch++)
+				c[ch] += T * s[ch];
+			T *= s[3];
+			if (f->t_min > 0.0) {
+				if (fabs(T - f->t_min) < REF_T_EPS * f->t_min)
+					out->ambiguous = 1;
+				stopped = T < f->t_min;
+			}
+		} else {
+			for (int ch = 0; ch < 3; ch++)
+				c[ch] = c[ch] * s[3] + s[ch];
+		}
+	}
+	for (int ch = 0; ch < 3; ch++)
+		out->rgb[ch] = c[ch];
+}
+
+void ref_render_strided(const cb_volume *vol, const cb_render_params *p,
+			int stride, ref_pixel *out)
+{
+	ref_frame f;
+	ref_frame_init(&f, vol, p);
+	for (int y = 0; y < f.height; y += stride)
+		for (int x = 0; x < f.width; x += stride)
+			ref_trace(&f, x, y, &out[(size_t)y * f.width + x]);
+}
+
+void ref_render(const cb_volume *vol, const cb_render_params *p, ref_pixel *out)
+{
+	ref_render_strided(vol, p, 1, out);
+}
+
+void ref_diff_add(ref_diff *d, const uint8_t *rgb, const ref_pixel *ref,
+		  int width, int height, int stride)
+{
+	for (int y = 0; y < height; y += stride)
+		for (int x = 0; x < width; x += stride) {
+			const size_t i = (size_t)y * width + x;
+			const ref_pixel *r = &ref[i];
+			d->pixels++;
+			d->hits += r->samples > 0;
+			d->samples += r->samples;
+			d->samples_doubtful += r->samples_doubtful;
+			if (r->ambiguous) {
+				d->ambiguous++;
+				continue;
+			}
+			for (int ch = 0; ch < 3; ch++) {
+				const int want = ref_byte(r->rgb[ch]);
+				const int got = rgb[3 * i + ch];
+				if (!want && !got)
+					continue;
+				const int e = got - want;
+				d->channels++;
+				d->differ += e != 0;
+				d->lit[ch]++;
+				d->sum_signed[ch] += e;
+				if (abs(e) > d->max_abs) {
+					d->max_abs = abs(e);
+					d->worst_x = x;
+					d->worst_y = y;
+				}
+			}
+		}
+}
+
+double ref_diff_mean(const ref_diff *d, int ch)
+{
+	return d->lit[ch] ? d->sum_signed[ch] / (double)d->lit[ch] : 0.0;
+}
