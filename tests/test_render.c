@@ -4,8 +4,11 @@
  * viewpoints, projections, sampling modes, cuboid sizes, tile sizes and
  * thread counts, on cubic, non-cubic and anisotropic volumes, with every
  * sample loop the CPU runs (scalar, AVX2, AVX-512) against the scalar
- * pixel-order image; and pixel order agrees with a slow double-precision
- * reference renderer.
+ * pixel-order image. What the images should be, rather than that they
+ * agree, is tests/test_reference.c's: the independent double-precision
+ * reference (tests/reference.h), which replaced the one here (that one
+ * evaluated the TF with cb_tf_eval, the code under test, and allowed
+ * differences of 12 levels).
  */
 #include <setjmp.h>
 #include <stdarg.h>
@@ -199,7 +202,8 @@ static int count_nonblack(const uint8_t *rgb, size_t pixels)
 static void check_cuboid(const cb_volume *v, cb_render_params *p,
 			 const view *vw, int variant, int k, const uint8_t *ref,
 			 const cb_render_stats *ref_st,
-			 const cb_render_stats *skip_st, const char *name)
+			 const cb_render_stats *scalar_skip_st,
+			 const char *name)
 {
 	static const int cuboids[][3] = {{0, 0, 0}, {16, 4, 4},	 {7, 5, 3},
 					 {1, 1, 1}, {64, 16, 2}, {5, 9, 13}};
@@ -229,7 +233,28 @@ static void check_cuboid(const cb_volume *v, cb_render_params *p,
 		assert_int_equal(st.isa, p->isa);
 	assert_int_equal(st.samples, ref_st->samples);
 	assert_int_equal(st.rays, ref_st->rays);
-	(void)skip_st;
+	/* Skipping (include/cuboid.h, cb_render_stats): on exactly when
+	 * asked for, then never more samples jumped than there are; off,
+	 * none. How many depends on the loop (a vector loop walks some past
+	 * termination with its lanes and composites some identity samples
+	 * the scalar loop jumps) and on the traversal's vector path (cuboid
+	 * order never visits empty cuboids), but the scalar loop skips
+	 * every sample that lies in an empty block, before termination: a
+	 * function of the ray alone, so its cuboid-order count is its
+	 * pixel-order count. */
+	assert_int_equal(st.skipping, p->skip);
+	if (p->skip) {
+		assert_true(st.samples_skipped <= st.samples);
+	} else {
+		assert_int_equal(st.samples_skipped, 0);
+	}
+	if (p->isa == CB_ISA_SCALAR && scalar_skip_st &&
+	    st.samples_skipped != scalar_skip_st->samples_skipped)
+		fail_msg("scalar cuboid %dx%dx%d skipped %lld samples, scalar "
+			 "pixel order %lld, at az %g el %g dist %g interp %d",
+			 c[0], c[1], c[2], st.samples_skipped,
+			 scalar_skip_st->samples_skipped, vw->az, vw->el,
+			 vw->dist, (int)p->interp);
 	if (st.late_rays != 0)
 		fail_msg("%s cuboid %dx%dx%d left %lld rays to the final sweep "
 			 "at az %g el %g dist %g",
@@ -273,10 +298,12 @@ static void check_view(const fixture *fx, const cb_volume *v, const view *vw,
 		    (size_t)p.camera.width * p.camera.height * 3;
 		/* The scalar loop's jumps over empty space, every other
 		 * viewpoint (the scalar loop is the slowest). */
+		cb_render_stats sst;
+		const cb_render_stats *scalar_skip_st = NULL;
 		if (variant % 2 == 0) {
 			p.skip = 1;
-			cb_render_stats sst;
 			uint8_t *img = render(v, &p, NULL, &sst);
+			scalar_skip_st = &sst;
 			if (memcmp(ref, img, bytes) != 0)
 				fail_msg("scalar pixel with skipping != "
 					 "without at az %g el %g dist %g "
@@ -331,7 +358,7 @@ static void check_view(const fixture *fx, const cb_volume *v, const view *vw,
 				if (k == 2 && li > 0)
 					break; /* the scalar image, once */
 				check_cuboid(v, &p, vw, variant, k, ref,
-					     &ref_st, &skip_st, name);
+					     &ref_st, scalar_skip_st, name);
 			}
 		}
 		memset(p.cuboid, 0, sizeof p.cuboid);
@@ -475,152 +502,6 @@ static void test_isa_selection(void **state)
 		assert_int_not_equal(st.isa, CB_ISA_SCALAR);
 	free(img);
 	free(ref);
-}
-
-/* ---- slow double-precision reference -------------------------------- */
-
-static double voxel_d(const cb_volume *v, int x, int y, int z)
-{
-	x = x < 0 ? 0 : (x >= v->dims[0] ? v->dims[0] - 1 : x);
-	y = y < 0 ? 0 : (y >= v->dims[1] ? v->dims[1] - 1 : y);
-	z = z < 0 ? 0 : (z >= v->dims[2] ? v->dims[2] - 1 : z);
-	return cb_volume_voxel(v, x, y, z);
-}
-
-/* Obviously correct: the camera built from scratch in double, samples at
- * k * step from the eye, trilinear between voxel centres with clamping,
- * TF evaluated directly, back-to-front compositing in double. */
-static void reference_render(const cb_volume *v, const cb_tf *tf, double az,
-			     double el, int w, int h, uint8_t *rgb)
-{
-	const double d2r = M_PI / 180;
-	double ext[3], c[3], r2 = 0;
-	for (int a = 0; a < 3; a++) {
-		ext[a] = v->dims[a] * v->spacing[a];
-		c[a] = ext[a] / 2;
-		r2 += c[a] * c[a];
-	}
-	double radius = sqrt(r2), fov = 30 * d2r;
-	double dist = radius / sin(fov / 2);
-	double out[3] = {cos(el * d2r) * sin(az * d2r),
-			 -cos(el * d2r) * cos(az * d2r), sin(el * d2r)};
-	double eye[3], fwd[3], right[3] = {cos(az * d2r), sin(az * d2r), 0},
-			       up[3];
-	for (int a = 0; a < 3; a++) {
-		eye[a] = c[a] + dist * out[a];
-		fwd[a] = -out[a];
-	}
-	up[0] = right[1] * fwd[2] - right[2] * fwd[1];
-	up[1] = right[2] * fwd[0] - right[0] * fwd[2];
-	up[2] = right[0] * fwd[1] - right[1] * fwd[0];
-	double ps = 2 * tan(fov / 2) / (w < h ? w : h);
-	double step = fmin(v->spacing[0], fmin(v->spacing[1], v->spacing[2]));
-	for (int py = 0; py < h; py++)
-		for (int px = 0; px < w; px++) {
-			double sx = (px + 0.5 - w / 2.0) * ps,
-			       sy = (h / 2.0 - (py + 0.5)) * ps, d[3], len = 0;
-			for (int a = 0; a < 3; a++) {
-				d[a] = fwd[a] + sx * right[a] + sy * up[a];
-				len += d[a] * d[a];
-			}
-			len = sqrt(len);
-			double col[3] = {0, 0, 0};
-			int kmax = (int)((dist + radius) / step) + 2;
-			for (int k = kmax; k >= 0; k--) {
-				double q[3];
-				int inside = 1;
-				for (int a = 0; a < 3; a++) {
-					q[a] =
-					    (eye[a] + k * step * d[a] / len) /
-					    v->spacing[a];
-					inside &=
-					    q[a] >= 0 && q[a] < v->dims[a];
-				}
-				if (!inside)
-					continue;
-				double u[3], fr[3];
-				int i0[3];
-				for (int a = 0; a < 3; a++) {
-					u[a] = q[a] - 0.5;
-					i0[a] = (int)floor(u[a]);
-					fr[a] = u[a] - i0[a];
-				}
-				double val = 0;
-				for (int corner = 0; corner < 8; corner++) {
-					double wgt = 1;
-					int o[3];
-					for (int a = 0; a < 3; a++) {
-						o[a] = corner >> a & 1;
-						wgt *= o[a] ? fr[a] : 1 - fr[a];
-					}
-					val += wgt * voxel_d(v, i0[0] + o[0],
-							     i0[1] + o[1],
-							     i0[2] + o[2]);
-				}
-				float rgba[4];
-				cb_tf_eval(tf, (float)val, rgba);
-				for (int ch = 0; ch < 3; ch++)
-					col[ch] = col[ch] * (1 - rgba[3]) +
-						  rgba[3] * rgba[ch];
-			}
-			for (int ch = 0; ch < 3; ch++) {
-				double cl = col[ch] < 0
-						? 0
-						: (col[ch] > 1 ? 1 : col[ch]);
-				rgb[(py * w + px) * 3 + ch] =
-				    (uint8_t)(cl * 255 + 0.5);
-			}
-		}
-}
-
-static void test_matches_double_reference(void **state)
-{
-	fixture *fx = *state;
-	const double views[][2] = {{0, 0},     {90, 0},	 {45, 35.26},
-				   {200, -60}, {10, 90}, {313, 17}};
-	for (int vol = 0; vol < 3; vol++)
-		for (size_t vi = 0; vi < sizeof views / sizeof views[0]; vi++) {
-			const int w = 40, h = 32;
-			cb_render_params p;
-			cb_render_params_default(&p);
-			p.tf = &fx->tf;
-			p.algo = CB_ALGO_PIXEL;
-			p.interp = CB_INTERP_LINEAR;
-			/* Both orders composite the same samples; without
-			 * termination they differ by float rounding only. */
-			p.compositing =
-			    vi % 2 ? CB_FRONT_TO_BACK : CB_BACK_TO_FRONT;
-			p.termination = 1.0;
-			p.camera.azimuth_deg = views[vi][0];
-			p.camera.elevation_deg = views[vi][1];
-			p.camera.width = w;
-			p.camera.height = h;
-			uint8_t *img = render(fx->vol[vol], &p, NULL, NULL);
-			uint8_t ref[40 * 32 * 3];
-			reference_render(fx->vol[vol], &fx->tf, views[vi][0],
-					 views[vi][1], w, h, ref);
-			int worst = 0, over = 0, lit = 0;
-			for (int i = 0; i < w * h * 3; i++) {
-				int d = abs((int)img[i] - (int)ref[i]);
-				worst = d > worst ? d : worst;
-				over += d > 2;
-				lit += ref[i] > 0;
-			}
-			if (lit <= w * h * 3 / 20)
-				fail_msg("vol %d view %zu: only %d lit (worst "
-					 "%d, over %d)",
-					 vol, vi, lit, worst, over);
-			/* Float vs double and the quarter-value table differ
-			 * slightly; a sample that lands exactly on the box
-			 * boundary may be in or out, which moves a few
-			 * pixels by a little more. */
-			if (over > w * h * 3 / 100 || worst > 12)
-				fail_msg(
-				    "vol %d view %zu: %d channels differ by "
-				    "more than 2, worst %d",
-				    vol, vi, over, worst);
-			free(img);
-		}
 }
 
 /* Front to back without termination composites the same samples as back
@@ -969,7 +850,6 @@ int main(void)
 	    cmocka_unit_test(test_bit_exact_anisotropic),
 	    cmocka_unit_test(test_thread_count_independence),
 	    cmocka_unit_test(test_isa_selection),
-	    cmocka_unit_test(test_matches_double_reference),
 	    cmocka_unit_test(test_compositing_orders),
 	    cmocka_unit_test(test_camera_orientation),
 	    cmocka_unit_test(test_params_rejected),
