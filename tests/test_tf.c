@@ -6,6 +6,7 @@
 #include <cmocka.h>
 
 #include "cuboid.h"
+#include "reference.h"
 
 #include <math.h>
 #include <stdio.h>
@@ -92,6 +93,23 @@ static void test_grey_exact(void **state)
 	assert_string_equal(spec.name, "custom");
 }
 
+/* cb_tf_eval(v) against ref_tf_eval, which shares no code with it: float
+ * interpolation differs from double by a few units in the last place of
+ * values in 0..1. */
+static void expect_like_reference(const cb_tf *tf, float v)
+{
+	float got[4];
+	double want[4];
+	cb_tf_eval(tf, v, got);
+	ref_tf_eval(tf, v, want);
+	for (int k = 0; k < 4; k++)
+		if (fabs(got[k] - want[k]) > 1e-6)
+			fail_msg("%s at %.9g: component %d is %.9g, the "
+				 "reference %.9g",
+				 tf->name, (double)v, k, (double)got[k],
+				 want[k]);
+}
+
 static void test_eval(void **state)
 {
 	(void)state;
@@ -142,13 +160,10 @@ static void test_eval(void **state)
 			    rgba[2] == 0.25f && rgba[3] == 0.5f);
 	}
 
-	/* Deterministic: the same input gives the same bits. */
-	for (float v = 0; v < 40; v += 0.37f) {
-		float a[4], b[4];
-		cb_tf_eval(&tf, v, a);
-		cb_tf_eval(&tf, v, b);
-		assert_memory_equal(a, b, sizeof a);
-	}
+	/* Everywhere else: the reference's evaluation in double from the
+	 * points (tests/reference.c), to float rounding. */
+	for (float v = 0; v < 40; v += 0.37f)
+		expect_like_reference(&tf, v);
 
 	/* One point: constant everywhere. */
 	assert_int_equal(cb_tf_parse("100:0.1,0.2,0.3,0.4", &tf, &err), 0);
@@ -156,6 +171,23 @@ static void test_eval(void **state)
 	for (float v = -10; v < 300; v += 50) {
 		cb_tf_eval(&tf, v, rgba);
 		assert_true(rgba[0] == 0.1f && rgba[3] == 0.4f);
+	}
+}
+
+/* Every preset at every quarter value (the trilinear table's entries)
+ * and at values between them, against the reference. */
+static void test_eval_presets_like_reference(void **state)
+{
+	(void)state;
+	for (int i = 0; i < cb_tf_preset_count(); i++) {
+		cb_tf tf;
+		cb_error err = {0};
+		assert_int_equal(cb_tf_parse(cb_tf_preset_name(i), &tf, &err),
+				 0);
+		for (int q = -8; q <= 255 * 4 + 8; q++) {
+			expect_like_reference(&tf, (float)q / 4.0f);
+			expect_like_reference(&tf, (float)q / 4.0f + 0.1f);
+		}
 	}
 }
 
@@ -298,6 +330,7 @@ int main(void)
 	    cmocka_unit_test(test_presets_parse),
 	    cmocka_unit_test(test_grey_exact),
 	    cmocka_unit_test(test_eval),
+	    cmocka_unit_test(test_eval_presets_like_reference),
 	    cmocka_unit_test(test_eval_many_points),
 	    cmocka_unit_test(test_malformed),
 	    cmocka_unit_test(test_numbers),
