@@ -17,7 +17,9 @@
 #include "server_harness.h"
 
 #include "cuboid.h"
+#include "reference.h"
 
+#include <math.h>
 #include <signal.h>
 #include <stdio.h>
 #include <stdlib.h>
@@ -169,16 +171,61 @@ static void test_tf(void **state)
 	resp_free(&r);
 }
 
+/* A frame cuboidd sent against the independent reference
+ * (tests/reference.h) rendering the same file with the same parameters,
+ * on every stride-th pixel of every stride-th row: the server's defaults,
+ * its parameter parsing and its PNG path, checked for what the picture
+ * should be (the tolerances are reference.h's). */
+static void expect_like_reference(const unsigned char *px, int w, int h,
+				  const char *tf_name,
+				  const cb_render_params *view, int stride)
+{
+	char path[512];
+	snprintf(path, sizeof path, "%s/ball_64x64x64_uint8.raw", g_vols);
+	cb_volume *vol = NULL;
+	cb_error err = {0};
+	if (cb_volume_load(path, NULL, &vol, &err) != CB_OK)
+		fail_msg("%s", err.message);
+	cb_tf tf;
+	assert_int_equal(cb_tf_parse(tf_name, &tf, &err), CB_OK);
+	cb_render_params p = *view;
+	p.tf = &tf;
+	p.camera.width = w;
+	p.camera.height = h;
+	ref_pixel *ref = calloc((size_t)w * h, sizeof *ref);
+	assert_non_null(ref);
+	ref_render_strided(vol, &p, stride, ref);
+	ref_diff d;
+	memset(&d, 0, sizeof d);
+	ref_diff_add(&d, px, ref, w, h, stride);
+	free(ref);
+	cb_volume_free(vol);
+	const int linear = p.interp == CB_INTERP_LINEAR;
+	const int tol = linear ? REF_TOL_MAX_LINEAR : REF_TOL_MAX_NEAREST;
+	if (d.max_abs > tol || d.hits < d.pixels / 10 ||
+	    d.ambiguous > REF_TOL_AMBIGUOUS_SHARE * (double)d.hits)
+		fail_msg("%dx%d %s: %ld of %ld rays hit, %ld ambiguous, worst "
+			 "error %d at (%d, %d), more than %d",
+			 w, h, tf_name, d.hits, d.pixels, d.ambiguous,
+			 d.max_abs, d.worst_x, d.worst_y, tol);
+	/* A few thousand channels: the mean is looser than over the grid
+	 * of test_reference, and still far from a lost rounding's -0.5. */
+	for (int ch = 0; ch < 3; ch++)
+		assert_true(fabs(ref_diff_mean(&d, ch)) < 0.1);
+}
+
 static void test_render_png(void **state)
 {
 	(void)state;
 	resp r;
 	unsigned char *px = get_png("/render?az=30&el=20", 512, 512, &r);
-	/* The ball fills the middle: the centre pixel is lit, a corner is
-	 * background. */
-	size_t c = ((size_t)256 * 512 + 256) * 3;
-	assert_true(px[c] + px[c + 1] + px[c + 2] > 0);
-	assert_int_equal(px[0] + px[1] + px[2], 0);
+	/* The defaults: 512 x 512, grey, nearest, front to back, the fit
+	 * distance at fov 30 (query.h, cb_render_params_default). */
+	cb_render_params p;
+	cb_render_params_default(&p);
+	p.camera.azimuth_deg = 30;
+	p.camera.elevation_deg = 20;
+	expect_like_reference(px, 512, 512, "grey", &p, 8);
 	free(px);
 	char v[256];
 	assert_non_null(header(&r, "ETag", v, sizeof v));
@@ -196,6 +243,13 @@ static void test_render_png(void **state)
 	px = get_png("/render?volume=ball&az=-45&el=60&w=320&h=200"
 		     "&algo=pixel&interp=linear&tf=ct-bone&ortho=1&dist=1.5",
 		     320, 200, &r);
+	cb_render_params_default(&p);
+	p.camera.azimuth_deg = -45;
+	p.camera.elevation_deg = 60;
+	p.camera.orthographic = 1;
+	p.camera.distance = 1.5;
+	p.interp = CB_INTERP_LINEAR;
+	expect_like_reference(px, 320, 200, "ct-bone", &p, 4);
 	free(px);
 	assert_non_null(header(&r, "X-Cuboid-Frame", v, sizeof v));
 	assert_non_null(strstr(v, "algo=pixel"));
@@ -291,6 +345,24 @@ static void test_etag_304(void **state)
 		&r);
 	assert_int_equal(r.status, 200);
 	resp_free(&r);
+	/* Every picture parameter is in the tag as the server computes it
+	 * (test_etag walks them through the canonical form; here the hash
+	 * over it, whose end holds the transfer function). */
+	static const char *const others[] = {
+	    "/render?az=12&w=96&h=96&el=5",
+	    "/render?az=12&w=96&h=96&tf=ct-bone",
+	    "/render?az=12&w=96&h=96&tf=0:0,0,0,0%3B255:1,1,1,0.31",
+	    "/render?az=12&w=96&h=96&step=0.5",
+	    "/render?az=12&w=96&h=96&interp=linear"};
+	for (size_t i = 0; i < sizeof others / sizeof others[0]; i++) {
+		request(g_srv.port, "HEAD", others[i], hdr, &r);
+		assert_int_equal(r.status, 200);
+		assert_non_null(header(&r, "ETag", v, sizeof v));
+		if (strcmp(v, etag) == 0)
+			fail_msg("%s has the tag of /render?az=12&w=96&h=96",
+				 others[i]);
+		resp_free(&r);
+	}
 }
 
 static void test_render_errors(void **state)
