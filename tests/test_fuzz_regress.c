@@ -12,7 +12,16 @@
  *
  * Inputs: tests/fuzz/regress/<target>/<finding>-<what> (one file each;
  * docs/RELIABILITY.md lists the findings) and tests/fuzz/corpus/<target>/.
- * $CUBOID_FUZZ_DIR overrides the tests/fuzz location.
+ * $CUBOID_FUZZ_DIR overrides the tests/fuzz location. Both must be there:
+ * a replay of nothing is a failure, not a pass.
+ *
+ * tests/fuzz/regress/EXPECTED says, for every regression input, what its
+ * finding's fix promises beyond the harness's properties: "refused CODE
+ * fragment" (the loader refuses it with CB_E_CODE and a message holding
+ * fragment) or "loads" (the loader accepts it), checked by loading the
+ * file the harness just wrote; or "checked" (the harness's properties
+ * are the whole promise). An input without a line, or a line without an
+ * input, fails the test.
  *
  * The known-finding filters of the harnesses are off here
  * (CUBOID_FUZZ_ALL=1): a regression input must run even while its bug is
@@ -63,18 +72,21 @@
 
 typedef int (*fz_fn)(const uint8_t *data, size_t size);
 
+/* Each target, and for loader targets the file in fz_dir() that its
+ * harness writes and loads (NULL: none of a fixed name). */
 static const struct {
 	const char *name;
 	fz_fn fn;
+	const char *loads;
 } targets[] = {
-    {"fuzz_tf", fz_one_tf},
-    {"fuzz_rawname", fz_one_rawname},
-    {"fuzz_query", fz_one_query},
-    {"fuzz_load_raw", fz_one_load_raw},
-    {"fuzz_load_nii", fz_one_load_nii},
-    {"fuzz_load_niigz", fz_one_load_niigz},
-    {"fuzz_load_nrrd", fz_one_load_nrrd},
-    {"fuzz_load_nhdr", fz_one_load_nhdr},
+    {"fuzz_tf", fz_one_tf, NULL},
+    {"fuzz_rawname", fz_one_rawname, NULL},
+    {"fuzz_query", fz_one_query, NULL},
+    {"fuzz_load_raw", fz_one_load_raw, NULL},
+    {"fuzz_load_nii", fz_one_load_nii, "v.nii"},
+    {"fuzz_load_niigz", fz_one_load_niigz, "v.nii.gz"},
+    {"fuzz_load_nrrd", fz_one_load_nrrd, "v.nrrd"},
+    {"fuzz_load_nhdr", fz_one_load_nhdr, "v.nhdr"},
 };
 #define NTARGETS (sizeof targets / sizeof targets[0])
 
@@ -126,9 +138,128 @@ static int by_name(const struct dirent **a, const struct dirent **b)
 	return strcmp((*a)->d_name, (*b)->d_name);
 }
 
-/* Runs every file of <fuzz dir>/<sub>/<target>/ through its harness;
- * returns the number of inputs run. */
-static int replay(const char *sub, int must_exist)
+/* What tests/fuzz/regress/EXPECTED promises for one input. */
+typedef struct expectation {
+	char input[160]; /* target/file */
+	char outcome[16];
+	int code;
+	char fragment[200];
+	int seen;
+} expectation;
+
+typedef struct expectations {
+	expectation e[64];
+	int n;
+} expectations;
+
+static int code_of(const char *name)
+{
+	static const struct {
+		const char *name;
+		int code;
+	} codes[] = {{"INVALID", CB_E_INVALID},
+		     {"NOMEM", CB_E_NOMEM},
+		     {"IO", CB_E_IO},
+		     {"FORMAT", CB_E_FORMAT},
+		     {"TOO_LARGE", CB_E_TOO_LARGE}};
+	for (size_t i = 0; i < sizeof codes / sizeof codes[0]; i++)
+		if (strcmp(name, codes[i].name) == 0)
+			return codes[i].code;
+	fail_msg("EXPECTED: unknown error code %s", name);
+	return 0;
+}
+
+static void read_expectations(expectations *ex)
+{
+	char path[1200];
+	snprintf(path, sizeof path, "%s/regress/EXPECTED", fuzz_dir());
+	FILE *f = fopen(path, "r");
+	if (!f) {
+		fail_msg("cannot open %s: %s", path, strerror(errno));
+		return;
+	}
+	char line[512];
+	ex->n = 0;
+	while (fgets(line, sizeof line, f)) {
+		line[strcspn(line, "\n")] = '\0';
+		if (line[0] == '#' || line[0] == '\0')
+			continue;
+		assert_true(ex->n < (int)(sizeof ex->e / sizeof ex->e[0]));
+		expectation *e = &ex->e[ex->n++];
+		memset(e, 0, sizeof *e);
+		char code[32] = "";
+		int used = 0;
+		if (sscanf(line, "%159s %15s%n", e->input, e->outcome, &used) <
+		    2)
+			fail_msg("%s: not \"target/input outcome ...\": %s",
+				 path, line);
+		if (strcmp(e->outcome, "refused") == 0) {
+			int more = 0;
+			if (sscanf(line + used, " %31s %n", code, &more) < 1)
+				fail_msg("%s: refused without a code: %s", path,
+					 line);
+			e->code = code_of(code);
+			snprintf(e->fragment, sizeof e->fragment, "%s",
+				 line + used + more);
+			if (!e->fragment[0])
+				fail_msg("%s: refused without a message "
+					 "fragment: %s",
+					 path, line);
+		} else if (strcmp(e->outcome, "loads") != 0 &&
+			   strcmp(e->outcome, "checked") != 0) {
+			fail_msg("%s: outcome '%s' is not refused, loads or "
+				 "checked",
+				 path, e->outcome);
+		}
+	}
+	fclose(f);
+}
+
+static expectation *find_expectation(expectations *ex, const char *target,
+				     const char *file)
+{
+	char key[400];
+	snprintf(key, sizeof key, "%s/%s", target, file);
+	for (int i = 0; i < ex->n; i++)
+		if (strcmp(ex->e[i].input, key) == 0)
+			return &ex->e[i];
+	fail_msg("tests/fuzz/regress/EXPECTED has no line for %s: say what "
+		 "its finding's fix promises",
+		 key);
+	return NULL;
+}
+
+/* The input the harness of target t just ran: what EXPECTED says. */
+static void check_expectation(size_t t, expectation *e)
+{
+	e->seen++;
+	if (strcmp(e->outcome, "checked") == 0)
+		return;
+	if (!targets[t].loads)
+		fail_msg("%s: %s needs a loader target with a fixed file name",
+			 e->input, e->outcome);
+	char path[600];
+	snprintf(path, sizeof path, "%s/%s", fz_dir(), targets[t].loads);
+	cb_volume *v = NULL;
+	cb_error err = {0};
+	const int rc = cb_volume_load(path, NULL, &v, &err);
+	cb_volume_free(v);
+	if (strcmp(e->outcome, "loads") == 0) {
+		if (rc != CB_OK)
+			fail_msg("%s: refused (%d: %s), should load", e->input,
+				 rc, err.message);
+		return;
+	}
+	if (rc != e->code || !strstr(err.message, e->fragment) ||
+	    !strstr(err.message, targets[t].loads))
+		fail_msg("%s: got %d '%s', want %d with '%s' naming the file",
+			 e->input, rc, err.message, e->code, e->fragment);
+}
+
+/* Runs every file of <fuzz dir>/<sub>/<target>/ through its harness, and
+ * through its expectation in ex when ex is not NULL; returns the number
+ * of inputs run. must_exist: every target has a directory. */
+static int replay(const char *sub, int must_exist, expectations *ex)
 {
 	const char *v = getenv("CUBOID_FUZZ_VERBOSE");
 	const int verbose = v && *v == '1';
@@ -161,6 +292,11 @@ static int replay(const char *sub, int must_exist)
 				if (verbose)
 					fprintf(stderr, "replay %s\n", path);
 				targets[t].fn(data, size);
+				if (ex)
+					check_expectation(
+					    t, find_expectation(
+						   ex, targets[t].name,
+						   ents[i]->d_name));
 				fz_input_name = NULL;
 				free(data);
 				total++;
@@ -176,17 +312,36 @@ static int replay(const char *sub, int must_exist)
 static void test_corpus_replay(void **state)
 {
 	(void)state;
-	int n = replay("corpus", 1);
+	int n = replay("corpus", 1, NULL);
 	print_message("%d seed inputs replayed\n", n);
 	assert_true(n >= (int)NTARGETS);
 }
 
-/* Every input a fuzzer failed on. */
+/* Every input a fuzzer failed on, and what its fix promises. Targets
+ * without findings have no directory; the regress directory itself and
+ * EXPECTED must be there, and every line of it must have been replayed. */
 static void test_regress_replay(void **state)
 {
 	(void)state;
-	int n = replay("regress", 0);
-	print_message("%d regression inputs replayed\n", n);
+	char dir[1200];
+	snprintf(dir, sizeof dir, "%s/regress", fuzz_dir());
+	struct stat st;
+	if (stat(dir, &st) != 0 || !S_ISDIR(st.st_mode))
+		fail_msg("no regression corpus at %s", dir);
+	expectations *ex = calloc(1, sizeof *ex);
+	assert_non_null(ex);
+	read_expectations(ex);
+	int n = replay("regress", 0, ex);
+	print_message("%d regression inputs replayed, %d expectations\n", n,
+		      ex->n);
+	for (int i = 0; i < ex->n; i++)
+		if (ex->e[i].seen != 1)
+			fail_msg("EXPECTED names %s, which was replayed %d "
+				 "times (a missing or moved input?)",
+				 ex->e[i].input, ex->e[i].seen);
+	assert_int_equal(n, ex->n);
+	assert_true(n > 0);
+	free(ex);
 }
 
 static int setup(void **state)
