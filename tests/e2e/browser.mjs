@@ -8,6 +8,7 @@
 // timing panel updates; switching the traversal renders with it; a server
 // error is shown in the page; orbit spins; a screenshot is saved.
 // Prints one line per check and "N passed, N failed"; exits 1 on failure.
+import { readFileSync } from 'node:fs';
 import { chromium } from 'playwright-core';
 
 const [url, shot] = process.argv.slice(2);
@@ -168,9 +169,21 @@ try {
   await page.waitForSelector('#error:not([hidden])');
   const errText = await page.textContent('#error');
   check('server error shown', errText.includes('404') && errText.includes('no-such-volume'), errText);
+  // Only a good frame counts (viewer.js: show() runs on 2xx only, right
+  // after hideError()): the error must be hidden and a new frame shown.
+  const nBad = (await viewer()).frames;
   await page.selectOption('#volume', volumes[0]);
   await page.waitForSelector('#error', { state: 'hidden' });
-  check('error cleared by the next good frame', true);
+  await waitFrames(nBad + 1, "v.last.kind === 'final'");
+  v = await viewer();
+  const cleared = await page.evaluate(() => ({
+    hidden: document.getElementById('error').hidden,
+    width: document.getElementById('frame').naturalWidth,
+    volume: document.getElementById('volume').value,
+  }));
+  check('error cleared by the next good frame',
+    cleared.hidden && v.frames > nBad && cleared.width > 0 && cleared.volume === volumes[0],
+    `${v.frames - nBad} good frames of ${cleared.volume} since the error, image ${cleared.width} px wide`);
 
   // Orbit: a continuous spin.
   const o0 = await viewer();
@@ -183,7 +196,12 @@ try {
     `${v.kinds.orbit - o0.kinds.orbit} orbit frames, fps ${v.last.fps.toFixed(1)}`);
 
   await page.screenshot({ path: shot });
-  check('screenshot saved', true, shot);
+  // A PNG of the page, not an empty or truncated file.
+  const png = readFileSync(shot);
+  const magic = Buffer.from([0x89, 0x50, 0x4e, 0x47, 0x0d, 0x0a, 0x1a, 0x0a]);
+  check('screenshot saved', png.length > 1000 && png.subarray(0, 8).equals(magic) &&
+    png.readUInt32BE(16) === 1100 && png.readUInt32BE(20) === 720,
+    `${shot}: ${png.length} bytes, ${png.readUInt32BE(16)}x${png.readUInt32BE(20)}`);
   check('no page errors', pageErrors.filter((e) => !e.includes('404')).length === 0,
     pageErrors.join(' | '));
 } catch (e) {
