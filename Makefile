@@ -3,6 +3,7 @@
 #   make run        install missing Debian packages, build, make volumes, start cuboidd
 #   make test       install missing packages, build, run every test
 #   make test-asan / test-tsan / valgrind / fuzz / check-all: see README.md
+#   make mutate / mutate-fast: mutation testing (mk/mutate.mk)
 
 CC      ?= cc
 BUILD   ?= build
@@ -93,12 +94,15 @@ format:
 	clang-format -i include/*.h src/*.c src/*.h src/bin/*.c src/server/*.c src/server/*.h tests/*.c tests/*.h bench/schedule.c 2>/dev/null || true
 
 # cppcheck, then the naming rule on the built library (docs/DESIGN.md,
-# "Layering"): every global cb_ symbol declared in include/, cb__ in src/.
+# "Layering"): every global cb_ symbol declared in include/, cb__ in src/;
+# then that every mutant of tests/mutants.txt still finds its snippet, so
+# a change that moves one fails here rather than retiring it silently.
 lint: $(BUILD)/libcuboid.a
 	cppcheck --quiet --error-exitcode=1 --enable=warning,performance,portability \
 		--inline-suppr --suppress=missingIncludeSystem -Iinclude -Isrc src tests \
 		bench/schedule.c
 	@scripts/check-symbols.sh $(BUILD)/libcuboid.a
+	@scripts/mutate.sh -c
 
 clean:
 	rm -rf $(BUILD)

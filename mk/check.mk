@@ -8,7 +8,8 @@
 #                    cuboidd under memcheck)
 #   make fuzz        libFuzzer targets (clang) in build-fuzz/, each run for
 #                    FUZZ_SECONDS (60) from tests/fuzz/corpus/<target>/
-#   make check-all   test + test-asan + test-tsan + valgrind (not fuzz)
+#   make check-all   test + test-asan + test-tsan + valgrind + mutate-fast
+#                    (mk/mutate.mk; not fuzz, not the full mutate)
 #
 # Each sanitizer build is a separate build directory, made by re-running this
 # Makefile with BUILD, OPT and SAN set (SAN goes to compile and link), so the
@@ -80,11 +81,11 @@ valgrind-server: deps
 # Every part runs even when an earlier one fails; the failed ones are named
 # at the end and make the target fail.
 check-all: test
-	@failed=""; for t in test-asan test-tsan valgrind; do \
+	@failed=""; for t in test-asan test-tsan valgrind mutate-fast; do \
 		$(MAKE) --no-print-directory $$t || failed="$$failed $$t"; \
 	done; \
 	if [ -n "$$failed" ]; then echo "check-all: failed:$$failed"; exit 1; fi; \
-	echo "check-all: test, test-asan, test-tsan and valgrind passed"
+	echo "check-all: test, test-asan, test-tsan, valgrind and mutate-fast passed"
 
 # ---- fuzzing ---------------------------------------------------------------
 
