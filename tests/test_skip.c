@@ -2,7 +2,8 @@
  * test_skip.c - empty-space skipping's invariants, checked directly on the
  * scalar jump (cb__leap) and the per-frame pyramid (cb__leap_build), against
  * brute force: every sample a jump skips is the identity, a ray in an empty
- * brick always moves on, and every block a brick's shift names is empty.
+ * brick always moves on, and every block a brick's shift names is empty,
+ * also for rays that creep toward a face far below a float's resolution.
  * The vector loops' jumps are checked through their images by test_render's
  * bit-exact sweep.
  */
@@ -10,6 +11,7 @@
 #include <stdarg.h>
 #include <stddef.h>
 #include <stdint.h>
+#include <math.h>
 #include <stdlib.h>
 #include <string.h>
 
@@ -158,6 +160,91 @@ static void fixture_close(skip_fixture *fx)
 	cb_volume_free(fx->v);
 }
 
+/* Walks a ray with cb__leap from sample 0 to its end, checking that it
+ * moves on exactly where its brick is empty and that every sample a jump
+ * skips is the identity; counts the jumps and the samples skipped. */
+static void walk(const cb__frame *f, const cb_volume *v, const float p0[3],
+		 const float r[3], int ray, long long *jumps,
+		 long long *skipped)
+{
+	const int32_t n_end = inside_count(p0, r);
+	int32_t n = 0;
+	while (n < n_end) {
+		const int32_t m = cb__leap(f, p0, r, n, n_end);
+		assert_true(m >= n && m <= n_end);
+		int ix[3];
+		for (int a = 0; a < 3; a++)
+			ix[a] = (int)cb__pos(p0[a], r[a], n) >> CB_BRICK_SHIFT;
+		const int in_empty = brick_empty(f, v, ix[0], ix[1], ix[2]);
+		/* progress exactly where the brick is empty */
+		assert_int_equal(m > n, in_empty);
+		for (int32_t k = n; k < m; k++) {
+			const cb__rgbt *e = sample_entry(f, p0, r, k);
+			if (e->t != 1.0f || e->r != 0.0f)
+				fail_msg("sample %d of ray %d (p0 %.9g %.9g "
+					 "%.9g, r %.3g %.3g %.3g) skipped but "
+					 "not the identity",
+					 (int)k, ray, (double)p0[0],
+					 (double)p0[1], (double)p0[2],
+					 (double)r[0], (double)r[1],
+					 (double)r[2]);
+		}
+		if (m > n) {
+			(*jumps)++;
+			*skipped += m - n;
+			n = m;
+		} else {
+			n++;
+		}
+	}
+}
+
+/*
+ * Rays creeping along axis a (1e-7 voxel a step: far below a float's
+ * resolution at these coordinates, as a ray nearly parallel to a face
+ * moves along that axis) toward the side face of empty brick b, where the
+ * neighbouring brick holds a sample that is not the identity just across
+ * the face, from a few 1e-5 voxel before it. The jump's estimate then
+ * lands within rounding of the face, and only its check of pos(m) keeps
+ * that sample from being skipped. Returns the rays walked (0 when b is
+ * not such a brick).
+ */
+static int graze(const cb__frame *f, const cb_volume *v, const int b[3], int a,
+		 int side, long long *jumps, long long *skipped)
+{
+	int c[3] = {b[0], b[1], b[2]};
+	c[a] += side;
+	if (!brick_empty(f, v, b[0], b[1], b[2]) || c[a] < 0 ||
+	    c[a] >= v->nbricks[a] || brick_empty(f, v, c[0], c[1], c[2]))
+		return 0;
+	const float face = (float)((b[a] + (side > 0)) * CB_BRICK);
+	const int u = (a + 1) % 3, w = (a + 2) % 3;
+	const float zero[3] = {0, 0, 0};
+	for (int i = 0; i < CB_BRICK; i++)
+		for (int j = 0; j < CB_BRICK; j++) {
+			/* where a ray crossing the face here lands */
+			float across[3];
+			across[a] = side > 0 ? face : nextafterf(face, -1.0f);
+			across[u] = (float)(b[u] * CB_BRICK + i) + 0.5f;
+			across[w] = (float)(b[w] * CB_BRICK + j) + 0.5f;
+			if (across[u] >= v->dims[u] || across[w] >= v->dims[w])
+				continue;
+			const cb__rgbt *e = sample_entry(f, across, zero, 0);
+			if (e->t == 1.0f && e->r == 0.0f)
+				continue;
+			static const float before[] = {1e-4f, 6.1e-5f, 2.3e-5f};
+			for (int k = 0; k < 3; k++) {
+				float p0[3] = {across[0], across[1], across[2]};
+				float r[3] = {0, 0, 0};
+				p0[a] = face - (float)side * before[k];
+				r[a] = -(float)side * 1e-7f; /* p0 - n r */
+				walk(f, v, p0, r, -1, jumps, skipped);
+			}
+			return 3;
+		}
+	return 0;
+}
+
 static void check_jumps(cb_interp interp)
 {
 	skip_fixture fx;
@@ -220,39 +307,31 @@ static void check_jumps(cb_interp interp)
 			else if (pick == 2)
 				r[a] = -0.0f; /* front to back negates r */
 		}
-		const int32_t n_end = inside_count(p0, r);
-		int32_t n = 0;
-		while (n < n_end) {
-			const int32_t m = cb__leap(&f, p0, r, n, n_end);
-			assert_true(m >= n && m <= n_end);
-			int ix[3];
-			for (int a = 0; a < 3; a++)
-				ix[a] = (int)cb__pos(p0[a], r[a], n) >>
-					CB_BRICK_SHIFT;
-			const int in_empty =
-			    brick_empty(&f, v, ix[0], ix[1], ix[2]);
-			/* progress exactly where the brick is empty */
-			assert_int_equal(m > n, in_empty);
-			for (int32_t k = n; k < m; k++) {
-				const cb__rgbt *e = sample_entry(&f, p0, r, k);
-				if (e->t != 1.0f || e->r != 0.0f)
-					fail_msg("sample %d of ray %d skipped "
-						 "but not the identity",
-						 (int)k, ray);
-			}
-			if (m > n) {
-				jumps++;
-				skipped += m - n;
-				n = m;
-			} else {
-				n++;
-			}
-		}
+		walk(&f, v, p0, r, ray, &jumps, &skipped);
 	}
 	/* the rays met empty space, and jumps went past more than one
 	 * sample on average */
 	assert_true(jumps > 1000);
 	assert_true(skipped > 2 * jumps);
+
+	/* Grazing rays (graze): wherever an empty brick has a neighbour
+	 * that is not. */
+	int grazing = 0;
+	for (int bz = 0; bz < nb[2]; bz++)
+		for (int by = 0; by < nb[1]; by++)
+			for (int bx = 0; bx < nb[0]; bx++)
+				for (int a = 0; a < 3; a++)
+					for (int side = -1; side <= 1;
+					     side += 2) {
+						const int b[3] = {bx, by, bz};
+						grazing +=
+						    graze(&f, v, b, a, side,
+							  &jumps, &skipped);
+					}
+	/* trilinear: a brick beside one that is not empty sees it through
+	 * its halo and is not empty either, so there are none */
+	if (interp == CB_INTERP_NEAREST)
+		assert_true(grazing > 10);
 	fixture_close(&fx);
 }
 
