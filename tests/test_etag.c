@@ -5,20 +5,16 @@
  * pictures differ must never share a tag, or a cache serves one for the
  * other (issue 19: dropping tf or writing el as 0 passed every test).
  *
- * For every parameter /render accepts (the list is read from the
- * parser's own "unknown parameter" message, so a parameter added there
- * without a row here fails the test): a second value must change the
+ * For every parameter /render accepts (the rows of the library's table in
+ * src/params.c and the request's own rows of query.c, walked, so a
+ * parameter added there without a row here fails the test): a second
+ * value must change the
  * canonical form, and where the parameter is a picture parameter it must
  * also change the rendered image (so the row's claim is checked, not
  * assumed); another spelling of the same value must not change it.
  * Work parameters (traversal, loop, skipping, cuboid shape) give the same
  * image by design and still change the tag, so that a timing comparison
  * renders each (query.c says why); the test checks both halves.
- *
- * Written against the query API as it is (render_query_parse and
- * render_query_canonical); a table of render parameters is being added
- * (src/params.c), which should then drive this walk instead of the
- * error message.
  */
 #include <setjmp.h>
 #include <stdarg.h>
@@ -79,10 +75,12 @@ static const row rows[] = {
      "format=jpg&quality=80"},
     {"algo", "algo=cuboid", "algo=pixel", WORK, NULL},
     {"skip", "skip=auto", "skip=0", WORK, NULL},
-    {"scalar", "scalar=0", "scalar=1", WORK, NULL},
     {"isa", "isa=auto", "isa=scalar", WORK, NULL},
     {"cuboid", "cuboid=auto", "cuboid=16x8x4", WORK, NULL},
-    {"cuboid_budget", "cuboid_budget=131072", "cuboid_budget=0", WORK, NULL},
+    {"cuboid_budget", "cuboid_budget=131072", "cuboid_budget=0", WORK,
+     "cuboid-budget=131072"},
+    {"tile", "tile=8", "tile=4", WORK, NULL},
+    {"task_tile", "task_tile=64", "task_tile=16", WORK, "task-tile=64"},
     {"volume", "volume=a", "volume=b", NOT_HASHED, NULL},
 };
 #define NROWS (sizeof rows / sizeof rows[0])
@@ -147,44 +145,29 @@ static const row *find_row(const char *name)
 	return NULL;
 }
 
-/* Every parameter the parser knows has a row, and every row is known. */
+/* Every parameter /render takes (the library's table and the request's
+ * own rows) has a row here, and every row here is such a parameter: a
+ * new parameter cannot be forgotten. */
 static void test_every_parameter_has_a_row(void **state)
 {
 	(void)state;
-	query_list *q = malloc(sizeof *q);
-	render_query *rq = malloc(sizeof *rq);
-	assert_non_null(q);
-	assert_non_null(rq);
-	char err[600] = "";
-	assert_int_equal(query_split("no_such_parameter=1", q, err, sizeof err),
-			 0);
-	assert_int_equal(render_query_parse(q, MAXPIX, rq, err, sizeof err),
-			 400);
-	free(q);
-	free(rq);
-	const char *known = strstr(err, "(known: ");
-	if (!known)
-		fail_msg("the parser's message no longer lists the known "
-			 "parameters: '%s' (walk the parameter table "
-			 "instead)",
-			 err);
-	known += strlen("(known: ");
 	int listed = 0;
-	while (*known && *known != ')') {
-		char name[64];
-		size_t len = strcspn(known, ",)");
-		assert_true(len > 0 && len < sizeof name);
-		memcpy(name, known, len);
-		name[len] = '\0';
-		if (!find_row(name))
-			fail_msg("/render parameter '%s' has no row in "
-				 "test_etag.c: say whether it changes the "
-				 "picture and check that it changes the tag",
-				 name);
-		listed++;
-		known += len;
-		while (*known == ',' || *known == ' ')
-			known++;
+	for (int t = 0; t < 2; t++) {
+		const int count =
+		    t ? render_query_param_count() : cb_param_count();
+		for (int i = 0; i < count; i++) {
+			const cb_param *p =
+			    t ? render_query_param_at(i) : cb_param_at(i);
+			assert_non_null(p);
+			if (!find_row(p->name))
+				fail_msg(
+				    "/render parameter '%s' has no row in "
+				    "test_etag.c: say whether it changes "
+				    "the picture and check that it changes "
+				    "the tag",
+				    p->name);
+			listed++;
+		}
 	}
 	assert_int_equal(listed, (int)NROWS);
 }
