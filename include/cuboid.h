@@ -77,8 +77,10 @@ const char *cb_type_name(cb_type t);
 #define CB_DEFAULT_CUBOID_X 128
 #define CB_DEFAULT_CUBOID_Y 8
 #define CB_DEFAULT_CUBOID_Z 8
-/* Default voxels per cuboid when its shape follows the view direction. */
-#define CB_DEFAULT_CUBOID_BUDGET 131072
+/* Default voxels per cuboid when its shape follows the view direction:
+ * half the L2 measured here (docs/BENCHMARKS.md, section 10, has the
+ * budgets side by side). */
+#define CB_DEFAULT_CUBOID_BUDGET 524288
 
 /* Side of the bricks of the value-range grid (a power of two): the
  * sample loops jump over empty bricks (empty-space skipping), so small
