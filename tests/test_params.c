@@ -375,7 +375,7 @@ static void test_every_row_range(void **state)
 		/* garbage and nothing, in every row */
 		expect_refused(row->name, "#garbage!");
 		expect_refused(row->name, "");
-		char v[64];
+		char v[80]; /* room for a list value and "x1" */
 		switch (row->kind) {
 		case CB_PARAM_NUMBER:
 		case CB_PARAM_INTEGER:
