@@ -367,8 +367,10 @@ typedef struct cb_render_params {
 				      in untimed frames */
 	int offset_window;	   /* a diagnostic: > 0 makes cuboid order's
 				      AVX-512 visits count voxel offsets from
-				      each cuboid's corner, for samples within
-				      this many slices of it, as they do by
+				      each cuboid (x, y from its corner, z
+				      from its middle), for samples within
+				      this many slices of it (at most what
+				      fits 32 bits), as they do by
 				      themselves for volumes of 2 GiB or more
 				      (tests use it on small volumes) */
 	cb_isa isa; /* sample loop (auto); CB_ISA_SCALAR is the paper's
@@ -393,6 +395,16 @@ void cb_render_params_paper(cb_render_params *p);
 /* Largest width * height cb_render accepts. */
 #define CB_MAX_PIXELS (16384L * 16384L)
 
+/* Most screen tiles (tasks) a frame is cut into (w / task_tile by
+ * h / task_tile): each has its statistics and its share of the bins, so
+ * task_tile=1 on a large frame would take gigabytes. */
+#define CB_MAX_TASKS 65536L
+
+/* Most cuboids cuboid order cuts a volume into (a fixed cuboid, or the
+ * volume over cuboid_budget): the visit table, screen boxes and bins take
+ * about 30 bytes a cuboid per frame. */
+#define CB_MAX_CUBOIDS (1L << 22)
+
 /* What a frame did; filled by cb_render when not NULL. */
 typedef struct cb_render_stats {
 	long long rays;		   /* pixels whose ray meets the volume */
@@ -406,7 +418,9 @@ typedef struct cb_render_stats {
 				      depends on the loop, the image not) */
 	int skipping;		   /* empty-space skipping was on */
 	long long cuboids;	   /* cuboid visits (cuboid order) */
-	long long ray_resumes;	   /* ray suspensions + resumptions (cuboid) */
+	long long ray_resumes;	   /* cuboid order: rays resumed by a visit
+				      (the scalar path), or rays with samples
+				      left in the packets a visit marched */
 	long long late_rays;	   /* rays the cuboid pass left with samples
 				      to composite, completed by the final
 				      sweep (should be 0; with skipping and a

@@ -83,8 +83,10 @@ typedef struct cb__frame {
 	cb__mode mode;	       /* what a ray does with its samples */
 	int count_lanes;       /* cuboid order: count the lanes' samples */
 	int rel_window;	       /* cuboid order, AVX-512: voxel offsets count
-				  from each cuboid's corner, for lanes within
-				  this many slices of it (0: from origin) */
+				  from each visited cuboid (x, y from its
+				  corner, z from its middle) for lanes within
+				  this many slices of its middle (0: from the
+				  origin) */
 	float t_min;	       /* front to back: a ray terminates once its
 				  transmittance falls below this (0: never) */
 	const cb_volume *vol;

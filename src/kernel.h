@@ -105,10 +105,13 @@ typedef struct cb__box_stats {
 /*
  * Cuboid order: marches the rays i0..i0+7 of rs while their samples lie in
  * the box [box[0..2], box[3..5]) (voxel coordinates; a ray's samples in a
- * box are consecutive). A ray whose next sample lies outside the box is
- * left alone, except that one in empty space first jumps over it (skipping
- * frames). Returns the lanes with samples left (bit k = ray i0 + k); adds
- * to *bs. Bit-identical to the scalar loop. Needs AVX2.
+ * box are consecutive), in step: while any live ray is in the box, all the
+ * rays with samples left march, those outside it beyond it (exact: each
+ * composites its own samples in order). If none is in the box, the ones
+ * in empty space first jump over it (skipping frames). Returns the lanes
+ * with samples left (bit k = ray i0 + k); adds to *bs (steps and samples
+ * only with f->count_lanes). Bit-identical to the scalar loop. Needs
+ * AVX2.
  */
 unsigned cb__march_box8_avx2(const cb__frame *f, cb__rays *rs, int i0,
 			     const float box[6], cb__box_stats *bs);

@@ -311,10 +311,15 @@ static AVX2 int exit_steps8(__m256i in, __m256 x, __m256 y, __m256 z, __m256 rx,
 				     _mm256_sub_ps(q[a], lo[a]), down);
 		const __m256 s = _mm256_mul_ps(
 		    d, _mm256_rcp_ps(_mm256_andnot_ps(sign, r[a])));
-		k = _mm256_blendv_ps(k, _mm256_min_ps(k, s), moves);
+		/* min(s, k) keeps k where s is NaN (0 * the infinite
+		 * reciprocal of a denormal step) */
+		k = _mm256_blendv_ps(k, _mm256_min_ps(s, k), moves);
 	}
-	/* the most over the lanes of in (the others count 0) */
-	__m256i m = _mm256_and_si256(in, _mm256_cvttps_epi32(k));
+	/* the most over the lanes of in (the others count 0), at least one
+	 * step: every round advances */
+	__m256i m =
+	    _mm256_and_si256(in, _mm256_max_epi32(_mm256_cvttps_epi32(k),
+						  _mm256_setzero_si256()));
 	m = _mm256_max_epi32(m, _mm256_permute2x128_si256(m, m, 1));
 	m = _mm256_max_epi32(m, _mm256_shuffle_epi32(m, 0x4e));
 	m = _mm256_max_epi32(m, _mm256_shuffle_epi32(m, 0xb1));

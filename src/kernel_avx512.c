@@ -6,7 +6,9 @@
  * as a multiply then a subtract, truncation to the voxel, the same
  * interpolation steps, c = c * t + ca (or c + T * ca, T * t) as a multiply
  * then an add; no fused multiply-add, no reciprocal or min/max
- * approximations. Every ray therefore gets the same bytes in any lane of
+ * approximations in a sample's arithmetic (the exit estimates of a cuboid
+ * visit use an approximate reciprocal: they only decide when to look at
+ * the box again). Every ray therefore gets the same bytes in any lane of
  * either vector loop or in the scalar one.
  *
  * What differs from the AVX2 loop is bookkeeping, not arithmetic:
@@ -18,11 +20,11 @@
  *   next sample therefore never wait for this sample's compositing, whose
  *   latency (load, table, transpose, multiply, compare) the AVX2 loop puts
  *   on its loop-carried chain.
- * - Cuboid order refills a lane by masked broadcasts from the ray arrays
- *   straight into the lane, rather than through memory.
- *
- * Voxel offsets are 32-bit, as in the AVX2 loop (cb__kernel_avx512_usable()
- * refuses storage of 2 GiB or more).
+ * - Cuboid visits of volumes of 2 GiB or more count voxel offsets from the
+ *   visited cuboid (x and y from its corner, z from its middle), within a
+ *   window of slices (rel_base16, f->rel_window); elsewhere offsets are
+ *   32-bit from the origin, as in the AVX2 loop, and
+ *   cb__kernel_avx512_usable() refuses such storage.
  */
 #include "kernel.h"
 
@@ -316,12 +318,16 @@ static AVX512 int exit_steps16(__mmask16 in, __m512 x, __m512 y, __m512 z,
 		const __mmask16 up = _mm512_cmp_ps_mask(r[a], zero, _CMP_LT_OQ);
 		const __m512 d = _mm512_mask_sub_ps(_mm512_sub_ps(hi[a], q[a]),
 						    down, q[a], lo[a]);
+		/* min(s, k) keeps k where s is NaN (0 * the infinite
+		 * reciprocal of a denormal step) */
 		k = _mm512_mask_min_ps(
-		    k, down | up, k,
-		    _mm512_mul_ps(d, _mm512_rcp14_ps(_mm512_abs_ps(r[a]))));
+		    k, down | up,
+		    _mm512_mul_ps(d, _mm512_rcp14_ps(_mm512_abs_ps(r[a]))), k);
 	}
-	const __m512i steps =
-	    _mm512_add_epi32(_mm512_cvttps_epi32(k), _mm512_set1_epi32(1));
+	/* at least one step, whatever the estimate: every round advances */
+	const __m512i steps = _mm512_add_epi32(
+	    _mm512_max_epi32(_mm512_cvttps_epi32(k), _mm512_setzero_si512()),
+	    _mm512_set1_epi32(1));
 	return _mm512_mask_reduce_max_epi32(in, steps);
 }
 

@@ -58,12 +58,17 @@ static cb_isa frame_isa(const cb_volume *vol, const cb_render_params *p)
  * dword. */
 static int offset_window(const cb_volume *vol, const cb_render_params *p)
 {
-	if (p->offset_window > 0)
-		return p->offset_window;
 	const double room = 2147483648.0 - 4096.0 - (vol->dims[0] + 2.0) -
 			    (vol->dims[1] + 2.0) * (double)vol->pitch_y;
-	const double slices = room / (double)vol->pitch_z - 2.0;
-	return slices < 1.0 ? 1 : (int)slices;
+	double slices = room / (double)vol->pitch_z - 2.0;
+	slices = slices < (double)vol->dims[2] + 2.0
+		     ? slices
+		     : (double)vol->dims[2] + 2.0;
+	const int most = slices < 1.0 ? 1 : (int)slices;
+	/* a narrower window is a test's; a wider one would overflow */
+	return p->offset_window > 0 && p->offset_window < most
+		   ? p->offset_window
+		   : most;
 }
 
 int cb_render_params_check(const cb_volume *vol, const cb_render_params *p,
@@ -82,6 +87,39 @@ int cb_render_params_check(const cb_volume *vol, const cb_render_params *p,
 		return cb_error_set(err, CB_E_TOO_LARGE,
 				    "w, h: %dx%d has more than %ld pixels",
 				    c->width, c->height, CB_MAX_PIXELS);
+	const long tasks =
+	    (long)((c->width + p->task_tile - 1) / p->task_tile) *
+	    (long)((c->height + p->task_tile - 1) / p->task_tile);
+	if (tasks > CB_MAX_TASKS)
+		return cb_error_set(err, CB_E_TOO_LARGE,
+				    "task_tile: %d cuts a %dx%d frame into %ld "
+				    "tiles, more than %ld",
+				    p->task_tile, c->width, c->height, tasks,
+				    CB_MAX_TASKS);
+	if (p->algo == CB_ALGO_CUBOID) {
+		/* a fixed cuboid's count exactly; a per-frame shape's about
+		 * the volume over the budget */
+		const int fixed = p->cuboid[0] || p->cuboid[1] || p->cuboid[2];
+		double count = 1.0;
+		for (int a = 0; a < 3; a++) {
+			static const int paper[3] = {CB_DEFAULT_CUBOID_X,
+						     CB_DEFAULT_CUBOID_Y,
+						     CB_DEFAULT_CUBOID_Z};
+			const int side =
+			    fixed ? p->cuboid[a]
+				  : (p->cuboid_budget == 0 ? paper[a] : 1);
+			count *= (double)((vol->dims[a] + side - 1) / side);
+		}
+		if (!fixed && p->cuboid_budget > 0)
+			count /= (double)p->cuboid_budget;
+		if (count > (double)CB_MAX_CUBOIDS)
+			return cb_error_set(
+			    err, CB_E_TOO_LARGE,
+			    "%s: cuts this %dx%dx%d volume into about %.0f "
+			    "cuboids, more than %ld",
+			    fixed ? "cuboid" : "cuboid_budget", vol->dims[0],
+			    vol->dims[1], vol->dims[2], count, CB_MAX_CUBOIDS);
+	}
 	if (p->isa == CB_ISA_AVX2 || p->isa == CB_ISA_AVX512) {
 		if (!cb_isa_available(p->isa))
 			return cb_error_set(
@@ -201,6 +239,11 @@ int cb_render(const cb_volume *vol, const cb_render_params *params,
 		rc = cb__render_pixel_order(&f, params, pf, rgb, &total);
 	cb_free(params->alloc, leap_mem);
 	cb_free(params->alloc, table);
+	if (rc == CB_E_TOO_LARGE)
+		return cb_error_set(err, rc,
+				    "cuboid_budget: this view's cuboids are "
+				    "more than %ld",
+				    CB_MAX_CUBOIDS);
 	if (rc)
 		return cb_error_set(err, rc, "out of memory for frame scratch");
 	if (stats) {

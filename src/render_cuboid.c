@@ -399,7 +399,14 @@ int cb__render_cuboid_order(const cb__frame *f, const cb_render_params *p,
 	}
 	error_margins(&cf);
 
-	const int32_t ncub = cf.count[0] * cf.count[1] * cf.count[2];
+	/* counted in 64 bits: cb_render_params_check bounds it, but only
+	 * about for a per-frame shape (a wrapped count once sized the visit
+	 * table at a byte: issue 16) */
+	const long long cuboids =
+	    (long long)cf.count[0] * cf.count[1] * cf.count[2];
+	if (cuboids > 4 * CB_MAX_CUBOIDS)
+		return CB_E_TOO_LARGE;
+	const int32_t ncub = (int32_t)cuboids;
 	cf.task_tile = p->task_tile;
 	cf.tiles_x = (f->width + cf.task_tile - 1) / cf.task_tile;
 	cf.tiles_y = (f->height + cf.task_tile - 1) / cf.task_tile;

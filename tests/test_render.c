@@ -20,6 +20,7 @@
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
+#include <unistd.h>
 
 #include "cuboid.h"
 #include "cuboid_pool.h"
@@ -642,7 +643,33 @@ static void test_params_rejected(void **state)
 	REJECT(p.algo = (cb_algo)7, "algo");
 	REJECT(p.interp = (cb_interp)9, "interp");
 	REJECT(p.isa = (cb_isa)9, "isa");
+	/* frame scratch bounded before anything is allocated (review of
+	 * this stop: task_tile=1 over HTTP; issue 16: a wrapped cuboid
+	 * count) */
+	REJECT((p.camera.width = p.camera.height = 512, p.task_tile = 1),
+	       "task_tile");
 #undef REJECT
+	{
+		/* 256 x 128 x 129 voxels: more than 2^22 cuboids of 1^3, and
+		 * about as many with a budget of 1 voxel's worth each */
+		cb_volume *big = NULL;
+		const int dims[3] = {256, 128, 129};
+		assert_int_equal(
+		    cb_volume_create(&big, dims, NULL, 0, NULL, &err), CB_OK);
+		assert_int_equal(cb_volume_finish(big, &err), CB_OK);
+		cb_render_params_default(&p);
+		p.camera.width = p.camera.height = 8;
+		p.cuboid[0] = p.cuboid[1] = p.cuboid[2] = 1;
+		memset(&err, 0, sizeof err);
+		uint8_t img[8 * 8 * 3];
+		assert_int_equal(cb_render(big, &p, NULL, img, NULL, &err),
+				 CB_E_TOO_LARGE);
+		assert_non_null(strstr(err.message, "cuboid"));
+		p.cuboid[2] = 2; /* half as many: accepted */
+		assert_int_equal(cb_render(big, &p, NULL, img, NULL, &err),
+				 CB_OK);
+		cb_volume_free(big);
+	}
 	cb_render_params_default(&p);
 	assert_int_equal(cb_render(fx->vol[0], &p, NULL, NULL, NULL, &err),
 			 CB_E_INVALID);
@@ -814,6 +841,44 @@ static void test_skipped_tasks(void **state)
 
 /* Ray state is per tile, not per frame: the bytes a frame allocates do
  * not grow with the image (beyond the tile bins). */
+/*
+ * A degenerate exit estimate (review of a00d0dd..): at an elevation of
+ * 1e-40 degrees the rays' z step is denormal, its approximate reciprocal
+ * infinite, and a ray on a box's z plane has distance 0 to it: 0 * inf
+ * is NaN. The estimate must still step, or the visit never ends (a hung
+ * frame). The middle row of an odd height (row 16 of 33, the top row of
+ * its packet) is where the rays sit on the plane z = 24 of 1-slice
+ * cuboids. alarm() turns a hang into a failure.
+ */
+static void test_degenerate_exit_estimate(void **state)
+{
+	fixture *fx = *state;
+	cb_render_params p;
+	cb_render_params_default(&p);
+	p.tf = &fx->tf_opaque_zero;
+	p.camera.elevation_deg = 1e-40;
+	p.camera.orthographic = 1;
+	p.camera.width = 40;
+	p.camera.height = 33;
+	p.algo = CB_ALGO_PIXEL;
+	p.isa = CB_ISA_SCALAR;
+	uint8_t *ref = render(fx->vol[0], &p, NULL, NULL);
+	alarm(60);
+	p.algo = CB_ALGO_CUBOID;
+	p.cuboid[0] = p.cuboid[1] = 64;
+	p.cuboid[2] = 1;
+	for (int i = 0; i < fx->nisa; i++) {
+		p.isa = fx->isas[i];
+		cb_render_stats st;
+		uint8_t *img = render(fx->vol[0], &p, NULL, &st);
+		assert_memory_equal(ref, img, 40 * 33 * 3);
+		assert_int_equal(st.late_rays, 0);
+		free(img);
+	}
+	alarm(0);
+	free(ref);
+}
+
 static void test_stats_and_state_size(void **state)
 {
 	fixture *fx = *state;
@@ -859,6 +924,7 @@ int main(void)
 	    cmocka_unit_test(test_skipped_tasks),
 	    cmocka_unit_test(test_skip_auto),
 	    cmocka_unit_test(test_stats_and_state_size),
+	    cmocka_unit_test(test_degenerate_exit_estimate),
 	};
 	return cmocka_run_group_tests(tests, setup, teardown);
 }
