@@ -11,6 +11,7 @@
  * sweeps). Those are not render parameters.
  */
 #include "cuboid.h"
+#include "params_internal.h"
 
 #include <assert.h>
 #include <ctype.h>
@@ -273,6 +274,15 @@ int cb_param_count(void)
 const cb_param *cb_param_at(int i)
 {
 	return i >= 0 && i < NPARAMS ? &PARAMS[i] : NULL;
+}
+
+const char *cb__param_name(size_t offset)
+{
+	for (int i = 0; i < NPARAMS; i++)
+		if (PARAMS[i].kind != CB_PARAM_PRESET &&
+		    PARAMS[i].offset == offset)
+			return PARAMS[i].name;
+	return "?";
 }
 
 const cb_param *cb_param_find(const char *name)

@@ -4,6 +4,7 @@
  */
 #include "camera.h"
 #include "frame.h"
+#include "params_internal.h"
 #include "kernel.h"
 #include "skip.h"
 
@@ -85,17 +86,19 @@ int cb_render_params_check(const cb_volume *vol, const cb_render_params *p,
 	}
 	if ((long)c->width * (long)c->height > CB_MAX_PIXELS)
 		return cb_error_set(err, CB_E_TOO_LARGE,
-				    "w, h: %dx%d has more than %ld pixels",
-				    c->width, c->height, CB_MAX_PIXELS);
+				    "%s, %s: %dx%d has more than %ld pixels",
+				    CB__PARAM_NAME(camera.width),
+				    CB__PARAM_NAME(camera.height), c->width,
+				    c->height, CB_MAX_PIXELS);
 	const long tasks =
 	    (long)((c->width + p->task_tile - 1) / p->task_tile) *
 	    (long)((c->height + p->task_tile - 1) / p->task_tile);
 	if (tasks > CB_MAX_TASKS)
 		return cb_error_set(err, CB_E_TOO_LARGE,
-				    "task_tile: %d cuts a %dx%d frame into %ld "
+				    "%s: %d cuts a %dx%d frame into %ld "
 				    "tiles, more than %ld",
-				    p->task_tile, c->width, c->height, tasks,
-				    CB_MAX_TASKS);
+				    CB__PARAM_NAME(task_tile), p->task_tile,
+				    c->width, c->height, tasks, CB_MAX_TASKS);
 	if (p->algo == CB_ALGO_CUBOID) {
 		/* a fixed cuboid's count exactly; a per-frame shape's about
 		 * the volume over the budget */
@@ -117,24 +120,27 @@ int cb_render_params_check(const cb_volume *vol, const cb_render_params *p,
 			    err, CB_E_TOO_LARGE,
 			    "%s: cuts this %dx%dx%d volume into about %.0f "
 			    "cuboids, more than %ld",
-			    fixed ? "cuboid" : "cuboid_budget", vol->dims[0],
-			    vol->dims[1], vol->dims[2], count, CB_MAX_CUBOIDS);
+			    fixed ? CB__PARAM_NAME(cuboid)
+				  : CB__PARAM_NAME(cuboid_budget),
+			    vol->dims[0], vol->dims[1], vol->dims[2], count,
+			    CB_MAX_CUBOIDS);
 	}
 	if (p->isa == CB_ISA_AVX2 || p->isa == CB_ISA_AVX512) {
 		if (!cb_isa_available(p->isa))
 			return cb_error_set(
-			    err, CB_E_INVALID, "isa: this CPU has no %s",
+			    err, CB_E_INVALID, "%s: this CPU has no %s",
+			    CB__PARAM_NAME(isa),
 			    p->isa == CB_ISA_AVX2 ? "AVX2"
 						  : "AVX-512F/BW/DQ/VL");
 		if (!cb__kernel_offsets_fit(vol) &&
 		    !(p->isa == CB_ISA_AVX512 && relative_offsets(vol, p)))
-			return cb_error_set(err, CB_E_INVALID,
-					    "isa: %s needs volume storage "
-					    "under 2 GiB (32-bit offsets)%s",
-					    cb_isa_name(p->isa),
-					    p->isa == CB_ISA_AVX512
-						? " except in cuboid order"
-						: "");
+			return cb_error_set(
+			    err, CB_E_INVALID,
+			    "%s: %s needs volume storage "
+			    "under 2 GiB (32-bit offsets)%s",
+			    CB__PARAM_NAME(isa), cb_isa_name(p->isa),
+			    p->isa == CB_ISA_AVX512 ? " except in cuboid order"
+						    : "");
 	}
 	return CB_OK;
 }
@@ -240,10 +246,9 @@ int cb_render(const cb_volume *vol, const cb_render_params *params,
 	cb_free(params->alloc, leap_mem);
 	cb_free(params->alloc, table);
 	if (rc == CB_E_TOO_LARGE)
-		return cb_error_set(err, rc,
-				    "cuboid_budget: this view's cuboids are "
-				    "more than %ld",
-				    CB_MAX_CUBOIDS);
+		return cb_error_set(
+		    err, rc, "%s: this view's cuboids are more than %ld",
+		    CB__PARAM_NAME(cuboid_budget), CB_MAX_CUBOIDS);
 	if (rc)
 		return cb_error_set(err, rc, "out of memory for frame scratch");
 	if (stats) {

@@ -168,8 +168,6 @@ int server_options_parse(server_options *o, int argc, char **argv, FILE *out,
 	return 0;
 }
 
-static const char *const ALGO_NAMES[] = {"pixel", "tiled", "cuboid"};
-
 server *server_start(const server_options *o, FILE *log, char *err,
 		     size_t errlen)
 {
@@ -205,7 +203,12 @@ server *server_start(const server_options *o, FILE *log, char *err,
 	lo.max_bytes = (size_t)o->max_volume_bytes;
 	if (catalog_load(&s->cat, o->volumes, &lo, log, err, errlen) != 0)
 		goto fail;
-	s->stats = stats_create(3, ALGO_NAMES);
+	/* the traversals' names for /stats, from the library's one list
+	 * (stats copies them) */
+	const char *algo_names[3];
+	for (int i = 0; i < 3; i++)
+		algo_names[i] = cb_algo_name((cb_algo)i);
+	s->stats = stats_create(3, algo_names);
 	/* The worker that submits a frame works on it too (cb_pool_run),
 	 * so threads - 1 pool threads make `threads` per frame. */
 	s->pool = cb_pool_create(s->opt.threads - 1);
