@@ -102,11 +102,12 @@ first=$(perl -MIO::Socket::INET -e '
 case "$first" in "HTTP/1.1 408"*) ;; *) echo "server-valgrind.sh: trickling client got '$first', want 408" >&2; fail=1 ;; esac
 # Frames still rendering and queued (and some refused) at SIGTERM. Each
 # frame must outlast a /stats round trip under memcheck: 512 x 512 at
-# half-voxel steps takes about a second there (256 x 256 at full steps
-# became short enough, once the AVX2 set-up sped up, to finish between
-# two polls), still inside the 3 s deadline.
+# quarter-voxel steps (256 x 256 at full steps became short enough, once
+# the AVX2 set-up sped up, to finish between two polls, and 512 x 512 at
+# half steps once cuboid order's packets made it 0.57x the time); one
+# that runs into the 3 s deadline is still in flight until then.
 for a in 1 2 3 4 5 6; do
-	curl -s -o /dev/null "$URL/render?w=512&h=512&interp=linear&step=0.5&az=$a" &
+	curl -s -o /dev/null "$URL/render?w=512&h=512&interp=linear&step=0.25&az=$a" &
 done
 # Wait (at most 10 s) until frames are really rendering, then stop.
 i=0
