@@ -22,9 +22,12 @@
 /* ---- helpers ------------------------------------------------------------- */
 
 /* Requests the server holds or has answered, from one /stats: frames
- * rendering and queued, frames done, and 503s sent. */
+ * rendering, queued and taken up by a worker since start, and 503s
+ * sent. depth + started counts each frame once (one reading of the
+ * queue); running + frames.total would count a frame twice between its
+ * stats being recorded and its worker going idle. */
 typedef struct held {
-	double running, depth, done, n503;
+	double running, depth, started, n503;
 } held;
 
 static held stats_held(int port)
@@ -34,7 +37,7 @@ static held stats_held(int port)
 	assert_int_equal(r.status, 200);
 	cJSON *j = json_body(&r);
 	held h = {json_num(j, "queue.running"), json_num(j, "queue.depth"),
-		  json_num(j, "frames.total"), 0};
+		  json_num(j, "queue.started"), 0};
 	const cJSON *e = cJSON_GetObjectItem(
 	    cJSON_GetObjectItem(j, "errors_by_status"), "503");
 	if (cJSON_IsNumber(e))
@@ -117,12 +120,12 @@ static void test_shutdown_under_load(void **state)
 	for (;;) {
 		h = stats_held(s.port);
 		if (h.running >= 1 && h.depth >= 1 &&
-		    h.running + h.depth + h.done + h.n503 >= N)
+		    h.depth + h.started + h.n503 >= N)
 			break;
 		if (now_ms() - t0 > 10000 * slack())
 			fail_msg("never saw all %d frames held: running %.0f, "
-				 "queued %.0f, done %.0f, 503 %.0f",
-				 N, h.running, h.depth, h.done, h.n503);
+				 "queued %.0f, started %.0f, 503 %.0f",
+				 N, h.running, h.depth, h.started, h.n503);
 		sleep_ms(5);
 	}
 	srv_stop(&s); /* asserts exit 0 within 10 s */
@@ -152,12 +155,13 @@ static void test_shutdown_under_load(void **state)
 	if (finished < 1 || refused < 1)
 		fail_msg("%d finished, %d refused: want both", finished,
 			 refused);
-	/* And the server did not give up on a suspended connection. */
+	/* And the server did not give up on a suspended connection or a
+	 * reply still being written. */
 	FILE *f = fopen(s.log, "r");
 	assert_non_null(f);
 	char line[1024];
 	while (fgets(line, sizeof line, f))
-		if (strstr(line, "suspended"))
+		if (strstr(line, "suspended") || strstr(line, "unsent"))
 			fail_msg("cuboidd: %s", line);
 	fclose(f);
 	print_message("      SIGTERM with %.0f rendering, %.0f queued: %d "

@@ -123,20 +123,26 @@ static void test_jobs_queue(void **state)
 	}
 	assert_int_equal(admitted, 3);
 	assert_int_equal(jobs_reserve(j), -1);
-	for (int i = 0; i < 500 && jobs_running(j) == 0; i++) {
+	jobs_counts q = {0};
+	for (int i = 0; i < 500 && q.running == 0; i++) {
 		struct timespec ts = {0, 1000000};
 		nanosleep(&ts, NULL);
+		jobs_snapshot(j, &q);
 	}
-	assert_int_equal(jobs_running(j), 1);
-	assert_int_equal(jobs_depth(j), 2);
+	assert_int_equal(q.running, 1);
+	assert_int_equal(q.waiting, 2);
+	assert_int_equal(q.started, 1);
 	/* Stop while one runs and up to two wait: the waiting ones are
 	 * cancelled, the running one finishes. */
 	jobs_stop(j);
 	assert_int_equal(atomic_load(&ran), 1);
 	assert_int_equal(atomic_load(&cancelled), 2);
 	assert_int_equal(jobs_reserve(j), -1);
-	assert_int_equal(jobs_depth(j), 0);
-	assert_int_equal(jobs_running(j), 0);
+	jobs_snapshot(j, &q);
+	assert_int_equal(q.waiting, 0);
+	assert_int_equal(q.running, 0);
+	/* The cancelled ones were answered by jobs_stop(), not started. */
+	assert_int_equal(q.started, 1);
 	jobs_free(j);
 
 	/* Reserve, then give the slot back. */
@@ -171,7 +177,8 @@ static void test_stats_quantiles(void **state)
 	assert_true(stats_quantile(s, 1, STATS_RENDER, 0.5) == 0);
 	stats_request(s, 200, 10);
 	stats_request(s, 503, 5);
-	stats_gauges g = {.queue_depth = 3, .queue_capacity = 9};
+	stats_gauges g = {
+	    .queue_depth = 3, .queue_capacity = 9, .started = 1234567890123LL};
 	size_t len = 0;
 	char *js = stats_json(s, &g, &len);
 	assert_non_null(js);
@@ -181,6 +188,7 @@ static void test_stats_quantiles(void **state)
 	assert_true(json_num(j, "frames.a") == 1000);
 	assert_true(json_num(j, "errors_by_status.503") == 1);
 	assert_true(json_num(j, "queue.depth") == 3);
+	assert_true(json_num(j, "queue.started") == 1234567890123.0);
 	cJSON_Delete(j);
 	free(js);
 	char *prom = stats_prometheus(s, &g, &len);
@@ -194,6 +202,8 @@ static void test_stats_quantiles(void **state)
 	    prom, "cuboid_frame_render_seconds_bucket{algo=\"a\",le=\"0.5\"} "
 		  "500\n"));
 	assert_non_null(strstr(prom, "cuboid_queue_depth 3\n"));
+	assert_non_null(
+	    strstr(prom, "cuboid_frames_started_total 1234567890123\n"));
 	free(prom);
 	stats_free(s);
 }

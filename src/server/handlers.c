@@ -194,9 +194,12 @@ static int handle_params(http_reply *rep)
 
 static void gauges(server *s, const http_request *req, stats_gauges *g)
 {
-	g->queue_depth = jobs_depth(s->jobs);
+	jobs_counts q;
+	jobs_snapshot(s->jobs, &q);
+	g->queue_depth = q.waiting;
 	g->queue_capacity = jobs_capacity(s->jobs);
-	g->running = jobs_running(s->jobs);
+	g->running = q.running;
+	g->started = q.started;
 	g->workers = jobs_workers(s->jobs);
 	g->threads = s->opt.threads;
 	g->volumes_loaded = s->cat->loaded;

@@ -659,10 +659,21 @@ void http_quiesce(http_server *s)
 		s->quiesced_fd = fd;
 }
 
+/* 1 when some connection has a request whose reply is not yet sent. */
+static int any_busy(http_server *s)
+{
+	int busy = 0;
+	pthread_mutex_lock(&s->conns_mutex);
+	for (const http_conn *c = s->conns; c && !busy; c = c->next)
+		busy = c->busy && !c->dropped;
+	pthread_mutex_unlock(&s->conns_mutex);
+	return busy;
+}
+
 int http_wait_idle(http_server *s, int timeout_ms)
 {
 	for (int waited = 0;; waited++) {
-		if (atomic_load(&s->suspended) == 0)
+		if (atomic_load(&s->suspended) == 0 && !any_busy(s))
 			return 1;
 		if (waited >= timeout_ms)
 			return 0;

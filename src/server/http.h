@@ -137,8 +137,10 @@ http_server *http_server_of(const http_request *req);
 void http_quiesce(http_server *s);
 
 /* Waits until no connection is suspended (every deferred request was
- * finished and picked up again), at most timeout_ms. Returns 1 when none
- * is left, 0 on timeout. */
+ * finished and picked up again) and no reply is still being written,
+ * at most timeout_ms: a reply resumed but not yet sent would otherwise
+ * be cut off by http_stop(). Returns 1 when none is left, 0 on timeout
+ * (a client that stops reading its reply holds it to the timeout). */
 int http_wait_idle(http_server *s, int timeout_ms);
 
 /* Stops the daemon, closes every connection and frees s (NULL is

@@ -20,6 +20,7 @@ struct jobs {
 	int reserved; /* slots taken: waiting + reserved-not-committed */
 	int waiting;
 	int running;
+	long long started; /* items taken by a worker, ever */
 	int stopping;
 	int nworkers;
 	pthread_t *threads;
@@ -48,6 +49,7 @@ static void *worker_main(void *arg)
 		j->waiting--;
 		j->reserved--;
 		j->running++;
+		j->started++;
 		int cancelled = j->stopping;
 		pthread_mutex_unlock(&j->mutex);
 		it->next = NULL;
@@ -133,20 +135,13 @@ void jobs_commit(jobs *j, jobs_item *item)
 	pthread_mutex_unlock(&j->mutex);
 }
 
-int jobs_depth(jobs *j)
+void jobs_snapshot(jobs *j, jobs_counts *out)
 {
 	pthread_mutex_lock(&j->mutex);
-	int n = j->waiting;
+	out->waiting = j->waiting;
+	out->running = j->running;
+	out->started = j->started;
 	pthread_mutex_unlock(&j->mutex);
-	return n;
-}
-
-int jobs_running(jobs *j)
-{
-	pthread_mutex_lock(&j->mutex);
-	int n = j->running;
-	pthread_mutex_unlock(&j->mutex);
-	return n;
 }
 
 int jobs_capacity(const jobs *j)

@@ -37,9 +37,17 @@ void jobs_unreserve(jobs *j);
 /* Enqueues item into a reserved slot; never fails. */
 void jobs_commit(jobs *j, jobs_item *item);
 
-/* Waiting items, running items, capacity and workers (for /stats). */
-int jobs_depth(jobs *j);
-int jobs_running(jobs *j);
+/* One consistent reading of the queue (for /stats): the counts are
+ * taken under one lock, so waiting + started counts every committed item
+ * exactly once (an item moves from waiting to started atomically). */
+typedef struct jobs_counts {
+	int waiting;	   /* committed, not yet taken by a worker */
+	int running;	   /* taken by a worker, run() not yet returned */
+	long long started; /* taken by a worker since jobs_create() */
+} jobs_counts;
+void jobs_snapshot(jobs *j, jobs_counts *out);
+
+/* Capacity and workers, fixed at jobs_create(). */
 int jobs_capacity(const jobs *j);
 int jobs_workers(const jobs *j);
 

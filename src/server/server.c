@@ -263,8 +263,8 @@ void server_shutdown(server *s)
 	http_quiesce(s->http);
 	jobs_stop(s->jobs);
 	if (!http_wait_idle(s->http, 5000))
-		fprintf(stderr, "cuboidd: connections still suspended after "
-				"5 s; stopping anyway\n");
+		fprintf(stderr, "cuboidd: replies still unsent after 5 s; "
+				"stopping anyway\n");
 	http_stop(s->http);
 	jobs_free(s->jobs);
 	cb_pool_destroy(s->pool);

@@ -227,6 +227,7 @@ char *stats_json(stats *s, const stats_gauges *g, size_t *len)
 	cJSON_AddNumberToObject(q, "depth", g->queue_depth);
 	cJSON_AddNumberToObject(q, "capacity", g->queue_capacity);
 	cJSON_AddNumberToObject(q, "running", g->running);
+	cJSON_AddNumberToObject(q, "started", (double)g->started);
 	cJSON_AddNumberToObject(q, "workers", g->workers);
 	cJSON_AddNumberToObject(q, "threads", g->threads);
 	cJSON *vols = cJSON_AddObjectToObject(root, "volumes");
@@ -361,6 +362,9 @@ char *stats_prometheus(stats *s, const stats_gauges *g, size_t *len)
 	prom_header(&b, "cuboid_frames_in_flight", "gauge",
 		    "Frames being rendered or encoded now.");
 	sb_printf(&b, "cuboid_frames_in_flight %d\n", g->running);
+	prom_header(&b, "cuboid_frames_started_total", "counter",
+		    "Frames a render worker took up (finished or not).");
+	sb_printf(&b, "cuboid_frames_started_total %lld\n", g->started);
 	prom_header(&b, "cuboid_render_workers", "gauge",
 		    "Frames that can render at once.");
 	sb_printf(&b, "cuboid_render_workers %d\n", g->workers);

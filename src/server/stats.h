@@ -23,6 +23,7 @@ enum { STATS_QUEUE, STATS_RENDER, STATS_ENCODE, STATS_TOTAL, STATS_NLAT };
 /* Point-in-time values the caller owns (queue depth and so on). */
 typedef struct stats_gauges {
 	int queue_depth, queue_capacity, running, workers, threads;
+	long long started; /* frames a worker took up since start */
 	int volumes_loaded, volumes_failed;
 	int draining;
 	/* From the HTTP layer: open connections now, and since start those
