@@ -278,6 +278,20 @@ typedef enum cb_compositing {
 			     early ray termination */
 } cb_compositing;
 
+/* What a ray makes of its samples (docs/DESIGN.md, "Blend modes"). Every
+ * mode but composite takes the sample's value (the table index: the voxel
+ * with nearest sampling, the quarter value with trilinear), reduces the
+ * ray's values to one, and shows the transfer function's colour times
+ * its opacity at that value (no opacity correction: one value per ray),
+ * over black; a ray with no sample is black. */
+typedef enum cb_blend {
+	CB_BLEND_COMPOSITE, /* emission and absorption (compositing) */
+	CB_BLEND_MIP,	    /* the largest value on the ray */
+	CB_BLEND_MINIP,	    /* the smallest */
+	CB_BLEND_AVERAGE    /* the mean of the ray's values (the colour
+			       between the table's entries either side) */
+} cb_blend;
+
 /* Name <-> value ("pixel", "tiled", "cuboid"; "nearest", "linear"): the
  * value lists of the parameter table's rows; an unknown value is "?". */
 const char *cb_algo_name(cb_algo a);
@@ -287,6 +301,9 @@ int cb_interp_parse(const char *s, cb_interp *out);
 /* "back-to-front", "front-to-back". */
 const char *cb_compositing_name(cb_compositing c);
 int cb_compositing_parse(const char *s, cb_compositing *out);
+/* "composite", "mip", "minip", "average" (requests set the mode through
+ * the parameter table: cb_render_params_set). */
+const char *cb_blend_name(cb_blend b);
 
 /* The sample loop that marches the rays. Every loop gives the same bytes:
  * each ray performs the same float operations in any of them. */
@@ -341,6 +358,8 @@ typedef struct cb_render_params {
 	cb_algo algo;
 	cb_interp interp;
 	cb_compositing compositing;
+	cb_blend blend;		   /* composite (default), or one value per
+				      ray: mip, minip, average */
 	double termination;	   /* front to back: a ray stops once its
 				      opacity reaches this (0.99); 1 = never */
 	double sample_distance;	   /* in units of the smallest spacing, > 0 */

@@ -335,7 +335,7 @@ render_tile_faces(const cuboid_frame *cf, cb_interp interp, const tile_rect *t,
 			st->late_rays++;
 			cb__march_to_end(f, interp, &ray, &st->skipped);
 		}
-		cb__store_pixel(&ray, px);
+		cb__store_pixel(f, &ray, px);
 	}
 }
 

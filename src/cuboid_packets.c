@@ -178,7 +178,7 @@ void cb__cuboid_tile_packets(const cuboid_frame *cf, const tile_rect *t,
 		const int done =
 		    f->isa == CB_ISA_AVX512 && cb__rays_done16(rs, p * 16);
 		if (done) /* the common case */
-			cb__pixel_bytes16_avx512(rs, p * 16, bytes);
+			cb__pixel_bytes16_avx512(f, rs, p * 16, bytes);
 		for (int k = 0; k < 16; k++) {
 			const int lx = lx0 + k % PACKET_W,
 				  ly = ly0 + k / PACKET_W;
@@ -201,7 +201,7 @@ void cb__cuboid_tile_packets(const cuboid_frame *cf, const tile_rect *t,
 				cb__march_to_end(f, f->interp, &ray,
 						 &st->skipped);
 			}
-			cb__store_pixel(&ray, px);
+			cb__store_pixel(f, &ray, px);
 		}
 	}
 }

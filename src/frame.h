@@ -48,10 +48,15 @@ typedef struct cb__ray {
 
 /* What a ray does with its samples: the kernels are specialised for each
  * mode. Compositing back to front (the paper's c = c * t + ca) or front to
- * back (c += T * ca, T *= t, with early ray termination). */
+ * back (c += T * ca, T *= t, with early ray termination); or, for the
+ * blend modes that reduce a ray to one value (cb_blend), the largest
+ * (c[0] = max(c[0], e.r)) or the sum (c[0] += e.r) of the table's value
+ * entries e.r, resolved to a colour when the pixel is stored. */
 typedef enum cb__mode {
 	CB__MODE_BTF, /* composite, far end first */
-	CB__MODE_FTB  /* composite, eye first, early termination */
+	CB__MODE_FTB, /* composite, eye first, early termination */
+	CB__MODE_MAX, /* largest e.r, eye first; stops at f->stop_at */
+	CB__MODE_SUM  /* sum of e.r, eye first */
 } cb__mode;
 
 typedef struct cb__frame {
@@ -89,6 +94,16 @@ typedef struct cb__frame {
 				  origin) */
 	float t_min;	       /* front to back: a ray terminates once its
 				  transmittance falls below this (0: never) */
+	/* Blend modes other than composite (cb__resolve): f->table holds
+	 * each index's value entry (r: the value the mode reduces, MinIP's
+	 * reversed so that it too takes the largest; g = b = 0; t = 1 where
+	 * skipping the sample cannot change the pixel, else 0) and colour
+	 * the TF's colour times opacity at each index. */
+	cb_blend blend;
+	const float (*colour)[3];
+	int entries;   /* table entries (256, or CB__LINEAR_TABLE_SIZE) */
+	float stop_at; /* max mode: a ray stops once c[0] >= this, the
+			  largest value entry the volume can give */
 	const cb_volume *vol;
 	/* Empty-space skipping inside the sample loops, per brick of
 	 * CB_BRICK^3 voxels (x fastest): 0 if the brick may hold a sample
@@ -172,6 +187,15 @@ cb__composite(const cb__frame *f, cb_interp interp, const float p0[3],
 	const cb__rgbt *s = interp == CB_INTERP_LINEAR
 				? cb__classify_linear(f, x, y, z)
 				: cb__classify_nearest(f, x, y, z);
+	if (f->mode == CB__MODE_MAX) {
+		/* as maxps: the second operand unless the first is larger */
+		c[0] = c[0] > s->r ? c[0] : s->r;
+		return c[0] >= f->stop_at;
+	}
+	if (f->mode == CB__MODE_SUM) {
+		c[0] = c[0] + s->r;
+		return 0;
+	}
 	if (f->mode == CB__MODE_FTB) {
 		const float T = c[3];
 		c[0] = c[0] + T * s->r;
@@ -221,11 +245,49 @@ cb__march_to_end(const cb__frame *f, cb_interp interp, cb__ray *ray,
 	ray->n = ray->n_end;
 }
 
-/* Final colour of a ray as bytes. */
-static inline void cb__store_pixel(const cb__ray *ray, uint8_t *rgb)
+/* The colour of a ray whose samples are all taken, from its state c: the
+ * composited colour, or for a blend mode the TF's colour at the ray's
+ * value (c[0]: the largest value entry, or their sum; c[1]: the samples
+ * in the ray's interval, set by cb__ray_setup; none: black). */
+static inline void cb__resolve(const cb__frame *f, const float c[4],
+			       float rgb[3])
 {
+	if (f->blend == CB_BLEND_COMPOSITE) {
+		rgb[0] = c[0], rgb[1] = c[1], rgb[2] = c[2];
+		return;
+	}
+	rgb[0] = rgb[1] = rgb[2] = 0.0f;
+	if (!(c[1] > 0.0f))
+		return;
+	if (f->blend == CB_BLEND_AVERAGE) {
+		/* the mean falls between entries: the colour between theirs
+		 * (the TF itself where it is linear between them) */
+		float m = c[0] / c[1];
+		const float last = (float)(f->entries - 1);
+		m = m < 0.0f ? 0.0f : (m > last ? last : m);
+		int i = (int)m;
+		i = i < f->entries - 1 ? i : f->entries - 2;
+		const float t = m - (float)i;
+		for (int k = 0; k < 3; k++)
+			rgb[k] = f->colour[i][k] +
+				 t * (f->colour[i + 1][k] - f->colour[i][k]);
+		return;
+	}
+	int i =
+	    f->blend == CB_BLEND_MINIP ? f->entries - 1 - (int)c[0] : (int)c[0];
+	i = i < 0 ? 0 : (i >= f->entries ? f->entries - 1 : i);
+	for (int k = 0; k < 3; k++)
+		rgb[k] = f->colour[i][k];
+}
+
+/* Final colour of a ray as bytes. */
+static inline void cb__store_pixel(const cb__frame *f, const cb__ray *ray,
+				   uint8_t *rgb)
+{
+	float c[3];
+	cb__resolve(f, ray->c, c);
 	for (int k = 0; k < 3; k++) {
-		float v = ray->c[k];
+		float v = c[k];
 		v = v < 0.0f ? 0.0f : (v > 1.0f ? 1.0f : v);
 		rgb[k] = (uint8_t)(v * 255.0f + 0.5f);
 	}

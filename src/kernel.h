@@ -139,7 +139,8 @@ int cb__kernel_avx512_usable(const cb_volume *vol);
 
 /* The bytes cb__store_pixel gives the colours of rays i0 .. i0 + 15 of rs:
  * channel a of ray i0 + k in out[a][k]. Needs AVX-512. */
-void cb__pixel_bytes16_avx512(const cb__rays *rs, int i0, uint8_t out[3][16]);
+void cb__pixel_bytes16_avx512(const cb__frame *f, const cb__rays *rs, int i0,
+			      uint8_t out[3][16]);
 
 /* Whether rays i0 .. i0 + 15 of rs have no samples left. */
 static inline int cb__rays_done16(const cb__rays *rs, int i0)
@@ -150,27 +151,38 @@ static inline int cb__rays_done16(const cb__rays *rs, int i0)
 	return !left;
 }
 
-/* The eight specialised loops each vector file defines, as
+/* The sixteen specialised loops each vector file defines, as
  * V(name, interpolation, mode, leap) (CB__KERNEL_PICK picks). */
 #define CB__KERNEL_VARIANTS(V)                                                 \
 	V(nearest_btf, CB_INTERP_NEAREST, CB__MODE_BTF, 0)                     \
 	V(nearest_ftb, CB_INTERP_NEAREST, CB__MODE_FTB, 0)                     \
+	V(nearest_max, CB_INTERP_NEAREST, CB__MODE_MAX, 0)                     \
+	V(nearest_sum, CB_INTERP_NEAREST, CB__MODE_SUM, 0)                     \
 	V(linear_btf, CB_INTERP_LINEAR, CB__MODE_BTF, 0)                       \
 	V(linear_ftb, CB_INTERP_LINEAR, CB__MODE_FTB, 0)                       \
+	V(linear_max, CB_INTERP_LINEAR, CB__MODE_MAX, 0)                       \
+	V(linear_sum, CB_INTERP_LINEAR, CB__MODE_SUM, 0)                       \
 	V(leap_nearest_btf, CB_INTERP_NEAREST, CB__MODE_BTF, 1)                \
 	V(leap_nearest_ftb, CB_INTERP_NEAREST, CB__MODE_FTB, 1)                \
+	V(leap_nearest_max, CB_INTERP_NEAREST, CB__MODE_MAX, 1)                \
+	V(leap_nearest_sum, CB_INTERP_NEAREST, CB__MODE_SUM, 1)                \
 	V(leap_linear_btf, CB_INTERP_LINEAR, CB__MODE_BTF, 1)                  \
-	V(leap_linear_ftb, CB_INTERP_LINEAR, CB__MODE_FTB, 1)
+	V(leap_linear_ftb, CB_INTERP_LINEAR, CB__MODE_FTB, 1)                  \
+	V(leap_linear_max, CB_INTERP_LINEAR, CB__MODE_MAX, 1)                  \
+	V(leap_linear_sum, CB_INTERP_LINEAR, CB__MODE_SUM, 1)
 
-/* Of eight loops NAME[_leap]_nearest_btf, _nearest_ftb, _linear_btf,
- * _linear_ftb specialised for interpolation, compositing order and
- * skipping inside the loop (f->leap_shift), the one for f. */
+/* Of the loops NAME[_leap]_{nearest,linear}_{btf,ftb,max,sum} specialised
+ * for interpolation, mode and skipping inside the loop (f->leap_shift),
+ * the one for f. */
+#define CB__KERNEL_PICK_MODE(f, NAME)                                          \
+	((f)->mode == CB__MODE_FTB   ? NAME##_ftb                              \
+	 : (f)->mode == CB__MODE_MAX ? NAME##_max                              \
+	 : (f)->mode == CB__MODE_SUM ? NAME##_sum                              \
+				     : NAME##_btf)
 #define CB__KERNEL_PICK4(f, NAME)                                              \
 	((f)->interp == CB_INTERP_LINEAR                                       \
-	     ? ((f)->mode == CB__MODE_FTB ? NAME##_linear_ftb                  \
-					  : NAME##_linear_btf)                 \
-	     : ((f)->mode == CB__MODE_FTB ? NAME##_nearest_ftb                 \
-					  : NAME##_nearest_btf))
+	     ? CB__KERNEL_PICK_MODE(f, NAME##_linear)                          \
+	     : CB__KERNEL_PICK_MODE(f, NAME##_nearest))
 #define CB__KERNEL_PICK(f, NAME)                                               \
 	((f)->leap_shift ? CB__KERNEL_PICK4(f, NAME##_leap)                    \
 			 : CB__KERNEL_PICK4(f, NAME))

@@ -160,12 +160,22 @@ static AVX2 lanes8 classify8(const cb__frame *f, cb_interp interp, __m256 x,
 
 /*
  * Composites entries e into c, lane by lane the scalar cb__composite:
- * back to front c = c * t + ca; front to back c = c + T * ca, T = T * t.
- * Returns the lanes that terminate (front to back, T < t_min).
+ * back to front c = c * t + ca; front to back c = c + T * ca, T = T * t;
+ * max c.r = max(c.r, e.r); sum c.r += e.r. Returns the lanes that
+ * terminate (front to back T < stop, max c.r >= stop).
  */
 static AVX2 __m256i composite8(lanes8 *c, const lanes8 *e, cb__mode mode,
-			       __m256 t_min)
+			       __m256 stop)
 {
+	if (mode == CB__MODE_MAX) {
+		c->r = _mm256_max_ps(c->r, e->r);
+		return _mm256_castps_si256(
+		    _mm256_cmp_ps(c->r, stop, _CMP_GE_OQ));
+	}
+	if (mode == CB__MODE_SUM) {
+		c->r = _mm256_add_ps(c->r, e->r);
+		return _mm256_setzero_si256();
+	}
 	if (mode == CB__MODE_BTF) {
 		c->r = _mm256_add_ps(_mm256_mul_ps(c->r, e->t), e->r);
 		c->g = _mm256_add_ps(_mm256_mul_ps(c->g, e->t), e->g);
@@ -176,7 +186,7 @@ static AVX2 __m256i composite8(lanes8 *c, const lanes8 *e, cb__mode mode,
 	c->g = _mm256_add_ps(c->g, _mm256_mul_ps(c->t, e->g));
 	c->b = _mm256_add_ps(c->b, _mm256_mul_ps(c->t, e->b));
 	c->t = _mm256_mul_ps(c->t, e->t);
-	return _mm256_castps_si256(_mm256_cmp_ps(c->t, t_min, _CMP_LT_OQ));
+	return _mm256_castps_si256(_mm256_cmp_ps(c->t, stop, _CMP_LT_OQ));
 }
 
 /* Samples from x to the boundary of the block [lo, lo + side) along an
@@ -373,7 +383,8 @@ static AVX2 unsigned march8(const cb__frame *f, cb_interp interp, cb__mode mode,
 	const __m256 rx = _mm256_loadu_ps(rs->r[0] + i0),
 		     ry = _mm256_loadu_ps(rs->r[1] + i0),
 		     rz = _mm256_loadu_ps(rs->r[2] + i0);
-	const __m256 t_min = _mm256_set1_ps(f->t_min);
+	const __m256 stop =
+	    _mm256_set1_ps(mode == CB__MODE_MAX ? f->stop_at : f->t_min);
 	long long leapt = 0;
 	if (box) {
 		/* broadcast where needed, not kept in registers across
@@ -465,7 +476,7 @@ static AVX2 unsigned march8(const cb__frame *f, cb_interp interp, cb__mode mode,
 				composited = _mm256_add_epi32(
 				    composited,
 				    _mm256_andnot_si256(dead, work));
-			if (mode == CB__MODE_FTB) {
+			if (mode == CB__MODE_FTB || mode == CB__MODE_MAX) {
 				/* A ray that terminated keeps its colour while
 				 * its index runs on with the others: the next
 				 * sample's position and loads then never wait
@@ -474,7 +485,7 @@ static AVX2 unsigned march8(const cb__frame *f, cb_interp interp, cb__mode mode,
 				 * the loop's carried dependency. */
 				const lanes8 before = c;
 				const __m256i term =
-				    composite8(&c, &e, mode, t_min);
+				    composite8(&c, &e, mode, stop);
 				const __m256 keep = _mm256_castsi256_ps(dead);
 				c.r = _mm256_blendv_ps(c.r, before.r, keep);
 				c.g = _mm256_blendv_ps(c.g, before.g, keep);
@@ -483,7 +494,7 @@ static AVX2 unsigned march8(const cb__frame *f, cb_interp interp, cb__mode mode,
 				dead = _mm256_or_si256(
 				    dead, _mm256_and_si256(term, work));
 			} else {
-				composite8(&c, &e, mode, t_min);
+				composite8(&c, &e, mode, stop);
 			}
 			n = _mm256_sub_epi32(n, work); /* working lanes: -1 */
 		next:

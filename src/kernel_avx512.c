@@ -174,12 +174,21 @@ static AVX512 lanes16 classify16(const cb__frame *f, cb_interp interp, __m512 x,
 /*
  * Composites entries e into the lanes of c in live, lane by lane the
  * scalar cb__composite: back to front c = c * t + ca; front to back
- * c = c + T * ca, T = T * t. Returns the live lanes that terminate (front
- * to back, T < t_min).
+ * c = c + T * ca, T = T * t; max c.r = max(c.r, e.r); sum c.r += e.r.
+ * Returns the live lanes that terminate (front to back T < stop, max
+ * c.r >= stop).
  */
 static AVX512 __mmask16 composite16(lanes16 *c, const lanes16 *e, cb__mode mode,
-				    __m512 t_min, __mmask16 live)
+				    __m512 stop, __mmask16 live)
 {
+	if (mode == CB__MODE_MAX) {
+		c->r = _mm512_mask_max_ps(c->r, live, c->r, e->r);
+		return _mm512_mask_cmp_ps_mask(live, c->r, stop, _CMP_GE_OQ);
+	}
+	if (mode == CB__MODE_SUM) {
+		c->r = _mm512_mask_add_ps(c->r, live, c->r, e->r);
+		return 0;
+	}
 	if (mode == CB__MODE_BTF) {
 		c->r = _mm512_mask_add_ps(c->r, live, _mm512_mul_ps(c->r, e->t),
 					  e->r);
@@ -193,7 +202,7 @@ static AVX512 __mmask16 composite16(lanes16 *c, const lanes16 *e, cb__mode mode,
 	c->g = _mm512_mask_add_ps(c->g, live, c->g, _mm512_mul_ps(c->t, e->g));
 	c->b = _mm512_mask_add_ps(c->b, live, c->b, _mm512_mul_ps(c->t, e->b));
 	c->t = _mm512_mask_mul_ps(c->t, live, c->t, e->t);
-	return _mm512_mask_cmp_ps_mask(live, c->t, t_min, _CMP_LT_OQ);
+	return _mm512_mask_cmp_ps_mask(live, c->t, stop, _CMP_LT_OQ);
 }
 
 /* Samples from x to the boundary of the block [lo, lo + side) along an
@@ -384,7 +393,8 @@ static AVX512 unsigned march16(const cb__frame *f, cb_interp interp,
 	const __m512 rx = _mm512_maskz_loadu_ps(mine, rs->r[0] + i0),
 		     ry = _mm512_maskz_loadu_ps(mine, rs->r[1] + i0),
 		     rz = _mm512_maskz_loadu_ps(mine, rs->r[2] + i0);
-	const __m512 t_min = _mm512_set1_ps(f->t_min);
+	const __m512 stop =
+	    _mm512_set1_ps(mode == CB__MODE_MAX ? f->stop_at : f->t_min);
 	const __m512i one = _mm512_set1_epi32(1);
 	long long leapt = 0;
 	__m512 lo[3], hi[3];
@@ -495,7 +505,7 @@ static AVX512 unsigned march16(const cb__frame *f, cb_interp interp,
 			if (work) {
 				const lanes16 e = classify16(
 				    f, interp, x, y, z, work, rel ? &rb : NULL);
-				dead |= composite16(&c, &e, mode, t_min,
+				dead |= composite16(&c, &e, mode, stop,
 						    live & work);
 				if (count) /* lanes that composited */
 					composited = _mm512_mask_add_epi32(
@@ -577,9 +587,23 @@ unsigned cb__march_box16_avx512(const cb__frame *f, cb__rays *rs, int i0,
 			      : CB__KERNEL_PICK(f, box16)(f, rs, i0, box, bs);
 }
 
-__attribute__((TARGET_AVX512)) void
-cb__pixel_bytes16_avx512(const cb__rays *rs, int i0, uint8_t out[3][16])
+__attribute__((TARGET_AVX512)) void cb__pixel_bytes16_avx512(const cb__frame *f,
+							     const cb__rays *rs,
+							     int i0,
+							     uint8_t out[3][16])
 {
+	if (f->blend != CB_BLEND_COMPOSITE) {
+		/* one table lookup per ray: cb__store_pixel's own code */
+		for (int k = 0; k < 16; k++) {
+			cb__ray ray;
+			cb__rays_get(rs, i0 + k, &ray);
+			uint8_t px[3];
+			cb__store_pixel(f, &ray, px);
+			for (int a = 0; a < 3; a++)
+				out[a][k] = px[a];
+		}
+		return;
+	}
 	/* cb__store_pixel's clamp (max then min give its bytes, -0 and all),
 	 * multiply, add and truncation, sixteen at a time */
 	for (int a = 0; a < 3; a++) {
@@ -617,9 +641,10 @@ unsigned cb__march_box16_avx512(const cb__frame *f, cb__rays *rs, int i0,
 	return 0;
 }
 
-void cb__pixel_bytes16_avx512(const cb__rays *rs, int i0, uint8_t out[3][16])
+void cb__pixel_bytes16_avx512(const cb__frame *f, const cb__rays *rs, int i0,
+			      uint8_t out[3][16])
 {
-	(void)rs, (void)i0, (void)out;
+	(void)f, (void)rs, (void)i0, (void)out;
 }
 
 int cb__kernel_avx512_usable(const cb_volume *vol)

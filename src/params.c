@@ -27,6 +27,7 @@ _Static_assert(sizeof(cb_algo) == sizeof(int), "enum is not int-sized");
 _Static_assert(sizeof(cb_interp) == sizeof(int), "enum is not int-sized");
 _Static_assert(sizeof(cb_compositing) == sizeof(int), "enum is not int-sized");
 _Static_assert(sizeof(cb_isa) == sizeof(int), "enum is not int-sized");
+_Static_assert(sizeof(cb_blend) == sizeof(int), "enum is not int-sized");
 
 /* Value text echoed in an error is cut to this many bytes, so that an
  * error reply cannot be inflated by the request. */
@@ -48,6 +49,12 @@ static const cb_param_value INTERP_VALUES[] = {
 static const cb_param_value COMPOSITING_VALUES[] = {
     {"back-to-front", CB_BACK_TO_FRONT, 0},
     {"front-to-back", CB_FRONT_TO_BACK, 0},
+    {NULL, 0, 0}};
+static const cb_param_value BLEND_VALUES[] = {
+    {"composite", CB_BLEND_COMPOSITE, 0},
+    {"mip", CB_BLEND_MIP, 0},
+    {"minip", CB_BLEND_MINIP, 0},
+    {"average", CB_BLEND_AVERAGE, 0},
     {NULL, 0, 0}};
 /* 0 and 1: how /render spelled skip before it had words (the viewer
  * still sends them). */
@@ -165,6 +172,14 @@ static const cb_param PARAMS[] = {
      .arg = "C",
      .help = "front-to-back (early ray termination) or back-to-front "
 	     "(the paper's)"},
+    {.name = "blend",
+     .kind = CB_PARAM_ENUM,
+     .offset = FIELD(blend),
+     .values = BLEND_VALUES,
+     .def = "composite",
+     .arg = "B",
+     .help = "composite (emission-absorption), or the TF's colour of the "
+	     "ray's largest (mip), smallest (minip) or mean value (average)"},
     {.name = "termination",
      .kind = CB_PARAM_NUMBER,
      .offset = FIELD(termination),
@@ -250,6 +265,14 @@ static const cb_param PARAMS[] = {
 	       "cuboid_budget=0&skip=off&isa=scalar",
      .arg = "0|1",
      .help = "the published algorithm, under the other parameters"},
+    {.name = "mip",
+     .kind = CB_PARAM_PRESET,
+     .def = "0",
+     .bare = "1",
+     .preset = "blend=mip&tf=xray&interp=linear",
+     .arg = "0|1",
+     .help = "maximum intensity projection: the xray TF, trilinear, under "
+	     "the other parameters"},
 };
 
 #define NPARAMS ((int)(sizeof PARAMS / sizeof PARAMS[0]))
@@ -401,6 +424,11 @@ int cb_compositing_parse(const char *s, cb_compositing *out)
 		return CB_E_INVALID;
 	*out = (cb_compositing)e->value;
 	return CB_OK;
+}
+
+const char *cb_blend_name(cb_blend b)
+{
+	return name_or_unknown(BLEND_VALUES, (int)b);
 }
 
 const char *cb_isa_name(cb_isa i)
@@ -852,6 +880,8 @@ int cb_render_params_format(const cb_render_params *p, char *buf, size_t len)
 
 /* ---- setting --------------------------------------------------------- */
 
+static void apply_preset(const cb_param *row, cb_render_params *p, cb_tf *tf);
+
 /* Sets row from v, with name (the row's or an alias's) in messages. */
 static int set_row(cb_render_params *p, cb_tf *tf, const cb_param *row,
 		   const char *name, const char *v, cb_error *err)
@@ -881,7 +911,7 @@ static int set_row(cb_render_params *p, cb_tf *tf, const cb_param *row,
 		int on;
 		int rc = parse_flag(row, name, v, &on, err);
 		if (rc == CB_OK && on)
-			cb_render_params_paper(p);
+			apply_preset(row, p, tf);
 		return rc;
 	}
 	return parse_as(row, name, p, v, err);
@@ -1015,7 +1045,13 @@ void cb_render_params_default(cb_render_params *p)
 
 void cb_render_params_paper(cb_render_params *p)
 {
-	const cb_param *row = cb_param_find("paper");
+	apply_preset(cb_param_find("paper"), p, NULL);
+}
+
+/* Sets the rows a preset row names (tf: the storage a preset's TF is
+ * parsed into; NULL for a preset that sets none). */
+static void apply_preset(const cb_param *row, cb_render_params *p, cb_tf *tf)
+{
 	assert(row && row->preset);
 	char buf[256];
 	snprintf(buf, sizeof buf, "%s", row->preset);
@@ -1027,8 +1063,8 @@ void cb_render_params_paper(cb_render_params *p)
 		if (!eq)
 			continue;
 		*eq = '\0';
-		int rc = cb_render_params_set(p, NULL, pair, eq + 1, NULL);
-		assert(rc == CB_OK); /* test_params applies the preset */
+		int rc = cb_render_params_set(p, tf, pair, eq + 1, NULL);
+		assert(rc == CB_OK); /* test_params applies every preset */
 		(void)rc;
 	}
 }

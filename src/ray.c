@@ -260,6 +260,8 @@ static void interval_of(const cb__frame *f, const ray_line *l, cb__ray *ray)
 	}
 	ray->n = lo;
 	ray->n_end = end;
+	if (f->blend != CB_BLEND_COMPOSITE) /* cb__resolve's sample count */
+		ray->c[1] = (float)(end - lo);
 }
 
 void cb__ray_setup(const cb__frame *f, int px, int py, cb__ray *ray)
@@ -413,6 +415,9 @@ put_lanes(const cb__frame *f, const row_lines *rl, int j, unsigned valid,
 				}
 				dst->n = lr->lo[k];
 				dst->n_end = lr->end[k];
+				if (f->blend != CB_BLEND_COMPOSITE)
+					dst->c[1] =
+					    (float)(dst->n_end - dst->n);
 			}
 		}
 		if (out->rs)
@@ -825,6 +830,10 @@ intervals_avx512(const cb__frame *f, const row_lines *rl, int j, __mmask8 valid,
 			_mm256_mask_storeu_ps(rs->c[a] + b, ok, zf);
 		}
 		_mm256_mask_storeu_ps(rs->c[3] + b, ok, _mm256_set1_ps(1.0f));
+		if (f->blend != CB_BLEND_COMPOSITE) /* cb__resolve's count */
+			_mm256_mask_storeu_ps(
+			    rs->c[1] + b, ok & hit,
+			    _mm256_cvtepi32_ps(_mm256_sub_epi32(end, lo)));
 		_mm256_mask_storeu_epi32(rs->n + b, ok,
 					 _mm256_maskz_mov_epi32(hit, lo));
 		_mm256_mask_storeu_epi32(rs->n_end + b, ok,

@@ -145,6 +145,17 @@ int cb_render_params_check(const cb_volume *vol, const cb_render_params *p,
 	return CB_OK;
 }
 
+/* The identity entries the AVX2 loop gives finished lanes, from the
+ * table's end on: one after the linear table, 256 after the nearest one
+ * (kernel_avx2.c); they add nothing in every mode. */
+static void identity_entries(cb__rgbt *table, int size)
+{
+	for (int i = size; i < CB__TABLE_ENTRIES; i++) {
+		table[i].r = table[i].g = table[i].b = 0.0f;
+		table[i].t = 1.0f;
+	}
+}
+
 /*
  * Classification table: the TF at each table value, opacity corrected for
  * the sample distance d (in units of the smallest spacing), so that a
@@ -168,13 +179,65 @@ static void build_table(const cb_tf *tf, cb_interp interp,
 		table[i].b = (float)(a * rgba[2]);
 		table[i].t = (float)(1.0 - a);
 	}
-	/* The identity entries the AVX2 loop gives finished lanes: one
-	 * after the linear table, 256 after the nearest one (kernel_avx2.c). */
-	const int identities = interp == CB_INTERP_LINEAR ? 1 : 256;
-	for (int i = size; i < size + identities; i++) {
-		table[i].r = table[i].g = table[i].b = 0.0f;
-		table[i].t = 1.0f;
+	identity_entries(table, size);
+}
+
+/*
+ * The tables of a blend mode other than composite (frame.h, cb__frame's
+ * blend): per index the value entry the kernels reduce (MinIP's reversed,
+ * so that it too takes the largest) and the colour it resolves to, the
+ * TF's colour times its opacity, not corrected for the sample distance
+ * (a ray shows one value, not a sum of samples). A sample may be skipped
+ * (t = 1) where that cannot change the pixel: MIP's and MinIP's indices
+ * in the run of black colours at the end the mode moves away from (a ray
+ * whose value stays there is black either way), and average's index 0,
+ * which adds nothing. Returns the largest value entry vol can give.
+ */
+static float build_blend_tables(const cb_tf *tf, cb_interp interp,
+				cb_blend blend, const cb_volume *vol,
+				cb__rgbt *table, float (*colour)[3])
+{
+	const int size =
+	    interp == CB_INTERP_LINEAR ? CB__LINEAR_TABLE_SIZE : 256;
+	const float scale =
+	    interp == CB_INTERP_LINEAR ? CB__LINEAR_TABLE_SCALE : 1.0f;
+	for (int i = 0; i < size; i++) {
+		const float value = (float)i / scale;
+		float rgba[4];
+		cb_tf_eval(tf, value, rgba);
+		const double a = rgba[3] < 0 ? 0 : (rgba[3] > 1 ? 1 : rgba[3]);
+		for (int k = 0; k < 3; k++)
+			colour[i][k] = (float)(a * rgba[k]);
 	}
+	const int minip = blend == CB_BLEND_MINIP;
+	/* the black run: indices [0, black) for MIP, (size-1-black, size)
+	 * for MinIP, walked from the end the mode moves away from */
+	int black = 0;
+	while (black < size) {
+		const float *c = colour[minip ? size - 1 - black : black];
+		if (c[0] != 0.0f || c[1] != 0.0f || c[2] != 0.0f)
+			break;
+		black++;
+	}
+	for (int i = 0; i < size; i++) {
+		const int v = minip ? size - 1 - i : i;
+		table[i].r = (float)v;
+		table[i].g = table[i].b = 0.0f;
+		table[i].t = blend == CB_BLEND_AVERAGE ? (i == 0) : v < black;
+	}
+	identity_entries(table, size);
+	/* the volume's value range, from its bricks */
+	int lo = 255, hi = 0;
+	const size_t bricks =
+	    (size_t)vol->nbricks[0] * vol->nbricks[1] * (size_t)vol->nbricks[2];
+	for (size_t b = 0; b < bricks; b++) {
+		lo =
+		    vol->brick_ranges[b].lo < lo ? vol->brick_ranges[b].lo : lo;
+		hi =
+		    vol->brick_ranges[b].hi > hi ? vol->brick_ranges[b].hi : hi;
+	}
+	const int top = (int)scale * (minip ? lo : hi);
+	return (float)(minip ? size - 1 - top : top);
 }
 
 int cb_render(const cb_volume *vol, const cb_render_params *params,
@@ -213,12 +276,30 @@ int cb_render(const cb_volume *vol, const cb_render_params *params,
 							 : CB__MODE_BTF;
 	f.t_min =
 	    f.mode == CB__MODE_FTB ? (float)(1.0 - params->termination) : 0.0f;
-	cb__rgbt *table =
-	    cb_alloc(params->alloc, CB__TABLE_ENTRIES * sizeof *table, 64);
+	f.blend = params->blend;
+	f.entries =
+	    params->interp == CB_INTERP_LINEAR ? CB__LINEAR_TABLE_SIZE : 256;
+	if (f.blend == CB_BLEND_MIP || f.blend == CB_BLEND_MINIP)
+		f.mode = CB__MODE_MAX;
+	else if (f.blend == CB_BLEND_AVERAGE)
+		f.mode = CB__MODE_SUM;
+	/* the table, then (blend modes) the colour of each index */
+	cb__rgbt *table = cb_alloc(params->alloc,
+				   CB__TABLE_ENTRIES * sizeof *table +
+				       CB__TABLE_ENTRIES * sizeof(float[3]),
+				   64);
 	if (!table)
 		return cb_error_set(err, CB_E_NOMEM,
 				    "out of memory for the colour table");
-	build_table(tf, params->interp, params->sample_distance, table);
+	if (f.blend == CB_BLEND_COMPOSITE) {
+		build_table(tf, params->interp, params->sample_distance, table);
+	} else {
+		float(*colour)[3] =
+		    (float(*)[3])(void *)(table + CB__TABLE_ENTRIES);
+		f.stop_at = build_blend_tables(tf, params->interp, f.blend, vol,
+					       table, colour);
+		f.colour = (const float(*)[3])colour;
+	}
 	f.table = table;
 
 	/* Empty-space skipping, shared by every traversal and loop: the

@@ -42,6 +42,10 @@ static const tf_preset presets[] = {
     /* MRI: dark blue to warm white, transparent below the noise floor. */
     {"mri", "0:0,0,0,0;25:0.1,0.1,0.3,0;80:0.4,0.3,0.6,0.05;"
 	    "150:0.85,0.6,0.5,0.2;255:1,0.95,0.8,0.5"},
+    /* X-ray: a grey ramp at full opacity above the noise floor, for the
+     * blend modes that show one value per ray (MIP of MRI or
+     * angiography, average as a radiograph). */
+    {"xray", "0:0,0,0,0;20:0,0,0,0;21:0.08,0.08,0.08,1;255:1,1,1,1"},
     /* Rainbow: blue to red, for seeing value bands in a phantom. */
     {"rainbow", "0:0,0,0,0;30:0,0,1,0;80:0,1,1,0.05;130:0,1,0,0.1;"
 		"180:1,1,0,0.2;255:1,0,0,0.4"},

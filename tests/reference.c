@@ -75,7 +75,10 @@ void ref_frame_init(ref_frame *f, const cb_volume *vol,
 	f->tf = p->tf;
 	f->interp = p->interp;
 	f->front_to_back = p->compositing == CB_FRONT_TO_BACK;
-	f->t_min = f->front_to_back ? 1.0 - p->termination : 0.0;
+	f->blend = p->blend;
+	f->t_min = f->front_to_back && f->blend == CB_BLEND_COMPOSITE
+		       ? 1.0 - p->termination
+		       : 0.0;
 	f->sample_distance = p->sample_distance;
 	f->width = c->width;
 	f->height = c->height;
@@ -171,10 +174,12 @@ static int same_class(const double s[4], const double t[4])
 }
 
 /* Nearest sampling: whether a voxel face within REF_POS_EPS of q has a
- * neighbour that classifies differently (float may pick either). */
+ * neighbour that classifies differently (float may pick either); the
+ * values such neighbours have widen [*lo, *hi] (a blend mode's doubt). */
 static int nearest_doubt(const ref_frame *f, const double q[3],
-			 const double s[4])
+			 const double s[4], double *lo, double *hi)
 {
+	int doubt = 0;
 	const int *dims = f->vol->dims;
 	int i[3];
 	for (int a = 0; a < 3; a++)
@@ -189,14 +194,39 @@ static int nearest_doubt(const ref_frame *f, const double q[3],
 			j[a] += side;
 			if (j[a] < 0 || j[a] >= dims[a])
 				continue; /* the box's face: sample_doubt */
+			const double u =
+			    cb_volume_voxel(f->vol, j[0], j[1], j[2]);
 			double t[4];
-			classify(f, cb_volume_voxel(f->vol, j[0], j[1], j[2]),
-				 t);
-			if (!same_class(s, t))
-				return 1;
+			classify(f, u, t);
+			if (!same_class(s, t)) {
+				doubt = 1;
+				*lo = fmin(*lo, u);
+				*hi = fmax(*hi, u);
+			}
 		}
 	}
-	return 0;
+	return doubt;
+}
+
+/* Premultiplied colour of value v at full opacity (a blend mode's). */
+static void blend_colour(const ref_frame *f, double v, double rgb[3])
+{
+	double rgba[4];
+	ref_tf_eval(f->tf, v, rgba);
+	const double a = rgba[3] < 0.0 ? 0.0 : (rgba[3] > 1.0 ? 1.0 : rgba[3]);
+	for (int k = 0; k < 3; k++)
+		rgb[k] = a * rgba[k];
+}
+
+static int same_colour(const ref_frame *f, double u, double v)
+{
+	double a[3], b[3];
+	blend_colour(f, u, a);
+	blend_colour(f, v, b);
+	for (int k = 0; k < 3; k++)
+		if (fabs(a[k] - b[k]) > 0.25 / 255.0)
+			return 0;
+	return 1;
 }
 
 /* Whether float rounding decides if voxel point q is a sample: within
@@ -286,6 +316,17 @@ void ref_trace(const ref_frame *f, int px, int py, ref_pixel *out)
 	const int ftb = f->front_to_back;
 	double c[3] = {0.0, 0.0, 0.0}, T = 1.0;
 	int stopped = 0;
+	/* A blend mode's values: the largest, smallest and sum of the
+	 * samples', and the range and count of those float may add, drop
+	 * or swap for a neighbour's (doubtful samples, nearest doubts). */
+	const int blend = f->blend != CB_BLEND_COMPOSITE;
+	double vmax = -INFINITY, vmin = INFINITY, vsum = 0.0;
+	/* dlo, dhi: every value float may add (a doubtful sample's, a
+	 * neighbour's); ds*: the doubtful samples' count and values;
+	 * swing: how far nearest doubts may move the sum */
+	double dlo = INFINITY, dhi = -INFINITY, swing = 0.0;
+	double dslo = INFINITY, dshi = -INFINITY;
+	int ds = 0;
 	for (long i = 0; i <= k_hi - k_lo; i++) {
 		const long k = ftb ? k_lo + i : k_hi - i;
 		double q[3];
@@ -297,18 +338,41 @@ void ref_trace(const ref_frame *f, int px, int py, ref_pixel *out)
 		if (!in && !doubt)
 			continue;
 		double s[4];
-		classify(f, sample_value(f, q), s);
+		const double value = sample_value(f, q);
+		classify(f, value, s);
 		if (doubt) {
 			out->samples_doubtful++;
-			if (s[3] != 1.0 && !stopped)
+			if (blend) {
+				dlo = fmin(dlo, value);
+				dhi = fmax(dhi, value);
+				dslo = fmin(dslo, value);
+				dshi = fmax(dshi, value);
+				ds++;
+			} else if (s[3] != 1.0 && !stopped) {
 				out->ambiguous = 1;
+			}
 		}
 		if (!in)
 			continue;
 		out->samples++;
+		if (blend) {
+			vmax = fmax(vmax, value);
+			vmin = fmin(vmin, value);
+			vsum += value;
+			double lo = INFINITY, hi = -INFINITY;
+			if (f->interp == CB_INTERP_NEAREST &&
+			    nearest_doubt(f, q, s, &lo, &hi)) {
+				dlo = fmin(dlo, lo);
+				dhi = fmax(dhi, hi);
+				swing += fmax(hi - value, value - lo);
+			}
+			continue;
+		}
 		if (stopped)
 			continue; /* counted, as the product counts them */
-		if (f->interp == CB_INTERP_NEAREST && nearest_doubt(f, q, s))
+		double lo, hi;
+		if (f->interp == CB_INTERP_NEAREST &&
+		    nearest_doubt(f, q, s, &lo, &hi))
 			out->ambiguous = 1;
 		if (ftb) {
 			for (int ch = 0; ch < 3; ch++)
@@ -323,6 +387,45 @@ void ref_trace(const ref_frame *f, int px, int py, ref_pixel *out)
 			for (int ch = 0; ch < 3; ch++)
 				c[ch] = c[ch] * s[3] + s[ch];
 		}
+	}
+	if (blend && out->samples == 0 && ds) {
+		/* float may find the samples the exact line does not */
+		double rgb[3];
+		blend_colour(f, dshi, rgb);
+		blend_colour(f, dslo, c);
+		if (rgb[0] + rgb[1] + rgb[2] + c[0] + c[1] + c[2] > 0.0)
+			out->ambiguous = 1;
+		c[0] = c[1] = c[2] = 0.0;
+	}
+	if (blend && out->samples > 0) {
+		/* The ray's value, and whether the doubtful values could
+		 * change its colour: MIP's and MinIP's by being beyond it,
+		 * average's by moving the mean. */
+		const double n = (double)out->samples;
+		double val = vsum / n;
+		if (f->blend == CB_BLEND_MIP) {
+			val = vmax;
+			if (dhi > vmax && !same_colour(f, dhi, vmax))
+				out->ambiguous = 1;
+		} else if (f->blend == CB_BLEND_MINIP) {
+			val = vmin;
+			if (dlo < vmin && !same_colour(f, dlo, vmin))
+				out->ambiguous = 1;
+		} else {
+			/* a doubtful sample in or out moves the mean by up
+			 * to its distance from it over the count, a nearest
+			 * doubt by its swing over the count */
+			double shift = swing / n;
+			if (ds)
+				shift +=
+				    ds *
+				    fmax(fabs(dshi - val), fabs(dslo - val)) /
+				    fmax(n - ds, 1.0);
+			if (shift > 0.0 &&
+			    !same_colour(f, val - shift, val + shift))
+				out->ambiguous = 1;
+		}
+		blend_colour(f, val, c);
 	}
 	for (int ch = 0; ch < 3; ch++)
 		out->rgb[ch] = c[ch];

@@ -63,7 +63,8 @@ typedef struct ref_frame {
 	const cb_tf *tf;
 	cb_interp interp;
 	int front_to_back;
-	double t_min;		/* front to back: stop once T < t_min */
+	cb_blend blend; /* composite, or the value of MIP, MinIP, average */
+	double t_min;	/* front to back: stop once T < t_min */
 	double sample_distance; /* d of a' = 1 - (1 - a)^d */
 	int width, height, ortho;
 	double eye[3], fwd[3], right[3], up[3];

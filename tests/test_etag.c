@@ -67,6 +67,8 @@ static const row rows[] = {
      "compositing=back-to-front&termination=0.5", PICTURE, NULL},
     {"termination", "termination=0.99", "termination=0.5", PICTURE,
      "termination=0.990"},
+    {"blend", "blend=composite", "blend=mip", PICTURE, NULL},
+    {"mip", "mip=0", "mip=1", PICTURE, NULL},
     /* the paper's loop composites back to front, without termination */
     {"paper", "termination=0.5&paper=0", "termination=0.5&paper=1", PICTURE,
      NULL},

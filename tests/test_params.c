@@ -571,6 +571,10 @@ static void test_enum_names(void **state)
 		assert_int_equal(cb_compositing_parse(v->name, &a), CB_OK);
 		assert_string_equal(cb_compositing_name(a), v->name);
 	}
+	const cb_param *blend = cb_param_find("blend");
+	for (const cb_param_value *v = blend->values; v->name; v++)
+		assert_string_equal(cb_blend_name((cb_blend)v->value), v->name);
+	assert_string_equal(cb_blend_name((cb_blend)7), "?");
 	cb_algo a;
 	assert_int_equal(cb_algo_parse("fast", &a), CB_E_INVALID);
 	assert_int_equal(cb_algo_parse(NULL, &a), CB_E_INVALID);

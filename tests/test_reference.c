@@ -83,9 +83,33 @@ static cb_volume *make_volume(int nx, int ny, int nz, const double *spacing,
 }
 
 typedef struct fixture {
-	cb_volume *vol[2]; /* isotropic; spacing 1 x 1.5 x 3 */
-	cb_tf tf[2];	   /* a monotone ramp; one with black smoke */
+	cb_volume *vol[3]; /* isotropic; spacing 1 x 1.5 x 3; the first
+			      inverted (255 - v: MinIP's, whose rays would
+			      all find the empty space's 0 otherwise) */
+	cb_tf tf[3];	   /* a monotone ramp; one with black smoke; a
+			      linear ramp at full opacity (blend modes;
+			      its colour at 255 is off the byte rounding
+			      ties that x.5 levels would be) */
 } fixture;
+
+/* vol with every voxel v replaced by 255 - v. */
+static cb_volume *inverted(const cb_volume *vol)
+{
+	cb_volume *v = NULL;
+	cb_error err;
+	assert_int_equal(
+	    cb_volume_create(&v, vol->dims, vol->spacing, 0, NULL, &err),
+	    CB_OK);
+	for (int z = 0; z < vol->dims[2]; z++)
+		for (int y = 0; y < vol->dims[1]; y++) {
+			uint8_t *row = cb_volume_row(v, y, z);
+			for (int x = 0; x < vol->dims[0]; x++)
+				row[x] = (uint8_t)(255 - cb_volume_voxel(vol, x,
+									 y, z));
+		}
+	assert_int_equal(cb_volume_finish(v, &err), CB_OK);
+	return v;
+}
 
 static int setup(void **state)
 {
@@ -94,6 +118,7 @@ static int setup(void **state)
 	static const double aniso[3] = {1.0, 1.5, 3.0};
 	fx->vol[0] = make_volume(32, 28, 24, NULL, 7);
 	fx->vol[1] = make_volume(30, 20, 12, aniso, 8);
+	fx->vol[2] = inverted(fx->vol[0]);
 	cb_error err;
 	/* Every component rises with the value: a value that comes out low
 	 * (a truncated table index) darkens the picture, which the mean
@@ -111,6 +136,10 @@ static int setup(void **state)
 				     "255:1,1,1,0.7",
 				     &fx->tf[1], &err),
 			 CB_OK);
+	assert_int_equal(
+	    cb_tf_parse("0:0,0,0,0;10:0.04,0.06,0.08,1;255:1,0.86,0.72,1",
+			&fx->tf[2], &err),
+	    CB_OK);
 	*state = fx;
 	return 0;
 }
@@ -118,7 +147,7 @@ static int setup(void **state)
 static int teardown(void **state)
 {
 	fixture *fx = *state;
-	for (int i = 0; i < 2; i++)
+	for (int i = 0; i < 3; i++)
 		cb_volume_free(fx->vol[i]);
 	free(fx);
 	return 0;
@@ -145,6 +174,7 @@ typedef struct grid_case {
 	int ortho;
 	cb_interp interp;
 	cb_compositing compositing;
+	cb_blend blend;
 } grid_case;
 
 static const double views[][2] = {
@@ -219,6 +249,31 @@ static int make_grid(grid_case *out, int max)
 					    .compositing =
 						(cb_compositing)((i >> 3) & 1)};
 				}
+	/* The blend modes: both projections and interpolations, two steps
+	 * and a view each; MinIP on the inverted volume, MIP with either
+	 * TF, average with the opaque ramp (its means are low). */
+	for (int b = CB_BLEND_MIP; b <= CB_BLEND_AVERAGE; b++)
+		for (int ortho = 0; ortho < 2; ortho++)
+			for (int interp = 0; interp < 2; interp++)
+				for (int s = 1; s < 3; s++) {
+					const int i = n;
+					assert_true(n < max);
+					out[n++] = (grid_case){
+					    .vol = b == CB_BLEND_MINIP
+						       ? 2
+						       : (i ^ (i >> 2)) & 1,
+					    .tf = b == CB_BLEND_MIP ? i & 1 : 2,
+					    .az = views[i % NVIEWS][0],
+					    .el = views[i % NVIEWS][1],
+					    .dist = 0,
+					    .fov = 30,
+					    .step = steps[s],
+					    .termination = 1.0,
+					    .ortho = ortho,
+					    .interp = (cb_interp)interp,
+					    .compositing = CB_FRONT_TO_BACK,
+					    .blend = (cb_blend)b};
+				}
 	return n;
 }
 
@@ -237,6 +292,7 @@ static void case_params(const fixture *fx, const grid_case *c,
 	p->sample_distance = c->step;
 	p->interp = c->interp;
 	p->compositing = c->compositing;
+	p->blend = c->blend;
 	p->termination =
 	    c->compositing == CB_FRONT_TO_BACK ? c->termination : 1.0;
 }
@@ -245,10 +301,11 @@ static void describe(const grid_case *c, char *buf, size_t n)
 {
 	snprintf(buf, n,
 		 "vol %d tf %d az %g el %g dist %g fov %g step %g %s %s %s "
-		 "term %g",
+		 "%s term %g",
 		 c->vol, c->tf, c->az, c->el, c->dist, c->fov, c->step,
 		 c->ortho ? "ortho" : "persp", cb_interp_name(c->interp),
-		 cb_compositing_name(c->compositing), c->termination);
+		 cb_blend_name(c->blend), cb_compositing_name(c->compositing),
+		 c->termination);
 }
 
 /* One grid image: the three traversals byte for byte, then the scalar
@@ -324,15 +381,23 @@ static void test_reference_grid(void **state)
 	fixture *fx = *state;
 	grid_case grid[128];
 	const int n = make_grid(grid, 128);
-	/* Per interpolation and compositing order. */
-	ref_diff mode[2][2];
+	/* Per interpolation and mode: composite in each order, then the
+	 * other blend modes. */
+	enum { NMODES = 2 + CB_BLEND_AVERAGE };
+	ref_diff mode[2][NMODES];
 	memset(mode, 0, sizeof mode);
-	for (int i = 0; i < n; i++)
-		check_case(fx, &grid[i],
-			   &mode[grid[i].interp][grid[i].compositing]);
+	for (int i = 0; i < n; i++) {
+		const int m = grid[i].blend == CB_BLEND_COMPOSITE
+				  ? (int)grid[i].compositing
+				  : 1 + (int)grid[i].blend;
+		check_case(fx, &grid[i], &mode[grid[i].interp][m]);
+	}
 	for (int interp = 0; interp < 2; interp++)
-		for (int comp = 0; comp < 2; comp++) {
+		for (int comp = 0; comp < NMODES; comp++) {
 			const ref_diff *d = &mode[interp][comp];
+			const char *name =
+			    comp < 2 ? cb_compositing_name((cb_compositing)comp)
+				     : cb_blend_name((cb_blend)(comp - 1));
 			const double tol = interp == CB_INTERP_LINEAR
 					       ? REF_TOL_MEAN_LINEAR
 					       : REF_TOL_MEAN_NEAREST;
@@ -343,11 +408,11 @@ static void test_reference_grid(void **state)
 			    "%-7s %-13s max %d, mean signed %+.4f %+.4f "
 			    "%+.4f levels; %ld of %ld lit channels differ, "
 			    "%ld of %ld rays ambiguous\n",
-			    cb_interp_name((cb_interp)interp),
-			    cb_compositing_name((cb_compositing)comp),
-			    d->max_abs, mean[0], mean[1], mean[2], d->differ,
-			    d->channels, d->ambiguous, d->hits);
-			assert_true(d->channels > 10000);
+			    cb_interp_name((cb_interp)interp), name, d->max_abs,
+			    mean[0], mean[1], mean[2], d->differ, d->channels,
+			    d->ambiguous, d->hits);
+			/* the blend modes have 4 frames each, not 16+ */
+			assert_true(d->channels > (comp < 2 ? 10000 : 3000));
 			for (int ch = 0; ch < 3; ch++)
 				if (fabs(mean[ch]) > tol)
 					fail_msg(
@@ -355,9 +420,7 @@ static void test_reference_grid(void **state)
 					    "channel %d is %+.4f levels, "
 					    "over %g",
 					    cb_interp_name((cb_interp)interp),
-					    cb_compositing_name(
-						(cb_compositing)comp),
-					    ch, mean[ch], tol);
+					    name, ch, mean[ch], tol);
 		}
 }
 

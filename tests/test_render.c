@@ -233,9 +233,9 @@ static void check_cuboid(const cb_volume *v, cb_render_params *p,
 	uint8_t *img = render(v, p, k ? &rev : NULL, &st);
 	if (memcmp(ref, img, (size_t)p->camera.width * p->camera.height * 3))
 		fail_msg("%s cuboid %dx%dx%d != pixel at az %g el %g dist %g "
-			 "interp %d variant %d",
+			 "interp %d blend %s variant %d",
 			 name, c[0], c[1], c[2], vw->az, vw->el, vw->dist,
-			 (int)p->interp, variant);
+			 (int)p->interp, cb_blend_name(p->blend), variant);
 	if (p->isa != CB_ISA_AUTO)
 		assert_int_equal(st.isa, p->isa);
 	assert_int_equal(st.samples, ref_st->samples);
@@ -291,6 +291,13 @@ static void check_view(const fixture *fx, const cb_volume *v, const view *vw,
 	static const double terminations[] = {0.99, 1.0, 0.5, 0.9};
 	p.compositing = (variant / 3) % 2 ? CB_BACK_TO_FRONT : CB_FRONT_TO_BACK;
 	p.termination = terminations[(variant / 2) % 4];
+	/* Every blend mode, composite in four views of seven (7 is prime to
+	 * the other periods, so each mode meets each of their values). */
+	static const cb_blend blends[7] = {CB_BLEND_COMPOSITE, CB_BLEND_MIP,
+					   CB_BLEND_COMPOSITE, CB_BLEND_MINIP,
+					   CB_BLEND_COMPOSITE, CB_BLEND_AVERAGE,
+					   CB_BLEND_COMPOSITE};
+	p.blend = blends[variant % 7];
 	for (int interp = 0; interp < 2; interp++) {
 		p.interp = (cb_interp)interp;
 		p.algo = CB_ALGO_PIXEL;
@@ -909,9 +916,71 @@ static void test_stats_and_state_size(void **state)
 	free(img);
 }
 
+/* MIP and MinIP skip the bricks whose values all lie in the black run at
+ * the end the mode moves away from: a brick whose largest (smallest)
+ * value is the first one past the run must still be sampled. A cube of
+ * value V in an empty volume, a TF black up to V - 1 and white from V:
+ * MIP shows white with skipping as without; MinIP of the inverse too. */
+static void test_blend_skip_edge(void **state)
+{
+	(void)state;
+	for (int minip = 0; minip < 2; minip++) {
+		const int dims[3] = {24, 24, 24};
+		cb_volume *v = NULL;
+		cb_error err;
+		assert_int_equal(
+		    cb_volume_create(&v, dims, NULL, 0, NULL, &err), CB_OK);
+		for (int z = 0; z < dims[2]; z++)
+			for (int y = 0; y < dims[1]; y++) {
+				uint8_t *row = cb_volume_row(v, y, z);
+				for (int x = 0; x < dims[0]; x++) {
+					const int in = x >= 4 && x < 20 &&
+						       y >= 4 && y < 20 &&
+						       z >= 4 && z < 20;
+					row[x] =
+					    (uint8_t)(minip ? (in ? 155 : 255)
+							    : (in ? 100 : 0));
+				}
+			}
+		assert_int_equal(cb_volume_finish(v, &err), CB_OK);
+		cb_tf tf;
+		assert_int_equal(
+		    cb_tf_parse(minip ? "0:1,1,1,1;155:1,1,1,1;156:0,0,0,0"
+				      : "0:0,0,0,0;99:0,0,0,0;100:1,1,1,1",
+				&tf, &err),
+		    CB_OK);
+		cb_render_params p;
+		cb_render_params_default(&p);
+		p.tf = &tf;
+		p.blend = minip ? CB_BLEND_MINIP : CB_BLEND_MIP;
+		p.camera.width = p.camera.height = 8;
+		p.isa = CB_ISA_SCALAR;
+		p.skip = 0;
+		uint8_t *plain = render(v, &p, NULL, NULL);
+		/* the centre ray crosses the cube */
+		assert_int_equal(plain[(4 * 8 + 4) * 3], 255);
+		for (int algo = 0; algo < 3; algo++) {
+			p.algo = (cb_algo)algo;
+			p.isa = CB_ISA_AUTO;
+			p.skip = 1;
+			cb_render_stats st;
+			uint8_t *img = render(v, &p, NULL, &st);
+			assert_true(st.skipping);
+			if (memcmp(img, plain, 8 * 8 * 3) != 0)
+				fail_msg("%s, %s: skipping changed the image",
+					 cb_blend_name(p.blend),
+					 cb_algo_name(p.algo));
+			free(img);
+		}
+		free(plain);
+		cb_volume_free(v);
+	}
+}
+
 int main(void)
 {
 	const struct CMUnitTest tests[] = {
+	    cmocka_unit_test(test_blend_skip_edge),
 	    cmocka_unit_test(test_bit_exact_cubic),
 	    cmocka_unit_test(test_bit_exact_noncubic),
 	    cmocka_unit_test(test_bit_exact_anisotropic),

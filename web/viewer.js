@@ -14,7 +14,7 @@
   const img = $('frame');
   const ui = {
     volume: $('volume'), tf: $('tf'), algo: $('algo'), interp: $('interp'),
-    compositing: $('compositing'), skip: $('skip'), ortho: $('ortho'), orbit: $('orbit'),
+    blend: $('blend'), compositing: $('compositing'), skip: $('skip'), ortho: $('ortho'), orbit: $('orbit'),
     reset: $('reset'), skipped: $('t-skipped'),
     error: $('error'), hint: $('hint'), mode: $('mode'),
     queue: $('t-queue'), render: $('t-render'), encode: $('t-encode'),
@@ -74,6 +74,7 @@
     if (ui.tf.value) p.set('tf', ui.tf.value);
     p.set('algo', ui.algo.value);
     p.set('interp', ui.interp.value);
+    p.set('blend', ui.blend.value);
     p.set('compositing', ui.compositing.value);
     p.set('skip', ui.skip.value);
     if (ui.ortho.checked) p.set('ortho', '1');
@@ -106,7 +107,7 @@
     const kind = currentKind();
     state.needFinal = kind !== 'final';
     const { url, w, h } = buildUrl(kind);
-    const algo = ui.algo.value, skip = ui.skip.value;
+    const algo = ui.algo.value, skip = ui.skip.value, blend = ui.blend.value;
     state.inFlight = true;
     const t0 = performance.now();
     let retryMs = 0;
@@ -125,7 +126,7 @@
         if (resp.status >= 500 && !retryMs) retryMs = 1000;
       } else {
         hideError();
-        show(body, resp, { algo, skip, rtt, w, h, kind });
+        show(body, resp, { algo, skip, blend, rtt, w, h, kind });
       }
     } catch (e) {
       showError('cannot reach the server: ' + e.message);
@@ -213,7 +214,8 @@
       drawSpark();
     }
     window.cuboidViewer.last = { timing: st, rtt: f.rtt, fps, w: f.w, h: f.h,
-      kind: f.kind, algo: f.algo, bytes: blob.size, skip: f.skip, skippedShare: share };
+      kind: f.kind, algo: f.algo, bytes: blob.size, skip: f.skip, blend: f.blend,
+      skippedShare: share };
   }
 
   function median(a) {
@@ -374,7 +376,7 @@
     request();
   });
 
-  for (const el of [ui.volume, ui.tf, ui.algo, ui.interp, ui.compositing, ui.skip, ui.ortho]) {
+  for (const el of [ui.volume, ui.tf, ui.algo, ui.interp, ui.blend, ui.compositing, ui.skip, ui.ortho]) {
     el.addEventListener('change', () => { showInfo(); request(); });
   }
 

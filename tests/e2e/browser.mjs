@@ -156,6 +156,31 @@ try {
   await page.selectOption('#skip', 'auto');
   await waitFrames((await viewer()).frames + 1, "v.last.skip === 'auto'");
 
+  // Blend modes: each one's final frame is its own picture (a different
+  // PNG from the composite one), and back to composite gives that again.
+  const pngOf = () => page.evaluate(async () => {
+    const r = await fetch(document.getElementById('frame').src);
+    const b = new Uint8Array(await r.arrayBuffer());
+    let h = 0;
+    for (const x of b) h = (h * 31 + x) >>> 0;
+    return `${b.length}:${h}`;
+  });
+  await waitFrames(0, "v.last.kind === 'final'");
+  const composite = await pngOf();
+  const seen = new Set([composite]);
+  for (const blend of ['mip', 'minip', 'average', 'composite']) {
+    const n = (await viewer()).frames;
+    await page.selectOption('#blend', blend);
+    await waitFrames(n + 1, `v.last.blend === '${blend}' && v.last.kind === 'final'`);
+    const png = await pngOf();
+    if (blend === 'composite') {
+      check('blend back to composite gives its picture again', png === composite, png);
+    } else {
+      check(`blend ${blend} draws its own picture`, !seen.has(png), png);
+      seen.add(png);
+    }
+  }
+
   // A server error must be shown, not swallowed.
   await page.evaluate(() => {
     const s = document.getElementById('volume');
