@@ -352,6 +352,17 @@ typedef struct cb_parallel_for {
 	void *self;
 } cb_parallel_for;
 
+/* Most clip planes a frame takes. */
+#define CB_MAX_CLIP_PLANES 6
+
+/* Clip planes: a sample at p (voxel coordinates: voxel i spans [i, i+1)
+ * along each axis) is kept iff a x + b y + c z + d >= 0 for every plane
+ * (a, b, c, d) = plane[k], k < count. */
+typedef struct cb_clip {
+	int count;
+	double plane[CB_MAX_CLIP_PLANES][4];
+} cb_clip;
+
 typedef struct cb_render_params {
 	cb_camera camera;
 	const cb_tf *tf; /* NULL = the "grey" preset */
@@ -360,6 +371,12 @@ typedef struct cb_render_params {
 	cb_compositing compositing;
 	cb_blend blend;		   /* composite (default), or one value per
 				      ray: mip, minip, average */
+	int crop[6];		   /* samples only in [crop[0], crop[1]) x
+				      [crop[2], crop[3]) x [crop[4], crop[5])
+				      (voxel coordinates, whole voxels;
+				      clamped to the volume); all 0: none */
+	cb_clip clip;		   /* and only on the kept side of each of
+				      these planes; count 0: none */
 	double termination;	   /* front to back: a ray stops once its
 				      opacity reaches this (0.99); 1 = never */
 	double sample_distance;	   /* in units of the smallest spacing, > 0 */
@@ -503,8 +520,14 @@ typedef enum cb_param_kind {
 			     min..max, or "auto" for all 0: int[count] */
 	CB_PARAM_TF,	  /* a cb_tf_parse spec: the const cb_tf * */
 	CB_PARAM_STRING,  /* 1..max bytes of text: char[max + 1] */
-	CB_PARAM_PRESET	  /* 0 or 1; 1 applies `preset` before any other
+	CB_PARAM_PRESET,  /* 0 or 1; 1 applies `preset` before any other
 			     parameter of the same request: no field */
+	CB_PARAM_BOX,	  /* count / 2 pairs lo,hi of whole numbers joined
+			     by ',', 0 <= lo < hi <= max, or "off" for all
+			     0: int[count] */
+	CB_PARAM_PLANES	  /* up to count planes a,b,c,d joined by ';', each
+			     number decimal in -max..max, (a, b, c) not 0,
+			     or "off": a cb_clip */
 } cb_param_kind;
 
 /* cb_param.flags */

@@ -63,6 +63,9 @@ void cb__camera_setup(const cb_camera *cam, const cb_volume *vol,
 	f->step = sample_distance * min_spacing;
 	for (int a = 0; a < 3; a++) {
 		f->dims[a] = vol->dims[a];
+		/* samples lie in the whole volume until a crop says */
+		f->box_lo[a] = 0.0f;
+		f->box_hi[a] = (float)vol->dims[a];
 		f->spacing[a] = vol->spacing[a];
 		f->inv_spacing[a] = 1.0 / vol->spacing[a];
 		f->step_voxels[a] = f->step / vol->spacing[a];

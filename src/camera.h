@@ -8,7 +8,8 @@
  * shorter image side for a field of view of fov_deg. */
 double cb__camera_fit_distance(double fov_deg);
 
-/* Fills the camera, volume and step fields of f (not the table). */
+/* Fills the camera, volume and step fields of f (not the table); the
+ * sampled box is the whole volume. */
 void cb__camera_setup(const cb_camera *cam, const cb_volume *vol,
 		      double sample_distance, cb__frame *f);
 

@@ -83,17 +83,21 @@ typedef struct cb__frame {
 				  voxels along each axis */
 	float eye_voxel[3];    /* eye in voxel coordinates, for the camera-side
 				  clip of perspective rays */
-	cb_isa isa;	       /* the sample loop: scalar, or 8 (AVX2) or 16
-				  (AVX-512) rays at a time; never auto */
-	cb__mode mode;	       /* what a ray does with its samples */
-	int count_lanes;       /* cuboid order: count the lanes' samples */
-	int rel_window;	       /* cuboid order, AVX-512: voxel offsets count
-				  from each visited cuboid (x, y from its
-				  corner, z from its middle) for lanes within
-				  this many slices of its middle (0: from the
-				  origin) */
-	float t_min;	       /* front to back: a ray terminates once its
-				  transmittance falls below this (0: never) */
+	float box_lo[3], box_hi[3]; /* where samples lie: the volume [0,
+				       dims), or its crop (whole voxels) */
+	int nclip;		    /* clip planes (voxel coordinates) */
+	double clip[CB_MAX_CLIP_PLANES][4];
+	cb_isa isa;	 /* the sample loop: scalar, or 8 (AVX2) or 16
+			    (AVX-512) rays at a time; never auto */
+	cb__mode mode;	 /* what a ray does with its samples */
+	int count_lanes; /* cuboid order: count the lanes' samples */
+	int rel_window;	 /* cuboid order, AVX-512: voxel offsets count
+			    from each visited cuboid (x, y from its
+			    corner, z from its middle) for lanes within
+			    this many slices of its middle (0: from the
+			    origin) */
+	float t_min;	 /* front to back: a ray terminates once its
+			    transmittance falls below this (0: never) */
 	/* Blend modes other than composite (cb__resolve): f->table holds
 	 * each index's value entry (r: the value the mode reduces, MinIP's
 	 * reversed so that it too takes the largest; g = b = 0; t = 1 where

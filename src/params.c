@@ -180,6 +180,25 @@ static const cb_param PARAMS[] = {
      .arg = "B",
      .help = "composite (emission-absorption), or the TF's colour of the "
 	     "ray's largest (mip), smallest (minip) or mean value (average)"},
+    {.name = "crop",
+     .kind = CB_PARAM_BOX,
+     .offset = FIELD(crop),
+     .count = 6,
+     .min = 0,
+     .max = CB_MAX_DIM,
+     .def = "off",
+     .arg = "X0,X1,Y0,Y1,Z0,Z1",
+     .help = "samples only in the voxels [X0,X1) x [Y0,Y1) x [Z0,Z1) "
+	     "(clamped to the volume)"},
+    {.name = "clip",
+     .kind = CB_PARAM_PLANES,
+     .offset = FIELD(clip),
+     .count = CB_MAX_CLIP_PLANES,
+     .max = 1e6,
+     .def = "off",
+     .arg = "A,B,C,D;...",
+     .help = "clip planes: samples only where A x + B y + C z + D >= 0 "
+	     "for each (x, y, z in voxels)"},
     {.name = "termination",
      .kind = CB_PARAM_NUMBER,
      .offset = FIELD(termination),
@@ -349,38 +368,11 @@ int cb_param_alias_describe(const cb_param_alias *a, char *buf, size_t len)
 	return (size_t)n < len ? n : (int)len - 1;
 }
 
-const char *cb_param_kind_name(cb_param_kind k)
-{
-	static const char *const names[] = {"number", "integer", "enum",
-					    "flag",   "list",	 "tf",
-					    "string", "preset"};
-	return (unsigned)k < sizeof names / sizeof names[0] ? names[k] : "?";
-}
-
 /* ---- enum names ------------------------------------------------------ */
-
-/* The first (canonical) name of value v in values, or NULL. */
-static const char *value_name(const cb_param_value *values, int v)
-{
-	for (const cb_param_value *e = values; e->name; e++)
-		if (!e->alias && e->value == v)
-			return e->name;
-	return NULL;
-}
-
-/* The entry spelled s (an alias too), or NULL. */
-static const cb_param_value *value_find(const cb_param_value *values,
-					const char *s)
-{
-	for (const cb_param_value *e = values; s && e->name; e++)
-		if (strcmp(e->name, s) == 0)
-			return e;
-	return NULL;
-}
 
 static const char *name_or_unknown(const cb_param_value *values, int v)
 {
-	const char *s = value_name(values, v);
+	const char *s = cb__param_value_name(values, v);
 	return s ? s : "?";
 }
 
@@ -391,7 +383,7 @@ const char *cb_algo_name(cb_algo a)
 
 int cb_algo_parse(const char *s, cb_algo *out)
 {
-	const cb_param_value *e = value_find(ALGO_VALUES, s);
+	const cb_param_value *e = cb__param_value_find(ALGO_VALUES, s);
 	if (!e)
 		return CB_E_INVALID;
 	*out = (cb_algo)e->value;
@@ -405,7 +397,7 @@ const char *cb_interp_name(cb_interp i)
 
 int cb_interp_parse(const char *s, cb_interp *out)
 {
-	const cb_param_value *e = value_find(INTERP_VALUES, s);
+	const cb_param_value *e = cb__param_value_find(INTERP_VALUES, s);
 	if (!e)
 		return CB_E_INVALID;
 	*out = (cb_interp)e->value;
@@ -419,7 +411,7 @@ const char *cb_compositing_name(cb_compositing c)
 
 int cb_compositing_parse(const char *s, cb_compositing *out)
 {
-	const cb_param_value *e = value_find(COMPOSITING_VALUES, s);
+	const cb_param_value *e = cb__param_value_find(COMPOSITING_VALUES, s);
 	if (!e)
 		return CB_E_INVALID;
 	*out = (cb_compositing)e->value;
@@ -438,421 +430,11 @@ const char *cb_isa_name(cb_isa i)
 
 int cb_isa_parse(const char *s, cb_isa *out)
 {
-	const cb_param_value *e = value_find(ISA_VALUES, s);
+	const cb_param_value *e = cb__param_value_find(ISA_VALUES, s);
 	if (!e)
 		return CB_E_INVALID;
 	*out = (cb_isa)e->value;
 	return CB_OK;
-}
-
-/* ---- ranges ---------------------------------------------------------- */
-
-/* Appends printf output to buf at *used, never past len (truncates). */
-static void append(char *buf, size_t len, size_t *used, const char *fmt, ...)
-    __attribute__((format(printf, 4, 5)));
-
-static void append(char *buf, size_t len, size_t *used, const char *fmt, ...)
-{
-	if (*used >= len)
-		return;
-	va_list ap;
-	va_start(ap, fmt);
-	int n = vsnprintf(buf + *used, len - *used, fmt, ap);
-	va_end(ap);
-	if (n > 0)
-		*used += (size_t)n < len - *used ? (size_t)n : len - *used - 1;
-}
-
-int cb_param_range(const cb_param *row, char *buf, size_t len)
-{
-	size_t used = 0;
-	if (len)
-		buf[0] = '\0';
-	/* %.15g: the table's bounds as written (1000000, not 1e+06). */
-	switch (row->kind) {
-	case CB_PARAM_NUMBER:
-	case CB_PARAM_INTEGER:
-		if (row->flags & CB_PARAM_ZERO_OK)
-			append(buf, len, &used, "0 or ");
-		if (row->flags & CB_PARAM_MIN_OPEN)
-			append(buf, len, &used, "(%.15g, %.15g]", row->min,
-			       row->max);
-		else
-			append(buf, len, &used, "%.15g..%.15g", row->min,
-			       row->max);
-		break;
-	case CB_PARAM_ENUM:
-		for (const cb_param_value *e = row->values; e->name; e++)
-			if (!e->alias)
-				append(buf, len, &used, "%s%s",
-				       e == row->values ? "" : ", ", e->name);
-		break;
-	case CB_PARAM_FLAG:
-	case CB_PARAM_PRESET:
-		append(buf, len, &used, "0 or 1");
-		break;
-	case CB_PARAM_LIST:
-		append(buf, len, &used, "%s with sides %.15g..%.15g, or auto",
-		       row->arg, row->min, row->max);
-		break;
-	case CB_PARAM_TF:
-		append(buf, len, &used, "a preset (");
-		for (int i = 0; i < cb_tf_preset_count(); i++)
-			append(buf, len, &used, "%s%s", i ? ", " : "",
-			       cb_tf_preset_name(i));
-		append(buf, len, &used,
-		       ") or V:R,G,B,A;... with V 0..255 "
-		       "increasing, R,G,B,A 0..1");
-		break;
-	case CB_PARAM_STRING:
-		append(buf, len, &used, "1..%.15g bytes", row->max);
-		break;
-	}
-	return (int)used;
-}
-
-/* Whether x is allowed by row's number range. */
-static int in_range(const cb_param *row, double x)
-{
-	if (x == 0 && (row->flags & CB_PARAM_ZERO_OK))
-		return 1;
-	if (row->flags & CB_PARAM_MIN_OPEN)
-		return x > row->min && x <= row->max;
-	return x >= row->min && x <= row->max;
-}
-
-/* CB_E_INVALID with "NAME: 'VALUE' <what> <row's range>". */
-static int bad_value(cb_error *err, const cb_param *row, const char *name,
-		     const char *value, const char *what)
-{
-	char range[400];
-	cb_param_range(row, range, sizeof range);
-	return cb_error_set(err, CB_E_INVALID, "%s: '%.*s' %s %s", name,
-			    ECHO_MAX, value, what, range);
-}
-
-/* ---- parsing --------------------------------------------------------- */
-
-/* 1 when v is a plain decimal number: [+-] digits [. digits] [e [+-]
- * digits], at least one digit before the exponent. strtod alone would
- * also take hex floats ("0x1p4" = 16), "infinity" and "nan(...)": a
- * client that sends those has a bug to hear about, not a frame. */
-static int is_decimal(const char *v)
-{
-	const char *s = v;
-	if (*s == '+' || *s == '-')
-		s++;
-	int digits = 0;
-	while (isdigit((unsigned char)*s))
-		s++, digits++;
-	if (*s == '.') {
-		s++;
-		while (isdigit((unsigned char)*s))
-			s++, digits++;
-	}
-	if (!digits)
-		return 0;
-	if (*s == 'e' || *s == 'E') {
-		s++;
-		if (*s == '+' || *s == '-')
-			s++;
-		if (!isdigit((unsigned char)*s))
-			return 0;
-		while (isdigit((unsigned char)*s))
-			s++;
-	}
-	return *s == '\0';
-}
-
-/* A strict finite double (no overflow, no underflow to a denormal). */
-static int parse_number(const cb_param *row, const char *name, const char *v,
-			double *out, cb_error *err)
-{
-	if (!is_decimal(v))
-		return bad_value(err, row, name, v,
-				 "is not a decimal number in");
-	errno = 0;
-	char *end;
-	double d = strtod(v, &end);
-	if (*end != '\0' || errno == ERANGE || !isfinite(d))
-		return bad_value(err, row, name, v, "is out of range");
-	if (!in_range(row, d))
-		return bad_value(err, row, name, v, "is out of range");
-	*out = d == 0 ? 0.0 : d; /* -0 and 0 are one frame: one ETag */
-	return CB_OK;
-}
-
-/* A whole decimal number: digits only ('-' first where min < 0), at most
- * 9 of them, so no int overflows. */
-static int parse_whole(const char *v, int allow_minus, long *out)
-{
-	const char *s = v;
-	int neg = allow_minus && *s == '-';
-	s += neg;
-	size_t n = strlen(s);
-	if (n == 0 || n > 9)
-		return -1;
-	for (size_t i = 0; i < n; i++)
-		if (!isdigit((unsigned char)s[i]))
-			return -1;
-	long x = strtol(s, NULL, 10);
-	*out = neg ? -x : x;
-	return 0;
-}
-
-static int parse_integer(const cb_param *row, const char *name, const char *v,
-			 int *out, cb_error *err)
-{
-	long x;
-	if (parse_whole(v, row->min < 0, &x) != 0)
-		return bad_value(err, row, name, v,
-				 strlen(v) > 9 ? "is out of range"
-					       : "is not a whole number in");
-	if (!in_range(row, (double)x))
-		return bad_value(err, row, name, v, "is out of range");
-	*out = (int)x;
-	return CB_OK;
-}
-
-/* 0 or 1, or another spelling that the row lists (values, all aliases:
- * ortho's true and false), nothing else: a flag spelled "yes" is more
- * likely a mistake than a wish. row may be NULL (no other spellings). */
-static int parse_flag(const cb_param *row, const char *name, const char *v,
-		      int *out, cb_error *err)
-{
-	const cb_param_value *e =
-	    row && row->values ? value_find(row->values, v) : NULL;
-	if (strcmp(v, "0") == 0 || strcmp(v, "1") == 0)
-		*out = v[0] == '1';
-	else if (e)
-		*out = e->value;
-	else
-		return cb_error_set(err, CB_E_INVALID,
-				    "%s: '%.*s' is not 0 or 1", name, ECHO_MAX,
-				    v);
-	return CB_OK;
-}
-
-/* count sides joined by 'x' (each in the row's range), or "auto" (all
- * 0). A partly zero list is refused: cb_render_params.cuboid is all 0
- * or a size. */
-static int parse_list(const cb_param *row, const char *name, const char *v,
-		      int *out, cb_error *err)
-{
-	int tmp[8];
-	assert(row->count >= 1 && row->count <= 8);
-	if (strcmp(v, "auto") == 0) {
-		memset(out, 0, (size_t)row->count * sizeof *out);
-		return CB_OK;
-	}
-	const char *s = v;
-	for (int a = 0; a < row->count; a++) {
-		long x = 0;
-		int digits = 0;
-		while (isdigit((unsigned char)*s) && digits < 9) {
-			x = x * 10 + (*s - '0');
-			s++;
-			digits++;
-		}
-		if (!digits || x < row->min || x > row->max ||
-		    *s != (a + 1 < row->count ? 'x' : '\0'))
-			return bad_value(err, row, name, v, "is not");
-		tmp[a] = (int)x;
-		s += a + 1 < row->count;
-	}
-	memcpy(out, tmp, (size_t)row->count * sizeof *out);
-	return CB_OK;
-}
-
-/* cb_param_parse with the name to put in messages (an alias's). */
-static int parse_as(const cb_param *row, const char *name, void *base,
-		    const char *v, cb_error *err)
-{
-	char *field = (char *)base + row->offset;
-	if (!v)
-		return cb_error_set(err, CB_E_INVALID, "%s: has no value",
-				    name);
-	switch (row->kind) {
-	case CB_PARAM_NUMBER:
-		return parse_number(row, name, v, (double *)(void *)field, err);
-	case CB_PARAM_INTEGER:
-		return parse_integer(row, name, v, (int *)(void *)field, err);
-	case CB_PARAM_ENUM: {
-		const cb_param_value *e = value_find(row->values, v);
-		if (!e)
-			return bad_value(err, row, name, v, "is not one of");
-		*(int *)(void *)field = e->value;
-		return CB_OK;
-	}
-	case CB_PARAM_FLAG:
-		return parse_flag(row, name, v, (int *)(void *)field, err);
-	case CB_PARAM_LIST:
-		return parse_list(row, name, v, (int *)(void *)field, err);
-	case CB_PARAM_STRING: {
-		const size_t n = strlen(v);
-		if (n == 0 || n > (size_t)row->max)
-			return bad_value(err, row, name, v, "is not");
-		memcpy(field, v, n + 1);
-		return CB_OK;
-	}
-	case CB_PARAM_TF:
-	case CB_PARAM_PRESET:
-		break;
-	}
-	return cb_error_set(err, CB_E_INVALID,
-			    "%s: a %s parameter is set by "
-			    "cb_render_params_set",
-			    name, cb_param_kind_name(row->kind));
-}
-
-int cb_param_parse(const cb_param *row, void *base, const char *value,
-		   cb_error *err)
-{
-	return parse_as(row, row->name, base, value, err);
-}
-
-/* ---- checking -------------------------------------------------------- */
-
-/* Whether the field holds a value row allows (the parser's rule for a
- * value set in code); the value as text in val for the message. */
-static int field_ok(const cb_param *row, const char *field, char *val,
-		    size_t len)
-{
-	const int *ip = (const int *)(const void *)field;
-	switch (row->kind) {
-	case CB_PARAM_NUMBER: {
-		const double x = *(const double *)(const void *)field;
-		snprintf(val, len, "%.17g", x);
-		return in_range(row, x); /* NaN: no */
-	}
-	case CB_PARAM_INTEGER:
-		snprintf(val, len, "%d", *ip);
-		return in_range(row, *ip);
-	case CB_PARAM_ENUM:
-		snprintf(val, len, "%d", *ip);
-		return value_name(row->values, *ip) != NULL;
-	case CB_PARAM_FLAG:
-		snprintf(val, len, "%d", *ip);
-		return *ip == 0 || *ip == 1;
-	case CB_PARAM_LIST: {
-		const int *x = ip;
-		int zeros = 0, bad = 0;
-		size_t used = 0;
-		for (int a = 0; a < row->count; a++) {
-			zeros += x[a] == 0;
-			bad +=
-			    x[a] != 0 && (x[a] < row->min || x[a] > row->max);
-			append(val, len, &used, "%s%d", a ? "x" : "", x[a]);
-		}
-		/* all 0 (auto) or a size: never partly zero */
-		return !bad && (zeros == 0 || zeros == row->count);
-	}
-	case CB_PARAM_STRING: {
-		const size_t n = strnlen(field, (size_t)row->max + 1);
-		snprintf(val, len, "%zu bytes", n);
-		return n >= 1 && n <= (size_t)row->max;
-	}
-	case CB_PARAM_TF:
-	case CB_PARAM_PRESET:
-		break;
-	}
-	return 1;
-}
-
-int cb_param_check(const cb_param *row, const void *base, cb_error *err)
-{
-	const char *field = (const char *)base + row->offset;
-	if (row->kind == CB_PARAM_TF) {
-		const cb_tf *tf = *(const cb_tf *const *)(const void *)field;
-		if (tf && (tf->count < 1 || tf->count > CB_TF_MAX_POINTS))
-			return cb_error_set(err, CB_E_INVALID,
-					    "%s: %d control points (1..%d "
-					    "allowed)",
-					    row->name, tf->count,
-					    CB_TF_MAX_POINTS);
-		return CB_OK;
-	}
-	char val[64];
-	if (field_ok(row, field, val, sizeof val))
-		return CB_OK;
-	/* the range text only now: cb_render checks every frame */
-	char range[400];
-	cb_param_range(row, range, sizeof range);
-	const char *what = "not";
-	if (row->kind == CB_PARAM_NUMBER || row->kind == CB_PARAM_INTEGER)
-		what = "out of range";
-	else if (row->kind == CB_PARAM_ENUM)
-		what = "not one of";
-	return cb_error_set(err, CB_E_INVALID, "%s: %s is %s %s", row->name,
-			    val, what, range);
-}
-
-/* ---- formatting ------------------------------------------------------ */
-
-/* snprintf's length, or -1 when it did not fit. */
-static int fitted(int n, size_t len)
-{
-	return n < 0 || (size_t)n >= len ? -1 : n;
-}
-
-int cb_param_format(const cb_param *row, const void *base, char *buf,
-		    size_t len)
-{
-	const char *field = (const char *)base + row->offset;
-	switch (row->kind) {
-	case CB_PARAM_NUMBER:
-		/* %.17g round-trips a double exactly */
-		return fitted(snprintf(buf, len, "%.17g",
-				       *(const double *)(const void *)field),
-			      len);
-	case CB_PARAM_INTEGER:
-	case CB_PARAM_FLAG:
-		return fitted(
-		    snprintf(buf, len, "%d", *(const int *)(const void *)field),
-		    len);
-	case CB_PARAM_ENUM: {
-		const int x = *(const int *)(const void *)field;
-		const char *s = value_name(row->values, x);
-		return fitted(s ? snprintf(buf, len, "%s", s)
-				: snprintf(buf, len, "%d", x),
-			      len);
-	}
-	case CB_PARAM_LIST: {
-		const int *x = (const int *)(const void *)field;
-		int zeros = 0;
-		for (int a = 0; a < row->count; a++)
-			zeros += x[a] == 0;
-		if (zeros == row->count)
-			return fitted(snprintf(buf, len, "auto"), len);
-		size_t used = 0;
-		for (int a = 0; a < row->count; a++) {
-			int n = fitted(snprintf(buf + used, len - used, "%s%d",
-						a ? "x" : "", x[a]),
-				       len - used);
-			if (n < 0)
-				return -1;
-			used += (size_t)n;
-		}
-		return (int)used;
-	}
-	case CB_PARAM_TF: {
-		/* The points, not the name: "grey" and its spelled-out
-		 * spec are the same frame. */
-		const cb_tf *tf = *(const cb_tf *const *)(const void *)field;
-		cb_tf grey;
-		if (!tf) {
-			if (cb_tf_parse("grey", &grey, NULL) != CB_OK)
-				return -1;
-			tf = &grey;
-		}
-		return cb_tf_format(tf, buf, len);
-	}
-	case CB_PARAM_STRING:
-		return fitted(snprintf(buf, len, "%s", field), len);
-	case CB_PARAM_PRESET:
-		return fitted(snprintf(buf, len, "0"), len);
-	}
-	return -1;
 }
 
 int cb_render_params_format(const cb_render_params *p, char *buf, size_t len)
@@ -864,9 +446,10 @@ int cb_render_params_format(const cb_render_params *p, char *buf, size_t len)
 		 * the other rows */
 		if (row->kind == CB_PARAM_PRESET)
 			continue;
-		int n = fitted(snprintf(buf + used, len - used,
-					"%s%s=", used ? "&" : "", row->name),
-			       len - used);
+		int n = cb__param_fitted(snprintf(buf + used, len - used,
+						  "%s%s=", used ? "&" : "",
+						  row->name),
+					 len - used);
 		if (n < 0)
 			return -1;
 		used += (size_t)n;
@@ -909,12 +492,12 @@ static int set_row(cb_render_params *p, cb_tf *tf, const cb_param *row,
 	}
 	if (row->kind == CB_PARAM_PRESET) {
 		int on;
-		int rc = parse_flag(row, name, v, &on, err);
+		int rc = cb__param_parse_flag(row, name, v, &on, err);
 		if (rc == CB_OK && on)
 			apply_preset(row, p, tf);
 		return rc;
 	}
-	return parse_as(row, name, p, v, err);
+	return cb__param_parse_as(row, name, p, v, err);
 }
 
 /* The rows name sets: 1 or 2 (an alias of two), 0 when unknown. */
@@ -966,7 +549,7 @@ int cb_render_params_set(cb_render_params *p, cb_tf *tf, const char *name,
 			rc = set_row(&q, tf, rows[1], name, x + 1, err);
 	} else if (a && a->on) {
 		int on;
-		rc = parse_flag(NULL, name, value, &on, err);
+		rc = cb__param_parse_flag(NULL, name, value, &on, err);
 		if (rc == CB_OK)
 			rc = set_row(&q, tf, rows[0], name,
 				     on ? a->on : rows[0]->def, err);

@@ -152,6 +152,51 @@ line_of(const cb__frame *f, double px, double py, ray_line *l)
 	}
 }
 
+/*
+ * Narrows the samples [*lo, *end) to the kept side of every clip plane,
+ * on the exact line o + k r (voxel units; sample n at k = k0 + n front to
+ * back, k0 - n back to front): the interval is one interval still, a
+ * function of the pixel alone, so every traversal gets it. Returns 0 when
+ * no sample is left.
+ */
+static int clip_interval(const cb__frame *f, const double o[3],
+			 const double r[3], int32_t k0, int near_first,
+			 int32_t *lo, int32_t *end)
+{
+	for (int p = 0; p < f->nclip; p++) {
+		const double *q = f->clip[p];
+		/* s(k) = at0 + k slope: kept where s >= 0 */
+		const double at0 =
+		    q[0] * o[0] + q[1] * o[1] + q[2] * o[2] + q[3];
+		const double slope = q[0] * r[0] + q[1] * r[1] + q[2] * r[2];
+		if (slope == 0.0) {
+			if (!(at0 >= 0.0))
+				return 0;
+			continue;
+		}
+		const double kc = -at0 / slope; /* s(kc) = 0 */
+		/* the kept k: k >= kc (slope > 0) or k <= kc; as samples n:
+		 * front to back n = k - k0, back to front n = k0 - k */
+		const int keep_up = (slope > 0.0) == (near_first != 0);
+		const double nc =
+		    near_first ? kc - (double)k0 : (double)k0 - kc;
+		if (keep_up) { /* n >= nc */
+			const double first = ceil(nc);
+			if (first > (double)*lo)
+				*lo = first >= (double)*end ? *end
+							    : (int32_t)first;
+		} else { /* n <= nc */
+			const double past = floor(nc) + 1.0;
+			if (past < (double)*end)
+				*end =
+				    past <= (double)*lo ? *lo : (int32_t)past;
+		}
+		if (*lo >= *end)
+			return 0;
+	}
+	return 1;
+}
+
 /* The rest of the set-up: the float samples and their interval. */
 static void interval_of(const cb__frame *f, const ray_line *l, cb__ray *ray)
 {
@@ -160,16 +205,18 @@ static void interval_of(const cb__frame *f, const ray_line *l, cb__ray *ray)
 	ray->n = ray->n_end = 0;
 	const double *o = l->o, *r = l->r, *inv_r = l->inv_r;
 
-	/* Exact intersection of o + k r with the box [0, dims), k >= 0. */
+	/* Exact intersection of o + k r with the box [box_lo, box_hi) (the
+	 * volume, or its crop), k >= 0. */
 	double kmin = 0.0, kmax = INFINITY;
 	for (int a = 0; a < 3; a++) {
+		const double blo = f->box_lo[a], bhi = f->box_hi[a];
 		if (r[a] == 0.0) {
-			if (o[a] < 0.0 || o[a] >= f->dims[a])
+			if (o[a] < blo || o[a] >= bhi)
 				return;
 			continue;
 		}
-		double k1 = (0.0 - o[a]) * inv_r[a];
-		double k2 = ((double)f->dims[a] - o[a]) * inv_r[a];
+		double k1 = (blo - o[a]) * inv_r[a];
+		double k2 = (bhi - o[a]) * inv_r[a];
 		if (k1 > k2) {
 			double t = k1;
 			k1 = k2;
@@ -204,29 +251,29 @@ static void interval_of(const cb__frame *f, const ray_line *l, cb__ray *ray)
 	/* Samples n in [0, k_far - k_near], narrowed per axis. */
 	int32_t lo = 0, hi = k_far - k_near; /* inclusive */
 	for (int a = 0; a < 3 && lo <= hi; a++) {
-		const float dim = (float)f->dims[a];
+		const float dim = f->box_hi[a], base = f->box_lo[a];
 		if (rf[a] == 0.0f) {
 			/* Constant coordinate: all samples or none. */
-			if (!(p0[a] >= 0.0f && p0[a] < dim))
+			if (!(p0[a] >= base && p0[a] < dim))
 				return;
 			continue;
 		}
 		/* only a guess for the search: 1 / rf to rounding */
 		const double inv = near_first ? -inv_r[a] : inv_r[a];
 		const double far_guess = ((double)p0[a] - dim) * inv;
-		const double near_guess = (double)p0[a] * inv;
+		const double near_guess = ((double)p0[a] - base) * inv;
 		int32_t end;
 		if (rf[a] > 0.0f) {
 			/* pos decreases with n: valid from pos < dim on,
-			 * until pos < 0. */
+			 * until pos < base. */
 			lo = first_where(p0[a], rf[a], POS_LT, dim, lo, hi,
 					 far_guess);
-			end = first_where(p0[a], rf[a], POS_LT, 0.0f, lo, hi,
+			end = first_where(p0[a], rf[a], POS_LT, base, lo, hi,
 					  near_guess);
 		} else {
-			/* pos increases with n: valid from pos >= 0 on,
+			/* pos increases with n: valid from pos >= base on,
 			 * until pos >= dim. */
-			lo = first_where(p0[a], rf[a], POS_GE, 0.0f, lo, hi,
+			lo = first_where(p0[a], rf[a], POS_GE, base, lo, hi,
 					 near_guess);
 			end = first_where(p0[a], rf[a], POS_GE, dim, lo, hi,
 					  far_guess);
@@ -254,6 +301,8 @@ static void interval_of(const cb__frame *f, const ray_line *l, cb__ray *ray)
 	if (lo > hi)
 		return;
 	int32_t end = hi + 1;
+	if (f->nclip && !clip_interval(f, o, r, k0, near_first, &lo, &end))
+		return;
 	for (int a = 0; a < 3; a++) {
 		ray->p0[a] = p0[a];
 		ray->r[a] = rf[a];
@@ -529,13 +578,14 @@ intervals_avx2(const cb__frame *f, const row_lines *rl, int j, unsigned valid,
 		o[a] = _mm256_loadu_pd(rl->o[a] + j);
 		r[a] = _mm256_loadu_pd(rl->r[a] + j);
 		const __m256d inv = _mm256_loadu_pd(rl->inv_r[a] + j);
-		const __m256d dim = _mm256_set1_pd((double)f->dims[a]);
+		const __m256d dim = _mm256_set1_pd((double)f->box_hi[a]);
+		const __m256d base = _mm256_set1_pd((double)f->box_lo[a]);
 		const unsigned flat = CMP4D(r[a], zero, _CMP_EQ_OQ);
-		const unsigned outside = CMP4D(o[a], zero, _CMP_LT_OQ) |
+		const unsigned outside = CMP4D(o[a], base, _CMP_LT_OQ) |
 					 CMP4D(o[a], dim, _CMP_GE_OQ);
 		hit &= ~(flat & outside);
 		const __m256d k1 =
-		    _mm256_mul_pd(_mm256_sub_pd(zero, o[a]), inv);
+		    _mm256_mul_pd(_mm256_sub_pd(base, o[a]), inv);
 		const __m256d k2 = _mm256_mul_pd(_mm256_sub_pd(dim, o[a]), inv);
 		const unsigned swap = CMP4D(k1, k2, _CMP_GT_OQ);
 		const __m256d lo = blend4d(swap, k1, k2);
@@ -570,10 +620,11 @@ intervals_avx2(const cb__frame *f, const row_lines *rl, int j, unsigned valid,
 	__m128i end = _mm_add_epi32(h, _mm_set1_epi32(1));
 	unsigned unsettled = 0;
 	for (int a = 0; a < 3; a++) {
-		const __m128 dim = _mm_set1_ps((float)f->dims[a]);
+		const __m128 dim = _mm_set1_ps(f->box_hi[a]);
+		const __m128 base = _mm_set1_ps(f->box_lo[a]);
 		const unsigned flat = CMP4(rf[a], zf, _CMP_EQ_OQ);
-		const unsigned inside =
-		    CMP4(p0[a], zf, _CMP_GE_OQ) & CMP4(p0[a], dim, _CMP_LT_OQ);
+		const unsigned inside = CMP4(p0[a], base, _CMP_GE_OQ) &
+					CMP4(p0[a], dim, _CMP_LT_OQ);
 		hit &= ~(flat & ~inside);
 		const unsigned act = hit & ~flat;
 		if (!act)
@@ -584,12 +635,13 @@ intervals_avx2(const cb__frame *f, const row_lines *rl, int j, unsigned valid,
 			inv = _mm256_xor_pd(inv, _mm256_set1_pd(-0.0));
 		const __m256d p0d = _mm256_cvtps_pd(p0[a]);
 		const __m256d far_guess = _mm256_mul_pd(
-		    _mm256_sub_pd(p0d,
-				  _mm256_set1_pd((double)(float)f->dims[a])),
+		    _mm256_sub_pd(p0d, _mm256_set1_pd((double)f->box_hi[a])),
 		    inv);
-		const __m256d near_guess = _mm256_mul_pd(p0d, inv);
-		const __m128 enter = blend4(dec, zf, dim);
-		const __m128 leave = blend4(dec, dim, zf);
+		const __m256d near_guess = _mm256_mul_pd(
+		    _mm256_sub_pd(p0d, _mm256_set1_pd((double)f->box_lo[a])),
+		    inv);
+		const __m128 enter = blend4(dec, base, dim);
+		const __m128 leave = blend4(dec, dim, base);
 		const __m128i first = SEARCH4(
 		    p0[a], rf[a], enter, dec, _CMP_LT_OQ, _CMP_GE_OQ,
 		    blend4d(dec, near_guess, far_guess), h, act, &unsettled);
@@ -705,15 +757,16 @@ intervals_avx512(const cb__frame *f, const row_lines *rl, int j, __mmask8 valid,
 		o[a] = _mm512_loadu_pd(rl->o[a] + j);
 		r[a] = _mm512_loadu_pd(rl->r[a] + j);
 		const __m512d inv = _mm512_loadu_pd(rl->inv_r[a] + j);
-		const __m512d dim = _mm512_set1_pd((double)f->dims[a]);
+		const __m512d dim = _mm512_set1_pd((double)f->box_hi[a]);
+		const __m512d base = _mm512_set1_pd((double)f->box_lo[a]);
 		const __mmask8 flat =
 		    _mm512_cmp_pd_mask(r[a], zero, _CMP_EQ_OQ);
 		const __mmask8 outside =
-		    _mm512_cmp_pd_mask(o[a], zero, _CMP_LT_OQ) |
+		    _mm512_cmp_pd_mask(o[a], base, _CMP_LT_OQ) |
 		    _mm512_cmp_pd_mask(o[a], dim, _CMP_GE_OQ);
 		hit &= (__mmask8) ~(flat & outside);
 		const __m512d k1 =
-		    _mm512_mul_pd(_mm512_sub_pd(zero, o[a]), inv);
+		    _mm512_mul_pd(_mm512_sub_pd(base, o[a]), inv);
 		const __m512d k2 = _mm512_mul_pd(_mm512_sub_pd(dim, o[a]), inv);
 		const __mmask8 swap = _mm512_cmp_pd_mask(k1, k2, _CMP_GT_OQ);
 		const __m512d lo = _mm512_mask_blend_pd(swap, k1, k2);
@@ -760,10 +813,11 @@ intervals_avx512(const cb__frame *f, const row_lines *rl, int j, __mmask8 valid,
 	__m256i end = _mm256_add_epi32(h, _mm256_set1_epi32(1));
 	__mmask8 unsettled = 0;
 	for (int a = 0; a < 3; a++) {
-		const __m256 dim = _mm256_set1_ps((float)f->dims[a]);
+		const __m256 dim = _mm256_set1_ps(f->box_hi[a]);
+		const __m256 base = _mm256_set1_ps(f->box_lo[a]);
 		const __mmask8 flat = _mm256_cmp_ps_mask(rf[a], zf, _CMP_EQ_OQ);
 		const __mmask8 inside =
-		    _mm256_cmp_ps_mask(p0[a], zf, _CMP_GE_OQ) &
+		    _mm256_cmp_ps_mask(p0[a], base, _CMP_GE_OQ) &
 		    _mm256_cmp_ps_mask(p0[a], dim, _CMP_LT_OQ);
 		hit &= (__mmask8) ~(flat & ~inside);
 		const __mmask8 act = hit & (__mmask8)~flat;
@@ -775,14 +829,15 @@ intervals_avx512(const cb__frame *f, const row_lines *rl, int j, __mmask8 valid,
 			inv = _mm512_xor_pd(inv, _mm512_set1_pd(-0.0));
 		const __m512d p0d = _mm512_cvtps_pd(p0[a]);
 		const __m512d far_guess = _mm512_mul_pd(
-		    _mm512_sub_pd(p0d,
-				  _mm512_set1_pd((double)(float)f->dims[a])),
+		    _mm512_sub_pd(p0d, _mm512_set1_pd((double)f->box_hi[a])),
 		    inv);
-		const __m512d near_guess = _mm512_mul_pd(p0d, inv);
-		/* decreasing: from pos < dim on, until pos < 0; increasing:
-		 * from pos >= 0 on, until pos >= dim */
-		const __m256 enter = _mm256_mask_blend_ps(dec, zf, dim);
-		const __m256 leave = _mm256_mask_blend_ps(dec, dim, zf);
+		const __m512d near_guess = _mm512_mul_pd(
+		    _mm512_sub_pd(p0d, _mm512_set1_pd((double)f->box_lo[a])),
+		    inv);
+		/* decreasing: from pos < dim on, until pos < base;
+		 * increasing: from pos >= base on, until pos >= dim */
+		const __m256 enter = _mm256_mask_blend_ps(dec, base, dim);
+		const __m256 leave = _mm256_mask_blend_ps(dec, dim, base);
 		const __m256i first =
 		    SEARCH8(p0[a], rf[a], enter, dec, _CMP_LT_OQ, _CMP_GE_OQ,
 			    _mm512_mask_blend_pd(dec, near_guess, far_guess), h,
@@ -873,7 +928,8 @@ static void setup_row(const cb__frame *f, int px0, int py, int count,
 		for (int i = 0; i < ROW_BATCH + 4; i++)
 			px[i] = (double)(px0 + done + i);
 #if defined(__x86_64__) || defined(__i386__)
-		if (f->isa != CB_ISA_SCALAR) {
+		/* clip planes: interval_of's own narrowing, ray by ray */
+		if (f->isa != CB_ISA_SCALAR && !f->nclip) {
 			lines_avx2(f, px, (double)py, &rl, n);
 			/* lanes past n go through the vector search too
 			 * (masked out at the end): give them numbers */

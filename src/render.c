@@ -266,6 +266,19 @@ int cb_render(const cb_volume *vol, const cb_render_params *params,
 	memset(&f, 0, sizeof f);
 	cb__camera_setup(&params->camera, vol, params->sample_distance, &f);
 	f.interp = params->interp;
+	/* where samples lie: the volume (cb__camera_setup), or its crop
+	 * clamped to it */
+	const int *crop = params->crop;
+	if (crop[0] | crop[1] | crop[2] | crop[3] | crop[4] | crop[5])
+		for (int a = 0; a < 3; a++) {
+			const int d = vol->dims[a];
+			f.box_lo[a] =
+			    (float)(crop[2 * a] < d ? crop[2 * a] : d);
+			f.box_hi[a] =
+			    (float)(crop[2 * a + 1] < d ? crop[2 * a + 1] : d);
+		}
+	f.nclip = params->clip.count;
+	memcpy(f.clip, params->clip.plane, sizeof f.clip);
 	f.isa = frame_isa(vol, params);
 	f.rel_window = f.isa == CB_ISA_AVX512 && relative_offsets(vol, params)
 			   ? offset_window(vol, params)

@@ -76,6 +76,15 @@ void ref_frame_init(ref_frame *f, const cb_volume *vol,
 	f->interp = p->interp;
 	f->front_to_back = p->compositing == CB_FRONT_TO_BACK;
 	f->blend = p->blend;
+	const int *crop = p->crop;
+	const int cropped =
+	    crop[0] || crop[1] || crop[2] || crop[3] || crop[4] || crop[5];
+	for (int a = 0; a < 3; a++) {
+		const double d = vol->dims[a];
+		f->lo[a] = cropped ? fmin(crop[2 * a], d) : 0.0;
+		f->hi[a] = cropped ? fmin(crop[2 * a + 1], d) : d;
+	}
+	f->clip = p->clip;
 	f->t_min = f->front_to_back && f->blend == CB_BLEND_COMPOSITE
 		       ? 1.0 - p->termination
 		       : 0.0;
@@ -237,13 +246,23 @@ static int same_colour(const ref_frame *f, double u, double v)
 static int sample_doubt(const ref_frame *f, const double q[3],
 			const double eye_q[3], const double dir[3])
 {
-	const int *dims = f->vol->dims;
 	int near_face = 0;
 	for (int a = 0; a < 3; a++) {
-		if (q[a] < -REF_POS_EPS || q[a] >= dims[a] + REF_POS_EPS)
+		if (q[a] < f->lo[a] - REF_POS_EPS ||
+		    q[a] >= f->hi[a] + REF_POS_EPS)
 			return 0;
-		near_face |=
-		    q[a] < REF_POS_EPS || q[a] >= dims[a] - REF_POS_EPS;
+		near_face |= q[a] < f->lo[a] + REF_POS_EPS ||
+			     q[a] >= f->hi[a] - REF_POS_EPS;
+	}
+	/* a clip plane: the product decides on its own line in double */
+	for (int p = 0; p < f->clip.count; p++) {
+		const double *c = f->clip.plane[p];
+		const double s = c[0] * q[0] + c[1] * q[1] + c[2] * q[2] + c[3];
+		const double norm =
+		    sqrt(c[0] * c[0] + c[1] * c[1] + c[2] * c[2]);
+		if (s < -REF_POS_EPS * norm)
+			return 0;
+		near_face |= s < REF_POS_EPS * norm;
 	}
 	if (near_face)
 		return 1;
@@ -258,8 +277,13 @@ static int sample_doubt(const ref_frame *f, const double q[3],
 static int inside(const ref_frame *f, const double q[3])
 {
 	for (int a = 0; a < 3; a++)
-		if (!(q[a] >= 0.0 && q[a] < f->vol->dims[a]))
+		if (!(q[a] >= f->lo[a] && q[a] < f->hi[a]))
 			return 0;
+	for (int p = 0; p < f->clip.count; p++) {
+		const double *c = f->clip.plane[p];
+		if (!(c[0] * q[0] + c[1] * q[1] + c[2] * q[2] + c[3] >= 0.0))
+			return 0;
+	}
 	return 1;
 }
 

@@ -64,7 +64,10 @@ typedef struct ref_frame {
 	cb_interp interp;
 	int front_to_back;
 	cb_blend blend; /* composite, or the value of MIP, MinIP, average */
-	double t_min;	/* front to back: stop once T < t_min */
+	double lo[3], hi[3];	/* the sampled box (voxels): the volume, or the
+				   crop clamped to it */
+	cb_clip clip;		/* and the kept sides of these planes */
+	double t_min;		/* front to back: stop once T < t_min */
 	double sample_distance; /* d of a' = 1 - (1 - a)^d */
 	int width, height, ortho;
 	double eye[3], fwd[3], right[3], up[3];

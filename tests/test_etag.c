@@ -69,6 +69,8 @@ static const row rows[] = {
      "termination=0.990"},
     {"blend", "blend=composite", "blend=mip", PICTURE, NULL},
     {"mip", "mip=0", "mip=1", PICTURE, NULL},
+    {"crop", "crop=off", "crop=0,40,0,40,0,20", PICTURE, NULL},
+    {"clip", "clip=off", "clip=1,0,0,-20", PICTURE, NULL},
     /* the paper's loop composites back to front, without termination */
     {"paper", "termination=0.5&paper=0", "termination=0.5&paper=1", PICTURE,
      NULL},

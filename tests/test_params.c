@@ -166,6 +166,12 @@ static void other_value(const cb_param *row, char *buf, size_t len)
 	case CB_PARAM_STRING:
 		snprintf(buf, len, "x");
 		return;
+	case CB_PARAM_BOX:
+		snprintf(buf, len, "1,2,3,4,5,6");
+		return;
+	case CB_PARAM_PLANES:
+		snprintf(buf, len, "1,0,0,-3.5");
+		return;
 	}
 }
 
@@ -460,6 +466,83 @@ static void test_every_row_range(void **state)
 			fail_msg("%s: the render table has no strings",
 				 row->name);
 			break;
+		case CB_PARAM_BOX: {
+			expect_ok(row->name, "off");
+			char ends[80] = "", over[80] = "", flat[80] = "",
+			     few[80] = "";
+			for (int a = 0; a < row->count; a++) {
+				const char *c = a ? "," : "";
+				/* 0,max pairs; one past max; lo == hi */
+				snprintf(ends + strlen(ends), 16, "%s%d", c,
+					 a % 2 ? (int)row->max : 0);
+				snprintf(over + strlen(over), 16, "%s%d", c,
+					 a == 1 ? (int)row->max + 1
+						: (a % 2 ? 9 : 0));
+				snprintf(flat + strlen(flat), 16, "%s%d", c,
+					 a == 3 ? 2 : (a % 2 ? 9 : 2));
+				if (a + 1 < row->count)
+					snprintf(few + strlen(few), 16, "%s%d",
+						 c, a % 2 ? 9 : 0);
+			}
+			expect_ok(row->name, ends);
+			expect_refused(row->name, over);
+			expect_refused(row->name, flat);
+			expect_refused(row->name, few);
+			snprintf(v, sizeof v, "%s,1", ends);
+			expect_refused(row->name, v);
+			expect_refused(row->name, "-1,2,0,1,0,1");
+			expect_refused(row->name, "OFF");
+			/* the field holds the numbers in order */
+			cb_render_params p;
+			cb_tf tf;
+			cb_error err;
+			assert_int_equal(
+			    set1(&p, &tf, row->name, "1,2,30,40,500,600", &err),
+			    CB_OK);
+			const int *x = (const int *)(const void *)((char *)&p +
+								   row->offset);
+			assert_true(x[0] == 1 && x[1] == 2 && x[2] == 30 &&
+				    x[3] == 40 && x[4] == 500 && x[5] == 600);
+			break;
+		}
+		case CB_PARAM_PLANES: {
+			expect_ok(row->name, "off");
+			expect_ok(row->name, "1,0,0,-3.5");
+			expect_ok(row->name, "0,0,-1,1e6;0.5,0.5,0,-2");
+			/* as many planes as the row takes, and one more */
+			char many[400] = "";
+			for (int k = 0; k <= row->count; k++) {
+				if (k == row->count)
+					expect_ok(row->name, many);
+				snprintf(many + strlen(many), 40, "%s1,%d,0,-1",
+					 k ? ";" : "", k);
+			}
+			expect_refused(row->name, many);
+			expect_refused(row->name, "0,0,0,1"); /* no normal */
+			expect_refused(row->name, "1,0,0");
+			expect_refused(row->name, "1,0,0,1,2");
+			expect_refused(row->name, "1,0,0,1;");
+			expect_refused(row->name, "1,0,0,1e7"); /* past max */
+			expect_refused(row->name, "1,0,0,0x10");
+			expect_refused(row->name, "1,0,0,nan");
+			expect_refused(row->name, "1,,0,1");
+			cb_render_params p;
+			cb_tf tf;
+			cb_error err;
+			assert_int_equal(set1(&p, &tf, row->name,
+					      "1,0,-0,-3.5;0,2,0,1", &err),
+					 CB_OK);
+			const cb_clip *c =
+			    (const cb_clip *)(const void *)((char *)&p +
+							    row->offset);
+			assert_int_equal(c->count, 2);
+			assert_true(c->plane[0][0] == 1 &&
+				    c->plane[0][3] == -3.5 &&
+				    c->plane[1][1] == 2 && c->plane[1][3] == 1);
+			/* -0 is 0: one frame, one tag */
+			assert_false(signbit(c->plane[0][2]));
+			break;
+		}
 		}
 	}
 	/* An unknown name and a missing value. */
@@ -510,6 +593,13 @@ static void test_check_agrees(void **state)
 		case CB_PARAM_LIST:
 			((int *)(void *)field)[0] = 0; /* partly zero */
 			((int *)(void *)field)[1] = 8;
+			break;
+		case CB_PARAM_BOX:
+			((int *)(void *)field)[0] = 5; /* lo > hi */
+			((int *)(void *)field)[1] = 4;
+			break;
+		case CB_PARAM_PLANES:
+			((cb_clip *)(void *)field)->count = 1; /* no normal */
 			break;
 		default:
 			continue;

@@ -175,6 +175,7 @@ typedef struct grid_case {
 	cb_interp interp;
 	cb_compositing compositing;
 	cb_blend blend;
+	int cut; /* bit 0: a crop, bit 1: two clip planes */
 } grid_case;
 
 static const double views[][2] = {
@@ -274,6 +275,29 @@ static int make_grid(grid_case *out, int max)
 					    .compositing = CB_FRONT_TO_BACK,
 					    .blend = (cb_blend)b};
 				}
+	/* Cropping and clipping: a crop, two planes, both; composite in
+	 * either order and MIP, both interpolations. */
+	for (int cut = 1; cut < 4; cut++)
+		for (int interp = 0; interp < 2; interp++)
+			for (int m = 0; m < 2; m++) {
+				const int i = n;
+				assert_true(n < max);
+				out[n++] = (grid_case){
+				    .vol = (i >> 1) & 1,
+				    .tf = m ? 2 : i & 1,
+				    .az = views[i % NVIEWS][0],
+				    .el = views[i % NVIEWS][1],
+				    .dist = 0,
+				    .fov = 30,
+				    .step = 0.5,
+				    .termination = m ? 1.0 : 0.99,
+				    .ortho = i & 1,
+				    .interp = (cb_interp)interp,
+				    .compositing = (cb_compositing)(cut & 1),
+				    .blend =
+					m ? CB_BLEND_MIP : CB_BLEND_COMPOSITE,
+				    .cut = cut};
+			}
 	return n;
 }
 
@@ -293,6 +317,18 @@ static void case_params(const fixture *fx, const grid_case *c,
 	p->interp = c->interp;
 	p->compositing = c->compositing;
 	p->blend = c->blend;
+	const int *d = fx->vol[c->vol]->dims;
+	if (c->cut & 1) { /* a box off every face but one, past it on z */
+		const int crop[6] = {d[0] / 5,	   d[0] - 3, 2,
+				     d[1] / 2 + 3, 0,	     d[2] + 5};
+		memcpy(p->crop, crop, sizeof crop);
+	}
+	if (c->cut & 2) { /* two oblique planes through the middle */
+		const double planes[2][4] = {{1, -0.5, 0.3, -0.45 * d[0]},
+					     {-0.2, 0.4, -1, 0.55 * d[2]}};
+		p->clip.count = 2;
+		memcpy(p->clip.plane, planes, sizeof planes);
+	}
 	p->termination =
 	    c->compositing == CB_FRONT_TO_BACK ? c->termination : 1.0;
 }
@@ -301,11 +337,11 @@ static void describe(const grid_case *c, char *buf, size_t n)
 {
 	snprintf(buf, n,
 		 "vol %d tf %d az %g el %g dist %g fov %g step %g %s %s %s "
-		 "%s term %g",
+		 "%s term %g cut %d",
 		 c->vol, c->tf, c->az, c->el, c->dist, c->fov, c->step,
 		 c->ortho ? "ortho" : "persp", cb_interp_name(c->interp),
 		 cb_blend_name(c->blend), cb_compositing_name(c->compositing),
-		 c->termination);
+		 c->termination, c->cut);
 }
 
 /* One grid image: the three traversals byte for byte, then the scalar

@@ -298,6 +298,28 @@ static void check_view(const fixture *fx, const cb_volume *v, const view *vw,
 					   CB_BLEND_COMPOSITE, CB_BLEND_AVERAGE,
 					   CB_BLEND_COMPOSITE};
 	p.blend = blends[variant % 7];
+	/* A crop in one view of five (a box that cuts every axis, one past
+	 * the volume on x, one of a single slab of voxels), clip planes in
+	 * one of three (1 to 3 of them, oblique, through the volume). */
+	const int *d = v->dims;
+	if (variant % 5 == 3) {
+		const int slab = variant % 2;
+		const int crop[6] = {d[0] / 4,
+				     slab ? d[0] / 4 + 1 : d[0] + 9,
+				     d[1] / 5,
+				     d[1] - d[1] / 3,
+				     slab ? 0 : d[2] / 3,
+				     d[2]};
+		memcpy(p.crop, crop, sizeof crop);
+	}
+	if (variant % 3 == 2) {
+		const double planes[3][4] = {
+		    {1, 0.5, -0.25, -0.45 * d[0]},
+		    {-0.3, 1, 0.2, -0.2 * d[1]},
+		    {0, -0.7, -1, 0.8 * (d[1] + d[2])}};
+		p.clip.count = 1 + (variant / 3) % 3;
+		memcpy(p.clip.plane, planes, sizeof planes);
+	}
 	for (int interp = 0; interp < 2; interp++) {
 		p.interp = (cb_interp)interp;
 		p.algo = CB_ALGO_PIXEL;

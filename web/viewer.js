@@ -20,6 +20,8 @@
     queue: $('t-queue'), render: $('t-render'), encode: $('t-encode'),
     rtt: $('t-rtt'), fps: $('t-fps'), size: $('t-size'),
     spark: $('spark'), legend: $('legend'), info: $('info'), frames: $('frames'),
+    crop: ['x0', 'x1', 'y0', 'y1', 'z0', 'z1'].map((k) => $('crop-' + k)),
+    cropReset: $('crop-reset'),
   };
 
   // zoom 1 is the server's fit distance: the bounding sphere fills the
@@ -65,6 +67,24 @@
     return [Math.max(16, Math.round(w * k)), Math.max(16, Math.round(h * k))];
   }
 
+  // The crop sliders (percent of each axis) as the server's voxel box
+  // "X0,X1,Y0,Y1,Z0,Z1", or null for the whole volume.
+  function cropBox() {
+    const v = state.volumes.find((x) => x.name === ui.volume.value);
+    const pct = ui.crop.map((s) => Number(s.value));
+    if (!v || pct.every((x, i) => x === (i % 2 ? 100 : 0))) return null;
+    const box = [];
+    for (let a = 0; a < 3; a++) {
+      const d = v.dims[a];
+      const lo = Math.min(pct[2 * a], pct[2 * a + 1]), hi = Math.max(pct[2 * a], pct[2 * a + 1]);
+      let x0 = Math.floor((lo / 100) * d), x1 = Math.ceil((hi / 100) * d);
+      if (x1 <= x0) x1 = Math.min(d, x0 + 1);
+      if (x1 <= x0) x0 = x1 - 1;
+      box.push(x0, x1);
+    }
+    return box.join(',');
+  }
+
   function buildUrl(kind) {
     const p = new URLSearchParams();
     if (ui.volume.value) p.set('volume', ui.volume.value);
@@ -77,6 +97,8 @@
     p.set('blend', ui.blend.value);
     p.set('compositing', ui.compositing.value);
     p.set('skip', ui.skip.value);
+    const crop = cropBox();
+    if (crop) p.set('crop', crop);
     if (ui.ortho.checked) p.set('ortho', '1');
     const [w, h] = frameSize(kind === 'drag' ? 0.5 : 1);
     p.set('w', w);
@@ -108,6 +130,7 @@
     state.needFinal = kind !== 'final';
     const { url, w, h } = buildUrl(kind);
     const algo = ui.algo.value, skip = ui.skip.value, blend = ui.blend.value;
+    const crop = cropBox();
     state.inFlight = true;
     const t0 = performance.now();
     let retryMs = 0;
@@ -126,7 +149,7 @@
         if (resp.status >= 500 && !retryMs) retryMs = 1000;
       } else {
         hideError();
-        show(body, resp, { algo, skip, blend, rtt, w, h, kind });
+        show(body, resp, { algo, skip, blend, crop, rtt, w, h, kind });
       }
     } catch (e) {
       showError('cannot reach the server: ' + e.message);
@@ -214,7 +237,7 @@
       drawSpark();
     }
     window.cuboidViewer.last = { timing: st, rtt: f.rtt, fps, w: f.w, h: f.h,
-      kind: f.kind, algo: f.algo, bytes: blob.size, skip: f.skip, blend: f.blend,
+      kind: f.kind, algo: f.algo, bytes: blob.size, skip: f.skip, blend: f.blend, crop: f.crop,
       skippedShare: share };
   }
 
@@ -379,6 +402,11 @@
   for (const el of [ui.volume, ui.tf, ui.algo, ui.interp, ui.blend, ui.compositing, ui.skip, ui.ortho]) {
     el.addEventListener('change', () => { showInfo(); request(); });
   }
+  for (const el of ui.crop) el.addEventListener('input', request);
+  ui.cropReset.addEventListener('click', () => {
+    ui.crop.forEach((s, i) => { s.value = i % 2 ? 100 : 0; });
+    request();
+  });
 
   let resizeTimer = 0;
   new ResizeObserver(() => {

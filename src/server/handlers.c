@@ -148,6 +148,12 @@ static cJSON *param_json(const cb_param *row, const char *scope)
 	case CB_PARAM_STRING:
 		cJSON_AddNumberToObject(o, "max", row->max);
 		break;
+	case CB_PARAM_BOX:
+	case CB_PARAM_PLANES:
+		/* numbers (BOX) or planes (PLANES) */
+		cJSON_AddNumberToObject(o, "count", row->count);
+		cJSON_AddNumberToObject(o, "max", row->max);
+		break;
 	case CB_PARAM_ENUM:
 	case CB_PARAM_FLAG:
 		value_json(o, row);

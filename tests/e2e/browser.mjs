@@ -181,6 +181,29 @@ try {
     }
   }
 
+  // Crop: the x slider down to half asks for a box in voxels and draws
+  // a picture of its own; "all" asks for the whole volume again.
+  {
+    const n = (await viewer()).frames;
+    await page.evaluate(() => {
+      const s = document.getElementById('crop-x1');
+      s.value = '50';
+      s.dispatchEvent(new Event('input'));
+    });
+    await waitFrames(n + 1, "v.last.crop && v.last.kind === 'final'");
+    v = await viewer();
+    const dims = await page.evaluate(() => window.cuboidViewer.state.volumes
+      .find((x) => x.name === document.getElementById('volume').value).dims);
+    const want = `0,${Math.ceil(dims[0] / 2)},0,${dims[1]},0,${dims[2]}`;
+    const cropped = await pngOf();
+    check('crop slider sends the voxel box', v.last.crop === want, `${v.last.crop}, want ${want}`);
+    check('crop draws its own picture', !seen.has(cropped), cropped);
+    const m = (await viewer()).frames;
+    await page.click('#crop-reset');
+    await waitFrames(m + 1, "v.last.crop === null && v.last.kind === 'final'");
+    check('crop "all" gives the whole volume again', (await pngOf()) === composite, 'same PNG');
+  }
+
   // A server error must be shown, not swallowed.
   await page.evaluate(() => {
     const s = document.getElementById('volume');
