@@ -160,6 +160,11 @@ static void cuboid_bbox(const cuboid_frame *cf, int32_t index, int32_t *box)
 	cuboid_faces_of(cf, index, &cb);
 	box[0] = box[1] = 1;
 	box[2] = box[3] = 0; /* empty */
+	/* outside the crop: no ray has a sample in it */
+	for (int a = 0; a < 3; a++)
+		if ((float)cb.hi[a] <= f->box_lo[a] ||
+		    (float)cb.lo[a] >= f->box_hi[a])
+			return;
 	if (cf->culled && cb__leap_box_empty(f, cb.lo, cb.hi)) {
 		cf->culled[index] = 1;
 		return; /* never visited: rays jump over it */
