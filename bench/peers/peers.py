@@ -98,10 +98,10 @@ class Server:
         self.proc.wait()
 
 
-def cuboid_render(raw, az, el, frames, threads, size, out_png, ortho):
+def cuboid_render(raw, az, el, frames, threads, size, out_png, ortho, blend):
     argv = [os.path.join(ROOT, "build", "cuboid-render"), "--volume", raw,
             "--az", repr(az), "--el", repr(el), "--size", size, "--tf", TF,
-            "--interp", "linear", "--threads", str(threads),
+            "--interp", "linear", "--blend", blend, "--threads", str(threads),
             "--repeat", str(frames), "-o", out_png]
     if ortho:
         argv.append("--ortho")
@@ -132,7 +132,7 @@ def cuboid_version():
             "cuboid_render_built": built}
 
 
-def check_images(out, name, view, with_raw):
+def check_images(out, name, view, with_raw, volpack):
     """Mean absolute grey difference (0..255) of each peer's image of the
     kept view against ours with the same projection, and a montage."""
     sys.path.insert(0, HERE)
@@ -143,17 +143,21 @@ def check_images(out, name, view, with_raw):
                      "volpack-raw")}
     if not os.path.exists(p["cuboid"]):
         return None
-    pairs = [("vtk", "cuboid"), ("cuboid-ortho", "cuboid"),
-             ("volpack-classified", "cuboid-ortho")]
-    if with_raw:
+    pairs = [("vtk", "cuboid")]
+    if volpack:
+        pairs += [("cuboid-ortho", "cuboid"),
+                  ("volpack-classified", "cuboid-ortho")]
+    if volpack and with_raw:
         pairs.append(("volpack-raw", "cuboid-ortho"))
     res = {"view": view, "mean_abs_diff": {}}
     for x, y in pairs:
         res["mean_abs_diff"]["%s vs %s" % (x, y)] = round(
             images.mean_abs_diff(p[x], p[y]), 2)
     res["montage"] = os.path.join(out, "%s-%s-montage.png" % (name, view))
-    images.montage(res["montage"], [p["cuboid"], p["vtk"], p["cuboid-ortho"],
-                                    p["volpack-classified"]])
+    images.montage(res["montage"],
+                   [p["cuboid"], p["vtk"], p["cuboid-ortho"],
+                    p["volpack-classified"]] if volpack
+                   else [p["cuboid"], p["vtk"]])
     return res
 
 
@@ -175,6 +179,9 @@ def main():
     ap.add_argument("--views", default=os.path.join(HERE, "views.txt"))
     ap.add_argument("--image-view", default="obl1")
     ap.add_argument("--no-volpack-raw", action="store_true")
+    # VolPack composites only: a MIP run has VTK and cuboid alone
+    ap.add_argument("--blend", choices=("composite", "mip"),
+                    default="composite")
     a = ap.parse_args()
     threads = [int(t) for t in a.threads.split(",")]
     views = read_views(a.views)
@@ -186,12 +193,18 @@ def main():
     # thread, so it does not compete with the ray casters.
     env.setdefault("LP_NUM_THREADS", "1")
 
-    series = ["vtk-%dt" % t for t in threads] + ["volpack-classified"]
-    if not a.no_volpack_raw:
+    volpack = a.blend == "composite"
+    series = ["vtk-%dt" % t for t in threads]
+    if volpack:
+        series.append("volpack-classified")
+    if volpack and not a.no_volpack_raw:
         series.append("volpack-raw")
-    series += ["cuboid-%dt" % t for t in threads] + ["cuboid-ortho-1t"]
+    series += ["cuboid-%dt" % t for t in threads]
+    if volpack:
+        series.append("cuboid-ortho-1t")
 
     results = {"frames": a.frames, "size": a.size, "tf": TF,
+               "blend": a.blend,
                "views": [{"name": n, "az": az, "el": el}
                          for n, az, el in views],
                "machine": platform.processor() or platform.machine(),
@@ -205,24 +218,27 @@ def main():
         vargs = [raw] + [str(d) for d in dims]
         if spacing != [1.0, 1.0, 1.0]:
             vargs += [repr(s) for s in spacing]
-        vp_cls = Server("volpack classified", [vp_bin, "--mode", "classified",
-                                               "--size", a.size] + vargs)
-        prep_ms = float(vp_cls.ready[1].split("=")[1])
-        prep_rss = float(vp_cls.ready[2].split("=")[1])
-        vp_raw = None
-        if not a.no_volpack_raw:
+        vp_cls = vp_raw = None
+        prep_ms = prep_rss = raw_rss = None
+        if volpack:
+            vp_cls = Server("volpack classified",
+                            [vp_bin, "--mode", "classified", "--size",
+                             a.size] + vargs)
+            prep_ms = float(vp_cls.ready[1].split("=")[1])
+            prep_rss = float(vp_cls.ready[2].split("=")[1])
+        if volpack and not a.no_volpack_raw:
             vp_raw = Server("volpack raw", [vp_bin, "--mode", "raw",
                                             "--size", a.size] + vargs)
             raw_rss = float(vp_raw.ready[2].split("=")[1])
         vtk_argv = ["xvfb-run", "-a", "-s", "-screen 0 1280x1024x24",
                     "/usr/bin/python3", os.path.join(HERE, "vtk_bench.py"),
-                    "--size", a.size, "--spacing",
+                    "--size", a.size, "--blend", a.blend, "--spacing",
                     ",".join(repr(s) for s in spacing), raw] + \
             [str(d) for d in dims]
         vtk = Server("vtk", vtk_argv, env=env)
         vol = {"name": name, "dims": dims, "spacing": spacing,
                "volpack_prep_ms": prep_ms, "volpack_classified_rss_mb":
-               prep_rss, "volpack_raw_rss_mb": raw_rss if vp_raw else None,
+               prep_rss, "volpack_raw_rss_mb": raw_rss,
                "vtk": vtk.ready[0], "views": []}
         for vname, az, el in views:
             keep = vname == a.image_view
@@ -253,9 +269,12 @@ def main():
                 row["ms"][who] = med(ms)
             for t in threads:
                 row["ms"]["cuboid-%dt" % t] = cuboid_render(
-                    raw, az, el, a.frames, t, a.size, png("cuboid"), False)
-            row["ms"]["cuboid-ortho-1t"] = cuboid_render(
-                raw, az, el, a.frames, 1, a.size, png("cuboid-ortho"), True)
+                    raw, az, el, a.frames, t, a.size, png("cuboid"), False,
+                    a.blend)
+            if volpack:
+                row["ms"]["cuboid-ortho-1t"] = cuboid_render(
+                    raw, az, el, a.frames, 1, a.size, png("cuboid-ortho"),
+                    True, a.blend)
             vol["views"].append(row)
             sys.stderr.write("peers: %s %-5s %s\n" % (
                 name, vname, " ".join("%s=%s" % (s, fmt(row["ms"][s]))
@@ -263,7 +282,8 @@ def main():
         for s in (vp_cls, vp_raw, vtk):
             if s:
                 s.close()
-        vol["images"] = check_images(a.out, name, a.image_view, vp_raw)
+        vol["images"] = check_images(a.out, name, a.image_view, vp_raw,
+                                     volpack)
         results["volumes"].append(vol)
     results["elapsed_s"] = round(time.time() - t_start, 1)
     results["loadavg_end"] = loadavg()
@@ -289,14 +309,15 @@ def report(results, series, threads):
     ratios += [(p, "cuboid-ortho-1t") for p in ("volpack-classified",
                                                 "volpack-raw")
                if p in series]
-    if 2 in threads:
+    if 2 in threads and "volpack-classified" in series:
         ratios.append(("volpack-classified", "cuboid-2t"))
     out = []
     out.append("Per-view median ms of %d frames after a warm-up, %s, "
-               "tf %s, linear interpolation; started %s, %.0f s in all; "
-               "load average %s at the start, %s at the end; git %s, "
-               "cuboid-render built %s, sha256 %s.\n"
+               "tf %s, blend %s, linear interpolation; started %s, %.0f s "
+               "in all; load average %s at the start, %s at the end; git "
+               "%s, cuboid-render built %s, sha256 %s.\n"
                % (results["frames"], results["size"], results["tf"],
+                  results["blend"],
                   results["started"], results["elapsed_s"],
                   results["loadavg_start"], results["loadavg_end"],
                   results["cuboid"]["git"],
@@ -305,12 +326,15 @@ def report(results, series, threads):
     for vol in results["volumes"]:
         d = vol["dims"]
         out.append("\n### %s (%dx%dx%d)\n\n" % (vol["name"], d[0], d[1], d[2]))
-        out.append("VolPack preprocessing (vpClassifyVolume): %.0f ms, "
-                   "process peak RSS %.0f MB (raw mode: %s MB).\n\n" % (
-                       vol["volpack_prep_ms"],
-                       vol["volpack_classified_rss_mb"],
-                       "%.0f" % vol["volpack_raw_rss_mb"]
-                       if vol["volpack_raw_rss_mb"] else "-"))
+        if vol["volpack_prep_ms"] is not None:
+            out.append("VolPack preprocessing (vpClassifyVolume): %.0f ms, "
+                       "process peak RSS %.0f MB (raw mode: %s MB).\n\n" % (
+                           vol["volpack_prep_ms"],
+                           vol["volpack_classified_rss_mb"],
+                           "%.0f" % vol["volpack_raw_rss_mb"]
+                           if vol["volpack_raw_rss_mb"] else "-"))
+        else:
+            out.append("\n")
         cols = series
         out.append("| view | " + " | ".join(heads[s] for s in cols) +
                    " | " + " | ".join("%s / %s" % (heads[n], heads[m])
@@ -341,10 +365,11 @@ def report(results, series, threads):
                               for n, m in ratios) + " |\n")
         im = vol.get("images")
         if im:
-            out.append("\nImages of view %s (%s: cuboid, VTK, cuboid "
-                       "--ortho, VolPack classified); mean absolute grey "
-                       "difference, 0-255: %s.\n" % (
+            out.append("\nImages of view %s (%s: cuboid, VTK%s); mean "
+                       "absolute grey difference, 0-255: %s.\n" % (
                            im["view"], os.path.basename(im["montage"]),
+                           ", cuboid --ortho, VolPack classified"
+                           if "volpack-classified" in series else "",
                            ", ".join("%s %.2f" % (k, v) for k, v in
                                      im["mean_abs_diff"].items())))
         vol["summary"] = {

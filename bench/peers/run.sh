@@ -10,6 +10,8 @@
 # Environment: N=512 (phantom side), FRAMES=5, THREADS=1,2, SIZE=512x512,
 # VOLUMES="shells ch2", VOLPACK_RAW=1 (0: skip vpRenderRawVolume),
 # IMAGE_VIEW=obl1 (the view whose images are kept), VIEWS=bench/peers/views.txt,
+# BLEND=composite (mip: VTK's maximum intensity blend against cuboid's
+# blend=mip; VolPack, which only composites, sits that one out),
 # OUT=build/peers (volumes, images and results; the binaries stay in
 # build/peers).
 set -eu
@@ -24,6 +26,7 @@ VOLUMES=${VOLUMES:-"shells ch2"}
 VOLPACK_RAW=${VOLPACK_RAW:-1}
 IMAGE_VIEW=${IMAGE_VIEW:-obl1}
 VIEWS=${VIEWS:-bench/peers/views.txt}
+BLEND=${BLEND:-composite}
 
 # Packages (Debian's; the system python3, which python3-vtk9 serves).
 PKGS="python3-vtk9 xvfb xauth libvolpack1-dev libpng-dev build-essential"
@@ -79,4 +82,5 @@ extra=""
 [ "$VOLPACK_RAW" = 1 ] || extra="--no-volpack-raw"
 echo "peers: $(nproc) cores, $(grep -m1 'model name' /proc/cpuinfo | cut -d: -f2 | sed 's/^ //'), load $(cut -d' ' -f1-3 /proc/loadavg)" >&2
 /usr/bin/python3 bench/peers/peers.py --out "$OUT" --frames "$FRAMES" \
-	--threads "$THREADS" --size "$SIZE" --views "$VIEWS" --image-view "$IMAGE_VIEW" $extra $args
+	--threads "$THREADS" --size "$SIZE" --views "$VIEWS" --image-view "$IMAGE_VIEW" \
+	--blend "$BLEND" $extra $args

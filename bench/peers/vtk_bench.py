@@ -6,11 +6,14 @@ Renders a headerless uint8 volume with VTK's vtkFixedPointVolumeRayCastMapper
 under `xvfb-run -a`.
 
     vtk_bench.py FILE.raw X Y Z [--spacing SX,SY,SZ] [--size WxH]
+                 [--blend composite|mip]
 
 Settings: sample distance 1 voxel (the smallest spacing), fixed (automatic
 sample-distance and image-sample-distance adjustment off), linear
 interpolation, no shading, the benchmark's transfer function (grey, colour
-v/255; opacity 0 up to 40, then linear to 0.3 at 255). Early ray
+v/255; opacity 0 up to 40, then linear to 0.3 at 255); --blend mip is the
+mapper's maximum intensity blend (colour times opacity of the largest
+value, as cuboid's blend=mip shows it). Early ray
 termination and the mapper's space leaping over blocks of its min-max
 volume are always on in this mapper (it stops a ray when the remaining
 transparency falls below 0xff/0x8000, i.e. at opacity 0.992).
@@ -60,6 +63,14 @@ def main(argv):
         i = args.index("--size")
         size = tuple(int(v) for v in args[i + 1].split("x"))
         del args[i:i + 2]
+    blend = "composite"
+    if "--blend" in args:
+        i = args.index("--blend")
+        blend = args[i + 1]
+        del args[i:i + 2]
+        if blend not in ("composite", "mip"):
+            sys.stderr.write("vtk_bench: --blend composite or mip\n")
+            return 2
     if len(args) != 4:
         sys.stderr.write(__doc__)
         return 2
@@ -99,7 +110,10 @@ def main(argv):
 
     mapper = vtkFixedPointVolumeRayCastMapper()
     mapper.SetInputData(image)
-    mapper.SetBlendModeToComposite()
+    if blend == "mip":
+        mapper.SetBlendModeToMaximumIntensity()
+    else:
+        mapper.SetBlendModeToComposite()
     mapper.AutoAdjustSampleDistancesOff()
     mapper.LockSampleDistanceToInputSpacingOff()
     mapper.SetSampleDistance(min(spacing))
