@@ -59,7 +59,8 @@ march_face(const cb__frame *f, cb_interp interp, cb__ray *ray, int axis,
 		if (side ? q >= plane : q < plane)
 			break;
 		if (f->leap_shift) { /* may leap past the plane */
-			const int32_t m = cb__leap(f, ray->p0, ray->r, n, end);
+			const int32_t m =
+			    cb__leap(f, ray->p0, ray->r, n, end, c[0]);
 			if (m != n) {
 				*leapt += m - n;
 				n = m;
@@ -94,7 +95,8 @@ march_box(const cb__frame *f, cb_interp interp, cb__ray *ray, const int lo[3],
 		if (!in)
 			break;
 		if (f->leap_shift) { /* may leap out of the box */
-			const int32_t m = cb__leap(f, ray->p0, ray->r, n, end);
+			const int32_t m =
+			    cb__leap(f, ray->p0, ray->r, n, end, c[0]);
 			if (m != n) {
 				*leapt += m - n;
 				n = m;

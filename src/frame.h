@@ -117,6 +117,11 @@ typedef struct cb__frame {
 	 * bytes of slack follow the last brick (lanes load a dword). */
 	const uint8_t *leap_shift;
 	int32_t brick_pitch_y, brick_pitch_z; /* bricks per row, per slice */
+	/* Max mode with skipping: per brick, the largest value entry any of
+	 * its samples can give; a ray whose c[0] is already at least that
+	 * skips the brick (its samples cannot raise it). NULL otherwise. Two
+	 * entries of slack follow (the loops gather a dword at a time). */
+	const uint16_t *brick_top;
 } cb__frame;
 
 /* Whether a ray's sample 0 is its near end (the eye's side): every mode
@@ -216,12 +221,13 @@ cb__composite(const cb__frame *f, cb_interp interp, const float p0[3],
 
 /*
  * Empty-space skipping (f->leap_shift set): if sample n (< n_end) lies in
- * an empty block, the index past the samples of that block that it may
- * skip (> n, <= n_end; every one skipped is the identity), else n.
+ * an empty block, or (f->brick_top) in a brick whose samples cannot raise
+ * the ray's value cur = c[0], the index past the samples of that block
+ * that it may skip (> n, <= n_end; none skipped changes the ray), else n.
  * skip.c; the vector loops do the same lane by lane.
  */
 int32_t cb__leap(const cb__frame *f, const float p0[3], const float r[3],
-		 int32_t n, int32_t n_end);
+		 int32_t n, int32_t n_end, float cur);
 
 /* Composites the rest of a ray, from ray->n to ray->n_end, skipping empty
  * space if the frame does (adding the samples skipped to *leapt). */
@@ -233,7 +239,7 @@ cb__march_to_end(const cb__frame *f, cb_interp interp, cb__ray *ray,
 	for (int32_t n = ray->n; n < ray->n_end;) {
 		if (f->leap_shift) {
 			const int32_t m =
-			    cb__leap(f, ray->p0, ray->r, n, ray->n_end);
+			    cb__leap(f, ray->p0, ray->r, n, ray->n_end, c[0]);
 			if (m != n) {
 				*leapt += m - n;
 				n = m;

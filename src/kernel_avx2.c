@@ -217,7 +217,7 @@ static AVX2 __m256i block8(__m256i i, __m256i s)
 static AVX2 __m256i leap8(const cb__frame *f, __m256 x, __m256 y, __m256 z,
 			  __m256 px, __m256 py, __m256 pz, __m256 rx, __m256 ry,
 			  __m256 rz, __m256i *n, __m256i end, __m256i active,
-			  long long *leapt, int *idle)
+			  __m256 cur, long long *leapt, int *idle)
 {
 	if (*idle > 0) {
 		--*idle;
@@ -239,8 +239,24 @@ static AVX2 __m256i leap8(const cb__frame *f, __m256 x, __m256 y, __m256 z,
 #pragma GCC unroll 8
 	for (int k = 0; k < 8; k++)
 		shift[k] = f->leap_shift[off[k]];
-	const __m256i s =
+	__m256i s =
 	    _mm256_and_si256(active, _mm256_load_si256((const __m256i *)shift));
+	if (f->brick_top) {
+		/* a brick that cannot raise the lane's value: that brick */
+		_Alignas(32) int32_t top[8];
+#pragma GCC unroll 8
+		for (int k = 0; k < 8; k++)
+			top[k] = f->brick_top[off[k]];
+		const __m256i low = _mm256_castps_si256(_mm256_cmp_ps(
+		    _mm256_cvtepi32_ps(_mm256_load_si256((const __m256i *)top)),
+		    cur, _CMP_LE_OQ));
+		const __m256i brick = _mm256_and_si256(
+		    _mm256_and_si256(active, low),
+		    _mm256_cmpeq_epi32(s, _mm256_setzero_si256()));
+		s = _mm256_or_si256(
+		    s,
+		    _mm256_and_si256(brick, _mm256_set1_epi32(CB_BRICK_SHIFT)));
+	}
 	const __m256i empty =
 	    _mm256_xor_si256(_mm256_cmpeq_epi32(s, _mm256_setzero_si256()),
 			     _mm256_set1_epi32(-1));
@@ -403,8 +419,11 @@ static AVX2 unsigned march8(const cb__frame *f, cb_interp interp, cb__mode mode,
 			const __m256i n_before = n;
 			for (;;) {
 				int look = 0; /* never leave a lookup out */
-				wait = leap8(f, x, y, z, px, py, pz, rx, ry, rz,
-					     &n, end, wait, &leapt, &look);
+				/* the frame's empty blocks only: the lanes'
+				 * values are not loaded yet */
+				wait = leap8(
+				    f, x, y, z, px, py, pz, rx, ry, rz, &n, end,
+				    wait, _mm256_set1_ps(-1.0f), &leapt, &look);
 				wait = _mm256_and_si256(
 				    wait, _mm256_cmpgt_epi32(end, n));
 				if (_mm256_testz_si256(wait, wait))
@@ -466,7 +485,7 @@ static AVX2 unsigned march8(const cb__frame *f, cb_interp interp, cb__mode mode,
 			if (leap) {
 				work = _mm256_andnot_si256(
 				    leap8(f, x, y, z, px, py, pz, rx, ry, rz,
-					  &n, end, active, &leapt, &idle),
+					  &n, end, active, c.r, &leapt, &idle),
 				    active);
 				if (_mm256_testz_si256(work, work))
 					goto next;

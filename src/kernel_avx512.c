@@ -240,7 +240,8 @@ static AVX512 __m512i block16(__m512i i, __m512i s)
 static AVX512 __mmask16 leap16(const cb__frame *f, __m512 x, __m512 y, __m512 z,
 			       __m512 px, __m512 py, __m512 pz, __m512 rx,
 			       __m512 ry, __m512 rz, __m512i *n, __m512i end,
-			       __mmask16 go, long long *leapt, int *idle)
+			       __mmask16 go, __m512 cur, long long *leapt,
+			       int *idle)
 {
 	if (*idle > 0) {
 		--*idle;
@@ -255,10 +256,22 @@ static AVX512 __mmask16 leap16(const cb__frame *f, __m512 x, __m512 y, __m512 z,
 				   _mm512_set1_epi32(f->brick_pitch_y)),
 		_mm512_mullo_epi32(_mm512_srli_epi32(iz, CB_BRICK_SHIFT),
 				   _mm512_set1_epi32(f->brick_pitch_z))));
-	const __m512i s = _mm512_and_si512(
+	__m512i s = _mm512_and_si512(
 	    _mm512_mask_i32gather_epi32(_mm512_setzero_si512(), go, idx,
 					f->leap_shift, 1),
 	    _mm512_set1_epi32(0xff));
+	if (f->brick_top) {
+		/* a brick that cannot raise the lane's value: that brick */
+		const __m512i top = _mm512_and_si512(
+		    _mm512_mask_i32gather_epi32(_mm512_setzero_si512(), go, idx,
+						f->brick_top, 2),
+		    _mm512_set1_epi32(0xffff));
+		const __mmask16 low = _mm512_mask_cmp_ps_mask(
+		    go & _mm512_testn_epi32_mask(s, s), _mm512_cvtepi32_ps(top),
+		    cur, _CMP_LE_OQ);
+		s = _mm512_mask_mov_epi32(s, low,
+					  _mm512_set1_epi32(CB_BRICK_SHIFT));
+	}
 	const __mmask16 empty = _mm512_mask_test_epi32_mask(go, s, s);
 	*idle = empty ? 0 : CB__LEAP_IDLE;
 	if (!empty)
@@ -434,8 +447,11 @@ static AVX512 unsigned march16(const cb__frame *f, cb_interp interp,
 			const __m512i n_before = n;
 			for (;;) {
 				int look = 0; /* never leave a lookup out */
-				wait = leap16(f, x, y, z, px, py, pz, rx, ry,
-					      rz, &n, end, wait, &leapt, &look);
+				/* the frame's empty blocks only: the lanes'
+				 * values are not loaded yet */
+				wait = leap16(
+				    f, x, y, z, px, py, pz, rx, ry, rz, &n, end,
+				    wait, _mm512_set1_ps(-1.0f), &leapt, &look);
 				wait =
 				    _mm512_mask_cmpgt_epi32_mask(wait, end, n);
 				if (!wait)
@@ -501,7 +517,7 @@ static AVX512 unsigned march16(const cb__frame *f, cb_interp interp,
 			if (leap)
 				work &= (__mmask16)~leap16(
 				    f, x, y, z, px, py, pz, rx, ry, rz, &n, end,
-				    go, &leapt, &idle);
+				    go, c.r, &leapt, &idle);
 			if (work) {
 				const lanes16 e = classify16(
 				    f, interp, x, y, z, work, rel ? &rb : NULL);

@@ -240,6 +240,31 @@ static float build_blend_tables(const cb_tf *tf, cb_interp interp,
 	return (float)(minip ? size - 1 - top : top);
 }
 
+/* Max mode (MIP, MinIP): per brick, the largest value entry a sample in
+ * it can give (its value range, with the halo for trilinear; MinIP's
+ * entries reversed), and two entries of slack (frame.h). */
+static uint16_t *brick_tops(const cb_volume *vol, const cb__frame *f,
+			    const cb_allocator *alloc)
+{
+	const size_t bricks =
+	    (size_t)vol->nbricks[0] * vol->nbricks[1] * (size_t)vol->nbricks[2];
+	uint16_t *top = cb_alloc(alloc, (bricks + 2) * sizeof *top, 64);
+	if (!top)
+		return NULL;
+	const int linear = f->interp == CB_INTERP_LINEAR;
+	const int scale = linear ? (int)CB__LINEAR_TABLE_SCALE : 1;
+	for (size_t b = 0; b < bricks; b++) {
+		const cb_range *r = &vol->brick_ranges[b];
+		const int hi = linear ? r->hi_halo : r->hi;
+		const int lo = linear ? r->lo_halo : r->lo;
+		top[b] = (uint16_t)(f->blend == CB_BLEND_MINIP
+					? f->entries - 1 - scale * lo
+					: scale * hi);
+	}
+	top[bricks] = top[bricks + 1] = 0;
+	return top;
+}
+
 int cb_render(const cb_volume *vol, const cb_render_params *params,
 	      const cb_parallel_for *pf, uint8_t *rgb, cb_render_stats *stats,
 	      cb_error *err)
@@ -330,6 +355,17 @@ int cb_render(const cb_volume *vol, const cb_render_params *params,
 		if (params->skip == CB_SKIP_AUTO && !cb__leap_pays(vol, empty))
 			f.leap_shift = NULL;
 	}
+	uint16_t *top = NULL;
+	if (f.leap_shift && f.mode == CB__MODE_MAX) {
+		top = brick_tops(vol, &f, params->alloc);
+		if (!top) {
+			cb_free(params->alloc, leap_mem);
+			cb_free(params->alloc, table);
+			return cb_error_set(err, CB_E_NOMEM,
+					    "out of memory for the brick tops");
+		}
+		f.brick_top = top;
+	}
 
 	cb__task_stats total;
 	memset(&total, 0, sizeof total);
@@ -337,6 +373,7 @@ int cb_render(const cb_volume *vol, const cb_render_params *params,
 		rc = cb__render_cuboid_order(&f, params, pf, rgb, &total);
 	else
 		rc = cb__render_pixel_order(&f, params, pf, rgb, &total);
+	cb_free(params->alloc, top);
 	cb_free(params->alloc, leap_mem);
 	cb_free(params->alloc, table);
 	if (rc == CB_E_TOO_LARGE)

@@ -241,7 +241,7 @@ int cb__leap_box_empty(const cb__frame *f, const int lo[3], const int hi[3])
  * n, whose block was looked up, is skipped.
  */
 int32_t cb__leap(const cb__frame *f, const float p0[3], const float r[3],
-		 int32_t n, int32_t n_end)
+		 int32_t n, int32_t n_end, float cur)
 {
 	int ix[3];
 	float pos[3];
@@ -249,10 +249,14 @@ int32_t cb__leap(const cb__frame *f, const float p0[3], const float r[3],
 		pos[a] = cb__pos(p0[a], r[a], n);
 		ix[a] = (int)pos[a];
 	}
-	const int s =
-	    f->leap_shift[(size_t)(ix[2] >> CB_BRICK_SHIFT) * f->brick_pitch_z +
-			  (size_t)(ix[1] >> CB_BRICK_SHIFT) * f->brick_pitch_y +
-			  (size_t)(ix[0] >> CB_BRICK_SHIFT)];
+	const size_t brick =
+	    (size_t)(ix[2] >> CB_BRICK_SHIFT) * f->brick_pitch_z +
+	    (size_t)(ix[1] >> CB_BRICK_SHIFT) * f->brick_pitch_y +
+	    (size_t)(ix[0] >> CB_BRICK_SHIFT);
+	int s = f->leap_shift[brick];
+	/* a brick that cannot raise the ray's value: that brick alone */
+	if (!s && f->brick_top && (float)f->brick_top[brick] <= cur)
+		s = CB_BRICK_SHIFT;
 	if (!s)
 		return n;
 	float k = 16777216.0f;

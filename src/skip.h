@@ -44,13 +44,14 @@ int cb__leap_pays(const cb_volume *vol, size_t empty_bricks);
 int cb__leap_box_empty(const cb__frame *f, const int lo[3], const int hi[3]);
 
 /* The first sample >= n (and <= n_end) that does not lie in an empty
- * block: cb__leap until it stops moving. */
+ * block: cb__leap until it stops moving (the frame's empty blocks only,
+ * whatever the ray's value: cur = -1). */
 static inline int32_t cb__leap_through(const cb__frame *f, const float p0[3],
 				       const float r[3], int32_t n,
 				       int32_t n_end, long long *leapt)
 {
 	while (n < n_end) {
-		const int32_t m = cb__leap(f, p0, r, n, n_end);
+		const int32_t m = cb__leap(f, p0, r, n, n_end, -1.0f);
 		if (m == n)
 			break;
 		*leapt += m - n;

@@ -170,7 +170,7 @@ static void walk(const cb__frame *f, const cb_volume *v, const float p0[3],
 	const int32_t n_end = inside_count(p0, r);
 	int32_t n = 0;
 	while (n < n_end) {
-		const int32_t m = cb__leap(f, p0, r, n, n_end);
+		const int32_t m = cb__leap(f, p0, r, n, n_end, -1.0f);
 		assert_true(m >= n && m <= n_end);
 		int ix[3];
 		for (int a = 0; a < 3; a++)
