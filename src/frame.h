@@ -105,7 +105,11 @@ typedef struct cb__frame {
 	 * the TF's colour times opacity at each index. */
 	cb_blend blend;
 	const float (*colour)[3];
-	int entries;   /* table entries (256, or CB__LINEAR_TABLE_SIZE) */
+	int entries; /* table entries (256, or CB__LINEAR_TABLE_SIZE) */
+	/* the value entry of index i is value_base + value_step * i (MIP
+	 * 0 + i, MinIP entries - 1 - i): what table[i].r holds, which the
+	 * vector loops compute rather than load */
+	int value_base, value_step;
 	float stop_at; /* max mode: a ray stops once c[0] >= this, the
 			  largest value entry the volume can give */
 	const cb_volume *vol;

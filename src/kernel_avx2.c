@@ -75,8 +75,25 @@ static AVX2 lanes8 load_entries(const cb__rgbt *table, const int32_t *ent)
 
 /* Table entries of one sample of each active lane at (x, y, z); finished
  * lanes get the identity entry. */
-static AVX2 lanes8 classify8(const cb__frame *f, cb_interp interp, __m256 x,
-			     __m256 y, __m256 z, __m256i active)
+/* The value entries (table[e].r, frame.h) of table indices e, computed
+ * (a max or sum mode reads no other field); 0 in the lanes not active,
+ * as their identity entry would give. */
+static AVX2 lanes8 value8(const cb__frame *f, __m256i e, __m256i active)
+{
+	/* a subtract, not a multiply by the step: vpmulld is slow */
+	const __m256i v =
+	    f->value_step < 0
+		? _mm256_sub_epi32(_mm256_set1_epi32(f->value_base), e)
+		: e;
+	const __m256 zero = _mm256_setzero_ps();
+	const __m256 r =
+	    _mm256_and_ps(_mm256_castsi256_ps(active), _mm256_cvtepi32_ps(v));
+	return (lanes8){r, zero, zero, zero};
+}
+
+static AVX2 lanes8 classify8(const cb__frame *f, cb_interp interp,
+			     cb__mode mode, __m256 x, __m256 y, __m256 z,
+			     __m256i active)
 {
 	const __m256i pitch_y = _mm256_set1_epi32((int)f->pitch_y),
 		      pitch_z = _mm256_set1_epi32((int)f->pitch_z);
@@ -136,6 +153,8 @@ static AVX2 lanes8 classify8(const cb__frame *f, cb_interp interp, __m256 x,
 		__m256i e = _mm256_cvttps_epi32(_mm256_add_ps(
 		    _mm256_mul_ps(v, _mm256_set1_ps(CB__LINEAR_TABLE_SCALE)),
 		    half));
+		if (mode == CB__MODE_MAX || mode == CB__MODE_SUM)
+			return value8(f, e, active);
 		e = _mm256_blendv_epi8(ident, e, active);
 		_mm256_store_si256((__m256i *)ent, e);
 	} else {
@@ -154,6 +173,9 @@ static AVX2 lanes8 classify8(const cb__frame *f, cb_interp interp, __m256 x,
 #pragma GCC unroll 8
 		for (int k = 0; k < 8; k++)
 			ent[k] |= o[off[k]];
+		if (mode == CB__MODE_MAX || mode == CB__MODE_SUM)
+			return value8(
+			    f, _mm256_load_si256((const __m256i *)ent), active);
 	}
 	return load_entries(f->table, ent);
 }
@@ -490,7 +512,8 @@ static AVX2 unsigned march8(const cb__frame *f, cb_interp interp, cb__mode mode,
 				if (_mm256_testz_si256(work, work))
 					goto next;
 			}
-			const lanes8 e = classify8(f, interp, x, y, z, work);
+			const lanes8 e =
+			    classify8(f, interp, mode, x, y, z, work);
 			if (count) /* lanes that composite (-1 each) */
 				composited = _mm256_add_epi32(
 				    composited,

@@ -76,6 +76,20 @@ static AVX512 lanes16 load_entries16(const cb__rgbt *table, const int32_t *ent)
 	return e;
 }
 
+/* The value entries (table[e].r, frame.h) of table indices e, computed:
+ * a max or sum mode reads no other field of the table. */
+static AVX512 lanes16 value16(const cb__frame *f, __m512i e)
+{
+	/* a subtract, not a multiply by the step: vpmulld is slow
+	 * (docs/BENCHMARKS.md, section 11) */
+	const __m512i v =
+	    f->value_step < 0
+		? _mm512_sub_epi32(_mm512_set1_epi32(f->value_base), e)
+		: e;
+	const __m512 zero = _mm512_setzero_ps();
+	return (lanes16){_mm512_cvtepi32_ps(v), zero, zero, zero};
+}
+
 /* Where voxel offsets count from: f->origin (rb NULL), or, in a cuboid
  * visit of a volume too large for 32-bit offsets from the origin, the
  * box's corner lo (f->rel_window; docs/DESIGN.md, Vector kernels). */
@@ -87,9 +101,9 @@ typedef struct rel_base16 {
 /* Table entries of one sample of each lane in go at (x, y, z); the other
  * lanes read voxel 0 (of rb's origin) and get entry 0, which the caller
  * masks out. */
-static AVX512 lanes16 classify16(const cb__frame *f, cb_interp interp, __m512 x,
-				 __m512 y, __m512 z, __mmask16 go,
-				 const rel_base16 *rb)
+static AVX512 lanes16 classify16(const cb__frame *f, cb_interp interp,
+				 cb__mode mode, __m512 x, __m512 y, __m512 z,
+				 __mmask16 go, const rel_base16 *rb)
 {
 	const uint8_t *origin = rb ? rb->origin : f->origin;
 	const __m512i pitch_y = _mm512_set1_epi32((int)f->pitch_y),
@@ -146,6 +160,8 @@ static AVX512 lanes16 classify16(const cb__frame *f, cb_interp interp, __m512 x,
 		    _mm512_add_ps(_mm512_mul_ps(v, _mm512_set1_ps(
 						       CB__LINEAR_TABLE_SCALE)),
 				  half));
+		if (mode == CB__MODE_MAX || mode == CB__MODE_SUM)
+			return value16(f, e);
 		_mm512_store_si512(ent, e);
 	} else {
 		__m512i ix = _mm512_cvttps_epi32(x),
@@ -167,6 +183,8 @@ static AVX512 lanes16 classify16(const cb__frame *f, cb_interp interp, __m512 x,
 #pragma GCC unroll 16
 		for (int k = 0; k < 16; k++)
 			ent[k] = o[off[k]];
+		if (mode == CB__MODE_MAX || mode == CB__MODE_SUM)
+			return value16(f, _mm512_load_si512(ent));
 	}
 	return load_entries16(f->table, ent);
 }
@@ -519,8 +537,9 @@ static AVX512 unsigned march16(const cb__frame *f, cb_interp interp,
 				    f, x, y, z, px, py, pz, rx, ry, rz, &n, end,
 				    go, c.r, &leapt, &idle);
 			if (work) {
-				const lanes16 e = classify16(
-				    f, interp, x, y, z, work, rel ? &rb : NULL);
+				const lanes16 e =
+				    classify16(f, interp, mode, x, y, z, work,
+					       rel ? &rb : NULL);
 				dead |= composite16(&c, &e, mode, stop,
 						    live & work);
 				if (count) /* lanes that composited */

@@ -336,6 +336,8 @@ int cb_render(const cb_volume *vol, const cb_render_params *params,
 		    (float(*)[3])(void *)(table + CB__TABLE_ENTRIES);
 		f.stop_at = build_blend_tables(tf, params->interp, f.blend, vol,
 					       table, colour);
+		f.value_base = f.blend == CB_BLEND_MINIP ? f.entries - 1 : 0;
+		f.value_step = f.blend == CB_BLEND_MINIP ? -1 : 1;
 		f.colour = (const float(*)[3])colour;
 	}
 	f.table = table;
