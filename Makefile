@@ -38,7 +38,7 @@ TOOLS      := $(BUILD)/cuboid-render $(BUILD)/cuboid-bench $(BUILD)/cuboid-phant
 SERVER_BIN := $(if $(wildcard src/server/main.c),$(BUILD)/cuboidd)
 BENCH_BIN  := $(BUILD)/schedule
 
-.PHONY: all tools tests test run deps volumes clean format lint
+.PHONY: all tools tests test run deps volumes clean format lint gallery
 all: $(BUILD)/libcuboid.a $(TOOLS) $(SERVER_BIN) $(TEST_BIN) $(BENCH_BIN)
 tools: $(TOOLS)
 tests: $(TEST_BIN)
@@ -84,6 +84,11 @@ volumes: $(BUILD)/cuboid-render
 test: deps
 	@$(MAKE) --no-print-directory all
 	@scripts/run-tests.sh $(BUILD)
+
+# The README's pictures (docs/img), from the real MRI ch2.
+gallery: deps
+	@$(MAKE) --no-print-directory all
+	@scripts/make-gallery.sh
 
 run: deps
 	@$(MAKE) --no-print-directory all

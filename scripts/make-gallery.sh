@@ -1,0 +1,43 @@
+#!/bin/sh
+# Renders the README's pictures (docs/img/*.png) with build/cuboid-render:
+# the real MRI ch2 (Debian's mricron-data, fetched by fetch-mricron.sh) in
+# each blend mode, cropped and clipped. Every picture's command line is
+# printed, and the README shows the same ones; and the viewer screenshot
+# that the browser test (make test) saved.
+#   scripts/make-gallery.sh [OUTDIR]      (default docs/img)
+set -eu
+cd "$(dirname "$0")/.."
+out=${1:-docs/img}
+[ -x build/cuboid-render ] || make -j2 all
+scripts/fetch-mricron.sh volumes/
+vol=volumes/ch2.nii.gz
+[ -s "$vol" ] || { echo "make-gallery: no $vol (mricron-data)" >&2; exit 1; }
+mkdir -p "$out"
+
+shot() {
+	name=$1
+	shift
+	echo "build/cuboid-render --volume $vol $* -o $out/$name.png"
+	build/cuboid-render --volume "$vol" --w 320 --h 320 "$@" \
+		-o "$out/$name.png" >/dev/null
+}
+
+# ch2 is 181 x 217 x 181 voxels: x left to right, y back to front, z up.
+shot ch2-composite --tf mri --interp linear --az 120 --el 10
+shot ch2-mip --mip 1 --az 120 --el 10
+shot ch2-average --tf xray --blend average --interp linear --az 90 --el 0
+# MinIP of an axial slab seen from above: the dark ventricles and sulci
+shot ch2-minip-slab --tf xray --blend minip --interp linear --el 90 \
+	--crop 0,181,0,217,80,100
+shot ch2-crop --tf mri --interp linear --az 120 --el 10 \
+	--crop 0,91,0,217,0,181
+shot ch2-clip --tf mri --interp linear --az 150 --el 30 \
+	--clip "0.6,-0.4,-1,120"
+
+# The viewer as its browser test last saw it (make test writes it).
+if [ -s build/e2e/viewer.png ]; then
+	cp build/e2e/viewer.png "$out/viewer.png"
+	echo "build/e2e/viewer.png (tests/e2e/browser.sh) -> $out/viewer.png"
+else
+	echo "make-gallery: no build/e2e/viewer.png yet (make test makes it)" >&2
+fi
