@@ -468,9 +468,12 @@ typedef struct cb_render_stats {
 				    or found with no ray in the cuboid */
 	long long cuboids_idle;	 /* binned cuboids not visited: no ray left
 				    in their footprint in that tile */
-	long long lane_steps;	 /* vector loop iterations x lanes */
+	long long lane_steps;	 /* vector loop iterations x lanes (only
+				    with count_lanes: counting costs the
+				    loop a little) */
 	long long lane_samples;	 /* samples those lanes composited (lane
-				    use = lane_samples / lane_steps) */
+				    use = lane_samples / lane_steps; only
+				    with count_lanes) */
 } cb_render_stats;
 
 /* cb_render_params.skip: skip empty space where it pays. Per frame: when

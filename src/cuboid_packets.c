@@ -42,22 +42,20 @@ static void finish_empty(const cb__frame *f, cb__rays *rs, int count,
 }
 
 /*
- * The vector path keeps a tile's rays in packets of PACKET_W x PACKET_H
- * neighbouring pixels, 16 consecutive entries of the ray arrays (lane
- * (ly % 4) * 4 + lx % 4 of packet (ly / 4) * packets_x + lx / 4). A visit
+ * The vector path keeps a tile's rays in packets of CB__PACKET_W x
+ * CB__PACKET_H neighbouring pixels, 16 consecutive entries of the ray arrays
+ * (lane (ly % 4) * 4 + lx % 4 of packet (ly / 4) * packets_x + lx / 4). A visit
  * marches the packets that its cuboid's screen box touches, all 16 rays
  * of a packet at once while their samples are inside the cuboid: the
  * rays' state loads and stores as whole vectors, and the lanes of a
  * packet are neighbours, whose samples share the cuboid's cache lines.
  * With one cuboid for the whole volume this is tiled order.
  */
-#define PACKET_W CB__PACKET_W
-#define PACKET_H CB__PACKET_H
 
 static inline int packet_slot(int packets_x, int lx, int ly)
 {
-	return (((ly / PACKET_H) * packets_x + lx / PACKET_W) << 4) +
-	       (ly % PACKET_H) * PACKET_W + lx % PACKET_W;
+	return (((ly / CB__PACKET_H) * packets_x + lx / CB__PACKET_W) << 4) +
+	       (ly % CB__PACKET_H) * CB__PACKET_W + lx % CB__PACKET_W;
 }
 
 /* Copies rays src_i .. src_i + k - 1 of src to dst_i .. of dst. */
@@ -83,11 +81,11 @@ static void packets_setup_row(const cb__frame *f, const tile_rect *t, int y,
 {
 	const int tw = t->x1 - t->x0;
 	cb__ray_setup_row_soa(f, t->x0, y, tw, row, 0);
-	for (int lx = 0; lx < tw; lx += PACKET_W) {
+	for (int lx = 0; lx < tw; lx += CB__PACKET_W) {
 		const int i = packet_slot(packets_x, lx, y - t->y0);
-		const int k = tw - lx < PACKET_W ? tw - lx : PACKET_W;
-		if (k == PACKET_W) /* whole runs: fixed-size copies */
-			copy_rays(rs, i, row, lx, PACKET_W);
+		const int k = tw - lx < CB__PACKET_W ? tw - lx : CB__PACKET_W;
+		if (k == CB__PACKET_W) /* whole runs: fixed-size copies */
+			copy_rays(rs, i, row, lx, CB__PACKET_W);
 		else
 			copy_rays(rs, i, row, lx, k);
 		for (int j = 0; j < k; j++)
@@ -101,8 +99,8 @@ void cb__cuboid_tile_packets(const cuboid_frame *cf, const tile_rect *t,
 {
 	const cb__frame *f = cf->f;
 	const int tw = t->x1 - t->x0, th = t->y1 - t->y0;
-	const int packets_x = (tw + PACKET_W - 1) / PACKET_W;
-	const int packets_y = (th + PACKET_H - 1) / PACKET_H;
+	const int packets_x = (tw + CB__PACKET_W - 1) / CB__PACKET_W;
+	const int packets_y = (th + CB__PACKET_H - 1) / CB__PACKET_H;
 	const int packets = packets_x * packets_y;
 	for (int y = t->y0; y < t->y1; y++)
 		packets_setup_row(f, t, y, packets_x, row, rs, st);
@@ -124,38 +122,42 @@ void cb__cuboid_tile_packets(const cuboid_frame *cf, const tile_rect *t,
 		const int32_t index = bin[rev ? visits - 1 - j : j];
 		/* The packets the cuboid's screen box touches in this tile. */
 		const int32_t *b = &cf->bbox[4 * (size_t)index];
-		const int qx0 = (b[0] > t->x0 ? b[0] - t->x0 : 0) / PACKET_W;
-		const int qy0 = (b[1] > t->y0 ? b[1] - t->y0 : 0) / PACKET_H;
+		const int qx0 =
+		    (b[0] > t->x0 ? b[0] - t->x0 : 0) / CB__PACKET_W;
+		const int qy0 =
+		    (b[1] > t->y0 ? b[1] - t->y0 : 0) / CB__PACKET_H;
 		const int qx1 =
-		    (b[2] < t->x1 - 1 ? b[2] - t->x0 : tw - 1) / PACKET_W;
+		    (b[2] < t->x1 - 1 ? b[2] - t->x0 : tw - 1) / CB__PACKET_W;
 		const int qy1 =
-		    (b[3] < t->y1 - 1 ? b[3] - t->y0 : th - 1) / PACKET_H;
-		int any = 0;
-		for (int qy = qy0; qy <= qy1 && !any; qy++)
-			for (int qx = qx0; qx <= qx1; qx++)
-				any |= alive[qy * packets_x + qx];
-		if (!any) { /* no ray left to march in its footprint */
-			st->cuboids_idle++;
-			continue;
-		}
-		cuboid_faces cb;
-		int c[3];
-		cuboid_extent(cf, index, c, &cb);
-		const float box[6] = {(float)cb.lo[0], (float)cb.lo[1],
-				      (float)cb.lo[2], (float)cb.hi[0],
-				      (float)cb.hi[1], (float)cb.hi[2]};
-		st->cuboids++;
+		    (b[3] < t->y1 - 1 ? b[3] - t->y0 : th - 1) / CB__PACKET_H;
+		/* one pass over the footprint: the box is made at the first
+		 * packet with rays left; none left, the cuboid is idle */
+		float box[6];
+		int visited = 0;
 		for (int qy = qy0; qy <= qy1; qy++)
 			for (int qx = qx0; qx <= qx1; qx++) {
 				const int p = qy * packets_x + qx;
 				if (!alive[p])
 					continue;
+				if (!visited) {
+					cuboid_faces cb;
+					int c[3];
+					cuboid_extent(cf, index, c, &cb);
+					for (int a = 0; a < 3; a++) {
+						box[a] = (float)cb.lo[a];
+						box[3 + a] = (float)cb.hi[a];
+					}
+					st->cuboids++;
+					visited = 1;
+				}
 				st->packet_visits++;
 				if (!cb__march_box16(f, rs, p * 16, box, &bs)) {
 					alive[p] = 0;
 					live--;
 				}
 			}
+		st->cuboids_idle += !visited; /* no ray left to march in
+						 its footprint */
 	}
 	st->cuboids_idle += visits - j;
 	st->resumes += bs.entered;
@@ -172,16 +174,16 @@ void cb__cuboid_tile_packets(const cuboid_frame *cf, const tile_rect *t,
 	 * left unfinished (after trailing empty space, which is no
 	 * unfinished work). */
 	for (int p = 0; p < packets; p++) {
-		const int lx0 = (p % packets_x) * PACKET_W;
-		const int ly0 = (p / packets_x) * PACKET_H;
+		const int lx0 = (p % packets_x) * CB__PACKET_W;
+		const int ly0 = (p / packets_x) * CB__PACKET_H;
 		uint8_t bytes[3][16];
 		const int done =
 		    f->isa == CB_ISA_AVX512 && cb__rays_done16(rs, p * 16);
 		if (done) /* the common case */
 			cb__pixel_bytes16_avx512(f, rs, p * 16, bytes);
 		for (int k = 0; k < 16; k++) {
-			const int lx = lx0 + k % PACKET_W,
-				  ly = ly0 + k / PACKET_W;
+			const int lx = lx0 + k % CB__PACKET_W,
+				  ly = ly0 + k / CB__PACKET_W;
 			if (lx >= tw || ly >= th)
 				continue;
 			uint8_t *px =
