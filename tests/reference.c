@@ -394,7 +394,7 @@ void ref_trace(const ref_frame *f, int px, int py, ref_pixel *out)
 		}
 		if (stopped)
 			continue; /* counted, as the product counts them */
-		double lo, hi;
+		double lo = INFINITY, hi = -INFINITY;
 		if (f->interp == CB_INTERP_NEAREST &&
 		    nearest_doubt(f, q, s, &lo, &hi))
 			out->ambiguous = 1;

@@ -381,7 +381,7 @@ static void test_every_row_range(void **state)
 		/* garbage and nothing, in every row */
 		expect_refused(row->name, "#garbage!");
 		expect_refused(row->name, "");
-		char v[80]; /* room for a list value and "x1" */
+		char v[128]; /* room for a list or box value and one more */
 		switch (row->kind) {
 		case CB_PARAM_NUMBER:
 		case CB_PARAM_INTEGER:
