@@ -58,6 +58,7 @@
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
+#include <strings.h>
 #include <pthread.h>
 #include <sys/socket.h>
 #include <time.h>
@@ -344,6 +345,63 @@ static enum MHD_Result add_header_bytes(void *cls, enum MHD_ValueKind kind,
 	return MHD_YES;
 }
 
+/* What framing the header fields declare (framing_error). */
+typedef struct framing {
+	int content_length, transfer_encoding, host;
+	int other_coding; /* a Transfer-Encoding other than "chunked" */
+} framing;
+
+static enum MHD_Result count_framing(void *cls, enum MHD_ValueKind kind,
+				     const char *key, const char *value)
+{
+	(void)kind;
+	framing *fr = cls;
+	if (strcasecmp(key, "Content-Length") == 0)
+		fr->content_length++;
+	else if (strcasecmp(key, "Host") == 0)
+		fr->host++;
+	else if (strcasecmp(key, "Transfer-Encoding") == 0) {
+		fr->transfer_encoding++;
+		fr->other_coding |= !value || strcasecmp(value, "chunked") != 0;
+	}
+	return MHD_YES;
+}
+
+/*
+ * A request whose framing a proxy in front of us could read otherwise
+ * (request smuggling, RFC 9112 section 6.3) or that we cannot read: more
+ * than one Content-Length, Content-Length with Transfer-Encoding, or an
+ * HTTP/1.1 request without exactly one Host get 400; a transfer coding
+ * other than chunked alone, 501. Returns the status (0: none) and sets
+ * *json to the body.
+ */
+static int framing_error(struct MHD_Connection *conn, const char *version,
+			 const char **json)
+{
+	framing fr = {0, 0, 0, 0};
+	MHD_get_connection_values(conn, MHD_HEADER_KIND, count_framing, &fr);
+	if (fr.content_length > 1) {
+		*json = "{\"error\": \"more than one Content-Length\"}";
+		return 400;
+	}
+	if (fr.content_length && fr.transfer_encoding) {
+		*json = "{\"error\": \"Content-Length and Transfer-Encoding "
+			"together\"}";
+		return 400;
+	}
+	if (fr.transfer_encoding > 1 || fr.other_coding) {
+		*json = "{\"error\": \"transfer coding not implemented "
+			"(chunked only)\"}";
+		return 501;
+	}
+	if (version && strcmp(version, "HTTP/1.1") == 0 && fr.host != 1) {
+		*json = "{\"error\": \"an HTTP/1.1 request needs one Host "
+			"header field\"}";
+		return 400;
+	}
+	return 0;
+}
+
 /* Sets x->reply to a small static JSON error. */
 static void static_error(http_pending *x, int status, const char *json)
 {
@@ -399,7 +457,6 @@ static enum MHD_Result on_access(void *cls, struct MHD_Connection *conn,
 {
 	http_server *srv = cls;
 	http_pending *x = *req_cls;
-	(void)version;
 	(void)upload_data;
 	if (!x) {
 		/* The URI callback ran out of memory: fall back to the
@@ -423,6 +480,19 @@ static enum MHD_Result on_access(void *cls, struct MHD_Connection *conn,
 	}
 
 	int st = atomic_load_explicit(&x->state, memory_order_acquire);
+	if (st == ST_FRESH) {
+		/* Refused before any body is read: answering now closes
+		 * the connection, which is what a request we cannot frame
+		 * needs. */
+		const char *json = NULL;
+		const int bad = framing_error(conn, version, &json);
+		if (bad) {
+			*upload_data_size = 0;
+			static_error(x, bad, json);
+			http_reply_header(&x->reply, "Connection", "close");
+			return queue_reply(x);
+		}
+	}
 	if (st == ST_FINISHED) {
 		/* Back from a suspension: the worker's reply is ready. */
 		atomic_fetch_sub(&srv->suspended, 1);
