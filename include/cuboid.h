@@ -116,7 +116,9 @@ typedef struct cb_volume {
 	uint8_t *origin;   /* voxel (0,0,0) */
 
 	int nbricks[3]; /* bricks of CB_BRICK^3 voxels along each axis */
-	cb_range *brick_ranges; /* per brick, x fastest */
+	cb_range *brick_ranges;	    /* per brick, x fastest */
+	uint8_t value_lo, value_hi; /* the smallest and largest voxel
+				       (cb_volume_finish) */
 
 	/* Where the data came from. */
 	char name[128];	     /* display name (file name without extensions) */

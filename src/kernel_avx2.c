@@ -239,7 +239,7 @@ static AVX2 __m256i block8(__m256i i, __m256i s)
 static AVX2 __m256i leap8(const cb__frame *f, __m256 x, __m256 y, __m256 z,
 			  __m256 px, __m256 py, __m256 pz, __m256 rx, __m256 ry,
 			  __m256 rz, __m256i *n, __m256i end, __m256i active,
-			  __m256 cur, long long *leapt, int *idle)
+			  int max_mode, __m256 cur, long long *leapt, int *idle)
 {
 	if (*idle > 0) {
 		--*idle;
@@ -263,7 +263,7 @@ static AVX2 __m256i leap8(const cb__frame *f, __m256 x, __m256 y, __m256 z,
 		shift[k] = f->leap_shift[off[k]];
 	__m256i s =
 	    _mm256_and_si256(active, _mm256_load_si256((const __m256i *)shift));
-	if (f->brick_top) {
+	if (max_mode && f->brick_top) {
 		/* a brick that cannot raise the lane's value: that brick */
 		_Alignas(32) int32_t top[8];
 #pragma GCC unroll 8
@@ -443,9 +443,10 @@ static AVX2 unsigned march8(const cb__frame *f, cb_interp interp, cb__mode mode,
 				int look = 0; /* never leave a lookup out */
 				/* the frame's empty blocks only: the lanes'
 				 * values are not loaded yet */
-				wait = leap8(
-				    f, x, y, z, px, py, pz, rx, ry, rz, &n, end,
-				    wait, _mm256_set1_ps(-1.0f), &leapt, &look);
+				wait =
+				    leap8(f, x, y, z, px, py, pz, rx, ry, rz,
+					  &n, end, wait, 0, _mm256_setzero_ps(),
+					  &leapt, &look);
 				wait = _mm256_and_si256(
 				    wait, _mm256_cmpgt_epi32(end, n));
 				if (_mm256_testz_si256(wait, wait))
@@ -507,7 +508,8 @@ static AVX2 unsigned march8(const cb__frame *f, cb_interp interp, cb__mode mode,
 			if (leap) {
 				work = _mm256_andnot_si256(
 				    leap8(f, x, y, z, px, py, pz, rx, ry, rz,
-					  &n, end, active, c.r, &leapt, &idle),
+					  &n, end, active, mode == CB__MODE_MAX,
+					  c.r, &leapt, &idle),
 				    active);
 				if (_mm256_testz_si256(work, work))
 					goto next;

@@ -254,12 +254,14 @@ static AVX512 __m512i block16(__m512i i, __m512i s)
  * sample n (whose block was looked up) is skipped. n moves to m + 1.
  * *idle counts the lookups still to leave out: after one that finds no
  * lane in empty space, the next CB__LEAP_IDLE are (kernel.h says why).
+ * max_mode (a constant in each specialised loop): also jump a brick whose
+ * f->brick_top is at most the lane's value cur.
  */
 static AVX512 __mmask16 leap16(const cb__frame *f, __m512 x, __m512 y, __m512 z,
 			       __m512 px, __m512 py, __m512 pz, __m512 rx,
 			       __m512 ry, __m512 rz, __m512i *n, __m512i end,
-			       __mmask16 go, __m512 cur, long long *leapt,
-			       int *idle)
+			       __mmask16 go, int max_mode, __m512 cur,
+			       long long *leapt, int *idle)
 {
 	if (*idle > 0) {
 		--*idle;
@@ -278,7 +280,7 @@ static AVX512 __mmask16 leap16(const cb__frame *f, __m512 x, __m512 y, __m512 z,
 	    _mm512_mask_i32gather_epi32(_mm512_setzero_si512(), go, idx,
 					f->leap_shift, 1),
 	    _mm512_set1_epi32(0xff));
-	if (f->brick_top) {
+	if (max_mode && f->brick_top) {
 		/* a brick that cannot raise the lane's value: that brick */
 		const __m512i top = _mm512_and_si512(
 		    _mm512_mask_i32gather_epi32(_mm512_setzero_si512(), go, idx,
@@ -467,9 +469,10 @@ static AVX512 unsigned march16(const cb__frame *f, cb_interp interp,
 				int look = 0; /* never leave a lookup out */
 				/* the frame's empty blocks only: the lanes'
 				 * values are not loaded yet */
-				wait = leap16(
-				    f, x, y, z, px, py, pz, rx, ry, rz, &n, end,
-				    wait, _mm512_set1_ps(-1.0f), &leapt, &look);
+				wait =
+				    leap16(f, x, y, z, px, py, pz, rx, ry, rz,
+					   &n, end, wait, 0,
+					   _mm512_setzero_ps(), &leapt, &look);
 				wait =
 				    _mm512_mask_cmpgt_epi32_mask(wait, end, n);
 				if (!wait)
@@ -535,7 +538,8 @@ static AVX512 unsigned march16(const cb__frame *f, cb_interp interp,
 			if (leap)
 				work &= (__mmask16)~leap16(
 				    f, x, y, z, px, py, pz, rx, ry, rz, &n, end,
-				    go, c.r, &leapt, &idle);
+				    go, mode == CB__MODE_MAX, c.r, &leapt,
+				    &idle);
 			if (work) {
 				const lanes16 e =
 				    classify16(f, interp, mode, x, y, z, work,

@@ -226,17 +226,8 @@ static float build_blend_tables(const cb_tf *tf, cb_interp interp,
 		table[i].t = blend == CB_BLEND_AVERAGE ? (i == 0) : v < black;
 	}
 	identity_entries(table, size);
-	/* the volume's value range, from its bricks */
-	int lo = 255, hi = 0;
-	const size_t bricks =
-	    (size_t)vol->nbricks[0] * vol->nbricks[1] * (size_t)vol->nbricks[2];
-	for (size_t b = 0; b < bricks; b++) {
-		lo =
-		    vol->brick_ranges[b].lo < lo ? vol->brick_ranges[b].lo : lo;
-		hi =
-		    vol->brick_ranges[b].hi > hi ? vol->brick_ranges[b].hi : hi;
-	}
-	const int top = (int)scale * (minip ? lo : hi);
+	/* the volume's value range, found at load */
+	const int top = (int)scale * (minip ? vol->value_lo : vol->value_hi);
 	return (float)(minip ? size - 1 - top : top);
 }
 

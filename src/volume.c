@@ -288,10 +288,17 @@ int cb_volume_finish(cb_volume *v, cb_error *err)
 	fill_border(v);
 	const int *nb = v->nbricks;
 	cb_range *br = v->brick_ranges;
+	v->value_lo = 255;
+	v->value_hi = 0;
 	for (int bz = 0; bz < nb[2]; bz++)
 		for (int by = 0; by < nb[1]; by++)
-			for (int bx = 0; bx < nb[0]; bx++)
-				brick_range(v, bx, by, bz, br++);
+			for (int bx = 0; bx < nb[0]; bx++, br++) {
+				brick_range(v, bx, by, bz, br);
+				v->value_lo =
+				    br->lo < v->value_lo ? br->lo : v->value_lo;
+				v->value_hi =
+				    br->hi > v->value_hi ? br->hi : v->value_hi;
+			}
 	return CB_OK;
 }
 

@@ -141,6 +141,17 @@ static void check_brick_ranges(int nx, int ny, int nz, unsigned seed)
 				assert_int_equal(r->lo_halo, want.lo_halo);
 				assert_int_equal(r->hi_halo, want.hi_halo);
 			}
+	/* and the whole volume's range, against a scan of every voxel */
+	int lo = 255, hi = 0;
+	for (int z = 0; z < nz; z++)
+		for (int y = 0; y < ny; y++)
+			for (int x = 0; x < nx; x++) {
+				const int u = cb_volume_voxel(v, x, y, z);
+				lo = u < lo ? u : lo;
+				hi = u > hi ? u : hi;
+			}
+	assert_int_equal(v->value_lo, lo);
+	assert_int_equal(v->value_hi, hi);
 	cb_volume_free(v);
 }
 
