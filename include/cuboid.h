@@ -360,6 +360,26 @@ typedef struct cb_parallel_for {
 /* Clip planes: a sample at p (voxel coordinates: voxel i spans [i, i+1)
  * along each axis) is kept iff a x + b y + c z + d >= 0 for every plane
  * (a, b, c, d) = plane[k], k < count. */
+/*
+ * Gradient shading (docs/DESIGN.md, "Shading"): Blinn-Phong with one white
+ * directional light, two-sided. A composited sample of premultiplied colour
+ * (a r, a g, a b) and opacity a becomes
+ *     a rgb * (ambient + diffuse |n.l|) + specular |n.h|^shininess * a
+ * with n the unit gradient in world units (central differences per voxel,
+ * interpolated as the value is), l the light, h the half vector of l and
+ * the view direction. A zero gradient gives ambient only. Applies to
+ * blend=composite; the one-value blend modes are not shaded.
+ */
+typedef struct cb_shading {
+	int on;
+	double light_az, light_el; /* the light's direction from the camera
+				      (0, 0: a headlight), degrees: az
+				      toward the image's right, el toward
+				      its top */
+	double ambient, diffuse, specular; /* VTK's 0.1, 0.7, 0.2 */
+	int shininess;			   /* the specular power (10) */
+} cb_shading;
+
 typedef struct cb_clip {
 	int count;
 	double plane[CB_MAX_CLIP_PLANES][4];
@@ -379,6 +399,8 @@ typedef struct cb_render_params {
 				      clamped to the volume); all 0: none */
 	cb_clip clip;		   /* and only on the kept side of each of
 				      these planes; count 0: none */
+	cb_shading shading;	   /* gradient shading of composited
+				      samples (off by default) */
 	double termination;	   /* front to back: a ray stops once its
 				      opacity reaches this (0.99); 1 = never */
 	double sample_distance;	   /* in units of the smallest spacing, > 0 */

@@ -23,6 +23,7 @@
 /* The traversals declared below run their tasks with cb__parallel_run. */
 #include "parallel.h"
 
+#include <math.h>
 #include <stdint.h>
 
 /* Classified sample: colour premultiplied by opacity, and transparency. */
@@ -112,6 +113,15 @@ typedef struct cb__frame {
 	int value_base, value_step;
 	float stop_at; /* max mode: a ray stops once c[0] >= this, the
 			  largest value entry the volume can give */
+	/* Gradient shading of composited samples (cb__shade): off, or the
+	 * light l and half vector h (unit, world), the voxel gradient's
+	 * scale to world units per axis (1 / spacing) and the
+	 * coefficients. */
+	int shade;
+	float light[3], half[3];
+	float grad_scale[3];
+	float ambient, diffuse, specular;
+	int shininess;
 	const cb_volume *vol;
 	/* Empty-space skipping inside the sample loops, per brick of
 	 * CB_BRICK^3 voxels (x fastest): 0 if the brick may hold a sample
@@ -188,6 +198,133 @@ static inline const cb__rgbt *cb__classify_linear(const cb__frame *f, float x,
 	return &f->table[(int)(v * CB__LINEAR_TABLE_SCALE + 0.5f)];
 }
 
+/*
+ * Gradients (docs/DESIGN.md, "Shading"). The gradient of voxel c, per
+ * axis, is V(c + 1) - V(c - 1), V being the volume with its edge voxels
+ * extended without end (so the border voxels' own gradient across the
+ * border is 0); a sample's is its voxel's (nearest) or the trilinear
+ * interpolation of its eight corners' with the value's weights, in the
+ * value's order of operations. The differences are small integers, exact
+ * in float, so every loop that interpolates them in that order gets the
+ * same bits.
+ */
+static inline void cb__gradient_nearest(const cb__frame *f, float x, float y,
+					float z, float g[3])
+{
+	/* the voxel is inside the volume: its neighbours, at worst the
+	 * border, are stored */
+	const uint8_t *v = f->origin + (ptrdiff_t)(int)x +
+			   (ptrdiff_t)(int)y * f->pitch_y +
+			   (ptrdiff_t)(int)z * f->pitch_z;
+	const ptrdiff_t py = f->pitch_y, pz = f->pitch_z;
+	g[0] = (float)(v[1] - v[-1]);
+	g[1] = (float)(v[py] - v[-py]);
+	g[2] = (float)(v[pz] - v[-pz]);
+}
+
+/* The corners' gradient along one axis, as above: corner 0 at b, corner 1
+ * at b + step; m and p are the offsets of corner 0's lower and corner 1's
+ * upper neighbour (clamped to the border). */
+#define CB__CORNER_DIFF(b, step, m, p, g0, g1)                                 \
+	do {                                                                   \
+		(g0) = (float)((b)[(step)] - (b)[(m)]);                        \
+		(g1) = (float)((b)[(p)] - (b)[0]);                             \
+	} while (0)
+
+static inline float cb__trilerp(const float v[8], float fx, float fy, float fz)
+{
+	/* v: corners x fastest, as cb__classify_linear's v000 .. v111 */
+	float a00 = v[0] + fx * (v[1] - v[0]);
+	float a10 = v[2] + fx * (v[3] - v[2]);
+	float a01 = v[4] + fx * (v[5] - v[4]);
+	float a11 = v[6] + fx * (v[7] - v[6]);
+	float b0 = a00 + fy * (a10 - a00);
+	float b1 = a01 + fy * (a11 - a01);
+	return b0 + fz * (b1 - b0);
+}
+
+static inline void cb__gradient_linear(const cb__frame *f, float x, float y,
+				       float z, float g[3])
+{
+	float ux = x + 0.5f, uy = y + 0.5f, uz = z + 0.5f;
+	int ix = (int)ux, iy = (int)uy, iz = (int)uz;
+	float fx = ux - (float)ix, fy = uy - (float)iy, fz = uz - (float)iz;
+	const ptrdiff_t py = f->pitch_y, pz = f->pitch_z;
+	/* corner 0 is voxel i - 1 (the border at i = 0), corner 1 voxel i
+	 * (the border at i = dims) */
+	const uint8_t *b = f->origin - 1 - py - pz + ix + (ptrdiff_t)iy * py +
+			   (ptrdiff_t)iz * pz;
+	const ptrdiff_t mx = ix >= 1 ? -1 : 0, px = ix < f->dims[0] ? 2 : 1;
+	const ptrdiff_t my = iy >= 1 ? -py : 0,
+			pY = iy < f->dims[1] ? 2 * py : py;
+	const ptrdiff_t mz = iz >= 1 ? -pz : 0,
+			pZ = iz < f->dims[2] ? 2 * pz : pz;
+	float gx[8], gy[8], gz[8];
+	for (int c = 0; c < 8; c += 2) {
+		/* the x pair of corners (0 or 1 in y, z) */
+		const uint8_t *r = b + (c >> 1 & 1) * py + (c >> 2) * pz;
+		CB__CORNER_DIFF(r, 1, mx, px, gx[c], gx[c + 1]);
+	}
+	for (int c = 0; c < 8; c++) {
+		const int ox = c & 1, oy = c >> 1 & 1, oz = c >> 2;
+		const uint8_t *r = b + ox + oz * pz;
+		float g0, g1;
+		CB__CORNER_DIFF(r, py, my, pY, g0, g1);
+		gy[c] = oy ? g1 : g0;
+		r = b + ox + oy * py;
+		CB__CORNER_DIFF(r, pz, mz, pZ, g0, g1);
+		gz[c] = oz ? g1 : g0;
+	}
+	g[0] = cb__trilerp(gx, fx, fy, fz);
+	g[1] = cb__trilerp(gy, fx, fy, fz);
+	g[2] = cb__trilerp(gz, fx, fy, fz);
+}
+
+/* x^n for n >= 1 by squaring, from the lowest bit up: a fixed sequence of
+ * products for each n, which the vector loops repeat. */
+static inline float cb__powi(float x, int n)
+{
+	float result = 1.0f, base = x;
+	for (;;) {
+		if (n & 1)
+			result = result * base;
+		n >>= 1;
+		if (!n)
+			return result;
+		base = base * base;
+	}
+}
+
+/* The shaded entry of classified sample e with voxel gradient g
+ * (cb_shading's formula; e unchanged where it is fully transparent, the
+ * caller's shortcut). */
+static inline cb__rgbt cb__shade(const cb__frame *f, const float g[3],
+				 const cb__rgbt *e)
+{
+	const float wx = g[0] * f->grad_scale[0];
+	const float wy = g[1] * f->grad_scale[1];
+	const float wz = g[2] * f->grad_scale[2];
+	const float len2 = wx * wx + wy * wy + wz * wz;
+	float k = f->ambient, spec = 0.0f;
+	if (len2 > 0.0f) {
+		const float len = sqrtf(len2);
+		const float nl = fabsf(wx * f->light[0] + wy * f->light[1] +
+				       wz * f->light[2]) /
+				 len;
+		const float nh =
+		    fabsf(wx * f->half[0] + wy * f->half[1] + wz * f->half[2]) /
+		    len;
+		k = f->ambient + f->diffuse * nl;
+		spec = f->specular * cb__powi(nh, f->shininess) * (1.0f - e->t);
+	}
+	cb__rgbt s;
+	s.r = e->r * k + spec;
+	s.g = e->g * k + spec;
+	s.b = e->b * k + spec;
+	s.t = e->t;
+	return s;
+}
+
 /* Composites sample n of ray state (p0, r) into colour c (c[3]: the
  * transmittance, front to back). Returns nonzero if the ray terminates. */
 static inline __attribute__((always_inline)) int
@@ -200,6 +337,16 @@ cb__composite(const cb__frame *f, cb_interp interp, const float p0[3],
 	const cb__rgbt *s = interp == CB_INTERP_LINEAR
 				? cb__classify_linear(f, x, y, z)
 				: cb__classify_nearest(f, x, y, z);
+	cb__rgbt shaded;
+	if (f->shade && s->t < 1.0f) {
+		float g[3];
+		if (interp == CB_INTERP_LINEAR)
+			cb__gradient_linear(f, x, y, z, g);
+		else
+			cb__gradient_nearest(f, x, y, z, g);
+		shaded = cb__shade(f, g, s);
+		s = &shaded;
+	}
 	if (f->mode == CB__MODE_MAX) {
 		/* as maxps: the second operand unless the first is larger */
 		c[0] = c[0] > s->r ? c[0] : s->r;

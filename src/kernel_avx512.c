@@ -90,6 +90,165 @@ static AVX512 lanes16 value16(const cb__frame *f, __m512i e)
 	return (lanes16){_mm512_cvtepi32_ps(v), zero, zero, zero};
 }
 
+/* ---- shading (frame.h, cb__gradient_* and cb__shade, lane by lane) ---- */
+
+/* Byte k (0..3) of each dword, as float. */
+static AVX512 __m512 byte16(__m512i w, int k)
+{
+	return _mm512_cvtepi32_ps(_mm512_and_si512(_mm512_srli_epi32(w, 8 * k),
+						   _mm512_set1_epi32(0xff)));
+}
+
+/* One axis of cb__gradient_linear for two corner pairs: the gradients of
+ * corners 0 and 1 along it from the values v0, v1 at them and the
+ * values m, p at corner 0's lower and corner 1's upper neighbour. */
+static AVX512 void corner_diff16(__m512 v0, __m512 v1, __m512 m, __m512 p,
+				 __m512 *g0, __m512 *g1)
+{
+	*g0 = _mm512_sub_ps(v1, m);
+	*g1 = _mm512_sub_ps(p, v0);
+}
+
+static AVX512 __m512 trilerp16(const __m512 v[8], __m512 fx, __m512 fy,
+			       __m512 fz)
+{
+	const __m512 a00 = lerp16(v[0], v[1], fx);
+	const __m512 a10 = lerp16(v[2], v[3], fx);
+	const __m512 a01 = lerp16(v[4], v[5], fx);
+	const __m512 a11 = lerp16(v[6], v[7], fx);
+	const __m512 b0 = lerp16(a00, a10, fy);
+	const __m512 b1 = lerp16(a01, a11, fy);
+	return lerp16(b0, b1, fz);
+}
+
+/* The trilinear gradient of the lanes in m: idx is the offset of corner
+ * 000 from b (= origin - 1 - pitch_y - pitch_z), ia the corners' voxel
+ * indices i (absolute: the border clamps depend on them), f the weights. */
+static AVX512 void gradient_linear16(const cb__frame *f, const uint8_t *b,
+				     __m512i idx, const __m512i ia[3],
+				     const __m512 w[3], __mmask16 m,
+				     __m512 g[3])
+{
+	const int py = (int)f->pitch_y, pz = (int)f->pitch_z;
+	const __m512i zero = _mm512_setzero_si512();
+	/* x: a dword from one byte before corner 0 holds x - 2 .. x + 1:
+	 * corner 0's lower neighbour, the two corners, corner 1's upper */
+	const __mmask16 xm =
+	    _mm512_cmpge_epi32_mask(ia[0], _mm512_set1_epi32(1));
+	const __mmask16 xp =
+	    _mm512_cmplt_epi32_mask(ia[0], _mm512_set1_epi32(f->dims[0]));
+	__m512 v[8], gr[3][8]; /* the corners' gradients, per axis */
+	for (int c = 0; c < 8; c += 2) {
+		const int row = (c >> 1 & 1) * py + (c >> 2) * pz;
+		const __m512i wd =
+		    _mm512_mask_i32gather_epi32(zero, m, idx, b - 1 + row, 1);
+		const __m512 lo = byte16(wd, 0), c0 = byte16(wd, 1),
+			     c1 = byte16(wd, 2), hi = byte16(wd, 3);
+		v[c] = c0;
+		v[c + 1] = c1;
+		corner_diff16(c0, c1, _mm512_mask_mov_ps(c0, xm, lo),
+			      _mm512_mask_mov_ps(c1, xp, hi), &gr[0][c],
+			      &gr[0][c + 1]);
+	}
+	/* y and z: the rows beyond the corners (clamped to the border),
+	 * two bytes each (the corners' x pair) */
+	const __m512i one = _mm512_set1_epi32(1);
+	for (int axis = 1; axis < 3; axis++) {
+		const int pitch = axis == 1 ? py : pz,
+			  other = axis == 1 ? pz : py;
+		const __mmask16 lower = _mm512_cmpge_epi32_mask(ia[axis], one);
+		const __mmask16 upper = _mm512_cmplt_epi32_mask(
+		    ia[axis], _mm512_set1_epi32(f->dims[axis]));
+		const __m512i below = _mm512_mask_sub_epi32(
+		    idx, lower, idx, _mm512_set1_epi32(pitch));
+		const __m512i above = _mm512_add_epi32(
+		    idx,
+		    _mm512_mask_blend_epi32(upper, _mm512_set1_epi32(pitch),
+					    _mm512_set1_epi32(2 * pitch)));
+		for (int o = 0; o < 2; o++) { /* the other axis's corner */
+			const __m512i wm = _mm512_mask_i32gather_epi32(
+			    zero, m, below, b + o * other, 1);
+			const __m512i wp = _mm512_mask_i32gather_epi32(
+			    zero, m, above, b + o * other, 1);
+			for (int ox = 0; ox < 2; ox++) {
+				/* corners (ox, 0|1 on axis, o on other) */
+				const int c0 =
+				    axis == 1 ? ox + 4 * o : ox + 2 * o;
+				const int c1 = c0 + (axis == 1 ? 2 : 4);
+				corner_diff16(v[c0], v[c1], byte16(wm, ox),
+					      byte16(wp, ox), &gr[axis][c0],
+					      &gr[axis][c1]);
+			}
+		}
+	}
+	for (int a = 0; a < 3; a++)
+		g[a] = trilerp16(gr[a], w[0], w[1], w[2]);
+}
+
+/* The gradient of the voxels at offsets idx from origin (nearest). */
+static AVX512 void gradient_nearest16(const cb__frame *f, const uint8_t *origin,
+				      __m512i idx, __mmask16 m, __m512 g[3])
+{
+	const __m512i zero = _mm512_setzero_si512();
+	const __m512i wx =
+	    _mm512_mask_i32gather_epi32(zero, m, idx, origin - 1, 1);
+	g[0] = _mm512_sub_ps(byte16(wx, 2), byte16(wx, 0));
+	const ptrdiff_t pitch[2] = {f->pitch_y, f->pitch_z};
+	for (int a = 0; a < 2; a++) {
+		const __m512i up = _mm512_mask_i32gather_epi32(
+		    zero, m, idx, origin + pitch[a], 1);
+		const __m512i down = _mm512_mask_i32gather_epi32(
+		    zero, m, idx, origin - pitch[a], 1);
+		g[1 + a] = _mm512_sub_ps(byte16(up, 0), byte16(down, 0));
+	}
+}
+
+/* cb__shade of the lanes in m; the others keep e. */
+static AVX512 lanes16 shade16(const cb__frame *f, const __m512 g[3], lanes16 e,
+			      __mmask16 m)
+{
+	const __m512 wx = _mm512_mul_ps(g[0], _mm512_set1_ps(f->grad_scale[0]));
+	const __m512 wy = _mm512_mul_ps(g[1], _mm512_set1_ps(f->grad_scale[1]));
+	const __m512 wz = _mm512_mul_ps(g[2], _mm512_set1_ps(f->grad_scale[2]));
+	const __m512 len2 = _mm512_add_ps(
+	    _mm512_add_ps(_mm512_mul_ps(wx, wx), _mm512_mul_ps(wy, wy)),
+	    _mm512_mul_ps(wz, wz));
+	const __m512 zero = _mm512_setzero_ps();
+	const __mmask16 lit =
+	    _mm512_mask_cmp_ps_mask(m, len2, zero, _CMP_GT_OQ);
+	const __m512 len =
+	    _mm512_sqrt_ps(_mm512_mask_mov_ps(_mm512_set1_ps(1.0f), lit, len2));
+#define DOT(v)                                                                 \
+	_mm512_add_ps(                                                         \
+	    _mm512_add_ps(_mm512_mul_ps(wx, _mm512_set1_ps(f->v[0])),          \
+			  _mm512_mul_ps(wy, _mm512_set1_ps(f->v[1]))),         \
+	    _mm512_mul_ps(wz, _mm512_set1_ps(f->v[2])))
+	const __m512 nl = _mm512_div_ps(_mm512_abs_ps(DOT(light)), len);
+	const __m512 nh = _mm512_div_ps(_mm512_abs_ps(DOT(half)), len);
+#undef DOT
+	const __m512 ambient = _mm512_set1_ps(f->ambient);
+	const __m512 k =
+	    _mm512_mask_add_ps(ambient, lit, ambient,
+			       _mm512_mul_ps(_mm512_set1_ps(f->diffuse), nl));
+	/* cb__powi's products */
+	__m512 pw = _mm512_set1_ps(1.0f), base = nh;
+	for (int n = f->shininess;;) {
+		if (n & 1)
+			pw = _mm512_mul_ps(pw, base);
+		n >>= 1;
+		if (!n)
+			break;
+		base = _mm512_mul_ps(base, base);
+	}
+	const __m512 spec = _mm512_maskz_mul_ps(
+	    lit, _mm512_mul_ps(_mm512_set1_ps(f->specular), pw),
+	    _mm512_sub_ps(_mm512_set1_ps(1.0f), e.t));
+	e.r = _mm512_mask_add_ps(e.r, m, _mm512_mul_ps(e.r, k), spec);
+	e.g = _mm512_mask_add_ps(e.g, m, _mm512_mul_ps(e.g, k), spec);
+	e.b = _mm512_mask_add_ps(e.b, m, _mm512_mul_ps(e.b, k), spec);
+	return e;
+}
+
 /* Where voxel offsets count from: f->origin (rb NULL), or, in a cuboid
  * visit of a volume too large for 32-bit offsets from the origin, the
  * box's corner lo (f->rel_window; docs/DESIGN.md, Vector kernels). */
@@ -120,6 +279,7 @@ static AVX512 lanes16 classify16(const cb__frame *f, cb_interp interp,
 		const __m512 fx = _mm512_sub_ps(ux, _mm512_cvtepi32_ps(ix)),
 			     fy = _mm512_sub_ps(uy, _mm512_cvtepi32_ps(iy)),
 			     fz = _mm512_sub_ps(uz, _mm512_cvtepi32_ps(iz));
+		const __m512i ia[3] = {ix, iy, iz};
 		if (rb) {
 			ix = _mm512_sub_epi32(ix, rb->lx);
 			iy = _mm512_sub_epi32(iy, rb->ly);
@@ -163,6 +323,19 @@ static AVX512 lanes16 classify16(const cb__frame *f, cb_interp interp,
 		if (mode == CB__MODE_MAX || mode == CB__MODE_SUM)
 			return value16(f, e);
 		_mm512_store_si512(ent, e);
+		lanes16 s = load_entries16(f->table, ent);
+		if (f->shade) {
+			/* only samples with some opacity are lit */
+			const __mmask16 m = _mm512_mask_cmp_ps_mask(
+			    go, s.t, _mm512_set1_ps(1.0f), _CMP_LT_OQ);
+			if (m) {
+				const __m512 w[3] = {fx, fy, fz};
+				__m512 g[3];
+				gradient_linear16(f, b, idx, ia, w, m, g);
+				s = shade16(f, g, s, m);
+			}
+		}
+		return s;
 	} else {
 		__m512i ix = _mm512_cvttps_epi32(x),
 			iy = _mm512_cvttps_epi32(y),
@@ -185,8 +358,18 @@ static AVX512 lanes16 classify16(const cb__frame *f, cb_interp interp,
 			ent[k] = o[off[k]];
 		if (mode == CB__MODE_MAX || mode == CB__MODE_SUM)
 			return value16(f, _mm512_load_si512(ent));
+		lanes16 s = load_entries16(f->table, ent);
+		if (f->shade) {
+			const __mmask16 m = _mm512_mask_cmp_ps_mask(
+			    go, s.t, _mm512_set1_ps(1.0f), _CMP_LT_OQ);
+			if (m) {
+				__m512 g[3];
+				gradient_nearest16(f, origin, idx, m, g);
+				s = shade16(f, g, s, m);
+			}
+		}
+		return s;
 	}
-	return load_entries16(f->table, ent);
 }
 
 /*

@@ -199,6 +199,64 @@ static const cb_param PARAMS[] = {
      .arg = "A,B,C,D;...",
      .help = "clip planes: samples only where A x + B y + C z + D >= 0 "
 	     "for each (x, y, z in voxels)"},
+    {.name = "shade",
+     .kind = CB_PARAM_FLAG,
+     .offset = FIELD(shading.on),
+     .def = "0",
+     .bare = "1",
+     .arg = "0|1",
+     .help = "gradient shading (Blinn-Phong, one white light) of "
+	     "blend=composite"},
+    {.name = "light_az",
+     .kind = CB_PARAM_NUMBER,
+     .offset = FIELD(shading.light_az),
+     .min = -360,
+     .max = 360,
+     .def = "0",
+     .arg = "DEG",
+     .help = "shading: the light's direction from the view, degrees "
+	     "toward the image's right (0, 0: a headlight)"},
+    {.name = "light_el",
+     .kind = CB_PARAM_NUMBER,
+     .offset = FIELD(shading.light_el),
+     .min = -90,
+     .max = 90,
+     .def = "0",
+     .arg = "DEG",
+     .help = "shading: the light's direction, degrees toward the image's "
+	     "top"},
+    {.name = "ambient",
+     .kind = CB_PARAM_NUMBER,
+     .offset = FIELD(shading.ambient),
+     .min = 0,
+     .max = 1,
+     .def = "0.1",
+     .arg = "K",
+     .help = "shading: ambient coefficient"},
+    {.name = "diffuse",
+     .kind = CB_PARAM_NUMBER,
+     .offset = FIELD(shading.diffuse),
+     .min = 0,
+     .max = 1,
+     .def = "0.7",
+     .arg = "K",
+     .help = "shading: diffuse coefficient"},
+    {.name = "specular",
+     .kind = CB_PARAM_NUMBER,
+     .offset = FIELD(shading.specular),
+     .min = 0,
+     .max = 1,
+     .def = "0.2",
+     .arg = "K",
+     .help = "shading: specular coefficient (white light)"},
+    {.name = "shininess",
+     .kind = CB_PARAM_INTEGER,
+     .offset = FIELD(shading.shininess),
+     .min = 1,
+     .max = 128,
+     .def = "10",
+     .arg = "N",
+     .help = "shading: specular power"},
     {.name = "termination",
      .kind = CB_PARAM_NUMBER,
      .offset = FIELD(termination),
@@ -292,6 +350,14 @@ static const cb_param PARAMS[] = {
      .arg = "0|1",
      .help = "maximum intensity projection: the xray TF, trilinear, under "
 	     "the other parameters"},
+    {.name = "ct_bone",
+     .kind = CB_PARAM_PRESET,
+     .def = "0",
+     .bare = "1",
+     .preset = "tf=ct-bone&shade=1&interp=linear",
+     .arg = "0|1",
+     .help = "bone from CT: the ct-bone TF, shaded, trilinear, under the "
+	     "other parameters"},
 };
 
 #define NPARAMS ((int)(sizeof PARAMS / sizeof PARAMS[0]))
@@ -304,6 +370,7 @@ static const cb_param_alias ALIASES[] = {
     {"task-tile", "task_tile", NULL, NULL, "N"},
     {"no-skip", "skip", NULL, "off", NULL},
     {"scalar", "isa", NULL, "scalar", NULL},
+    {"light", "light_az", "light_el", NULL, "AZ,EL"},
 };
 
 #define NALIASES ((int)(sizeof ALIASES / sizeof ALIASES[0]))
@@ -536,7 +603,8 @@ int cb_render_params_set(cb_render_params *p, cb_tf *tf, const char *name,
 	cb_render_params q = *p;
 	int rc;
 	if (a && a->target2) {
-		const char *x = strchr(value, 'x');
+		/* AxB, or A,B (light's spelling) */
+		const char *x = strpbrk(value, "x,");
 		char first[32];
 		if (!x || (size_t)(x - value) >= sizeof first)
 			return cb_error_set(

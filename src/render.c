@@ -40,14 +40,56 @@ static int relative_offsets(const cb_volume *vol, const cb_render_params *p)
 	       (p->offset_window > 0 || !cb__kernel_offsets_fit(vol));
 }
 
+/* Whether p's frames are shaded (only composite frames are). */
+static int shaded(const cb_render_params *p)
+{
+	return p->shading.on && p->blend == CB_BLEND_COMPOSITE;
+}
+
+/* The light and half vectors of a shaded frame, in world units, from the
+ * camera's axes (cb_shading). */
+static void setup_shading(const cb_render_params *p, cb__frame *f)
+{
+	const cb_shading *sh = &p->shading;
+	const double deg = 3.14159265358979323846 / 180.0;
+	const double az = sh->light_az * deg, el = sh->light_el * deg;
+	double l[3], h[3], hn = 0.0;
+	for (int a = 0; a < 3; a++) {
+		const double view = -f->fwd[a]; /* toward the eye */
+		l[a] = cos(el) * (cos(az) * view + sin(az) * f->right[a]) +
+		       sin(el) * f->up[a];
+		h[a] = l[a] + view;
+		hn += h[a] * h[a];
+	}
+	hn = sqrt(hn);
+	for (int a = 0; a < 3; a++) {
+		f->light[a] = (float)l[a];
+		/* a light straight behind the volume: no half vector, the
+		 * light's own direction */
+		f->half[a] = (float)(hn > 1e-9 ? h[a] / hn : l[a]);
+		f->grad_scale[a] = (float)(1.0 / f->spacing[a]);
+	}
+	f->ambient = (float)sh->ambient;
+	f->diffuse = (float)sh->diffuse;
+	f->specular = (float)sh->specular;
+	f->shininess = sh->shininess;
+	f->shade = 1;
+}
+
 /* The loop a frame of vol runs with p (checked by cb_render_params_check:
  * an explicit vector loop is usable). */
 static cb_isa frame_isa(const cb_volume *vol, const cb_render_params *p)
 {
-	if (p->isa == CB_ISA_SCALAR)
+	/* the AVX2 loop does not shade yet */
+	if (p->isa == CB_ISA_SCALAR || (shaded(p) && p->isa == CB_ISA_AVX2))
 		return CB_ISA_SCALAR;
 	if (p->isa != CB_ISA_AUTO)
 		return p->isa;
+	if (shaded(p))
+		return cb__kernel_avx512_usable(relative_offsets(vol, p) ? NULL
+									 : vol)
+			   ? CB_ISA_AVX512
+			   : CB_ISA_SCALAR;
 	if (AUTO_PREFERS_AVX512 &&
 	    cb__kernel_avx512_usable(relative_offsets(vol, p) ? NULL : vol))
 		return CB_ISA_AVX512;
@@ -332,6 +374,8 @@ int cb_render(const cb_volume *vol, const cb_render_params *params,
 		f.colour = (const float(*)[3])colour;
 	}
 	f.table = table;
+	if (shaded(params))
+		setup_shading(params, &f);
 
 	/* Empty-space skipping, shared by every traversal and loop: the
 	 * bricks whose samples are all the identity for this frame. */

@@ -26,6 +26,15 @@
  *            front to back: c += T a' rgb, T *= 1 - a' from the eye,
  *            stopping after the first sample that leaves T < 1 -
  *            termination.
+ *   shading  (composite, shade=1) the gradient of voxel i per axis is
+ *            V(i + 1) - V(i - 1), V the volume with its edge voxels
+ *            extended; a sample's is its voxel's (nearest) or the
+ *            trilinear blend of its corners' (linear), divided by the
+ *            spacing per axis: n its direction. Light l: from the
+ *            camera, cos el (cos az view + sin az right) + sin el up,
+ *            view = -fwd; h = (l + view) / |l + view|. A sample of
+ *            colour a' rgb becomes a' rgb (ka + kd |n.l|) + ks |n.h|^s
+ *            a' (a zero gradient: a' rgb ka).
  *   bytes    clamp to 0..1, round(255 c) half up.
  */
 #include "reference.h"
@@ -121,6 +130,24 @@ void ref_frame_init(ref_frame *f, const cb_volume *vol,
 	f->pixel_size = f->ortho ? 2.0 * radius * (dist / fit) / short_side
 				 : 2.0 * tan(half_fov) / short_side;
 	f->step = p->sample_distance * min_spacing;
+
+	f->shade = p->shading.on && p->blend == CB_BLEND_COMPOSITE;
+	const double laz = p->shading.light_az * deg;
+	const double lel = p->shading.light_el * deg;
+	double hn = 0.0;
+	for (int a = 0; a < 3; a++) {
+		f->light[a] = cos(lel) * cos(laz) * -f->fwd[a] +
+			      cos(lel) * sin(laz) * f->right[a] +
+			      sin(lel) * f->up[a];
+		f->half[a] = f->light[a] - f->fwd[a];
+		hn += f->half[a] * f->half[a];
+	}
+	for (int a = 0; a < 3; a++)
+		f->half[a] = hn > 1e-18 ? f->half[a] / sqrt(hn) : f->light[a];
+	f->ambient = p->shading.ambient;
+	f->diffuse = p->shading.diffuse;
+	f->specular = p->shading.specular;
+	f->shininess = p->shading.shininess;
 }
 
 static int clampi(int i, int n)
@@ -160,6 +187,96 @@ static double sample_value(const ref_frame *f, const double q[3])
 		sum += weight * voxel(v, i[0], i[1], i[2]);
 	}
 	return sum;
+}
+
+/* The gradient of voxel i (any integers: the edge voxels extend). */
+static void voxel_gradient(const cb_volume *v, const int i[3], double g[3])
+{
+	g[0] = voxel(v, i[0] + 1, i[1], i[2]) - voxel(v, i[0] - 1, i[1], i[2]);
+	g[1] = voxel(v, i[0], i[1] + 1, i[2]) - voxel(v, i[0], i[1] - 1, i[2]);
+	g[2] = voxel(v, i[0], i[1], i[2] + 1) - voxel(v, i[0], i[1], i[2] - 1);
+}
+
+/* The gradient a sample at q sees, in world units. */
+static void sample_gradient(const ref_frame *f, const double q[3], double g[3])
+{
+	const cb_volume *v = f->vol;
+	if (f->interp == CB_INTERP_NEAREST) {
+		const int i[3] = {(int)floor(q[0]), (int)floor(q[1]),
+				  (int)floor(q[2])};
+		voxel_gradient(v, i, g);
+	} else {
+		int i0[3];
+		double w[3];
+		for (int a = 0; a < 3; a++) {
+			const double u = q[a] - 0.5;
+			i0[a] = (int)floor(u);
+			w[a] = u - i0[a];
+		}
+		g[0] = g[1] = g[2] = 0.0;
+		for (int corner = 0; corner < 8; corner++) {
+			double weight = 1.0;
+			int i[3];
+			for (int a = 0; a < 3; a++) {
+				const int o = corner >> a & 1;
+				i[a] = i0[a] + o;
+				weight *= o ? w[a] : 1.0 - w[a];
+			}
+			double gc[3];
+			voxel_gradient(v, i, gc);
+			for (int a = 0; a < 3; a++)
+				g[a] += weight * gc[a];
+		}
+	}
+	for (int a = 0; a < 3; a++)
+		g[a] /= v->spacing[a];
+}
+
+/* Sample s (premultiplied colour, transparency) lit with world gradient
+ * g. */
+static void shade_sample(const ref_frame *f, const double g[3], double s[4])
+{
+	const double len = sqrt(g[0] * g[0] + g[1] * g[1] + g[2] * g[2]);
+	double k = f->ambient, spec = 0.0;
+	if (len > 0.0) {
+		const double nl = fabs(g[0] * f->light[0] + g[1] * f->light[1] +
+				       g[2] * f->light[2]) /
+				  len;
+		const double nh = fabs(g[0] * f->half[0] + g[1] * f->half[1] +
+				       g[2] * f->half[2]) /
+				  len;
+		k += f->diffuse * nl;
+		spec = f->specular * pow(nh, f->shininess) * (1.0 - s[3]);
+	}
+	for (int ch = 0; ch < 3; ch++)
+		s[ch] = s[ch] * k + spec;
+}
+
+/* Sample s at q shaded; returns how far (0..1, the largest channel) its
+ * colour moves when q moves by REF_POS_EPS along each axis in turn (the
+ * product's float position is that near; a short gradient, near a flat
+ * top or a saddle, turns far), summed over the axes. */
+static double shade_at(const ref_frame *f, const double q[3], double s[4])
+{
+	const double base[4] = {s[0], s[1], s[2], s[3]};
+	double g[3];
+	sample_gradient(f, q, g);
+	shade_sample(f, g, s);
+	double doubt = 0.0;
+	for (int a = 0; f->interp == CB_INTERP_LINEAR && a < 3; a++) {
+		double worst = 0.0;
+		for (int side = -1; side <= 1; side += 2) {
+			double p[3] = {q[0], q[1], q[2]}, t[4];
+			p[a] += side * REF_POS_EPS;
+			memcpy(t, base, sizeof t);
+			sample_gradient(f, p, g);
+			shade_sample(f, g, t);
+			for (int ch = 0; ch < 3; ch++)
+				worst = fmax(worst, fabs(t[ch] - s[ch]));
+		}
+		doubt += worst;
+	}
+	return doubt;
 }
 
 /* Premultiplied colour and transparency of value v. */
@@ -207,6 +324,13 @@ static int nearest_doubt(const ref_frame *f, const double q[3],
 			    cb_volume_voxel(f->vol, j[0], j[1], j[2]);
 			double t[4];
 			classify(f, u, t);
+			if (f->shade && t[3] != 1.0) {
+				double g[3];
+				voxel_gradient(f->vol, j, g);
+				for (int b = 0; b < 3; b++)
+					g[b] /= f->vol->spacing[b];
+				shade_sample(f, g, t);
+			}
 			if (!same_class(s, t)) {
 				doubt = 1;
 				*lo = fmin(*lo, u);
@@ -351,6 +475,7 @@ void ref_trace(const ref_frame *f, int px, int py, ref_pixel *out)
 	double dlo = INFINITY, dhi = -INFINITY, swing = 0.0;
 	double dslo = INFINITY, dshi = -INFINITY;
 	int ds = 0;
+	double shade_doubts = 0.0;
 	for (long i = 0; i <= k_hi - k_lo; i++) {
 		const long k = ftb ? k_lo + i : k_hi - i;
 		double q[3];
@@ -364,6 +489,9 @@ void ref_trace(const ref_frame *f, int px, int py, ref_pixel *out)
 		double s[4];
 		const double value = sample_value(f, q);
 		classify(f, value, s);
+		double shade_doubt = 0.0;
+		if (f->shade && s[3] != 1.0)
+			shade_doubt = shade_at(f, q, s);
 		if (doubt) {
 			out->samples_doubtful++;
 			if (blend) {
@@ -398,6 +526,9 @@ void ref_trace(const ref_frame *f, int px, int py, ref_pixel *out)
 		if (f->interp == CB_INTERP_NEAREST &&
 		    nearest_doubt(f, q, s, &lo, &hi))
 			out->ambiguous = 1;
+		/* a shaded sample's doubt, weighted as its colour is */
+		shade_doubts = ftb ? shade_doubts + T * shade_doubt
+				   : shade_doubts * s[3] + shade_doubt;
 		if (ftb) {
 			for (int ch = 0; ch < 3; ch++)
 				c[ch] += T * s[ch];
@@ -451,6 +582,8 @@ void ref_trace(const ref_frame *f, int px, int py, ref_pixel *out)
 		}
 		blend_colour(f, val, c);
 	}
+	if (shade_doubts > REF_SHADE_EPS)
+		out->ambiguous = 1;
 	for (int ch = 0; ch < 3; ch++)
 		out->rgb[ch] = c[ch];
 }

@@ -34,6 +34,11 @@
  * table, which moves each sample's opacity by up to an eighth of a value
  * of the TF's slope. */
 #define REF_T_EPS 2e-3
+/* How far shaded samples' colours (0..1) may move, weighted as they are
+ * composited and summed along the ray, before its pixel is ambiguous,
+ * when each moves by REF_POS_EPS (the product's float position) along
+ * each axis: a short gradient, near a flat top or a saddle, turns far. */
+#define REF_SHADE_EPS (1.0 / 255.0)
 
 /* Tolerances of a comparison with the product (docs/DESIGN.md, "The
  * independent reference and its tolerances"). Largest |product -
@@ -74,6 +79,12 @@ typedef struct ref_frame {
 	double pixel_size; /* world units per pixel (per unit depth if
 			      perspective) */
 	double step;	   /* world units between samples */
+	/* shading (composite frames with p->shading.on): the light and the
+	 * half vector (unit, world), the coefficients */
+	int shade;
+	double light[3], half[3];
+	double ambient, diffuse, specular;
+	int shininess;
 } ref_frame;
 
 /* One ray's result. */

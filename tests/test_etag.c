@@ -69,6 +69,20 @@ static const row rows[] = {
      "termination=0.990"},
     {"blend", "blend=composite", "blend=mip", PICTURE, NULL},
     {"mip", "mip=0", "mip=1", PICTURE, NULL},
+    {"shade", "shade=0", "shade=1", PICTURE, NULL},
+    /* the shading rows with shade=1 (without it they change the tag
+     * only); a light off the view, so that its azimuth and elevation
+     * turn the picture */
+    {"light_az", "shade=1&light_el=20&light_az=0",
+     "shade=1&light_el=20&light_az=45", PICTURE, "shade=1&light=0,20"},
+    {"light_el", "shade=1&light_el=20", "shade=1&light_el=-30", PICTURE,
+     "shade=1&light_el=20.0"},
+    {"ambient", "shade=1&ambient=0.1", "shade=1&ambient=0.3", PICTURE,
+     "shade=1&ambient=0.10"},
+    {"diffuse", "shade=1&diffuse=0.7", "shade=1&diffuse=0.4", PICTURE, NULL},
+    {"specular", "shade=1&specular=0.2", "shade=1&specular=0.6", PICTURE, NULL},
+    {"shininess", "shade=1&shininess=10", "shade=1&shininess=3", PICTURE, NULL},
+    {"ct_bone", "ct_bone=0", "ct_bone=1", PICTURE, NULL},
     {"crop", "crop=off", "crop=0,40,0,40,0,20", PICTURE, NULL},
     {"clip", "clip=off", "clip=1,0,0,-20", PICTURE, NULL},
     /* the paper's loop composites back to front, without termination */

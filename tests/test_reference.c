@@ -175,7 +175,9 @@ typedef struct grid_case {
 	cb_interp interp;
 	cb_compositing compositing;
 	cb_blend blend;
-	int cut; /* bit 0: a crop, bit 1: two clip planes */
+	int cut;   /* bit 0: a crop, bit 1: two clip planes */
+	int shade; /* 1: shaded with the defaults; 2: with a light off the
+		      view and other coefficients */
 } grid_case;
 
 static const double views[][2] = {
@@ -298,6 +300,30 @@ static int make_grid(grid_case *out, int max)
 					m ? CB_BLEND_MIP : CB_BLEND_COMPOSITE,
 				    .cut = cut};
 			}
+	/* Shading: both projections, interpolations and orders, two steps,
+	 * the headlight and defaults or a light off the view with other
+	 * coefficients, on either volume (the anisotropic one turns the
+	 * gradients) and with either TF. */
+	for (int ortho = 0; ortho < 2; ortho++)
+		for (int interp = 0; interp < 2; interp++)
+			for (int comp = 0; comp < 2; comp++)
+				for (int s = 1; s < 3; s++) {
+					const int i = n;
+					assert_true(n < max);
+					out[n++] = (grid_case){
+					    .vol = (i ^ (i >> 1)) & 1,
+					    .tf = (i >> 2) & 1,
+					    .az = views[i % NVIEWS][0],
+					    .el = views[i % NVIEWS][1],
+					    .dist = 0,
+					    .fov = 30,
+					    .step = steps[s],
+					    .termination = terminations[i % 3],
+					    .ortho = ortho,
+					    .interp = (cb_interp)interp,
+					    .compositing = (cb_compositing)comp,
+					    .shade = 1 + (s == 2)};
+				}
 	return n;
 }
 
@@ -331,17 +357,26 @@ static void case_params(const fixture *fx, const grid_case *c,
 	}
 	p->termination =
 	    c->compositing == CB_FRONT_TO_BACK ? c->termination : 1.0;
+	p->shading.on = c->shade != 0;
+	if (c->shade == 2) {
+		p->shading.light_az = 40;
+		p->shading.light_el = -25;
+		p->shading.ambient = 0.25;
+		p->shading.diffuse = 0.5;
+		p->shading.specular = 0.6;
+		p->shading.shininess = 23;
+	}
 }
 
 static void describe(const grid_case *c, char *buf, size_t n)
 {
 	snprintf(buf, n,
 		 "vol %d tf %d az %g el %g dist %g fov %g step %g %s %s %s "
-		 "%s term %g cut %d",
+		 "%s term %g cut %d shade %d",
 		 c->vol, c->tf, c->az, c->el, c->dist, c->fov, c->step,
 		 c->ortho ? "ortho" : "persp", cb_interp_name(c->interp),
 		 cb_blend_name(c->blend), cb_compositing_name(c->compositing),
-		 c->termination, c->cut);
+		 c->termination, c->cut, c->shade);
 }
 
 /* One grid image: the three traversals byte for byte, then the scalar
@@ -395,7 +430,8 @@ static void check_case(const fixture *fx, const grid_case *c, ref_diff *mode)
 		fail_msg("%s: only %ld of %d rays meet the volume", what,
 			 d.hits, W * H);
 	if (d.channels < d.hits / 2)
-		fail_msg("%s: only %ld lit channels", what, d.channels);
+		fail_msg("%s: only %ld lit channels (%ld ambiguous of %ld)",
+			 what, d.channels, d.ambiguous, d.hits);
 	if (d.max_abs > tol)
 		fail_msg("%s: error %d levels at (%d, %d), more than %d", what,
 			 d.max_abs, d.worst_x, d.worst_y, tol);
@@ -415,15 +451,16 @@ static void check_case(const fixture *fx, const grid_case *c, ref_diff *mode)
 static void test_reference_grid(void **state)
 {
 	fixture *fx = *state;
-	grid_case grid[128];
-	const int n = make_grid(grid, 128);
+	grid_case grid[160];
+	const int n = make_grid(grid, 160);
 	/* Per interpolation and mode: composite in each order, then the
-	 * other blend modes. */
-	enum { NMODES = 2 + CB_BLEND_AVERAGE };
+	 * other blend modes, then shaded composite. */
+	enum { NMODES = 3 + CB_BLEND_AVERAGE };
 	ref_diff mode[2][NMODES];
 	memset(mode, 0, sizeof mode);
 	for (int i = 0; i < n; i++) {
-		const int m = grid[i].blend == CB_BLEND_COMPOSITE
+		const int m = grid[i].shade ? NMODES - 1
+			      : grid[i].blend == CB_BLEND_COMPOSITE
 				  ? (int)grid[i].compositing
 				  : 1 + (int)grid[i].blend;
 		check_case(fx, &grid[i], &mode[grid[i].interp][m]);
@@ -432,8 +469,10 @@ static void test_reference_grid(void **state)
 		for (int comp = 0; comp < NMODES; comp++) {
 			const ref_diff *d = &mode[interp][comp];
 			const char *name =
-			    comp < 2 ? cb_compositing_name((cb_compositing)comp)
-				     : cb_blend_name((cb_blend)(comp - 1));
+			    comp == NMODES - 1 ? "shaded"
+			    : comp < 2
+				? cb_compositing_name((cb_compositing)comp)
+				: cb_blend_name((cb_blend)(comp - 1));
 			const double tol = interp == CB_INTERP_LINEAR
 					       ? REF_TOL_MEAN_LINEAR
 					       : REF_TOL_MEAN_NEAREST;
