@@ -1,7 +1,7 @@
 #!/bin/sh
 # Renders the README's pictures (docs/img/*.png) with build/cuboid-render:
 # the real MRI ch2 (Debian's mricron-data, fetched by fetch-mricron.sh) in
-# each blend mode, cropped and clipped. Every picture's command line is
+# each blend mode, cropped, clipped and shaded. Every picture's command line is
 # printed, and the README shows the same ones; and the viewer screenshot
 # that the browser test (make test) saved.
 #   scripts/make-gallery.sh [OUTDIR]      (default docs/img)
@@ -33,6 +33,13 @@ shot ch2-crop --tf mri --interp linear --az 120 --el 10 \
 	--crop 0,91,0,217,0,181
 shot ch2-clip --tf mri --interp linear --az 150 --el 30 \
 	--clip "0.6,-0.4,-1,120"
+# Shaded (Blinn-Phong headlight on the gradients): the same view as the
+# first, the clip plane's cut, and a light from the upper left
+shot ch2-shaded --tf mri --interp linear --az 120 --el 10 --shade 1
+shot ch2-shaded-clip --tf mri --interp linear --az 150 --el 30 \
+	--clip "0.6,-0.4,-1,120" --shade 1
+shot ch2-shaded-light --tf mri --interp linear --az 120 --el 10 --shade 1 \
+	--light -45,35 --specular 0.4
 
 # The viewer as its browser test last saw it (make test writes it).
 if [ -s build/e2e/viewer.png ]; then

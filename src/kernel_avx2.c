@@ -91,6 +91,165 @@ static AVX2 lanes8 value8(const cb__frame *f, __m256i e, __m256i active)
 	return (lanes8){r, zero, zero, zero};
 }
 
+/* ---- shading (frame.h, cb__gradient_* and cb__shade, lane by lane) ---- */
+
+/* Byte k (0..3) of each dword, as float. */
+static AVX2 __m256 byte8(__m256i w, int k)
+{
+	return _mm256_cvtepi32_ps(_mm256_and_si256(_mm256_srli_epi32(w, 8 * k),
+						   _mm256_set1_epi32(0xff)));
+}
+
+static AVX2 __m256i gather8(const uint8_t *base, __m256i idx, __m256i m)
+{
+	return _mm256_mask_i32gather_epi32(
+	    _mm256_setzero_si256(), (const int *)(const void *)base, idx, m, 1);
+}
+
+static AVX2 __m256 trilerp8(const __m256 v[8], __m256 fx, __m256 fy, __m256 fz)
+{
+	const __m256 a00 = lerp(v[0], v[1], fx);
+	const __m256 a10 = lerp(v[2], v[3], fx);
+	const __m256 a01 = lerp(v[4], v[5], fx);
+	const __m256 a11 = lerp(v[6], v[7], fx);
+	const __m256 b0 = lerp(a00, a10, fy);
+	const __m256 b1 = lerp(a01, a11, fy);
+	return lerp(b0, b1, fz);
+}
+
+/* The trilinear gradient of the lanes in m (kernel_avx512.c's
+ * gradient_linear16 on 8 lanes): idx the offset of corner 000 from b, ia
+ * the corners' voxel indices i, w the weights. */
+static AVX2 void gradient_linear8(const cb__frame *f, const uint8_t *b,
+				  __m256i idx, const __m256i ia[3],
+				  const __m256 w[3], __m256i m, __m256 g[3])
+{
+	const int py = (int)f->pitch_y, pz = (int)f->pitch_z;
+	const __m256i zero = _mm256_setzero_si256();
+	/* clamps: a lower neighbour where i >= 1, an upper where i < dims */
+	__m256i lower[3], upper[3];
+	for (int a = 0; a < 3; a++) {
+		lower[a] = _mm256_cmpgt_epi32(ia[a], zero);
+		upper[a] =
+		    _mm256_cmpgt_epi32(_mm256_set1_epi32(f->dims[a]), ia[a]);
+	}
+	__m256 v[8], gr[3][8];
+	for (int c = 0; c < 8; c += 2) {
+		const int row = (c >> 1 & 1) * py + (c >> 2) * pz;
+		const __m256i wd = gather8(b - 1 + row, idx, m);
+		const __m256 lo = byte8(wd, 0), c0 = byte8(wd, 1),
+			     c1 = byte8(wd, 2), hi = byte8(wd, 3);
+		v[c] = c0;
+		v[c + 1] = c1;
+		gr[0][c] = _mm256_sub_ps(
+		    c1,
+		    _mm256_blendv_ps(c0, lo, _mm256_castsi256_ps(lower[0])));
+		gr[0][c + 1] = _mm256_sub_ps(
+		    _mm256_blendv_ps(c1, hi, _mm256_castsi256_ps(upper[0])),
+		    c0);
+	}
+	for (int axis = 1; axis < 3; axis++) {
+		const int pitch = axis == 1 ? py : pz,
+			  other = axis == 1 ? pz : py;
+		const __m256i below = _mm256_sub_epi32(
+		    idx,
+		    _mm256_and_si256(lower[axis], _mm256_set1_epi32(pitch)));
+		const __m256i above = _mm256_add_epi32(
+		    idx, _mm256_blendv_epi8(_mm256_set1_epi32(pitch),
+					    _mm256_set1_epi32(2 * pitch),
+					    upper[axis]));
+		for (int o = 0; o < 2; o++) { /* the other axis's corner */
+			const __m256i wm = gather8(b + o * other, below, m);
+			const __m256i wp = gather8(b + o * other, above, m);
+			for (int ox = 0; ox < 2; ox++) {
+				const int c0 =
+				    axis == 1 ? ox + 4 * o : ox + 2 * o;
+				const int c1 = c0 + (axis == 1 ? 2 : 4);
+				gr[axis][c0] =
+				    _mm256_sub_ps(v[c1], byte8(wm, ox));
+				gr[axis][c1] =
+				    _mm256_sub_ps(byte8(wp, ox), v[c0]);
+			}
+		}
+	}
+	for (int a = 0; a < 3; a++)
+		g[a] = trilerp8(gr[a], w[0], w[1], w[2]);
+}
+
+/* The gradient of the voxels at offsets idx from the origin (nearest). */
+static AVX2 void gradient_nearest8(const cb__frame *f, __m256i idx, __m256i m,
+				   __m256 g[3])
+{
+	const __m256i wx = gather8(f->origin - 1, idx, m);
+	g[0] = _mm256_sub_ps(byte8(wx, 2), byte8(wx, 0));
+	const ptrdiff_t pitch[2] = {f->pitch_y, f->pitch_z};
+	for (int a = 0; a < 2; a++)
+		g[1 + a] = _mm256_sub_ps(
+		    byte8(gather8(f->origin + pitch[a], idx, m), 0),
+		    byte8(gather8(f->origin - pitch[a], idx, m), 0));
+}
+
+/* cb__shade of the lanes in m; the others keep e. */
+static AVX2 void shade8(const cb__frame *f, const __m256 g[3], __m256i m,
+			lanes8 *e)
+{
+	const __m256 wx = _mm256_mul_ps(g[0], _mm256_set1_ps(f->grad_scale[0]));
+	const __m256 wy = _mm256_mul_ps(g[1], _mm256_set1_ps(f->grad_scale[1]));
+	const __m256 wz = _mm256_mul_ps(g[2], _mm256_set1_ps(f->grad_scale[2]));
+	const __m256 len2 = _mm256_add_ps(
+	    _mm256_add_ps(_mm256_mul_ps(wx, wx), _mm256_mul_ps(wy, wy)),
+	    _mm256_mul_ps(wz, wz));
+	const __m256 one = _mm256_set1_ps(1.0f);
+	const __m256 lit =
+	    _mm256_and_ps(_mm256_castsi256_ps(m),
+			  _mm256_cmp_ps(len2, _mm256_setzero_ps(), _CMP_GT_OQ));
+	const __m256 len = _mm256_sqrt_ps(_mm256_blendv_ps(one, len2, lit));
+	const __m256 sign = _mm256_set1_ps(-0.0f);
+#define DOT(v)                                                                 \
+	_mm256_add_ps(                                                         \
+	    _mm256_add_ps(_mm256_mul_ps(wx, _mm256_set1_ps(f->v[0])),          \
+			  _mm256_mul_ps(wy, _mm256_set1_ps(f->v[1]))),         \
+	    _mm256_mul_ps(wz, _mm256_set1_ps(f->v[2])))
+	const __m256 nl =
+	    _mm256_div_ps(_mm256_andnot_ps(sign, DOT(light)), len);
+	const __m256 nh = _mm256_div_ps(_mm256_andnot_ps(sign, DOT(half)), len);
+#undef DOT
+	const __m256 ambient = _mm256_set1_ps(f->ambient);
+	const __m256 k = _mm256_blendv_ps(
+	    ambient,
+	    _mm256_add_ps(ambient,
+			  _mm256_mul_ps(_mm256_set1_ps(f->diffuse), nl)),
+	    lit);
+	/* cb__powi's products */
+	__m256 pw = one, base = nh;
+	for (int n = f->shininess;;) {
+		if (n & 1)
+			pw = _mm256_mul_ps(pw, base);
+		n >>= 1;
+		if (!n)
+			break;
+		base = _mm256_mul_ps(base, base);
+	}
+	const __m256 spec = _mm256_and_ps(
+	    lit, _mm256_mul_ps(_mm256_mul_ps(_mm256_set1_ps(f->specular), pw),
+			       _mm256_sub_ps(one, e->t)));
+	const __m256 mf = _mm256_castsi256_ps(m);
+	e->r = _mm256_blendv_ps(
+	    e->r, _mm256_add_ps(_mm256_mul_ps(e->r, k), spec), mf);
+	e->g = _mm256_blendv_ps(
+	    e->g, _mm256_add_ps(_mm256_mul_ps(e->g, k), spec), mf);
+	e->b = _mm256_blendv_ps(
+	    e->b, _mm256_add_ps(_mm256_mul_ps(e->b, k), spec), mf);
+}
+
+/* The active lanes with some opacity (only those are lit). */
+static AVX2 __m256i lit_lanes8(const lanes8 *e, __m256i active)
+{
+	return _mm256_and_si256(
+	    active, _mm256_castps_si256(
+			_mm256_cmp_ps(e->t, _mm256_set1_ps(1.0f), _CMP_LT_OQ)));
+}
+
 static AVX2 lanes8 classify8(const cb__frame *f, cb_interp interp,
 			     cb__mode mode, __m256 x, __m256 y, __m256 z,
 			     __m256i active)
@@ -157,6 +316,18 @@ static AVX2 lanes8 classify8(const cb__frame *f, cb_interp interp,
 			return value8(f, e, active);
 		e = _mm256_blendv_epi8(ident, e, active);
 		_mm256_store_si256((__m256i *)ent, e);
+		lanes8 s = load_entries(f->table, ent);
+		if (f->shade) {
+			const __m256i m = lit_lanes8(&s, active);
+			if (!_mm256_testz_si256(m, m)) {
+				const __m256i ia[3] = {ix, iy, iz};
+				const __m256 w[3] = {fx, fy, fz};
+				__m256 g[3];
+				gradient_linear8(f, b, idx, ia, w, m, g);
+				shade8(f, g, m, &s);
+			}
+		}
+		return s;
 	} else {
 		__m256i idx = _mm256_add_epi32(
 		    _mm256_cvttps_epi32(x),
@@ -176,8 +347,17 @@ static AVX2 lanes8 classify8(const cb__frame *f, cb_interp interp,
 		if (mode == CB__MODE_MAX || mode == CB__MODE_SUM)
 			return value8(
 			    f, _mm256_load_si256((const __m256i *)ent), active);
+		lanes8 s = load_entries(f->table, ent);
+		if (f->shade) {
+			const __m256i m = lit_lanes8(&s, active);
+			if (!_mm256_testz_si256(m, m)) {
+				__m256 g[3];
+				gradient_nearest8(f, idx, m, g);
+				shade8(f, g, m, &s);
+			}
+		}
+		return s;
 	}
-	return load_entries(f->table, ent);
 }
 
 /*

@@ -80,16 +80,10 @@ static void setup_shading(const cb_render_params *p, cb__frame *f)
  * an explicit vector loop is usable). */
 static cb_isa frame_isa(const cb_volume *vol, const cb_render_params *p)
 {
-	/* the AVX2 loop does not shade yet */
-	if (p->isa == CB_ISA_SCALAR || (shaded(p) && p->isa == CB_ISA_AVX2))
+	if (p->isa == CB_ISA_SCALAR)
 		return CB_ISA_SCALAR;
 	if (p->isa != CB_ISA_AUTO)
 		return p->isa;
-	if (shaded(p))
-		return cb__kernel_avx512_usable(relative_offsets(vol, p) ? NULL
-									 : vol)
-			   ? CB_ISA_AVX512
-			   : CB_ISA_SCALAR;
 	if (AUTO_PREFERS_AVX512 &&
 	    cb__kernel_avx512_usable(relative_offsets(vol, p) ? NULL : vol))
 		return CB_ISA_AVX512;

@@ -14,7 +14,7 @@
   const img = $('frame');
   const ui = {
     volume: $('volume'), tf: $('tf'), algo: $('algo'), interp: $('interp'),
-    blend: $('blend'), compositing: $('compositing'), skip: $('skip'), ortho: $('ortho'), orbit: $('orbit'),
+    blend: $('blend'), compositing: $('compositing'), skip: $('skip'), shade: $('shade'), ortho: $('ortho'), orbit: $('orbit'),
     reset: $('reset'), skipped: $('t-skipped'),
     error: $('error'), hint: $('hint'), mode: $('mode'),
     queue: $('t-queue'), render: $('t-render'), encode: $('t-encode'),
@@ -99,6 +99,7 @@
     p.set('skip', ui.skip.value);
     const crop = cropBox();
     if (crop) p.set('crop', crop);
+    if (ui.shade.checked) p.set('shade', '1');
     if (ui.ortho.checked) p.set('ortho', '1');
     const [w, h] = frameSize(kind === 'drag' ? 0.5 : 1);
     p.set('w', w);
@@ -130,6 +131,7 @@
     state.needFinal = kind !== 'final';
     const { url, w, h } = buildUrl(kind);
     const algo = ui.algo.value, skip = ui.skip.value, blend = ui.blend.value;
+    const shade = ui.shade.checked;
     const crop = cropBox();
     state.inFlight = true;
     const t0 = performance.now();
@@ -149,7 +151,7 @@
         if (resp.status >= 500 && !retryMs) retryMs = 1000;
       } else {
         hideError();
-        show(body, resp, { algo, skip, blend, crop, rtt, w, h, kind });
+        show(body, resp, { algo, skip, blend, shade, crop, rtt, w, h, kind });
       }
     } catch (e) {
       showError('cannot reach the server: ' + e.message);
@@ -237,7 +239,7 @@
       drawSpark();
     }
     window.cuboidViewer.last = { timing: st, rtt: f.rtt, fps, w: f.w, h: f.h,
-      kind: f.kind, algo: f.algo, bytes: blob.size, skip: f.skip, blend: f.blend, crop: f.crop,
+      kind: f.kind, algo: f.algo, bytes: blob.size, skip: f.skip, blend: f.blend, shade: f.shade, crop: f.crop,
       skippedShare: share };
   }
 
@@ -399,7 +401,7 @@
     request();
   });
 
-  for (const el of [ui.volume, ui.tf, ui.algo, ui.interp, ui.blend, ui.compositing, ui.skip, ui.ortho]) {
+  for (const el of [ui.volume, ui.tf, ui.algo, ui.interp, ui.blend, ui.compositing, ui.skip, ui.shade, ui.ortho]) {
     el.addEventListener('change', () => { showInfo(); request(); });
   }
   for (const el of ui.crop) el.addEventListener('input', request);

@@ -101,8 +101,12 @@ class Server:
 def cuboid_render(raw, az, el, frames, threads, size, out_png, ortho, blend):
     argv = [os.path.join(ROOT, "build", "cuboid-render"), "--volume", raw,
             "--az", repr(az), "--el", repr(el), "--size", size, "--tf", TF,
-            "--interp", "linear", "--blend", blend, "--threads", str(threads),
+            "--interp", "linear", "--threads", str(threads),
             "--repeat", str(frames), "-o", out_png]
+    # shaded: composite with VTK's lighting (cuboid's shading defaults are
+    # VTK's: ambient 0.1, diffuse 0.7, specular 0.2, power 10, headlight)
+    argv += ["--blend", "composite", "--shade", "1"] if blend == "shaded" \
+        else ["--blend", blend]
     if ortho:
         argv.append("--ortho")
     r = subprocess.run(argv, cwd=ROOT, capture_output=True, text=True)
@@ -179,8 +183,9 @@ def main():
     ap.add_argument("--views", default=os.path.join(HERE, "views.txt"))
     ap.add_argument("--image-view", default="obl1")
     ap.add_argument("--no-volpack-raw", action="store_true")
-    # VolPack composites only: a MIP run has VTK and cuboid alone
-    ap.add_argument("--blend", choices=("composite", "mip"),
+    # VolPack composites unshaded only: a MIP or shaded run has VTK and
+    # cuboid alone
+    ap.add_argument("--blend", choices=("composite", "mip", "shaded"),
                     default="composite")
     a = ap.parse_args()
     threads = [int(t) for t in a.threads.split(",")]

@@ -11,7 +11,8 @@
 # VOLUMES="shells ch2", VOLPACK_RAW=1 (0: skip vpRenderRawVolume),
 # IMAGE_VIEW=obl1 (the view whose images are kept), VIEWS=bench/peers/views.txt,
 # BLEND=composite (mip: VTK's maximum intensity blend against cuboid's
-# blend=mip; VolPack, which only composites, sits that one out),
+# blend=mip; shaded: VTK's ShadeOn against cuboid's shade=1, both with
+# VTK's default lighting; VolPack sits both out),
 # OUT=build/peers (volumes, images and results; the binaries stay in
 # build/peers).
 set -eu

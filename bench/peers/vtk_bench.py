@@ -6,11 +6,12 @@ Renders a headerless uint8 volume with VTK's vtkFixedPointVolumeRayCastMapper
 under `xvfb-run -a`.
 
     vtk_bench.py FILE.raw X Y Z [--spacing SX,SY,SZ] [--size WxH]
-                 [--blend composite|mip]
+                 [--blend composite|mip|shaded]
 
 Settings: sample distance 1 voxel (the smallest spacing), fixed (automatic
 sample-distance and image-sample-distance adjustment off), linear
-interpolation, no shading, the benchmark's transfer function (grey, colour
+interpolation, no shading (--blend shaded: ShadeOn, VTK's default
+coefficients and headlight), the benchmark's transfer function (grey, colour
 v/255; opacity 0 up to 40, then linear to 0.3 at 255); --blend mip is the
 mapper's maximum intensity blend (colour times opacity of the largest
 value, as cuboid's blend=mip shows it). Early ray
@@ -68,8 +69,8 @@ def main(argv):
         i = args.index("--blend")
         blend = args[i + 1]
         del args[i:i + 2]
-        if blend not in ("composite", "mip"):
-            sys.stderr.write("vtk_bench: --blend composite or mip\n")
+        if blend not in ("composite", "mip", "shaded"):
+            sys.stderr.write("vtk_bench: --blend composite, mip or shaded\n")
             return 2
     if len(args) != 4:
         sys.stderr.write(__doc__)
@@ -104,7 +105,16 @@ def main(argv):
     prop.SetColor(colour)
     prop.SetScalarOpacity(opacity)
     prop.SetInterpolationTypeToLinear()
-    prop.ShadeOff()
+    if blend == "shaded":
+        # VTK 9.1's defaults, set anyway: cuboid's shading takes the same
+        # (the renderer's automatic headlight, two-sided lighting on)
+        prop.ShadeOn()
+        prop.SetAmbient(0.1)
+        prop.SetDiffuse(0.7)
+        prop.SetSpecular(0.2)
+        prop.SetSpecularPower(10.0)
+    else:
+        prop.ShadeOff()
     # Opacity is given per unit distance of one (smallest) voxel.
     prop.SetScalarOpacityUnitDistance(min(spacing))
 

@@ -181,6 +181,21 @@ try {
     }
   }
 
+  // Shading: the checkbox asks for shade=1 and draws a picture of its
+  // own; unchecked gives the composite picture again.
+  for (const on of [true, false]) {
+    const n = (await viewer()).frames;
+    if (on) await page.check('#shade'); else await page.uncheck('#shade');
+    await waitFrames(n + 1, `v.last.shade === ${on} && v.last.kind === 'final'`);
+    const png = await pngOf();
+    if (on) {
+      check('shade draws its own picture', !seen.has(png), png);
+      seen.add(png);
+    } else {
+      check('shade off gives the composite picture again', png === composite, png);
+    }
+  }
+
   // Crop: the x slider down to half asks for a box in voxels and draws
   // a picture of its own; "all" asks for the whole volume again.
   {

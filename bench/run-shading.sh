@@ -1,0 +1,30 @@
+#!/bin/sh
+# Shading's cost and cuboid order against tiled order with it (issue 13's
+# targets; docs/BENCHMARKS.md, section 12): cuboid-bench over all 32
+# views, tiled and cuboid order interleaved per view, 1 and 2 threads,
+# 512x512, trilinear, unshaded then shaded, on the MRI ch2 (tf mri) and
+# the 512^3 Marschner-Lobb phantom (the defaults' grey TF); then
+# bench/shadecmp.py's table (shaded / unshaded per view) and
+# bench/cuboid-vs-tiled.py's of the shaded runs.
+#   bench/run-shading.sh [OUTDIR]     (default build/bench-shading)
+# Environment: FRAMES=3, VIEWS=all, CH2=volumes/ch2.nii.gz (skipped if
+# missing), ML=phantom:ml:512 (empty: skipped).
+set -eu
+OUT=${1:-build/bench-shading}
+FRAMES=${FRAMES:-3}
+VIEWS=${VIEWS:-all}
+CH2=${CH2:-volumes/ch2.nii.gz}
+ML=${ML-phantom:ml:512}
+mkdir -p "$OUT"
+[ -x build/cuboid-bench ] || make -j2 tools
+run() { # name volume tf
+	for shade in 0 1; do
+		flags="--views $VIEWS --frames $FRAMES --threads 1,2 --algos tiled,cuboid --size 512x512 --interp linear --tf $3 --shade $shade"
+		echo "== $1 shade=$shade: build/cuboid-bench --volume $2 $flags" >&2
+		build/cuboid-bench --volume "$2" $flags >"$OUT/$1-shade$shade.jsonl"
+	done
+}
+[ -f "$CH2" ] && run ch2 "$CH2" mri
+[ -n "$ML" ] && run ml512 "$ML" grey
+python3 bench/shadecmp.py "$OUT"
+python3 bench/cuboid-vs-tiled.py "$OUT"/*-shade1.jsonl
