@@ -290,8 +290,12 @@ typedef enum cb_blend {
 	CB_BLEND_COMPOSITE, /* emission and absorption (compositing) */
 	CB_BLEND_MIP,	    /* the largest value on the ray */
 	CB_BLEND_MINIP,	    /* the smallest */
-	CB_BLEND_AVERAGE    /* the mean of the ray's values (the colour
+	CB_BLEND_AVERAGE,   /* the mean of the ray's values (the colour
 			       between the table's entries either side) */
+	CB_BLEND_ISO	    /* the first crossing of the value iso, refined
+			       between samples: the TF's colour there, lit
+			       by the shading (docs/DESIGN.md, "Blend
+			       modes") */
 } cb_blend;
 
 /* Name <-> value ("pixel", "tiled", "cuboid"; "nearest", "linear"): the
@@ -392,7 +396,8 @@ typedef struct cb_render_params {
 	cb_interp interp;
 	cb_compositing compositing;
 	cb_blend blend;		   /* composite (default), or one value per
-				      ray: mip, minip, average */
+				      ray: mip, minip, average, iso */
+	double iso;		   /* blend=iso: the surface's value, 0..255 */
 	int crop[6];		   /* samples only in [crop[0], crop[1]) x
 				      [crop[2], crop[3]) x [crop[4], crop[5])
 				      (voxel coordinates, whole voxels;

@@ -40,6 +40,20 @@ shot ch2-shaded-clip --tf mri --interp linear --az 150 --el 30 \
 	--clip "0.6,-0.4,-1,120" --shade 1
 shot ch2-shaded-light --tf mri --interp linear --az 120 --el 10 --shade 1 \
 	--light -45,35 --specular 0.4
+# Isosurfaces: the scalp (value 60), and at 100 behind the clip plane
+shot ch2-iso --tf mri --interp linear --az 120 --el 10 --blend iso --iso 60
+shot ch2-iso-clip --tf mri --interp linear --az 150 --el 30 --blend iso \
+	--iso 100 --clip "0.6,-0.4,-1,120"
+
+# VTK's shaded picture beside ours, as the shaded peers run last kept it
+# (BLEND=shaded OUT=build/peers-shaded bench/peers/run.sh: cuboid left,
+# VTK right; the grey TF of the peers, view obl1)
+if [ -s build/peers-shaded/ch2-obl1-montage.png ]; then
+	cp build/peers-shaded/ch2-obl1-montage.png "$out/vtk-shaded-ch2.png"
+	echo "build/peers-shaded/ch2-obl1-montage.png -> $out/vtk-shaded-ch2.png"
+else
+	echo "make-gallery: no shaded peers montage (BLEND=shaded OUT=build/peers-shaded bench/peers/run.sh)" >&2
+fi
 
 # The viewer as its browser test last saw it (make test writes it).
 if [ -s build/e2e/viewer.png ]; then

@@ -57,7 +57,10 @@ typedef enum cb__mode {
 	CB__MODE_BTF, /* composite, far end first */
 	CB__MODE_FTB, /* composite, eye first, early termination */
 	CB__MODE_MAX, /* largest e.r, eye first; stops at f->stop_at */
-	CB__MODE_SUM  /* sum of e.r, eye first */
+	CB__MODE_SUM, /* sum of e.r, eye first */
+	CB__MODE_ISO  /* the first sample at or above f->iso, eye first:
+			 the lit colour of the refined crossing (the
+			 scalar loop only) */
 } cb__mode;
 
 typedef struct cb__frame {
@@ -111,8 +114,10 @@ typedef struct cb__frame {
 	 * 0 + i, MinIP entries - 1 - i): what table[i].r holds, which the
 	 * vector loops compute rather than load */
 	int value_base, value_step;
-	float stop_at; /* max mode: a ray stops once c[0] >= this, the
-			  largest value entry the volume can give */
+	float stop_at;	  /* max mode: a ray stops once c[0] >= this, the
+			     largest value entry the volume can give */
+	float iso;	  /* iso mode: the surface's value */
+	float iso_rgb[3]; /* and the TF's colour there (full opacity) */
 	/* Gradient shading of composited samples (cb__shade): off, or the
 	 * light l and half vector h (unit, world), the voxel gradient's
 	 * scale to world units per axis (1 / spacing) and the
@@ -173,8 +178,8 @@ static inline const cb__rgbt *cb__classify_nearest(const cb__frame *f, float x,
 
 /* Trilinear sampling between voxel centres (voxel i's centre is at i+0.5),
  * then classification of the interpolated value. Reads the border. */
-static inline const cb__rgbt *cb__classify_linear(const cb__frame *f, float x,
-						  float y, float z)
+static inline float cb__value_linear(const cb__frame *f, float x, float y,
+				     float z)
 {
 	/* Shift by +1 into border-inclusive coordinates so that truncation
 	 * is floor (the coordinate is >= 0.5 there). */
@@ -194,7 +199,14 @@ static inline const cb__rgbt *cb__classify_linear(const cb__frame *f, float x,
 	float a11 = v011 + fx * (v111 - v011);
 	float b0 = a00 + fy * (a10 - a00);
 	float b1 = a01 + fy * (a11 - a01);
-	float v = b0 + fz * (b1 - b0);
+	return b0 + fz * (b1 - b0);
+}
+
+/* The interpolated value's table entry (quarter values, rounded). */
+static inline const cb__rgbt *cb__classify_linear(const cb__frame *f, float x,
+						  float y, float z)
+{
+	const float v = cb__value_linear(f, x, y, z);
 	return &f->table[(int)(v * CB__LINEAR_TABLE_SCALE + 0.5f)];
 }
 
@@ -325,6 +337,58 @@ static inline cb__rgbt cb__shade(const cb__frame *f, const float g[3],
 	return s;
 }
 
+/* The value a sample at (x, y, z) sees: its voxel's, or trilinear. */
+static inline float cb__value(const cb__frame *f, cb_interp interp, float x,
+			      float y, float z)
+{
+	if (interp == CB_INTERP_LINEAR)
+		return cb__value_linear(f, x, y, z);
+	return (float)
+	    f->origin[(ptrdiff_t)(int)x + (ptrdiff_t)(int)y * f->pitch_y +
+		      (ptrdiff_t)(int)z * f->pitch_z];
+}
+
+/*
+ * Iso mode, sample n at (x, y, z) of value v: if v >= f->iso, the ray's
+ * surface is here. The crossing is refined between this sample and the
+ * one before (v' < iso): q = p' + t (p - p'), t = (iso - v') / (v - v'),
+ * unless this is the ray's first sample (c[1], set with its interval),
+ * where the surface is the sample itself; c gets the TF's colour at iso
+ * lit with the gradient at q (cb__shade at full opacity). Returns
+ * nonzero at the surface (the ray is done).
+ */
+static inline int cb__iso_step(const cb__frame *f, cb_interp interp,
+			       const float p0[3], const float r[3], int32_t n,
+			       float x, float y, float z, float v, float c[4])
+{
+	if (!(v >= f->iso))
+		return 0;
+	float q[3] = {x, y, z};
+	if (n != (int32_t)c[1]) {
+		const float px = cb__pos(p0[0], r[0], n - 1);
+		const float py = cb__pos(p0[1], r[1], n - 1);
+		const float pz = cb__pos(p0[2], r[2], n - 1);
+		const float vp = cb__value(f, interp, px, py, pz);
+		const float t = (f->iso - vp) / (v - vp);
+		q[0] = px + t * (x - px);
+		q[1] = py + t * (y - py);
+		q[2] = pz + t * (z - pz);
+	}
+	float g[3];
+	if (interp == CB_INTERP_LINEAR)
+		cb__gradient_linear(f, q[0], q[1], q[2], g);
+	else
+		cb__gradient_nearest(f, q[0], q[1], q[2], g);
+	const cb__rgbt surface = {f->iso_rgb[0], f->iso_rgb[1], f->iso_rgb[2],
+				  0.0f};
+	const cb__rgbt lit = cb__shade(f, g, &surface);
+	c[0] = lit.r;
+	c[1] = lit.g;
+	c[2] = lit.b;
+	c[3] = 0.0f; /* found (cb__resolve) */
+	return 1;
+}
+
 /* Composites sample n of ray state (p0, r) into colour c (c[3]: the
  * transmittance, front to back). Returns nonzero if the ray terminates. */
 static inline __attribute__((always_inline)) int
@@ -334,6 +398,9 @@ cb__composite(const cb__frame *f, cb_interp interp, const float p0[3],
 	float x = cb__pos(p0[0], r[0], n);
 	float y = cb__pos(p0[1], r[1], n);
 	float z = cb__pos(p0[2], r[2], n);
+	if (f->mode == CB__MODE_ISO)
+		return cb__iso_step(f, interp, p0, r, n, x, y, z,
+				    cb__value(f, interp, x, y, z), c);
 	const cb__rgbt *s = interp == CB_INTERP_LINEAR
 				? cb__classify_linear(f, x, y, z)
 				: cb__classify_nearest(f, x, y, z);
@@ -415,6 +482,15 @@ static inline void cb__resolve(const cb__frame *f, const float c[4],
 {
 	if (f->blend == CB_BLEND_COMPOSITE) {
 		rgb[0] = c[0], rgb[1] = c[1], rgb[2] = c[2];
+		return;
+	}
+	if (f->blend == CB_BLEND_ISO) {
+		/* a surface's colour (cb__iso_step), or black: c[1] holds
+		 * the first sample's index until the surface is found */
+		const int found = c[3] == 0.0f;
+		rgb[0] = found ? c[0] : 0.0f;
+		rgb[1] = found ? c[1] : 0.0f;
+		rgb[2] = found ? c[2] : 0.0f;
 		return;
 	}
 	rgb[0] = rgb[1] = rgb[2] = 0.0f;

@@ -55,6 +55,7 @@ static const cb_param_value BLEND_VALUES[] = {
     {"mip", CB_BLEND_MIP, 0},
     {"minip", CB_BLEND_MINIP, 0},
     {"average", CB_BLEND_AVERAGE, 0},
+    {"iso", CB_BLEND_ISO, 0},
     {NULL, 0, 0}};
 /* 0 and 1: how /render spelled skip before it had words (the viewer
  * still sends them). */
@@ -179,7 +180,17 @@ static const cb_param PARAMS[] = {
      .def = "composite",
      .arg = "B",
      .help = "composite (emission-absorption), or the TF's colour of the "
-	     "ray's largest (mip), smallest (minip) or mean value (average)"},
+	     "ray's largest (mip), smallest (minip) or mean value (average), "
+	     "or of its first crossing of the value iso, lit (iso)"},
+    {.name = "iso",
+     .kind = CB_PARAM_NUMBER,
+     .offset = FIELD(iso),
+     .min = 0,
+     .max = 255,
+     .def = "128",
+     .arg = "V",
+     .help = "blend=iso: the surface's value (the volume's 8-bit "
+	     "values)"},
     {.name = "crop",
      .kind = CB_PARAM_BOX,
      .offset = FIELD(crop),

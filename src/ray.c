@@ -310,7 +310,7 @@ static void interval_of(const cb__frame *f, const ray_line *l, cb__ray *ray)
 	ray->n = lo;
 	ray->n_end = end;
 	if (f->blend != CB_BLEND_COMPOSITE) /* cb__resolve's sample count */
-		ray->c[1] = (float)(end - lo);
+		ray->c[1] = (float)(f->blend == CB_BLEND_ISO ? lo : end - lo);
 }
 
 void cb__ray_setup(const cb__frame *f, int px, int py, cb__ray *ray)
@@ -466,7 +466,9 @@ put_lanes(const cb__frame *f, const row_lines *rl, int j, unsigned valid,
 				dst->n_end = lr->end[k];
 				if (f->blend != CB_BLEND_COMPOSITE)
 					dst->c[1] =
-					    (float)(dst->n_end - dst->n);
+					    (float)(f->blend == CB_BLEND_ISO
+							? dst->n
+							: dst->n_end - dst->n);
 			}
 		}
 		if (out->rs)
@@ -885,10 +887,14 @@ intervals_avx512(const cb__frame *f, const row_lines *rl, int j, __mmask8 valid,
 			_mm256_mask_storeu_ps(rs->c[a] + b, ok, zf);
 		}
 		_mm256_mask_storeu_ps(rs->c[3] + b, ok, _mm256_set1_ps(1.0f));
-		if (f->blend != CB_BLEND_COMPOSITE) /* cb__resolve's count */
+		if (f->blend != CB_BLEND_COMPOSITE) /* cb__resolve's count,
+							 iso's first sample */
 			_mm256_mask_storeu_ps(
 			    rs->c[1] + b, ok & hit,
-			    _mm256_cvtepi32_ps(_mm256_sub_epi32(end, lo)));
+			    _mm256_cvtepi32_ps(
+				f->blend == CB_BLEND_ISO
+				    ? lo
+				    : _mm256_sub_epi32(end, lo)));
 		_mm256_mask_storeu_epi32(rs->n + b, ok,
 					 _mm256_maskz_mov_epi32(hit, lo));
 		_mm256_mask_storeu_epi32(rs->n_end + b, ok,

@@ -40,10 +40,12 @@ static int relative_offsets(const cb_volume *vol, const cb_render_params *p)
 	       (p->offset_window > 0 || !cb__kernel_offsets_fit(vol));
 }
 
-/* Whether p's frames are shaded (only composite frames are). */
+/* Whether p's frames are shaded (composite frames with shade=1; iso's
+ * surfaces always are). */
 static int shaded(const cb_render_params *p)
 {
-	return p->shading.on && p->blend == CB_BLEND_COMPOSITE;
+	return (p->shading.on && p->blend == CB_BLEND_COMPOSITE) ||
+	       p->blend == CB_BLEND_ISO;
 }
 
 /* The light and half vectors of a shaded frame, in world units, from the
@@ -80,7 +82,8 @@ static void setup_shading(const cb_render_params *p, cb__frame *f)
  * an explicit vector loop is usable). */
 static cb_isa frame_isa(const cb_volume *vol, const cb_render_params *p)
 {
-	if (p->isa == CB_ISA_SCALAR)
+	/* iso: the scalar loop only, so far */
+	if (p->isa == CB_ISA_SCALAR || p->blend == CB_BLEND_ISO)
 		return CB_ISA_SCALAR;
 	if (p->isa != CB_ISA_AUTO)
 		return p->isa;
@@ -267,6 +270,32 @@ static float build_blend_tables(const cb_tf *tf, cb_interp interp,
 	return (float)(minip ? size - 1 - top : top);
 }
 
+/* Iso mode: the loop reads values, not entries; the table only tells
+ * empty-space skipping which values cannot be the surface (t = 1 below
+ * iso: a brick whose values all lie there holds no crossing). And the
+ * surface's colour: the TF's at iso, at full opacity. */
+static void build_iso_table(const cb_tf *tf, cb_interp interp, double iso,
+			    cb__frame *f, cb__rgbt *table)
+{
+	const int size =
+	    interp == CB_INTERP_LINEAR ? CB__LINEAR_TABLE_SIZE : 256;
+	const float scale =
+	    interp == CB_INTERP_LINEAR ? CB__LINEAR_TABLE_SCALE : 1.0f;
+	f->iso = (float)iso;
+	for (int i = 0; i < size; i++) {
+		table[i].r = table[i].g = table[i].b = 0.0f;
+		/* an index's values: within half a step of i / scale */
+		table[i].t = ((float)i + 0.5f) / scale < f->iso ? 1.0f : 0.0f;
+	}
+	identity_entries(table, size);
+	float rgba[4];
+	cb_tf_eval(tf, f->iso, rgba);
+	for (int k = 0; k < 3; k++)
+		f->iso_rgb[k] = rgba[k] < 0.0f	 ? 0.0f
+				: rgba[k] > 1.0f ? 1.0f
+						 : rgba[k];
+}
+
 /* Max mode (MIP, MinIP): per brick, the largest value entry a sample in
  * it can give (its value range, with the halo for trilinear; MinIP's
  * entries reversed), and two entries of slack (frame.h). */
@@ -344,7 +373,9 @@ int cb_render(const cb_volume *vol, const cb_render_params *params,
 	f.blend = params->blend;
 	f.entries =
 	    params->interp == CB_INTERP_LINEAR ? CB__LINEAR_TABLE_SIZE : 256;
-	if (f.blend == CB_BLEND_MIP || f.blend == CB_BLEND_MINIP)
+	if (f.blend == CB_BLEND_ISO)
+		f.mode = CB__MODE_ISO;
+	else if (f.blend == CB_BLEND_MIP || f.blend == CB_BLEND_MINIP)
 		f.mode = CB__MODE_MAX;
 	else if (f.blend == CB_BLEND_AVERAGE)
 		f.mode = CB__MODE_SUM;
@@ -358,6 +389,8 @@ int cb_render(const cb_volume *vol, const cb_render_params *params,
 				    "out of memory for the colour table");
 	if (f.blend == CB_BLEND_COMPOSITE) {
 		build_table(tf, params->interp, params->sample_distance, table);
+	} else if (f.blend == CB_BLEND_ISO) {
+		build_iso_table(tf, params->interp, params->iso, &f, table);
 	} else {
 		float(*colour)[3] =
 		    (float(*)[3])(void *)(table + CB__TABLE_ENTRIES);

@@ -35,6 +35,12 @@
  *            view = -fwd; h = (l + view) / |l + view|. A sample of
  *            colour a' rgb becomes a' rgb (ka + kd |n.l|) + ks |n.h|^s
  *            a' (a zero gradient: a' rgb ka).
+ *   iso      the first sample (from the eye) whose value v >= iso; the
+ *            surface is at the exact crossing on the line between it and
+ *            the sample before, q = p' + (iso - v') / (v - v') (p - p')
+ *            (at the sample itself if it is the ray's first), coloured
+ *            by the TF's colour at iso, opaque, and lit as above with
+ *            the gradient at q; no crossing: black.
  *   bytes    clamp to 0..1, round(255 c) half up.
  */
 #include "reference.h"
@@ -132,6 +138,13 @@ void ref_frame_init(ref_frame *f, const cb_volume *vol,
 	f->step = p->sample_distance * min_spacing;
 
 	f->shade = p->shading.on && p->blend == CB_BLEND_COMPOSITE;
+	f->iso = p->iso;
+	if (p->blend == CB_BLEND_ISO) {
+		double rgba[4];
+		ref_tf_eval(p->tf, p->iso, rgba);
+		for (int k = 0; k < 3; k++)
+			f->iso_rgb[k] = fmin(1.0, fmax(0.0, rgba[k]));
+	}
 	const double laz = p->shading.light_az * deg;
 	const double lel = p->shading.light_el * deg;
 	double hn = 0.0;
@@ -411,6 +424,123 @@ static int inside(const ref_frame *f, const double q[3])
 	return 1;
 }
 
+/* Sample k of the ray (o, dir) in voxel coordinates (q), whether it is
+ * inside the sampled region, and whether float may decide otherwise;
+ * returns whether either holds (the sample matters). */
+static int sample_at(const ref_frame *f, const double o[3], const double dir[3],
+		     long k, const double eye_q[3], double q[3], int *in,
+		     int *doubt)
+{
+	for (int a = 0; a < 3; a++)
+		q[a] =
+		    (o[a] + (double)k * f->step * dir[a]) / f->vol->spacing[a];
+	*in = inside(f, q);
+	*doubt = sample_doubt(f, q, eye_q, dir);
+	return *in || *doubt;
+}
+
+/* Whether q lies within REF_POS_EPS of a voxel face (nearest sampling
+ * may then read either voxel). */
+static int near_voxel_face(const double q[3])
+{
+	for (int a = 0; a < 3; a++) {
+		const double fr = q[a] - floor(q[a]);
+		if (fr < REF_POS_EPS || fr > 1.0 - REF_POS_EPS)
+			return 1;
+	}
+	return 0;
+}
+
+/* The lit colour of the iso surface at q (rgb), and how far it moves when
+ * q moves by eps along each axis in turn, summed over the axes. */
+static double iso_colour(const ref_frame *f, const double q[3], double eps,
+			 double rgb[3])
+{
+	double s[4] = {f->iso_rgb[0], f->iso_rgb[1], f->iso_rgb[2], 0.0}, g[3];
+	sample_gradient(f, q, g);
+	shade_sample(f, g, s);
+	double doubt = 0.0;
+	for (int a = 0; a < 3; a++) {
+		double worst = 0.0;
+		for (int side = -1; side <= 1; side += 2) {
+			double p[3] = {q[0], q[1], q[2]};
+			double t[4] = {f->iso_rgb[0], f->iso_rgb[1],
+				       f->iso_rgb[2], 0.0};
+			p[a] += side * eps;
+			sample_gradient(f, p, g);
+			shade_sample(f, g, t);
+			for (int ch = 0; ch < 3; ch++)
+				worst = fmax(worst, fabs(t[ch] - s[ch]));
+		}
+		doubt += worst;
+	}
+	for (int ch = 0; ch < 3; ch++)
+		rgb[ch] = s[ch];
+	return doubt;
+}
+
+/* The iso ray of origin o, direction dir, samples k_lo..k_hi (iso's
+ * definition above). Ambiguous where float may take another sample for
+ * the crossing: a doubtful sample up to it (at the box's faces), a value
+ * within 0.01 of iso there (float's values differ from the exact ones by
+ * about 1e-3 at most), a nearest sample within REF_POS_EPS of a voxel
+ * face, or a lit colour that moves by more than REF_SHADE_EPS when the
+ * crossing moves by its float error. */
+static void iso_trace(const ref_frame *f, const double o[3],
+		      const double dir[3], long k_lo, long k_hi,
+		      const double eye_q[3], ref_pixel *out)
+{
+	const cb_volume *v = f->vol;
+	double prev_q[3] = {0, 0, 0}, prev_v = 0.0;
+	int have_prev = 0, done = 0;
+	double step_vox = 0.0; /* the step's length in voxels */
+	for (int a = 0; a < 3; a++)
+		step_vox =
+		    fmax(step_vox, fabs(f->step * dir[a] / v->spacing[a]));
+	for (long k = k_lo; k <= k_hi; k++) {
+		double q[3];
+		int in, doubt;
+		if (!sample_at(f, o, dir, k, eye_q, q, &in, &doubt))
+			continue;
+		const double value = sample_value(f, q);
+		if (doubt) {
+			/* float may take it or not, which may move the
+			 * crossing or its refinement */
+			out->samples_doubtful++;
+			if (!done)
+				out->ambiguous = 1;
+		}
+		if (!in)
+			continue;
+		out->samples++;
+		if (done)
+			continue;
+		const int near =
+		    f->interp == CB_INTERP_NEAREST && near_voxel_face(q);
+		if (fabs(value - f->iso) < 0.01 || (near && value < f->iso))
+			out->ambiguous = 1;
+		if (value < f->iso) {
+			memcpy(prev_q, q, sizeof q);
+			prev_v = value;
+			have_prev = 1;
+			continue;
+		}
+		done = 1;
+		if (near)
+			out->ambiguous = 1;
+		double at[3] = {q[0], q[1], q[2]}, eps = REF_POS_EPS;
+		if (have_prev) {
+			const double t = (f->iso - prev_v) / (value - prev_v);
+			for (int a = 0; a < 3; a++)
+				at[a] = prev_q[a] + t * (q[a] - prev_q[a]);
+			/* float's values move t by about 2e-3 / (v - v') */
+			eps += fmin(1.0, 2e-3 / (value - prev_v)) * step_vox;
+		}
+		if (iso_colour(f, at, eps, out->rgb) > REF_SHADE_EPS)
+			out->ambiguous = 1;
+	}
+}
+
 void ref_trace(const ref_frame *f, int px, int py, ref_pixel *out)
 {
 	memset(out, 0, sizeof *out);
@@ -460,6 +590,10 @@ void ref_trace(const ref_frame *f, int px, int py, ref_pixel *out)
 	for (int a = 0; a < 3; a++)
 		eye_q[a] = f->eye[a] / v->spacing[a];
 
+	if (f->blend == CB_BLEND_ISO) {
+		iso_trace(f, o, dir, k_lo, k_hi, eye_q, out);
+		return;
+	}
 	/* Back to front from the far end, front to back from the eye. */
 	const int ftb = f->front_to_back;
 	double c[3] = {0.0, 0.0, 0.0}, T = 1.0;
@@ -479,12 +613,8 @@ void ref_trace(const ref_frame *f, int px, int py, ref_pixel *out)
 	for (long i = 0; i <= k_hi - k_lo; i++) {
 		const long k = ftb ? k_lo + i : k_hi - i;
 		double q[3];
-		for (int a = 0; a < 3; a++)
-			q[a] = (o[a] + (double)k * f->step * dir[a]) /
-			       v->spacing[a];
-		const int in = inside(f, q);
-		const int doubt = sample_doubt(f, q, eye_q, dir);
-		if (!in && !doubt)
+		int in, doubt;
+		if (!sample_at(f, o, dir, k, eye_q, q, &in, &doubt))
 			continue;
 		double s[4];
 		const double value = sample_value(f, q);

@@ -82,6 +82,7 @@ typedef struct ref_frame {
 	/* shading (composite frames with p->shading.on): the light and the
 	 * half vector (unit, world), the coefficients */
 	int shade;
+	double iso, iso_rgb[3]; /* blend=iso: the value, the TF's colour */
 	double light[3], half[3];
 	double ambient, diffuse, specular;
 	int shininess;

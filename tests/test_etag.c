@@ -69,6 +69,8 @@ static const row rows[] = {
      "termination=0.990"},
     {"blend", "blend=composite", "blend=mip", PICTURE, NULL},
     {"mip", "mip=0", "mip=1", PICTURE, NULL},
+    {"iso", "blend=iso&iso=100", "blend=iso&iso=140", PICTURE,
+     "blend=iso&iso=100.0"},
     {"shade", "shade=0", "shade=1", PICTURE, NULL},
     /* the shading rows with shade=1 (without it they change the tag
      * only); a light off the view, so that its azimuth and elevation

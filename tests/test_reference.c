@@ -175,9 +175,10 @@ typedef struct grid_case {
 	cb_interp interp;
 	cb_compositing compositing;
 	cb_blend blend;
-	int cut;   /* bit 0: a crop, bit 1: two clip planes */
-	int shade; /* 1: shaded with the defaults; 2: with a light off the
-		      view and other coefficients */
+	int cut;    /* bit 0: a crop, bit 1: two clip planes */
+	int shade;  /* 1: shaded with the defaults; 2: with a light off the
+		       view and other coefficients */
+	double iso; /* blend=iso's value */
 } grid_case;
 
 static const double views[][2] = {
@@ -300,6 +301,31 @@ static int make_grid(grid_case *out, int max)
 					m ? CB_BLEND_MIP : CB_BLEND_COMPOSITE,
 				    .cut = cut};
 			}
+	/* Isosurfaces: both projections and interpolations, two steps, a
+	 * low and a high value (the shell and the blobs), either volume,
+	 * the headlight or the light off the view. */
+	for (int ortho = 0; ortho < 2; ortho++)
+		for (int interp = 0; interp < 2; interp++)
+			for (int s = 1; s < 3; s++)
+				for (int level = 0; level < 2; level++) {
+					const int i = n;
+					assert_true(n < max);
+					out[n++] = (grid_case){
+					    .vol = (i ^ (i >> 2)) & 1,
+					    .tf = i & 1,
+					    .az = views[i % NVIEWS][0],
+					    .el = views[i % NVIEWS][1],
+					    .dist = 0,
+					    .fov = 30,
+					    .step = steps[s],
+					    .termination = 1.0,
+					    .ortho = ortho,
+					    .interp = (cb_interp)interp,
+					    .compositing = CB_FRONT_TO_BACK,
+					    .blend = CB_BLEND_ISO,
+					    .iso = level ? 200.5 : 96,
+					    .shade = (i >> 1) & 1 ? 2 : 0};
+				}
 	/* Shading: both projections, interpolations and orders, two steps,
 	 * the headlight and defaults or a light off the view with other
 	 * coefficients, on either volume (the anisotropic one turns the
@@ -358,6 +384,7 @@ static void case_params(const fixture *fx, const grid_case *c,
 	p->termination =
 	    c->compositing == CB_FRONT_TO_BACK ? c->termination : 1.0;
 	p->shading.on = c->shade != 0;
+	p->iso = c->iso;
 	if (c->shade == 2) {
 		p->shading.light_az = 40;
 		p->shading.light_el = -25;
@@ -372,11 +399,11 @@ static void describe(const grid_case *c, char *buf, size_t n)
 {
 	snprintf(buf, n,
 		 "vol %d tf %d az %g el %g dist %g fov %g step %g %s %s %s "
-		 "%s term %g cut %d shade %d",
+		 "%s term %g cut %d shade %d iso %g",
 		 c->vol, c->tf, c->az, c->el, c->dist, c->fov, c->step,
 		 c->ortho ? "ortho" : "persp", cb_interp_name(c->interp),
 		 cb_blend_name(c->blend), cb_compositing_name(c->compositing),
-		 c->termination, c->cut, c->shade);
+		 c->termination, c->cut, c->shade, c->iso);
 }
 
 /* One grid image: the three traversals byte for byte, then the scalar
@@ -451,18 +478,18 @@ static void check_case(const fixture *fx, const grid_case *c, ref_diff *mode)
 static void test_reference_grid(void **state)
 {
 	fixture *fx = *state;
-	grid_case grid[160];
-	const int n = make_grid(grid, 160);
+	grid_case grid[192];
+	const int n = make_grid(grid, 192);
 	/* Per interpolation and mode: composite in each order, then the
 	 * other blend modes, then shaded composite. */
-	enum { NMODES = 3 + CB_BLEND_AVERAGE };
+	enum { NMODES = 3 + CB_BLEND_ISO };
 	ref_diff mode[2][NMODES];
 	memset(mode, 0, sizeof mode);
 	for (int i = 0; i < n; i++) {
-		const int m = grid[i].shade ? NMODES - 1
-			      : grid[i].blend == CB_BLEND_COMPOSITE
-				  ? (int)grid[i].compositing
-				  : 1 + (int)grid[i].blend;
+		const int m = grid[i].blend != CB_BLEND_COMPOSITE
+				  ? 1 + (int)grid[i].blend
+			      : grid[i].shade ? NMODES - 1
+					      : (int)grid[i].compositing;
 		check_case(fx, &grid[i], &mode[grid[i].interp][m]);
 	}
 	for (int interp = 0; interp < 2; interp++)
@@ -486,8 +513,9 @@ static void test_reference_grid(void **state)
 			    cb_interp_name((cb_interp)interp), name, d->max_abs,
 			    mean[0], mean[1], mean[2], d->differ, d->channels,
 			    d->ambiguous, d->hits);
-			/* the blend modes have 4 frames each, not 16+ */
-			assert_true(d->channels > (comp < 2 ? 10000 : 3000));
+			/* the blend modes have 4 frames each, not 16+ (iso:
+			 * 8, with many rays that find no surface) */
+			assert_true(d->channels > (comp < 2 ? 10000 : 2000));
 			for (int ch = 0; ch < 3; ch++)
 				if (fabs(mean[ch]) > tol)
 					fail_msg(

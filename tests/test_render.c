@@ -198,6 +198,13 @@ static int count_nonblack(const uint8_t *rgb, size_t pixels)
 	return n;
 }
 
+/* The loop a frame asking for p->isa (not auto) runs: that one, but
+ * iso frames run the scalar loop (render.c, frame_isa). */
+static cb_isa loop_run(const cb_render_params *p)
+{
+	return p->blend == CB_BLEND_ISO ? CB_ISA_SCALAR : p->isa;
+}
+
 /* One cuboid-order image of the sweep (k: which of three, 2 = the scalar
  * loop) against the scalar pixel-order reference. */
 static void check_cuboid(const cb_volume *v, cb_render_params *p,
@@ -237,7 +244,7 @@ static void check_cuboid(const cb_volume *v, cb_render_params *p,
 			 name, c[0], c[1], c[2], vw->az, vw->el, vw->dist,
 			 (int)p->interp, cb_blend_name(p->blend), variant);
 	if (p->isa != CB_ISA_AUTO)
-		assert_int_equal(st.isa, p->isa);
+		assert_int_equal(st.isa, loop_run(p));
 	assert_int_equal(st.samples, ref_st->samples);
 	assert_int_equal(st.rays, ref_st->rays);
 	/* Skipping (include/cuboid.h, cb_render_stats): on exactly when
@@ -291,13 +298,14 @@ static void check_view(const fixture *fx, const cb_volume *v, const view *vw,
 	static const double terminations[] = {0.99, 1.0, 0.5, 0.9};
 	p.compositing = (variant / 3) % 2 ? CB_BACK_TO_FRONT : CB_FRONT_TO_BACK;
 	p.termination = terminations[(variant / 2) % 4];
-	/* Every blend mode, composite in four views of seven (7 is prime to
+	/* Every blend mode, composite in three views of seven (7 is prime to
 	 * the other periods, so each mode meets each of their values). */
 	static const cb_blend blends[7] = {CB_BLEND_COMPOSITE, CB_BLEND_MIP,
 					   CB_BLEND_COMPOSITE, CB_BLEND_MINIP,
 					   CB_BLEND_COMPOSITE, CB_BLEND_AVERAGE,
-					   CB_BLEND_COMPOSITE};
+					   CB_BLEND_ISO};
 	p.blend = blends[variant % 7];
+	p.iso = variant % 2 ? 90 : 150.25;
 	/* Shading in one view of four (composite frames only are lit); a
 	 * light off the view and a high power in every other one. */
 	p.shading.on = variant % 4 == 1;
@@ -379,7 +387,7 @@ static void check_view(const fixture *fx, const cb_volume *v, const view *vw,
 					 name, vw->az, vw->el, vw->dist, interp,
 					 variant);
 			if (isa != CB_ISA_AUTO)
-				assert_int_equal(skip_st.isa, isa);
+				assert_int_equal(skip_st.isa, loop_run(&p));
 			free(img);
 			assert_int_equal(skip_st.samples, ref_st.samples);
 			assert_true(skip_st.samples_skipped <= skip_st.samples);

@@ -14,7 +14,7 @@
   const img = $('frame');
   const ui = {
     volume: $('volume'), tf: $('tf'), algo: $('algo'), interp: $('interp'),
-    blend: $('blend'), compositing: $('compositing'), skip: $('skip'), shade: $('shade'), ortho: $('ortho'), orbit: $('orbit'),
+    blend: $('blend'), compositing: $('compositing'), skip: $('skip'), shade: $('shade'), iso: $('iso'), ortho: $('ortho'), orbit: $('orbit'),
     reset: $('reset'), skipped: $('t-skipped'),
     error: $('error'), hint: $('hint'), mode: $('mode'),
     queue: $('t-queue'), render: $('t-render'), encode: $('t-encode'),
@@ -95,6 +95,7 @@
     p.set('algo', ui.algo.value);
     p.set('interp', ui.interp.value);
     p.set('blend', ui.blend.value);
+    if (ui.blend.value === 'iso') p.set('iso', ui.iso.value);
     p.set('compositing', ui.compositing.value);
     p.set('skip', ui.skip.value);
     const crop = cropBox();
@@ -132,6 +133,7 @@
     const { url, w, h } = buildUrl(kind);
     const algo = ui.algo.value, skip = ui.skip.value, blend = ui.blend.value;
     const shade = ui.shade.checked;
+    const iso = blend === 'iso' ? Number(ui.iso.value) : null;
     const crop = cropBox();
     state.inFlight = true;
     const t0 = performance.now();
@@ -151,7 +153,7 @@
         if (resp.status >= 500 && !retryMs) retryMs = 1000;
       } else {
         hideError();
-        show(body, resp, { algo, skip, blend, shade, crop, rtt, w, h, kind });
+        show(body, resp, { algo, skip, blend, shade, iso, crop, rtt, w, h, kind });
       }
     } catch (e) {
       showError('cannot reach the server: ' + e.message);
@@ -239,7 +241,7 @@
       drawSpark();
     }
     window.cuboidViewer.last = { timing: st, rtt: f.rtt, fps, w: f.w, h: f.h,
-      kind: f.kind, algo: f.algo, bytes: blob.size, skip: f.skip, blend: f.blend, shade: f.shade, crop: f.crop,
+      kind: f.kind, algo: f.algo, bytes: blob.size, skip: f.skip, blend: f.blend, shade: f.shade, iso: f.iso, crop: f.crop,
       skippedShare: share };
   }
 
@@ -405,6 +407,7 @@
     el.addEventListener('change', () => { showInfo(); request(); });
   }
   for (const el of ui.crop) el.addEventListener('input', request);
+  ui.iso.addEventListener('input', request);
   ui.cropReset.addEventListener('click', () => {
     ui.crop.forEach((s, i) => { s.value = i % 2 ? 100 : 0; });
     request();

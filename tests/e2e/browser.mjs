@@ -168,7 +168,7 @@ try {
   await waitFrames(0, "v.last.kind === 'final'");
   const composite = await pngOf();
   const seen = new Set([composite]);
-  for (const blend of ['mip', 'minip', 'average', 'composite']) {
+  for (const blend of ['mip', 'minip', 'average', 'iso', 'composite']) {
     const n = (await viewer()).frames;
     await page.selectOption('#blend', blend);
     await waitFrames(n + 1, `v.last.blend === '${blend}' && v.last.kind === 'final'`);
@@ -179,6 +179,27 @@ try {
       check(`blend ${blend} draws its own picture`, !seen.has(png), png);
       seen.add(png);
     }
+  }
+
+  // The iso slider: with blend=iso its value is the request's iso, and
+  // another value draws another surface.
+  {
+    let n = (await viewer()).frames;
+    await page.selectOption('#blend', 'iso');
+    await waitFrames(n + 1, "v.last.blend === 'iso' && v.last.iso === 128 && v.last.kind === 'final'");
+    const at128 = await pngOf();
+    n = (await viewer()).frames;
+    await page.evaluate(() => {
+      const s = document.getElementById('iso');
+      s.value = '60';
+      s.dispatchEvent(new Event('input'));
+    });
+    await waitFrames(n + 1, "v.last.iso === 60 && v.last.kind === 'final'");
+    const at60 = await pngOf();
+    check('iso slider sends its value and draws another surface', at60 !== at128, `${at60} vs ${at128}`);
+    n = (await viewer()).frames;
+    await page.selectOption('#blend', 'composite');
+    await waitFrames(n + 1, "v.last.blend === 'composite' && v.last.kind === 'final'");
   }
 
   // Shading: the checkbox asks for shade=1 and draws a picture of its
