@@ -122,12 +122,14 @@ static AVX512 __m512 trilerp16(const __m512 v[8], __m512 fx, __m512 fy,
 }
 
 /* The trilinear gradient of the lanes in m: idx is the offset of corner
- * 000 from b (= origin - 1 - pitch_y - pitch_z), ia the corners' voxel
- * indices i (absolute: the border clamps depend on them), f the weights. */
+ * 000 from b (= origin - 1 - pitch_y - pitch_z), rows the dwords from one
+ * byte before each corner row (classify16 gathers them for the value),
+ * ia the corners' voxel indices i (absolute: the border clamps depend on
+ * them), w the weights. */
 static AVX512 void gradient_linear16(const cb__frame *f, const uint8_t *b,
-				     __m512i idx, const __m512i ia[3],
-				     const __m512 w[3], __mmask16 m,
-				     __m512 g[3])
+				     __m512i idx, const __m512i rows[4],
+				     const __m512i ia[3], const __m512 w[3],
+				     __mmask16 m, __m512 g[3])
 {
 	const int py = (int)f->pitch_y, pz = (int)f->pitch_z;
 	const __m512i zero = _mm512_setzero_si512();
@@ -139,9 +141,7 @@ static AVX512 void gradient_linear16(const cb__frame *f, const uint8_t *b,
 	    _mm512_cmplt_epi32_mask(ia[0], _mm512_set1_epi32(f->dims[0]));
 	__m512 v[8], gr[3][8]; /* the corners' gradients, per axis */
 	for (int c = 0; c < 8; c += 2) {
-		const int row = (c >> 1 & 1) * py + (c >> 2) * pz;
-		const __m512i wd =
-		    _mm512_mask_i32gather_epi32(zero, m, idx, b - 1 + row, 1);
+		const __m512i wd = rows[c >> 1];
 		const __m512 lo = byte16(wd, 0), c0 = byte16(wd, 1),
 			     c1 = byte16(wd, 2), hi = byte16(wd, 3);
 		v[c] = c0;
@@ -294,24 +294,26 @@ static AVX512 lanes16 classify16(const cb__frame *f, cb_interp interp,
 		 * row for the two bytes beyond). */
 		const uint8_t *b = origin - 1 - f->pitch_y - f->pitch_z;
 		const __m512i zero = _mm512_setzero_si512();
-		const __m512i w00 =
-		    _mm512_mask_i32gather_epi32(zero, go, idx, b, 1);
-		const __m512i w10 = _mm512_mask_i32gather_epi32(
-		    zero, go, idx, b + f->pitch_y, 1);
-		const __m512i w01 = _mm512_mask_i32gather_epi32(
-		    zero, go, idx, b + f->pitch_z, 1);
-		const __m512i w11 = _mm512_mask_i32gather_epi32(
-		    zero, go, idx, b + f->pitch_y + f->pitch_z, 1);
-		const __m512i byte = _mm512_set1_epi32(0xff);
-#define LO(w) _mm512_cvtepi32_ps(_mm512_and_si512(w, byte))
-#define HI(w)                                                                  \
-	_mm512_cvtepi32_ps(_mm512_and_si512(_mm512_srli_epi32(w, 8), byte))
-		const __m512 a00 = lerp16(LO(w00), HI(w00), fx);
-		const __m512 a10 = lerp16(LO(w10), HI(w10), fx);
-		const __m512 a01 = lerp16(LO(w01), HI(w01), fx);
-		const __m512 a11 = lerp16(LO(w11), HI(w11), fx);
-#undef LO
-#undef HI
+		/* Shaded frames gather from one byte earlier: the dword then
+		 * holds the x neighbours the gradient needs as well (x - 2 ..
+		 * x + 1; gradient_linear16), the corners in bytes 1 and 2. */
+		const int sh = f->shade != 0;
+		const uint8_t *rb0 = b - sh;
+		__m512i w[4];
+		for (int r = 0; r < 4; r++)
+			w[r] = _mm512_mask_i32gather_epi32(
+			    zero, go, idx,
+			    rb0 + (r & 1) * f->pitch_y + (r >> 1) * f->pitch_z,
+			    1);
+		__m512 lo[4], hi[4];
+		for (int r = 0; r < 4; r++) {
+			lo[r] = sh ? byte16(w[r], 1) : byte16(w[r], 0);
+			hi[r] = sh ? byte16(w[r], 2) : byte16(w[r], 1);
+		}
+		const __m512 a00 = lerp16(lo[0], hi[0], fx);
+		const __m512 a10 = lerp16(lo[1], hi[1], fx);
+		const __m512 a01 = lerp16(lo[2], hi[2], fx);
+		const __m512 a11 = lerp16(lo[3], hi[3], fx);
 		const __m512 b0 = lerp16(a00, a10, fy);
 		const __m512 b1 = lerp16(a01, a11, fy);
 		const __m512 v = lerp16(b0, b1, fz);
@@ -329,9 +331,9 @@ static AVX512 lanes16 classify16(const cb__frame *f, cb_interp interp,
 			const __mmask16 m = _mm512_mask_cmp_ps_mask(
 			    go, s.t, _mm512_set1_ps(1.0f), _CMP_LT_OQ);
 			if (m) {
-				const __m512 w[3] = {fx, fy, fz};
+				const __m512 wt[3] = {fx, fy, fz};
 				__m512 g[3];
-				gradient_linear16(f, b, idx, ia, w, m, g);
+				gradient_linear16(f, b, idx, w, ia, wt, m, g);
 				s = shade16(f, g, s, m);
 			}
 		}
