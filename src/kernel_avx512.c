@@ -249,6 +249,24 @@ static AVX512 lanes16 shade16(const cb__frame *f, const __m512 g[3], lanes16 e,
 	return e;
 }
 
+/* Trilinear sampling's four corner rows (y, z = 0 or 1) of the lanes in
+ * go: dword gathers from sh bytes before corner 0 (1: shaded frames,
+ * which use the bytes beside the corners too), the corners' values in
+ * bytes sh and sh + 1 (lo: x = 0, hi: x = 1). */
+static AVX512 void corner_rows16(const cb__frame *f, const uint8_t *b,
+				 __m512i idx, __mmask16 go, int sh,
+				 __m512i w[4], __m512 lo[4], __m512 hi[4])
+{
+	const __m512i zero = _mm512_setzero_si512();
+	for (int r = 0; r < 4; r++) {
+		w[r] = _mm512_mask_i32gather_epi32(
+		    zero, go, idx,
+		    b - sh + (r & 1) * f->pitch_y + (r >> 1) * f->pitch_z, 1);
+		lo[r] = byte16(w[r], sh);
+		hi[r] = byte16(w[r], sh + 1);
+	}
+}
+
 /* Where voxel offsets count from: f->origin (rb NULL), or, in a cuboid
  * visit of a volume too large for 32-bit offsets from the origin, the
  * box's corner lo (f->rel_window; docs/DESIGN.md, Vector kernels). */
@@ -293,23 +311,17 @@ static AVX512 lanes16 classify16(const cb__frame *f, cb_interp interp,
 		 * bytes of each dword; the storage has slack after its last
 		 * row for the two bytes beyond). */
 		const uint8_t *b = origin - 1 - f->pitch_y - f->pitch_z;
-		const __m512i zero = _mm512_setzero_si512();
 		/* Shaded frames gather from one byte earlier: the dword then
 		 * holds the x neighbours the gradient needs as well (x - 2 ..
 		 * x + 1; gradient_linear16), the corners in bytes 1 and 2. */
-		const int sh = f->shade != 0;
-		const uint8_t *rb0 = b - sh;
 		__m512i w[4];
-		for (int r = 0; r < 4; r++)
-			w[r] = _mm512_mask_i32gather_epi32(
-			    zero, go, idx,
-			    rb0 + (r & 1) * f->pitch_y + (r >> 1) * f->pitch_z,
-			    1);
 		__m512 lo[4], hi[4];
-		for (int r = 0; r < 4; r++) {
-			lo[r] = sh ? byte16(w[r], 1) : byte16(w[r], 0);
-			hi[r] = sh ? byte16(w[r], 2) : byte16(w[r], 1);
-		}
+		/* two specialised copies: a shift by a run-time count cost the
+		 * unshaded loop 1.12-1.16x its frame time */
+		if (f->shade)
+			corner_rows16(f, b, idx, go, 1, w, lo, hi);
+		else
+			corner_rows16(f, b, idx, go, 0, w, lo, hi);
 		const __m512 a00 = lerp16(lo[0], hi[0], fx);
 		const __m512 a10 = lerp16(lo[1], hi[1], fx);
 		const __m512 a01 = lerp16(lo[2], hi[2], fx);
