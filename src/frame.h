@@ -59,8 +59,7 @@ typedef enum cb__mode {
 	CB__MODE_MAX, /* largest e.r, eye first; stops at f->stop_at */
 	CB__MODE_SUM, /* sum of e.r, eye first */
 	CB__MODE_ISO  /* the first sample at or above f->iso, eye first:
-			 the lit colour of the refined crossing (the
-			 scalar loop only) */
+			 the lit colour of the refined crossing */
 } cb__mode;
 
 typedef struct cb__frame {

@@ -151,7 +151,7 @@ static inline int cb__rays_done16(const cb__rays *rs, int i0)
 	return !left;
 }
 
-/* The sixteen specialised loops each vector file defines, as
+/* The twenty specialised loops each vector file defines, as
  * V(name, interpolation, mode, leap) (CB__KERNEL_PICK picks). */
 #define CB__KERNEL_VARIANTS(V)                                                 \
 	V(nearest_btf, CB_INTERP_NEAREST, CB__MODE_BTF, 0)                     \
@@ -169,15 +169,20 @@ static inline int cb__rays_done16(const cb__rays *rs, int i0)
 	V(leap_linear_btf, CB_INTERP_LINEAR, CB__MODE_BTF, 1)                  \
 	V(leap_linear_ftb, CB_INTERP_LINEAR, CB__MODE_FTB, 1)                  \
 	V(leap_linear_max, CB_INTERP_LINEAR, CB__MODE_MAX, 1)                  \
-	V(leap_linear_sum, CB_INTERP_LINEAR, CB__MODE_SUM, 1)
+	V(leap_linear_sum, CB_INTERP_LINEAR, CB__MODE_SUM, 1)                  \
+	V(nearest_iso, CB_INTERP_NEAREST, CB__MODE_ISO, 0)                     \
+	V(linear_iso, CB_INTERP_LINEAR, CB__MODE_ISO, 0)                       \
+	V(leap_nearest_iso, CB_INTERP_NEAREST, CB__MODE_ISO, 1)                \
+	V(leap_linear_iso, CB_INTERP_LINEAR, CB__MODE_ISO, 1)
 
-/* Of the loops NAME[_leap]_{nearest,linear}_{btf,ftb,max,sum} specialised
+/* Of the loops NAME[_leap]_{nearest,linear}_{btf,ftb,max,sum,iso} specialised
  * for interpolation, mode and skipping inside the loop (f->leap_shift),
  * the one for f. */
 #define CB__KERNEL_PICK_MODE(f, NAME)                                          \
 	((f)->mode == CB__MODE_FTB   ? NAME##_ftb                              \
 	 : (f)->mode == CB__MODE_MAX ? NAME##_max                              \
 	 : (f)->mode == CB__MODE_SUM ? NAME##_sum                              \
+	 : (f)->mode == CB__MODE_ISO ? NAME##_iso                              \
 				     : NAME##_btf)
 #define CB__KERNEL_PICK4(f, NAME)                                              \
 	((f)->interp == CB_INTERP_LINEAR                                       \

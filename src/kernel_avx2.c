@@ -309,6 +309,10 @@ static AVX2 lanes8 classify8(const cb__frame *f, cb_interp interp,
 		const __m256 b0 = lerp(a00, a10, fy);
 		const __m256 b1 = lerp(a01, a11, fy);
 		const __m256 v = lerp(b0, b1, fz);
+		if (mode == CB__MODE_ISO) { /* the value itself */
+			const __m256 zero = _mm256_setzero_ps();
+			return (lanes8){v, zero, zero, zero};
+		}
 		__m256i e = _mm256_cvttps_epi32(_mm256_add_ps(
 		    _mm256_mul_ps(v, _mm256_set1_ps(CB__LINEAR_TABLE_SCALE)),
 		    half));
@@ -347,6 +351,12 @@ static AVX2 lanes8 classify8(const cb__frame *f, cb_interp interp,
 		if (mode == CB__MODE_MAX || mode == CB__MODE_SUM)
 			return value8(
 			    f, _mm256_load_si256((const __m256i *)ent), active);
+		if (mode == CB__MODE_ISO) { /* inactive lanes: masked later */
+			const __m256 zero = _mm256_setzero_ps();
+			return (lanes8){_mm256_cvtepi32_ps(_mm256_load_si256(
+					    (const __m256i *)ent)),
+					zero, zero, zero};
+		}
 		lanes8 s = load_entries(f->table, ent);
 		if (f->shade) {
 			const __m256i m = lit_lanes8(&s, active);
@@ -358,6 +368,48 @@ static AVX2 lanes8 classify8(const cb__frame *f, cb_interp interp,
 		}
 		return s;
 	}
+}
+
+/*
+ * Iso mode: the lanes of m whose value v reaches f->iso have found their
+ * surface; each is finished by the scalar cb__iso_step (once per ray), on
+ * the floats the scalar loop has, as kernel_avx512.c's iso_hits16.
+ * Returns those lanes (they terminate).
+ */
+static AVX2 __m256i iso_hits8(const cb__frame *f, cb_interp interp, lanes8 *c,
+			      __m256 v, __m256i n, const __m256 p[6], __m256 x,
+			      __m256 y, __m256 z, __m256i m)
+{
+	const __m256i hits =
+	    _mm256_and_si256(m, _mm256_castps_si256(_mm256_cmp_ps(
+				    v, _mm256_set1_ps(f->iso), _CMP_GE_OQ)));
+	const unsigned bits =
+	    (unsigned)_mm256_movemask_ps(_mm256_castsi256_ps(hits));
+	if (!bits)
+		return hits;
+	_Alignas(32) float lane[14][8];
+	_Alignas(32) int32_t ln[8];
+	const __m256 in[14] = {p[0], p[1], p[2], p[3], p[4], p[5], x,
+			       y,    z,	   v,	 c->r, c->g, c->b, c->t};
+	for (int i = 0; i < 14; i++)
+		_mm256_store_ps(lane[i], in[i]);
+	_mm256_store_si256((__m256i *)ln, n);
+	for (unsigned h = bits; h; h &= h - 1) {
+		const int k = __builtin_ctz(h);
+		const float p0[3] = {lane[0][k], lane[1][k], lane[2][k]};
+		const float r[3] = {lane[3][k], lane[4][k], lane[5][k]};
+		float cc[4] = {lane[10][k], lane[11][k], lane[12][k],
+			       lane[13][k]};
+		cb__iso_step(f, interp, p0, r, ln[k], lane[6][k], lane[7][k],
+			     lane[8][k], lane[9][k], cc);
+		for (int i = 0; i < 4; i++)
+			lane[10 + i][k] = cc[i];
+	}
+	c->r = _mm256_load_ps(lane[10]);
+	c->g = _mm256_load_ps(lane[11]);
+	c->b = _mm256_load_ps(lane[12]);
+	c->t = _mm256_load_ps(lane[13]);
+	return hits;
 }
 
 /*
@@ -700,7 +752,15 @@ static AVX2 unsigned march8(const cb__frame *f, cb_interp interp, cb__mode mode,
 				composited = _mm256_add_epi32(
 				    composited,
 				    _mm256_andnot_si256(dead, work));
-			if (mode == CB__MODE_FTB || mode == CB__MODE_MAX) {
+			if (mode == CB__MODE_ISO) {
+				const __m256 pr[6] = {px, py, pz, rx, ry, rz};
+				dead = _mm256_or_si256(
+				    dead,
+				    iso_hits8(f, interp, &c, e.r, n, pr, x, y,
+					      z,
+					      _mm256_andnot_si256(dead, work)));
+			} else if (mode == CB__MODE_FTB ||
+				   mode == CB__MODE_MAX) {
 				/* A ray that terminated keeps its colour while
 				 * its index runs on with the others: the next
 				 * sample's position and loads then never wait

@@ -329,6 +329,10 @@ static AVX512 lanes16 classify16(const cb__frame *f, cb_interp interp,
 		const __m512 b0 = lerp16(a00, a10, fy);
 		const __m512 b1 = lerp16(a01, a11, fy);
 		const __m512 v = lerp16(b0, b1, fz);
+		if (mode == CB__MODE_ISO) { /* the value itself */
+			const __m512 zero = _mm512_setzero_ps();
+			return (lanes16){v, zero, zero, zero};
+		}
 		const __m512i e = _mm512_maskz_cvttps_epi32(
 		    go,
 		    _mm512_add_ps(_mm512_mul_ps(v, _mm512_set1_ps(
@@ -372,6 +376,12 @@ static AVX512 lanes16 classify16(const cb__frame *f, cb_interp interp,
 			ent[k] = o[off[k]];
 		if (mode == CB__MODE_MAX || mode == CB__MODE_SUM)
 			return value16(f, _mm512_load_si512(ent));
+		if (mode == CB__MODE_ISO) {
+			const __m512 zero = _mm512_setzero_ps();
+			return (lanes16){
+			    _mm512_cvtepi32_ps(_mm512_load_si512(ent)), zero,
+			    zero, zero};
+		}
 		lanes16 s = load_entries16(f->table, ent);
 		if (f->shade) {
 			const __mmask16 m = _mm512_mask_cmp_ps_mask(
@@ -384,6 +394,49 @@ static AVX512 lanes16 classify16(const cb__frame *f, cb_interp interp,
 		}
 		return s;
 	}
+}
+
+/*
+ * Iso mode: the lanes of m whose value v reaches f->iso have found their
+ * surface; each is finished by the scalar cb__iso_step (the refinement,
+ * the gradient and the light, once per ray), on the same floats the
+ * scalar loop has. Returns those lanes (they terminate).
+ */
+static AVX512 __mmask16 iso_hits16(const cb__frame *f, cb_interp interp,
+				   lanes16 *c, __m512 v, __m512i n,
+				   const __m512 p[6], __m512 x, __m512 y,
+				   __m512 z, __mmask16 m)
+{
+	const __mmask16 hits =
+	    _mm512_mask_cmp_ps_mask(m, v, _mm512_set1_ps(f->iso), _CMP_GE_OQ);
+	if (!hits)
+		return 0;
+	_Alignas(64) float lane[13][16];
+	_Alignas(64) int32_t ln[16];
+	const __m512 in[13] = {p[0], p[1], p[2], p[3], p[4], p[5], x,
+			       y,    z,	   v,	 c->r, c->g, c->b};
+	for (int i = 0; i < 13; i++)
+		_mm512_store_ps(lane[i], in[i]);
+	_mm512_store_si512(ln, n);
+	_Alignas(64) float lt[16];
+	_mm512_store_ps(lt, c->t);
+	for (unsigned h = hits; h; h &= h - 1) {
+		const int k = __builtin_ctz(h);
+		const float p0[3] = {lane[0][k], lane[1][k], lane[2][k]};
+		const float r[3] = {lane[3][k], lane[4][k], lane[5][k]};
+		float cc[4] = {lane[10][k], lane[11][k], lane[12][k], lt[k]};
+		cb__iso_step(f, interp, p0, r, ln[k], lane[6][k], lane[7][k],
+			     lane[8][k], lane[9][k], cc);
+		lane[10][k] = cc[0];
+		lane[11][k] = cc[1];
+		lane[12][k] = cc[2];
+		lt[k] = cc[3];
+	}
+	c->r = _mm512_load_ps(lane[10]);
+	c->g = _mm512_load_ps(lane[11]);
+	c->b = _mm512_load_ps(lane[12]);
+	c->t = _mm512_load_ps(lt);
+	return hits;
 }
 
 /*
@@ -741,8 +794,16 @@ static AVX512 unsigned march16(const cb__frame *f, cb_interp interp,
 				const lanes16 e =
 				    classify16(f, interp, mode, x, y, z, work,
 					       rel ? &rb : NULL);
-				dead |= composite16(&c, &e, mode, stop,
-						    live & work);
+				if (mode == CB__MODE_ISO) {
+					const __m512 pr[6] = {px, py, pz,
+							      rx, ry, rz};
+					dead |= iso_hits16(f, interp, &c, e.r,
+							   n, pr, x, y, z,
+							   live & work);
+				} else {
+					dead |= composite16(&c, &e, mode, stop,
+							    live & work);
+				}
 				if (count) /* lanes that composited */
 					composited = _mm512_mask_add_epi32(
 					    composited, live & work, composited,

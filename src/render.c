@@ -82,8 +82,7 @@ static void setup_shading(const cb_render_params *p, cb__frame *f)
  * an explicit vector loop is usable). */
 static cb_isa frame_isa(const cb_volume *vol, const cb_render_params *p)
 {
-	/* iso: the scalar loop only, so far */
-	if (p->isa == CB_ISA_SCALAR || p->blend == CB_BLEND_ISO)
+	if (p->isa == CB_ISA_SCALAR)
 		return CB_ISA_SCALAR;
 	if (p->isa != CB_ISA_AUTO)
 		return p->isa;

@@ -198,13 +198,6 @@ static int count_nonblack(const uint8_t *rgb, size_t pixels)
 	return n;
 }
 
-/* The loop a frame asking for p->isa (not auto) runs: that one, but
- * iso frames run the scalar loop (render.c, frame_isa). */
-static cb_isa loop_run(const cb_render_params *p)
-{
-	return p->blend == CB_BLEND_ISO ? CB_ISA_SCALAR : p->isa;
-}
-
 /* One cuboid-order image of the sweep (k: which of three, 2 = the scalar
  * loop) against the scalar pixel-order reference. */
 static void check_cuboid(const cb_volume *v, cb_render_params *p,
@@ -244,7 +237,7 @@ static void check_cuboid(const cb_volume *v, cb_render_params *p,
 			 name, c[0], c[1], c[2], vw->az, vw->el, vw->dist,
 			 (int)p->interp, cb_blend_name(p->blend), variant);
 	if (p->isa != CB_ISA_AUTO)
-		assert_int_equal(st.isa, loop_run(p));
+		assert_int_equal(st.isa, p->isa);
 	assert_int_equal(st.samples, ref_st->samples);
 	assert_int_equal(st.rays, ref_st->rays);
 	/* Skipping (include/cuboid.h, cb_render_stats): on exactly when
@@ -387,7 +380,7 @@ static void check_view(const fixture *fx, const cb_volume *v, const view *vw,
 					 name, vw->az, vw->el, vw->dist, interp,
 					 variant);
 			if (isa != CB_ISA_AUTO)
-				assert_int_equal(skip_st.isa, loop_run(&p));
+				assert_int_equal(skip_st.isa, isa);
 			free(img);
 			assert_int_equal(skip_st.samples, ref_st.samples);
 			assert_true(skip_st.samples_skipped <= skip_st.samples);
