@@ -278,37 +278,51 @@ static void test_slowloris(void **state)
 	const char *extra[] = {"--timeout", "2", "--quiet", NULL};
 	srv_start(&s, extra);
 	/* One client trickles its header a byte every 300 ms (never idle,
-	 * so an idle timeout alone keeps it forever); one connects and
-	 * sends nothing. Both must be gone within the timeout plus the
-	 * reaper's 200 ms round, the trickler with a 408. */
-	int slow = connect_to(s.port), mute = connect_to(s.port);
-	assert_true(slow >= 0 && mute >= 0);
-	send_all(slow, "GET /render?w=16&h=16 HTTP/1.1\r\nHost: x\r\n", 42);
-	double t0 = now_ms(), slow_end = 0, mute_end = 0;
-	char got[256] = "";
-	size_t ngot = 0;
+	 * so an idle timeout alone keeps it forever), one its body (a GET
+	 * of 4000 bytes, under the cap: the timeout must cover the body
+	 * too, issue 16), and one connects and sends nothing. All must be
+	 * gone within the timeout plus the reaper's 200 ms round, the
+	 * tricklers with a 408. */
+	int fd[3] = {connect_to(s.port), connect_to(s.port),
+		     connect_to(s.port)};
+	const char *what[3] = {"header trickler", "body trickler",
+			       "silent client"};
+	assert_true(fd[0] >= 0 && fd[1] >= 0 && fd[2] >= 0);
+	send_all(fd[0], "GET /render?w=16&h=16 HTTP/1.1\r\nHost: x\r\n", 42);
+	const char body_head[] =
+	    "GET /healthz HTTP/1.1\r\nHost: x\r\nContent-Length: 4000\r\n\r\n";
+	send_all(fd[1], body_head, sizeof body_head - 1);
+	double t0 = now_ms(), end[3] = {0, 0, 0};
+	char got[2][256] = {"", ""};
+	size_t ngot[2] = {0, 0};
 	int served_meanwhile = 0;
-	while ((!slow_end || !mute_end) && now_ms() - t0 < 8000 * slack()) {
-		if (!slow_end)
-			send(slow, "X", 1, MSG_NOSIGNAL | MSG_DONTWAIT);
-		struct pollfd p[2] = {{.fd = slow, .events = POLLIN},
-				      {.fd = mute, .events = POLLIN}};
-		poll(p, 2, 300);
-		if (!slow_end && p[0].revents) {
-			ssize_t n = recv(slow, got + ngot,
-					 sizeof got - 1 - ngot, MSG_DONTWAIT);
-			if (n > 0)
-				ngot += (size_t)n;
-			else if (n == 0 || errno != EAGAIN)
-				slow_end = now_ms() - t0;
+	while ((!end[0] || !end[1] || !end[2]) &&
+	       now_ms() - t0 < 8000 * slack()) {
+		struct pollfd p[3];
+		for (int i = 0; i < 3; i++) {
+			if (i < 2 && !end[i])
+				send(fd[i], "X", 1,
+				     MSG_NOSIGNAL | MSG_DONTWAIT);
+			p[i] = (struct pollfd){.fd = end[i] ? -1 : fd[i],
+					       .events = POLLIN};
 		}
-		if (!mute_end && p[1].revents) {
-			char b[64];
-			ssize_t n = recv(mute, b, sizeof b, MSG_DONTWAIT);
-			if (n > 0)
+		poll(p, 3, 300);
+		for (int i = 0; i < 3; i++) {
+			if (end[i] || !p[i].revents)
+				continue;
+			char b[256];
+			ssize_t n = recv(fd[i], b, sizeof b - 1, MSG_DONTWAIT);
+			if (n > 0 && i == 2)
 				fail_msg("a silent connection got an answer");
-			if (n == 0 || errno != EAGAIN)
-				mute_end = now_ms() - t0;
+			if (n > 0 && i < 2) {
+				const size_t room = sizeof got[i] - 1 - ngot[i];
+				const size_t k =
+				    (size_t)n < room ? (size_t)n : room;
+				memcpy(got[i] + ngot[i], b, k);
+				ngot[i] += k;
+			} else if (n == 0 || (n < 0 && errno != EAGAIN)) {
+				end[i] = now_ms() - t0;
+			}
 		}
 		if (!served_meanwhile && now_ms() - t0 > 1000) {
 			resp r;
@@ -318,22 +332,26 @@ static void test_slowloris(void **state)
 			served_meanwhile = 1;
 		}
 	}
-	got[ngot] = '\0';
-	close(slow);
-	close(mute);
-	if (!slow_end || !mute_end)
-		fail_msg("connections still open after %.0f ms", now_ms() - t0);
-	if (slow_end < 1800 || slow_end > 3500 * slack())
-		fail_msg("trickling client dropped after %.0f ms, want ~2000",
-			 slow_end);
-	if (mute_end > 3500 * slack())
-		fail_msg("silent client dropped after %.0f ms", mute_end);
-	if (strncmp(got, "HTTP/1.1 408", 12) != 0)
-		fail_msg("trickling client got '%.60s', want a 408", got);
-	assert_true(stats_num(s.port, "connections.timed_out") >= 2);
-	print_message("      --timeout 2: trickler got 408 at %.0f ms, silent "
-		      "client dropped at %.0f ms\n",
-		      slow_end, mute_end);
+	for (int i = 0; i < 3; i++)
+		close(fd[i]);
+	for (int i = 0; i < 3; i++) {
+		if (!end[i])
+			fail_msg("%s still connected after %.0f ms", what[i],
+				 now_ms() - t0);
+		if (end[i] > 3500 * slack() || (i < 2 && end[i] < 1800))
+			fail_msg("%s dropped after %.0f ms, want ~2000",
+				 what[i], end[i]);
+	}
+	for (int i = 0; i < 2; i++) {
+		got[i][ngot[i]] = '\0';
+		if (strncmp(got[i], "HTTP/1.1 408", 12) != 0)
+			fail_msg("%s got '%.60s', want a 408", what[i], got[i]);
+	}
+	assert_true(stats_num(s.port, "connections.timed_out") >= 3);
+	print_message("      --timeout 2: header trickler got 408 at %.0f ms, "
+		      "body trickler at %.0f ms, silent client dropped at "
+		      "%.0f ms\n",
+		      end[0], end[1], end[2]);
 	srv_stop(&s);
 }
 

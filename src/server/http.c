@@ -35,7 +35,10 @@
  *     by every byte received, so a client sending one header byte a second
  *     holds its connection forever. A reaper thread closes any connection
  *     that is not being answered and has gone connection_timeout without a
- *     complete request, answering 408 first when a request line arrived;
+ *     complete request (header and body: a body trickled a byte a second
+ *     is the same attack), answering 408 first when a request line
+ *     arrived. A GET or HEAD body is capped (GET_BODY_MAX, 413 before it
+ *     is read) and must have a Content-Length;
  *   - soft connection limits whose refusal is an HTTP answer (503), not a
  *     silent close at accept.
  * The reaper only touches a socket under conns_mutex, and MHD's
@@ -43,7 +46,11 @@
  * connection) runs before MHD closes the descriptor, so the reaper never
  * shuts down a descriptor number that was closed and reused. A connection
  * is `busy` from its complete header to the end of its reply; the reaper
- * leaves busy ones alone, so it never writes while MHD answers.
+ * leaves busy ones alone, except while their body is still `reading` (no
+ * reply is queued before the request is complete, and the access handler
+ * clears `reading` under the mutex before it answers, giving up a
+ * connection the reaper has dropped), so it never writes while MHD
+ * answers.
  */
 #include "server/http.h"
 
@@ -80,7 +87,9 @@ typedef struct http_conn {
 	int family;		/* AF_INET, AF_INET6, or 0 when unknown */
 	unsigned char ip[16];	/* client address, for the per-IP count */
 	struct timespec t_mark; /* start, or the end of the last request */
-	int busy;		/* a complete request is being answered */
+	int busy;		/* a complete header is being handled */
+	int reading;		/* and its body is still being read: the
+				   reaper's timeout covers it too */
 	int line_seen;		/* a request line arrived since t_mark */
 	int over;		/* over a soft limit: its request gets 503 */
 	int dropped;		/* the reaper shut it down */
@@ -294,12 +303,13 @@ static void *reaper_main(void *arg)
 		if (srv->reaper_stop)
 			break;
 		for (http_conn *c = srv->conns; c; c = c->next) {
-			if (c->busy || c->dropped || c->fd < 0 ||
-			    ms_since(&c->t_mark) < limit_ms)
+			if ((c->busy && !c->reading) || c->dropped ||
+			    c->fd < 0 || ms_since(&c->t_mark) < limit_ms)
 				continue;
 			/* MHD is not writing to a connection that is not
-			 * busy, so these bytes cannot interleave with a
-			 * reply; best effort, never blocking. */
+			 * busy or still reading its request, so these bytes
+			 * cannot interleave with a reply; best effort, never
+			 * blocking. */
 			if (c->line_seen) {
 				ssize_t w = send(c->fd, TIMEOUT_REPLY,
 						 sizeof TIMEOUT_REPLY - 1,
@@ -402,6 +412,39 @@ static int framing_error(struct MHD_Connection *conn, const char *version,
 	return 0;
 }
 
+/* The most body a GET or HEAD may carry (read and ignored): a few KB, so
+ * that a body cannot hold a connection or the reader long. */
+#define GET_BODY_MAX 4096
+#define STR_(x) #x
+#define STR(x) STR_(x)
+
+/*
+ * A GET or HEAD body we will not read: a Content-Length over GET_BODY_MAX
+ * gets 413, a chunked one (no length to cap) 400. Returns the status (0:
+ * none) and sets *json. Called with framing_error, before the body.
+ */
+static int get_body_error(struct MHD_Connection *conn, const char *method,
+			  const char **json)
+{
+	if (strcmp(method, "GET") != 0 && strcmp(method, "HEAD") != 0)
+		return 0;
+	if (MHD_lookup_connection_value(conn, MHD_HEADER_KIND,
+					MHD_HTTP_HEADER_TRANSFER_ENCODING)) {
+		*json = "{\"error\": \"a GET or HEAD body needs a "
+			"Content-Length (at most " STR(GET_BODY_MAX) ")\"}";
+		return 400;
+	}
+	const char *cl = MHD_lookup_connection_value(
+	    conn, MHD_HEADER_KIND, MHD_HTTP_HEADER_CONTENT_LENGTH);
+	/* MHD has checked that it is a number */
+	if (cl && (strlen(cl) > 9 || strtol(cl, NULL, 10) > GET_BODY_MAX)) {
+		*json = "{\"error\": \"a GET or HEAD body is at most " STR(
+		    GET_BODY_MAX) " bytes\"}";
+		return 413;
+	}
+	return 0;
+}
+
 /* Sets x->reply to a small static JSON error. */
 static void static_error(http_pending *x, int status, const char *json)
 {
@@ -485,7 +528,9 @@ static enum MHD_Result on_access(void *cls, struct MHD_Connection *conn,
 		 * the connection, which is what a request we cannot frame
 		 * needs. */
 		const char *json = NULL;
-		const int bad = framing_error(conn, version, &json);
+		int bad = framing_error(conn, version, &json);
+		if (!bad)
+			bad = get_body_error(conn, method, &json);
 		if (bad) {
 			*upload_data_size = 0;
 			static_error(x, bad, json);
@@ -507,6 +552,11 @@ static enum MHD_Result on_access(void *cls, struct MHD_Connection *conn,
 		 * keep-alive matters for frame throughput. */
 		atomic_store_explicit(&x->state, ST_READING,
 				      memory_order_relaxed);
+		if (x->hc) {
+			pthread_mutex_lock(&srv->conns_mutex);
+			x->hc->reading = 1;
+			pthread_mutex_unlock(&srv->conns_mutex);
+		}
 		return MHD_YES;
 	}
 	if (st == ST_READING && *upload_data_size) {
@@ -523,6 +573,16 @@ static enum MHD_Result on_access(void *cls, struct MHD_Connection *conn,
 	 * 405; answering before its body arrives closes the connection,
 	 * which is what we want for a body we will not read). */
 	*upload_data_size = 0;
+	if (x->hc) {
+		/* The request is read: the reaper leaves it alone from here,
+		 * unless it has already dropped it (then so do we). */
+		pthread_mutex_lock(&srv->conns_mutex);
+		const int dropped = x->hc->dropped;
+		x->hc->reading = 0;
+		pthread_mutex_unlock(&srv->conns_mutex);
+		if (dropped)
+			return MHD_NO;
+	}
 	if (x->hc && x->hc->over) {
 		/* Read without the mutex: `over` is set once, before MHD
 		 * hands us the connection. */
@@ -585,6 +645,7 @@ static void on_completed(void *cls, struct MHD_Connection *conn, void **req_cls,
 	if (hc) {
 		pthread_mutex_lock(&srv->conns_mutex);
 		hc->busy = 0;
+		hc->reading = 0;
 		hc->line_seen = 0;
 		monotonic(&hc->t_mark);
 		pthread_mutex_unlock(&srv->conns_mutex);
