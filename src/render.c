@@ -94,12 +94,13 @@ static cb_isa frame_isa(const cb_volume *vol, const cb_render_params *p)
 
 /* Slices either side of a cuboid's corner within which voxel offsets from
  * it fit 32 bits, with room for the trilinear neighbours and a gather's
- * dword. */
+ * dword, and for lit frames the gradient's rows, up to two slices beyond
+ * the corners, which the vector loops add to the offsets. */
 static int offset_window(const cb_volume *vol, const cb_render_params *p)
 {
 	const double room = 2147483648.0 - 4096.0 - (vol->dims[0] + 2.0) -
 			    (vol->dims[1] + 2.0) * (double)vol->pitch_y;
-	double slices = room / (double)vol->pitch_z - 2.0;
+	double slices = room / (double)vol->pitch_z - (shaded(p) ? 4.0 : 2.0);
 	slices = slices < (double)vol->dims[2] + 2.0
 		     ? slices
 		     : (double)vol->dims[2] + 2.0;
