@@ -13,8 +13,9 @@
  * The bit-exact sweeps (test_render) compare traversals and loops with
  * one another, which a bug in code they share passes; here every image is
  * also rendered with pixel order's scalar loop, cuboid order's vector loop
- * with skipping and tiled order with the defaults, which must agree byte
- * for byte, so one comparison with the reference covers all three.
+ * with skipping, tiled order with the defaults and tiled order with the
+ * AVX2 loop, which must agree byte for byte, so one comparison with the
+ * reference covers them all.
  */
 #include <setjmp.h>
 #include <stdarg.h>
@@ -440,6 +441,17 @@ static void check_case(const fixture *fx, const grid_case *c, ref_diff *mode)
 	if (memcmp(img, other, bytes) != 0)
 		fail_msg("%s: tiled order != scalar pixel order", what);
 	free(other);
+	/* and the AVX2 loop, which auto does not pick where AVX-512 is */
+	if (cb_isa_available(CB_ISA_AVX2)) {
+		p.isa = CB_ISA_AVX2;
+		other = render(v, &p, NULL);
+		if (memcmp(img, other, bytes) != 0)
+			fail_msg("%s: tiled order's AVX2 loop != scalar pixel "
+				 "order",
+				 what);
+		free(other);
+		p.isa = CB_ISA_AUTO;
+	}
 
 	ref_pixel *ref = malloc(sizeof *ref * W * H);
 	assert_non_null(ref);
