@@ -3,7 +3,9 @@
 
 For every NAME-shade0.jsonl / NAME-shade1.jsonl pair in DIR, and every
 (algorithm, threads), prints the median and the largest over the views of
-shaded / unshaded median frame time, with the view of the largest.
+shaded / unshaded median frame time, with the view of the largest. A file
+may hold several rounds (run-shading.sh's ROUNDS): each view's fastest
+round counts.
 """
 import glob
 import json
@@ -18,7 +20,8 @@ def load(path):
         d = json.loads(line)
         if d.get("summary") or "view" not in d:
             continue
-        rows[(d["algo"], d["threads"], d["view"])] = d["median_ms"]
+        key = (d["algo"], d["threads"], d["view"])
+        rows[key] = min(rows.get(key, d["median_ms"]), d["median_ms"])
     return rows
 
 
