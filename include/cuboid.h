@@ -119,13 +119,23 @@ typedef struct cb_volume {
 	cb_range *brick_ranges;	    /* per brick, x fastest */
 	uint8_t value_lo, value_hi; /* the smallest and largest voxel
 				       (cb_volume_finish) */
+	/* histogram[k]: how many voxels hold the value k (the border not
+	 * counted), so the counts sum to dims[0] * dims[1] * dims[2]. Filled
+	 * by cb_volume_finish, once per volume, for what shows the data
+	 * (a transfer-function editor) to read without a pass of its own;
+	 * window_lo..window_hi below says what file values k stands for. */
+	uint64_t histogram[256];
 
 	/* Where the data came from. */
 	char name[128];	     /* display name (file name without extensions) */
 	char source[512];    /* file path or phantom spec */
 	cb_type source_type; /* type in the file */
 	double window_lo;    /* source value mapped to 0 */
-	double window_hi;    /* source value mapped to 255 */
+	double window_hi;    /* source value mapped to 255; in between the
+				map is linear (value k stands for window_lo
+				+ k / 255 (window_hi - window_lo)) and
+				values outside clamp to 0 or 255; equal
+				ends are a threshold (above: 255, else 0) */
 
 	/* Private: the allocation behind origin. */
 	void *storage_;
@@ -172,8 +182,9 @@ static inline uint8_t cb_volume_voxel(const cb_volume *v, int x, int y, int z)
 			 (ptrdiff_t)z * (ptrdiff_t)v->pitch_z];
 }
 
-/* Fills the replicated border and computes the per-brick ranges.
- * Call once after the data is written; the volume is read-only after. */
+/* Fills the replicated border and computes the per-brick ranges, the
+ * value range and the histogram. Call once after the data is written;
+ * the volume is read-only after. */
 int cb_volume_finish(cb_volume *v, cb_error *err);
 
 /* Bytes of memory the volume holds (storage and metadata). */

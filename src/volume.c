@@ -281,11 +281,44 @@ static void brick_range(const cb_volume *v, int bx, int by, int bz,
 	assert(out->lo_halo <= out->lo && out->hi <= out->hi_halo);
 }
 
+/*
+ * Counts the voxels of each value into v->histogram. Four partial tables,
+ * one per byte of a group of four: runs of one value (empty space is
+ * most of many volumes) would otherwise make every increment wait for
+ * the one before it on the same counter.
+ */
+static void histogram(cb_volume *v)
+{
+	uint32_t part[4][256];
+	memset(v->histogram, 0, sizeof v->histogram);
+	const int nx = v->dims[0];
+	for (int z = 0; z < v->dims[2]; z++) {
+		/* per slice: CB_MAX_DIM^2 voxels fit a 32-bit count */
+		memset(part, 0, sizeof part);
+		for (int y = 0; y < v->dims[1]; y++) {
+			const uint8_t *row = cb_volume_row(v, y, z);
+			int x = 0;
+			for (; x + 4 <= nx; x += 4) {
+				part[0][row[x]]++;
+				part[1][row[x + 1]]++;
+				part[2][row[x + 2]]++;
+				part[3][row[x + 3]]++;
+			}
+			for (; x < nx; x++)
+				part[0][row[x]]++;
+		}
+		for (int k = 0; k < 256; k++)
+			v->histogram[k] += (uint64_t)part[0][k] + part[1][k] +
+					   part[2][k] + part[3][k];
+	}
+}
+
 int cb_volume_finish(cb_volume *v, cb_error *err)
 {
 	if (!v || !v->storage_)
 		return cb_error_set(err, CB_E_INVALID, "no volume to finish");
 	fill_border(v);
+	histogram(v);
 	const int *nb = v->nbricks;
 	cb_range *br = v->brick_ranges;
 	v->value_lo = 255;

@@ -53,21 +53,23 @@ void write_file(const char *dir, const char *name, const void *data, size_t len)
 	fclose(f);
 }
 
+unsigned char ball_voxel(int x, int y, int z)
+{
+	double dx = x - 31.5, dy = y - 31.5, dz = z - 31.5;
+	double r2 = dx * dx + dy * dy + dz * dz;
+	int v = r2 < 28 * 28 ? 255 - (int)(r2 / 4) : 0;
+	return (unsigned char)(v < 0 ? 0 : v);
+}
+
 void make_ball_in(const char *dir, const char *name)
 {
-	const int n = 64;
+	const int n = BALL_N;
 	unsigned char *b = malloc((size_t)n * n * n);
 	assert_non_null(b);
 	for (int z = 0; z < n; z++)
 		for (int y = 0; y < n; y++)
-			for (int x = 0; x < n; x++) {
-				double dx = x - 31.5, dy = y - 31.5,
-				       dz = z - 31.5;
-				double r2 = dx * dx + dy * dy + dz * dz;
-				int v = r2 < 28 * 28 ? 255 - (int)(r2 / 4) : 0;
-				b[x + n * (y + n * z)] =
-				    (unsigned char)(v < 0 ? 0 : v);
-			}
+			for (int x = 0; x < n; x++)
+				b[x + n * (y + n * z)] = ball_voxel(x, y, z);
 	char file[160];
 	snprintf(file, sizeof file, "%s_64x64x64_uint8.raw", name);
 	write_file(dir, file, b, (size_t)n * n * n);

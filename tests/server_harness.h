@@ -38,8 +38,11 @@ void write_file(const char *dir, const char *name, const void *data,
 		size_t len);
 
 /* A 64^3 ball with a soft edge: nearly every ray of a fitted view hits.
- * Written to dir as name_64x64x64_uint8.raw. */
+ * Written to dir as name_64x64x64_uint8.raw; ball_voxel(x, y, z) is its
+ * voxel (x, y, z), for tests that need to know what the server holds. */
+#define BALL_N 64
 void make_ball_in(const char *dir, const char *name);
+unsigned char ball_voxel(int x, int y, int z);
 
 /* The directory of the running test binary (BUILD/tests/), into out. */
 void self_dir(char *out, size_t cap);

@@ -21,6 +21,7 @@
 
 #include <math.h>
 #include <signal.h>
+#include <sys/stat.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
@@ -169,6 +170,119 @@ static void test_tf(void **state)
 	assert_true(grey);
 	cJSON_Delete(j);
 	resp_free(&r);
+}
+
+/* The 256 bins of a /volumes/NAME/histogram reply into out; asserts
+ * the shape (an array of 256 whole counts) and returns the document. */
+static cJSON *histogram_of(int port, const char *name, double out[256])
+{
+	char target[200];
+	snprintf(target, sizeof target, "/volumes/%s/histogram", name);
+	resp r;
+	get(port, target, &r);
+	if (r.status != 200)
+		fail_msg("%s: status %d: %.200s", target, r.status,
+			 r.body ? (char *)r.body : "");
+	char ct[128];
+	assert_non_null(header(&r, "Content-Type", ct, sizeof ct));
+	assert_string_equal(ct, "application/json");
+	cJSON *j = json_body(&r);
+	resp_free(&r);
+	const cJSON *bins = cJSON_GetObjectItem(j, "bins");
+	assert_int_equal(cJSON_GetArraySize(bins), 256);
+	for (int k = 0; k < 256; k++) {
+		const cJSON *b = cJSON_GetArrayItem(bins, k);
+		assert_true(cJSON_IsNumber(b));
+		out[k] = b->valuedouble;
+		assert_true(out[k] >= 0 && out[k] == floor(out[k]));
+	}
+	return j;
+}
+
+/* The ball's bins are its voxels counted here; a uint8 file maps 0..255
+ * to itself; an unknown or failed name is a JSON 404, a bad path or a
+ * query a clear error. */
+static void test_histogram(void **state)
+{
+	(void)state;
+	double bins[256], want[256] = {0}, sum = 0;
+	cJSON *j = histogram_of(g_srv.port, "ball", bins);
+	for (int z = 0; z < BALL_N; z++)
+		for (int y = 0; y < BALL_N; y++)
+			for (int x = 0; x < BALL_N; x++)
+				want[ball_voxel(x, y, z)]++;
+	for (int k = 0; k < 256; k++) {
+		if (bins[k] != want[k])
+			fail_msg("ball: bin %d holds %g, want %g", k, bins[k],
+				 want[k]);
+		sum += bins[k];
+	}
+	assert_true(sum == (double)BALL_N * BALL_N * BALL_N);
+	assert_string_equal(cJSON_GetObjectItem(j, "volume")->valuestring,
+			    "ball");
+	const cJSON *src = cJSON_GetObjectItem(j, "source");
+	assert_true(cJSON_IsObject(src));
+	assert_string_equal(cJSON_GetObjectItem(src, "type")->valuestring,
+			    "uint8");
+	assert_true(json_num(src, "lo") == 0 && json_num(src, "hi") == 255);
+	assert_true(cJSON_IsNull(cJSON_GetObjectItem(src, "units")));
+	assert_true(cJSON_IsFalse(cJSON_GetObjectItem(src, "clamped")));
+	cJSON_Delete(j);
+
+	expect_error("/volumes/nope/histogram", 404, "no volume named 'nope'");
+	expect_error("/volumes/broken/histogram", 404, "'broken'");
+	expect_error("/volumes/ball/histogram?x=1", 400, "no parameters");
+	expect_error("/volumes/ball/other", 404, "/volumes/NAME/histogram");
+	expect_error("/volumes/ball", 404, "/volumes/NAME/histogram");
+	expect_error("/volumes//histogram", 400, "name");
+	expect_error("/volumes/b%zz/histogram", 400, "percent-encoded");
+	/* and the server still serves */
+	resp r;
+	get(g_srv.port, "/healthz", &r);
+	assert_int_equal(r.status, 200);
+	resp_free(&r);
+}
+
+/* A uint16 file: 64 values 0, 100, ..., 6300, whose percentile window
+ * is 0..6300, so value i * 100 is 8-bit round(i * 255 / 63): one voxel
+ * in each of those 64 bins, and the source says the window. A constant
+ * file's source is null: its two bins have no linear meaning. */
+static void test_histogram_window(void **state)
+{
+	(void)state;
+	char dir[300];
+	snprintf(dir, sizeof dir, "%s/hist16", g_tmp);
+	assert_int_equal(mkdir(dir, 0755), 0);
+	uint16_t vals[64];
+	for (int i = 0; i < 64; i++)
+		vals[i] = (uint16_t)(i * 100);
+	write_file(dir, "ramp_4x4x4_uint16.raw", vals, sizeof vals);
+	/* constant: its window is a threshold, not a linear map */
+	const uint16_t flat[8] = {500, 500, 500, 500, 500, 500, 500, 500};
+	write_file(dir, "flat_2x2x2_uint16.raw", flat, sizeof flat);
+	srv s = {0};
+	const char *extra[] = {"--quiet", NULL};
+	srv_start_in(&s, dir, extra);
+	double bins[256], want[256] = {0};
+	for (int i = 0; i < 64; i++)
+		want[(int)lround(i * 255.0 / 63)]++;
+	cJSON *j = histogram_of(s.port, "ramp", bins);
+	for (int k = 0; k < 256; k++)
+		if (bins[k] != want[k])
+			fail_msg("ramp: bin %d holds %g, want %g", k, bins[k],
+				 want[k]);
+	const cJSON *src = cJSON_GetObjectItem(j, "source");
+	assert_true(cJSON_IsObject(src));
+	assert_string_equal(cJSON_GetObjectItem(src, "type")->valuestring,
+			    "uint16");
+	assert_true(json_num(src, "lo") == 0 && json_num(src, "hi") == 6300);
+	assert_true(cJSON_IsTrue(cJSON_GetObjectItem(src, "clamped")));
+	cJSON_Delete(j);
+	j = histogram_of(s.port, "flat", bins);
+	assert_true(bins[0] == 8);
+	assert_true(cJSON_IsNull(cJSON_GetObjectItem(j, "source")));
+	cJSON_Delete(j);
+	srv_stop(&s);
 }
 
 /* A frame cuboidd sent against the independent reference
@@ -684,6 +798,8 @@ int main(void)
 	    cmocka_unit_test(test_health),
 	    cmocka_unit_test(test_volumes),
 	    cmocka_unit_test(test_tf),
+	    cmocka_unit_test(test_histogram),
+	    cmocka_unit_test(test_histogram_window),
 	    cmocka_unit_test(test_render_png),
 	    cmocka_unit_test(test_render_same_bytes_any_algo),
 	    cmocka_unit_test(test_render_jpeg),

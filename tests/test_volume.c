@@ -168,6 +168,47 @@ static void test_brick_ranges(void **state)
 				   (unsigned)shapes[k][3]);
 }
 
+/* The histogram counts each voxel once by its value: against a count
+ * made here, on shapes whose rows end off the 4-voxel groups (3, 50, 67)
+ * and with a border that differs from the data's histogram. */
+static void test_histogram(void **state)
+{
+	(void)state;
+	static const int shapes[][4] = {
+	    {67, 13, 9, 7}, {3, 17, 5, 3}, {50, 1, 1, 11}};
+	for (size_t k = 0; k < sizeof shapes / sizeof shapes[0]; k++) {
+		const int *sh = shapes[k];
+		cb_volume *v =
+		    random_volume(sh[0], sh[1], sh[2], (unsigned)sh[3]);
+		uint64_t want[256] = {0}, sum = 0;
+		for (int z = 0; z < sh[2]; z++)
+			for (int y = 0; y < sh[1]; y++)
+				for (int x = 0; x < sh[0]; x++)
+					want[cb_volume_voxel(v, x, y, z)]++;
+		for (int i = 0; i < 256; i++) {
+			if (v->histogram[i] != want[i])
+				fail_msg("%dx%dx%d: bin %d holds %llu, want "
+					 "%llu",
+					 sh[0], sh[1], sh[2], i,
+					 (unsigned long long)v->histogram[i],
+					 (unsigned long long)want[i]);
+			sum += v->histogram[i];
+		}
+		assert_int_equal(sum, (uint64_t)sh[0] * sh[1] * sh[2]);
+		cb_volume_free(v);
+	}
+	/* all zero: one full bin */
+	int dims[3] = {5, 6, 7};
+	cb_volume *v;
+	cb_error err;
+	assert_int_equal(cb_volume_create(&v, dims, NULL, 0, NULL, &err),
+			 CB_OK);
+	assert_int_equal(cb_volume_finish(v, &err), CB_OK);
+	assert_int_equal(v->histogram[0], 5 * 6 * 7);
+	assert_int_equal(v->histogram[255], 0);
+	cb_volume_free(v);
+}
+
 static void test_create_errors(void **state)
 {
 	(void)state;
@@ -223,6 +264,7 @@ int main(void)
 	    cmocka_unit_test(test_layout_and_border),
 	    cmocka_unit_test(test_pitches_spread_cuboid_lines),
 	    cmocka_unit_test(test_brick_ranges),
+	    cmocka_unit_test(test_histogram),
 	    cmocka_unit_test(test_create_errors),
 	};
 	return cmocka_run_group_tests(tests, NULL, NULL);

@@ -64,6 +64,67 @@ static int handle_volumes(server *s, http_reply *rep)
 	return server_reply_json(rep, 200, root, "no-cache");
 }
 
+/* What the histogram's 8-bit values stand for in the file: the loader's
+ * window, linear from lo (value 0) to hi (255) with the values outside
+ * clamped into the end bins. NULL (JSON null: unknown) when the window is
+ * a threshold (lo == hi: a constant volume, whose two bins say only
+ * "at most lo" and "above it") or not a number. No loader records value
+ * units (NIfTI and NRRD files carry none for the values), so units is
+ * null until one does. */
+static cJSON *histogram_source(const cb_volume *v)
+{
+	if (!(isfinite(v->window_lo) && isfinite(v->window_hi)) ||
+	    v->window_lo == v->window_hi)
+		return cJSON_CreateNull();
+	cJSON *o = cJSON_CreateObject();
+	cJSON_AddStringToObject(o, "type", cb_type_name(v->source_type));
+	cJSON_AddNumberToObject(o, "lo", v->window_lo);
+	cJSON_AddNumberToObject(o, "hi", v->window_hi);
+	cJSON_AddNullToObject(o, "units");
+	/* uint8 files are copied as they are: nothing lies outside */
+	cJSON_AddBoolToObject(o, "clamped", v->source_type != CB_TYPE_UINT8);
+	return o;
+}
+
+/* GET /volumes/NAME/histogram: the counts cb_volume_finish made at load,
+ * so a request only prints them. tail is what follows "/volumes/". */
+static int handle_volume_route(server *s, const char *tail, http_reply *rep)
+{
+	static const char suffix[] = "/histogram";
+	const char *slash = strchr(tail, '/');
+	if (!slash || strcmp(slash, suffix) != 0) {
+		server_reply_error(rep, 404,
+				   "not found: the route under /volumes/NAME "
+				   "is /volumes/NAME/histogram");
+		return HTTP_REPLY_NOW;
+	}
+	char name[sizeof s->cat->entries[0].name];
+	if (slash == tail || http_unescape(tail, (size_t)(slash - tail), 0,
+					   name, sizeof name) < 0) {
+		server_reply_error(rep, 400,
+				   "volume: the name in the path is empty, "
+				   "too long or badly percent-encoded");
+		return HTTP_REPLY_NOW;
+	}
+	const catalog_entry *e = catalog_find(s->cat, name);
+	if (!e) {
+		server_reply_error(rep, 404,
+				   "volume: no volume named '%.128s' (see "
+				   "/volumes)",
+				   name);
+		return HTTP_REPLY_NOW;
+	}
+	const cb_volume *v = e->vol;
+	cJSON *root = cJSON_CreateObject();
+	cJSON_AddStringToObject(root, "volume", e->name);
+	cJSON *bins = cJSON_AddArrayToObject(root, "bins");
+	for (int k = 0; k < 256; k++)
+		cJSON_AddItemToArray(
+		    bins, cJSON_CreateNumber((double)v->histogram[k]));
+	cJSON_AddItemToObject(root, "source", histogram_source(v));
+	return server_reply_json(rep, 200, root, "no-cache");
+}
+
 static int handle_tf(http_reply *rep)
 {
 	cJSON *root = cJSON_CreateObject();
@@ -370,12 +431,18 @@ int server_handle(void *ctx, const http_request *req, http_reply *rep)
 		  strcmp(path, "/params") == 0 || strcmp(path, "/stats") == 0 ||
 		  strcmp(path, "/metrics") == 0 ||
 		  strcmp(path, "/healthz") == 0 || strcmp(path, "/readyz") == 0;
-	if (api && req->raw_query[0]) {
+	static const char volumes_prefix[] = "/volumes/";
+	int volume_route =
+	    strncmp(path, volumes_prefix, sizeof volumes_prefix - 1) == 0;
+	if ((api || volume_route) && req->raw_query[0]) {
 		server_reply_error(rep, 400, "%s takes no parameters", path);
 		return HTTP_REPLY_NOW;
 	}
 	if (strcmp(path, "/volumes") == 0)
 		return handle_volumes(s, rep);
+	if (volume_route)
+		return handle_volume_route(s, path + sizeof volumes_prefix - 1,
+					   rep);
 	if (strcmp(path, "/tf") == 0)
 		return handle_tf(rep);
 	if (strcmp(path, "/params") == 0)
