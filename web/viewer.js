@@ -6,6 +6,8 @@
 // arrives the newest camera is requested, so a fast drag never queues a
 // backlog of stale frames. While dragging (or orbiting) frames are
 // smaller JPEGs; once the camera rests, one full-size PNG follows.
+//
+// The transfer-function editor is tf-editor.js.
 'use strict';
 
 (function () {
@@ -22,7 +24,11 @@
     spark: $('spark'), legend: $('legend'), info: $('info'), frames: $('frames'),
     crop: ['x0', 'x1', 'y0', 'y1', 'z0', 'z1'].map((k) => $('crop-' + k)),
     cropReset: $('crop-reset'),
+    tfCanvas: $('tf-canvas'), tfName: $('tf-name'), tfAxis: $('tf-axis'),
   };
+  // The transfer-function picker's entry for the editor's own curve.
+  const CUSTOM = 'custom';
+  let lastTf = null; // the picker's value before a change
 
   // zoom 1 is the server's fit distance: the bounding sphere fills the
   // shorter side, which leaves a cube's volume small; 1.2 lets it fill
@@ -47,9 +53,11 @@
     doneTimes: [],         // completion times for frames/s
     history: { cuboid: [], tiled: [], pixel: [] },
     volumes: [],
+    presets: {},           // preset name -> points [[v, r, g, b, a]] (GET /tf)
   };
   // For tests and the curious: the numbers behind the panel.
-  window.cuboidViewer = { state, cam, last: null };
+  // tfPoints(): the editor's curve, [[v, r, g, b, a]].
+  window.cuboidViewer = { state, cam, last: null, tfPoints: () => editor.points() };
 
   // ---- camera -> request ------------------------------------------------
 
@@ -85,13 +93,19 @@
     return box.join(',');
   }
 
+  // What the transfer-function picker stands for: a preset's name, or
+  // the editor's points as a custom spec.
+  function tfSpec() {
+    return ui.tf.value === CUSTOM ? editor.spec() : ui.tf.value;
+  }
+
   function buildUrl(kind) {
     const p = new URLSearchParams();
     if (ui.volume.value) p.set('volume', ui.volume.value);
     p.set('az', cam.az.toFixed(2));
     p.set('el', cam.el.toFixed(2));
     p.set('dist', (fitDistance() / cam.zoom).toFixed(4));
-    if (ui.tf.value) p.set('tf', ui.tf.value);
+    if (ui.tf.value) p.set('tf', tfSpec());
     p.set('algo', ui.algo.value);
     p.set('interp', ui.interp.value);
     p.set('blend', ui.blend.value);
@@ -119,6 +133,7 @@
     pump();
   }
 
+
   function currentKind() {
     if (state.interactive) return 'drag';
     if (state.orbiting) return 'orbit';
@@ -135,6 +150,7 @@
     const shade = ui.shade.checked;
     const iso = blend === 'iso' ? Number(ui.iso.value) : null;
     const crop = cropBox();
+    const tf = tfSpec();
     state.inFlight = true;
     const t0 = performance.now();
     let retryMs = 0;
@@ -153,7 +169,7 @@
         if (resp.status >= 500 && !retryMs) retryMs = 1000;
       } else {
         hideError();
-        show(body, resp, { algo, skip, blend, shade, iso, crop, rtt, w, h, kind });
+        show(body, resp, { algo, skip, blend, shade, iso, crop, tf, rtt, w, h, kind });
       }
     } catch (e) {
       showError('cannot reach the server: ' + e.message);
@@ -242,7 +258,7 @@
     }
     window.cuboidViewer.last = { timing: st, rtt: f.rtt, fps, w: f.w, h: f.h,
       kind: f.kind, algo: f.algo, bytes: blob.size, skip: f.skip, blend: f.blend, shade: f.shade, iso: f.iso, crop: f.crop,
-      skippedShare: share };
+      tf: f.tf, skippedShare: share };
   }
 
   function median(a) {
@@ -403,8 +419,58 @@
     request();
   });
 
-  for (const el of [ui.volume, ui.tf, ui.algo, ui.interp, ui.blend, ui.compositing, ui.skip, ui.shade, ui.ortho]) {
+  for (const el of [ui.volume, ui.algo, ui.interp, ui.blend, ui.compositing, ui.skip, ui.shade, ui.ortho]) {
     el.addEventListener('change', () => { showInfo(); request(); });
+  }
+  ui.volume.addEventListener('change', loadHistogram);
+
+  // ---- transfer-function editor -------------------------------------------
+
+  // An edit makes the curve a custom TF; while a point is dragged the
+  // frames are the small JPEGs of any drag, and the PNG follows at rest.
+  const editor = window.cuboidTfEditor.create(ui.tfCanvas, (dragging) => {
+    selectCustom();
+    state.interactive = dragging;
+    request();
+  });
+
+  function selectCustom() {
+    if (![...ui.tf.options].some((o) => o.value === CUSTOM)) option(ui.tf, CUSTOM, 'custom');
+    ui.tf.value = CUSTOM;
+    ui.tfName.textContent = CUSTOM;
+    lastTf = CUSTOM;
+  }
+
+  // A preset picked: the editor starts from its points (the custom
+  // entry keeps the last edited curve).
+  let customPoints = null;
+  ui.tf.addEventListener('change', () => {
+    if (lastTf === CUSTOM) customPoints = editor.points();
+    if (ui.tf.value === CUSTOM) {
+      if (customPoints) editor.set(customPoints);
+    } else {
+      editor.set(state.presets[ui.tf.value] || []);
+    }
+    ui.tfName.textContent = ui.tf.value;
+    lastTf = ui.tf.value;
+    request();
+  });
+
+  // The histogram behind the curve, and what its value axis means in the
+  // file (GET /volumes/NAME/histogram).
+  async function loadHistogram() {
+    const name = ui.volume.value;
+    editor.setHistogram(null);
+    ui.tfAxis.textContent = '';
+    try {
+      const h = await getJson('/volumes/' + encodeURIComponent(name) + '/histogram');
+      if (ui.volume.value !== name) return;
+      editor.setHistogram(h.bins);
+      const s = h.source;
+      ui.tfAxis.textContent = s
+        ? `0–255 = ${+s.lo.toPrecision(5)}–${+s.hi.toPrecision(5)} ${s.units || s.type}`
+        : '0–255: no linear map to the file\'s values';
+    } catch (_) { /* no histogram: the curve alone */ }
   }
   for (const el of ui.crop) el.addEventListener('input', request);
   ui.iso.addEventListener('input', request);
@@ -449,8 +515,14 @@
       for (const v of state.volumes) option(ui.volume, v.name, v.name);
       if (vols.default) ui.volume.value = vols.default;
       const failed = vols.volumes.filter((v) => v.status !== 'loaded');
-      for (const t of tfs.presets) option(ui.tf, t.name, t.name);
+      for (const t of tfs.presets) {
+        option(ui.tf, t.name, t.name);
+        state.presets[t.name] = t.points;
+      }
       ui.tf.value = tfs.default || 'grey';
+      editor.set(state.presets[ui.tf.value] || []);
+      ui.tfName.textContent = ui.tf.value;
+      lastTf = ui.tf.value;
       if (!state.volumes.length) {
         showError('the server has no volume loaded' +
           (failed.length ? ` (${failed.length} failed: ${failed[0].error})` : ''));
@@ -460,6 +532,7 @@
         ui.info.title = failed.map((v) => `${v.file}: ${v.error}`).join('\n');
       }
       showInfo();
+      loadHistogram();
       request();
     } catch (e) {
       showError('cannot load the volume list: ' + e.message);

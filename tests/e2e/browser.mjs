@@ -7,8 +7,12 @@
 // (small JPEGs while dragging, a full-size PNG after release) and the
 // timing panel updates; switching the traversal renders with it; a server
 // error is shown in the page; orbit spins; a screenshot is saved.
+// The transfer-function editor: a point added and dragged changes the
+// frame, a right-click deletes the point; its screenshot is saved beside
+// the first as tf-editor.png.
 // Prints one line per check and "N passed, N failed"; exits 1 on failure.
 import { readFileSync } from 'node:fs';
+import { dirname, join } from 'node:path';
 import { chromium } from 'playwright-core';
 
 const [url, shot] = process.argv.slice(2);
@@ -48,10 +52,11 @@ try {
     az: window.cuboidViewer.cam.az,
     inFlight: window.cuboidViewer.state.inFlight,
   }));
-  const waitFrames = (n, pred = 'true') => page.waitForFunction(
+  const waitFramesOn = (pg, n, pred = 'true') => pg.waitForFunction(
     ([n, pred]) => window.cuboidViewer && window.cuboidViewer.state.frames >= n &&
       !window.cuboidViewer.state.inFlight && (0, eval)(`(v) => ${pred}`)(window.cuboidViewer),
     [n, pred]);
+  const waitFrames = (n, pred) => waitFramesOn(page, n, pred);
 
   // Count /render requests in flight, to check "at most one at a time".
   await page.addInitScript(() => {
@@ -158,13 +163,14 @@ try {
 
   // Blend modes: each one's final frame is its own picture (a different
   // PNG from the composite one), and back to composite gives that again.
-  const pngOf = () => page.evaluate(async () => {
+  const pngOn = (pg) => pg.evaluate(async () => {
     const r = await fetch(document.getElementById('frame').src);
     const b = new Uint8Array(await r.arrayBuffer());
     let h = 0;
     for (const x of b) h = (h * 31 + x) >>> 0;
     return `${b.length}:${h}`;
   });
+  const pngOf = () => pngOn(page);
   await waitFrames(0, "v.last.kind === 'final'");
   const composite = await pngOf();
   const seen = new Set([composite]);
@@ -238,6 +244,79 @@ try {
     await page.click('#crop-reset');
     await waitFrames(m + 1, "v.last.crop === null && v.last.kind === 'final'");
     check('crop "all" gives the whole volume again', (await pngOf()) === composite, 'same PNG');
+  }
+
+  // The transfer-function editor, over the histogram of the volume.
+  {
+    const hist = await page.evaluate(async () => {
+      const name = document.getElementById('volume').value;
+      const r = await fetch(`/volumes/${encodeURIComponent(name)}/histogram`);
+      const v = window.cuboidViewer.state.volumes.find((x) => x.name === name);
+      return { status: r.status, doc: await r.json(), dims: v.dims };
+    });
+    const total = hist.doc.bins ? hist.doc.bins.reduce((a, b) => a + b, 0) : -1;
+    check('histogram of the volume: 256 bins, one count per voxel',
+      hist.status === 200 && hist.doc.bins.length === 256 && total === hist.dims[0] * hist.dims[1] * hist.dims[2],
+      `${hist.status}, ${total} voxels counted`);
+
+    await waitFrames(0, "v.last.kind === 'final'");
+    const png0 = await pngOf();
+    const pts0 = await page.evaluate(() => window.cuboidViewer.tfPoints());
+    const preset = await page.$eval('#tf', (s) => s.value);
+    // Canvas position of value v, opacity a (tf-editor.js: PAD 7, STRIP 8).
+    const cb = await page.locator('#tf-canvas').boundingBox();
+    const at = (val, a) => [cb.x + 7 + (val / 255) * (cb.width - 14), cb.y + 7 + (1 - a) * (cb.height - 22)];
+    const before = await viewer();
+    let [x, y] = at(150, 0.2);
+    await page.mouse.move(x, y);
+    await page.mouse.down();
+    for (let i = 1; i <= 10; i++) {
+      [x, y] = at(150 + i * 3, 0.2 + i * 0.06);
+      await page.mouse.move(x, y);
+      await page.waitForTimeout(40);
+    }
+    await page.mouse.up();
+    await waitFrames(before.frames + 2, "v.last.kind === 'final'");
+    v = await viewer();
+    const pts1 = await page.evaluate(() => window.cuboidViewer.tfPoints());
+    const added = pts1.filter((p) => !pts0.some((q) => q[0] === p[0] && q[4] === p[4]));
+    check('a click on the curve adds a point and the drag moves it',
+      pts1.length === pts0.length + 1 && added.length === 1 &&
+      Math.abs(added[0][0] - 180) <= 1 && Math.abs(added[0][4] - 0.8) < 0.02,
+      JSON.stringify(added));
+    check('dragging a point renders drag frames, then the resting PNG',
+      v.kinds.drag > before.kinds.drag && v.last.kind === 'final',
+      `${v.kinds.drag - before.kinds.drag} drag frames`);
+    const png1 = await pngOf();
+    check('the edited curve draws another picture', png1 !== png0, `${png0} -> ${png1}`);
+    const inflight = await page.evaluate(() => window.__renders);
+    check('at most one frame request in flight while a point is dragged', inflight.max === 1,
+      `max ${inflight.max} of ${inflight.total} requests`);
+    const tfSent = v.last.tf;
+    check('the frame was asked for with the curve as a custom TF',
+      tfSent.split(';').length === pts1.length && tfSent.startsWith(`${pts1[0][0]}:`) &&
+      (await page.$eval('#tf', (s) => s.value)) === 'custom', tfSent);
+    await page.screenshot({ path: join(dirname(shot), 'tf-editor.png') });
+
+    // Right-click deletes the point again: the preset's points, and its
+    // picture.
+    let n = (await viewer()).frames;
+    const p = added[0];
+    [x, y] = at(p[0], p[4]);
+    await page.mouse.click(x, y, { button: 'right' });
+    await waitFrames(n + 1, "v.last.kind === 'final'");
+    const pts2 = await page.evaluate(() => window.cuboidViewer.tfPoints());
+    const png2 = await pngOf();
+    check('right-click deletes the point', pts2.length === pts0.length &&
+      JSON.stringify(pts2) === JSON.stringify(pts0) && png2 === png0, `${pts2.length} points, ${png2}`);
+
+    // Back to the preset for what follows.
+    n = (await viewer()).frames;
+    await page.selectOption('#tf', preset);
+    await waitFrames(n + 1, `v.last.tf === '${preset}' && v.last.kind === 'final'`);
+    const pts3 = await page.evaluate(() => window.cuboidViewer.tfPoints());
+    check('picking the preset again starts from its points', JSON.stringify(pts3) === JSON.stringify(pts0),
+      `${pts3.length} points`);
   }
 
   // A server error must be shown, not swallowed.
