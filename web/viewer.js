@@ -7,6 +7,10 @@
 // backlog of stale frames. While dragging (or orbiting) frames are
 // smaller JPEGs; once the camera rests, one full-size PNG follows.
 //
+// The view lives in the page's address (history.replaceState, no reload):
+// volume, camera, transfer function (a preset's name or the editor's
+// custom points), interpolation, blend, iso, shading, crop, projection
+// and the traversal settings, so a copied link opens the same picture.
 // The transfer-function editor is tf-editor.js.
 'use strict';
 
@@ -24,7 +28,7 @@
     spark: $('spark'), legend: $('legend'), info: $('info'), frames: $('frames'),
     crop: ['x0', 'x1', 'y0', 'y1', 'z0', 'z1'].map((k) => $('crop-' + k)),
     cropReset: $('crop-reset'),
-    tfCanvas: $('tf-canvas'), tfName: $('tf-name'), tfAxis: $('tf-axis'),
+    tfCanvas: $('tf-canvas'), tfName: $('tf-name'), tfAxis: $('tf-axis'), copy: $('copy-link'),
   };
   // The transfer-function picker's entry for the editor's own curve.
   const CUSTOM = 'custom';
@@ -54,6 +58,7 @@
     history: { cuboid: [], tiled: [], pixel: [] },
     volumes: [],
     presets: {},           // preset name -> points [[v, r, g, b, a]] (GET /tf)
+    ready: false,          // the link was read: from now on the view writes it
   };
   // For tests and the curious: the numbers behind the panel.
   // tfPoints(): the editor's curve, [[v, r, g, b, a]].
@@ -93,18 +98,29 @@
     return box.join(',');
   }
 
+  // The crop sliders as "X0,X1,Y0,Y1,Z0,Z1" in percent (what a link
+  // holds: the sliders come back exactly, and cropBox() gives the same
+  // voxels from them), or null for the whole volume.
+  function cropPercent() {
+    const pct = ui.crop.map((s) => s.value);
+    return pct.every((x, i) => Number(x) === (i % 2 ? 100 : 0)) ? null : pct.join(',');
+  }
+
   // What the transfer-function picker stands for: a preset's name, or
   // the editor's points as a custom spec.
   function tfSpec() {
     return ui.tf.value === CUSTOM ? editor.spec() : ui.tf.value;
   }
 
-  function buildUrl(kind) {
+  // The view as the page's query: every number already in the text both
+  // the link and the frame request use, so a page opened at the link
+  // asks for the same frame to the byte.
+  function viewParams() {
     const p = new URLSearchParams();
     if (ui.volume.value) p.set('volume', ui.volume.value);
     p.set('az', cam.az.toFixed(2));
     p.set('el', cam.el.toFixed(2));
-    p.set('dist', (fitDistance() / cam.zoom).toFixed(4));
+    p.set('zoom', cam.zoom.toFixed(4));
     if (ui.tf.value) p.set('tf', tfSpec());
     p.set('algo', ui.algo.value);
     p.set('interp', ui.interp.value);
@@ -112,10 +128,22 @@
     if (ui.blend.value === 'iso') p.set('iso', ui.iso.value);
     p.set('compositing', ui.compositing.value);
     p.set('skip', ui.skip.value);
-    const crop = cropBox();
+    const crop = cropPercent();
     if (crop) p.set('crop', crop);
     if (ui.shade.checked) p.set('shade', '1');
     if (ui.ortho.checked) p.set('ortho', '1');
+    return p;
+  }
+
+  function buildUrl(kind) {
+    const p = viewParams();
+    // The link's zoom and crop are the viewer's; the server takes a
+    // distance and a voxel box.
+    p.set('dist', (fitDistance() / Number(p.get('zoom'))).toFixed(4));
+    p.delete('zoom');
+    p.delete('crop');
+    const crop = cropBox();
+    if (crop) p.set('crop', crop);
     const [w, h] = frameSize(kind === 'drag' ? 0.5 : 1);
     p.set('w', w);
     p.set('h', h);
@@ -130,9 +158,74 @@
 
   function request() {
     state.dirty = true;
+    scheduleLink();
     pump();
   }
 
+  // ---- the view in the address ------------------------------------------
+
+  // Written at most every 150 ms while the view moves (browsers throttle
+  // a page that replaces its history entry too often), and at once when
+  // a resting frame is asked for, so the address is current by the time
+  // the full-size picture shows.
+  let linkTimer = 0;
+  function scheduleLink() {
+    if (!linkTimer) linkTimer = setTimeout(writeLink, 150);
+  }
+
+  function writeLink() {
+    clearTimeout(linkTimer);
+    linkTimer = 0;
+    // Not before start() has read the address: that would overwrite a
+    // shared link with the defaults.
+    if (!state.ready) return;
+    const q = viewParams().toString();
+    if (q !== location.search.slice(1)) {
+      history.replaceState(null, '', `${location.pathname}?${q}${location.hash}`);
+    }
+  }
+
+  function setSelect(sel, value) {
+    if ([...sel.options].some((o) => o.value === value)) sel.value = value;
+  }
+
+  // Applies a link's query: anything missing or malformed keeps its
+  // default (a hand-edited link should open a view, not an error).
+  function applyLink(q) {
+    const num = (k, lo, hi) => {
+      const x = q.has(k) ? Number(q.get(k)) : NaN;
+      return Number.isFinite(x) ? Math.max(lo, Math.min(hi, x)) : null;
+    };
+    const bad = [];
+    if (q.has('volume')) {
+      if (state.volumes.some((v) => v.name === q.get('volume'))) ui.volume.value = q.get('volume');
+      else bad.push(`volume '${q.get('volume')}' is not loaded`);
+    }
+    cam.az = num('az', -1e6, 1e6) ?? cam.az;
+    cam.az = ((cam.az % 360) + 540) % 360 - 180;
+    cam.el = num('el', -89, 89) ?? cam.el;
+    cam.zoom = num('zoom', 0.25, 8) ?? cam.zoom;
+    for (const k of ['algo', 'interp', 'blend', 'compositing', 'skip']) {
+      if (q.has(k)) setSelect(ui[k], q.get(k));
+    }
+    const iso = num('iso', 0, 255);
+    if (iso !== null) ui.iso.value = String(Math.round(iso));
+    ui.shade.checked = q.get('shade') === '1';
+    ui.ortho.checked = q.get('ortho') === '1';
+    const crop = (q.get('crop') || '').split(',').map(Number);
+    if (crop.length === 6 && crop.every((x) => Number.isInteger(x) && x >= 0 && x <= 100)) {
+      ui.crop.forEach((s, i) => { s.value = String(crop[i]); });
+    }
+    if (q.has('tf')) {
+      const t = q.get('tf');
+      const points = state.presets[t] ? null : window.cuboidTfEditor.parseSpec(t);
+      if (state.presets[t]) ui.tf.value = t;
+      else if (points) { editor.set(points); selectCustom(); }
+      else bad.push(`tf '${t.slice(0, 40)}' is neither a preset nor a custom spec`);
+    }
+    // Not an error banner: the next good frame would hide it at once.
+    if (bad.length) console.warn('link: ' + bad.join('; ') + ' (kept the default)');
+  }
 
   function currentKind() {
     if (state.interactive) return 'drag';
@@ -151,6 +244,7 @@
     const iso = blend === 'iso' ? Number(ui.iso.value) : null;
     const crop = cropBox();
     const tf = tfSpec();
+    if (kind === 'final') writeLink();
     state.inFlight = true;
     const t0 = performance.now();
     let retryMs = 0;
@@ -424,6 +518,28 @@
   }
   ui.volume.addEventListener('change', loadHistogram);
 
+  ui.copy.addEventListener('click', async () => {
+    writeLink();
+    const href = location.href;
+    let ok = false;
+    try {
+      await navigator.clipboard.writeText(href);
+      ok = true;
+    } catch (_) {
+      // No clipboard API here (an insecure origin, or denied): the old
+      // way, through a selected text field.
+      const t = document.createElement('textarea');
+      t.value = href;
+      document.body.appendChild(t);
+      t.select();
+      try { ok = document.execCommand('copy'); } catch (_) { ok = false; }
+      t.remove();
+    }
+    if (ok) window.cuboidViewer.copied = href;
+    ui.copy.textContent = ok ? 'Copied' : 'Copy failed';
+    setTimeout(() => { ui.copy.textContent = 'Copy link'; }, 1500);
+  });
+
   // ---- transfer-function editor -------------------------------------------
 
   // An edit makes the curve a custom TF; while a point is dragged the
@@ -521,8 +637,10 @@
       }
       ui.tf.value = tfs.default || 'grey';
       editor.set(state.presets[ui.tf.value] || []);
+      applyLink(new URLSearchParams(location.search));
       ui.tfName.textContent = ui.tf.value;
       lastTf = ui.tf.value;
+      state.ready = true;
       if (!state.volumes.length) {
         showError('the server has no volume loaded' +
           (failed.length ? ` (${failed.length} failed: ${failed[0].error})` : ''));

@@ -8,8 +8,9 @@
 // timing panel updates; switching the traversal renders with it; a server
 // error is shown in the page; orbit spins; a screenshot is saved.
 // The transfer-function editor: a point added and dragged changes the
-// frame, a right-click deletes the point; its screenshot is saved beside
-// the first as tf-editor.png.
+// frame and the address, a fresh page at that address draws the same PNG,
+// a mangled address opens the defaults, a right-click deletes the point;
+// its screenshot is saved beside the first as tf-editor.png.
 // Prints one line per check and "N passed, N failed"; exits 1 on failure.
 import { readFileSync } from 'node:fs';
 import { dirname, join } from 'node:path';
@@ -261,6 +262,7 @@ try {
 
     await waitFrames(0, "v.last.kind === 'final'");
     const png0 = await pngOf();
+    const url0 = page.url();
     const pts0 = await page.evaluate(() => window.cuboidViewer.tfPoints());
     const preset = await page.$eval('#tf', (s) => s.value);
     // Canvas position of value v, opacity a (tf-editor.js: PAD 7, STRIP 8).
@@ -296,11 +298,67 @@ try {
     check('the frame was asked for with the curve as a custom TF',
       tfSent.split(';').length === pts1.length && tfSent.startsWith(`${pts1[0][0]}:`) &&
       (await page.$eval('#tf', (s) => s.value)) === 'custom', tfSent);
+    const url1 = page.url();
+    check('the edit is in the address', url1 !== url0 && new URL(url1).searchParams.get('tf') === tfSent,
+      url1.slice(0, 160));
+
+    // More of the view: a zoom (not a round number) and shading.
+    let n = (await viewer()).frames;
+    await page.mouse.move(box.x + 200, box.y + box.height / 2);
+    await page.mouse.wheel(0, -130);
+    await waitFrames(n + 1, "v.last.kind === 'final'");
+    n = (await viewer()).frames;
+    await page.check('#shade');
+    await waitFrames(n + 1, "v.last.shade === true && v.last.kind === 'final'");
+    const pngView = await pngOf();
+    const link = page.url();
+    const q = new URL(link).searchParams;
+    check('the address holds the view', q.get('shade') === '1' && q.get('tf') === tfSent &&
+      Number(q.get('zoom')) !== 1.2 && q.get('interp') === 'linear' && q.has('az') && q.has('volume'),
+      link.slice(0, 200));
+
+    // A fresh page at that address: the same PNG, byte for byte.
+    const fresh = await browser.newPage();
+    fresh.on('pageerror', (e) => pageErrors.push('fresh page: ' + String(e)));
+    await fresh.goto(link);
+    await waitFramesOn(fresh, 1, "v.last.kind === 'final' && !v.state.dirty");
+    const pngFresh = await pngOn(fresh);
+    const freshState = await fresh.evaluate(() => ({
+      tf: document.getElementById('tf').value, shade: document.getElementById('shade').checked,
+      url: location.href, points: window.cuboidViewer.tfPoints().length,
+    }));
+    check('a fresh page at the link renders the same PNG', pngFresh === pngView && freshState.points === pts1.length &&
+      freshState.tf === 'custom' && freshState.shade,
+      `${pngView} vs ${pngFresh}; ${JSON.stringify(freshState).slice(0, 160)}`);
+    await fresh.close();
+
+    // A mangled link opens the default view, not an error.
+    const mangled = await browser.newPage();
+    mangled.on('pageerror', (e) => pageErrors.push('mangled link: ' + String(e)));
+    const warned = [];
+    mangled.on('console', (m) => { if (m.type() === 'warning') warned.push(m.text()); });
+    await mangled.goto(new URL('/?volume=nope&az=abc&el=1e999&tf=9:bad&crop=1,2', link).href);
+    await waitFramesOn(mangled, 1, "v.last.kind === 'final'");
+    const mstate = await mangled.evaluate(() => ({
+      tf: document.getElementById('tf').value, cam: { ...window.cuboidViewer.cam },
+      volume: document.getElementById('volume').value, crop: window.cuboidViewer.last.crop,
+    }));
+    check('a mangled link falls back to the defaults', mstate.tf === preset && mstate.cam.az === 30 &&
+      mstate.cam.el === 20 && mstate.crop === null && mstate.volume === volumes[0] &&
+      warned.some((w) => w.includes("volume 'nope'") && w.includes('tf')),
+      `${JSON.stringify(mstate)}; ${warned.join(' | ')}`);
+    await mangled.close();
+
     await page.screenshot({ path: join(dirname(shot), 'tf-editor.png') });
 
-    // Right-click deletes the point again: the preset's points, and its
-    // picture.
-    let n = (await viewer()).frames;
+    // Copy link: the address, as it is now.
+    await page.click('#copy-link');
+    await page.waitForFunction(() => window.cuboidViewer.copied !== undefined);
+    const copied = await page.evaluate(() => window.cuboidViewer.copied);
+    check('copy link copies the view\'s address', copied === page.url() && copied === link, copied.slice(0, 120));
+
+    // Right-click deletes the point again.
+    n = (await viewer()).frames;
     const p = added[0];
     [x, y] = at(p[0], p[4]);
     await page.mouse.click(x, y, { button: 'right' });
@@ -308,15 +366,21 @@ try {
     const pts2 = await page.evaluate(() => window.cuboidViewer.tfPoints());
     const png2 = await pngOf();
     check('right-click deletes the point', pts2.length === pts0.length &&
-      JSON.stringify(pts2) === JSON.stringify(pts0) && png2 === png0, `${pts2.length} points, ${png2}`);
+      JSON.stringify(pts2) === JSON.stringify(pts0) && png2 !== pngView, `${pts2.length} points`);
 
-    // Back to the preset for what follows.
+    // The preset again: its points, and the picture they drew as a
+    // custom TF (the same TF by name or by points).
     n = (await viewer()).frames;
     await page.selectOption('#tf', preset);
     await waitFrames(n + 1, `v.last.tf === '${preset}' && v.last.kind === 'final'`);
     const pts3 = await page.evaluate(() => window.cuboidViewer.tfPoints());
-    check('picking the preset again starts from its points', JSON.stringify(pts3) === JSON.stringify(pts0),
-      `${pts3.length} points`);
+    const png3 = await pngOf();
+    check('picking the preset again starts from its points and draws their picture',
+      JSON.stringify(pts3) === JSON.stringify(pts0) && png3 === png2, `${pts3.length} points, ${png3}`);
+    // Unshaded, for what follows.
+    n = (await viewer()).frames;
+    await page.uncheck('#shade');
+    await waitFrames(n + 1, "v.last.shade === false && v.last.kind === 'final'");
   }
 
   // A server error must be shown, not swallowed.
