@@ -87,6 +87,11 @@ try {
   // The info line is built from /volumes' fields: a renamed field shows here.
   const info = await page.textContent('#info');
   check('volume info line from /volumes', /^\S+: \d+×\d+×\d+ \w+, \d+×\d+×\d+ bricks of \d+³, [\d.]+ MiB resident$/.test(info), info);
+  // Trilinear is the viewer's default: the picker, and the address that
+  // the frame request is built from.
+  const interp0 = await page.$eval('#interp', (s) => s.value);
+  check('trilinear by default', interp0 === 'linear' && new URL(page.url()).searchParams.get('interp') === 'linear',
+    `${interp0}; ${page.url().slice(0, 120)}`);
   const render0 = await page.textContent('#t-render');
   check('timing panel shows render ms', Number.isFinite(parseFloat(render0)), render0);
 
