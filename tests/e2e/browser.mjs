@@ -7,8 +7,13 @@
 // (small JPEGs while dragging, a full-size PNG after release) and the
 // timing panel updates; switching the traversal renders with it; a server
 // error is shown in the page; orbit spins; a screenshot is saved.
+// The transfer-function editor: a point added and dragged changes the
+// frame and the address, a fresh page at that address draws the same PNG,
+// a mangled address opens the defaults, a right-click deletes the point;
+// its screenshot is saved beside the first as tf-editor.png.
 // Prints one line per check and "N passed, N failed"; exits 1 on failure.
 import { readFileSync } from 'node:fs';
+import { dirname, join } from 'node:path';
 import { chromium } from 'playwright-core';
 
 const [url, shot] = process.argv.slice(2);
@@ -48,10 +53,11 @@ try {
     az: window.cuboidViewer.cam.az,
     inFlight: window.cuboidViewer.state.inFlight,
   }));
-  const waitFrames = (n, pred = 'true') => page.waitForFunction(
+  const waitFramesOn = (pg, n, pred = 'true') => pg.waitForFunction(
     ([n, pred]) => window.cuboidViewer && window.cuboidViewer.state.frames >= n &&
       !window.cuboidViewer.state.inFlight && (0, eval)(`(v) => ${pred}`)(window.cuboidViewer),
     [n, pred]);
+  const waitFrames = (n, pred) => waitFramesOn(page, n, pred);
 
   // Count /render requests in flight, to check "at most one at a time".
   await page.addInitScript(() => {
@@ -81,6 +87,11 @@ try {
   // The info line is built from /volumes' fields: a renamed field shows here.
   const info = await page.textContent('#info');
   check('volume info line from /volumes', /^\S+: \d+×\d+×\d+ \w+, \d+×\d+×\d+ bricks of \d+³, [\d.]+ MiB resident$/.test(info), info);
+  // Trilinear is the viewer's default: the picker, and the address that
+  // the frame request is built from.
+  const interp0 = await page.$eval('#interp', (s) => s.value);
+  check('trilinear by default', interp0 === 'linear' && new URL(page.url()).searchParams.get('interp') === 'linear',
+    `${interp0}; ${page.url().slice(0, 120)}`);
   const render0 = await page.textContent('#t-render');
   check('timing panel shows render ms', Number.isFinite(parseFloat(render0)), render0);
 
@@ -158,13 +169,14 @@ try {
 
   // Blend modes: each one's final frame is its own picture (a different
   // PNG from the composite one), and back to composite gives that again.
-  const pngOf = () => page.evaluate(async () => {
+  const pngOn = (pg) => pg.evaluate(async () => {
     const r = await fetch(document.getElementById('frame').src);
     const b = new Uint8Array(await r.arrayBuffer());
     let h = 0;
     for (const x of b) h = (h * 31 + x) >>> 0;
     return `${b.length}:${h}`;
   });
+  const pngOf = () => pngOn(page);
   await waitFrames(0, "v.last.kind === 'final'");
   const composite = await pngOf();
   const seen = new Set([composite]);
@@ -238,6 +250,142 @@ try {
     await page.click('#crop-reset');
     await waitFrames(m + 1, "v.last.crop === null && v.last.kind === 'final'");
     check('crop "all" gives the whole volume again', (await pngOf()) === composite, 'same PNG');
+  }
+
+  // The transfer-function editor, over the histogram of the volume.
+  {
+    const hist = await page.evaluate(async () => {
+      const name = document.getElementById('volume').value;
+      const r = await fetch(`/volumes/${encodeURIComponent(name)}/histogram`);
+      const v = window.cuboidViewer.state.volumes.find((x) => x.name === name);
+      return { status: r.status, doc: await r.json(), dims: v.dims };
+    });
+    const total = hist.doc.bins ? hist.doc.bins.reduce((a, b) => a + b, 0) : -1;
+    check('histogram of the volume: 256 bins, one count per voxel',
+      hist.status === 200 && hist.doc.bins.length === 256 && total === hist.dims[0] * hist.dims[1] * hist.dims[2],
+      `${hist.status}, ${total} voxels counted`);
+
+    await waitFrames(0, "v.last.kind === 'final'");
+    const png0 = await pngOf();
+    const url0 = page.url();
+    const pts0 = await page.evaluate(() => window.cuboidViewer.tfPoints());
+    const preset = await page.$eval('#tf', (s) => s.value);
+    // Canvas position of value v, opacity a (tf-editor.js: PAD 7, STRIP 8).
+    const cb = await page.locator('#tf-canvas').boundingBox();
+    const at = (val, a) => [cb.x + 7 + (val / 255) * (cb.width - 14), cb.y + 7 + (1 - a) * (cb.height - 22)];
+    const before = await viewer();
+    let [x, y] = at(150, 0.2);
+    await page.mouse.move(x, y);
+    await page.mouse.down();
+    for (let i = 1; i <= 10; i++) {
+      [x, y] = at(150 + i * 3, 0.2 + i * 0.06);
+      await page.mouse.move(x, y);
+      await page.waitForTimeout(40);
+    }
+    await page.mouse.up();
+    await waitFrames(before.frames + 2, "v.last.kind === 'final'");
+    v = await viewer();
+    const pts1 = await page.evaluate(() => window.cuboidViewer.tfPoints());
+    const added = pts1.filter((p) => !pts0.some((q) => q[0] === p[0] && q[4] === p[4]));
+    check('a click on the curve adds a point and the drag moves it',
+      pts1.length === pts0.length + 1 && added.length === 1 &&
+      Math.abs(added[0][0] - 180) <= 1 && Math.abs(added[0][4] - 0.8) < 0.02,
+      JSON.stringify(added));
+    check('dragging a point renders drag frames, then the resting PNG',
+      v.kinds.drag > before.kinds.drag && v.last.kind === 'final',
+      `${v.kinds.drag - before.kinds.drag} drag frames`);
+    const png1 = await pngOf();
+    check('the edited curve draws another picture', png1 !== png0, `${png0} -> ${png1}`);
+    const inflight = await page.evaluate(() => window.__renders);
+    check('at most one frame request in flight while a point is dragged', inflight.max === 1,
+      `max ${inflight.max} of ${inflight.total} requests`);
+    const tfSent = v.last.tf;
+    check('the frame was asked for with the curve as a custom TF',
+      tfSent.split(';').length === pts1.length && tfSent.startsWith(`${pts1[0][0]}:`) &&
+      (await page.$eval('#tf', (s) => s.value)) === 'custom', tfSent);
+    const url1 = page.url();
+    check('the edit is in the address', url1 !== url0 && new URL(url1).searchParams.get('tf') === tfSent,
+      url1.slice(0, 160));
+
+    // More of the view: a zoom (not a round number) and shading.
+    let n = (await viewer()).frames;
+    await page.mouse.move(box.x + 200, box.y + box.height / 2);
+    await page.mouse.wheel(0, -130);
+    await waitFrames(n + 1, "v.last.kind === 'final'");
+    n = (await viewer()).frames;
+    await page.check('#shade');
+    await waitFrames(n + 1, "v.last.shade === true && v.last.kind === 'final'");
+    const pngView = await pngOf();
+    const link = page.url();
+    const q = new URL(link).searchParams;
+    check('the address holds the view', q.get('shade') === '1' && q.get('tf') === tfSent &&
+      Number(q.get('zoom')) !== 1.2 && q.get('interp') === 'linear' && q.has('az') && q.has('volume'),
+      link.slice(0, 200));
+
+    // A fresh page at that address: the same PNG, byte for byte.
+    const fresh = await browser.newPage();
+    fresh.on('pageerror', (e) => pageErrors.push('fresh page: ' + String(e)));
+    await fresh.goto(link);
+    await waitFramesOn(fresh, 1, "v.last.kind === 'final' && !v.state.dirty");
+    const pngFresh = await pngOn(fresh);
+    const freshState = await fresh.evaluate(() => ({
+      tf: document.getElementById('tf').value, shade: document.getElementById('shade').checked,
+      url: location.href, points: window.cuboidViewer.tfPoints().length,
+    }));
+    check('a fresh page at the link renders the same PNG', pngFresh === pngView && freshState.points === pts1.length &&
+      freshState.tf === 'custom' && freshState.shade,
+      `${pngView} vs ${pngFresh}; ${JSON.stringify(freshState).slice(0, 160)}`);
+    await fresh.close();
+
+    // A mangled link opens the default view, not an error.
+    const mangled = await browser.newPage();
+    mangled.on('pageerror', (e) => pageErrors.push('mangled link: ' + String(e)));
+    const warned = [];
+    mangled.on('console', (m) => { if (m.type() === 'warning') warned.push(m.text()); });
+    await mangled.goto(new URL('/?volume=nope&az=abc&el=1e999&tf=9:bad&crop=1,2', link).href);
+    await waitFramesOn(mangled, 1, "v.last.kind === 'final'");
+    const mstate = await mangled.evaluate(() => ({
+      tf: document.getElementById('tf').value, cam: { ...window.cuboidViewer.cam },
+      volume: document.getElementById('volume').value, crop: window.cuboidViewer.last.crop,
+    }));
+    check('a mangled link falls back to the defaults', mstate.tf === preset && mstate.cam.az === 30 &&
+      mstate.cam.el === 20 && mstate.crop === null && mstate.volume === volumes[0] &&
+      warned.some((w) => w.includes("volume 'nope'") && w.includes('tf')),
+      `${JSON.stringify(mstate)}; ${warned.join(' | ')}`);
+    await mangled.close();
+
+    await page.screenshot({ path: join(dirname(shot), 'tf-editor.png') });
+
+    // Copy link: the address, as it is now.
+    await page.click('#copy-link');
+    await page.waitForFunction(() => window.cuboidViewer.copied !== undefined);
+    const copied = await page.evaluate(() => window.cuboidViewer.copied);
+    check('copy link copies the view\'s address', copied === page.url() && copied === link, copied.slice(0, 120));
+
+    // Right-click deletes the point again.
+    n = (await viewer()).frames;
+    const p = added[0];
+    [x, y] = at(p[0], p[4]);
+    await page.mouse.click(x, y, { button: 'right' });
+    await waitFrames(n + 1, "v.last.kind === 'final'");
+    const pts2 = await page.evaluate(() => window.cuboidViewer.tfPoints());
+    const png2 = await pngOf();
+    check('right-click deletes the point', pts2.length === pts0.length &&
+      JSON.stringify(pts2) === JSON.stringify(pts0) && png2 !== pngView, `${pts2.length} points`);
+
+    // The preset again: its points, and the picture they drew as a
+    // custom TF (the same TF by name or by points).
+    n = (await viewer()).frames;
+    await page.selectOption('#tf', preset);
+    await waitFrames(n + 1, `v.last.tf === '${preset}' && v.last.kind === 'final'`);
+    const pts3 = await page.evaluate(() => window.cuboidViewer.tfPoints());
+    const png3 = await pngOf();
+    check('picking the preset again starts from its points and draws their picture',
+      JSON.stringify(pts3) === JSON.stringify(pts0) && png3 === png2, `${pts3.length} points, ${png3}`);
+    // Unshaded, for what follows.
+    n = (await viewer()).frames;
+    await page.uncheck('#shade');
+    await waitFrames(n + 1, "v.last.shade === false && v.last.kind === 'final'");
   }
 
   // A server error must be shown, not swallowed.
