@@ -106,9 +106,13 @@ static void test_shutdown_under_load(void **state)
 	burst b[N];
 	pthread_t th[N];
 	for (int i = 0; i < N; i++) {
+		/* step=0.2: frames long enough (150 ms here) that the
+		 * queue fills even when the clients are slow to send (this
+		 * test under valgrind: at step 1 every frame was done
+		 * before the next request came, and none was refused) */
 		b[i] = (burst){.port = s.port,
 			       .target = "/render?w=1024&h=1024&interp=linear"
-					 "&az=%d",
+					 "&step=0.2&az=%d",
 			       .idx = i};
 		pthread_create(&th[i], NULL, burst_main, &b[i]);
 	}
