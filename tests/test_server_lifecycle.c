@@ -96,6 +96,37 @@ static void test_process_flags(void **state)
 	}
 }
 
+/* SIGHUP (a closed terminal, a service manager's reload) must not kill
+ * the server (issue 16: it exited 129); until reloading exists it is
+ * logged and the server keeps serving, then exits 0 on SIGTERM. */
+static void test_sighup_keeps_serving(void **state)
+{
+	(void)state;
+	srv s = {0};
+	srv_start(&s, NULL);
+	assert_int_equal(kill(s.pid, SIGHUP), 0);
+	/* the log line says it was seen (and not ignored unseen) */
+	double t0 = now_ms();
+	int seen = 0;
+	while (!seen && now_ms() - t0 < 5000 * slack()) {
+		FILE *f = fopen(s.log, "r");
+		char line[512];
+		while (f && fgets(line, sizeof line, f))
+			seen |= strstr(line, "SIGHUP received") != NULL;
+		if (f)
+			fclose(f);
+		if (!seen)
+			sleep_ms(20);
+	}
+	if (!seen)
+		fail_msg("no SIGHUP line in %s", s.log);
+	resp r;
+	get(s.port, "/healthz", &r);
+	assert_int_equal(r.status, 200);
+	resp_free(&r);
+	srv_stop(&s); /* asserts exit 0 */
+}
+
 static void test_shutdown_under_load(void **state)
 {
 	(void)state;
@@ -177,6 +208,7 @@ int main(void)
 {
 	const struct CMUnitTest processes[] = {
 	    cmocka_unit_test(test_shutdown_under_load),
+	    cmocka_unit_test(test_sighup_keeps_serving),
 	    cmocka_unit_test(test_process_flags),
 	};
 	signal(SIGPIPE, SIG_IGN);

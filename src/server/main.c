@@ -1,9 +1,13 @@
 /*
  * main.c - cuboidd: flags, signals, and the server's lifetime.
  *
- * Signals. SIGINT and SIGTERM are blocked before any thread starts, so
- * every thread inherits the mask and none is interrupted; the main thread
- * then waits for them with sigwait(). No handler, no global state.
+ * Signals. SIGINT, SIGTERM and SIGHUP are blocked before any thread
+ * starts, so every thread inherits the mask and none is interrupted; the
+ * main thread then waits for them with sigwait(). No handler, no global
+ * state. SIGINT and SIGTERM shut down. SIGHUP is meant to reload the
+ * volume directory (issue 14); until that exists it is logged and
+ * ignored, so that a stray hang-up (a closed terminal, a service
+ * manager's reload) does not kill a server others are using.
  */
 #include "server/server.h"
 
@@ -55,6 +59,7 @@ int main(int argc, char **argv)
 	sigemptyset(&set);
 	sigaddset(&set, SIGINT);
 	sigaddset(&set, SIGTERM);
+	sigaddset(&set, SIGHUP);
 	pthread_sigmask(SIG_BLOCK, &set, NULL);
 	/* A client that hangs up mid-reply must not kill the server
 	 * (libmicrohttpd sends with MSG_NOSIGNAL; this covers the rest). */
@@ -74,8 +79,14 @@ int main(int argc, char **argv)
 	fflush(stdout);
 
 	int sig = 0;
-	while (sigwait(&set, &sig) != 0)
-		;
+	for (;;) {
+		if (sigwait(&set, &sig) != 0)
+			continue;
+		if (sig != SIGHUP)
+			break;
+		fprintf(stderr, "cuboidd: SIGHUP received: reloading the "
+				"volumes is not implemented; still serving\n");
+	}
 	fprintf(stderr, "cuboidd: %s received, shutting down\n",
 		sig == SIGINT ? "SIGINT" : "SIGTERM");
 	server_shutdown(s);
