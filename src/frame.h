@@ -177,6 +177,19 @@ static inline const cb__rgbt *cb__classify_nearest(const cb__frame *f, float x,
 
 /* Trilinear sampling between voxel centres (voxel i's centre is at i+0.5),
  * then classification of the interpolated value. Reads the border. */
+/* Trilinear interpolation of corners v (x fastest: v000, v100, v010, v110,
+ * v001, ...) in the order every loop repeats. */
+static inline float cb__trilerp(const float v[8], float fx, float fy, float fz)
+{
+	float a00 = v[0] + fx * (v[1] - v[0]);
+	float a10 = v[2] + fx * (v[3] - v[2]);
+	float a01 = v[4] + fx * (v[5] - v[4]);
+	float a11 = v[6] + fx * (v[7] - v[6]);
+	float b0 = a00 + fy * (a10 - a00);
+	float b1 = a01 + fy * (a11 - a01);
+	return b0 + fz * (b1 - b0);
+}
+
 static inline float cb__value_linear(const cb__frame *f, float x, float y,
 				     float z)
 {
@@ -189,16 +202,9 @@ static inline float cb__value_linear(const cb__frame *f, float x, float y,
 			   (ptrdiff_t)iy * f->pitch_y +
 			   (ptrdiff_t)iz * f->pitch_z;
 	const ptrdiff_t py = f->pitch_y, pz = f->pitch_z;
-	float v000 = b[0], v100 = b[1], v010 = b[py], v110 = b[py + 1];
-	float v001 = b[pz], v101 = b[pz + 1], v011 = b[pz + py],
-	      v111 = b[pz + py + 1];
-	float a00 = v000 + fx * (v100 - v000);
-	float a10 = v010 + fx * (v110 - v010);
-	float a01 = v001 + fx * (v101 - v001);
-	float a11 = v011 + fx * (v111 - v011);
-	float b0 = a00 + fy * (a10 - a00);
-	float b1 = a01 + fy * (a11 - a01);
-	return b0 + fz * (b1 - b0);
+	const float v[8] = {b[0],  b[1],      b[py],	  b[py + 1],
+			    b[pz], b[pz + 1], b[pz + py], b[pz + py + 1]};
+	return cb__trilerp(v, fx, fy, fz);
 }
 
 /* The interpolated value's table entry (quarter values, rounded). */
@@ -241,18 +247,6 @@ static inline void cb__gradient_nearest(const cb__frame *f, float x, float y,
 		(g0) = (float)((b)[(step)] - (b)[(m)]);                        \
 		(g1) = (float)((b)[(p)] - (b)[0]);                             \
 	} while (0)
-
-static inline float cb__trilerp(const float v[8], float fx, float fy, float fz)
-{
-	/* v: corners x fastest, as cb__classify_linear's v000 .. v111 */
-	float a00 = v[0] + fx * (v[1] - v[0]);
-	float a10 = v[2] + fx * (v[3] - v[2]);
-	float a01 = v[4] + fx * (v[5] - v[4]);
-	float a11 = v[6] + fx * (v[7] - v[6]);
-	float b0 = a00 + fy * (a10 - a00);
-	float b1 = a01 + fy * (a11 - a01);
-	return b0 + fz * (b1 - b0);
-}
 
 static inline void cb__gradient_linear(const cb__frame *f, float x, float y,
 				       float z, float g[3])

@@ -300,15 +300,11 @@ static AVX2 lanes8 classify8(const cb__frame *f, cb_interp interp,
 #define HI(w)                                                                  \
 	_mm256_cvtepi32_ps(                                                    \
 	    _mm256_srli_epi32(_mm256_load_si256((const __m256i *)w), 8))
-		const __m256 a00 = lerp(LO(w00), HI(w00), fx);
-		const __m256 a10 = lerp(LO(w10), HI(w10), fx);
-		const __m256 a01 = lerp(LO(w01), HI(w01), fx);
-		const __m256 a11 = lerp(LO(w11), HI(w11), fx);
+		const __m256 corners[8] = {LO(w00), HI(w00), LO(w10), HI(w10),
+					   LO(w01), HI(w01), LO(w11), HI(w11)};
 #undef LO
 #undef HI
-		const __m256 b0 = lerp(a00, a10, fy);
-		const __m256 b1 = lerp(a01, a11, fy);
-		const __m256 v = lerp(b0, b1, fz);
+		const __m256 v = trilerp8(corners, fx, fy, fz);
 		if (mode == CB__MODE_ISO) { /* the value itself */
 			const __m256 zero = _mm256_setzero_ps();
 			return (lanes8){v, zero, zero, zero};

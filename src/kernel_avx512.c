@@ -322,13 +322,9 @@ static AVX512 lanes16 classify16(const cb__frame *f, cb_interp interp,
 			corner_rows16(f, b, idx, go, 1, w, lo, hi);
 		else
 			corner_rows16(f, b, idx, go, 0, w, lo, hi);
-		const __m512 a00 = lerp16(lo[0], hi[0], fx);
-		const __m512 a10 = lerp16(lo[1], hi[1], fx);
-		const __m512 a01 = lerp16(lo[2], hi[2], fx);
-		const __m512 a11 = lerp16(lo[3], hi[3], fx);
-		const __m512 b0 = lerp16(a00, a10, fy);
-		const __m512 b1 = lerp16(a01, a11, fy);
-		const __m512 v = lerp16(b0, b1, fz);
+		const __m512 corners[8] = {lo[0], hi[0], lo[1], hi[1],
+					   lo[2], hi[2], lo[3], hi[3]};
+		const __m512 v = trilerp16(corners, fx, fy, fz);
 		if (mode == CB__MODE_ISO) { /* the value itself */
 			const __m512 zero = _mm512_setzero_ps();
 			return (lanes16){v, zero, zero, zero};
