@@ -17,6 +17,13 @@
  * deadline; asking again will not help, a smaller one will). The check is
  * one vDSO clock read per screen tile, so a frame overruns by at most
  * one tile's time per thread.
+ *
+ * Memory. A frame is admitted only when the frame budget (admit.h) has
+ * room for frames_bytes() of it, server-wide and within its client's
+ * share, and its client holds fewer than its share of frames not yet
+ * rendered; otherwise 503 with Retry-After at once. When the render is
+ * over the ticket keeps only the encoded reply's bytes, and the HTTP
+ * layer gives those back once the reply is sent or dropped (on_release).
  */
 #include "server/reply.h"
 #include "server/server_internal.h"
@@ -32,9 +39,10 @@ typedef struct frame_job {
 	render_query rq;
 	char etag[40];
 	http_pending *pending;
-	double t_request;  /* when the handler saw the request */
-	double deadline;   /* jobs_now_ms() limit; 0 = none */
-	atomic_int cancel; /* CANCEL_* */
+	admit_ticket *ticket; /* its hold on the frame budget */
+	double t_request;     /* when the handler saw the request */
+	double deadline;      /* jobs_now_ms() limit; 0 = none */
+	atomic_int cancel;    /* CANCEL_* */
 } frame_job;
 
 enum { CANCEL_NONE, CANCEL_CLIENT, CANCEL_DEADLINE };
@@ -71,6 +79,12 @@ static void frame_parallel_for(void *self, int n, cb_task_fn fn, void *ctx)
 	frame_job *f = self;
 	tile_ctx t = {f, fn, ctx};
 	cb_pool_run(f->srv->pool, n, tile_task, &t);
+}
+
+/* http_reply.on_release of a frame: its bytes go back to the budget. */
+static void release_ticket(void *ticket)
+{
+	admit_release(ticket);
 }
 
 static void frame_run(jobs_item *item, int cancelled)
@@ -171,10 +185,18 @@ static void frame_run(jobs_item *item, int cancelled)
 	lat[STATS_RENDER] = t1 - t0;
 	lat[STATS_ENCODE] = t2 - t1;
 	lat[STATS_TOTAL] = t2 - f->t_request;
+	/* The pixels are done with; the ticket keeps the reply's bytes
+	 * until the HTTP layer has sent or dropped it. */
+	free(rgb);
+	rgb = NULL;
+	admit_rendered(f->ticket, (long long)img_len);
 	/* cb_free(NULL, .) is free(): the system allocator made img. */
 	http_reply_take(&rep, 200,
 			rq->format == QUERY_JPEG ? "image/jpeg" : "image/png",
 			img, img_len);
+	rep.on_release = release_ticket;
+	rep.release_cls = f->ticket;
+	f->ticket = NULL;
 	rep.render_ms = lat[STATS_RENDER];
 	rep.encode_ms = lat[STATS_ENCODE];
 	http_reply_header(&rep, "ETag", "%s", f->etag);
@@ -193,8 +215,47 @@ static void frame_run(jobs_item *item, int cancelled)
 	stats_frame(s->stats, (int)rq->params.algo, lat);
 done:
 	free(rgb);
+	admit_release(f->ticket); /* not answered with a frame */
 	http_finish(f->pending, &rep);
 	free(f);
+}
+
+long long frames_bytes(long long width, long long height)
+{
+	long long n = width * height;
+	/* The RGB pixels, then the encoder's output, which grows by
+	 * doubling and so may hold twice the image while it copies, plus
+	 * the filter bytes and headers of a PNG that does not compress,
+	 * plus zlib's or libjpeg's own state. */
+	return 3 * n + 2 * (3 * n + height + 65536) + (1LL << 20);
+}
+
+/* The 503 for a frame the budget refused (why: an ADMIT_* code). */
+static void refuse(server *s, int why, long long bytes, http_reply *rep)
+{
+	const admit_limits *lim = admit_get_limits(s->admit);
+	if (why == ADMIT_BYTES)
+		server_reply_error(rep, 503,
+				   "frame memory budget spent (this frame "
+				   "needs %lld of the %lld bytes of "
+				   "--max-response-bytes); retry later",
+				   bytes, lim->bytes);
+	else if (why == ADMIT_CLIENT_BYTES)
+		server_reply_error(rep, 503,
+				   "this client's share of the frame memory "
+				   "is spent (%lld bytes, "
+				   "--max-response-bytes-per-ip); retry "
+				   "later",
+				   lim->client_bytes);
+	else if (why == ADMIT_CLIENT_SLOTS)
+		server_reply_error(rep, 503,
+				   "this client has %d frames waiting or "
+				   "rendering (--max-frames-per-ip); retry "
+				   "later",
+				   lim->client_slots);
+	else
+		server_reply_error(rep, 503, "out of memory");
+	http_reply_header(rep, "Retry-After", "1");
 }
 
 int frames_submit(server *s, const catalog_entry *e, const render_query *rq,
@@ -211,9 +272,22 @@ int frames_submit(server *s, const catalog_entry *e, const render_query *rq,
 		http_reply_header(rep, "Retry-After", "1");
 		return HTTP_REPLY_NOW;
 	}
+	admit_key key;
+	_Static_assert(sizeof key.bytes == sizeof req->client,
+		       "a client key is the HTTP layer's address bytes");
+	memcpy(key.bytes, req->client, sizeof key.bytes);
+	const cb_camera *cam = &rq->params.camera;
+	long long bytes = frames_bytes(cam->width, cam->height);
+	int why = admit_take(s->admit, &key, bytes, &f->ticket);
+	if (why != ADMIT_OK) {
+		free(f);
+		refuse(s, why, bytes, rep);
+		return HTTP_REPLY_NOW;
+	}
 	/* Reserve before suspending: "full" must be answered at once, and
 	 * a suspended connection must have a job that will resume it. */
 	if (jobs_reserve(s->jobs) != 0) {
+		admit_release(f->ticket);
 		free(f);
 		server_reply_error(rep, 503,
 				   "render queue full (%d waiting); retry "
@@ -223,6 +297,11 @@ int frames_submit(server *s, const catalog_entry *e, const render_query *rq,
 		return HTTP_REPLY_NOW;
 	}
 	f->item.run = frame_run;
+	/* The queue's order is fair between clients (jobs.h): the owner is
+	 * the client key folded to 64 bits (a collision only merges two
+	 * clients' turns). */
+	f->item.owner =
+	    catalog_hash(CATALOG_HASH_SEED, key.bytes, sizeof key.bytes);
 	f->srv = s;
 	f->entry = e;
 	f->rq = *rq;

@@ -279,6 +279,14 @@ static void gauges(server *s, const http_request *req, stats_gauges *g)
 	g->conns_open = c.open;
 	g->conns_refused = c.refused;
 	g->conns_timed_out = c.timed_out;
+	g->conns_slow_readers = c.slow_readers;
+	admit_counts ac;
+	admit_snapshot(s->admit, &ac);
+	g->frame_bytes_held = ac.bytes_held;
+	g->frame_bytes_limit = admit_get_limits(s->admit)->bytes;
+	g->frames_held = ac.frames_held;
+	g->refused_budget = ac.refused_bytes;
+	g->refused_client_share = ac.refused_client;
 }
 
 static int handle_stats(server *s, const http_request *req, http_reply *rep,

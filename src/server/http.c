@@ -93,6 +93,9 @@ typedef struct http_conn {
 	int line_seen;		/* a request line arrived since t_mark */
 	int over;		/* over a soft limit: its request gets 503 */
 	int dropped;		/* the reaper shut it down */
+	int sending;		/* a reply is queued and not yet sent */
+	struct timespec t_send; /* when it was queued */
+	double send_limit_ms;	/* how long it may take (min_send_rate) */
 } http_conn;
 
 struct http_pending {
@@ -123,7 +126,7 @@ struct http_server {
 	pthread_mutex_t conns_mutex;
 	pthread_cond_t reaper_cv; /* signalled to stop the reaper */
 	http_conn *conns;	  /* every open connection */
-	long long nconns, refused, timed_out;
+	long long nconns, refused, timed_out, slow_readers;
 	int reaper_stop;
 	int reaper_started;
 	pthread_t reaper;
@@ -303,8 +306,29 @@ static void *reaper_main(void *arg)
 		if (srv->reaper_stop)
 			break;
 		for (http_conn *c = srv->conns; c; c = c->next) {
-			if ((c->busy && !c->reading) || c->dropped ||
-			    c->fd < 0 || ms_since(&c->t_mark) < limit_ms)
+			if (c->dropped || c->fd < 0)
+				continue;
+			if (c->busy && !c->reading) {
+				/* Being answered: left alone unless its reply
+				 * has had its time to be sent. Then only shut
+				 * down (MHD is writing: no bytes of ours). */
+				if (!c->sending ||
+				    ms_since(&c->t_send) < c->send_limit_ms)
+					continue;
+				/* A reset, not a FIN: a FIN waits behind the
+				 * megabytes in the socket's buffers, which a
+				 * slow reader takes as long to drain. MHD's
+				 * next send fails and it closes the socket,
+				 * which with linger 0 resets it. */
+				struct linger lg = {1, 0};
+				setsockopt(c->fd, SOL_SOCKET, SO_LINGER, &lg,
+					   sizeof lg);
+				shutdown(c->fd, SHUT_RDWR);
+				c->dropped = 1;
+				srv->slow_readers++;
+				continue;
+			}
+			if (ms_since(&c->t_mark) < limit_ms)
 				continue;
 			/* MHD is not writing to a connection that is not
 			 * busy or still reading its request, so these bytes
@@ -337,6 +361,7 @@ void http_get_counters(http_server *s, http_counters *c)
 	c->open = s->nconns;
 	c->refused = s->refused;
 	c->timed_out = s->timed_out;
+	c->slow_readers = s->slow_readers;
 	pthread_mutex_unlock(&s->conns_mutex);
 }
 
@@ -456,16 +481,61 @@ static void static_error(http_pending *x, int status, const char *json)
 	x->reply.body_len = strlen(json);
 }
 
+/* An owned body and the reply's release hook, run when MHD destroys the
+ * response (sent, or its connection gone). */
+typedef struct owned_body {
+	void *body;
+	void (*body_free)(void *body);
+	void (*release)(void *cls);
+	void *release_cls;
+} owned_body;
+
+static void owned_body_free(void *cls)
+{
+	owned_body *o = cls;
+	if (o->body && o->body_free)
+		o->body_free(o->body);
+	if (o->release)
+		o->release(o->release_cls);
+	free(o);
+}
+
+/* From queueing to the end of the reply, the reaper gives it
+ * connection_timeout + bytes / min_send_rate to be sent. */
+static void start_send_clock(http_pending *x, size_t bytes)
+{
+	http_server *srv = x->srv;
+	if (!x->hc || !srv->cfg.min_send_rate || !srv->cfg.connection_timeout)
+		return;
+	pthread_mutex_lock(&srv->conns_mutex);
+	x->hc->sending = 1;
+	monotonic(&x->hc->t_send);
+	x->hc->send_limit_ms =
+	    (double)srv->cfg.connection_timeout * 1e3 +
+	    (double)bytes * 1e3 / (double)srv->cfg.min_send_rate;
+	pthread_mutex_unlock(&srv->conns_mutex);
+}
+
 /* Turns x->reply into an MHD response and queues it. */
 static enum MHD_Result queue_reply(http_pending *x)
 {
 	http_reply *r = &x->reply;
 	struct MHD_Response *resp;
-	if (r->body && r->body_len && r->body_free) {
-		resp = MHD_create_response_from_buffer_with_free_callback(
-		    r->body_len, r->body, r->body_free);
-		if (resp)
-			r->body = NULL, r->body_free = NULL; /* MHD owns it */
+	if ((r->body && r->body_len && r->body_free) || r->on_release) {
+		owned_body *o = malloc(sizeof *o);
+		if (!o)
+			return MHD_NO; /* pending_free releases the reply */
+		*o = (owned_body){r->body, r->body_free, r->on_release,
+				  r->release_cls};
+		resp = MHD_create_response_from_buffer_with_free_callback_cls(
+		    r->body ? r->body_len : 0, r->body ? r->body : "",
+		    owned_body_free, o);
+		if (resp) { /* MHD owns them */
+			r->body = NULL, r->body_free = NULL;
+			r->on_release = NULL, r->release_cls = NULL;
+		} else {
+			free(o);
+		}
 	} else {
 		resp = MHD_create_response_from_buffer(
 		    r->body ? r->body_len : 0, r->body ? r->body : "",
@@ -483,6 +553,7 @@ static enum MHD_Result queue_reply(http_pending *x)
 	    MHD_queue_response(x->conn, (unsigned)r->status, resp);
 	MHD_destroy_response(resp);
 	if (ret == MHD_YES) {
+		start_send_clock(x, r->body_len);
 		x->status = r->status;
 		x->bytes = r->body_len;
 		x->render_ms = r->render_ms;
@@ -621,6 +692,12 @@ static enum MHD_Result on_access(void *cls, struct MHD_Connection *conn,
 		conn, MHD_HEADER_KIND, MHD_HTTP_HEADER_IF_NONE_MATCH),
 	    .pending = x,
 	};
+	if (x->hc && x->hc->family) {
+		/* family and ip are set once, before MHD hands us the
+		 * connection: no lock needed */
+		req.client[0] = (unsigned char)x->hc->family;
+		memcpy(req.client + 1, x->hc->ip, sizeof x->hc->ip);
+	}
 	http_reply rep;
 	http_reply_init(&rep);
 	int how = srv->cfg.handler(srv->cfg.ctx, &req, &rep);
@@ -646,6 +723,7 @@ static void on_completed(void *cls, struct MHD_Connection *conn, void **req_cls,
 		pthread_mutex_lock(&srv->conns_mutex);
 		hc->busy = 0;
 		hc->reading = 0;
+		hc->sending = 0;
 		hc->line_seen = 0;
 		monotonic(&hc->t_mark);
 		pthread_mutex_unlock(&srv->conns_mutex);

@@ -35,6 +35,11 @@ typedef struct http_reply {
 	void *body;
 	size_t body_len;
 	void (*body_free)(void *body);
+	/* Called once when the reply is done with: its last byte sent, its
+	 * connection gone, or the reply dropped unsent (NULL: nothing).
+	 * Set it after the body (http_reply_take clears a reply). */
+	void (*on_release)(void *cls);
+	void *release_cls;
 	int nheaders;
 	http_header headers[HTTP_MAX_HEADERS];
 	double render_ms, encode_ms;
@@ -47,7 +52,10 @@ typedef struct http_request {
 	const char *method;
 	const char *raw_path;
 	const char *raw_query;
-	size_t uri_len;		      /* bytes of the whole request target */
+	size_t uri_len; /* bytes of the whole request target */
+	/* Who asks, as a key: the address family, then the address (16
+	 * bytes, an IPv4 one in the first 4); all zero when unknown. */
+	unsigned char client[17];
 	const char *if_none_match;    /* header value or NULL */
 	struct http_pending *pending; /* for http_defer() only */
 } http_request;
@@ -94,6 +102,11 @@ typedef void (*http_done_fn)(void *ctx, const http_done_info *info);
  * request. A client that trickles a header byte by byte (slowloris) is
  * answered 408 and closed at the timeout even though it is never idle,
  * which libmicrohttpd's idle timeout alone does not do.
+ *
+ * min_send_rate bounds how long a reply may take to send: a reply of n
+ * bytes not sent connection_timeout + n / min_send_rate seconds after it
+ * was queued has its connection closed (a client that reads a big frame
+ * a few bytes at a time would otherwise hold its memory for hours).
  */
 typedef struct http_config {
 	const char *listen;	     /* numeric IPv4 or IPv6 address */
@@ -104,6 +117,7 @@ typedef struct http_config {
 	unsigned max_per_ip;	     /* soft, per client address; 0: none */
 	size_t max_uri;		     /* longer request targets get 414 */
 	size_t max_header;	     /* more header bytes get 431 */
+	size_t min_send_rate;	     /* bytes/s a reply must flow; 0: none */
 	http_handler_fn handler;
 	http_done_fn done; /* may be NULL */
 	void *ctx;	   /* passed to handler and done */
@@ -121,10 +135,11 @@ int http_port(const http_server *s);
 /* libmicrohttpd's hard limit above a soft limit of n: n + n / 8 + 8. */
 unsigned http_hard_limit(unsigned n);
 
-/* Connection counters for /stats: open now, refused over a limit (503)
- * and closed by the request timeout since start. */
+/* Connection counters for /stats: open now, refused over a limit (503),
+ * closed by the request timeout and closed for reading a reply slower
+ * than min_send_rate, since start. */
 typedef struct http_counters {
-	long long open, refused, timed_out;
+	long long open, refused, timed_out, slow_readers;
 } http_counters;
 void http_get_counters(http_server *s, http_counters *c);
 
@@ -179,7 +194,8 @@ int http_reply_copy(http_reply *rep, int status, const char *content_type,
 void http_reply_take(http_reply *rep, int status, const char *content_type,
 		     void *buf, size_t len);
 
-/* Frees an owned body and resets rep (after http_reply_init only). */
+/* Frees an owned body, calls on_release, and resets both (after
+ * http_reply_init only). */
 void http_reply_clear(http_reply *rep);
 
 /* Reason phrase of a status ("Not Found"), "" when unknown. */

@@ -41,6 +41,11 @@ void http_reply_clear(http_reply *rep)
 	rep->body = NULL;
 	rep->body_free = NULL;
 	rep->body_len = 0;
+	void (*release)(void *) = rep->on_release;
+	rep->on_release = NULL;
+	if (release)
+		release(rep->release_cls);
+	rep->release_cls = NULL;
 }
 
 void http_reply_take(http_reply *rep, int status, const char *content_type,

@@ -3,6 +3,10 @@
  *
  * One mutex guards the list and the counters; workers sleep on `work`,
  * jobs_stop() waits on `idle`. Items are run outside the lock.
+ *
+ * The owners with an item waiting or running have an entry each (a list:
+ * at most capacity + workers long), freed with their last item; a worker
+ * picks by walking the waiting items (see jobs.h, "Order").
  */
 #include "server/jobs.h"
 
@@ -10,6 +14,13 @@
 #include <pthread.h>
 #include <stdlib.h>
 #include <time.h>
+
+typedef struct jobs_owner {
+	struct jobs_owner *next;
+	unsigned long long id;
+	int waiting, running;
+	long long last_start; /* `started` when its last item started */
+} jobs_owner;
 
 struct jobs {
 	pthread_mutex_t mutex;
@@ -24,7 +35,68 @@ struct jobs {
 	int stopping;
 	int nworkers;
 	pthread_t *threads;
+	jobs_owner *owners;
 };
+
+/* The entry of owner id, made when missing (NULL when out of memory: the
+ * item is then ordered as an owner with nothing running). Under mutex. */
+static jobs_owner *owner_get(jobs *j, unsigned long long id)
+{
+	for (jobs_owner *o = j->owners; o; o = o->next)
+		if (o->id == id)
+			return o;
+	jobs_owner *o = calloc(1, sizeof *o);
+	if (o) {
+		o->id = id;
+		o->next = j->owners;
+		j->owners = o;
+	}
+	return o;
+}
+
+/* Frees o once it has nothing waiting or running. Under mutex. */
+static void owner_put(jobs *j, jobs_owner *o)
+{
+	if (!o || o->waiting || o->running)
+		return;
+	jobs_owner **p = &j->owners;
+	while (*p != o)
+		p = &(*p)->next;
+	*p = o->next;
+	free(o);
+}
+
+/* 1 when waiting item a should start before b (see jobs.h, "Order";
+ * a is older than b). */
+static int goes_first(const jobs_item *a, const jobs_item *b)
+{
+	const jobs_owner *oa = a->queue_owner, *ob = b->queue_owner;
+	int ra = oa ? oa->running : 0, rb = ob ? ob->running : 0;
+	if (ra != rb)
+		return ra < rb;
+	long long la = oa ? oa->last_start : 0, lb = ob ? ob->last_start : 0;
+	return la <= lb;
+}
+
+/* Unlinks and returns the waiting item to start next. Under mutex, with
+ * j->head set. */
+static jobs_item *take_next(jobs *j)
+{
+	jobs_item *best = j->head, *best_prev = NULL;
+	for (jobs_item *prev = j->head, *it = j->head->next; it;
+	     prev = it, it = it->next)
+		if (!goes_first(best, it)) {
+			best = it;
+			best_prev = prev;
+		}
+	if (best_prev)
+		best_prev->next = best->next;
+	else
+		j->head = best->next;
+	if (j->tail == best)
+		j->tail = best_prev;
+	return best;
+}
 
 double jobs_now_ms(void)
 {
@@ -42,19 +114,26 @@ static void *worker_main(void *arg)
 			pthread_cond_wait(&j->work, &j->mutex);
 		if (!j->head)
 			break; /* stopping and nothing left */
-		jobs_item *it = j->head;
-		j->head = it->next;
-		if (!j->head)
-			j->tail = NULL;
+		jobs_item *it = take_next(j);
 		j->waiting--;
 		j->reserved--;
 		j->running++;
 		j->started++;
+		jobs_owner *o = it->queue_owner;
+		if (o) {
+			o->waiting--;
+			o->running++;
+			o->last_start = j->started;
+		}
 		int cancelled = j->stopping;
 		pthread_mutex_unlock(&j->mutex);
 		it->next = NULL;
-		it->run(it, cancelled);
+		it->run(it, cancelled); /* it may be gone after this */
 		pthread_mutex_lock(&j->mutex);
+		if (o) {
+			o->running--;
+			owner_put(j, o);
+		}
 		if (--j->running == 0)
 			pthread_cond_broadcast(&j->idle);
 	}
@@ -125,6 +204,9 @@ void jobs_commit(jobs *j, jobs_item *item)
 		item->run(item, 1);
 		return;
 	}
+	item->queue_owner = owner_get(j, item->owner);
+	if (item->queue_owner)
+		item->queue_owner->waiting++;
 	if (j->tail)
 		j->tail->next = item;
 	else
@@ -165,6 +247,11 @@ void jobs_stop(jobs *j)
 	for (jobs_item *it = list; it; it = it->next) {
 		j->waiting--;
 		j->reserved--;
+		if (it->queue_owner) {
+			it->queue_owner->waiting--;
+			owner_put(j, it->queue_owner);
+			it->queue_owner = NULL;
+		}
 	}
 	pthread_cond_broadcast(&j->work);
 	pthread_mutex_unlock(&j->mutex);

@@ -7,6 +7,13 @@
  * only once a slot is certain: jobs_reserve() either takes a slot or says
  * "full" at once (the caller answers 503), then jobs_commit() enqueues.
  * Capacity counts waiting items only; up to `workers` more are running.
+ *
+ * Order. Not first come, first served: a free worker takes the oldest
+ * item of the owner (the submitter's client) with the fewest items
+ * running, and among those the one whose last item started longest ago.
+ * So one owner's backlog cannot make another's single item wait behind
+ * all of it: with N workers, an item waits for at most N running items
+ * of others whichever the backlog.
  */
 #ifndef CUBOIDD_JOBS_H
 #define CUBOIDD_JOBS_H
@@ -21,7 +28,9 @@ typedef struct jobs jobs;
 typedef struct jobs_item {
 	struct jobs_item *next;
 	void (*run)(struct jobs_item *item, int cancelled);
-	double enqueued_ms; /* set by jobs_commit (monotonic ms) */
+	double enqueued_ms;		/* set by jobs_commit (monotonic ms) */
+	unsigned long long owner;	/* set by the submitter; 0: anonymous */
+	struct jobs_owner *queue_owner; /* jobs.c's own */
 } jobs_item;
 
 /* Starts `workers` threads (>= 1) with room for `capacity` (>= 0)

@@ -45,6 +45,21 @@ static const char USAGE[] =
     "  --max-volume-bytes N memory for all volumes together; a volume\n"
     "                       that does not fit is refused (default 3/4\n"
     "                       of physical memory)\n"
+    "  --max-response-bytes N\n"
+    "                       memory for frames in flight, from admission\n"
+    "                       to their reply's last byte; a frame that\n"
+    "                       does not fit gets 503 (default 1/16 of\n"
+    "                       physical memory, at least two of the\n"
+    "                       largest frames)\n"
+    "  --max-response-bytes-per-ip N\n"
+    "                       one client's share of it (default 3/4)\n"
+    "  --max-frames-per-ip N\n"
+    "                       one client's frames waiting or rendering;\n"
+    "                       more get 503 (default 3/4 of queue +\n"
+    "                       workers)\n"
+    "  --min-send-rate N    bytes/s a reply must be read at: one not\n"
+    "                       sent --timeout + size / N seconds after it\n"
+    "                       was ready is cut; 0 = none (default 65536)\n"
     "  --quiet              no access log on stderr\n"
     "  --help               this text\n";
 
@@ -68,6 +83,7 @@ void server_options_default(server_options *o)
 	o->max_header = 8192;
 	o->deadline_ms = 10000;
 	o->max_volume_bytes = 0;
+	o->min_send_rate = 65536;
 }
 
 /* Parses a whole decimal number in lo..hi. */
@@ -153,6 +169,18 @@ int server_options_parse(server_options *o, int argc, char **argv, FILE *out,
 		} else if (strcmp(a, "--deadline-ms") == 0) {
 			rc = num(a, v, 0, 86400000, &x, err, errlen);
 			o->deadline_ms = (int)x;
+		} else if (strcmp(a, "--max-response-bytes") == 0) {
+			rc = num(a, v, 1, (long long)1 << 50, &x, err, errlen);
+			o->max_response_bytes = x;
+		} else if (strcmp(a, "--max-response-bytes-per-ip") == 0) {
+			rc = num(a, v, 1, (long long)1 << 50, &x, err, errlen);
+			o->max_response_bytes_per_ip = x;
+		} else if (strcmp(a, "--max-frames-per-ip") == 0) {
+			rc = num(a, v, 1, 1000000, &x, err, errlen);
+			o->max_frames_per_ip = (int)x;
+		} else if (strcmp(a, "--min-send-rate") == 0) {
+			rc = num(a, v, 0, (long long)1 << 40, &x, err, errlen);
+			o->min_send_rate = (long)x;
 		} else if (strcmp(a, "--max-volume-bytes") == 0) {
 			rc = num(a, v, 0, (long long)1 << 50, &x, err, errlen);
 			o->max_volume_bytes = x;
@@ -164,6 +192,51 @@ int server_options_parse(server_options *o, int argc, char **argv, FILE *out,
 		if (rc)
 			return 2;
 		i++; /* the value */
+	}
+	return 0;
+}
+
+/*
+ * Fills the frame budget's defaults into o (see server.h) and refuses
+ * limits that could never admit the largest frame --max-pixels allows.
+ * 0, or -1 with err set.
+ */
+static int frame_budget(server_options *o, char *err, size_t errlen)
+{
+	/* the largest frame: max_pixels, at its most elongated shape
+	 * (height adds a filter byte per PNG row) */
+	long long h = o->max_pixels < 16384 ? o->max_pixels : 16384;
+	long long one = frames_bytes((o->max_pixels + h - 1) / h, h);
+	if (!o->max_response_bytes) {
+		long pages = sysconf(_SC_PHYS_PAGES);
+		long psize = sysconf(_SC_PAGESIZE);
+		long long ram = pages > 0 && psize > 0
+				    ? (long long)pages * psize
+				    : (long long)4 << 30;
+		o->max_response_bytes = ram / 16 > 2 * one ? ram / 16 : 2 * one;
+	}
+	/* A client's share: three quarters, so that one client alone
+	 * (a load test, a proxy in front) can use most of the server, and
+	 * a quarter is always left to the others. */
+	if (!o->max_response_bytes_per_ip) {
+		long long q = o->max_response_bytes / 4 * 3;
+		o->max_response_bytes_per_ip = q > one ? q : one;
+	}
+	if (!o->max_frames_per_ip) {
+		int q = (o->queue + o->workers) * 3 / 4;
+		o->max_frames_per_ip = q > 1 ? q : 1;
+	}
+	const char *flag = o->max_response_bytes < one ? "--max-response-bytes"
+			   : o->max_response_bytes_per_ip < one
+			       ? "--max-response-bytes-per-ip"
+			       : NULL;
+	if (flag) {
+		snprintf(err, errlen,
+			 "%s is less than the %lld bytes one frame of "
+			 "--max-pixels %ld may hold; raise it or lower "
+			 "--max-pixels",
+			 flag, one, o->max_pixels);
+		return -1;
 	}
 	return 0;
 }
@@ -213,7 +286,13 @@ server *server_start(const server_options *o, FILE *log, char *err,
 	 * so threads - 1 pool threads make `threads` per frame. */
 	s->pool = cb_pool_create(s->opt.threads - 1);
 	s->jobs = jobs_create(s->opt.workers, s->opt.queue);
-	if (!s->stats || !s->pool || !s->jobs) {
+	if (frame_budget(&s->opt, err, errlen) != 0)
+		goto fail;
+	admit_limits lim = {s->opt.max_response_bytes,
+			    s->opt.max_response_bytes_per_ip,
+			    s->opt.max_frames_per_ip};
+	s->admit = admit_create(&lim);
+	if (!s->stats || !s->pool || !s->jobs || !s->admit) {
 		snprintf(err, errlen, "cannot start %d render threads",
 			 s->opt.threads);
 		goto fail;
@@ -227,6 +306,7 @@ server *server_start(const server_options *o, FILE *log, char *err,
 	    .max_per_ip = (unsigned)o->max_per_ip,
 	    .max_uri = (size_t)o->max_uri,
 	    .max_header = (size_t)o->max_header,
+	    .min_send_rate = (size_t)o->min_send_rate,
 	    .handler = server_handle,
 	    .done = server_request_done,
 	    .ctx = s,
@@ -237,6 +317,7 @@ server *server_start(const server_options *o, FILE *log, char *err,
 	return s;
 fail:
 	jobs_free(s->jobs);
+	admit_free(s->admit);
 	cb_pool_destroy(s->pool);
 	stats_free(s->stats);
 	catalog_free(s->cat);
@@ -267,6 +348,7 @@ void server_shutdown(server *s)
 				"stopping anyway\n");
 	http_stop(s->http);
 	jobs_free(s->jobs);
+	admit_free(s->admit);
 	cb_pool_destroy(s->pool);
 	stats_free(s->stats);
 	catalog_free(s->cat);

@@ -26,7 +26,15 @@ typedef struct server_options {
 	long max_header;     /* request header bytes, default 8192 */
 	int deadline_ms;     /* per frame, request to reply; 0 = none */
 	long long max_volume_bytes; /* all volumes together; 0 = 3/4 of RAM */
-	int quiet;		    /* no access log */
+	/* The frame budget (frames.c): bytes of frames in flight, from
+	 * admission to the reply's last byte; 0 = 1/16 of RAM, at least
+	 * two of the largest frames. */
+	long long max_response_bytes;
+	long long max_response_bytes_per_ip; /* 0 = 3/4 of it */
+	int max_frames_per_ip;		     /* waiting or rendering; 0 = 3/4 of
+						(queue + workers), at least 1 */
+	long min_send_rate; /* reply bytes/s; default 65536; 0 = none */
+	int quiet;	    /* no access log */
 } server_options;
 
 /* Fills the defaults above (threads from the online CPU count). */

@@ -8,6 +8,7 @@
 
 #include "cuboid.h"
 #include "cuboid_pool.h"
+#include "server/admit.h"
 #include "server/catalog.h"
 #include "server/http.h"
 #include "server/jobs.h"
@@ -25,6 +26,7 @@ struct server {
 	catalog *cat;
 	cb_pool *pool;
 	jobs *jobs;
+	admit *admit; /* the frame budget */
 	stats *stats;
 	http_server *http;
 	atomic_int draining;
@@ -45,6 +47,10 @@ void server_request_done(void *ctx, const http_done_info *info);
  * after deferring req, or HTTP_REPLY_NOW with rep set to 503 when the
  * queue is full or the server is draining.
  */
+/* The bytes a width x height frame may hold at its peak (pixels and
+ * encoder output): what it takes from the frame budget (frames.c). */
+long long frames_bytes(long long width, long long height);
+
 int frames_submit(server *s, const catalog_entry *e, const render_query *rq,
 		  const char *etag, const http_request *req, http_reply *rep);
 

@@ -238,6 +238,17 @@ char *stats_json(stats *s, const stats_gauges *g, size_t *len)
 	cJSON_AddNumberToObject(conns, "open", (double)g->conns_open);
 	cJSON_AddNumberToObject(conns, "refused", (double)g->conns_refused);
 	cJSON_AddNumberToObject(conns, "timed_out", (double)g->conns_timed_out);
+	cJSON_AddNumberToObject(conns, "slow_readers",
+				(double)g->conns_slow_readers);
+	cJSON *fb = cJSON_AddObjectToObject(root, "frame_budget");
+	cJSON_AddNumberToObject(fb, "bytes_held", (double)g->frame_bytes_held);
+	cJSON_AddNumberToObject(fb, "bytes_limit",
+				(double)g->frame_bytes_limit);
+	cJSON_AddNumberToObject(fb, "frames_held", (double)g->frames_held);
+	cJSON_AddNumberToObject(fb, "refused_budget",
+				(double)g->refused_budget);
+	cJSON_AddNumberToObject(fb, "refused_client_share",
+				(double)g->refused_client_share);
 	cJSON *lat = cJSON_AddObjectToObject(root, "latency_ms");
 	for (int a = 0; a < s->nalgos; a++) {
 		cJSON *al = cJSON_AddObjectToObject(lat, s->algo_names[a]);
@@ -353,6 +364,27 @@ char *stats_prometheus(stats *s, const stats_gauges *g, size_t *len)
 		    "in time.");
 	sb_printf(&b, "cuboid_connections_timed_out_total %lld\n",
 		  g->conns_timed_out);
+	prom_header(&b, "cuboid_connections_slow_readers_total", "counter",
+		    "Connections closed for reading a reply slower than "
+		    "--min-send-rate.");
+	sb_printf(&b, "cuboid_connections_slow_readers_total %lld\n",
+		  g->conns_slow_readers);
+	prom_header(&b, "cuboid_frame_bytes_held", "gauge",
+		    "Bytes of frames admitted and not yet sent (pixels, then "
+		    "the encoded reply).");
+	sb_printf(&b, "cuboid_frame_bytes_held %lld\n", g->frame_bytes_held);
+	prom_header(&b, "cuboid_frame_bytes_limit", "gauge",
+		    "The frame budget (--max-response-bytes).");
+	sb_printf(&b, "cuboid_frame_bytes_limit %lld\n", g->frame_bytes_limit);
+	prom_header(&b, "cuboid_frames_refused_total", "counter",
+		    "Frames answered 503 over the frame budget or a client's "
+		    "share of it.");
+	sb_printf(&b, "cuboid_frames_refused_total{reason=\"budget\"} %lld\n",
+		  g->refused_budget);
+	sb_printf(&b,
+		  "cuboid_frames_refused_total{reason=\"client_share\"} "
+		  "%lld\n",
+		  g->refused_client_share);
 	prom_header(&b, "cuboid_queue_depth", "gauge",
 		    "Frames waiting for a render worker.");
 	sb_printf(&b, "cuboid_queue_depth %d\n", g->queue_depth);

@@ -30,6 +30,11 @@ typedef struct stats_gauges {
 	 * refused over a connection limit (503) and those dropped for not
 	 * sending a complete request in time (slowloris). */
 	long long conns_open, conns_refused, conns_timed_out;
+	long long conns_slow_readers; /* closed: reply sent too slowly */
+	/* The frame budget (admit.h): held now and its limit, and frames
+	 * refused over the server-wide budget or a client's share. */
+	long long frame_bytes_held, frame_bytes_limit, frames_held;
+	long long refused_budget, refused_client_share;
 } stats_gauges;
 
 /* algo_names[0..nalgos) label the per-algorithm series. NULL when out of
