@@ -275,6 +275,15 @@ int cb_tf_format(const cb_tf *tf, char *buf, size_t len);
 /* Evaluates the TF at value v (any float; clamped to the end points). */
 void cb_tf_eval(const cb_tf *tf, float v, float rgba[4]);
 
+/*
+ * Window/level, as in a medical viewer: out is tf with its value axis
+ * 0..255 laid over [level - width / 2, level + width / 2] (width > 0), so
+ * the TF's whole shape shows within the window and its end points' colours
+ * hold beyond it. Point values may leave 0..255 (cb_tf_eval takes any);
+ * points the mapping would merge (a narrow window) keep the later one.
+ */
+void cb_tf_window(const cb_tf *tf, double level, double width, cb_tf *out);
+
 /* ---- rendering ------------------------------------------------------- */
 
 typedef enum cb_algo {
@@ -409,6 +418,10 @@ typedef struct cb_render_params {
 	cb_blend blend;		   /* composite (default), or one value per
 				      ray: mip, minip, average, iso */
 	double iso;		   /* blend=iso: the surface's value, 0..255 */
+	double wl_level, wl_width; /* window/level: the TF's value axis
+				      0..255 laid over the 8-bit values
+				      [level - width / 2, level + width / 2]
+				      (cb_tf_window); width 0: none */
 	int crop[6];		   /* samples only in [crop[0], crop[1]) x
 				      [crop[2], crop[3]) x [crop[4], crop[5])
 				      (voxel coordinates, whole voxels;

@@ -191,6 +191,26 @@ static const cb_param PARAMS[] = {
      .arg = "V",
      .help = "blend=iso: the surface's value (the volume's 8-bit "
 	     "values)"},
+    {.name = "wl_level",
+     .kind = CB_PARAM_NUMBER,
+     .offset = FIELD(wl_level),
+     .min = -255,
+     .max = 510,
+     .def = "127.5",
+     .arg = "V",
+     .help = "window/level: the window's centre (the volume's 8-bit "
+	     "values; with wl_width)"},
+    {.name = "wl_width",
+     .kind = CB_PARAM_NUMBER,
+     .offset = FIELD(wl_width),
+     .min = 1,
+     .max = 1020,
+     .flags = CB_PARAM_ZERO_OK,
+     .def = "0",
+     .arg = "W",
+     .help = "window/level: the window's width in 8-bit values, over "
+	     "which the TF's value axis 0..255 is laid (its end colours "
+	     "beyond); 0: none"},
     {.name = "crop",
      .kind = CB_PARAM_BOX,
      .offset = FIELD(crop),

@@ -343,6 +343,13 @@ int cb_render(const cb_volume *vol, const cb_render_params *params,
 			return rc;
 		tf = &grey;
 	}
+	/* window/level: the table is made from the windowed TF, so every
+	 * traversal and loop sees the same entries */
+	cb_tf windowed;
+	if (params->wl_width > 0) {
+		cb_tf_window(tf, params->wl_level, params->wl_width, &windowed);
+		tf = &windowed;
+	}
 	cb__frame f;
 	memset(&f, 0, sizeof f);
 	cb__camera_setup(&params->camera, vol, params->sample_distance, &f);

@@ -408,3 +408,21 @@ void cb_tf_eval(const cb_tf *tf, float v, float rgba[4])
 	rgba[2] = a->b + t * (b->b - a->b);
 	rgba[3] = a->a + t * (b->a - a->a);
 }
+
+void cb_tf_window(const cb_tf *tf, double level, double width, cb_tf *out)
+{
+	assert(tf && out && width > 0);
+	const double lo = level - width / 2, scale = width / 255.0;
+	cb_tf w = *tf;
+	int n = 0;
+	for (int i = 0; i < tf->count; i++) {
+		cb_tf_point pt = tf->points[i];
+		pt.value = (float)(lo + scale * pt.value);
+		/* strictly increasing, as cb_tf_eval's search needs */
+		if (n > 0 && !(pt.value > w.points[n - 1].value))
+			n--;
+		w.points[n++] = pt;
+	}
+	w.count = n;
+	*out = w;
+}

@@ -71,6 +71,11 @@ static const row rows[] = {
     {"mip", "mip=0", "mip=1", PICTURE, NULL},
     {"iso", "blend=iso&iso=100", "blend=iso&iso=140", PICTURE,
      "blend=iso&iso=100.0"},
+    /* the level only with a window (without one it changes the tag
+     * only) */
+    {"wl_width", "wl_width=0", "wl_width=100", PICTURE, "wl_width=0.0"},
+    {"wl_level", "wl_width=100&wl_level=100", "wl_width=100&wl_level=140",
+     PICTURE, "wl_width=100&wl_level=100.00"},
     {"shade", "shade=0", "shade=1", PICTURE, NULL},
     /* the shading rows with shade=1 (without it they change the tag
      * only); a light off the view, so that its azimuth and elevation

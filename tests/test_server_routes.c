@@ -243,7 +243,8 @@ static void test_histogram(void **state)
 	resp_free(&r);
 }
 
-/* A uint16 file: 64 values 0, 100, ..., 6300, whose percentile window
+/* A uint16 file (and a server at --max-pixels 123456, which /volumes
+ * reports): 64 values 0, 100, ..., 6300, whose percentile window
  * is 0..6300, so value i * 100 is 8-bit round(i * 255 / 63): one voxel
  * in each of those 64 bins, and the source says the window. A constant
  * file's source is null: its two bins have no linear meaning. */
@@ -261,8 +262,17 @@ static void test_histogram_window(void **state)
 	const uint16_t flat[8] = {500, 500, 500, 500, 500, 500, 500, 500};
 	write_file(dir, "flat_2x2x2_uint16.raw", flat, sizeof flat);
 	srv s = {0};
-	const char *extra[] = {"--quiet", NULL};
+	const char *extra[] = {"--quiet", "--max-pixels", "123456", NULL};
 	srv_start_in(&s, dir, extra);
+	/* /volumes says the server's frame limit (the viewer's download
+	 * asks for at most that) */
+	resp r;
+	get(s.port, "/volumes", &r);
+	assert_int_equal(r.status, 200);
+	cJSON *vj = json_body(&r);
+	assert_true(json_num(vj, "max_pixels") == 123456);
+	cJSON_Delete(vj);
+	resp_free(&r);
 	double bins[256], want[256] = {0};
 	for (int i = 0; i < 64; i++)
 		want[(int)lround(i * 255.0 / 63)]++;

@@ -324,6 +324,52 @@ static void test_numbers(void **state)
 	assert_non_null(strstr(err.message, "not greater"));
 }
 
+/* Window/level: the windowed TF at lo + v * width / 255 is the TF at v
+ * (for every preset, v across 0..255), its end colours hold beyond the
+ * window, and a window too narrow to keep two points apart merges them
+ * (the later wins), so the values stay strictly increasing. */
+static void test_window(void **state)
+{
+	(void)state;
+	static const double wl[][2] = {{100, 51}, {127.5, 255}, {0, 400}};
+	for (int i = 0; i < cb_tf_preset_count(); i++) {
+		cb_tf tf, w;
+		assert_int_equal(cb_tf_parse(cb_tf_preset_name(i), &tf, NULL),
+				 CB_OK);
+		for (int k = 0; k < 3; k++) {
+			const double level = wl[k][0], width = wl[k][1];
+			cb_tf_window(&tf, level, width, &w);
+			assert_int_equal(w.count, tf.count);
+			const double lo = level - width / 2;
+			for (int v = 0; v <= 255; v++) {
+				float a[4], b[4];
+				cb_tf_eval(&tf, (float)v, a);
+				cb_tf_eval(&w, (float)(lo + v * width / 255),
+					   b);
+				for (int c = 0; c < 4; c++)
+					assert_true(fabsf(a[c] - b[c]) < 1e-4f);
+			}
+			float below[4], above[4], first[4], last[4];
+			cb_tf_eval(&tf, 0, first);
+			cb_tf_eval(&tf, 255, last);
+			cb_tf_eval(&w, (float)(lo - 10), below);
+			cb_tf_eval(&w, (float)(lo + width + 10), above);
+			assert_memory_equal(below, first, sizeof first);
+			assert_memory_equal(above, last, sizeof last);
+		}
+	}
+	/* 0, 0.0001 and 255 in a window of 1: the first two land on one
+	 * float; the later stays */
+	cb_tf tf, w;
+	assert_int_equal(
+	    cb_tf_parse("0:1,0,0,0;0.0001:0,1,0,0.5;255:0,0,1,1", &tf, NULL),
+	    CB_OK);
+	cb_tf_window(&tf, 200, 1, &w);
+	assert_int_equal(w.count, 2);
+	assert_true(w.points[0].g == 1 && w.points[1].b == 1);
+	assert_true(w.points[0].value < w.points[1].value);
+}
+
 int main(void)
 {
 	const struct CMUnitTest tests[] = {
@@ -334,6 +380,7 @@ int main(void)
 	    cmocka_unit_test(test_eval_many_points),
 	    cmocka_unit_test(test_malformed),
 	    cmocka_unit_test(test_numbers),
+	    cmocka_unit_test(test_window),
 	};
 	return cmocka_run_group_tests(tests, NULL, NULL);
 }

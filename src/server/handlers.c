@@ -32,6 +32,9 @@ static int handle_volumes(server *s, http_reply *rep)
 	cJSON_AddNumberToObject(root, "resident_bytes",
 				(double)s->cat->resident);
 	cJSON_AddNumberToObject(root, "budget_bytes", (double)s->cat->budget);
+	/* the largest w * h a frame may have (--max-pixels): what a client
+	 * may ask of /render, e.g. the viewer's full-resolution download */
+	cJSON_AddNumberToObject(root, "max_pixels", (double)s->opt.max_pixels);
 	for (int i = 0; i < s->cat->count; i++) {
 		const catalog_entry *e = &s->cat->entries[i];
 		cJSON *o = cJSON_CreateObject();
