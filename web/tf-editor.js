@@ -75,6 +75,7 @@
       points: [],  // [[v, r, g, b, a]], sorted by v
       colours: [], // where new and moved points take their colour
       bins: null,  // the volume's histogram, or null
+      map: null,   // TF value -> the volume's 8-bit value (a window), or null
       drag: -1,    // index of the point being dragged
       moved: false,
     };
@@ -117,12 +118,16 @@
       const iw = w - 2 * PAD, ih = h - 2 * PAD - STRIP;
       // The histogram, log scale: empty space dwarfs everything else in
       // most volumes, and a linear scale would show only that bin.
+      // Under a window/level the curve's axis is the TF's: column k
+      // shows the bin of the volume value the window puts there.
       if (ed.bins) {
         const max = Math.log1p(Math.max(...ed.bins));
         g.fillStyle = 'rgba(216,222,233,0.22)';
         for (let k = 0; k < 256; k++) {
-          if (!ed.bins[k] || !max) continue;
-          const bh = (Math.log1p(ed.bins[k]) / max) * ih;
+          const bin = ed.map ? Math.round(ed.map(k)) : k;
+          const n = bin >= 0 && bin < 256 ? ed.bins[bin] : 0;
+          if (!n || !max) continue;
+          const bh = (Math.log1p(n) / max) * ih;
           g.fillRect(PAD + (k / 256) * iw, PAD + ih - bh, Math.max(1, iw / 256), bh);
         }
       }
@@ -239,6 +244,9 @@
         draw();
       },
       setHistogram(bins) { ed.bins = bins; draw(); },
+      // map(t): the 8-bit volume value at TF value t (window/level), or
+      // null for the identity.
+      setAxis(map) { ed.map = map; draw(); },
       spec() { return formatSpec(ed.points); },
       points() { return ed.points.map((p) => p.slice()); },
       draw,

@@ -5,7 +5,16 @@
 // while one is in flight only mark the view dirty; when the answer
 // arrives the newest camera is requested, so a fast drag never queues a
 // backlog of stale frames. While dragging (or orbiting) frames are
-// smaller JPEGs; once the camera rests, one full-size PNG follows.
+// JPEGs; once the camera rests, one full-size PNG follows.
+//
+// Adaptive quality: a drag frame's scale (and, below the smallest scale,
+// its sample step) is picked from the round trips of the drag frames
+// before it, so that they come at the target rate (20 frames/s unless
+// the page says otherwise); the resting PNG is always full size.
+//
+// Window/level (right-drag, Shift+drag, Shift+arrows): the server's
+// wl_level and wl_width, in the volume's 8-bit values, shown in the
+// file's values through the histogram's source mapping.
 //
 // The view lives in the page's address (history.replaceState, no reload):
 // volume, camera, transfer function (a preset's name or the editor's
@@ -29,6 +38,9 @@
     crop: ['x0', 'x1', 'y0', 'y1', 'z0', 'z1'].map((k) => $('crop-' + k)),
     cropReset: $('crop-reset'),
     tfCanvas: $('tf-canvas'), tfName: $('tf-name'), tfAxis: $('tf-axis'), copy: $('copy-link'),
+    fpsTarget: $('fps-target'), scale: $('t-scale'), download: $('download'),
+    tfSave: $('tf-save'), tfLoad: $('tf-load'), tfFile: $('tf-file'),
+    colorbar: $('colorbar'), wl: $('wl'), wlReset: $('wl-reset'),
   };
   // The transfer-function picker's entry for the editor's own curve.
   const CUSTOM = 'custom';
@@ -43,8 +55,15 @@
   const HISTORY = 100;
   const MAX_SIDE = 2048;
   const FOV = 30;
+  const MIN_SCALE = 0.125; // of the view's size, for drag frames
+  const MAX_STEP = 4;      // sample step for drag frames at MIN_SCALE
+  const DOWNLOAD_SIDE = 4096; // the download's longer side, at most
+  // wl_level and wl_width's ranges (src/params.c)
+  const WL = { level: [-255, 510], width: [1, 1020] };
 
   const cam = { az: HOME.az, el: HOME.el, zoom: HOME.zoom };
+  // Window/level in the volume's 8-bit values; width 0: none.
+  const wl = { level: 127.5, width: 0 };
   const state = {
     inFlight: false,
     dirty: false,          // the camera or settings changed since the last request
@@ -59,10 +78,15 @@
     volumes: [],
     presets: {},           // preset name -> points [[v, r, g, b, a]] (GET /tf)
     ready: false,          // the link was read: from now on the view writes it
+    adapt: { scale: 0.5, step: 1 }, // the next drag frame's scale and step
+    dragLog: [],           // the last drag frames' {scale, step, rtt, target}
+    source: null,          // the histogram's source mapping (or null)
+    maxPixels: 4096 * 4096, // the server's --max-pixels (/volumes)
+    tfAuto: true,          // the TF is the volume's own pick, not the user's
   };
   // For tests and the curious: the numbers behind the panel.
   // tfPoints(): the editor's curve, [[v, r, g, b, a]].
-  window.cuboidViewer = { state, cam, last: null, tfPoints: () => editor.points() };
+  window.cuboidViewer = { state, cam, wl, last: null, tfPoints: () => editor.points() };
 
   // ---- camera -> request ------------------------------------------------
 
@@ -126,6 +150,10 @@
     p.set('interp', ui.interp.value);
     p.set('blend', ui.blend.value);
     if (ui.blend.value === 'iso') p.set('iso', ui.iso.value);
+    if (wl.width > 0) {
+      p.set('wl_level', wl.level.toFixed(2));
+      p.set('wl_width', wl.width.toFixed(2));
+    }
     p.set('compositing', ui.compositing.value);
     p.set('skip', ui.skip.value);
     const crop = cropPercent();
@@ -144,7 +172,10 @@
     p.delete('crop');
     const crop = cropBox();
     if (crop) p.set('crop', crop);
-    const [w, h] = frameSize(kind === 'drag' ? 0.5 : 1);
+    const scale = kind === 'drag' ? state.adapt.scale : 1;
+    const step = kind === 'drag' ? state.adapt.step : 1;
+    if (step !== 1) p.set('step', String(step));
+    const [w, h] = frameSize(scale);
     p.set('w', w);
     p.set('h', h);
     if (kind === 'final') {
@@ -153,7 +184,7 @@
       p.set('format', 'jpeg');
       p.set('quality', kind === 'drag' ? '70' : '85');
     }
-    return { url: '/render?' + p.toString(), w, h };
+    return { url: '/render?' + p.toString(), w, h, scale, step };
   }
 
   function request() {
@@ -205,6 +236,11 @@
     cam.az = ((cam.az % 360) + 540) % 360 - 180;
     cam.el = num('el', -89, 89) ?? cam.el;
     cam.zoom = num('zoom', 0.25, 8) ?? cam.zoom;
+    const ww = num('wl_width', 0, WL.width[1]);
+    if (ww !== null && ww >= WL.width[0]) {
+      wl.width = ww;
+      wl.level = num('wl_level', ...WL.level) ?? wl.level;
+    }
     for (const k of ['algo', 'interp', 'blend', 'compositing', 'skip']) {
       if (q.has(k)) setSelect(ui[k], q.get(k));
     }
@@ -219,7 +255,8 @@
     if (q.has('tf')) {
       const t = q.get('tf');
       const points = state.presets[t] ? null : window.cuboidTfEditor.parseSpec(t);
-      if (state.presets[t]) ui.tf.value = t;
+      if (state.presets[t] || points) state.tfAuto = false;
+      if (state.presets[t]) { ui.tf.value = t; editor.set(state.presets[t]); }
       else if (points) { editor.set(points); selectCustom(); }
       else bad.push(`tf '${t.slice(0, 40)}' is neither a preset nor a custom spec`);
     }
@@ -238,7 +275,7 @@
     state.dirty = false;
     const kind = currentKind();
     state.needFinal = kind !== 'final';
-    const { url, w, h } = buildUrl(kind);
+    const { url, w, h, scale, step } = buildUrl(kind);
     const algo = ui.algo.value, skip = ui.skip.value, blend = ui.blend.value;
     const shade = ui.shade.checked;
     const iso = blend === 'iso' ? Number(ui.iso.value) : null;
@@ -263,7 +300,8 @@
         if (resp.status >= 500 && !retryMs) retryMs = 1000;
       } else {
         hideError();
-        show(body, resp, { algo, skip, blend, shade, iso, crop, tf, rtt, w, h, kind });
+        show(body, resp, { algo, skip, blend, shade, iso, crop, tf, rtt, w, h, kind, scale, step, url,
+          wl: wl.width > 0 ? [wl.level, wl.width] : null });
       }
     } catch (e) {
       showError('cannot reach the server: ' + e.message);
@@ -336,6 +374,12 @@
     ui.rtt.textContent = fmt(f.rtt);
     ui.fps.textContent = fps ? fps.toFixed(1) : '–';
     ui.size.textContent = `${f.w}×${f.h} ${f.kind === 'final' ? 'PNG' : 'JPEG'}`;
+    ui.scale.textContent = `${f.scale.toFixed(2)}×${f.step !== 1 ? `, step ${f.step}` : ''}`;
+    if (f.kind === 'drag') {
+      state.dragLog.push({ scale: f.scale, step: f.step, rtt: f.rtt, target: 1000 / targetFps() });
+      if (state.dragLog.length > HISTORY) state.dragLog.shift();
+      adapt(f.scale, f.step, f.rtt);
+    }
     // The share of the rays' samples jumped over in empty space.
     const fh = parseFrameHeader(resp.headers.get('X-Cuboid-Frame'));
     const samples = parseInt(fh.samples, 10), skipped = parseInt(fh.skipped, 10);
@@ -352,7 +396,33 @@
     }
     window.cuboidViewer.last = { timing: st, rtt: f.rtt, fps, w: f.w, h: f.h,
       kind: f.kind, algo: f.algo, bytes: blob.size, skip: f.skip, blend: f.blend, shade: f.shade, iso: f.iso, crop: f.crop,
-      tf: f.tf, skippedShare: share };
+      tf: f.tf, skippedShare: share, scale: f.scale, step: f.step, wl: f.wl, url: f.url };
+  }
+
+  // The next drag frame's scale and step from this one's round trip: the
+  // time is about proportional to the pixels (scale squared), so the
+  // scale that would have met the target is scale * sqrt(target / rtt);
+  // the scale moves halfway there (in the log), so that one odd frame does
+  // not swing it. Too slow at the smallest scale, the sample step doubles
+  // (up to MAX_STEP); twice as fast as the target, it halves before the scale grows.
+  function adapt(scale, step, rtt) {
+    const a = state.adapt;
+    const target = 1000 / targetFps();
+    const ratio = target / Math.max(rtt, 1);
+    if (step > 1 && ratio > 2) {
+      a.scale = scale;
+      a.step = step / 2;
+      return;
+    }
+    const want = scale * Math.sqrt(ratio);
+    a.scale = +Math.max(MIN_SCALE, Math.min(1, Math.sqrt(scale * want))).toFixed(3);
+    a.step = step;
+    if (want < MIN_SCALE && ratio < 0.8 && step < MAX_STEP) a.step = step * 2;
+  }
+
+  function targetFps() {
+    const x = Number(ui.fpsTarget.value);
+    return Number.isFinite(x) && x > 0 ? Math.min(120, x) : 20;
   }
 
   function median(a) {
@@ -361,14 +431,20 @@
     return s[s.length >> 1];
   }
 
-  function drawSpark() {
-    const c = ui.spark;
+  // A canvas's 2-d context in CSS pixels, its backing store sized for the
+  // device's pixel ratio, cleared; and its size [g, width, height].
+  function canvas2d(c, defaultHeight) {
     const dpr = window.devicePixelRatio || 1;
-    const cw = c.clientWidth || 300, ch = c.clientHeight || 90;
+    const cw = c.clientWidth || 300, ch = c.clientHeight || defaultHeight;
     if (c.width !== Math.round(cw * dpr)) { c.width = Math.round(cw * dpr); c.height = Math.round(ch * dpr); }
     const g = c.getContext('2d');
     g.setTransform(dpr, 0, 0, dpr, 0, 0);
     g.clearRect(0, 0, cw, ch);
+    return [g, cw, ch];
+  }
+
+  function drawSpark() {
+    const [g, cw, ch] = canvas2d(ui.spark, 90);
     let max = 1;
     for (const a of ALGOS) for (const v of state.history[a]) max = Math.max(max, v);
     max *= 1.1;
@@ -433,9 +509,14 @@
     return Math.hypot(a.x - b.x, a.y - b.y);
   }
 
+  // What a drag does: orbit, or window/level (right button, or Shift
+  // with the left; as in a medical viewer).
+  let dragMode = 'orbit';
+
   view.addEventListener('pointerdown', (e) => {
     if (e.target.closest('.panel')) return;
     view.setPointerCapture(e.pointerId);
+    if (pointers.size === 0) dragMode = e.button === 2 || e.shiftKey ? 'wl' : 'orbit';
     pointers.set(e.pointerId, { x: e.clientX, y: e.clientY });
     if (pointers.size === 2) pinchStart = { d: pinchDistance(), zoom: cam.zoom };
     state.interactive = true;
@@ -453,14 +534,47 @@
       if (pinchStart.d > 0) setZoom(pinchStart.zoom * (d / pinchStart.d));
       return;
     }
-    cam.az -= dx * 0.4;
-    cam.el = Math.max(-89, Math.min(89, cam.el + dy * 0.4));
+    if (dragMode === 'wl') {
+      moveWindow(dx, dy);
+      return;
+    }
+    orbitBy(dx * 0.4, dy * 0.4);
+  });
+  // The right button drags window/level: no menu.
+  view.addEventListener('contextmenu', (e) => {
+    if (!e.target.closest('.panel')) e.preventDefault();
+  });
+
+  function orbitBy(daz, del) {
+    cam.az -= daz;
+    cam.el = Math.max(-89, Math.min(89, cam.el + del));
     cam.az = ((cam.az % 360) + 540) % 360 - 180;
     request();
-  });
+  }
+
+  // Window/level by a drag of (dx, dy) pixels: right widens the window
+  // (by a factor, so that a narrow one stays fine-grained), down raises
+  // the level (by a share of the width). A first move starts from the
+  // window that changes nothing: all 256 values.
+  function moveWindow(dx, dy) {
+    if (!(wl.width > 0)) { wl.width = 255; wl.level = 127.5; }
+    const clamp = (x, [lo, hi]) => Math.max(lo, Math.min(hi, x));
+    wl.width = clamp(wl.width * Math.exp(dx * 0.006), WL.width);
+    wl.level = clamp(wl.level + dy * Math.max(0.25, wl.width / 300), WL.level);
+    windowChanged();
+    request();
+  }
+
+  function resetWindow() {
+    wl.width = 0;
+    wl.level = 127.5;
+    windowChanged();
+    request();
+  }
 
   function endPointer(e) {
     if (!pointers.delete(e.pointerId)) return;
+    if (pointers.size === 0) dragMode = 'orbit';
     if (pointers.size < 2) pinchStart = null;
     if (pointers.size === 0) {
       state.interactive = false;
@@ -484,6 +598,31 @@
     clearTimeout(wheelTimer);
     wheelTimer = setTimeout(() => { state.interactive = false; request(); }, 200);
   }, { passive: false });
+
+  // Keyboard: arrows orbit (Shift+arrows: window/level), + and - zoom,
+  // R resets the camera, W the window. Frames while keys repeat are drag
+  // frames; the PNG follows 250 ms after the last key.
+  let keyTimer = 0;
+  document.addEventListener('keydown', (e) => {
+    if (e.target.closest && e.target.closest('input, select, textarea, button, .tfed')) return;
+    if (e.ctrlKey || e.metaKey || e.altKey) return;
+    const k = e.key;
+    const arrows = { ArrowLeft: [-1, 0], ArrowRight: [1, 0], ArrowUp: [0, -1], ArrowDown: [0, 1] };
+    let act = null;
+    if (arrows[k] && e.shiftKey) act = () => moveWindow(arrows[k][0] * 8, arrows[k][1] * 8);
+    else if (arrows[k]) act = () => orbitBy(-arrows[k][0] * 5, -arrows[k][1] * 5);
+    else if (k === '+' || k === '=') act = () => setZoom(cam.zoom * 1.1);
+    else if (k === '-' || k === '_') act = () => setZoom(cam.zoom / 1.1);
+    else if (k === 'r' || k === 'R') { reset(); e.preventDefault(); return; }
+    else if (k === 'w' || k === 'W') { resetWindow(); e.preventDefault(); return; }
+    if (!act) return;
+    e.preventDefault();
+    ui.hint.classList.add('gone');
+    state.interactive = true;
+    act();
+    clearTimeout(keyTimer);
+    keyTimer = setTimeout(() => { state.interactive = false; request(); }, 250);
+  });
 
   function reset() {
     cam.az = HOME.az; cam.el = HOME.el; cam.zoom = HOME.zoom;
@@ -513,10 +652,16 @@
     request();
   });
 
+  // First, so that the frame the change asks for has the volume's preset.
+  ui.volume.addEventListener('change', () => {
+    if (state.tfAuto) pickPreset();
+    loadHistogram();
+  });
   for (const el of [ui.volume, ui.algo, ui.interp, ui.blend, ui.compositing, ui.skip, ui.shade, ui.ortho]) {
     el.addEventListener('change', () => { showInfo(); request(); });
   }
-  ui.volume.addEventListener('change', loadHistogram);
+
+  ui.wlReset.addEventListener('click', resetWindow);
 
   ui.copy.addEventListener('click', async () => {
     writeLink();
@@ -547,6 +692,7 @@
   const editor = window.cuboidTfEditor.create(ui.tfCanvas, (dragging) => {
     selectCustom();
     state.interactive = dragging;
+    drawColorbar();
     request();
   });
 
@@ -569,6 +715,8 @@
     }
     ui.tfName.textContent = ui.tf.value;
     lastTf = ui.tf.value;
+    state.tfAuto = false;
+    drawColorbar();
     request();
   });
 
@@ -577,17 +725,231 @@
   async function loadHistogram() {
     const name = ui.volume.value;
     editor.setHistogram(null);
-    ui.tfAxis.textContent = '';
+    state.source = null;
+    windowChanged();
     try {
       const h = await getJson('/volumes/' + encodeURIComponent(name) + '/histogram');
       if (ui.volume.value !== name) return;
       editor.setHistogram(h.bins);
-      const s = h.source;
-      ui.tfAxis.textContent = s
-        ? `0–255 = ${+s.lo.toPrecision(5)}–${+s.hi.toPrecision(5)} ${s.units || s.type}`
-        : '0–255: no linear map to the file\'s values';
+      state.source = h.source;
+      windowChanged();
     } catch (_) { /* no histogram: the curve alone */ }
   }
+
+  // ---- window/level, the colour bar and the value axis ------------------
+
+  // An 8-bit value of the volume in the file's values (the histogram's
+  // source: k stands for lo + k / 255 (hi - lo)), or the 8-bit value
+  // itself where there is no linear map.
+  function toSource(k) {
+    const s = state.source;
+    return s ? s.lo + (k / 255) * (s.hi - s.lo) : k;
+  }
+  function sourceUnits() {
+    const s = state.source;
+    return s ? (s.units || '') : '(8-bit)';
+  }
+  function fmtValue(x) {
+    const a = Math.abs(x);
+    return String(+(a >= 100 ? x.toFixed(0) : a >= 1 ? x.toFixed(1) : x.toPrecision(2)));
+  }
+  // The window in 8-bit values: [lo, hi], or null for none.
+  function windowRange() {
+    return wl.width > 0 ? [wl.level - wl.width / 2, wl.level + wl.width / 2] : null;
+  }
+  // The TF value that volume value k (8-bit) is classified by.
+  function tfValueAt(k) {
+    const r = windowRange();
+    return r ? ((k - r[0]) / (r[1] - r[0])) * 255 : k;
+  }
+
+  // After a change of the window, the TF or the volume: the editor's
+  // histogram follows the window, the readout and the colour bar too.
+  function windowChanged() {
+    const r = windowRange();
+    editor.setAxis(r ? (t) => r[0] + (t / 255) * (r[1] - r[0]) : null);
+    const u = sourceUnits();
+    const scale = state.source ? (state.source.hi - state.source.lo) / 255 : 1;
+    ui.wl.textContent = r
+      ? `W ${fmtValue(wl.width * scale)} / L ${fmtValue(toSource(wl.level))} ${u}`.trim()
+      : 'none (right-drag the view)';
+    const lo = r ? r[0] : 0, hi = r ? r[1] : 255;
+    ui.tfAxis.textContent = `curve axis: ${fmtValue(toSource(lo))} … ${fmtValue(toSource(hi))} ${u}`.trim();
+    drawColorbar();
+  }
+
+  // Ticks at round numbers of the file's values across the volume's
+  // 8-bit range.
+  function ticks(a, b, n) {
+    const span = Math.abs(b - a) || 1;
+    const raw = span / n, mag = Math.pow(10, Math.floor(Math.log10(raw)));
+    const step = [1, 2, 5, 10].map((m) => m * mag).find((x) => x >= raw);
+    const out = [];
+    for (let x = Math.ceil(Math.min(a, b) / step) * step; x <= Math.max(a, b) + 1e-9; x += step) out.push(+x.toPrecision(12));
+    return out;
+  }
+
+  // The colour bar: the colour and opacity (drawn over grey, as they
+  // would show) that each 8-bit value of the volume gets from the TF
+  // and the window, with the file's values on the axis and the window's
+  // ends marked.
+  function drawColorbar() {
+    const [g, cw, ch] = canvas2d(ui.colorbar, 34);
+    const PAD = 7, BAR = 12, iw = cw - 2 * PAD;
+    const pts = editor.points();
+    if (!pts.length) return;
+    const colourAt = window.cuboidTfEditor.colourAt;
+    for (let x = 0; x < iw; x++) {
+      const t = Math.max(0, Math.min(255, tfValueAt((x / (iw - 1)) * 255)));
+      const rgb = colourAt(pts, t);
+      // opacity between the neighbouring points, as the server's TF
+      let i = 0;
+      while (i < pts.length - 1 && pts[i + 1][0] < t) i++;
+      const p0 = pts[i], p1 = pts[Math.min(i + 1, pts.length - 1)];
+      const a = p1[0] > p0[0] && t > p0[0] ? p0[4] + ((t - p0[0]) / (p1[0] - p0[0])) * (p1[4] - p0[4])
+        : t <= p0[0] ? p0[4] : p1[4];
+      const k = Math.sqrt(Math.max(0, Math.min(1, a)));
+      g.fillStyle = `rgb(${rgb.map((v) => Math.round(255 * (v * k + 0.12 * (1 - k)))).join(',')})`;
+      g.fillRect(PAD + x, 2, 1, BAR);
+    }
+    g.strokeStyle = 'rgba(255,255,255,0.25)';
+    g.strokeRect(PAD - 0.5, 1.5, iw + 1, BAR + 1);
+    const xOf = (k) => PAD + (k / 255) * iw;
+    const r = windowRange();
+    if (r) {
+      g.fillStyle = '#ffb454';
+      for (const k of r) {
+        if (k < 0 || k > 255) continue;
+        g.beginPath();
+        g.moveTo(xOf(k), 2 + BAR);
+        g.lineTo(xOf(k) - 4, 2 + BAR + 6);
+        g.lineTo(xOf(k) + 4, 2 + BAR + 6);
+        g.fill();
+      }
+    }
+    g.fillStyle = 'rgba(216,222,233,0.75)';
+    g.font = '10px system-ui, sans-serif';
+    g.textBaseline = 'bottom';
+    const a = toSource(0), b = toSource(255);
+    for (const v of ticks(a, b, 4)) {
+      const x = xOf(b === a ? 0 : ((v - a) / (b - a)) * 255);
+      g.fillRect(Math.round(x), 2 + BAR, 1, 3);
+      const text = fmtValue(v);
+      const tw = g.measureText(text).width;
+      g.fillText(text, Math.max(0, Math.min(cw - tw, x - tw / 2)), ch);
+    }
+  }
+
+  // ---- the volume's own preset ------------------------------------------
+
+  // A CT (values in Hounsfield units: air near -1000, so the loader's
+  // window starts well below 0) gets ct-bone; everything else, MRI
+  // included, mri. No loader records the modality (NIfTI's intent and
+  // NRRD's content fields do not say it reliably), so the value range
+  // decides.
+  function presetFor(v) {
+    const lo = v && v.window ? v.window[0] : 0;
+    const name = lo < -200 ? 'ct-bone' : 'mri';
+    return state.presets[name] ? name : null;
+  }
+
+  function pickPreset() {
+    const name = presetFor(state.volumes.find((x) => x.name === ui.volume.value));
+    if (!name || ui.tf.value === name) return;
+    ui.tf.value = name;
+    editor.set(state.presets[name]);
+    ui.tfName.textContent = name;
+    lastTf = name;
+  }
+
+  // ---- download and the TF as a file ------------------------------------
+
+  // A full-resolution PNG of the view: the resting frame's parameters at
+  // the view's aspect, as large as the server serves (--max-pixels, from
+  // /volumes) up to DOWNLOAD_SIDE on the longer side.
+  function downloadSize() {
+    const [w0, h0] = frameSize(1);
+    const k = Math.max(1, Math.min(DOWNLOAD_SIDE / Math.max(w0, h0), Math.sqrt(state.maxPixels / (w0 * h0))));
+    let w = Math.floor(w0 * k), h = Math.floor(h0 * k);
+    while (w * h > state.maxPixels) { w--; h = Math.floor((w * h0) / w0); }
+    return [w, h];
+  }
+
+  function saveBlob(blob, name) {
+    const a = document.createElement('a');
+    a.href = URL.createObjectURL(blob);
+    a.download = name;
+    document.body.appendChild(a);
+    a.click();
+    a.remove();
+    setTimeout(() => URL.revokeObjectURL(a.href), 10000);
+  }
+
+  ui.download.addEventListener('click', async () => {
+    const [w, h] = downloadSize();
+    const p = new URLSearchParams(buildUrl('final').url.slice('/render?'.length));
+    p.set('w', w);
+    p.set('h', h);
+    const label = ui.download.textContent;
+    ui.download.disabled = true;
+    ui.download.textContent = 'Rendering…';
+    try {
+      const r = await fetch('/render?' + p.toString(), { cache: 'no-store' });
+      const body = await r.blob();
+      if (!r.ok) { await showHttpError(r, body); return; }
+      const name = `cuboid-${ui.volume.value}-${w}x${h}.png`;
+      window.cuboidViewer.downloaded = { name, w, h, bytes: body.size, query: p.toString() };
+      saveBlob(body, name);
+    } catch (e) {
+      showError('download: ' + e.message);
+    } finally {
+      ui.download.disabled = false;
+      ui.download.textContent = label;
+    }
+  });
+
+  // The TF file: the curve's points and the window, which together say
+  // how each value is drawn. Loading one checks the points as the
+  // server would and makes them the custom TF.
+  ui.tfSave.addEventListener('click', () => {
+    // The points as the spec has them: what the server drew.
+    const spec = editor.spec();
+    const doc = {
+      format: 'cuboid-tf', version: 1, volume: ui.volume.value, spec,
+      points: window.cuboidTfEditor.parseSpec(spec),
+      window: wl.width > 0 ? { level: wl.level, width: wl.width,
+        source: state.source ? [toSource(wl.level - wl.width / 2), toSource(wl.level + wl.width / 2)] : null } : null,
+    };
+    const name = `cuboid-tf-${ui.tf.value}.json`;
+    window.cuboidViewer.savedTf = { name, doc };
+    saveBlob(new Blob([JSON.stringify(doc, null, 1)], { type: 'application/json' }), name);
+  });
+  ui.tfLoad.addEventListener('click', () => ui.tfFile.click());
+  ui.tfFile.addEventListener('change', async () => {
+    const f = ui.tfFile.files[0];
+    ui.tfFile.value = '';
+    if (!f) return;
+    try {
+      const doc = JSON.parse(await f.text());
+      const ed = window.cuboidTfEditor;
+      const points = doc && Array.isArray(doc.points) ? ed.parseSpec(ed.formatSpec(doc.points)) : null;
+      if (!points) throw new Error('no valid "points" [[v, r, g, b, a], ...] in it');
+      const w = doc.window;
+      if (w && !(w.width >= WL.width[0] && w.width <= WL.width[1] && w.level >= WL.level[0] && w.level <= WL.level[1])) {
+        throw new Error('"window" out of range');
+      }
+      editor.set(points);
+      selectCustom();
+      wl.width = w ? w.width : 0;
+      wl.level = w ? w.level : 127.5;
+      windowChanged();
+      hideError();
+      window.cuboidViewer.loadedTf = f.name;
+      request();
+    } catch (e) {
+      showError(`transfer function ${f.name}: ${e.message}`);
+    }
+  });
   for (const el of ui.crop) el.addEventListener('input', request);
   ui.iso.addEventListener('input', request);
   ui.cropReset.addEventListener('click', () => {
@@ -635,9 +997,11 @@
         option(ui.tf, t.name, t.name);
         state.presets[t.name] = t.points;
       }
+      if (Number.isFinite(vols.max_pixels)) state.maxPixels = vols.max_pixels;
       ui.tf.value = tfs.default || 'grey';
       editor.set(state.presets[ui.tf.value] || []);
       applyLink(new URLSearchParams(location.search));
+      if (state.tfAuto) pickPreset(); // for the link's volume; a link's tf wins
       ui.tfName.textContent = ui.tf.value;
       lastTf = ui.tf.value;
       state.ready = true;
