@@ -1,7 +1,9 @@
 #!/bin/sh
-# End-to-end browser test: starts a real cuboidd on an ephemeral port with a
-# small generated volume, drives Debian's chromium with playwright-core
-# (tests/e2e/browser.mjs) and saves a screenshot to $BUILD/e2e/viewer.png.
+# End-to-end browser test: starts a real cuboidd on an ephemeral port with
+# small generated volumes (and a second one on one thread with a large
+# volume, whose frames are slow: the viewer's adaptive quality), drives
+# Debian's chromium with playwright-core (tests/e2e/browser.mjs) and saves
+# screenshots to $BUILD/e2e/ (viewer.png, tf-editor.png).
 #
 # Installs what it needs: the chromium Debian package (as root) and
 # playwright-core from npm into $BUILD/e2e (package-lock.json pins it).
@@ -47,17 +49,20 @@ fi
 
 TMP=$(mktemp -d /tmp/cuboid-e2e.XXXXXX)
 PID=""
+SLOW_PID=""
 cleanup() {
-	if [ -n "$PID" ] && kill -0 "$PID" 2>/dev/null; then
-		kill -TERM "$PID" 2>/dev/null || true
-		wait "$PID" 2>/dev/null || true
-	fi
+	for p in $PID $SLOW_PID; do
+		if kill -0 "$p" 2>/dev/null; then
+			kill -TERM "$p" 2>/dev/null || true
+			wait "$p" 2>/dev/null || true
+		fi
+	done
 	rm -rf "$TMP"
 }
 trap cleanup EXIT INT TERM
 # The volumes in a folder of their own: cuboidd loads every file of it, and
 # the server's logs go next to it, not into it.
-mkdir -p "$TMP/vols"
+mkdir -p "$TMP/vols" "$TMP/slow"
 
 # A 96^3 volume of nested shells and a solid core: enough structure to
 # see the camera move.
@@ -71,35 +76,69 @@ for (let z = 0; z < n; z++) for (let y = 0; y < n; y++) for (let x = 0; x < n; x
   b[x + n * (y + n * z)] = v;
 }
 require("fs").writeFileSync(process.argv[1], b);' "$TMP/vols/shells_96x96x96_uint8.raw"
+# The slow server's 192^3 haze: values 30..70 everywhere, faint in the
+# viewer's mri preset, so that no brick is skipped and few rays stop
+# early: every frame samples the whole volume.
+node -e '
+const n = 192, b = Buffer.alloc(n * n * n);
+for (let z = 0; z < n; z++) for (let y = 0; y < n; y++) for (let x = 0; x < n; x++) {
+  b[x + n * (y + n * z)] = Math.round(50 + 20 * Math.sin(x / 6) * Math.sin(y / 8) * Math.sin(z / 10));
+}
+require("fs").writeFileSync(process.argv[1], b);' "$TMP/slow/haze_192x192x192_uint8.raw"
+# A CT-like int16 volume in Hounsfield units: air (-1000) around a body of
+# soft tissue (40) with a bone core (700): the viewer picks a CT preset
+# for it from its negative values.
+node -e '
+const n = 48, b = Buffer.alloc(2 * n * n * n);
+for (let z = 0; z < n; z++) for (let y = 0; y < n; y++) for (let x = 0; x < n; x++) {
+  const r = Math.hypot(x - n / 2, (y - n / 2) * 1.4, (z - n / 2) * 0.8);
+  b.writeInt16LE(r < 6 ? 700 : r < 18 ? 40 : -1000, 2 * (x + n * (y + n * z)));
+}
+require("fs").writeFileSync(process.argv[1], b);' "$TMP/vols/torso_48x48x48_int16.raw"
 
-: >"$TMP/out" # before the server starts: the wait below reads it at once
-"$CUBOIDD" --port 0 --volumes "$TMP/vols" --web "$ROOT/web" --threads 2 \
-	>"$TMP/out" 2>"$TMP/log" &
-PID=$!
-URL=""
-i=0
-while [ $i -lt 100 ]; do
-	URL=$(sed -n 's/^cuboidd: listening on \(http:[^ ]*\)$/\1/p' "$TMP/out")
-	[ -n "$URL" ] && break
-	kill -0 "$PID" 2>/dev/null || { cat "$TMP/log" >&2; die "cuboidd exited"; }
-	sleep 0.1
-	i=$((i + 1))
-done
-[ -n "$URL" ] || die "cuboidd did not report its port"
-echo "browser.sh: cuboidd at $URL"
+# Starts cuboidd on the volumes in $1 with the options after it; sets
+# STARTED_PID and STARTED_URL (its log: $1.log).
+start_server() {
+	dir=$1
+	shift
+	: >"$dir.out" # before the server starts: the wait below reads it at once
+	"$CUBOIDD" --port 0 --volumes "$dir" --web "$ROOT/web" "$@" \
+		>"$dir.out" 2>"$dir.log" &
+	STARTED_PID=$!
+	STARTED_URL=""
+	i=0
+	while [ $i -lt 100 ]; do
+		STARTED_URL=$(sed -n 's/^cuboidd: listening on \(http:[^ ]*\)$/\1/p' "$dir.out")
+		[ -n "$STARTED_URL" ] && break
+		kill -0 "$STARTED_PID" 2>/dev/null || { cat "$dir.log" >&2; die "cuboidd exited"; }
+		sleep 0.1
+		i=$((i + 1))
+	done
+	[ -n "$STARTED_URL" ] || die "cuboidd did not report its port"
+}
+# --max-pixels: the viewer's full-resolution download asks for that much
+start_server "$TMP/vols" --threads 2 --max-pixels 1500000
+PID=$STARTED_PID
+URL=$STARTED_URL
+start_server "$TMP/slow" --threads 1
+SLOW_PID=$STARTED_PID
+SLOW_URL=$STARTED_URL
+echo "browser.sh: cuboidd at $URL, the slow one at $SLOW_URL"
 
 rc=0
-PROFILE_DIR="$TMP/profile" timeout 180 node "$E2E/browser.mjs" "$URL" \
-	"$E2E/viewer.png" || rc=$?
+PROFILE_DIR="$TMP/profile" DOWNLOADS="$TMP/downloads" timeout 240 node "$E2E/browser.mjs" "$URL" \
+	"$E2E/viewer.png" "$SLOW_URL" || rc=$?
 
-kill -TERM "$PID"
-src=0
-wait "$PID" || src=$?
+for p in $PID $SLOW_PID; do
+	kill -TERM "$p"
+	src=0
+	wait "$p" || src=$?
+	if [ "$src" -ne 0 ]; then
+		echo "browser.sh: cuboidd $p exited $src after SIGTERM" >&2
+		rc=1
+	fi
+done
 PID=""
-if [ "$src" -ne 0 ]; then
-	echo "browser.sh: cuboidd exited $src after SIGTERM" >&2
-	tail -20 "$TMP/log" >&2
-	rc=1
-fi
-[ "$rc" -eq 0 ] || { echo "browser.sh: server log tail:" >&2; tail -15 "$TMP/log" >&2; }
+SLOW_PID=
+[ "$rc" -eq 0 ] || { echo "browser.sh: server log tail:" >&2; tail -15 "$TMP/vols.log" >&2; }
 exit "$rc"
