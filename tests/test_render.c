@@ -299,6 +299,16 @@ static void check_view(const fixture *fx, const cb_volume *v, const view *vw,
 					   CB_BLEND_ISO};
 	p.blend = blends[variant % 7];
 	p.iso = variant % 2 ? 90 : 150.25;
+	/* A window/level in two views of eleven, one narrow (points merge)
+	 * and one wider than the values (11 is prime to the other periods):
+	 * it changes the TF, so every traversal must still agree. */
+	if (variant % 11 == 4) {
+		p.wl_level = 120.5;
+		p.wl_width = 3;
+	} else if (variant % 11 == 9) {
+		p.wl_level = 80;
+		p.wl_width = 400;
+	}
 	/* Shading in one view of four (composite frames only are lit); a
 	 * light off the view and a high power in every other one. */
 	p.shading.on = variant % 4 == 1;
