@@ -137,6 +137,27 @@ typedef struct cb_volume {
 				values outside clamp to 0 or 255; equal
 				ends are a threshold (above: 255, else 0) */
 
+	/* Where the voxels lie in the world (docs/SERVER.md, "World
+	 * coordinates"): RAS+ millimetres, +x toward the patient's right,
+	 * +y anterior, +z superior. The centre of voxel (i, j, k) is at
+	 * affine * (i, j, k, 1); the columns of the upper 3 x 3 have the
+	 * lengths spacing[0..2]. Loaders reorder the voxels (axis
+	 * permutations and flips only, exact) to the storage order closest
+	 * to LPS (+i toward the patient's left, +j posterior, +k superior),
+	 * so what is left in the affine is a rotation near the identity
+	 * times diag(-1, -1, 1), exactly that for an axis-aligned file; the
+	 * camera maps world rays into voxel space through it. Volumes
+	 * without orientation (raw files, phantoms, NIfTI without qform
+	 * or sform, NRRD without space directions) are taken as LPS as
+	 * stored: affine diag(-sx, -sy, sz), origin 0
+	 * (cb_volume_create's default). */
+	double affine[4][4];
+	char axes[4];		  /* the storage axes' directions, one of RLAPSI
+				     each: "LPS" for an axis-aligned volume */
+	char file_axes[4];	  /* the same for the file's own axis order */
+	char orientation_from[8]; /* "sform", "qform", "space" (NRRD) or
+				     "none" (LPS assumed) */
+
 	/* Private: the allocation behind origin. */
 	void *storage_;
 	size_t storage_bytes_;
@@ -338,9 +359,14 @@ int cb_isa_parse(const char *s, cb_isa *out);
 int cb_isa_available(cb_isa isa);
 
 /*
- * Orbit camera around the volume centre, in world units (voxel index times
- * spacing). z is up. Azimuth turns about z (0 = camera on the -y side,
- * 90 = on the +x side); elevation lifts toward +z (90 = looking down).
+ * Orbit camera around the volume centre, in world units (millimetres of
+ * the volume's affine, RAS+). Superior (+z) is up. Azimuth turns about
+ * the superior axis: 0 = the anterior view (the camera in front of the
+ * face, looking posterior, the patient's left on the image's right), 90
+ * = the camera on the patient's left, 180 = posterior, 270 = right;
+ * elevation lifts toward superior (90 = looking down from above). In the
+ * storage axes of an axis-aligned volume (LPS) that is: az 0 = camera on
+ * the -y side, 90 = on the +x side.
  * Any values are allowed; beyond +-90 the camera goes over the pole.
  * distance is in bounding-sphere radii from the centre; 0 selects the fit
  * distance at which the sphere just fills the shorter image side

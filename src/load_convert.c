@@ -21,6 +21,7 @@
  *     percentiles.
  */
 #include "load_internal.h"
+#include "orient.h"
 
 #include <assert.h>
 #include <math.h>
@@ -300,6 +301,47 @@ static void physical_window(const cb__source *s, const stored_window *w,
 	*hi = a < b ? b : a;
 }
 
+/* Where the file's voxels go in storage: file voxel (x, y, z) at
+ * v->origin + start + x step[0] + y step[1] + z step[2] (signed bytes);
+ * identity: each file row is a storage row. */
+typedef struct placement {
+	int identity;
+	ptrdiff_t start, step[3];
+} placement;
+
+static placement place(const cb__orient *o, const cb_volume *v)
+{
+	placement pl = {.identity = cb__orient_is_identity(o)};
+	const ptrdiff_t pitch[3] = {1, (ptrdiff_t)v->pitch_y,
+				    (ptrdiff_t)v->pitch_z};
+	for (int r = 0; r < 3; r++) {
+		pl.step[o->perm[r]] = o->flip[r] ? -pitch[r] : pitch[r];
+		if (o->flip[r])
+			pl.start += (ptrdiff_t)(o->dims[r] - 1) * pitch[r];
+	}
+	return pl;
+}
+
+/* The storage of file row (y, z): the row itself, or rowbuf, which
+ * put_row then scatters. */
+static uint8_t *row_out(const placement *pl, cb_volume *v, uint8_t *rowbuf,
+			int y, int z)
+{
+	return pl->identity ? cb_volume_row(v, y, z) : rowbuf;
+}
+
+static void put_row(const placement *pl, cb_volume *v, const uint8_t *rowbuf,
+		    int nx, int y, int z)
+{
+	if (pl->identity)
+		return;
+	uint8_t *d = v->origin + pl->start + (ptrdiff_t)y * pl->step[1] +
+		     (ptrdiff_t)z * pl->step[2];
+	const ptrdiff_t dx = pl->step[0];
+	for (int x = 0; x < nx; x++)
+		d[(ptrdiff_t)x * dx] = rowbuf[x];
+}
+
 /* Buffers of one conversion, from the caller's allocator. */
 typedef struct convert_buffers {
 	uint64_t *hist;
@@ -314,9 +356,11 @@ static void buffers_free(const cb_allocator *a, convert_buffers *b)
 	cb_free(a, b->dbuf);
 }
 
-/* Converts src into v (created, not finished); sets the window. */
+/* Converts src into v (created, not finished) through pl (rowbuf: nx
+ * bytes unless pl is the identity); sets the window. */
 static int convert(const cb__source *s, const cb_load_options *opt,
-		   cb_volume *v, cb_error *err)
+		   const placement *pl, uint8_t *rowbuf, cb_volume *v,
+		   cb_error *err)
 {
 	const int nx = s->dims[0], ny = s->dims[1], nz = s->dims[2];
 	const void *p;
@@ -327,7 +371,9 @@ static int convert(const cb__source *s, const cb_load_options *opt,
 			for (int y = 0; y < ny; y++) {
 				if ((rc = s->row(s->ctx, y, z, &p, err)))
 					return rc;
-				memcpy(cb_volume_row(v, y, z), p, (size_t)nx);
+				memcpy(row_out(pl, v, rowbuf, y, z), p,
+				       (size_t)nx);
+				put_row(pl, v, rowbuf, nx, y, z);
 			}
 		v->window_lo = 0 * s->slope + s->inter;
 		v->window_hi = 255 * s->slope + s->inter;
@@ -376,15 +422,17 @@ static int convert(const cb__source *s, const cb_load_options *opt,
 				buffers_free(a, &b);
 				return rc;
 			}
-			uint8_t *out = cb_volume_row(v, y, z);
+			uint8_t *out = row_out(pl, v, rowbuf, y, z);
 			if (table) {
 				table_row(p, s->type, nx, b.table, out);
-				continue;
+			} else {
+				to_double(p, s->type, nx, b.dbuf);
+				for (int i = 0; i < nx; i++)
+					out[i] = map_value(
+					    b.dbuf[i] * s->slope + s->inter, lo,
+					    hi);
 			}
-			to_double(p, s->type, nx, b.dbuf);
-			for (int i = 0; i < nx; i++)
-				out[i] = map_value(
-				    b.dbuf[i] * s->slope + s->inter, lo, hi);
+			put_row(pl, v, rowbuf, nx, y, z);
 		}
 	buffers_free(a, &b);
 	v->window_lo = lo;
@@ -408,18 +456,46 @@ int cb__load_source(const cb__source *src, const cb_load_options *opt,
 		return cb_error_set(err, CB_E_INVALID,
 				    "%s: window %g..%g is not finite",
 				    src->path, opt->window_lo, opt->window_hi);
+	/* The file's order as it is, unless its orientation says more. */
+	cb__orient o = {.perm = {0, 1, 2}};
+	memcpy(o.dims, src->dims, sizeof o.dims);
+	memcpy(o.spacing, src->spacing, sizeof o.spacing);
+	int rc;
+	if (src->orientation_from &&
+	    (rc = cb__orient_plan(src->affine, src->dims, src->path,
+				  strcmp(src->orientation_from, "space") == 0
+				      ? "space directions"
+				      : src->orientation_from,
+				  &o, err)))
+		return rc;
 	cb_volume *v;
 	cb_error inner = {0};
-	int rc = cb_volume_create(&v, src->dims, src->spacing,
-				  cb__max_bytes(opt), opt->alloc, &inner);
+	rc = cb_volume_create(&v, o.dims, o.spacing, cb__max_bytes(opt),
+			      opt->alloc, &inner);
 	if (rc)
 		return cb__error_wrap(err, src->path, &inner);
-	rc = convert(src, opt, v, err);
+	const placement pl = place(&o, v);
+	uint8_t *rowbuf = NULL;
+	if (!pl.identity &&
+	    !(rowbuf = cb_alloc(opt->alloc, (size_t)src->dims[0], 64)))
+		rc = cb_error_set(err, CB_E_NOMEM,
+				  "%s: out of memory for a row buffer",
+				  src->path);
+	if (!rc)
+		rc = convert(src, opt, &pl, rowbuf, v, err);
+	cb_free(opt->alloc, rowbuf);
 	if (!rc && (rc = cb_volume_finish(v, &inner)))
 		cb__error_wrap(err, src->path, &inner);
 	if (rc) {
 		cb_volume_free(v);
 		return rc;
+	}
+	if (src->orientation_from) {
+		memcpy(v->affine, o.affine, sizeof v->affine);
+		memcpy(v->axes, o.axes, sizeof v->axes);
+		memcpy(v->file_axes, o.file_axes, sizeof v->file_axes);
+		snprintf(v->orientation_from, sizeof v->orientation_from, "%s",
+			 src->orientation_from);
 	}
 	snprintf(v->name, sizeof v->name, "%s", src->name);
 	snprintf(v->source, sizeof v->source, "%s", src->path);

@@ -57,6 +57,14 @@ typedef struct cb__source {
 	int (*row)(void *ctx, int y, int z, const void **samples,
 		   cb_error *err);
 	void *ctx;
+	/* Orientation (cb_volume.affine): NULL when the file has none (LPS
+	 * as stored, with spacing above); else what gave it ("sform",
+	 * "qform", "space"), and affine maps the file's voxel indices to
+	 * world (RAS+ mm). cb__load_source then checks it, reorders the
+	 * voxels to the order closest to LPS and takes the spacing from
+	 * its columns. */
+	const char *orientation_from;
+	double affine[4][4];
 } cb__source;
 
 /* A source already decoded into memory (x fastest, native order):
@@ -123,11 +131,11 @@ static inline int cb__mul(size_t a, size_t b, size_t *out)
 /* ---- load_convert.c: above load_util.c ----------------------------------- */
 
 /*
- * Creates the volume for src (budget cb__max_bytes(opt), opt's cuboid and
- * allocator), computes the window (opt's, or the 0.5..99.5 percentile
- * range), maps every sample to 0..255, finishes the volume and records
- * name, source, source type and window. opt is resolved (not NULL). On
- * error *out is NULL and nothing allocated here remains.
+ * Creates the volume for src (reordered by its orientation; budget
+ * cb__max_bytes(opt), opt's cuboid and allocator), computes the window (opt's,
+ * or the 0.5..99.5 percentile range), maps every sample to 0..255, finishes the
+ * volume and records name, source, source type and window. opt is resolved (not
+ * NULL). On error *out is NULL and nothing allocated here remains.
  */
 int cb__load_source(const cb__source *src, const cb_load_options *opt,
 		    cb_volume **out, cb_error *err);

@@ -14,10 +14,18 @@
  *      conversion. (nifti_image_load would bypass the allocator, and
  *      zlib's gzread, which it uses, accepts a .gz whose CRC/length
  *      trailer is cut off; cb__read_data does not.)
- * Spacing is pixdim[1..3] (absolute; 1 where missing or invalid).
- * Orientation (qform/sform) is not applied: voxels stay in file order.
+ * Orientation: the sform when sform_code > 0, else the qform when
+ * qform_code > 0 (libniftiio's sto_xyz and qto_xyz, the voxel centres
+ * in RAS+ mm), else none (NIfTI-1's "method 1", for ANALYZE files: no
+ * orientation, taken as LPS as stored like a raw file). An sform that
+ * cannot be used (sheared, singular, not finite) gives way to the qform
+ * when there is one (ITK does so for a sheared one); otherwise such an
+ * affine is refused (cb__load_source). With an affine the spacing is its
+ * columns' lengths; without, pixdim[1..3] (absolute; 1 where missing or
+ * invalid).
  */
 #include "load_internal.h"
+#include "orient.h"
 
 #include <errno.h>
 #include <math.h>
@@ -206,6 +214,35 @@ static double sane_spacing(float d)
 	return isfinite(s) && s > 0 && s < 1e30 ? s : 1.0;
 }
 
+static void mat44_to(const mat44 *m, double a[4][4])
+{
+	for (int r = 0; r < 4; r++)
+		for (int c = 0; c < 4; c++)
+			a[r][c] = m->m[r][c];
+}
+
+/* The source's orientation from the header (see the top of the file). */
+static void orientation(const nifti_image *nim, cb__source *src)
+{
+	src->orientation_from = NULL;
+	if (nim->sform_code > 0) {
+		mat44_to(&nim->sto_xyz, src->affine);
+		src->orientation_from = "sform";
+		/* An sform we cannot use (sheared, singular, not finite)
+		 * gives way to a qform: checked in turn by cb__load_source.
+		 * Without a qform it is refused with its own message. */
+		cb_error ignored;
+		if (nim->qform_code <= 0 ||
+		    cb__affine_check(src->affine, "", "sform", &ignored) ==
+			CB_OK)
+			return;
+	}
+	if (nim->qform_code > 0) {
+		mat44_to(&nim->qto_xyz, src->affine);
+		src->orientation_from = "qform";
+	}
+}
+
 /* Step 4: `bytes` of voxel data at nim->iname_offset into data, in
  * native order. Compressed or not is told by the gzip magic, not by the
  * name. */
@@ -292,6 +329,7 @@ int cb__load_nifti(const char *path, const cb_load_options *opt,
 			  .inter = inter,
 			  .row = cb__mem_row,
 			  .ctx = &m};
+	orientation(nim, &src);
 	rc = cb__load_source(&src, opt, out, err);
 done:
 	cb_free(opt->alloc, data);

@@ -13,8 +13,15 @@
  * stream state on a corrupt file). Other encodings (ascii, hex, bzip2) and
  * multi-file data fall back to teem's own full read.
  *
- * Spacing comes from nrrdSpacingCalculate (axis spacing, or the length of
- * the space direction); 1 where neither is given.
+ * Orientation: `space` with `space directions` (and `space origin`, 0
+ * where not given) is the affine, in RAS+ (left-posterior-superior and
+ * scanner-xyz negate x and y, left-anterior-superior x; 3D-right-handed,
+ * 3D-left-handed and a bare `space dimension: 3` have no anatomy and are
+ * taken as LPS, the convention of files without orientation). A space of
+ * other than 3 dimensions, or a direction "none", is refused; so is a
+ * singular or sheared one (cb__load_source). Without a space, spacing
+ * comes from nrrdSpacingCalculate (axis spacings); 1 where not given,
+ * and the volume has no orientation (LPS as stored).
  */
 #include "load_internal.h"
 
@@ -377,6 +384,39 @@ done:
 	return rc;
 }
 
+/* The affine of n's space (see the top of the file) into src, or no
+ * orientation (src->orientation_from NULL) when n has no space. */
+static int orientation(const char *path, const Nrrd *n, cb__source *src,
+		       cb_error *err)
+{
+	src->orientation_from = NULL;
+	if (n->spaceDim == 0)
+		return CB_OK;
+	if (n->spaceDim != 3)
+		return cb_error_set(err, CB_E_FORMAT,
+				    "%s: space of %u dimensions; a 3-D volume "
+				    "needs a 3-D space",
+				    path, n->spaceDim);
+	/* world x and y signs from the file's space to RAS */
+	double sx = -1, sy = -1;
+	if (n->space == nrrdSpaceRightAnteriorSuperior)
+		sx = sy = 1;
+	else if (n->space == nrrdSpaceLeftAnteriorSuperior)
+		sy = 1;
+	const double sign[3] = {sx, sy, 1};
+	for (int w = 0; w < 3; w++) {
+		for (int a = 0; a < 3; a++)
+			src->affine[w][a] =
+			    sign[w] * n->axis[a].spaceDirection[w];
+		double o = n->spaceOrigin[w];
+		src->affine[w][3] = isnan(o) ? 0.0 : sign[w] * o;
+		src->affine[3][w] = 0.0;
+	}
+	src->affine[3][3] = 1.0;
+	src->orientation_from = "space";
+	return CB_OK;
+}
+
 int cb__load_nrrd(const char *path, const cb_load_options *opt, cb_volume **out,
 		  cb_error *err)
 {
@@ -398,6 +438,7 @@ int cb__load_nrrd(const char *path, const cb_load_options *opt, cb_volume **out,
 	cb__stype type = CB__U8;
 	uint8_t *buf = NULL;
 	const uint8_t *data;
+	cb__source src = {0};
 	if ((rc = check_nrrd(path, h.nrrd, opt, dims, &type, err)))
 		goto done;
 	const size_t elem = cb__stype_size(type);
@@ -445,6 +486,8 @@ int cb__load_nrrd(const char *path, const cb_load_options *opt, cb_volume **out,
 		data = h.nrrd->data;
 	}
 
+	if ((rc = orientation(path, h.nrrd, &src, err)))
+		goto done;
 	double spacing[3];
 	for (int a = 0; a < 3; a++) {
 		double s = NAN, vec[NRRD_SPACE_DIM_MAX];
@@ -457,15 +500,15 @@ int cb__load_nrrd(const char *path, const cb_load_options *opt, cb_volume **out,
 	char name[128];
 	cb_volume_display_name(path, name, sizeof name);
 	cb__mem_rows m = {.data = data, .row_bytes = row_bytes, .ny = dims[1]};
-	cb__source src = {.path = path,
-			  .name = name,
-			  .dims = {dims[0], dims[1], dims[2]},
-			  .spacing = {spacing[0], spacing[1], spacing[2]},
-			  .type = type,
-			  .slope = 1,
-			  .inter = 0,
-			  .row = cb__mem_row,
-			  .ctx = &m};
+	src.path = path;
+	src.name = name;
+	memcpy(src.dims, dims, sizeof src.dims);
+	memcpy(src.spacing, spacing, sizeof src.spacing);
+	src.type = type;
+	src.slope = 1;
+	src.inter = 0;
+	src.row = cb__mem_row;
+	src.ctx = &m;
 	rc = cb__load_source(&src, opt, out, err);
 done:
 	cb_free(opt->alloc, buf);

@@ -171,6 +171,15 @@ int cb_volume_create(cb_volume **out, const int dims[3],
 				    "out of memory for brick metadata");
 	}
 	memset(v->brick_ranges, 0, nbrick * sizeof *v->brick_ranges);
+	/* No orientation: LPS as stored (cuboid.h, cb_volume.affine);
+	 * loaders of oriented files replace it. */
+	v->affine[0][0] = -v->spacing[0];
+	v->affine[1][1] = -v->spacing[1];
+	v->affine[2][2] = v->spacing[2];
+	v->affine[3][3] = 1.0;
+	snprintf(v->axes, sizeof v->axes, "LPS");
+	snprintf(v->file_axes, sizeof v->file_axes, "LPS");
+	snprintf(v->orientation_from, sizeof v->orientation_from, "none");
 	snprintf(v->name, sizeof v->name, "volume");
 	v->source_type = CB_TYPE_UINT8;
 	v->window_lo = 0;

@@ -936,9 +936,18 @@ static void test_nrrd(void **state)
 		    fabs(v->spacing[1] - 3) < 1e-12 &&
 		    fabs(v->spacing[2] - 1.5) < 1e-12);
 	assert_int_equal(v->source_type, CB_TYPE_FLOAT32);
-	for (int i = 0; i < N; i++)
-		want[i] = ref_map(vals[i], v->window_lo, v->window_hi);
+	/* Right-anterior-superior axes are stored in the order closest to
+	 * LPS: x and y reversed (the file's voxel (x, y, z) is storage
+	 * voxel (2 - x, 3 - y, z)). */
+	for (int i = 0; i < N; i++) {
+		int x = i % 3, y = i / 3 % 4, z = i / 12;
+		want[(2 - x) + 3 * (3 - y) + 12 * z] =
+		    ref_map(vals[i], v->window_lo, v->window_hi);
+	}
 	check_voxels(v, want);
+	assert_string_equal(v->file_axes, "RAS");
+	assert_string_equal(v->axes, "LPS");
+	assert_string_equal(v->orientation_from, "space");
 	assert_true(v->window_lo == 0);
 	cb_volume_free(v);
 
