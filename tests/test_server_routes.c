@@ -128,6 +128,28 @@ static void test_volumes(void **state)
 			assert_int_equal(cJSON_GetArraySize(
 					     cJSON_GetObjectItem(v, "window")),
 					 2);
+			/* a raw file: no orientation, LPS as stored */
+			cJSON *af = cJSON_GetObjectItem(v, "affine");
+			assert_int_equal(cJSON_GetArraySize(af), 4);
+			const double lps[4] = {-1, -1, 1, 1};
+			for (int row = 0; row < 4; row++)
+				for (int col = 0; col < 4; col++)
+					assert_true(
+					    cJSON_GetArrayItem(
+						cJSON_GetArrayItem(af, row),
+						col)
+						->valuedouble ==
+					    (row == col ? lps[row] : 0));
+			cJSON * or = cJSON_GetObjectItem(v, "orientation");
+			assert_string_equal(
+			    cJSON_GetObjectItem(or, "axes")->valuestring,
+			    "LPS");
+			assert_string_equal(
+			    cJSON_GetObjectItem(or, "file_axes")->valuestring,
+			    "LPS");
+			assert_string_equal(
+			    cJSON_GetObjectItem(or, "from")->valuestring,
+			    "none");
 			assert_non_null(strstr(
 			    cJSON_GetObjectItem(v, "source")->valuestring,
 			    "ball_64x64x64_uint8.raw"));

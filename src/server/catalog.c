@@ -69,6 +69,7 @@ static uint64_t identity_of(const char *path, const struct stat *st,
 	h = catalog_hash(h, f, sizeof f);
 	h = catalog_hash(h, v->dims, sizeof v->dims);
 	h = catalog_hash(h, v->spacing, sizeof v->spacing);
+	h = catalog_hash(h, v->affine, sizeof v->affine);
 	h = catalog_hash(h, &v->window_lo, sizeof v->window_lo);
 	h = catalog_hash(h, &v->window_hi, sizeof v->window_hi);
 	return h;

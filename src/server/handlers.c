@@ -21,6 +21,22 @@ static cJSON *int3(const int v[3])
 	return cJSON_CreateIntArray(v, 3);
 }
 
+/* Where the volume lies (docs/SERVER.md, "World coordinates"): the
+ * voxel -> world affine (RAS+ mm, rows; voxel centres), the storage
+ * axes' directions ("LPS" when axis-aligned), the file's, and what gave
+ * them. */
+static void add_orientation(cJSON *o, const cb_volume *v)
+{
+	cJSON *rows = cJSON_AddArrayToObject(o, "affine");
+	for (int r = 0; r < 4; r++)
+		cJSON_AddItemToArray(rows,
+				     cJSON_CreateDoubleArray(v->affine[r], 4));
+	cJSON * or = cJSON_AddObjectToObject(o, "orientation");
+	cJSON_AddStringToObject(or, "axes", v->axes);
+	cJSON_AddStringToObject(or, "file_axes", v->file_axes);
+	cJSON_AddStringToObject(or, "from", v->orientation_from);
+}
+
 static int handle_volumes(server *s, http_reply *rep)
 {
 	cJSON *root = cJSON_CreateObject();
@@ -48,6 +64,7 @@ static int handle_volumes(server *s, http_reply *rep)
 		cJSON_AddItemToObject(o, "dims", int3(v->dims));
 		cJSON_AddItemToObject(o, "spacing",
 				      cJSON_CreateDoubleArray(v->spacing, 3));
+		add_orientation(o, v);
 		cJSON_AddStringToObject(o, "source", v->source);
 		cJSON_AddStringToObject(o, "source_type",
 					cb_type_name(v->source_type));
