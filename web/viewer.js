@@ -156,7 +156,29 @@
     return { url: '/render?' + p.toString(), w, h };
   }
 
+  // Orientation labels on the frame's edges: the patient direction
+  // (R/L, A/P, S/I) each edge faces, from az/el in the server's RAS world
+  // (docs/SERVER.md, "World coordinates": az 0 = the anterior view, 90 =
+  // the patient's left, el 90 = from above). The image's right is
+  // (-cos az, -sin az, 0) in RAS, its up (sin az sin el, -cos az sin el,
+  // cos el); an edge takes the axis it runs most nearly along.
+  function showOrientation() {
+    const a = cam.az * Math.PI / 180, e = cam.el * Math.PI / 180;
+    const right = [-Math.cos(a), -Math.sin(a), 0];
+    const up = [Math.sin(a) * Math.sin(e), -Math.cos(a) * Math.sin(e), Math.cos(e)];
+    const name = (v, s) => {
+      const k = [0, 1, 2].reduce((m, i) => (Math.abs(v[i]) > Math.abs(v[m]) ? i : m), 0);
+      return (v[k] * s > 0 ? 'RAS' : 'LPI')[k];
+    };
+    const edges = { 'or-r': [right, 1], 'or-l': [right, -1], 'or-t': [up, 1], 'or-b': [up, -1] };
+    for (const [id, [v, s]] of Object.entries(edges)) {
+      const node = document.getElementById(id);
+      if (node) node.textContent = name(v, s);
+    }
+  }
+
   function request() {
+    showOrientation();
     state.dirty = true;
     scheduleLink();
     pump();
