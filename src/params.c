@@ -93,7 +93,8 @@ static const cb_param PARAMS[] = {
      .max = 1e6,
      .def = "0",
      .arg = "DEG",
-     .help = "azimuth about z in degrees (0: camera on -y, 90: on +x)"},
+     .help = "azimuth about the superior axis in degrees (0: the "
+	     "anterior view, 90: the camera on the patient's left)"},
     {.name = "el",
      .kind = CB_PARAM_NUMBER,
      .offset = FIELD(camera.elevation_deg),
@@ -101,8 +102,8 @@ static const cb_param PARAMS[] = {
      .max = 1e6,
      .def = "0",
      .arg = "DEG",
-     .help = "elevation toward +z in degrees (90: looking down; beyond "
-	     "+-90 over the pole)"},
+     .help = "elevation toward superior in degrees (90: looking down "
+	     "from above; beyond +-90 over the pole)"},
     {.name = "dist",
      .kind = CB_PARAM_NUMBER,
      .offset = FIELD(camera.distance),
