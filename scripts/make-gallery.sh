@@ -22,28 +22,33 @@ shot() {
 		-o "$out/$name.png" >/dev/null
 }
 
-# ch2 is 181 x 217 x 181 voxels: x left to right, y back to front, z up.
-shot ch2-composite --tf mri --interp linear --az 120 --el 10
-shot ch2-mip --mip 1 --az 120 --el 10
-shot ch2-average --tf xray --blend average --interp linear --az 90 --el 0
+# ch2 is 181 x 217 x 181 voxels, stored (as every volume is, reordered at
+# load) x toward the patient's left, y posterior, z superior; az 0 is the
+# anterior view, 90 the patient's left, 180 the back of the head
+# (docs/SERVER.md, "World coordinates"). The views below show what they
+# showed before volumes had an orientation (ch2 was then seen with its
+# file's RAS axes as storage: every azimuth 180 degrees round).
+shot ch2-composite --tf mri --interp linear --az 300 --el 10
+shot ch2-mip --mip 1 --az 300 --el 10
+shot ch2-average --tf xray --blend average --interp linear --az 270 --el 0
 # MinIP of an axial slab seen from above: the dark ventricles and sulci
-shot ch2-minip-slab --tf xray --blend minip --interp linear --el 90 \
+shot ch2-minip-slab --tf xray --blend minip --interp linear --az 180 --el 90 \
 	--crop 0,181,0,217,80,100
-shot ch2-crop --tf mri --interp linear --az 120 --el 10 \
-	--crop 0,91,0,217,0,181
-shot ch2-clip --tf mri --interp linear --az 150 --el 30 \
-	--clip "0.6,-0.4,-1,120"
+shot ch2-crop --tf mri --interp linear --az 300 --el 10 \
+	--crop 90,181,0,217,0,181
+shot ch2-clip --tf mri --interp linear --az 330 --el 30 \
+	--clip "-0.6,0.4,-1,141.8"
 # Shaded (Blinn-Phong headlight on the gradients): the same view as the
 # first, the clip plane's cut, and a light from the upper left
-shot ch2-shaded --tf mri --interp linear --az 120 --el 10 --shade 1
-shot ch2-shaded-clip --tf mri --interp linear --az 150 --el 30 \
-	--clip "0.6,-0.4,-1,120" --shade 1
-shot ch2-shaded-light --tf mri --interp linear --az 120 --el 10 --shade 1 \
+shot ch2-shaded --tf mri --interp linear --az 300 --el 10 --shade 1
+shot ch2-shaded-clip --tf mri --interp linear --az 330 --el 30 \
+	--clip "-0.6,0.4,-1,141.8" --shade 1
+shot ch2-shaded-light --tf mri --interp linear --az 300 --el 10 --shade 1 \
 	--light -45,35 --specular 0.4
 # Isosurfaces: the scalp (value 60), and at 100 behind the clip plane
-shot ch2-iso --tf mri --interp linear --az 120 --el 10 --blend iso --iso 60
-shot ch2-iso-clip --tf mri --interp linear --az 150 --el 30 --blend iso \
-	--iso 100 --clip "0.6,-0.4,-1,120"
+shot ch2-iso --tf mri --interp linear --az 300 --el 10 --blend iso --iso 60
+shot ch2-iso-clip --tf mri --interp linear --az 330 --el 30 --blend iso \
+	--iso 100 --clip "-0.6,0.4,-1,141.8"
 
 # VTK's shaded picture beside ours, as the shaded peers run last kept it
 # (BLEND=shaded OUT=build/peers-shaded bench/peers/run.sh: cuboid left,
