@@ -270,6 +270,15 @@ static void assert_head_voxels(const cb_volume *v)
 				}
 }
 
+/* Loads name, which must hold the head placed by `from`. */
+static cb_volume *load_head(const char *name, const char *from)
+{
+	cb_volume *v = load(name);
+	assert_string_equal(v->orientation_from, from);
+	assert_head_voxels(v);
+	return v;
+}
+
 static void assert_affine(const cb_volume *v, double want[4][4], double tol)
 {
 	for (int r = 0; r < 4; r++)
@@ -514,10 +523,7 @@ static void test_refused(void **state)
 	double q[4][4];
 	file_affine(&RAS, 0, q);
 	write_nifti("sheared-q.nii", &RAS, f, q);
-	cb_volume *v = load("sheared-q.nii");
-	assert_string_equal(v->orientation_from, "qform");
-	assert_head_voxels(v);
-	cb_volume_free(v);
+	cb_volume_free(load_head("sheared-q.nii", "qform"));
 
 	file_affine(&LPS, 0, f);
 	for (int r = 0; r < 3; r++)
@@ -534,6 +540,33 @@ static void test_refused(void **state)
 	assert_int_not_equal(cb_volume_load(tpath("inf.nrrd"), NULL, &w, &err),
 			     0);
 	assert_null(w);
+}
+
+/* The sform wins over a qform that says otherwise; a file with neither
+ * has no orientation: LPS as stored, its voxels in the file's order. */
+static void test_precedence(void **state)
+{
+	(void)state;
+	double f[4][4], q[4][4], a[4][4];
+	file_affine(&RAS, 0, f);
+	file_affine(&RAS, 90, q);
+	write_nifti("both.nii", &RAS, f, q);
+	cb_volume *v = load_head("both.nii", "sform");
+	storage_affine(a);
+	assert_affine(v, a, 1e-5);
+	cb_volume_free(v);
+
+	/* no codes: the LPS head's own order, pixdim's spacing */
+	file_affine(&LPS, 0, f);
+	write_nifti("nocodes.nii", &LPS, f, NULL);
+	nifti_image *nim = nifti_image_read(tpath("nocodes.nii"), 1);
+	assert_non_null(nim);
+	nim->sform_code = 0;
+	nifti_image_write(nim);
+	nifti_image_free(nim);
+	v = load_head("nocodes.nii", "none");
+	assert_string_equal(v->file_axes, "LPS");
+	cb_volume_free(v);
 }
 
 static int group_setup(void **state)
@@ -555,6 +588,7 @@ int main(void)
 	    cmocka_unit_test(test_camera_convention),
 	    cmocka_unit_test(test_oblique),
 	    cmocka_unit_test(test_refused),
+	    cmocka_unit_test(test_precedence),
 	};
 	return cmocka_run_group_tests(tests, group_setup, group_teardown);
 }
