@@ -15,10 +15,10 @@
 
 #include "cuboid.h"
 #include "failing_alloc.h"
+#include "tmpdir.h"
 
 #include <dirent.h>
 #include <errno.h>
-#include <ftw.h>
 #include <math.h>
 #include <nifti1_io.h>
 #include <stdio.h>
@@ -936,9 +936,18 @@ static void test_nrrd(void **state)
 		    fabs(v->spacing[1] - 3) < 1e-12 &&
 		    fabs(v->spacing[2] - 1.5) < 1e-12);
 	assert_int_equal(v->source_type, CB_TYPE_FLOAT32);
-	for (int i = 0; i < N; i++)
-		want[i] = ref_map(vals[i], v->window_lo, v->window_hi);
+	/* Right-anterior-superior axes are stored in the order closest to
+	 * LPS: x and y reversed (the file's voxel (x, y, z) is storage
+	 * voxel (2 - x, 3 - y, z)). */
+	for (int i = 0; i < N; i++) {
+		int x = i % 3, y = i / 3 % 4, z = i / 12;
+		want[(2 - x) + 3 * (3 - y) + 12 * z] =
+		    ref_map(vals[i], v->window_lo, v->window_hi);
+	}
 	check_voxels(v, want);
+	assert_string_equal(v->file_axes, "RAS");
+	assert_string_equal(v->axes, "LPS");
+	assert_string_equal(v->orientation_from, "space");
 	assert_true(v->window_lo == 0);
 	cb_volume_free(v);
 
@@ -1400,28 +1409,16 @@ static void test_bad_corpus(void **state)
 
 /* ---- fixture ------------------------------------------------------------ */
 
-static int rm_entry(const char *path, const struct stat *sb, int flag,
-		    struct FTW *ftw)
-{
-	(void)sb;
-	(void)flag;
-	(void)ftw;
-	return remove(path);
-}
-
 static int group_setup(void **state)
 {
 	(void)state;
-	const char *base = getenv("TMPDIR");
-	snprintf(tmpdir, sizeof tmpdir, "%s/cuboid-test-load-XXXXXX",
-		 base && *base ? base : "/tmp");
-	return mkdtemp(tmpdir) ? 0 : -1;
+	return test_tmpdir_make(tmpdir, sizeof tmpdir, "load");
 }
 
 static int group_teardown(void **state)
 {
 	(void)state;
-	return nftw(tmpdir, rm_entry, 16, FTW_DEPTH | FTW_PHYS);
+	return test_tmpdir_remove(tmpdir);
 }
 
 int main(void)
