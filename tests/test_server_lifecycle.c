@@ -127,6 +127,50 @@ static void test_sighup_keeps_serving(void **state)
 	srv_stop(&s); /* asserts exit 0 */
 }
 
+static void test_shutdown_after_clients_left(void **state)
+{
+	(void)state;
+	srv s = {0};
+	const char *extra[] = {"--threads", "2", "--quiet", NULL};
+	srv_start(&s, extra);
+	/* Clients that leave while their frames are queued or rendering,
+	 * and a SIGTERM soon after: each frame is answered (cancelled) and
+	 * resumed after its connection is gone. That used to
+	 * leave the suspended-connection count up by one, and shutdown then
+	 * waited 5 s for replies that did not exist. */
+	enum { N = 8 };
+	int fd[N];
+	for (int i = 0; i < N; i++) {
+		fd[i] = connect_to(s.port);
+		assert_true(fd[i] >= 0);
+		char req[160];
+		int n = snprintf(req, sizeof req,
+				 "GET /render?w=1024&h=1024&interp=linear&"
+				 "step=0.25&az=%d HTTP/1.1\r\nHost: x\r\n\r\n",
+				 i);
+		send_all(fd[i], req, (size_t)n);
+	}
+	/* all in: rendering, and the rest queued */
+	for (int i = 0; i < 500; i++) {
+		if (stats_num(s.port, "queue.running") +
+			stats_num(s.port, "queue.depth") >=
+		    N)
+			break;
+		sleep_ms(10);
+	}
+	for (int i = 0; i < N; i++)
+		close(fd[i]);
+	sleep_ms(300);
+	double t0 = now_ms();
+	srv_stop(&s);
+	double dt = now_ms() - t0;
+	print_message("      SIGTERM to exit, clients gone: %.0f ms\n", dt);
+	if (dt > 2500 * slack())
+		fail_msg("exit took %.0f ms after SIGTERM (waiting for "
+			 "connections that are gone?)",
+			 dt);
+}
+
 static void test_shutdown_under_load(void **state)
 {
 	(void)state;
@@ -208,6 +252,7 @@ int main(void)
 {
 	const struct CMUnitTest processes[] = {
 	    cmocka_unit_test(test_shutdown_under_load),
+	    cmocka_unit_test(test_shutdown_after_clients_left),
 	    cmocka_unit_test(test_sighup_keeps_serving),
 	    cmocka_unit_test(test_process_flags),
 	};

@@ -21,6 +21,7 @@
 
 #include <math.h>
 #include <signal.h>
+#include <sys/socket.h>
 #include <sys/stat.h>
 #include <stdio.h>
 #include <stdlib.h>
@@ -771,6 +772,40 @@ static void test_client_disconnect_cancels(void **state)
 	resp_free(&r);
 }
 
+static void test_half_close_no_made_up_status(void **state)
+{
+	(void)state;
+	/* A client that half-closes after its request looks exactly like
+	 * one that went away (a FIN either way): its frame is dropped, and
+	 * the connection closed without an answer. It used to get
+	 * "499 Non-Standard Status", a status HTTP does not have. */
+	for (int i = 0; i < 5; i++) {
+		int fd = connect_to(g_srv.port);
+		assert_true(fd >= 0);
+		char req[128];
+		int n = snprintf(req, sizeof req,
+				 "GET /render?w=64&h=64&az=%d HTTP/1.1\r\n"
+				 "Host: x\r\n\r\n",
+				 i);
+		send_all(fd, req, (size_t)n);
+		shutdown(fd, SHUT_WR);
+		resp r;
+		read_resp(fd, &r, 0);
+		close(fd);
+		/* nothing at all, or a whole frame: never a 499 */
+		if (r.status != 0 && r.status != 200)
+			fail_msg("half-closed client %d: status %d", i,
+				 r.status);
+		if (r.status == 200)
+			assert_false(r.closed_early);
+		resp_free(&r);
+	}
+	resp r;
+	get(g_srv.port, "/healthz", &r);
+	assert_int_equal(r.status, 200);
+	resp_free(&r);
+}
+
 static void test_render_library_params(void **state)
 {
 	(void)state;
@@ -844,6 +879,7 @@ int main(void)
 	    cmocka_unit_test(test_keep_alive),
 	    cmocka_unit_test(test_concurrent_frames),
 	    cmocka_unit_test(test_client_disconnect_cancels),
+	    cmocka_unit_test(test_half_close_no_made_up_status),
 	    cmocka_unit_test(test_render_library_params),
 	};
 	signal(SIGPIPE, SIG_IGN);

@@ -108,6 +108,7 @@ static void frame_run(jobs_item *item, int cancelled)
 	if (http_client_gone(f->pending)) {
 		stats_cancelled(s->stats);
 		server_reply_error(&rep, 499, "client closed the connection");
+		rep.drop = 1;
 		goto done;
 	}
 	if (f->deadline > 0 && t0 > f->deadline) {
@@ -157,6 +158,7 @@ static void frame_run(jobs_item *item, int cancelled)
 	if (why == CANCEL_CLIENT) {
 		stats_cancelled(s->stats);
 		server_reply_error(&rep, 499, "client closed the connection");
+		rep.drop = 1;
 		goto done;
 	}
 	uint8_t *img = NULL;

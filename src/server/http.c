@@ -521,6 +521,13 @@ static enum MHD_Result queue_reply(http_pending *x)
 {
 	http_reply *r = &x->reply;
 	struct MHD_Response *resp;
+	if (r->drop) {
+		x->status = r->status;
+		http_reply_clear(r);
+		atomic_store_explicit(&x->state, ST_QUEUED,
+				      memory_order_relaxed);
+		return MHD_NO; /* MHD closes the connection */
+	}
 	if ((r->body && r->body_len && r->body_free) || r->on_release) {
 		owned_body *o = malloc(sizeof *o);
 		if (!o)
@@ -744,6 +751,13 @@ static void on_completed(void *cls, struct MHD_Connection *conn, void **req_cls,
 		    .aborted = toe != MHD_REQUEST_TERMINATED_COMPLETED_OK,
 		};
 		srv->cfg.done(srv->cfg.ctx, &info);
+	}
+	if (st == ST_FINISHED) { /* resumed, never queued */
+		/* Resumed, but the connection ended before MHD called us
+		 * back to queue the reply (a client gone while its frame
+		 * rendered): this request no longer counts as suspended, or
+		 * shutdown would wait for it in vain. */
+		atomic_fetch_sub(&srv->suspended, 1);
 	}
 	if (st == ST_DEFERRED) {
 		/* A worker still holds x and will call http_finish() on it:

@@ -40,6 +40,11 @@ typedef struct http_reply {
 	 * Set it after the body (http_reply_take clears a reply). */
 	void (*on_release)(void *cls);
 	void *release_cls;
+	/* Close the connection without an answer (status is then only for
+	 * the access log): for a client that went away, whose connection
+	 * may be half-closed and still readable, a made-up status on the
+	 * wire would be worse than none. */
+	int drop;
 	int nheaders;
 	http_header headers[HTTP_MAX_HEADERS];
 	double render_ms, encode_ms;
