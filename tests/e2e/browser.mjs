@@ -187,6 +187,19 @@ try {
   const home = await page.evaluate(() => ({ ...window.cuboidViewer.cam }));
   check('double-click resets the camera', home.az === 30 && home.el === 20 && home.zoom === z0,
     JSON.stringify(home));
+  // Orientation labels (RAS world): at az 30, el 20 the image's right
+  // faces the patient's left, its top superior; every label visible,
+  // the right one clear of the timing panel.
+  const labels = await page.evaluate(() => {
+    const box = (id) => document.getElementById(id).getBoundingClientRect();
+    const p = box('panel'), r = box('or-r');
+    const t = (id) => document.getElementById(id).textContent;
+    return { r: t('or-r'), l: t('or-l'), t: t('or-t'), b: t('or-b'),
+      clear: r.width > 0 && r.right <= p.left };
+  });
+  check('orientation labels at az 30, el 20: L right, R left, S top, I bottom, clear of the panel',
+    labels.r === 'L' && labels.l === 'R' && labels.t === 'S' && labels.b === 'I' && labels.clear,
+    JSON.stringify(labels));
 
   // Switch the traversal.
   for (const algo of ['pixel', 'tiled']) {
@@ -320,7 +333,10 @@ try {
     const pts0 = await page.evaluate(() => window.cuboidViewer.tfPoints());
     const preset = await page.$eval('#tf', (s) => s.value);
     // Canvas position of value v, opacity a (tf-editor.js: PAD 7, STRIP 8).
-    const cb = await page.locator('#tf-canvas').boundingBox();
+    // The box is measured again at every move: the panel may reflow while
+    // frames arrive (a longer timing line), and a user aims at what is
+    // on the screen now.
+    let cb = await page.locator('#tf-canvas').boundingBox();
     const at = (val, a) => [cb.x + 7 + (val / 255) * (cb.width - 14), cb.y + 7 + (1 - a) * (cb.height - 22)];
     const before = await viewer();
     // 110: not a point of any preset (a click on one would drag it)
@@ -328,6 +344,7 @@ try {
     await page.mouse.move(x, y);
     await page.mouse.down();
     for (let i = 1; i <= 10; i++) {
+      cb = await page.locator('#tf-canvas').boundingBox();
       [x, y] = at(110 + i * 3, 0.2 + i * 0.06);
       await page.mouse.move(x, y);
       await page.waitForTimeout(40);
