@@ -174,10 +174,12 @@ void srv_start_in(srv *s, const char *vols, const char *const *extra)
 	snprintf(s->log, sizeof s->log, "%s/server-%d.log", g_tmp, seq++);
 	int out[2];
 	assert_int_equal(pipe(out), 0);
-	const char *argv[40] = {g_bin,	     "--port",	  "0",
-				"--volumes", vols,	  "--web",
-				g_web,	     "--timeout", "5"};
-	int argc = 9;
+	/* --drain-ms 0: srv_stop's SIGTERM stops at once, as these tests
+	 * were written for; the drain tests ask for one in extra. */
+	const char *argv[40] = {g_bin, "--port",     "0",   "--volumes",
+				vols,  "--web",	     g_web, "--timeout",
+				"5",   "--drain-ms", "0"};
+	int argc = 11;
 	for (int i = 0; extra && extra[i]; i++)
 		argv[argc++] = extra[i];
 	argv[argc] = NULL;

@@ -64,9 +64,10 @@ typedef struct srv {
 	char log[256];
 } srv;
 
-/* Starts cuboidd on volume directory vols with the test web root plus
- * extra args (NULL-terminated; a later flag overrides an earlier one);
- * waits for its "listening on" line. */
+/* Starts cuboidd on volume directory vols with the test web root and
+ * --drain-ms 0 (SIGTERM stops at once) plus extra args (NULL-terminated;
+ * a later flag overrides an earlier one); waits for its "listening on"
+ * line. */
 void srv_start_in(srv *s, const char *vols, const char *const *extra);
 
 /* srv_start_in on the fixture's volume directory. */

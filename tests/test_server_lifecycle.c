@@ -66,6 +66,8 @@ static void test_process_flags(void **state)
 	    {"--listen not-an-address --port 0", 1},
 	    {"--deadline-ms -1", 2},
 	    {"--deadline-ms 1e3", 2},
+	    {"--drain-ms -1", 2},
+	    {"--drain-ms 600001", 2},
 	    {"--max-header-bytes 10", 2},
 	    {"--max-volume-bytes lots", 2},
 	    {"--max-conns 0", 2},
@@ -204,12 +206,107 @@ static void test_shutdown_under_load(void **state)
 		      h.running, h.depth, finished, refused);
 }
 
+/* Waits up to ms for pid to exit; its wait status, or -1 (then killed). */
+static int exit_within(pid_t pid, double ms)
+{
+	double t0 = now_ms();
+	while (now_ms() - t0 < ms) {
+		int st;
+		if (waitpid(pid, &st, WNOHANG) == pid)
+			return st;
+		sleep_ms(10);
+	}
+	kill(pid, SIGKILL);
+	waitpid(pid, NULL, 0);
+	return -1;
+}
+
+/* Polls /readyz until it answers want; fails after ms. */
+static void readyz_becomes(int port, int want, double ms)
+{
+	double t0 = now_ms();
+	for (;;) {
+		resp r;
+		get(port, "/readyz", &r);
+		int st = r.status;
+		resp_free(&r);
+		if (st == want)
+			return;
+		if (now_ms() - t0 > ms)
+			fail_msg("/readyz stayed %d, want %d", st, want);
+		sleep_ms(20);
+	}
+}
+
+/* Issue 17: a SIGTERM drains. /readyz turns 503 (the load balancer takes
+ * the replica out) while frames and the rest are still served, and after
+ * --drain-ms the process stops as before, exit 0. Without the drain the
+ * SIGTERM stops the server: the frame gets 503 or no connection. */
+static void test_drain_keeps_serving(void **state)
+{
+	(void)state;
+	char drain[32];
+	int drain_ms = (int)(3000 * slack());
+	snprintf(drain, sizeof drain, "%d", drain_ms);
+	const char *extra[] = {"--drain-ms", drain, "--threads", "1", NULL};
+	srv s = {0};
+	srv_start(&s, extra);
+	readyz_becomes(s.port, 200, 5000 * slack());
+	assert_int_equal(kill(s.pid, SIGTERM), 0);
+	readyz_becomes(s.port, 503, 5000 * slack());
+	/* every request still served, frames included */
+	resp r;
+	get(s.port, "/render?w=64&h=48&az=30", &r);
+	assert_int_equal(r.status, 200);
+	int w = 0, h = 0;
+	free(png_decode(&r, &w, &h));
+	assert_int_equal(w, 64);
+	assert_int_equal(h, 48);
+	resp_free(&r);
+	get(s.port, "/metrics", &r);
+	assert_int_equal(r.status, 200);
+	assert_non_null(strstr((const char *)r.body, "\ncuboid_draining 1\n"));
+	resp_free(&r);
+	get(s.port, "/healthz", &r);
+	assert_int_equal(r.status, 200);
+	resp_free(&r);
+	/* and then it stops by itself, cleanly */
+	int st = exit_within(s.pid, drain_ms + 10000 * slack());
+	if (st == -1)
+		fail_msg("still running %d ms after a %d-ms drain",
+			 (int)(10000 * slack()), drain_ms);
+	if (!WIFEXITED(st) || WEXITSTATUS(st) != 0)
+		fail_msg("exit status 0x%x after the drain (log %s)", st,
+			 s.log);
+}
+
+/* A second SIGTERM during a drain, or a SIGINT at any time, stops at once:
+ * with a 10-minute drain, srv_stop's 10-s bound only holds if so. */
+static void test_drain_cut_short(void **state)
+{
+	(void)state;
+	const char *extra[] = {"--drain-ms", "600000", "--threads", "1", NULL};
+	srv s = {0};
+	srv_start(&s, extra);
+	assert_int_equal(kill(s.pid, SIGTERM), 0);
+	readyz_becomes(s.port, 503, 5000 * slack());
+	srv_stop(&s); /* the second SIGTERM; asserts exit 0 within 10 s */
+	srv_start(&s, extra);
+	readyz_becomes(s.port, 200, 5000 * slack());
+	assert_int_equal(kill(s.pid, SIGINT), 0);
+	int st = exit_within(s.pid, 10000 * slack());
+	if (st == -1 || !WIFEXITED(st) || WEXITSTATUS(st) != 0)
+		fail_msg("SIGINT with --drain-ms 600000: status %d", st);
+}
+
 int main(void)
 {
 	const struct CMUnitTest processes[] = {
 	    cmocka_unit_test(test_shutdown_under_load),
 	    cmocka_unit_test(test_sighup_keeps_serving),
 	    cmocka_unit_test(test_process_flags),
+	    cmocka_unit_test(test_drain_keeps_serving),
+	    cmocka_unit_test(test_drain_cut_short),
 	};
 	signal(SIGPIPE, SIG_IGN);
 	int fails = cmocka_run_group_tests_name("server lifecycle", processes,

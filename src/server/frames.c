@@ -200,7 +200,7 @@ done:
 int frames_submit(server *s, const catalog_entry *e, const render_query *rq,
 		  const char *etag, const http_request *req, http_reply *rep)
 {
-	if (atomic_load(&s->draining)) {
+	if (atomic_load(&s->stopping)) {
 		server_reply_error(rep, 503, "server is shutting down");
 		http_reply_header(rep, "Retry-After", "1");
 		return HTTP_REPLY_NOW;

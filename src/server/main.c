@@ -4,7 +4,12 @@
  * Signals. SIGINT, SIGTERM and SIGHUP are blocked before any thread
  * starts, so every thread inherits the mask and none is interrupted; the
  * main thread then waits for them with sigwait(). No handler, no global
- * state. SIGINT and SIGTERM shut down. SIGHUP is meant to reload the
+ * state. SIGTERM (what service managers and rolling restarts send)
+ * drains first: /readyz turns 503 at once, so the load balancer's health
+ * checks take this replica out, while every request is still served for
+ * --drain-ms; then the server shuts down as on SIGINT. SIGINT (Ctrl-C at
+ * a terminal) and a second SIGTERM shut down at once: an operator who
+ * asks twice means now. SIGHUP is meant to reload the
  * volume directory (issue 14); until that exists it is logged and
  * ignored, so that a stray hang-up (a closed terminal, a service
  * manager's reload) does not kill a server others are using.
@@ -15,6 +20,7 @@
 #include <stdio.h>
 #include <string.h>
 #include <sys/resource.h>
+#include <time.h>
 
 /* Every connection is a descriptor, and the hard connection limit sits a
  * margin above --max-conns (http_hard_limit); a default soft RLIMIT_NOFILE
@@ -40,6 +46,45 @@ static void raise_fd_limit(const server_options *o)
 			"for --max-conns %d; connections beyond that are "
 			"refused at accept\n",
 			(unsigned long long)rl.rlim_cur, o->max_conns);
+}
+
+/* Milliseconds on the monotonic clock (a drain must not stretch or end
+ * early when the wall clock is set). */
+static double mono_ms(void)
+{
+	struct timespec ts;
+	clock_gettime(CLOCK_MONOTONIC, &ts);
+	return (double)ts.tv_sec * 1000.0 + (double)ts.tv_nsec / 1e6;
+}
+
+/* After a SIGTERM: marks s draining and waits drain_ms for the signals of
+ * set, still ignoring SIGHUP. Returns early on a second SIGTERM or a
+ * SIGINT. */
+static void drain(server *s, int drain_ms, const sigset_t *set)
+{
+	fprintf(stderr,
+		"cuboidd: SIGTERM received, draining for %d ms (/readyz "
+		"503, still serving)\n",
+		drain_ms);
+	server_drain(s);
+	double end = mono_ms() + drain_ms;
+	for (;;) {
+		long long left = (long long)(end - mono_ms()) + 1;
+		if (left <= 1)
+			return;
+		struct timespec ts = {(time_t)(left / 1000),
+				      (long)(left % 1000) * 1000000L};
+		int sig = sigtimedwait(set, NULL, &ts);
+		if (sig == SIGTERM || sig == SIGINT) {
+			fprintf(stderr,
+				"cuboidd: %s during the drain: "
+				"stopping now\n",
+				sig == SIGINT ? "SIGINT" : "SIGTERM");
+			return;
+		}
+		/* SIGHUP, EINTR: keep waiting; EAGAIN: the time is up,
+		 * which the next turn sees. */
+	}
 }
 
 int main(int argc, char **argv)
@@ -87,8 +132,11 @@ int main(int argc, char **argv)
 		fprintf(stderr, "cuboidd: SIGHUP received: reloading the "
 				"volumes is not implemented; still serving\n");
 	}
-	fprintf(stderr, "cuboidd: %s received, shutting down\n",
-		sig == SIGINT ? "SIGINT" : "SIGTERM");
+	if (sig == SIGTERM && o.drain_ms > 0)
+		drain(s, o.drain_ms, &set);
+	else
+		fprintf(stderr, "cuboidd: %s received, shutting down\n",
+			sig == SIGINT ? "SIGINT" : "SIGTERM");
 	server_shutdown(s);
 	fprintf(stderr, "cuboidd: stopped\n");
 	return 0;

@@ -45,6 +45,10 @@ static const char USAGE[] =
     "  --max-volume-bytes N memory for all volumes together; a volume\n"
     "                       that does not fit is refused (default 3/4\n"
     "                       of physical memory)\n"
+    "  --drain-ms N         on SIGTERM, answer /readyz 503 but keep\n"
+    "                       serving for N ms, then stop; a second\n"
+    "                       SIGTERM or SIGINT stops at once (default\n"
+    "                       3000: two 1-s health checks and a margin)\n"
     "  --quiet              no access log on stderr\n"
     "  --help               this text\n";
 
@@ -68,6 +72,9 @@ void server_options_default(server_options *o)
 	o->max_header = 8192;
 	o->deadline_ms = 10000;
 	o->max_volume_bytes = 0;
+	/* deploy/haproxy*.cfg check /readyz every 1 s and take a server
+	 * out after 2 failures: up to 2 s plus a check's own time. */
+	o->drain_ms = 3000;
 }
 
 /* Parses a whole decimal number in lo..hi. */
@@ -153,6 +160,9 @@ int server_options_parse(server_options *o, int argc, char **argv, FILE *out,
 		} else if (strcmp(a, "--deadline-ms") == 0) {
 			rc = num(a, v, 0, 86400000, &x, err, errlen);
 			o->deadline_ms = (int)x;
+		} else if (strcmp(a, "--drain-ms") == 0) {
+			rc = num(a, v, 0, 600000, &x, err, errlen);
+			o->drain_ms = (int)x;
 		} else if (strcmp(a, "--max-volume-bytes") == 0) {
 			rc = num(a, v, 0, (long long)1 << 50, &x, err, errlen);
 			o->max_volume_bytes = x;
@@ -180,6 +190,7 @@ server *server_start(const server_options *o, FILE *log, char *err,
 	if (s->opt.workers <= 0)
 		s->opt.workers = s->opt.threads;
 	atomic_init(&s->draining, 0);
+	atomic_init(&s->stopping, 0);
 	struct stat st;
 	s->build_id = CATALOG_HASH_SEED;
 	if (stat("/proc/self/exe", &st) == 0) {
@@ -249,6 +260,12 @@ int server_port(const server *s)
 	return http_port(s->http);
 }
 
+void server_drain(server *s)
+{
+	if (s)
+		atomic_store(&s->draining, 1);
+}
+
 void server_shutdown(server *s)
 {
 	if (!s)
@@ -260,6 +277,7 @@ void server_shutdown(server *s)
 	 * connection), wait for MHD to pick every resumed one up, and only
 	 * then stop the daemon and free what the workers used. */
 	atomic_store(&s->draining, 1);
+	atomic_store(&s->stopping, 1);
 	http_quiesce(s->http);
 	jobs_stop(s->jobs);
 	if (!http_wait_idle(s->http, 5000))

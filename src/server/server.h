@@ -26,7 +26,8 @@ typedef struct server_options {
 	long max_header;     /* request header bytes, default 8192 */
 	int deadline_ms;     /* per frame, request to reply; 0 = none */
 	long long max_volume_bytes; /* all volumes together; 0 = 3/4 of RAM */
-	int quiet;		    /* no access log */
+	int drain_ms; /* SIGTERM: unready but serving this long, default 3000 */
+	int quiet;    /* no access log */
 } server_options;
 
 /* Fills the defaults above (threads from the online CPU count). */
@@ -52,6 +53,14 @@ server *server_start(const server_options *o, FILE *log, char *err,
 
 /* The bound port (useful with port 0). */
 int server_port(const server *s);
+
+/*
+ * Begins a drain: from now on /readyz answers 503 ("draining") and
+ * /metrics says cuboid_draining 1, so a load balancer's health check takes
+ * the server out of rotation, while every request, frames included, is
+ * still served as before. Idempotent; server_shutdown() ends it.
+ */
+void server_drain(server *s);
 
 /*
  * Graceful stop: stop accepting, answer queued frames with 503, let the

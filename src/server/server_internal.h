@@ -27,7 +27,11 @@ struct server {
 	jobs *jobs;
 	stats *stats;
 	http_server *http;
+	/* draining: /readyz is 503 (server_drain; shutdown too). stopping:
+	 * new frames are refused with 503 (shutdown only). Two flags, as a
+	 * drain must keep serving while it is taken out of rotation. */
 	atomic_int draining;
+	atomic_int stopping;
 	/* Identity of the running binary (size and mtime of the executable):
 	 * part of every frame's ETag, so frames cached from an older
 	 * renderer are not revalidated by a newer one. */
@@ -43,7 +47,7 @@ void server_request_done(void *ctx, const http_done_info *info);
 /*
  * Queues the frame of rq on vol (frames.c). Returns HTTP_REPLY_LATER
  * after deferring req, or HTTP_REPLY_NOW with rep set to 503 when the
- * queue is full or the server is draining.
+ * queue is full or the server is stopping.
  */
 int frames_submit(server *s, const catalog_entry *e, const render_query *rq,
 		  const char *etag, const http_request *req, http_reply *rep);

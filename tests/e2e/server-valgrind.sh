@@ -40,7 +40,7 @@ valgrind --quiet --leak-check=full --show-leak-kinds=definite,indirect \
 	--errors-for-leak-kinds=definite,indirect --error-exitcode=99 \
 	--log-file="$TMP/vg" \
 	"$BUILD/cuboidd" --port 0 --volumes "$TMP/vols" --web "$ROOT/web" \
-	--threads 2 --queue 2 --timeout 2 --deadline-ms 3000 >"$TMP/out" 2>"$TMP/log" &
+	--threads 2 --queue 2 --timeout 2 --deadline-ms 3000 --drain-ms 0 >"$TMP/out" 2>"$TMP/log" &
 PID=$!
 URL=""
 i=0
