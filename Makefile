@@ -1,6 +1,7 @@
 # cuboid - cuboid-order volume render server.
 #   make            build library, tools and server into build/
 #   make run        install missing Debian packages, build, make volumes, start cuboidd
+#   make cluster    the same with REPLICAS (3) cuboidd behind HAProxy (scripts/cluster.sh)
 #   make test       install missing packages, build, run every test
 #   make test-asan / test-tsan / valgrind / fuzz / check-all: see README.md
 #   make mutate / mutate-fast: mutation testing (mk/mutate.mk)
@@ -38,7 +39,7 @@ TOOLS      := $(BUILD)/cuboid-render $(BUILD)/cuboid-bench $(BUILD)/cuboid-phant
 SERVER_BIN := $(if $(wildcard src/server/main.c),$(BUILD)/cuboidd)
 BENCH_BIN  := $(BUILD)/schedule
 
-.PHONY: all tools tests test run deps volumes clean format lint gallery
+.PHONY: all tools tests test run cluster deps volumes clean format lint gallery
 all: $(BUILD)/libcuboid.a $(TOOLS) $(SERVER_BIN) $(TEST_BIN) $(BENCH_BIN)
 tools: $(TOOLS)
 tests: $(TEST_BIN)
@@ -94,6 +95,14 @@ run: deps
 	@$(MAKE) --no-print-directory all
 	@scripts/make-volumes.sh
 	@scripts/run-server.sh $(BUILD)
+
+# REPLICAS cuboidd behind HAProxy on loopback (docs/SCALING.md); flags
+# for every replica in CLUSTER_FLAGS. Ctrl-C stops them all.
+REPLICAS ?= 3
+cluster: deps
+	@$(MAKE) --no-print-directory all
+	@scripts/make-volumes.sh
+	@scripts/cluster.sh $(REPLICAS) $(CLUSTER_FLAGS)
 
 format:
 	clang-format -i include/*.h src/*.c src/*.h src/bin/*.c src/server/*.c src/server/*.h tests/*.c tests/*.h bench/schedule.c 2>/dev/null || true

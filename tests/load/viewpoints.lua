@@ -2,10 +2,14 @@
 -- different camera, so no two frames are the same (and no cache helps).
 --
 -- Environment (all optional): W, H (512), ALGO (cuboid), INTERP (nearest),
--- FORMAT (png), VOLUME (the server's default), EXTRA (appended to the
--- query, e.g. "tf=ct-bone"), VIEWS: "walk" (default: a golden-angle walk,
--- no view twice) or "bench" (cycle through cuboid-bench's 32 --views all
--- directions, so frames/s compares with its offline frame times).
+-- FORMAT (png), VOLUME (the server's default; "a,b,c": request n asks
+-- for the (n mod 3)th, so a balancer that hashes on volume= spreads
+-- them), EXTRA (appended to the query, e.g. "tf=ct-bone"), VIEWS: "walk"
+-- (default: a golden-angle walk, no view twice), "bench" (cycle through
+-- cuboid-bench's 32 --views all directions, so frames/s compares with its
+-- offline frame times) or "orbit" (a viewer orbiting at el=20 in az steps
+-- of STEP degrees, default 5: every view comes again each lap, as a cache
+-- in front sees it).
 --
 -- done() prints a summary and one machine-readable line:
 --   RESULT frames_per_s=.. p50_ms=.. p90_ms=.. p99_ms=.. requests=..
@@ -20,7 +24,8 @@ end
 local base = "/render?w=" .. env("W", "512") .. "&h=" .. env("H", "512") ..
   "&algo=" .. env("ALGO", "cuboid") .. "&interp=" .. env("INTERP", "nearest") ..
   "&format=" .. env("FORMAT", "png")
-if env("VOLUME", nil) then base = base .. "&volume=" .. env("VOLUME", nil) end
+local volumes = {}
+for v in string.gmatch(env("VOLUME", ""), "[^,]+") do table.insert(volumes, v) end
 if env("EXTRA", nil) then base = base .. "&" .. env("EXTRA", nil) end
 
 local threads = {}
@@ -46,17 +51,23 @@ local bench_views = {
   {-90,45}, {0,90}, {90,45}, {-135,35.26}, {180,45}, {135,35.26}, {30,20},
   {75,-15}, {160,40}, {250,-55}, {305,10}, {12,67},
 }
-local use_bench = env("VIEWS", "walk") == "bench"
+local views = env("VIEWS", "walk")
+local step = tonumber(env("STEP", "5"))
 
 function request()
   n = n + 1
-  if use_bench then
+  local q = base
+  if #volumes > 0 then q = q .. "&volume=" .. volumes[n % #volumes + 1] end
+  if views == "bench" then
     local v = bench_views[n % #bench_views + 1]
-    return wrk.format("GET", string.format("%s&az=%g&el=%g", base, v[1], v[2]))
+    return wrk.format("GET", string.format("%s&az=%g&el=%g", q, v[1], v[2]))
+  end
+  if views == "orbit" then
+    return wrk.format("GET", string.format("%s&az=%g&el=20", q, (n * step) % 360))
   end
   local az = (n * 137.50776) % 360 - 180
   local el = (n * 23.1) % 150 - 75
-  return wrk.format("GET", string.format("%s&az=%.3f&el=%.3f", base, az, el))
+  return wrk.format("GET", string.format("%s&az=%.3f&el=%.3f", q, az, el))
 end
 
 function done(summary, latency, requests)
