@@ -77,16 +77,8 @@ for i in $(seq 1 "$N"); do
 		>"$DIR/r$i.out" 2>"$DIR/r$i.log" &
 	pid=$!
 	PIDS="$PIDS $pid"
-	url=""
-	t=0
-	while [ -z "$url" ] && [ $t -lt 600 ]; do
-		url=$(sed -n 's/^cuboidd: listening on \(http:[^ ]*\)$/\1/p' "$DIR/r$i.out")
-		[ -n "$url" ] && break
-		kill -0 "$pid" 2>/dev/null || { cat "$DIR/r$i.log" >&2; exit 1; }
-		sleep 0.1
-		t=$((t + 1))
-	done
-	[ -n "$url" ] || { echo "cluster.sh: replica r$i did not start" >&2; exit 1; }
+	url=$("$ROOT/scripts/cuboidd-url.sh" "$DIR/r$i.out" "$pid" "$DIR/r$i.log")/ ||
+		{ echo "cluster.sh: replica r$i did not start" >&2; exit 1; }
 	hostport=${url#http://}
 	hostport=${hostport%/}
 	servers="$servers	server r$i $hostport

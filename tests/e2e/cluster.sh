@@ -150,7 +150,8 @@ port=${port%/}
 "$BUILD/cuboidd" --listen 127.0.0.1 --port "$port" --volumes "$TMP/vols" --web "$ROOT/web" $FLAGS \
 	>"$TMP/restart.out" 2>"$TMP/restart.log" &
 RESTARTED=$!
-until_ok 300 grep -q 'listening on' "$TMP/restart.out" || fail "r$((k + 1)) did not restart on port $port: $(cat "$TMP/restart.log")"
+"$ROOT/scripts/cuboidd-url.sh" "$TMP/restart.out" "$RESTARTED" "$TMP/restart.log" >/dev/null ||
+	fail "r$((k + 1)) did not restart on port $port"
 until_ok 300 is_status "r$((k + 1))" UP || fail "restarted r$((k + 1)) never came back UP in HAProxy"
 r0=$(frames "${RURL[$k]}")
 moved() { [ "$(frames "${RURL[$k]}")" -gt "$r0" ]; }

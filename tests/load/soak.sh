@@ -64,17 +64,7 @@ THREADS=${THREADS:-$(nproc)}
 "$BUILD/cuboidd" --port 0 --volumes "$VOLUMES" --web "$ROOT/web" \
 	--threads "$THREADS" --quiet ${SERVER_ARGS:-} >"$TMP/out" 2>"$TMP/log" &
 PID=$!
-URL=""
-i=0
-while [ $i -lt 300 ]; do
-	URL=$(sed -n 's/^cuboidd: listening on \(http:[^ ]*\)$/\1/p' "$TMP/out")
-	[ -n "$URL" ] && break
-	kill -0 "$PID" 2>/dev/null || { cat "$TMP/log" >&2; exit 1; }
-	sleep 0.1
-	i=$((i + 1))
-done
-[ -n "$URL" ] || { echo "soak.sh: cuboidd did not start" >&2; exit 1; }
-URL=${URL%/}
+URL=$("$ROOT/scripts/cuboidd-url.sh" "$TMP/out" "$PID" "$TMP/log") || exit 1
 
 rss_kb() { sed -n 's/^VmRSS:[[:space:]]*\([0-9]*\) kB/\1/p' "/proc/$PID/status" 2>/dev/null || echo 0; }
 load1() { cut -d' ' -f1 /proc/loadavg; }
