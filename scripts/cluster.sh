@@ -4,7 +4,10 @@
 #
 #   scripts/cluster.sh N [cuboidd flags...]       (make cluster: N=3)
 #   environment: BUILD (build), VOLUMES (volumes), WEB (web),
-#                CLUSTER_DIR (a fresh temp dir: config, logs, stats socket)
+#                CLUSTER_DIR (a fresh temp dir: config, logs, stats socket),
+#                BALANCE (replaces the template's "balance url_param
+#                volume", e.g. roundrobin), NOCACHE=1 (no HAProxy cache):
+#                for docs/SCALING.md's comparisons
 #
 # Each replica runs `cuboidd --listen 127.0.0.1 --port 0 --volumes VOLUMES
 # --web WEB` plus the given flags (a later flag wins) and picks a free port;
@@ -98,8 +101,11 @@ while :; do
 	[ $tries -le 20 ] || { echo "cluster.sh: no free port for haproxy" >&2; cat "$DIR/haproxy.log" >&2; exit 1; }
 	port=$(shuf -i 20000-59999 -n 1)
 	[ -z "$(ss -Htln "sport = :$port")" ] || continue
-	awk -v bind="127.0.0.1:$port" -v servers="$servers" -v stats="$STATS" '
+	awk -v bind="127.0.0.1:$port" -v servers="$servers" -v stats="$STATS" \
+		-v balance="${BALANCE:-}" -v nocache="${NOCACHE:-}" '
 		/^@SERVERS@$/ { printf "%s", servers; next }
+		balance != "" && /^\tbalance / { print "\tbalance " balance; next }
+		nocache != "" && /^\thttp-(request|response) cache-/ { next }
 		{ gsub(/@BIND@/, bind); gsub(/@STATS@/, stats); print }' \
 		"$ROOT/deploy/haproxy.cfg" >"$DIR/haproxy.cfg"
 	rm -f "$STATS"
