@@ -7,7 +7,9 @@
 #                CLUSTER_DIR (a fresh temp dir: config, logs, stats socket),
 #                BALANCE (replaces the template's "balance url_param
 #                volume", e.g. roundrobin), NOCACHE=1 (no HAProxy cache):
-#                for docs/SCALING.md's comparisons
+#                for docs/SCALING.md's comparisons; TLS_CRT (a PEM with
+#                certificate and key: HAProxy also listens with TLS on a
+#                second port, printed as "tls: https://127.0.0.1:PORT/")
 #
 # Each replica runs `cuboidd --listen 127.0.0.1 --port 0 --volumes VOLUMES
 # --web WEB` plus the given flags (a later flag wins) and picks a free port;
@@ -16,6 +18,7 @@
 # prints, and nothing else on stdout:
 #   cluster: http://127.0.0.1:PORT/
 #   replica: PID http://127.0.0.1:PORT/        (one per replica, r1..rN)
+#   tls: https://127.0.0.1:PORT/               (only with TLS_CRT)
 #   stats: SOCKET                              (HAProxy's CSV: 'http://x/;csv')
 # A replica that dies is left dead (that is what the tests do to them);
 # the cluster stops when HAProxy does or on a signal.
@@ -100,10 +103,14 @@ while :; do
 	tries=$((tries + 1))
 	[ $tries -le 20 ] || { echo "cluster.sh: no free port for haproxy" >&2; cat "$DIR/haproxy.log" >&2; exit 1; }
 	port=$(shuf -i 20000-59999 -n 1)
-	[ -z "$(ss -Htln "sport = :$port")" ] || continue
+	tls_port=$((port + 1))
+	[ -z "$(ss -Htln "sport = :$port or sport = :$tls_port")" ] || continue
+	tls_bind=""
+	[ -n "${TLS_CRT:-}" ] && tls_bind="	bind 127.0.0.1:$tls_port ssl crt $TLS_CRT alpn h2,http/1.1"
 	awk -v bind="127.0.0.1:$port" -v servers="$servers" -v stats="$STATS" \
-		-v balance="${BALANCE:-}" -v nocache="${NOCACHE:-}" '
+		-v balance="${BALANCE:-}" -v nocache="${NOCACHE:-}" -v tls="$tls_bind" '
 		/^@SERVERS@$/ { printf "%s", servers; next }
+		/^@TLS_BIND@$/ { if (tls != "") print tls; next }
 		balance != "" && /^\tbalance / { print "\tbalance " balance; next }
 		nocache != "" && /^\thttp-(request|response) cache-/ { next }
 		{ gsub(/@BIND@/, bind); gsub(/@STATS@/, stats); print }' \
@@ -137,6 +144,7 @@ wait_200 "http://127.0.0.1:$port/readyz"
 
 echo "cluster: http://127.0.0.1:$port/"
 printf '%s' "$urls" | sed 's/^/replica: /'
+[ -n "${TLS_CRT:-}" ] && echo "tls: https://127.0.0.1:$tls_port/"
 echo "stats: $STATS"
 echo "cluster.sh: $N replicas behind HAProxy; Ctrl-C stops (files in $DIR)" >&2
 # Until HAProxy exits or a signal ends it (the trap then cleans up).

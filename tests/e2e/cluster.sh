@@ -2,8 +2,9 @@
 # Issue 17: three cuboidd replicas behind HAProxy (scripts/cluster.sh, the
 # shipped deploy/haproxy.cfg) on loopback, 12 small volumes so that the
 # volume hash spreads them. Asserts:
-#   - a frame through the proxy is byte-identical to the same frame from
-#     each replica directly;
+#   - a frame through the proxy, over HTTP and over TLS (a self-signed
+#     certificate for 127.0.0.1, verified), is byte-identical to the same
+#     frame from each replica directly, and so is the viewer's page;
 #   - a repeated frame is served by HAProxy's cache: the replicas' frame
 #     counters (/metrics) move by 1 for the first request and not at all
 #     for the repeats, and If-None-Match gets 304 from the cache;
@@ -17,7 +18,7 @@ set -eu
 ROOT=$(cd "$(dirname "$0")/../.." && pwd)
 BUILD=${BUILD:-build}
 case "$BUILD" in /*) ;; *) BUILD="$ROOT/$BUILD" ;; esac
-for c in haproxy wrk curl; do
+for c in haproxy wrk curl openssl; do
 	command -v "$c" >/dev/null || { echo "cluster.sh: $c is not installed (scripts/deps.sh)" >&2; exit 1; }
 done
 TMP=$(mktemp -d /tmp/cuboid-e2e-cluster.XXXXXX)
@@ -64,15 +65,20 @@ for i in $(seq 2 12); do
 	VOLS="$VOLS,v$i"
 done
 FLAGS="--quiet --threads 1 --drain-ms 3000"
+openssl req -x509 -newkey rsa:2048 -nodes -days 2 -subj /CN=127.0.0.1 \
+	-addext subjectAltName=IP:127.0.0.1 -keyout "$TMP/key.pem" -out "$TMP/cert.pem" 2>/dev/null
+cat "$TMP/cert.pem" "$TMP/key.pem" >"$TMP/tls.pem"
 
 # shellcheck disable=SC2086
-CLUSTER_DIR="$TMP/cluster" VOLUMES="$TMP/vols" BUILD="$BUILD" \
+TLS_CRT="$TMP/tls.pem" CLUSTER_DIR="$TMP/cluster" VOLUMES="$TMP/vols" BUILD="$BUILD" \
 	"$ROOT/scripts/cluster.sh" 3 $FLAGS >"$TMP/out" 2>"$TMP/err" &
 CLUSTER=$!
 until_ok 1200 grep -q '^stats: ' "$TMP/out" ||
 	{ cat "$TMP/err" >&2; fail "scripts/cluster.sh 3 did not come up in 120 s"; }
 PROXY=$(sed -n 's/^cluster: //p' "$TMP/out")
 STATS=$(sed -n 's/^stats: //p' "$TMP/out")
+TLS=$(sed -n 's/^tls: //p' "$TMP/out")
+[ -n "$TLS" ] || fail "no tls: line with TLS_CRT set"
 mapfile -t RPID < <(sed -n 's/^replica: \([0-9]*\) .*/\1/p' "$TMP/out")
 mapfile -t RURL < <(sed -n 's/^replica: [0-9]* //p' "$TMP/out")
 [ "${#RURL[@]}" -eq 3 ] || fail "want 3 replica lines, got ${#RURL[@]}"
@@ -97,11 +103,18 @@ is_status() { [ "$(hastatus "$1")" = "$2" ]; }
 Q='render?volume=v3&w=96&h=80&az=33&el=-12&interp=linear'
 code=$(curl -s -o "$TMP/proxy.png" -w '%{http_code}' "$PROXY$Q")
 [ "$code" = 200 ] || fail "proxy frame: HTTP $code"
+code=$(curl -s --cacert "$TMP/cert.pem" -o "$TMP/tls.png" -w '%{http_code}' "$TLS$Q")
+[ "$code" = 200 ] || fail "frame over TLS: HTTP $code"
 for i in 0 1 2; do
 	curl -s -o "$TMP/direct$i.png" "${RURL[$i]}$Q"
 	cmp -s "$TMP/proxy.png" "$TMP/direct$i.png" || fail "proxy frame differs from r$((i + 1))'s"
+	cmp -s "$TMP/tls.png" "$TMP/direct$i.png" || fail "TLS frame differs from r$((i + 1))'s"
 done
-echo "cluster.sh: the frame through HAProxy is byte-identical to each replica's"
+curl -s -o "$TMP/page.direct" "${RURL[0]}"
+curl -s --cacert "$TMP/cert.pem" -o "$TMP/page.tls" "$TLS"
+grep -q '<html' "$TMP/page.direct" || fail "no viewer page at ${RURL[0]}"
+cmp -s "$TMP/page.direct" "$TMP/page.tls" || fail "the viewer page over TLS differs from direct"
+echo "cluster.sh: the frame through HAProxy (HTTP and TLS) is byte-identical to each replica's; the viewer page too"
 
 # 2. Repeats from the cache: a new frame renders once, its repeats never.
 Q='render?volume=v5&w=64&h=64&az=123&el=7'
