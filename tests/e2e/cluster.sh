@@ -12,7 +12,8 @@
 #     its restart on the same port (it rejoins: HAProxy sees it UP and its
 #     frame counter moves again), then SIGTERM of the busiest other one
 #     (it drains, leaves HAProxy's rotation and exits "stopped"): wrk
-#     counts 0 non-2xx answers and 0 socket errors.
+#     counts 0 non-2xx answers and 0 socket errors; the restarted replica
+#     exits 0 on SIGINT and no replica log holds a sanitizer report.
 # No timing asserts: every wait is a bounded poll.
 set -eu
 ROOT=$(cd "$(dirname "$0")/../.." && pwd)
@@ -193,3 +194,14 @@ result=$(grep '^RESULT' "$TMP/wrk" || true)
 case "$result" in *" requests=0 "*) fail "wrk sent no request" ;; esac
 case "$result" in *" non2xx=0 socket_errors=0"*) ;; *) fail "requests failed: $result" ;; esac
 echo "cluster.sh: kill -9, restart and drain under load: 0 failed requests"
+
+# The restarted replica stops cleanly, and no replica logged a sanitizer
+# report (make test-asan / test-tsan run this test too).
+kill -INT "$RESTARTED"
+rc=0
+wait "$RESTARTED" || rc=$?
+RESTARTED=""
+[ "$rc" -eq 0 ] || fail "restarted replica exited $rc on SIGINT"
+if grep -l -E 'Sanitizer|runtime error' "$TMP"/cluster/r*.log "$TMP/restart.log" >&2; then
+	fail "sanitizer report in the replica logs above"
+fi
