@@ -11,7 +11,8 @@
 #   - under wrk (every request a new view): kill -9 of the busiest replica,
 #     its restart on the same port (it rejoins: HAProxy sees it UP and its
 #     frame counter moves again), then SIGTERM of the busiest other one
-#     (it drains, leaves HAProxy's rotation and exits "stopped"): wrk
+#     (it drains, HAProxy takes it out on its /readyz 503, it exits
+#     "stopped"): wrk
 #     counts 0 non-2xx answers and 0 socket errors; the restarted replica
 #     exits 0 on SIGINT and no replica log holds a sanitizer report.
 # No timing asserts: every wait is a bounded poll.
@@ -65,7 +66,9 @@ for i in $(seq 2 12); do
 	cp "$TMP/vols/v1_64x64x64_uint8.raw" "$TMP/vols/v${i}_64x64x64_uint8.raw"
 	VOLS="$VOLS,v$i"
 done
-FLAGS="--quiet --threads 1 --drain-ms 3000"
+# A 5-s drain: HAProxy needs two failed checks 1 s apart (about 2 s) to
+# take a replica out; the margin is for a busy machine.
+FLAGS="--quiet --threads 1 --drain-ms 5000"
 openssl req -x509 -newkey rsa:2048 -nodes -days 2 -subj /CN=127.0.0.1 \
 	-addext subjectAltName=IP:127.0.0.1 -keyout "$TMP/key.pem" -out "$TMP/cert.pem" 2>/dev/null
 cat "$TMP/cert.pem" "$TMP/key.pem" >"$TMP/tls.pem"
@@ -177,12 +180,16 @@ for i in 0 1 2; do [ "$i" -ne "$k" ] && others+=("$i"); done
 d=$(busiest "${others[@]}")
 [ "$d" -ge 0 ] || fail "neither r$((others[0] + 1)) nor r$((others[1] + 1)) rendered anything in 2 s"
 kill -TERM "${RPID[$d]}"
-echo "cluster.sh: SIGTERM r$((d + 1)) (pid ${RPID[$d]}) under load: drains 3 s"
+echo "cluster.sh: SIGTERM r$((d + 1)) (pid ${RPID[$d]}) under load: drains 5 s"
 gone() { ! kill -0 "${RPID[$d]}" 2>/dev/null; }
 until_ok 600 gone || fail "r$((d + 1)) still running 60 s after SIGTERM"
-grep -q 'draining for 3000 ms' "$TMP/cluster/r$((d + 1)).log" || fail "r$((d + 1)) did not drain"
+grep -q 'draining for 5000 ms' "$TMP/cluster/r$((d + 1)).log" || fail "r$((d + 1)) did not drain"
 grep -q 'cuboidd: stopped' "$TMP/cluster/r$((d + 1)).log" || fail "r$((d + 1)) did not stop cleanly"
 until_ok 300 is_status "r$((d + 1))" DOWN || fail "HAProxy never marked the drained r$((d + 1)) DOWN"
+# ... and took it out on its /readyz 503 (Layer7), while it still served,
+# not on a refused connection (Layer4) once it had stopped.
+grep -q "replicas/r$((d + 1)) is DOWN, reason: Layer7 wrong status, code: 503" "$TMP/cluster/haproxy.log" ||
+	fail "HAProxy did not take the draining r$((d + 1)) out on /readyz 503: $(grep "r$((d + 1)) is DOWN" "$TMP/cluster/haproxy.log")"
 sleep 2 # load on the remaining two
 
 kill -INT "$WRK"
