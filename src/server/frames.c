@@ -263,7 +263,7 @@ static void refuse(server *s, int why, long long bytes, http_reply *rep)
 int frames_submit(server *s, const catalog_entry *e, const render_query *rq,
 		  const char *etag, const http_request *req, http_reply *rep)
 {
-	if (atomic_load(&s->draining)) {
+	if (atomic_load(&s->stopping)) {
 		server_reply_error(rep, 503, "server is shutting down");
 		http_reply_header(rep, "Retry-After", "1");
 		return HTTP_REPLY_NOW;

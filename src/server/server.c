@@ -60,6 +60,10 @@ static const char USAGE[] =
     "  --min-send-rate N    bytes/s a reply must be read at: one not\n"
     "                       sent --timeout + size / N seconds after it\n"
     "                       was ready is cut; 0 = none (default 65536)\n"
+    "  --drain-ms N         on SIGTERM, answer /readyz 503 but keep\n"
+    "                       serving for N ms, then stop; a second\n"
+    "                       SIGTERM or SIGINT stops at once (default\n"
+    "                       3000: two 1-s health checks and a margin)\n"
     "  --quiet              no access log on stderr\n"
     "  --help               this text\n";
 
@@ -84,6 +88,9 @@ void server_options_default(server_options *o)
 	o->deadline_ms = 10000;
 	o->max_volume_bytes = 0;
 	o->min_send_rate = 65536;
+	/* deploy/haproxy*.cfg check /readyz every 1 s and take a server
+	 * out after 2 failures: up to 2 s plus a check's own time. */
+	o->drain_ms = 3000;
 }
 
 /* Parses a whole decimal number in lo..hi. */
@@ -181,6 +188,9 @@ int server_options_parse(server_options *o, int argc, char **argv, FILE *out,
 		} else if (strcmp(a, "--min-send-rate") == 0) {
 			rc = num(a, v, 0, (long long)1 << 40, &x, err, errlen);
 			o->min_send_rate = (long)x;
+		} else if (strcmp(a, "--drain-ms") == 0) {
+			rc = num(a, v, 0, 600000, &x, err, errlen);
+			o->drain_ms = (int)x;
 		} else if (strcmp(a, "--max-volume-bytes") == 0) {
 			rc = num(a, v, 0, (long long)1 << 50, &x, err, errlen);
 			o->max_volume_bytes = x;
@@ -253,6 +263,7 @@ server *server_start(const server_options *o, FILE *log, char *err,
 	if (s->opt.workers <= 0)
 		s->opt.workers = s->opt.threads;
 	atomic_init(&s->draining, 0);
+	atomic_init(&s->stopping, 0);
 	struct stat st;
 	s->build_id = CATALOG_HASH_SEED;
 	if (stat("/proc/self/exe", &st) == 0) {
@@ -330,6 +341,12 @@ int server_port(const server *s)
 	return http_port(s->http);
 }
 
+void server_drain(server *s)
+{
+	if (s)
+		atomic_store(&s->draining, 1);
+}
+
 void server_shutdown(server *s)
 {
 	if (!s)
@@ -341,6 +358,7 @@ void server_shutdown(server *s)
 	 * connection), wait for MHD to pick every resumed one up, and only
 	 * then stop the daemon and free what the workers used. */
 	atomic_store(&s->draining, 1);
+	atomic_store(&s->stopping, 1);
 	http_quiesce(s->http);
 	jobs_stop(s->jobs);
 	if (!http_wait_idle(s->http, 5000))

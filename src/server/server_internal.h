@@ -29,7 +29,11 @@ struct server {
 	admit *admit; /* the frame budget */
 	stats *stats;
 	http_server *http;
+	/* draining: /readyz is 503 (server_drain; shutdown too). stopping:
+	 * new frames are refused with 503 (shutdown only). Two flags, as a
+	 * drain must keep serving while it is taken out of rotation. */
 	atomic_int draining;
+	atomic_int stopping;
 	/* Identity of the running binary (size and mtime of the executable):
 	 * part of every frame's ETag, so frames cached from an older
 	 * renderer are not revalidated by a newer one. */
@@ -45,7 +49,7 @@ void server_request_done(void *ctx, const http_done_info *info);
 /*
  * Queues the frame of rq on vol (frames.c). Returns HTTP_REPLY_LATER
  * after deferring req, or HTTP_REPLY_NOW with rep set to 503 when the
- * queue is full or the server is draining.
+ * queue is full or the server is stopping.
  */
 /* The bytes a width x height frame may hold at its peak (pixels and
  * encoder output): what it takes from the frame budget (frames.c). */
