@@ -14,16 +14,21 @@
 
 #include "server_harness.h"
 
+#include <arpa/inet.h>
 #include <ctype.h>
 #include <dirent.h>
+#include <fcntl.h>
 #include <limits.h>
 #include <signal.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
+#include <netinet/in.h>
+#include <sys/prctl.h>
 #include <sys/socket.h>
 #include <sys/stat.h>
 #include <sys/time.h>
+#include <sys/wait.h>
 #include <unistd.h>
 
 /* ---- helpers ------------------------------------------------------------- */
@@ -316,30 +321,24 @@ static void corpus_health(int port, int line)
 	cJSON_Delete(j);
 }
 
-static void test_bad_request_corpus(void **state)
-{
-	(void)state;
-	char path[PATH_MAX];
-	repo_path("tests/bad/requests/requests.txt", path, sizeof path);
-	FILE *f = fopen(path, "r");
-	if (!f)
-		fail_msg("%s: cannot open the bad request corpus", path);
-	char dir[300];
-	snprintf(dir, sizeof dir, "%s/corpusvols", g_tmp);
-	assert_int_equal(mkdir(dir, 0755), 0);
-	make_ball_in(dir, "ball");
-	unsigned char cube[16 * 16 * 16];
-	memset(cube, 180, sizeof cube);
-	write_file(dir, "cube_16x16x16_uint8.raw", cube, sizeof cube);
-	write_file(dir, "broken_16x16x16_uint8.raw", "short", 5);
-	srv s = {0};
-	const char *extra[] = {"--quiet", NULL};
-	srv_start_in(&s, dir, extra);
+/* One case of the request corpus: the bytes to send and the answer
+ * expected. The buffers are static (one case at a time). */
+typedef struct corpus_case {
+	int lineno;
+	const char *want;   /* STATUS field: "404" or "404|400" */
+	const char *method; /* or "RAW" */
+	const char *target; /* as written in the file, for messages */
+	const char *req;    /* the request bytes */
+	size_t len;
+} corpus_case;
 
+/* Reads the next case of f (path for messages) into c: 1, or 0 at the
+ * end. A malformed line fails the test. */
+static int corpus_next(FILE *f, const char *path, int *lineno, corpus_case *c)
+{
 	static char line[140000], req[140000], target[130000], hdrs[130000];
-	int lineno = 0, cases = 0, failures = 0;
 	while (fgets(line, sizeof line, f)) {
-		lineno++;
+		++*lineno;
 		line[strcspn(line, "\n")] = '\0';
 		if (!line[0] || line[0] == '#')
 			continue;
@@ -357,10 +356,10 @@ static void test_bad_request_corpus(void **state)
 		}
 		if (nf < 3)
 			fail_msg("%s:%d: want STATUS | METHOD | TARGET", path,
-				 lineno);
+				 *lineno);
 		if (corpus_unescape(fields[2], target, sizeof target) < 0)
 			fail_msg("%s:%d: bad escape in the target", path,
-				 lineno);
+				 *lineno);
 		hdrs[0] = '\0';
 		size_t hl = 0;
 		for (int i = 3; i < nf; i++) {
@@ -368,7 +367,7 @@ static void test_bad_request_corpus(void **state)
 						 sizeof hdrs - hl - 2);
 			if (n < 0)
 				fail_msg("%s:%d: bad escape in a header", path,
-					 lineno);
+					 *lineno);
 			hl += (size_t)n;
 			/* A field that spells its own line ends (many
 			 * headers in one) gets none added. */
@@ -386,22 +385,64 @@ static void test_bad_request_corpus(void **state)
 				     "Connection: close\r\n%s\r\n",
 				     fields[1], target, hdrs);
 		assert_true(n > 0 && (size_t)n < sizeof req);
-		int fd = connect_to(s.port);
-		assert_true(fd >= 0);
-		struct timeval tv = {5, 0};
-		setsockopt(fd, SOL_SOCKET, SO_RCVTIMEO, &tv, sizeof tv);
-		send_all(fd, req, (size_t)n);
+		*c = (corpus_case){*lineno,   fields[0], fields[1],
+				   fields[2], req,	 (size_t)n};
+		return 1;
+	}
+	return 0;
+}
+
+/* Sends c on a fresh connection to port and reads the answer into r. */
+static void corpus_send(int port, const corpus_case *c, resp *r)
+{
+	int fd = connect_to(port);
+	assert_true(fd >= 0);
+	struct timeval tv = {5, 0};
+	setsockopt(fd, SOL_SOCKET, SO_RCVTIMEO, &tv, sizeof tv);
+	send_all(fd, c->req, c->len);
+	read_resp(fd, r, strcmp(c->method, "HEAD") == 0);
+	close(fd);
+}
+
+/* The corpus's volume directory under g_tmp/name: ball (64^3), cube
+ * (16^3) and broken (fails to load). */
+static void corpus_volumes(const char *name, char *dir, size_t cap)
+{
+	snprintf(dir, cap, "%s/%s", g_tmp, name);
+	assert_int_equal(mkdir(dir, 0755), 0);
+	make_ball_in(dir, "ball");
+	unsigned char cube[16 * 16 * 16];
+	memset(cube, 180, sizeof cube);
+	write_file(dir, "cube_16x16x16_uint8.raw", cube, sizeof cube);
+	write_file(dir, "broken_16x16x16_uint8.raw", "short", 5);
+}
+
+static void test_bad_request_corpus(void **state)
+{
+	(void)state;
+	char path[PATH_MAX];
+	repo_path("tests/bad/requests/requests.txt", path, sizeof path);
+	FILE *f = fopen(path, "r");
+	if (!f)
+		fail_msg("%s: cannot open the bad request corpus", path);
+	char dir[300];
+	corpus_volumes("corpusvols", dir, sizeof dir);
+	srv s = {0};
+	const char *extra[] = {"--quiet", NULL};
+	srv_start_in(&s, dir, extra);
+
+	int lineno = 0, cases = 0, failures = 0;
+	corpus_case c;
+	while (corpus_next(f, path, &lineno, &c)) {
 		resp r;
-		read_resp(fd, &r, strcmp(fields[1], "HEAD") == 0);
-		close(fd);
+		corpus_send(s.port, &c, &r);
 		cases++;
-		if (!status_in(r.status, fields[0])) {
+		if (!status_in(r.status, c.want)) {
 			failures++;
 			print_error("%s:%d: %s %.60s: status %d, want %s: "
 				    "%.120s\n",
-				    path, lineno, fields[1], fields[2],
-				    r.status, fields[0],
-				    r.body ? (char *)r.body : "");
+				    path, lineno, c.method, c.target, r.status,
+				    c.want, r.body ? (char *)r.body : "");
 		}
 		if (r.body && strstr((char *)r.body, SECRET))
 			fail_msg("%s:%d: served the secret", path, lineno);
@@ -420,11 +461,179 @@ static void test_bad_request_corpus(void **state)
 	srv_stop(&s);
 }
 
+/* ---- the same corpus through HAProxy ------------------------------------- */
+
+/* A free loopback port (bound, then released: a race with other
+ * programs is possible but harmless here; the start would fail). */
+static int free_port(void)
+{
+	int fd = socket(AF_INET, SOCK_STREAM, 0);
+	assert_true(fd >= 0);
+	struct sockaddr_in a = {.sin_family = AF_INET};
+	a.sin_addr.s_addr = htonl(INADDR_LOOPBACK);
+	assert_int_equal(bind(fd, (struct sockaddr *)&a, sizeof a), 0);
+	socklen_t n = sizeof a;
+	assert_int_equal(getsockname(fd, (struct sockaddr *)&a, &n), 0);
+	close(fd);
+	return ntohs(a.sin_port);
+}
+
+/* Appends to out (cap) the text of tmpl with every "@KEY@" of keys[i]
+ * replaced by vals[i]. */
+static void fill_template(const char *tmpl, const char *const *keys,
+			  const char *const *vals, int n, char *out, size_t cap)
+{
+	size_t o = 0;
+	for (const char *p = tmpl; *p;) {
+		int hit = -1;
+		for (int i = 0; i < n && hit < 0; i++)
+			if (strncmp(p, keys[i], strlen(keys[i])) == 0)
+				hit = i;
+		const char *add = hit >= 0 ? vals[hit] : p;
+		size_t len = hit >= 0 ? strlen(vals[hit]) : 1;
+		assert_true(o + len < cap);
+		memcpy(out + o, add, len);
+		o += len;
+		p += hit >= 0 ? strlen(keys[hit]) : 1;
+	}
+	out[o] = '\0';
+}
+
+/* 1 when r is an answer HAProxy made itself (its error pages), not one
+ * it passed on from cuboidd (whose errors are JSON or libmicrohttpd's
+ * "<html><head>" pages). */
+static int made_by_haproxy(const resp *r)
+{
+	return r->body &&
+	       strncmp((const char *)r->body, "<html><body><h1>", 16) == 0;
+}
+
+static void test_proxy_differential(void **state)
+{
+	(void)state;
+	if (system("command -v haproxy >/dev/null 2>&1") != 0) {
+		print_message("      haproxy not installed: skipped "
+			      "(scripts/deps.sh installs it)\n");
+		skip();
+	}
+	char tpath[PATH_MAX], path[PATH_MAX];
+	repo_path("deploy/haproxy.cfg", tpath, sizeof tpath);
+	repo_path("tests/bad/requests/requests.txt", path, sizeof path);
+	FILE *t = fopen(tpath, "r");
+	if (!t)
+		fail_msg("%s: cannot open the HAProxy template", tpath);
+	static char tmpl[65536], cfg[70000];
+	size_t tn = fread(tmpl, 1, sizeof tmpl - 1, t);
+	tmpl[tn] = '\0';
+	fclose(t);
+
+	char dir[300];
+	corpus_volumes("proxyvols", dir, sizeof dir);
+	srv s = {0};
+	const char *extra[] = {"--quiet", NULL};
+	srv_start_in(&s, dir, extra);
+	int pport = free_port();
+	char bind[64], servers[96], stats[300], cfgpath[300];
+	snprintf(bind, sizeof bind, "127.0.0.1:%d", pport);
+	snprintf(servers, sizeof servers, "\tserver r1 127.0.0.1:%d", s.port);
+	snprintf(stats, sizeof stats, "%s/haproxy.sock", g_tmp);
+	const char *keys[] = {"@BIND@", "@TLS_BIND@", "@SERVERS@", "@STATS@"};
+	const char *vals[] = {bind, "", servers, stats};
+	fill_template(tmpl, keys, vals, 4, cfg, sizeof cfg);
+	snprintf(cfgpath, sizeof cfgpath, "%s/haproxy.cfg", g_tmp);
+	write_file(g_tmp, "haproxy.cfg", cfg, strlen(cfg));
+	pid_t hp = fork();
+	assert_true(hp >= 0);
+	if (hp == 0) {
+		prctl(PR_SET_PDEATHSIG, SIGKILL);
+		int null = open("/dev/null", O_WRONLY);
+		dup2(null, 1);
+		dup2(null, 2);
+		execlp("haproxy", "haproxy", "-db", "-f", cfgpath,
+		       (char *)NULL);
+		_exit(127);
+	}
+	/* ready once its health check has seen the replica up */
+	int up = 0;
+	for (int i = 0; i < 200 && !up; i++) {
+		resp r;
+		int fd = connect_to(pport);
+		if (fd >= 0) {
+			close(fd);
+			get(pport, "/readyz", &r);
+			up = r.status == 200;
+			resp_free(&r);
+		}
+		if (!up)
+			sleep_ms(50);
+	}
+	if (!up) {
+		kill(hp, SIGKILL);
+		waitpid(hp, NULL, 0);
+		fail_msg("HAProxy on port %d never forwarded /readyz", pport);
+	}
+
+	FILE *f = fopen(path, "r");
+	assert_non_null(f);
+	/* Consistent: the same answer; or HAProxy refused the request itself
+	 * (its own error page) or waited for a body that never came (no
+	 * answer), so cuboidd never saw it; or HAProxy rewrote a request
+	 * cuboidd refuses for its framing or version (400, 505) into one
+	 * cuboidd serves: HAProxy parses every request into its own form and
+	 * sends HTTP/1.1 with one Content-Length, so what it forwards is
+	 * well framed. Anything else (another error, a frame where cuboidd
+	 * gave none, an answer cut short) is a difference. */
+	int lineno = 0, cases = 0, same = 0, stricter = 0, normalised = 0,
+	    differ = 0;
+	corpus_case c;
+	while (corpus_next(f, path, &lineno, &c)) {
+		resp d, p;
+		corpus_send(s.port, &c, &d);
+		corpus_send(pport, &c, &p);
+		cases++;
+		if (p.status == d.status) {
+			same++;
+		} else if ((made_by_haproxy(&p) && p.status >= 400 &&
+			    p.status < 500) ||
+			   (p.status == 0 && !p.len)) {
+			stricter++;
+		} else if ((d.status == 400 || d.status == 505) &&
+			   p.status >= 200 && p.status < 300 &&
+			   !p.closed_early) {
+			normalised++;
+			print_message("      line %d: %s %.50s: cuboidd %d, "
+				      "rewritten by HAProxy and served %d\n",
+				      lineno, c.method, c.target, d.status,
+				      p.status);
+		} else {
+			differ++;
+			print_error("%s:%d: %s %.60s: direct %d, through "
+				    "HAProxy %d: %.100s\n",
+				    path, lineno, c.method, c.target, d.status,
+				    p.status, p.body ? (char *)p.body : "");
+		}
+		resp_free(&d);
+		resp_free(&p);
+	}
+	fclose(f);
+	kill(hp, SIGTERM);
+	waitpid(hp, NULL, 0);
+	print_message("      %d hostile requests: %d answered the same direct "
+		      "and through HAProxy, %d refused or held by HAProxy "
+		      "first, %d rewritten by it into good requests, %d "
+		      "differently\n",
+		      cases, same, stricter, normalised, differ);
+	assert_true(cases >= 50);
+	assert_int_equal(differ, 0);
+	srv_stop(&s);
+}
+
 int main(void)
 {
 	const struct CMUnitTest corpora[] = {
 	    cmocka_unit_test(test_bad_volume_directory),
 	    cmocka_unit_test(test_bad_request_corpus),
+	    cmocka_unit_test(test_proxy_differential),
 	};
 	signal(SIGPIPE, SIG_IGN);
 	int fails = cmocka_run_group_tests_name("server corpora", corpora,
