@@ -253,7 +253,10 @@ typedef struct cb_raw_name {
 int cb_raw_name_parse(const char *path, cb_raw_name *out, cb_error *err);
 
 /* Display name of a volume file: its base name without extensions and,
- * for raw files, without the _XxYxZ_type part. Writes at most size bytes. */
+ * for raw files, without the _XxYxZ_type part; every byte that is not
+ * part of printable UTF-8 (control characters, broken or overlong
+ * sequences) becomes '_', so the name is safe in JSON, logs and headers.
+ * Writes at most size bytes. */
 void cb_volume_display_name(const char *path, char *out, size_t size);
 
 /* ---- transfer functions ---------------------------------------------- */

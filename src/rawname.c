@@ -137,7 +137,58 @@ int cb_raw_name_parse(const char *path, cb_raw_name *out, cb_error *err)
 	return cb__raw_name_split(path, out, &name_len, err);
 }
 
+/* Length of the UTF-8 sequence at s (1-4) when it is well formed and
+ * not a control character (C0, DEL, C1), else 0. Overlong forms,
+ * surrogates and code points past U+10FFFF are not well formed. */
+static int printable_utf8(const unsigned char *s)
+{
+	if (s[0] >= 0x20 && s[0] < 0x7f)
+		return 1;
+	int n = s[0] >= 0xc2 && s[0] <= 0xdf	 ? 2
+		: s[0] >= 0xe0 && s[0] <= 0xef ? 3
+		: s[0] >= 0xf0 && s[0] <= 0xf4 ? 4
+					       : 0;
+	for (int i = 1; i < n; i++)
+		if ((s[i] & 0xc0) != 0x80)
+			return 0;
+	if (n == 2 && s[0] == 0xc2 && s[1] < 0xa0)
+		return 0; /* C1 controls, U+0080..U+009F */
+	if (n == 3 && ((s[0] == 0xe0 && s[1] < 0xa0) ||
+		       (s[0] == 0xed && s[1] >= 0xa0)))
+		return 0; /* overlong, or a surrogate */
+	if (n == 4 && ((s[0] == 0xf0 && s[1] < 0x90) ||
+		       (s[0] == 0xf4 && s[1] >= 0x90)))
+		return 0; /* overlong, or past U+10FFFF */
+	return n;
+}
+
+/* Replaces, in place, every byte of s that is not part of printable
+ * UTF-8 with '_': a name goes into JSON, log lines, HTTP headers and
+ * URLs, where a control byte or broken UTF-8 would corrupt the line or
+ * the document. */
+static void clean_name(char *s)
+{
+	unsigned char *p = (unsigned char *)s;
+	while (*p) {
+		int n = printable_utf8(p);
+		if (n == 0) {
+			*p++ = '_';
+			continue;
+		}
+		p += n;
+	}
+}
+
+static void display_name(const char *path, char *out, size_t size);
+
 void cb_volume_display_name(const char *path, char *out, size_t size)
+{
+	display_name(path, out, size);
+	if (out && size > 0)
+		clean_name(out);
+}
+
+static void display_name(const char *path, char *out, size_t size)
 {
 	if (!out || size == 0)
 		return;

@@ -278,6 +278,18 @@ static void test_display_name(void **state)
 	    {"noext", "noext"},
 	    {".hidden", ".hidden"},
 	    {"phantom:shells:128", "shells"},
+	    /* bytes that would break JSON, a log line or a header */
+	    {"a\nb.nii", "a_b"},
+	    {"\x1b[31mred.nii", "_[31mred"},
+	    {"bad\xff\xfe.nii", "bad__"},
+	    {"over\xc0\xae.nii", "over__"},
+	    {"c1\xc2\x85.nii", "c1__"},
+	    {"sur\xed\xa0\x80.nii", "sur___"},
+	    {"del\x7f.nii", "del_"},
+	    /* printable UTF-8 is kept */
+	    {"Kopf_M\xc3\xbcller.nii.gz", "Kopf_M\xc3\xbcller"},
+	    {"\xe8\x84\x91.nii", "\xe8\x84\x91"},
+	    {"\xf0\x9f\xa7\xa0.nii", "\xf0\x9f\xa7\xa0"},
 	};
 	char out[128];
 	for (size_t i = 0; i < sizeof cases / sizeof cases[0]; i++) {
@@ -287,6 +299,9 @@ static void test_display_name(void **state)
 	/* Truncation and a zero-size buffer. */
 	cb_volume_display_name("abcdefgh.nii", out, 4);
 	assert_string_equal(out, "abc");
+	/* a character cut in two by the size is not left half there */
+	cb_volume_display_name("ab\xc3\xbc.nii", out, 4);
+	assert_string_equal(out, "ab_");
 	out[0] = 'x';
 	cb_volume_display_name("a.nii", out, 0);
 	assert_int_equal(out[0], 'x');

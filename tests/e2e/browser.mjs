@@ -474,6 +474,7 @@ try {
     // Right-click deletes the point again.
     n = (await viewer()).frames;
     const p = added[0];
+    cb = await page.locator('#tf-canvas').boundingBox();
     [x, y] = at(p[0], p[4]);
     await page.mouse.click(x, y, { button: 'right' });
     await waitFrames(n + 1, "v.last.kind === 'final'");
