@@ -208,6 +208,13 @@ static inline uint8_t cb_volume_voxel(const cb_volume *v, int x, int y, int z)
  * the volume is read-only after. */
 int cb_volume_finish(cb_volume *v, cb_error *err);
 
+/* cb_volume_finish with the brick ranges and the histogram computed as
+ * tasks of pf (one per layer of bricks; NULL: serially). The result is
+ * the same whatever the threads: integer counts and extrema. */
+struct cb_parallel_for;
+int cb_volume_finish_on(cb_volume *v, const struct cb_parallel_for *pf,
+			cb_error *err);
+
 /* Bytes of memory the volume holds (storage and metadata). */
 size_t cb_volume_resident_bytes(const cb_volume *v);
 
@@ -223,6 +230,9 @@ typedef struct cb_load_options {
 	double window_lo, window_hi;
 	size_t max_bytes;	   /* volume storage budget, 0 = default */
 	const cb_allocator *alloc; /* NULL = system allocator */
+	/* Threads for the load's passes over the voxels (the summaries of
+	 * cb_volume_finish_on); NULL = the loading thread alone. */
+	const struct cb_parallel_for *parallel;
 } cb_load_options;
 
 /* Sets the defaults described above. */

@@ -484,7 +484,7 @@ int cb__load_source(const cb__source *src, const cb_load_options *opt,
 	if (!rc)
 		rc = convert(src, opt, &pl, rowbuf, v, err);
 	cb_free(opt->alloc, rowbuf);
-	if (!rc && (rc = cb_volume_finish(v, &inner)))
+	if (!rc && (rc = cb_volume_finish_on(v, opt->parallel, &inner)))
 		cb__error_wrap(err, src->path, &inner);
 	if (rc) {
 		cb_volume_free(v);

@@ -220,8 +220,16 @@ int cb__load_raw(const char *path, const cb_load_options *opt, cb_volume **out,
 	if (!(r.f = fopen(path, "rb")))
 		return cb_error_set(err, CB_E_IO, "%s: cannot open: %s", path,
 				    strerror(errno));
+	/* Rows are often a few hundred bytes: stdio's default 4 KiB buffer
+	 * makes a 1 GiB file a quarter of a million read() calls; with 4 MiB
+	 * (glibc ignores the size unless it is given the buffer), 256. */
+	const size_t stdio_bytes = (size_t)4 << 20;
+	char *stdio_buf = cb_alloc(opt->alloc, stdio_bytes, 64);
+	if (stdio_buf)
+		setvbuf(r.f, stdio_buf, _IOFBF, stdio_bytes);
 	if (!(r.buf = cb_alloc(opt->alloc, row_bytes, 64))) {
 		fclose(r.f);
+		cb_free(opt->alloc, stdio_buf);
 		return cb_error_set(err, CB_E_NOMEM,
 				    "%s: out of memory for a row buffer", path);
 	}
@@ -237,5 +245,6 @@ int cb__load_raw(const char *path, const cb_load_options *opt, cb_volume **out,
 	rc = cb__load_source(&src, opt, out, err);
 	cb_free(opt->alloc, r.buf);
 	fclose(r.f);
+	cb_free(opt->alloc, stdio_buf); /* after fclose, which last used it */
 	return rc;
 }

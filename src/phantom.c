@@ -162,7 +162,7 @@ int cb_phantom_create(const char *kind, int n, const cb_load_options *opt,
 	rc = shells ? gen_shells(v, n, opt->alloc, &inner)
 		    : gen_ml(v, n, opt->alloc, &inner);
 	if (!rc)
-		rc = cb_volume_finish(v, &inner);
+		rc = cb_volume_finish_on(v, opt->parallel, &inner);
 	if (rc) {
 		cb_volume_free(v);
 		return cb__error_wrap(err, spec, &inner);

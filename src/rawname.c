@@ -144,7 +144,7 @@ static int printable_utf8(const unsigned char *s)
 {
 	if (s[0] >= 0x20 && s[0] < 0x7f)
 		return 1;
-	int n = s[0] >= 0xc2 && s[0] <= 0xdf	 ? 2
+	int n = s[0] >= 0xc2 && s[0] <= 0xdf   ? 2
 		: s[0] >= 0xe0 && s[0] <= 0xef ? 3
 		: s[0] >= 0xf0 && s[0] <= 0xf4 ? 4
 					       : 0;
@@ -153,11 +153,11 @@ static int printable_utf8(const unsigned char *s)
 			return 0;
 	if (n == 2 && s[0] == 0xc2 && s[1] < 0xa0)
 		return 0; /* C1 controls, U+0080..U+009F */
-	if (n == 3 && ((s[0] == 0xe0 && s[1] < 0xa0) ||
-		       (s[0] == 0xed && s[1] >= 0xa0)))
+	if (n == 3 &&
+	    ((s[0] == 0xe0 && s[1] < 0xa0) || (s[0] == 0xed && s[1] >= 0xa0)))
 		return 0; /* overlong, or a surrogate */
-	if (n == 4 && ((s[0] == 0xf0 && s[1] < 0x90) ||
-		       (s[0] == 0xf4 && s[1] >= 0x90)))
+	if (n == 4 &&
+	    ((s[0] == 0xf0 && s[1] < 0x90) || (s[0] == 0xf4 && s[1] >= 0x90)))
 		return 0; /* overlong, or past U+10FFFF */
 	return n;
 }

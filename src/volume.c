@@ -296,12 +296,13 @@ static void brick_range(const cb_volume *v, int bx, int by, int bz,
  * most of many volumes) would otherwise make every increment wait for
  * the one before it on the same counter.
  */
-static void histogram(cb_volume *v)
+/* Adds the counts of voxel slices z0..z1-1 to out. */
+static void histogram_slices(cb_volume *v, int z0, int z1, uint64_t out[256])
 {
 	uint32_t part[4][256];
-	memset(v->histogram, 0, sizeof v->histogram);
+	memset(out, 0, 256 * sizeof *out);
 	const int nx = v->dims[0];
-	for (int z = 0; z < v->dims[2]; z++) {
+	for (int z = z0; z < z1; z++) {
 		/* per slice: CB_MAX_DIM^2 voxels fit a 32-bit count */
 		memset(part, 0, sizeof part);
 		for (int y = 0; y < v->dims[1]; y++) {
@@ -317,31 +318,69 @@ static void histogram(cb_volume *v)
 				part[0][row[x]]++;
 		}
 		for (int k = 0; k < 256; k++)
-			v->histogram[k] += (uint64_t)part[0][k] + part[1][k] +
-					   part[2][k] + part[3][k];
+			out[k] += (uint64_t)part[0][k] + part[1][k] +
+				  part[2][k] + part[3][k];
 	}
 }
 
-int cb_volume_finish(cb_volume *v, cb_error *err)
+/* One layer of bricks (bz) and the histogram of its voxel slices: a
+ * task of cb_volume_finish_on, writing only its own bricks and its own
+ * row of counts. */
+typedef struct finish_ctx {
+	cb_volume *v;
+	uint64_t (*counts)[256]; /* per layer */
+} finish_ctx;
+
+static void finish_layer(void *arg, int bz)
+{
+	finish_ctx *c = arg;
+	cb_volume *v = c->v;
+	const int *nb = v->nbricks;
+	cb_range *br = v->brick_ranges + (size_t)bz * nb[1] * nb[0];
+	for (int by = 0; by < nb[1]; by++)
+		for (int bx = 0; bx < nb[0]; bx++, br++)
+			brick_range(v, bx, by, bz, br);
+	int z1 = (bz + 1) * CB_BRICK;
+	histogram_slices(v, bz * CB_BRICK, z1 < v->dims[2] ? z1 : v->dims[2],
+			 c->counts[bz]);
+}
+
+int cb_volume_finish_on(cb_volume *v, const cb_parallel_for *pf, cb_error *err)
 {
 	if (!v || !v->storage_)
 		return cb_error_set(err, CB_E_INVALID, "no volume to finish");
 	fill_border(v);
-	histogram(v);
 	const int *nb = v->nbricks;
-	cb_range *br = v->brick_ranges;
+	const cb_allocator *va = v->has_alloc_ ? &v->alloc_ : NULL;
+	finish_ctx c = {v, cb_alloc(va, (size_t)nb[2] * sizeof *c.counts, 64)};
+	if (!c.counts)
+		return cb_error_set(err, CB_E_NOMEM,
+				    "out of memory for the histogram of %d "
+				    "layers",
+				    nb[2]);
+	if (pf && pf->run)
+		pf->run(pf->self, nb[2], finish_layer, &c);
+	else
+		for (int bz = 0; bz < nb[2]; bz++)
+			finish_layer(&c, bz);
+	memset(v->histogram, 0, sizeof v->histogram);
+	for (int bz = 0; bz < nb[2]; bz++)
+		for (int k = 0; k < 256; k++)
+			v->histogram[k] += c.counts[bz][k];
+	cb_free(va, c.counts);
 	v->value_lo = 255;
 	v->value_hi = 0;
-	for (int bz = 0; bz < nb[2]; bz++)
-		for (int by = 0; by < nb[1]; by++)
-			for (int bx = 0; bx < nb[0]; bx++, br++) {
-				brick_range(v, bx, by, bz, br);
-				v->value_lo =
-				    br->lo < v->value_lo ? br->lo : v->value_lo;
-				v->value_hi =
-				    br->hi > v->value_hi ? br->hi : v->value_hi;
-			}
+	const cb_range *br = v->brick_ranges;
+	for (size_t i = 0; i < (size_t)nb[0] * nb[1] * nb[2]; i++, br++) {
+		v->value_lo = br->lo < v->value_lo ? br->lo : v->value_lo;
+		v->value_hi = br->hi > v->value_hi ? br->hi : v->value_hi;
+	}
 	return CB_OK;
+}
+
+int cb_volume_finish(cb_volume *v, cb_error *err)
+{
+	return cb_volume_finish_on(v, NULL, err);
 }
 
 size_t cb_volume_resident_bytes(const cb_volume *v)

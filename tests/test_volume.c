@@ -12,6 +12,7 @@
 #include <string.h>
 
 #include "cuboid.h"
+#include "cuboid_pool.h"
 #include "failing_alloc.h"
 
 static cb_volume *random_volume(int nx, int ny, int nz, unsigned seed)
@@ -209,6 +210,43 @@ static void test_histogram(void **state)
 	cb_volume_free(v);
 }
 
+/* cb_volume_finish_on over a pool gives what the serial finish gives:
+ * the brick ranges, the value range and the histogram, byte for byte
+ * (the layers are tasks in any order on any thread). */
+static void test_finish_on_pool(void **state)
+{
+	(void)state;
+	cb_pool *pool = cb_pool_create(3);
+	assert_non_null(pool);
+	cb_parallel_for pf = {cb_pool_parallel_for, pool};
+	static const int shapes[][4] = {{67, 45, 61, 5}, {9, 8, 17, 6}};
+	for (size_t k = 0; k < sizeof shapes / sizeof shapes[0]; k++) {
+		const int *sh = shapes[k];
+		cb_volume *a =
+		    random_volume(sh[0], sh[1], sh[2], (unsigned)sh[3]);
+		cb_volume *b =
+		    random_volume(sh[0], sh[1], sh[2], (unsigned)sh[3]);
+		/* b again, on the pool, from a clean slate */
+		memset(b->brick_ranges, 0xa5,
+		       (size_t)b->nbricks[0] * b->nbricks[1] * b->nbricks[2] *
+			   sizeof *b->brick_ranges);
+		memset(b->histogram, 0xa5, sizeof b->histogram);
+		b->value_lo = 7, b->value_hi = 7;
+		assert_int_equal(cb_volume_finish_on(b, &pf, NULL), CB_OK);
+		size_t nb =
+		    (size_t)a->nbricks[0] * a->nbricks[1] * a->nbricks[2];
+		assert_memory_equal(a->brick_ranges, b->brick_ranges,
+				    nb * sizeof *a->brick_ranges);
+		assert_memory_equal(a->histogram, b->histogram,
+				    sizeof a->histogram);
+		assert_int_equal(a->value_lo, b->value_lo);
+		assert_int_equal(a->value_hi, b->value_hi);
+		cb_volume_free(a);
+		cb_volume_free(b);
+	}
+	cb_pool_destroy(pool);
+}
+
 static void test_create_errors(void **state)
 {
 	(void)state;
@@ -265,6 +303,7 @@ int main(void)
 	    cmocka_unit_test(test_pitches_spread_cuboid_lines),
 	    cmocka_unit_test(test_brick_ranges),
 	    cmocka_unit_test(test_histogram),
+	    cmocka_unit_test(test_finish_on_pool),
 	    cmocka_unit_test(test_create_errors),
 	};
 	return cmocka_run_group_tests(tests, NULL, NULL);

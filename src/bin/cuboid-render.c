@@ -75,23 +75,26 @@ int main(int argc, char **argv)
 	cli_params_apply(prog, &cp, &p, &tf);
 	cb_error err;
 
+	/* The pool first: the load's passes over the voxels use it too. */
+	cb_pool *pool = cb_pool_create(threads - 1);
+	if (!pool) {
+		fprintf(stderr, "%s: cannot start %d threads\n", prog, threads);
+		return 1;
+	}
+	cb_parallel_for pf = {cb_pool_parallel_for, pool};
+	lo.parallel = &pf;
 	cb_volume *vol = NULL;
 	if (cb_volume_load(volume, &lo, &vol, &err)) {
 		fprintf(stderr, "%s: %s\n", prog, err.message);
+		cb_pool_destroy(pool);
 		return 1;
 	}
 	if (cb_render_params_check(vol, &p, &err)) {
 		fprintf(stderr, "%s: %s\n", prog, err.message);
 		cb_volume_free(vol);
+		cb_pool_destroy(pool);
 		return 2;
 	}
-	cb_pool *pool = cb_pool_create(threads - 1);
-	if (!pool) {
-		fprintf(stderr, "%s: cannot start %d threads\n", prog, threads);
-		cb_volume_free(vol);
-		return 1;
-	}
-	cb_parallel_for pf = {cb_pool_parallel_for, pool};
 	size_t bytes = (size_t)p.camera.width * p.camera.height * 3;
 	uint8_t *rgb = malloc(bytes);
 	double *times = malloc(sizeof(double) * (size_t)(repeat ? repeat : 1));

@@ -282,9 +282,15 @@ server *server_start(const server_options *o, FILE *log, char *err,
 				"not served\n",
 				o->web);
 	}
+	/* The worker that submits a frame works on it too (cb_pool_run),
+	 * so threads - 1 pool threads make `threads` per frame. Made
+	 * before the volumes, whose load passes run on it too. */
+	s->pool = cb_pool_create(s->opt.threads - 1);
+	cb_parallel_for load_pf = {cb_pool_parallel_for, s->pool};
 	cb_load_options lo;
 	cb_load_options_default(&lo);
 	lo.max_bytes = (size_t)o->max_volume_bytes;
+	lo.parallel = s->pool ? &load_pf : NULL;
 	if (catalog_load(&s->cat, o->volumes, &lo, log, err, errlen) != 0)
 		goto fail;
 	/* the traversals' names for /stats, from the library's one list
@@ -293,9 +299,6 @@ server *server_start(const server_options *o, FILE *log, char *err,
 	for (int i = 0; i < 3; i++)
 		algo_names[i] = cb_algo_name((cb_algo)i);
 	s->stats = stats_create(3, algo_names);
-	/* The worker that submits a frame works on it too (cb_pool_run),
-	 * so threads - 1 pool threads make `threads` per frame. */
-	s->pool = cb_pool_create(s->opt.threads - 1);
 	s->jobs = jobs_create(s->opt.workers, s->opt.queue);
 	if (frame_budget(&s->opt, err, errlen) != 0)
 		goto fail;
