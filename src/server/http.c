@@ -29,6 +29,16 @@
  * The state only moves forward, so stray extra calls (body bytes of a
  * GET) are answered by consuming the data.
  *
+ * Streamed bodies (http_read_body, for PUT /volumes/NAME): the handler of
+ * a request other than GET/HEAD runs at step 1, before the body; when it
+ * takes the body the state becomes READING, each call with body bytes
+ * hands them to the reader's chunk callback, and the call that ends the
+ * request calls the reader's end in place of the handler (step 2 from
+ * there). A request that ends while READING (client gone, reaper) has
+ * its reader aborted in pending_free(). While a body streams, `reading`
+ * keeps the reaper's request timeout on, stretched by the body's length
+ * at min_send_rate (read_limit_ms).
+ *
  * Connections (struct http_conn, MHD's socket context) are tracked in one
  * list for two things libmicrohttpd 0.9.75 does not do:
  *   - a request timeout: MHD's connection timeout is an idle timeout, reset
@@ -90,6 +100,7 @@ typedef struct http_conn {
 	int busy;		/* a complete header is being handled */
 	int reading;		/* and its body is still being read: the
 				   reaper's timeout covers it too */
+	double read_limit_ms;	/* a streamed body's time (0: the timeout) */
 	int line_seen;		/* a request line arrived since t_mark */
 	int over;		/* over a soft limit: its request gets 503 */
 	int dropped;		/* the reaper shut it down */
@@ -111,6 +122,9 @@ struct http_pending {
 	atomic_int state;
 	int fd;		  /* client socket, for http_client_gone() */
 	http_reply reply; /* the reply to send (moved in) */
+	http_body body;	  /* a streamed body's consumer (http_read_body) */
+	int has_body;	  /* body is set, end/abort not yet called */
+	int body_stop;	  /* chunk said stop: drop the rest */
 	int status;	  /* status queued, 0 = none */
 	size_t bytes;	  /* body bytes queued */
 	double render_ms, encode_ms;
@@ -178,6 +192,11 @@ static http_pending *pending_new(http_server *srv, const char *uri)
 
 static void pending_free(http_pending *x)
 {
+	if (x->has_body) {
+		/* the request ended before its body did */
+		x->has_body = 0;
+		x->body.abort(x->body.cls);
+	}
 	http_reply_clear(&x->reply);
 	free(x->uri);
 	free(x->path);
@@ -328,7 +347,10 @@ static void *reaper_main(void *arg)
 				srv->slow_readers++;
 				continue;
 			}
-			if (ms_since(&c->t_mark) < limit_ms)
+			if (ms_since(&c->t_mark) <
+			    (c->reading && c->read_limit_ms > limit_ms
+				 ? c->read_limit_ms
+				 : limit_ms))
 				continue;
 			/* MHD is not writing to a connection that is not
 			 * busy or still reading its request, so these bytes
@@ -564,6 +586,49 @@ static enum MHD_Result queue_reply(http_pending *x)
 	return ret;
 }
 
+/* The handler's view of the request x on conn. */
+static void fill_request(http_pending *x, struct MHD_Connection *conn,
+			 http_request *req)
+{
+	*req = (http_request){
+	    .method = x->method,
+	    .raw_path = x->path,
+	    .raw_query = x->query,
+	    .uri_len = x->uri_len,
+	    .if_none_match = MHD_lookup_connection_value(
+		conn, MHD_HEADER_KIND, MHD_HTTP_HEADER_IF_NONE_MATCH),
+	    .content_length = -1,
+	    .pending = x,
+	};
+	const char *cl = MHD_lookup_connection_value(
+	    conn, MHD_HEADER_KIND, MHD_HTTP_HEADER_CONTENT_LENGTH);
+	/* MHD has checked that it is a number; chunked has none */
+	if (cl && !MHD_lookup_connection_value(
+		      conn, MHD_HEADER_KIND, MHD_HTTP_HEADER_TRANSFER_ENCODING))
+		req->content_length = strtoll(cl, NULL, 10);
+	if (x->hc && x->hc->family) {
+		/* family and ip are set once, before MHD hands us the
+		 * connection: no lock needed */
+		req->client[0] = (unsigned char)x->hc->family;
+		memcpy(req->client + 1, x->hc->ip, sizeof x->hc->ip);
+	}
+}
+
+const char *http_request_header(const http_request *req, const char *name)
+{
+	return MHD_lookup_connection_value(req->pending->conn, MHD_HEADER_KIND,
+					   name);
+}
+
+void http_read_body(const http_request *req, const http_body *body)
+{
+	http_pending *x = req->pending;
+	assert(!x->has_body && body->chunk && body->end && body->abort);
+	x->body = *body;
+	x->has_body = 1;
+	x->body_stop = 0;
+}
+
 static enum MHD_Result on_access(void *cls, struct MHD_Connection *conn,
 				 const char *url, const char *method,
 				 const char *version, const char *upload_data,
@@ -631,7 +696,11 @@ static enum MHD_Result on_access(void *cls, struct MHD_Connection *conn,
 		return MHD_YES;
 	}
 	if (st == ST_READING && *upload_data_size) {
-		*upload_data_size = 0; /* a GET body: ignored */
+		/* a streamed body's bytes; a GET body is ignored */
+		if (x->has_body && !x->body_stop)
+			x->body_stop = x->body.chunk(x->body.cls, upload_data,
+						     *upload_data_size) != 0;
+		*upload_data_size = 0;
 		return MHD_YES;
 	}
 	if (st != ST_FRESH && st != ST_READING) {
@@ -653,6 +722,21 @@ static enum MHD_Result on_access(void *cls, struct MHD_Connection *conn,
 		pthread_mutex_unlock(&srv->conns_mutex);
 		if (dropped)
 			return MHD_NO;
+	}
+	if (x->has_body) {
+		/* the whole body is in: its consumer answers */
+		http_request req;
+		fill_request(x, conn, &req);
+		http_reply rep;
+		http_reply_init(&rep);
+		x->has_body = 0;
+		int how = x->body.end(x->body.cls, &req, &rep);
+		if (how == HTTP_REPLY_LATER) {
+			http_reply_clear(&rep);
+			return MHD_YES;
+		}
+		x->reply = rep;
+		return queue_reply(x);
 	}
 	if (x->hc && x->hc->over) {
 		/* Read without the mutex: `over` is set once, before MHD
@@ -683,24 +767,34 @@ static enum MHD_Result on_access(void *cls, struct MHD_Connection *conn,
 		return queue_reply(x);
 	}
 
-	http_request req = {
-	    .method = x->method,
-	    .raw_path = x->path,
-	    .raw_query = x->query,
-	    .uri_len = x->uri_len,
-	    .if_none_match = MHD_lookup_connection_value(
-		conn, MHD_HEADER_KIND, MHD_HTTP_HEADER_IF_NONE_MATCH),
-	    .pending = x,
-	};
-	if (x->hc && x->hc->family) {
-		/* family and ip are set once, before MHD hands us the
-		 * connection: no lock needed */
-		req.client[0] = (unsigned char)x->hc->family;
-		memcpy(req.client + 1, x->hc->ip, sizeof x->hc->ip);
-	}
+	http_request req;
+	fill_request(x, conn, &req);
 	http_reply rep;
 	http_reply_init(&rep);
 	int how = srv->cfg.handler(srv->cfg.ctx, &req, &rep);
+	if (how == HTTP_REPLY_BODY && x->has_body) {
+		/* The handler takes the body: read it, within the request
+		 * timeout stretched by its length (see http.h). */
+		http_reply_clear(&rep);
+		atomic_store_explicit(&x->state, ST_READING,
+				      memory_order_relaxed);
+		if (x->hc) {
+			double ms = (double)srv->cfg.connection_timeout * 1e3;
+			if (srv->cfg.min_send_rate && req.content_length > 0)
+				ms += (double)req.content_length * 1e3 /
+				      (double)srv->cfg.min_send_rate;
+			pthread_mutex_lock(&srv->conns_mutex);
+			x->hc->reading = 1;
+			x->hc->read_limit_ms = ms;
+			pthread_mutex_unlock(&srv->conns_mutex);
+		}
+		return MHD_YES;
+	}
+	if (how == HTTP_REPLY_BODY) {
+		http_reply_clear(&rep);
+		static_error(x, 500, "{\"error\": \"no body reader\"}");
+		return queue_reply(x);
+	}
 	if (how == HTTP_REPLY_LATER) {
 		/* http_defer() suspended us; rep must be untouched. The
 		 * worker may already have finished: then MHD calls us again
@@ -723,6 +817,7 @@ static void on_completed(void *cls, struct MHD_Connection *conn, void **req_cls,
 		pthread_mutex_lock(&srv->conns_mutex);
 		hc->busy = 0;
 		hc->reading = 0;
+		hc->read_limit_ms = 0;
 		hc->sending = 0;
 		hc->line_seen = 0;
 		monotonic(&hc->t_mark);

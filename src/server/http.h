@@ -57,14 +57,49 @@ typedef struct http_request {
 	 * bytes, an IPv4 one in the first 4); all zero when unknown. */
 	unsigned char client[17];
 	const char *if_none_match;    /* header value or NULL */
+	long long content_length;     /* -1: none (absent or chunked) */
 	struct http_pending *pending; /* for http_defer() only */
 } http_request;
+
+/* The value of request header name (case-insensitive), or NULL. Only
+ * while the request's strings live (see http_request). */
+const char *http_request_header(const http_request *req, const char *name);
 
 /* Opaque handle of a deferred request. */
 typedef struct http_pending http_pending;
 
-/* What a handler returns. */
-enum { HTTP_REPLY_NOW = 0, HTTP_REPLY_LATER = 1 };
+/* What a handler returns (HTTP_REPLY_BODY: see http_read_body). */
+enum { HTTP_REPLY_NOW = 0, HTTP_REPLY_LATER = 1, HTTP_REPLY_BODY = 2 };
+
+/*
+ * A request body, streamed. The handler of a request other than GET and
+ * HEAD runs as soon as its header is complete, before any body byte is
+ * read: it answers at once (a refusal; the connection then closes, the
+ * body unread), or calls http_read_body() and returns HTTP_REPLY_BODY.
+ * Then chunk gets the body's bytes in order as they arrive, on a polling
+ * thread (it must not block for long); a non-zero return stops the calls
+ * (the rest of the body is read and dropped). Once the whole body is in,
+ * end is called just as the handler is (it fills rep and returns
+ * HTTP_REPLY_NOW, or HTTP_REPLY_LATER after http_defer()). If the request
+ * ends first (client gone, request timeout), abort is called instead.
+ * Exactly one of end and abort is called, and nothing after it.
+ *
+ * The request timeout covers the body: the whole request must arrive
+ * within connection_timeout + content_length / min_send_rate seconds (just
+ * connection_timeout when min_send_rate is 0), so a body trickled forever
+ * is cut (408) like a trickled header.
+ */
+typedef struct http_body {
+	int (*chunk)(void *cls, const char *data, size_t len);
+	int (*end)(void *cls, const struct http_request *req,
+		   struct http_reply *rep);
+	void (*abort)(void *cls);
+	void *cls;
+} http_body;
+
+/* Takes the body of req (see http_body). Only from a handler, which then
+ * returns HTTP_REPLY_BODY; at most once per request. */
+void http_read_body(const http_request *req, const http_body *body);
 
 /*
  * The application's request handler: fills rep and returns
