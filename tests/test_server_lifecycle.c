@@ -97,31 +97,46 @@ static void test_process_flags(void **state)
 }
 
 /* SIGHUP (a closed terminal, a service manager's reload) must not kill
- * the server (issue 16: it exited 129); until reloading exists it is
- * logged and the server keeps serving, then exits 0 on SIGTERM. */
+ * the server (issue 16: it exited 129): it rescans the volume directory
+ * (issue 14; what a rescan changes is tested in test_server_reload), is
+ * logged, and the server keeps serving, then exits 0 on SIGTERM. */
 static void test_sighup_keeps_serving(void **state)
 {
 	(void)state;
 	srv s = {0};
 	srv_start(&s, NULL);
 	assert_int_equal(kill(s.pid, SIGHUP), 0);
-	/* the log line says it was seen (and not ignored unseen) */
+	/* the log line says it was seen, and the rescan is done */
 	double t0 = now_ms();
 	int seen = 0;
-	while (!seen && now_ms() - t0 < 5000 * slack()) {
+	double done = 0;
+	while ((!seen || done < 1) && now_ms() - t0 < 5000 * slack()) {
 		FILE *f = fopen(s.log, "r");
 		char line[512];
 		while (f && fgets(line, sizeof line, f))
-			seen |= strstr(line, "SIGHUP received") != NULL;
+			seen |=
+			    strstr(line, "SIGHUP received: rescanning") != NULL;
 		if (f)
 			fclose(f);
-		if (!seen)
+		resp v;
+		get(s.port, "/volumes", &v);
+		assert_int_equal(v.status, 200);
+		cJSON *j = json_body(&v);
+		done = json_num(j, "reload.done");
+		cJSON_Delete(j);
+		resp_free(&v);
+		if (!seen || done < 1)
 			sleep_ms(20);
 	}
-	if (!seen)
-		fail_msg("no SIGHUP line in %s", s.log);
+	if (!seen || done < 1)
+		fail_msg("no SIGHUP line or no rescan (done %.0f) in %s", done,
+			 s.log);
 	resp r;
 	get(s.port, "/healthz", &r);
+	assert_int_equal(r.status, 200);
+	resp_free(&r);
+	/* the volumes are still there */
+	get(s.port, "/render?w=32&h=32", &r);
 	assert_int_equal(r.status, 200);
 	resp_free(&r);
 	srv_stop(&s); /* asserts exit 0 */

@@ -208,6 +208,25 @@ static void test_stats_quantiles(void **state)
 	stats_free(s);
 }
 
+/* What catalog_each shows, copied out. */
+typedef struct collected {
+	int n;
+	char name[8][128], file[8][256], error[8][512];
+	int state[8];
+} collected;
+
+static void collect(void *ctx, const catalog_item *it)
+{
+	collected *g = ctx;
+	if (g->n >= 8)
+		return;
+	snprintf(g->name[g->n], sizeof g->name[0], "%s", it->name);
+	snprintf(g->file[g->n], sizeof g->file[0], "%s", it->file);
+	snprintf(g->error[g->n], sizeof g->error[0], "%s", it->error);
+	g->state[g->n] = it->state;
+	g->n++;
+}
+
 static void test_catalog_rules(void **state)
 {
 	(void)state;
@@ -230,22 +249,54 @@ static void test_catalog_rules(void **state)
 	char err[256];
 	assert_int_equal(catalog_load(&c, dir, NULL, NULL, err, sizeof err), 0);
 	/* Sorted: a_4 (loads as 'a'), a_8 (duplicate), b (truncated), x. */
-	assert_int_equal(c->count, 4);
-	assert_int_equal(c->loaded, 1);
-	assert_string_equal(c->entries[0].file, "a_4x4x4_uint8.raw");
-	assert_string_equal(c->entries[0].name, "a");
-	assert_non_null(c->entries[0].vol);
-	assert_null(c->entries[1].vol);
-	assert_non_null(strstr(c->entries[1].error, "taken"));
-	assert_null(c->entries[2].vol);
-	assert_true(strlen(c->entries[2].error) > 0);
-	assert_string_equal(c->entries[3].file, "x.nhdr");
-	assert_null(c->entries[3].vol);
-	assert_ptr_equal(catalog_default(c), &c->entries[0]);
-	assert_ptr_equal(catalog_find(c, "a"), &c->entries[0]);
-	assert_null(catalog_find(c, "b")); /* failed: not found */
-	assert_null(catalog_find(c, "nope"));
-	assert_int_not_equal(c->entries[0].identity, 0);
+	collected got = {0};
+	catalog_counts k;
+	catalog_each(c, collect, &got, &k);
+	assert_int_equal(k.files, 4);
+	assert_int_equal(k.loaded, 1);
+	assert_int_equal(k.failed, 3);
+	assert_int_equal(got.n, 4);
+	assert_string_equal(got.file[0], "a_4x4x4_uint8.raw");
+	assert_string_equal(got.name[0], "a");
+	assert_int_equal(got.state[0], CATALOG_LOADED);
+	assert_int_equal(got.state[1], CATALOG_FAILED);
+	assert_non_null(strstr(got.error[1], "taken"));
+	assert_int_equal(got.state[2], CATALOG_FAILED);
+	assert_true(strlen(got.error[2]) > 0);
+	assert_string_equal(got.file[3], "x.nhdr");
+	assert_int_equal(got.state[3], CATALOG_FAILED);
+	catalog_entry *a = catalog_acquire(c, NULL); /* the default */
+	assert_non_null(a);
+	assert_string_equal(a->file, "a_4x4x4_uint8.raw");
+	catalog_entry *a2 = catalog_acquire(c, "a");
+	assert_ptr_equal(a, a2);
+	catalog_release(a2);
+	assert_null(catalog_acquire(c, "b")); /* failed: not found */
+	assert_null(catalog_acquire(c, "nope"));
+	assert_int_not_equal(a->identity, 0);
+	/* A rescan (no loader thread: on this thread) with a_4 removed and
+	 * b fixed: a_8 now loads as 'a', b loads; the reference taken
+	 * before still holds the old 'a', whole. */
+	char path[400];
+	snprintf(path, sizeof path, "%s/a_4x4x4_uint8.raw", dir);
+	assert_int_equal(unlink(path), 0);
+	write_file(dir, "b_8x8x8_uint8.raw", vox, sizeof vox);
+	assert_int_equal(catalog_rescan(c), 1);
+	catalog_each(c, NULL, NULL, &k);
+	assert_int_equal(k.scans_done, 1);
+	assert_int_equal(k.files, 3);
+	assert_int_equal(k.loaded, 2);
+	catalog_entry *na = catalog_acquire(c, "a");
+	assert_non_null(na);
+	assert_string_equal(na->file, "a_8x8x8_uint8.raw");
+	assert_int_not_equal(na->identity, a->identity);
+	assert_int_equal(a->vol->dims[0], 4); /* the old one, still whole */
+	/* both count against the budget until the old one is let go */
+	size_t both = k.resident;
+	catalog_release(a);
+	catalog_each(c, NULL, NULL, &k);
+	assert_true(k.resident < both);
+	catalog_release(na);
 	catalog_free(c);
 	assert_int_equal(
 	    catalog_load(&c, "/nonexistent/dir", NULL, NULL, err, sizeof err),

@@ -35,7 +35,7 @@
 typedef struct frame_job {
 	jobs_item item; /* first: the queue hands us &item */
 	server *srv;
-	const catalog_entry *entry;
+	catalog_entry *entry; /* a reference: the version it started with */
 	render_query rq;
 	char etag[40];
 	http_pending *pending;
@@ -217,6 +217,9 @@ done:
 	free(rgb);
 	admit_release(f->ticket); /* not answered with a frame */
 	http_finish(f->pending, &rep);
+	/* A volume replaced while this frame rendered is freed here when
+	 * this was its last frame. */
+	catalog_release(f->entry);
 	free(f);
 }
 
@@ -258,16 +261,18 @@ static void refuse(server *s, int why, long long bytes, http_reply *rep)
 	http_reply_header(rep, "Retry-After", "1");
 }
 
-int frames_submit(server *s, const catalog_entry *e, const render_query *rq,
+int frames_submit(server *s, catalog_entry *e, const render_query *rq,
 		  const char *etag, const http_request *req, http_reply *rep)
 {
 	if (atomic_load(&s->draining)) {
+		catalog_release(e);
 		server_reply_error(rep, 503, "server is shutting down");
 		http_reply_header(rep, "Retry-After", "1");
 		return HTTP_REPLY_NOW;
 	}
 	frame_job *f = calloc(1, sizeof *f);
 	if (!f) {
+		catalog_release(e);
 		server_reply_error(rep, 503, "out of memory");
 		http_reply_header(rep, "Retry-After", "1");
 		return HTTP_REPLY_NOW;
@@ -281,6 +286,7 @@ int frames_submit(server *s, const catalog_entry *e, const render_query *rq,
 	int why = admit_take(s->admit, &key, bytes, &f->ticket);
 	if (why != ADMIT_OK) {
 		free(f);
+		catalog_release(e);
 		refuse(s, why, bytes, rep);
 		return HTTP_REPLY_NOW;
 	}
@@ -289,6 +295,7 @@ int frames_submit(server *s, const catalog_entry *e, const render_query *rq,
 	if (jobs_reserve(s->jobs) != 0) {
 		admit_release(f->ticket);
 		free(f);
+		catalog_release(e);
 		server_reply_error(rep, 503,
 				   "render queue full (%d waiting); retry "
 				   "later",

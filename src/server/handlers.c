@@ -37,33 +37,56 @@ static void add_orientation(cJSON *o, const cb_volume *v)
 	cJSON_AddStringToObject(or, "from", v->orientation_from);
 }
 
-static int handle_volumes(server *s, http_reply *rep)
+static const char *state_name(int state)
 {
-	cJSON *root = cJSON_CreateObject();
-	cJSON *arr = cJSON_AddArrayToObject(root, "volumes");
-	const catalog_entry *def = catalog_default(s->cat);
-	cJSON_AddItemToObject(root, "default",
-			      def ? cJSON_CreateString(def->name)
-				  : cJSON_CreateNull());
-	cJSON_AddNumberToObject(root, "resident_bytes",
-				(double)s->cat->resident);
-	cJSON_AddNumberToObject(root, "budget_bytes", (double)s->cat->budget);
-	/* the largest w * h a frame may have (--max-pixels): what a client
-	 * may ask of /render, e.g. the viewer's full-resolution download */
-	cJSON_AddNumberToObject(root, "max_pixels", (double)s->opt.max_pixels);
-	for (int i = 0; i < s->cat->count; i++) {
-		const catalog_entry *e = &s->cat->entries[i];
-		cJSON *o = cJSON_CreateObject();
-		cJSON_AddItemToArray(arr, o);
-		cJSON_AddStringToObject(o, "name", e->name);
-		cJSON_AddStringToObject(o, "file", e->file);
-		if (!e->vol) {
-			cJSON_AddStringToObject(o, "status", "failed");
-			cJSON_AddStringToObject(o, "error", e->error);
-			continue;
-		}
+	return state == CATALOG_LOADING	 ? "loading"
+	       : state == CATALOG_LOADED ? "loaded"
+					 : "failed";
+}
+
+/* What handle_volumes collects from catalog_each. */
+typedef struct volumes_doc {
+	cJSON *arr;
+	const char *def; /* the first served volume's name */
+	char def_name[128];
+} volumes_doc;
+
+/* One file of /volumes (catalog_each callback, under the catalog lock):
+ * its state, its progress while loading, its error, and the details of
+ * the version served now (a file that is reloading, or whose new version
+ * failed, goes on serving the previous one: serving is true). */
+static void volume_json(void *ctx, const catalog_item *it)
+{
+	volumes_doc *d = ctx;
+	cJSON *o = cJSON_CreateObject();
+	cJSON_AddItemToArray(d->arr, o);
+	const catalog_entry *e = it->live;
+	cJSON_AddStringToObject(o, "name", e ? e->name : it->name);
+	cJSON_AddStringToObject(o, "file", it->file);
+	cJSON_AddStringToObject(o, "status", state_name(it->state));
+	cJSON_AddBoolToObject(o, "serving", e != NULL);
+	if (it->state == CATALOG_FAILED)
+		cJSON_AddStringToObject(o, "error", it->error);
+	if (it->state == CATALOG_LOADING) {
+		cJSON *p = cJSON_AddObjectToObject(o, "progress");
+		cJSON_AddNumberToObject(p, "bytes_read",
+					(double)it->bytes_read);
+		cJSON_AddNumberToObject(p, "bytes_total",
+					(double)it->bytes_total);
+		cJSON_AddNumberToObject(p, "fraction",
+					it->bytes_total > 0
+					    ? (double)it->bytes_read /
+						  (double)it->bytes_total
+					    : 0.0);
+	}
+	if (!e)
+		return;
+	if (!d->def) {
+		snprintf(d->def_name, sizeof d->def_name, "%s", e->name);
+		d->def = d->def_name;
+	}
+	{
 		const cb_volume *v = e->vol;
-		cJSON_AddStringToObject(o, "status", "loaded");
 		cJSON_AddItemToObject(o, "dims", int3(v->dims));
 		cJSON_AddItemToObject(o, "spacing",
 				      cJSON_CreateDoubleArray(v->spacing, 3));
@@ -81,6 +104,28 @@ static int handle_volumes(server *s, http_reply *rep)
 		cJSON_AddNumberToObject(o, "load_ms",
 					(double)(long)(e->load_ms * 10) / 10);
 	}
+}
+
+static int handle_volumes(server *s, http_reply *rep)
+{
+	cJSON *root = cJSON_CreateObject();
+	volumes_doc d = {cJSON_AddArrayToObject(root, "volumes"), NULL, ""};
+	catalog_counts k;
+	catalog_each(s->cat, volume_json, &d, &k);
+	cJSON_AddItemToObject(root, "default",
+			      d.def ? cJSON_CreateString(d.def)
+				    : cJSON_CreateNull());
+	cJSON_AddNumberToObject(root, "resident_bytes", (double)k.resident);
+	cJSON_AddNumberToObject(root, "budget_bytes", (double)k.budget);
+	/* the largest w * h a frame may have (--max-pixels): what a client
+	 * may ask of /render, e.g. the viewer's full-resolution download */
+	cJSON_AddNumberToObject(root, "max_pixels", (double)s->opt.max_pixels);
+	/* rescans asked for (SIGHUP, POST /admin/reload) and done: a scan
+	 * numbered n is over once done >= n */
+	cJSON *r = cJSON_AddObjectToObject(root, "reload");
+	cJSON_AddNumberToObject(r, "requested", (double)k.scans_requested);
+	cJSON_AddNumberToObject(r, "done", (double)k.scans_done);
+	cJSON_AddNumberToObject(r, "loading", k.loading);
 	return server_reply_json(rep, 200, root, "no-cache");
 }
 
@@ -118,7 +163,7 @@ static int handle_volume_route(server *s, const char *tail, http_reply *rep)
 				   "is /volumes/NAME/histogram");
 		return HTTP_REPLY_NOW;
 	}
-	char name[sizeof s->cat->entries[0].name];
+	char name[sizeof((catalog_entry *)0)->name];
 	if (slash == tail || http_unescape(tail, (size_t)(slash - tail), 0,
 					   name, sizeof name) < 0) {
 		server_reply_error(rep, 400,
@@ -126,7 +171,7 @@ static int handle_volume_route(server *s, const char *tail, http_reply *rep)
 				   "too long or badly percent-encoded");
 		return HTTP_REPLY_NOW;
 	}
-	const catalog_entry *e = catalog_find(s->cat, name);
+	catalog_entry *e = catalog_acquire(s->cat, name);
 	if (!e) {
 		server_reply_error(rep, 404,
 				   "volume: no volume named '%.128s' (see "
@@ -142,6 +187,7 @@ static int handle_volume_route(server *s, const char *tail, http_reply *rep)
 		cJSON_AddItemToArray(
 		    bins, cJSON_CreateNumber((double)v->histogram[k]));
 	cJSON_AddItemToObject(root, "source", histogram_source(v));
+	catalog_release(e);
 	return server_reply_json(rep, 200, root, "no-cache");
 }
 
@@ -289,8 +335,10 @@ static void gauges(server *s, const http_request *req, stats_gauges *g)
 	g->started = q.started;
 	g->workers = jobs_workers(s->jobs);
 	g->threads = s->opt.threads;
-	g->volumes_loaded = s->cat->loaded;
-	g->volumes_failed = s->cat->count - s->cat->loaded;
+	catalog_counts k;
+	catalog_each(s->cat, NULL, NULL, &k);
+	g->volumes_loaded = k.loaded;
+	g->volumes_failed = k.failed;
 	g->draining = atomic_load(&s->draining);
 	/* Through the request, not s->http: that is assigned only after
 	 * http_start() returns, when the polling threads already run. */
@@ -329,28 +377,32 @@ static int handle_stats(server *s, const http_request *req, http_reply *rep,
 	return HTTP_REPLY_NOW;
 }
 
+/* One failed file of /readyz (catalog_each callback). */
+static void failed_json(void *ctx, const catalog_item *it)
+{
+	if (it->state != CATALOG_FAILED)
+		return;
+	cJSON *f = cJSON_CreateObject();
+	cJSON_AddItemToArray(ctx, f);
+	cJSON_AddStringToObject(f, "name", it->name);
+	cJSON_AddStringToObject(f, "file", it->file);
+	cJSON_AddStringToObject(f, "error", it->error);
+}
+
 static int handle_readyz(server *s, http_reply *rep)
 {
 	int draining = atomic_load(&s->draining);
-	int ready = !draining && s->cat->loaded > 0;
 	cJSON *o = cJSON_CreateObject();
+	/* Which ones failed and why: a half-loaded catalog is ready (it
+	 * serves what it has) but an operator should see what is missing. */
+	cJSON *failed = cJSON_CreateArray();
+	catalog_counts k;
+	catalog_each(s->cat, failed_json, failed, &k);
+	int ready = !draining && k.loaded > 0;
 	cJSON_AddBoolToObject(o, "ready", ready);
-	cJSON_AddNumberToObject(o, "volumes_loaded", s->cat->loaded);
-	cJSON_AddNumberToObject(o, "volumes_failed",
-				s->cat->count - s->cat->loaded);
-	/* Which ones and why: a half-loaded catalog is ready (it serves
-	 * what it has) but an operator should see what is missing. */
-	cJSON *failed = cJSON_AddArrayToObject(o, "failed");
-	for (int i = 0; i < s->cat->count; i++) {
-		const catalog_entry *e = &s->cat->entries[i];
-		if (e->vol)
-			continue;
-		cJSON *f = cJSON_CreateObject();
-		cJSON_AddItemToArray(failed, f);
-		cJSON_AddStringToObject(f, "name", e->name);
-		cJSON_AddStringToObject(f, "file", e->file);
-		cJSON_AddStringToObject(f, "error", e->error);
-	}
+	cJSON_AddNumberToObject(o, "volumes_loaded", k.loaded);
+	cJSON_AddNumberToObject(o, "volumes_failed", k.failed);
+	cJSON_AddItemToObject(o, "failed", failed);
 	if (!ready)
 		cJSON_AddStringToObject(
 		    o, "reason", draining ? "draining" : "no volume loaded");
@@ -381,6 +433,7 @@ static int handle_render(server *s, const http_request *req, http_reply *rep)
 		return HTTP_REPLY_NOW;
 	}
 	int how = HTTP_REPLY_NOW;
+	catalog_entry *e = NULL;
 	int rc = query_split(req->raw_query, q, err, sizeof err);
 	if (!rc)
 		rc = render_query_parse(q, s->opt.max_pixels, rq, err,
@@ -389,9 +442,10 @@ static int handle_render(server *s, const http_request *req, http_reply *rep)
 		server_reply_error(rep, rc, "%s", err);
 		goto out;
 	}
-	const catalog_entry *e = rq->volume[0]
-				     ? catalog_find(s->cat, rq->volume)
-				     : catalog_default(s->cat);
+	/* One reference, from here to the frame's end: a reload may swap
+	 * the volume at any time, and this frame keeps the version it
+	 * started with. */
+	e = catalog_acquire(s->cat, rq->volume);
 	if (!e) {
 		if (rq->volume[0])
 			server_reply_error(rep, 404,
@@ -430,7 +484,9 @@ static int handle_render(server *s, const http_request *req, http_reply *rep)
 		goto out;
 	}
 	how = frames_submit(s, e, rq, etag, req, rep);
+	e = NULL; /* the frame's now */
 out:
+	catalog_release(e);
 	free(q);
 	free(rq);
 	return how;
@@ -445,6 +501,9 @@ int server_handle(void *ctx, const http_request *req, http_reply *rep)
 {
 	server *s = ctx;
 	const char *path = req->raw_path;
+	int how = admin_handle(s, req, rep);
+	if (how >= 0)
+		return how;
 	if (!is_get(req->method)) {
 		server_reply_error(rep, 405, "method %.16s not allowed",
 				   req->method);

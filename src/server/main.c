@@ -4,10 +4,11 @@
  * Signals. SIGINT, SIGTERM and SIGHUP are blocked before any thread
  * starts, so every thread inherits the mask and none is interrupted; the
  * main thread then waits for them with sigwait(). No handler, no global
- * state. SIGINT and SIGTERM shut down. SIGHUP is meant to reload the
- * volume directory (issue 14); until that exists it is logged and
- * ignored, so that a stray hang-up (a closed terminal, a service
- * manager's reload) does not kill a server others are using.
+ * state. SIGINT and SIGTERM shut down. SIGHUP rescans the volume
+ * directory in the background (server_reload: new files load, changed
+ * ones reload, removed ones go) and the server keeps serving, so a
+ * service manager's reload is a reload and a stray hang-up does not kill
+ * a server others are using.
  */
 #include "server/server.h"
 
@@ -84,8 +85,9 @@ int main(int argc, char **argv)
 			continue;
 		if (sig != SIGHUP)
 			break;
-		fprintf(stderr, "cuboidd: SIGHUP received: reloading the "
-				"volumes is not implemented; still serving\n");
+		fprintf(stderr, "cuboidd: SIGHUP received: rescanning the "
+				"volumes; still serving\n");
+		server_reload(s);
 	}
 	fprintf(stderr, "cuboidd: %s received, shutting down\n",
 		sig == SIGINT ? "SIGINT" : "SIGTERM");

@@ -60,6 +60,11 @@ static const char USAGE[] =
     "  --min-send-rate N    bytes/s a reply must be read at: one not\n"
     "                       sent --timeout + size / N seconds after it\n"
     "                       was ready is cut; 0 = none (default 65536)\n"
+    "  --admin-token-file FILE\n"
+    "                       bearer token (one line) for POST /admin/reload\n"
+    "                       and PUT /volumes/NAME; without it they are 404\n"
+    "  --max-upload-bytes N largest PUT /volumes/NAME body; more get 413\n"
+    "                       (default 1073741824)\n"
     "  --quiet              no access log on stderr\n"
     "  --help               this text\n";
 
@@ -84,6 +89,7 @@ void server_options_default(server_options *o)
 	o->deadline_ms = 10000;
 	o->max_volume_bytes = 0;
 	o->min_send_rate = 65536;
+	o->max_upload_bytes = 1LL << 30;
 }
 
 /* Parses a whole decimal number in lo..hi. */
@@ -122,12 +128,15 @@ int server_options_parse(server_options *o, int argc, char **argv, FILE *out,
 			continue;
 		} else if (strcmp(a, "--listen") == 0 ||
 			   strcmp(a, "--volumes") == 0 ||
-			   strcmp(a, "--web") == 0) {
+			   strcmp(a, "--web") == 0 ||
+			   strcmp(a, "--admin-token-file") == 0) {
 			if (!v || !*v) {
 				snprintf(err, errlen, "%s needs a value", a);
 				return 2;
 			}
-			if (a[2] == 'l')
+			if (a[2] == 'a')
+				o->admin_token_file = v;
+			else if (a[2] == 'l')
 				o->listen = v;
 			else if (a[2] == 'v')
 				o->volumes = v;
@@ -181,6 +190,9 @@ int server_options_parse(server_options *o, int argc, char **argv, FILE *out,
 		} else if (strcmp(a, "--min-send-rate") == 0) {
 			rc = num(a, v, 0, (long long)1 << 40, &x, err, errlen);
 			o->min_send_rate = (long)x;
+		} else if (strcmp(a, "--max-upload-bytes") == 0) {
+			rc = num(a, v, 1, (long long)1 << 50, &x, err, errlen);
+			o->max_upload_bytes = x;
 		} else if (strcmp(a, "--max-volume-bytes") == 0) {
 			rc = num(a, v, 0, (long long)1 << 50, &x, err, errlen);
 			o->max_volume_bytes = x;
@@ -271,6 +283,11 @@ server *server_start(const server_options *o, FILE *log, char *err,
 				"not served\n",
 				o->web);
 	}
+	if (o->admin_token_file &&
+	    admin_token_load(o->admin_token_file, s->admin_token,
+			     sizeof s->admin_token, &s->admin_token_len, err,
+			     errlen) != 0)
+		goto fail;
 	cb_load_options lo;
 	cb_load_options_default(&lo);
 	lo.max_bytes = (size_t)o->max_volume_bytes;
@@ -314,6 +331,10 @@ server *server_start(const server_options *o, FILE *log, char *err,
 	s->http = http_start(&hc, err, errlen);
 	if (!s->http)
 		goto fail;
+	/* Rescans and uploads load on their own thread from here on. */
+	if (catalog_start(s->cat) != 0 && log)
+		fprintf(log, "cuboidd: no loader thread; a reload loads on "
+			     "the thread that asks for it\n");
 	return s;
 fail:
 	jobs_free(s->jobs);
@@ -330,6 +351,11 @@ int server_port(const server *s)
 	return http_port(s->http);
 }
 
+void server_reload(server *s)
+{
+	catalog_rescan(s->cat);
+}
+
 void server_shutdown(server *s)
 {
 	if (!s)
@@ -342,6 +368,8 @@ void server_shutdown(server *s)
 	 * then stop the daemon and free what the workers used. */
 	atomic_store(&s->draining, 1);
 	http_quiesce(s->http);
+	/* the loader answers the uploads it holds before the daemon goes */
+	catalog_stop(s->cat);
 	jobs_stop(s->jobs);
 	if (!http_wait_idle(s->http, 5000))
 		fprintf(stderr, "cuboidd: replies still unsent after 5 s; "

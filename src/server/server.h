@@ -34,7 +34,11 @@ typedef struct server_options {
 	int max_frames_per_ip;		     /* waiting or rendering; 0 = 3/4 of
 						(queue + workers), at least 1 */
 	long min_send_rate; /* reply bytes/s; default 65536; 0 = none */
-	int quiet;	    /* no access log */
+	/* the admin routes' bearer token is read from this file at start;
+	 * NULL: no admin routes (they are 404) */
+	const char *admin_token_file;
+	long long max_upload_bytes; /* PUT /volumes/NAME; default 1 GiB */
+	int quiet;		    /* no access log */
 } server_options;
 
 /* Fills the defaults above (threads from the online CPU count). */
@@ -60,6 +64,11 @@ server *server_start(const server_options *o, FILE *log, char *err,
 
 /* The bound port (useful with port 0). */
 int server_port(const server *s);
+
+/* Rescans the volume directory in the background (as POST /admin/reload
+ * does): new files load, changed ones reload, removed ones are dropped.
+ * Returns at once. For SIGHUP. */
+void server_reload(server *s);
 
 /*
  * Graceful stop: stop accepting, answer queued frames with 503, let the

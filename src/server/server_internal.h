@@ -30,6 +30,9 @@ struct server {
 	stats *stats;
 	http_server *http;
 	atomic_int draining;
+	/* --admin-token-file's token (admin.c); length 0: no admin routes */
+	char admin_token[1025];
+	size_t admin_token_len;
 	/* Identity of the running binary (size and mtime of the executable):
 	 * part of every frame's ETag, so frames cached from an older
 	 * renderer are not revalidated by a newer one. */
@@ -51,7 +54,28 @@ void server_request_done(void *ctx, const http_done_info *info);
  * encoder output): what it takes from the frame budget (frames.c). */
 long long frames_bytes(long long width, long long height);
 
-int frames_submit(server *s, const catalog_entry *e, const render_query *rq,
+/* Takes over the reference e (catalog_acquire): dropped when the frame is
+ * done, or at once when it is refused. */
+int frames_submit(server *s, catalog_entry *e, const render_query *rq,
 		  const char *etag, const http_request *req, http_reply *rep);
+
+/*
+ * The admin routes (admin.c): POST /admin/reload and PUT /volumes/NAME,
+ * 404 without a token, 401 (WWW-Authenticate: Bearer) without the right
+ * one. Returns -1 when req is not one of them (rep untouched), else what
+ * a handler returns.
+ */
+int admin_handle(server *s, const http_request *req, http_reply *rep);
+
+/* 1 when given (given_len bytes) is token, in a time that depends only on
+ * token_len. */
+int admin_token_equal(const char *given, size_t given_len, const char *token,
+		      size_t token_len);
+
+/* Reads the token of file into out (cap bytes): one line of 16 to cap - 1
+ * printable characters, trailing whitespace dropped. 0 with *len set, or
+ * -1 with err set. */
+int admin_token_load(const char *file, char *out, size_t cap, size_t *len,
+		     char *err, size_t errlen);
 
 #endif /* CUBOIDD_SERVER_INTERNAL_H */
