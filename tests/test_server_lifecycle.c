@@ -70,6 +70,11 @@ static void test_process_flags(void **state)
 	    {"--max-volume-bytes lots", 2},
 	    {"--max-conns 0", 2},
 	    {"--timeout 0", 2},
+	    {"--max-upload-bytes 0", 2},
+	    {"--admin-token-file", 2},
+	    {"--admin-token-file /nonexistent/token --port 0", 1},
+	    /* an empty token */
+	    {"--admin-token-file /dev/null --port 0", 1},
 	};
 	for (size_t i = 0; i < sizeof cases / sizeof cases[0]; i++) {
 		char cmd[2048];

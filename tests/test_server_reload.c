@@ -556,7 +556,7 @@ static void *client_main(void *arg)
 					 r.status, r.len, len, r.closed_early);
 			c->failed++;
 		}
-		snprintf(c->tags[c->n++], sizeof c->tags[0], "%s", tag);
+		snprintf(c->tags[c->n++], sizeof c->tags[0], "%.23s", tag);
 		resp_free(&r);
 	}
 	return NULL;
@@ -579,7 +579,7 @@ static void test_reload_under_load(void **state)
 	assert_int_equal(get_tagged(s.port, FRAME "a", &r, tag, sizeof tag),
 			 200);
 	resp_free(&r);
-	snprintf(tags[0], sizeof tags[0], "%s", tag);
+	snprintf(tags[0], sizeof tags[0], "%.23s", tag);
 	atomic_int stop;
 	atomic_init(&stop, 0);
 	static client cl[NCLIENTS];
@@ -607,7 +607,7 @@ static void test_reload_under_load(void **state)
 		assert_int_equal(
 		    get_tagged(s.port, FRAME "a", &r, tag, sizeof tag), 200);
 		resp_free(&r);
-		snprintf(tags[k], sizeof tags[k], "%s", tag);
+		snprintf(tags[k], sizeof tags[k], "%.23s", tag);
 		assert_string_not_equal(tags[k], tags[k - 1]);
 	}
 	sleep_ms(30);

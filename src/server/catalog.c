@@ -691,8 +691,9 @@ int catalog_start(catalog *c)
 		 pthread_create(&c->thread, NULL, loader_main, c) == 0;
 	if (ok)
 		c->started = 1;
+	int started = c->started;
 	pthread_mutex_unlock(&c->mu);
-	return ok || c->started ? 0 : -1;
+	return started ? 0 : -1;
 }
 
 catalog_entry *catalog_acquire(catalog *c, const char *name)
