@@ -525,6 +525,74 @@ static void test_upload_trickle_timed_out(void **state)
 	srv_stop(&s);
 }
 
+/* A large new file loads in the background: /volumes shows it loading,
+ * with its size and a byte count that only grows, while the volume there
+ * already is rendered (no HTTP thread waits for the load). */
+static void test_loading_progress(void **state)
+{
+	(void)state;
+	char dir[300];
+	srv s = {0};
+	start_admin(&s, dir, sizeof dir, "v-progress", NULL);
+	enum { NX = 512, NY = 256, NZ = 256 };
+	const size_t big = (size_t)NX * NY * NZ;
+	unsigned char *v = malloc(big);
+	assert_non_null(v);
+	for (size_t i = 0; i < big; i++)
+		v[i] = (unsigned char)(i * 2654435761u >> 24);
+	write_file(dir, ".big", v, big);
+	free(v);
+	char a[600], b[600];
+	snprintf(a, sizeof a, "%s/.big", dir);
+	snprintf(b, sizeof b, "%s/big_512x256x256_uint8.raw", dir);
+	assert_int_equal(rename(a, b), 0);
+	resp r;
+	request(s.port, "POST", "/admin/reload", AUTH "Content-Length: 0\r\n",
+		&r);
+	assert_int_equal(r.status, 202);
+	resp_free(&r);
+	int seen = 0, rendered = 0;
+	double last = -1, t0 = now_ms();
+	for (;;) {
+		cJSON *j = volumes(s.port);
+		const cJSON *e = find_volume(j, "big");
+		const char *st =
+		    e ? cJSON_GetObjectItem(e, "status")->valuestring : "";
+		if (strcmp(st, "loading") == 0) {
+			seen++;
+			assert_int_equal(json_num(e, "progress.bytes_total"),
+					 (double)big);
+			double got = json_num(e, "progress.bytes_read");
+			assert_true(got >= last && got <= (double)big);
+			last = got;
+			if (!rendered) {
+				/* served meanwhile */
+				get(s.port, FRAME "a", &r);
+				assert_int_equal(r.status, 200);
+				resp_free(&r);
+				rendered = 1;
+			}
+		}
+		int done = strcmp(st, "loaded") == 0;
+		double load_ms = done ? json_num(e, "load_ms") : 0;
+		cJSON_Delete(j);
+		if (done) {
+			/* a load too quick to see is no failure */
+			if (!seen && load_ms > 50)
+				fail_msg("a %.0f ms load never shown loading",
+					 load_ms);
+			break;
+		}
+		if (now_ms() - t0 > 30000 * slack())
+			fail_msg("big never loaded (status '%s')", st);
+		sleep_ms(2);
+	}
+	print_message("      a %zu-byte file shown loading %d times, last at "
+		      "%.0f bytes\n",
+		      big, seen, last);
+	srv_stop(&s);
+}
+
 /* ---- under load ---------------------------------------------------------- */
 
 enum { NCLIENTS = 4, NVERSIONS = 8, MAXSEEN = 4096 };
@@ -657,6 +725,7 @@ int main(void)
 	    cmocka_unit_test(test_upload),
 	    cmocka_unit_test(test_budget),
 	    cmocka_unit_test(test_upload_trickle_timed_out),
+	    cmocka_unit_test(test_loading_progress),
 	    cmocka_unit_test(test_reload_under_load),
 	};
 	signal(SIGPIPE, SIG_IGN);
