@@ -4,7 +4,8 @@
 # files, the JSON routes), the limits' code paths (a trickling client
 # dropped with 408 by the request timeout, a frame stopped by the deadline
 # with 504, 414, 431), then SIGTERM while frames are still queued and
-# rendering (checked in /stats first). Passes when valgrind reports no
+# rendering (checked in /stats first), with volumes reloaded (SIGHUP and
+# POST /admin/reload) and uploaded between. Passes when valgrind reports no
 # error and no leaked block, and cuboidd exits 0.
 set -eu
 # valgrind cannot run a binary built with ASan or TSan (their runtimes own
@@ -34,13 +35,16 @@ mkdir "$TMP/vols"
 LC_ALL=C awk 'BEGIN { for (z = 0; z < 48; z++) for (y = 0; y < 48; y++) for (x = 0; x < 48; x++)
 	printf "%c", ((x + y + z) * 2) % 251 + 1 }' >"$TMP/vols/ramp_48x48x48_uint8.raw"
 printf 'short' >"$TMP/vols/broken_9x9x9_uint8.raw"
+TOKEN=valgrind-admin-token-0123456789
+printf '%s\n' "$TOKEN" >"$TMP/token"
 
 : >"$TMP/out" # before the server starts: the wait below reads it at once
 valgrind --quiet --leak-check=full --show-leak-kinds=definite,indirect \
 	--errors-for-leak-kinds=definite,indirect --error-exitcode=99 \
 	--log-file="$TMP/vg" \
 	"$BUILD/cuboidd" --port 0 --volumes "$TMP/vols" --web "$ROOT/web" \
-	--threads 2 --queue 2 --timeout 2 --deadline-ms 3000 >"$TMP/out" 2>"$TMP/log" &
+	--threads 2 --queue 2 --timeout 2 --deadline-ms 3000 \
+	--admin-token-file "$TMP/token" >"$TMP/out" 2>"$TMP/log" &
 PID=$!
 URL=""
 i=0
@@ -100,6 +104,53 @@ first=$(perl -MIO::Socket::INET -e '
 	}
 	print((split /\r\n/, $got)[0] // "");' "$port" 2>/dev/null || true)
 case "$first" in "HTTP/1.1 408"*) ;; *) echo "server-valgrind.sh: trickling client got '$first', want 408" >&2; fail=1 ;; esac
+# Volumes changed while frames render (issue 14): the ramp replaced and
+# rescanned (POST /admin/reload, then SIGHUP), uploads good, broken and
+# unauthorised, the broken file removed; each scan waited for in /volumes.
+scan_done() { # n: waits (at most 60 s) until /volumes says scan n is over
+	j=0
+	while [ $j -lt 600 ]; do
+		d=$(curl -s -m 5 "$URL/volumes" | sed -n 's/.*"reload":{"requested":[0-9]*,"done":\([0-9]*\),"loading":0}.*/\1/p')
+		[ -n "$d" ] && [ "$d" -ge "$1" ] && return 0
+		sleep 0.1
+		j=$((j + 1))
+	done
+	echo "server-valgrind.sh: scan $1 not over" >&2
+	fail=1
+}
+put() { # status file source [auth]
+	got=$(curl -s -o /dev/null -w '%{http_code}' -X PUT ${4:+-H "Authorization: Bearer $4"} \
+		--data-binary @"$3" "$URL/volumes/$2" || true)
+	if [ "$got" != "$1" ]; then echo "server-valgrind.sh: PUT $2: $got, want $1" >&2; fail=1; fi
+}
+tag0=$(curl -s -D - -o /dev/null "$URL/render?w=32&h=32" | sed -n 's/^ETag: *\([^[:space:]]*\).*/\1/Ip')
+frames=""
+for a in 1 2 3; do
+	curl -s -o /dev/null "$URL/render?w=256&h=256&interp=linear&step=0.5&az=$a" &
+	frames="$frames $!"
+done
+cp "$TMP/vols/ramp_48x48x48_uint8.raw" "$TMP/ramp0"
+LC_ALL=C awk 'BEGIN { for (z = 0; z < 48; z++) for (y = 0; y < 48; y++) for (x = 0; x < 48; x++)
+	printf "%c", ((x * 3 + z) * 5) % 251 + 1 }' >"$TMP/vols/.ramp" && mv "$TMP/vols/.ramp" "$TMP/vols/ramp_48x48x48_uint8.raw"
+got=$(curl -s -o /dev/null -w '%{http_code}' -X POST -H "Authorization: Bearer $TOKEN" "$URL/admin/reload" || true)
+[ "$got" = 202 ] || { echo "server-valgrind.sh: POST /admin/reload: $got, want 202" >&2; fail=1; }
+scan_done 1
+cp "$TMP/ramp0" "$TMP/vols/.ramp" && mv "$TMP/vols/.ramp" "$TMP/vols/ramp_48x48x48_uint8.raw"
+kill -HUP "$PID"
+scan_done 2
+put 401 up_48x48x48_uint8.raw "$TMP/ramp0"
+put 401 up_48x48x48_uint8.raw "$TMP/ramp0" wrong-token-000000000000
+put 201 up_48x48x48_uint8.raw "$TMP/ramp0" "$TOKEN"
+put 200 up_48x48x48_uint8.raw "$TMP/ramp0" "$TOKEN"
+put 422 ramp_48x48x48_uint8.raw "$TMP/token" "$TOKEN"
+rm "$TMP/vols/broken_9x9x9_uint8.raw"
+got=$(curl -s -o /dev/null -w '%{http_code}' -X POST -H "Authorization: Bearer $TOKEN" "$URL/admin/reload" || true)
+scan_done 3
+# shellcheck disable=SC2086
+wait $frames # the frames only: the server is a child too
+expect 200 "/render?w=32&h=32&volume=up"
+tag1=$(curl -s -D - -o /dev/null "$URL/render?w=32&h=32" | sed -n 's/^ETag: *\([^[:space:]]*\).*/\1/Ip')
+[ -n "$tag1" ] && [ "$tag0" != "$tag1" ] || { echo "server-valgrind.sh: ETag '$tag0' then '$tag1' across a replace" >&2; fail=1; }
 # Frames still rendering and queued (and some refused) at SIGTERM. Each
 # frame must outlast a /stats round trip under memcheck: 512 x 512 at
 # quarter-voxel steps (256 x 256 at full steps became short enough, once
