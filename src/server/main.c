@@ -9,10 +9,11 @@
  * checks take this replica out, while every request is still served for
  * --drain-ms; then the server shuts down as on SIGINT. SIGINT (Ctrl-C at
  * a terminal) and a second SIGTERM shut down at once: an operator who
- * asks twice means now. SIGHUP is meant to reload the
- * volume directory (issue 14); until that exists it is logged and
- * ignored, so that a stray hang-up (a closed terminal, a service
- * manager's reload) does not kill a server others are using.
+ * asks twice means now. SIGHUP rescans the volume directory in the
+ * background (server_reload: new files load, changed ones reload,
+ * removed ones go) and the server keeps serving, so a service manager's
+ * reload is a reload and a stray hang-up does not kill a server others
+ * are using.
  */
 #include "server/server.h"
 
@@ -129,8 +130,9 @@ int main(int argc, char **argv)
 			continue;
 		if (sig != SIGHUP)
 			break;
-		fprintf(stderr, "cuboidd: SIGHUP received: reloading the "
-				"volumes is not implemented; still serving\n");
+		fprintf(stderr, "cuboidd: SIGHUP received: rescanning the "
+				"volumes; still serving\n");
+		server_reload(s);
 	}
 	if (sig == SIGTERM && o.drain_ms > 0)
 		drain(s, o.drain_ms, &set);

@@ -64,6 +64,11 @@ static const char USAGE[] =
     "                       serving for N ms, then stop; a second\n"
     "                       SIGTERM or SIGINT stops at once (default\n"
     "                       3000: two 1-s health checks and a margin)\n"
+    "  --admin-token-file FILE\n"
+    "                       bearer token (one line) for POST /admin/reload\n"
+    "                       and PUT /volumes/NAME; without it they are 404\n"
+    "  --max-upload-bytes N largest PUT /volumes/NAME body; more get 413\n"
+    "                       (default 1073741824)\n"
     "  --quiet              no access log on stderr\n"
     "  --help               this text\n";
 
@@ -91,6 +96,7 @@ void server_options_default(server_options *o)
 	/* deploy/haproxy*.cfg check /readyz every 1 s and take a server
 	 * out after 2 failures: up to 2 s plus a check's own time. */
 	o->drain_ms = 3000;
+	o->max_upload_bytes = 1LL << 30;
 }
 
 /* Parses a whole decimal number in lo..hi. */
@@ -129,12 +135,15 @@ int server_options_parse(server_options *o, int argc, char **argv, FILE *out,
 			continue;
 		} else if (strcmp(a, "--listen") == 0 ||
 			   strcmp(a, "--volumes") == 0 ||
-			   strcmp(a, "--web") == 0) {
+			   strcmp(a, "--web") == 0 ||
+			   strcmp(a, "--admin-token-file") == 0) {
 			if (!v || !*v) {
 				snprintf(err, errlen, "%s needs a value", a);
 				return 2;
 			}
-			if (a[2] == 'l')
+			if (a[2] == 'a')
+				o->admin_token_file = v;
+			else if (a[2] == 'l')
 				o->listen = v;
 			else if (a[2] == 'v')
 				o->volumes = v;
@@ -191,6 +200,9 @@ int server_options_parse(server_options *o, int argc, char **argv, FILE *out,
 		} else if (strcmp(a, "--drain-ms") == 0) {
 			rc = num(a, v, 0, 600000, &x, err, errlen);
 			o->drain_ms = (int)x;
+		} else if (strcmp(a, "--max-upload-bytes") == 0) {
+			rc = num(a, v, 1, (long long)1 << 50, &x, err, errlen);
+			o->max_upload_bytes = x;
 		} else if (strcmp(a, "--max-volume-bytes") == 0) {
 			rc = num(a, v, 0, (long long)1 << 50, &x, err, errlen);
 			o->max_volume_bytes = x;
@@ -286,11 +298,18 @@ server *server_start(const server_options *o, FILE *log, char *err,
 	 * so threads - 1 pool threads make `threads` per frame. Made
 	 * before the volumes, whose load passes run on it too. */
 	s->pool = cb_pool_create(s->opt.threads - 1);
-	cb_parallel_for load_pf = {cb_pool_parallel_for, s->pool};
+	s->load_pf = (cb_parallel_for){cb_pool_parallel_for, s->pool};
+	if (o->admin_token_file &&
+	    admin_token_load(o->admin_token_file, s->admin_token,
+			     sizeof s->admin_token, &s->admin_token_len, err,
+			     errlen) != 0)
+		goto fail;
 	cb_load_options lo;
 	cb_load_options_default(&lo);
 	lo.max_bytes = (size_t)o->max_volume_bytes;
-	lo.parallel = s->pool ? &load_pf : NULL;
+	/* in the server, not on this stack: reloads load on the catalog's
+	 * thread long after server_start returned */
+	lo.parallel = s->pool ? &s->load_pf : NULL;
 	if (catalog_load(&s->cat, o->volumes, &lo, log, err, errlen) != 0)
 		goto fail;
 	/* the traversals' names for /stats, from the library's one list
@@ -328,13 +347,17 @@ server *server_start(const server_options *o, FILE *log, char *err,
 	s->http = http_start(&hc, err, errlen);
 	if (!s->http)
 		goto fail;
+	/* Rescans and uploads load on their own thread from here on. */
+	if (catalog_start(s->cat) != 0 && log)
+		fprintf(log, "cuboidd: no loader thread; a reload loads on "
+			     "the thread that asks for it\n");
 	return s;
 fail:
 	jobs_free(s->jobs);
 	admit_free(s->admit);
+	catalog_free(s->cat); /* its loader thread may use the pool */
 	cb_pool_destroy(s->pool);
 	stats_free(s->stats);
-	catalog_free(s->cat);
 	free(s);
 	return NULL;
 }
@@ -350,6 +373,11 @@ void server_drain(server *s)
 		atomic_store(&s->draining, 1);
 }
 
+void server_reload(server *s)
+{
+	catalog_rescan(s->cat);
+}
+
 void server_shutdown(server *s)
 {
 	if (!s)
@@ -363,6 +391,8 @@ void server_shutdown(server *s)
 	atomic_store(&s->draining, 1);
 	atomic_store(&s->stopping, 1);
 	http_quiesce(s->http);
+	/* the loader answers the uploads it holds before the daemon goes */
+	catalog_stop(s->cat);
 	jobs_stop(s->jobs);
 	if (!http_wait_idle(s->http, 5000))
 		fprintf(stderr, "cuboidd: replies still unsent after 5 s; "
