@@ -16,24 +16,32 @@ CFLAGS_BASE = -std=c11 -g $(OPT) -Wall -Wextra -Werror -Wshadow -Wvla \
 # must perform exactly the same float operations on a ray, so the compiler
 # may not contract a*b+c differently in different loops.
 CFLAGS  += $(CFLAGS_BASE)
+# The one C++ file, src/load_dicom.cpp (GDCM is C++): the same warnings,
+# GDCM's headers as system headers (their own warnings are not ours).
+CXX     ?= g++
+GDCM_INC = /usr/include/gdcm-3.0
+CXXFLAGS += -std=c++17 -g $(OPT) -Wall -Wextra -Werror -Wshadow \
+	-ffp-contract=off -fno-strict-aliasing -D_GNU_SOURCE -Iinclude -Isrc \
+	-isystem $(GDCM_INC) $(SAN)
 LDFLAGS += $(SAN)
 PKGS     = libpng zlib
 PKG_CFLAGS := $(shell pkg-config --cflags $(PKGS) libturbojpeg libcjson 2>/dev/null)
 CFLAGS  += $(PKG_CFLAGS) -I/usr/include/nifti
-LIB_LIBS = -lpng -lz -lturbojpeg -lniftiio -lznz -lteem -lcjson -lpthread -lm
+LIB_LIBS = -lpng -lz -lturbojpeg -lniftiio -lznz -lteem -lcjson \
+	-lgdcmMSFF -lgdcmDSED -lgdcmDICT -lgdcmCommon -lstdc++ -lpthread -lm
 SRV_LIBS = -lmicrohttpd
 TEST_LIBS = -lcmocka
 
-LIB_SRC    := $(wildcard src/*.c)
+LIB_SRC    := $(wildcard src/*.c) $(wildcard src/*.cpp)
 SERVER_SRC := $(filter-out src/server/main.c,$(wildcard src/server/*.c))
-LIB_OBJ    := $(LIB_SRC:%.c=$(BUILD)/obj/%.o)
+LIB_OBJ    := $(patsubst %.cpp,$(BUILD)/obj/%.o,$(LIB_SRC:%.c=$(BUILD)/obj/%.o))
 SERVER_OBJ := $(SERVER_SRC:%.c=$(BUILD)/obj/%.o)
 TEST_SRC   := $(wildcard tests/test_*.c)
 TEST_BIN   := $(TEST_SRC:tests/%.c=$(BUILD)/tests/%)
 # Code several tests share (every tests/*.c that is not a test_*.c: the
 # cuboidd harness), archived so that each test links only what it calls.
-TEST_LIB_SRC := $(filter-out $(TEST_SRC),$(wildcard tests/*.c))
-TEST_LIB_OBJ := $(TEST_LIB_SRC:%.c=$(BUILD)/obj/%.o)
+TEST_LIB_SRC := $(filter-out $(TEST_SRC),$(wildcard tests/*.c)) $(wildcard tests/*.cpp)
+TEST_LIB_OBJ := $(patsubst %.cpp,$(BUILD)/obj/%.o,$(TEST_LIB_SRC:%.c=$(BUILD)/obj/%.o))
 TOOLS      := $(BUILD)/cuboid-render $(BUILD)/cuboid-bench $(BUILD)/cuboid-phantom
 SERVER_BIN := $(if $(wildcard src/server/main.c),$(BUILD)/cuboidd)
 BENCH_BIN  := $(BUILD)/schedule
@@ -46,6 +54,10 @@ tests: $(TEST_BIN)
 $(BUILD)/obj/%.o: %.c
 	@mkdir -p $(dir $@)
 	$(CC) $(CFLAGS) -MMD -MP -c $< -o $@
+
+$(BUILD)/obj/%.o: %.cpp
+	@mkdir -p $(dir $@)
+	$(CXX) $(CXXFLAGS) -MMD -MP -c $< -o $@
 
 $(BUILD)/libcuboid.a: $(LIB_OBJ)
 	@rm -f $@
@@ -96,7 +108,7 @@ run: deps
 	@scripts/run-server.sh $(BUILD)
 
 format:
-	clang-format -i include/*.h src/*.c src/*.h src/bin/*.c src/server/*.c src/server/*.h tests/*.c tests/*.h bench/schedule.c 2>/dev/null || true
+	clang-format -i include/*.h src/*.c src/*.cpp src/*.h src/bin/*.c src/server/*.c src/server/*.h tests/*.c tests/*.cpp tests/*.h bench/schedule.c 2>/dev/null || true
 
 # cppcheck, then the naming rule on the built library (docs/DESIGN.md,
 # "Layering"): every global cb_ symbol declared in include/, cb__ in src/;

@@ -10,7 +10,8 @@
 #     include/: an internal name in the public headers leaks the layer
 #     below, and one in no header should be static.
 # Declarations are searched with comments removed, so a name only
-# mentioned in a comment does not count.
+# mentioned in a comment does not count. Weak C++ symbols of header code
+# are not the library's own (see below).
 #
 #   scripts/check-symbols.sh [LIB]     (default build/libcuboid.a)
 #
@@ -49,7 +50,14 @@ declares() {
 	printf '%s\n' "$1" | grep -Eq "(^|[^A-Za-z0-9_])$2[[:space:]]*[][(;=]"
 }
 
-syms=$(nm -g --defined-only "$LIB" | awk 'NF == 3 && $2 ~ /^[A-Z]$/ {print $3}' | sort -u)
+# Weak C++ symbols (nm W or V) that are mangled (_Z...) or unwinding
+# references (DW.ref.*) are left out: the compiler emits them for the
+# standard library's and GDCM's header code (template instantiations,
+# inline functions) that src/load_dicom.cpp uses, and the linker merges
+# them with every other copy. What that file defines itself is C (cb_) or
+# in an anonymous namespace, and any strong symbol is still checked.
+syms=$(nm -g --defined-only "$LIB" | awk 'NF == 3 && $2 ~ /^[A-Z]$/ &&
+	!($2 ~ /^[WV]$/ && $3 ~ /^(_Z|DW\.ref\.)/) {print $3}' | sort -u)
 [ -n "$syms" ] || { echo "check-symbols.sh: $LIB defines no global symbol" >&2; exit 1; }
 bad=0
 n=0

@@ -4,7 +4,8 @@
 # only reports what is missing.
 set -e
 PKGS="build-essential pkg-config libmicrohttpd-dev libpng-dev zlib1g-dev libcjson-dev
-libcmocka-dev libturbojpeg0-dev libniftiio-dev libnifti2-dev libteem-dev wrk valgrind curl"
+libcmocka-dev libturbojpeg0-dev libniftiio-dev libnifti2-dev libteem-dev libgdcm-dev
+libgdcm-tools wrk valgrind curl"
 missing=""
 for p in $PKGS; do
 	dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed" || missing="$missing $p"
