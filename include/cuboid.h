@@ -155,8 +155,8 @@ typedef struct cb_volume {
 	char axes[4];		  /* the storage axes' directions, one of RLAPSI
 				     each: "LPS" for an axis-aligned volume */
 	char file_axes[4];	  /* the same for the file's own axis order */
-	char orientation_from[8]; /* "sform", "qform", "space" (NRRD) or
-				     "none" (LPS assumed) */
+	char orientation_from[8]; /* "sform", "qform", "space" (NRRD),
+				     "dicom" or "none" (LPS assumed) */
 
 	/* Private: the allocation behind origin. */
 	void *storage_;
@@ -231,12 +231,57 @@ void cb_load_options_default(cb_load_options *o);
 /*
  * Loads a volume from `spec`: a raw file named name_XxYxZ_type.raw (with
  * an optional name.json sidecar giving "spacing"), a NIfTI-1 .nii or
- * .nii.gz, an NRRD .nrrd or .nhdr, or a phantom "phantom:shells:N" or
+ * .nii.gz, an NRRD .nrrd or .nhdr, a directory of one DICOM series
+ * (cb_dicom_load), or a phantom "phantom:shells:N" or
  * "phantom:ml:N". opt may be NULL. On error *out is NULL, nothing leaks,
  * and err names the file and the problem.
  */
 int cb_volume_load(const char *spec, const cb_load_options *opt,
 		   cb_volume **out, cb_error *err);
+
+/* ---- DICOM ----------------------------------------------------------- */
+
+/* One series of a DICOM directory (cb_dicom_list). */
+typedef struct cb_dicom_series {
+	char uid[65];	      /* Series Instance UID */
+	char description[65]; /* Series Description ("" when missing) */
+	int number;	      /* Series Number, -1 when missing */
+	int files;	      /* image files (slices) */
+	char name[128];	      /* volume name (see cb_dicom_list) */
+} cb_dicom_series;
+
+/* Most files one DICOM directory may hold (its subdirectories, to a depth
+ * of 8, included): a bound on the scan, not on real series. */
+#define CB_DICOM_MAX_FILES 100000
+
+/*
+ * Lists the DICOM image series under directory dir (read with GDCM;
+ * subdirectories and a DICOMDIR's tree included, other files skipped),
+ * ordered by Series Number, then UID. Each series' name: the directory's
+ * base name when it holds one series; else its Series Description, or
+ * "series-N" (Series Number) when that is missing, made a volume name
+ * (letters, digits, '.', '-', '_'; other characters as '_'), a name
+ * already taken getting "-2", "-3", .... Writes at most max series to
+ * out and their total to *count. CB_E_IO when dir cannot be read,
+ * CB_E_INVALID when it holds no DICOM image (not a volume, like a file
+ * of unknown extension), CB_E_TOO_LARGE past CB_DICOM_MAX_FILES files.
+ */
+int cb_dicom_list(const char *dir, cb_dicom_series *out, int max, int *count,
+		  cb_error *err);
+
+/*
+ * Loads the series uid of directory dir (NULL: the only series, refused
+ * when dir holds several) as a volume named name (NULL: the series' name
+ * from cb_dicom_list). Slices are sorted by position along the slice
+ * normal (docs/SERVER.md, "DICOM"); uneven gaps, mixed sizes,
+ * orientations or pixel formats, truncated pixel data and sizes past the
+ * budget are refused, each with a message that names the file. The
+ * source values are Rescale Slope/Intercept applied (Hounsfield units
+ * for a CT); the window, unless opt sets one, is Window Center/Width
+ * when present. cb_volume_load(dir) is cb_dicom_load(dir, NULL, NULL).
+ */
+int cb_dicom_load(const char *dir, const char *uid, const char *name,
+		  const cb_load_options *opt, cb_volume **out, cb_error *err);
 
 /* Generates a phantom ("shells" or "ml") of n^3 voxels. */
 int cb_phantom_create(const char *kind, int n, const cb_load_options *opt,

@@ -1,16 +1,18 @@
 /*
  * load.c - cb_volume_load, the dispatcher: it resolves the options and
- * picks the loader by spec ("phantom:KIND:N") and extension. The loaders
- * (load_raw.c, load_nifti.c, load_nrrd.c, phantom.c) sit below it, and
- * below them what they share: load_convert.c (window, 8-bit mapping) and
- * load_util.c (types, file and gzip reading, errors). None of them calls
- * back up into this file (docs/DESIGN.md, "Layering").
+ * picks the loader by spec ("phantom:KIND:N"), extension, or a directory
+ * (DICOM). The loaders
+ * (load_raw.c, load_nifti.c, load_nrrd.c, load_dicom.cpp, phantom.c) sit
+ * below it, and below them what they share: load_convert.c (window, 8-bit
+ * mapping) and load_util.c (types, file and gzip reading, errors). None of them
+ * calls back up into this file (docs/DESIGN.md, "Layering").
  */
 #include "load_internal.h"
 
 #include <stdio.h>
 #include <string.h>
 #include <strings.h>
+#include <sys/stat.h>
 
 static int ends_with_ci(const char *s, const char *suffix)
 {
@@ -74,6 +76,9 @@ int cb_volume_load(const char *spec, const cb_load_options *opt,
 
 	if (strncmp(spec, "phantom:", 8) == 0)
 		return load_phantom(spec, &o, out, err);
+	struct stat st;
+	if (stat(spec, &st) == 0 && S_ISDIR(st.st_mode))
+		return cb_dicom_load(spec, NULL, NULL, &o, out, err);
 	if (ends_with_ci(spec, ".raw"))
 		return cb__load_raw(spec, &o, out, err);
 	if (ends_with_ci(spec, ".nii") || ends_with_ci(spec, ".nii.gz"))
@@ -83,6 +88,7 @@ int cb_volume_load(const char *spec, const cb_load_options *opt,
 	return cb_error_set(
 	    err, CB_E_INVALID,
 	    "%s: unknown volume format (want name_XxYxZ_type.raw, "
-	    ".nii, .nii.gz, .nrrd, .nhdr or phantom:KIND:N)",
+	    ".nii, .nii.gz, .nrrd, .nhdr, a DICOM directory or "
+	    "phantom:KIND:N)",
 	    spec);
 }

@@ -456,6 +456,15 @@ int cb__load_source(const cb__source *src, const cb_load_options *opt,
 		return cb_error_set(err, CB_E_INVALID,
 				    "%s: window %g..%g is not finite",
 				    src->path, opt->window_lo, opt->window_hi);
+	/* The file's own window (DICOM) when the caller gives none. */
+	cb_load_options with_window;
+	if (!opt->window_set && src->window_set) {
+		with_window = *opt;
+		with_window.window_set = 1;
+		with_window.window_lo = src->window_lo;
+		with_window.window_hi = src->window_hi;
+		opt = &with_window;
+	}
 	/* The file's order as it is, unless its orientation says more. */
 	cb__orient o = {.perm = {0, 1, 2}};
 	memcpy(o.dims, src->dims, sizeof o.dims);
@@ -465,6 +474,8 @@ int cb__load_source(const cb__source *src, const cb_load_options *opt,
 	    (rc = cb__orient_plan(src->affine, src->dims, src->path,
 				  strcmp(src->orientation_from, "space") == 0
 				      ? "space directions"
+				  : strcmp(src->orientation_from, "dicom") == 0
+				      ? "Image Orientation/Position (Patient)"
 				      : src->orientation_from,
 				  &o, err)))
 		return rc;

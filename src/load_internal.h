@@ -23,6 +23,10 @@
 
 #include <stdio.h>
 
+#ifdef __cplusplus
+extern "C" { /* load_dicom.cpp is C++ */
+#endif
+
 /* Sample types a loader can deliver: cb_type plus the wider types that
  * NIfTI and NRRD files commonly hold. The wider ones are windowed like
  * float32 and recorded as CB_TYPE_FLOAT32 (cb_type has no value for them). */
@@ -65,6 +69,11 @@ typedef struct cb__source {
 	 * its columns. */
 	const char *orientation_from;
 	double affine[4][4];
+	/* The file's own default window (DICOM Window Center/Width), in
+	 * physical values: used when the caller gives none (opt's
+	 * window_set 0) instead of the percentiles. */
+	int window_set;
+	double window_lo, window_hi;
 } cb__source;
 
 /* A source already decoded into memory (x fastest, native order):
@@ -161,5 +170,9 @@ int cb__load_nifti(const char *path, const cb_load_options *opt,
 		   cb_volume **out, cb_error *err);
 int cb__load_nrrd(const char *path, const cb_load_options *opt, cb_volume **out,
 		  cb_error *err);
+
+#ifdef __cplusplus
+}
+#endif
 
 #endif /* CUBOID_LOAD_INTERNAL_H */

@@ -1,0 +1,842 @@
+/*
+ * load_dicom.cpp - a directory of DICOM files as volumes, through GDCM
+ * (Debian libgdcm-dev): cb_dicom_list and cb_dicom_load. The one C++ file
+ * of the library, beside load_nifti.c and load_nrrd.c: its interface is
+ * C (cuboid.h), no C++ exception leaves it, and everything of its own
+ * that is not cb_ is in an anonymous namespace (scripts/check-symbols.sh).
+ *
+ * Order of work, so that a lying header costs nothing:
+ *   1. walk the directory (subdirectories to a depth of 8, no symlinked
+ *      directories, dotfiles skipped, at most CB_DICOM_MAX_FILES files);
+ *   2. gdcm::Scanner reads the headers only (the tags below); files that
+ *      are not DICOM, or have no Series Instance UID or Rows (a DICOMDIR,
+ *      a report), are skipped; the rest group into series;
+ *   3. for the series to load: one size, pixel format and orientation for
+ *      every slice, a position for each, the product of the dimensions
+ *      within CB_MAX_DIM and the budget, and for uncompressed transfer
+ *      syntaxes a file large enough for its pixel data, before anything
+ *      is allocated for voxels;
+ *   4. slices sorted by position along the normal of Image Orientation
+ *      (Patient) (the cross product of its row and column directions),
+ *      the gaps even (1 % of the spacing), the stack straight (no gantry
+ *      tilt);
+ *   5. gdcm::ImageReader decodes each slice (raw, JPEG lossless, JPEG-LS,
+ *      JPEG 2000, RLE: what GDCM decodes) straight into one buffer from
+ *      the caller's allocator; then the shared conversion (load_convert.c).
+ * GDCM's own working memory (the file being decoded) comes from new.
+ *
+ * World: DICOM's patient frame is LPS; the affine is RAS+, so its x and y
+ * rows are negated (as for an NRRD in left-posterior-superior space).
+ * Voxel (i, j, k) lies at IPP_k + i dc r + j dr c, r and c the row and
+ * column directions of IOP, dc and dr the column and row spacings of
+ * Pixel Spacing (row spacing first), and IPP_k = IPP_0 + k s n.
+ */
+#include "load_internal.h"
+
+#include <gdcmImage.h>
+#include <gdcmImageReader.h>
+#include <gdcmPixelFormat.h>
+#include <gdcmReader.h>
+#include <gdcmScanner.h>
+#include <gdcmTag.h>
+#include <gdcmTransferSyntax.h>
+
+#include <algorithm>
+#include <cerrno>
+#include <climits>
+#include <cmath>
+#include <cstdio>
+#include <cstdlib>
+#include <cstring>
+#include <dirent.h>
+#include <exception>
+#include <map>
+#include <new>
+#include <set>
+#include <string>
+#include <sys/stat.h>
+#include <vector>
+
+namespace
+{
+
+const gdcm::Tag SERIES_DESC(0x0008, 0x103e), SERIES_UID(0x0020, 0x000e),
+    SERIES_NUM(0x0020, 0x0011), IPP(0x0020, 0x0032), IOP(0x0020, 0x0037),
+    SPP(0x0028, 0x0002), FRAMES(0x0028, 0x0008), ROWS(0x0028, 0x0010),
+    COLS(0x0028, 0x0011), PIX_SP(0x0028, 0x0030), BITS_ALLOC(0x0028, 0x0100),
+    BITS_STORED(0x0028, 0x0101), PIX_REP(0x0028, 0x0103), WIN_C(0x0028, 0x1050),
+    WIN_W(0x0028, 0x1051), INTER(0x0028, 0x1052), SLOPE(0x0028, 0x1053),
+    THICK(0x0018, 0x0050);
+
+const int MAX_DEPTH = 8;
+
+/* Slice gaps may differ from their mean by this fraction of it. */
+const double GAP_TOL = 0.01;
+
+/* Direction cosines of two slices count as the same within this. */
+const double IOP_TOL = 1e-4;
+
+typedef std::vector<std::string> names;
+
+/* The files under dir into out (sorted); CB_E_IO / CB_E_TOO_LARGE. */
+int walk(const std::string &dir, int depth, names &out, const char *top,
+	 cb_error *err)
+{
+	DIR *d = opendir(dir.c_str());
+	if (!d)
+		return cb_error_set(err, CB_E_IO,
+				    "%s: cannot open directory "
+				    "%s: %s",
+				    top, dir.c_str(), strerror(errno));
+	names sub;
+	int rc = CB_OK;
+	while (struct dirent *de = readdir(d)) {
+		if (de->d_name[0] == '.')
+			continue;
+		std::string p = dir + "/" + de->d_name;
+		struct stat st;
+		if (lstat(p.c_str(), &st) != 0)
+			continue;
+		if (S_ISDIR(st.st_mode)) {
+			if (depth < MAX_DEPTH)
+				sub.push_back(p);
+			continue;
+		}
+		if (S_ISLNK(st.st_mode) &&
+		    (stat(p.c_str(), &st) != 0 || !S_ISREG(st.st_mode)))
+			continue; /* links to files only, never to dirs */
+		if (!S_ISREG(st.st_mode))
+			continue;
+		if (out.size() >= CB_DICOM_MAX_FILES) {
+			rc = cb_error_set(err, CB_E_TOO_LARGE,
+					  "%s: more than %d files", top,
+					  CB_DICOM_MAX_FILES);
+			break;
+		}
+		out.push_back(p);
+	}
+	closedir(d);
+	std::sort(sub.begin(), sub.end());
+	for (size_t i = 0; !rc && i < sub.size(); i++)
+		rc = walk(sub[i], depth + 1, out, top, err);
+	return rc;
+}
+
+/* A scanned value without DICOM's padding ("" when missing). */
+std::string value(const gdcm::Scanner &s, const std::string &f,
+		  const gdcm::Tag &t)
+{
+	const char *v = s.GetValue(f.c_str(), t);
+	std::string r = v ? v : "";
+	while (!r.empty() && (r.back() == ' ' || r.back() == '\0'))
+		r.pop_back();
+	size_t b = r.find_first_not_of(' ');
+	return b == std::string::npos ? "" : r.substr(b);
+}
+
+/* Up to n backslash-separated decimals of v into d; how many were read
+ * (stopping at the first that is not a finite number). */
+int decimals(const std::string &v, double *d, int n)
+{
+	const char *p = v.c_str();
+	int k = 0;
+	while (k < n && *p) {
+		char *end;
+		errno = 0;
+		double x = strtod(p, &end);
+		if (end == p || errno || !std::isfinite(x))
+			break;
+		d[k++] = x;
+		while (*end == ' ')
+			end++;
+		if (*end != '\\')
+			break;
+		p = end + 1;
+	}
+	return k;
+}
+
+/* An integer value, or def when missing or not a number. */
+long integer(const std::string &v, long def)
+{
+	double d;
+	if (decimals(v, &d, 1) != 1 || d != std::floor(d) || d < LONG_MIN ||
+	    d > LONG_MAX)
+		return def;
+	return (long)d;
+}
+
+const char *base(const std::string &p)
+{
+	size_t s = p.rfind('/');
+	return p.c_str() + (s == std::string::npos ? 0 : s + 1);
+}
+
+/* A volume name from free text: letters, digits, '.', '-', '_'; every
+ * other run of characters one '_', none at the ends. */
+std::string sanitise(const std::string &s)
+{
+	std::string r;
+	for (unsigned char ch : s) {
+		if (std::isalnum(ch) || ch == '.' || ch == '-' || ch == '_')
+			r += (char)ch;
+		else if (!r.empty() && r.back() != '_')
+			r += '_';
+	}
+	while (!r.empty() && r.back() == '_')
+		r.pop_back();
+	if (r.size() > 100)
+		r.resize(100);
+	return r;
+}
+
+struct series {
+	std::string uid, description;
+	long number;
+	names files;
+	std::string name;
+};
+
+/* Everything step 2 knows of a directory. */
+struct scan {
+	gdcm::Scanner scanner;
+	std::vector<series> list;
+};
+
+int scan_dir(const char *dir, scan &sc, cb_error *err)
+{
+	struct stat st;
+	if (stat(dir, &st) != 0)
+		return cb_error_set(err, CB_E_IO, "%s: %s", dir,
+				    strerror(errno));
+	if (!S_ISDIR(st.st_mode))
+		return cb_error_set(err, CB_E_IO, "%s: not a directory", dir);
+	names files;
+	int rc = walk(dir, 0, files, dir, err);
+	if (rc)
+		return rc;
+	const gdcm::Tag tags[] = {
+	    SERIES_DESC, SERIES_UID,  SERIES_NUM, IPP,	 IOP,
+	    SPP,	 FRAMES,      ROWS,	  COLS,	 PIX_SP,
+	    BITS_ALLOC,	 BITS_STORED, PIX_REP,	  WIN_C, WIN_W,
+	    INTER,	 SLOPE,	      THICK};
+	for (const gdcm::Tag &t : tags)
+		sc.scanner.AddTag(t);
+	if (!files.empty() && !sc.scanner.Scan(files))
+		return cb_error_set(err, CB_E_IO,
+				    "%s: cannot scan the DICOM files", dir);
+	std::map<std::string, size_t> by_uid;
+	for (const std::string &f : files) {
+		if (!sc.scanner.IsKey(f.c_str()))
+			continue;
+		std::string uid = value(sc.scanner, f, SERIES_UID);
+		if (uid.empty() || value(sc.scanner, f, ROWS).empty())
+			continue; /* a DICOMDIR, a report: no image */
+		auto it = by_uid.find(uid);
+		if (it == by_uid.end()) {
+			series s;
+			s.uid = uid;
+			s.description = value(sc.scanner, f, SERIES_DESC);
+			s.number =
+			    integer(value(sc.scanner, f, SERIES_NUM), -1);
+			it = by_uid.emplace(uid, sc.list.size()).first;
+			sc.list.push_back(s);
+		}
+		sc.list[it->second].files.push_back(f);
+	}
+	if (sc.list.empty()) /* not a volume, as an unknown extension */
+		return cb_error_set(err, CB_E_INVALID,
+				    "%s: no DICOM image among its %zu files",
+				    dir, files.size());
+	std::sort(sc.list.begin(), sc.list.end(),
+		  [](const series &a, const series &b) {
+			  return a.number != b.number ? a.number < b.number
+						      : a.uid < b.uid;
+		  });
+	/* Names (see cb_dicom_list in cuboid.h). */
+	std::vector<std::string> taken;
+	for (series &s : sc.list) {
+		std::string n;
+		if (sc.list.size() == 1) {
+			char b[128];
+			cb_volume_display_name(dir, b, sizeof b);
+			n = sanitise(b);
+		} else {
+			n = sanitise(s.description);
+		}
+		if (n.empty())
+			n = s.number >= 0 ? "series-" + std::to_string(s.number)
+					  : "series";
+		std::string u = n;
+		for (int k = 2;
+		     std::find(taken.begin(), taken.end(), u) != taken.end();
+		     k++)
+			u = n + "-" + std::to_string(k);
+		taken.push_back(u);
+		s.name = u;
+	}
+	return CB_OK;
+}
+
+void fill(const series &s, cb_dicom_series *o)
+{
+	memset(o, 0, sizeof *o);
+	snprintf(o->uid, sizeof o->uid, "%s", s.uid.c_str());
+	snprintf(o->description, sizeof o->description, "%s",
+		 s.description.c_str());
+	o->number =
+	    s.number >= INT_MIN && s.number <= INT_MAX ? (int)s.number : -1;
+	o->files = (int)s.files.size();
+	snprintf(o->name, sizeof o->name, "%s", s.name.c_str());
+}
+
+/* One slice's header (step 3). */
+struct slice {
+	std::string file;
+	double ipp[3];
+	double pos; /* along the normal */
+	double slope, inter;
+};
+
+/* What every slice of the series must share. */
+struct geometry {
+	long rows, cols, bits, stored, pixrep;
+	double iop[6], pix[2];
+};
+
+/* Bytes of file f up to the end of its pixel data when that is stored
+ * uncompressed (where its value starts, plus bytes), or 0 when it is not
+ * (compressed, deflated; GDCM decides when it decodes it). GDCM itself reads a
+ * file cut short in its pixel data without a word, the missing bytes as zeros.
+ */
+unsigned long long pixel_data_end(const std::string &f, size_t bytes)
+{
+	gdcm::Reader r;
+	r.SetFileName(f.c_str());
+	/* Pixel Data skipped: the stream stops at the start of its value. */
+	const gdcm::Tag pd(0x7fe0, 0x0010);
+	std::set<gdcm::Tag> skip;
+	skip.insert(pd);
+	if (!r.ReadUpToTag(pd, skip))
+		return 0;
+	const gdcm::TransferSyntax &t =
+	    r.GetFile().GetHeader().GetDataSetTransferSyntax();
+	if (t == gdcm::TransferSyntax::TS_END || t.IsEncapsulated() ||
+	    t == gdcm::TransferSyntax::DeflatedExplicitVRLittleEndian)
+		return 0;
+	const size_t pos = r.GetStreamCurrentPosition();
+	if (pos == (size_t)-1) /* no pixel data at all */
+		return ULLONG_MAX;
+	return (unsigned long long)pos + bytes;
+}
+
+/* The header of slice f into g (first) or checked against g. */
+int slice_header(const gdcm::Scanner &sc, const std::string &f, bool first,
+		 geometry &g, slice &s, const char *dir, const char *file0,
+		 cb_error *err)
+{
+	const char *b = base(f);
+	geometry h;
+	h.rows = integer(value(sc, f, ROWS), -1);
+	h.cols = integer(value(sc, f, COLS), -1);
+	h.bits = integer(value(sc, f, BITS_ALLOC), -1);
+	h.stored = integer(value(sc, f, BITS_STORED), h.bits);
+	h.pixrep = integer(value(sc, f, PIX_REP), 0);
+	long spp = integer(value(sc, f, SPP), 1);
+	long frames = integer(value(sc, f, FRAMES), 1);
+	if (spp != 1)
+		return cb_error_set(
+		    err, CB_E_INVALID,
+		    "%s: %s has %ld samples per pixel (colour); "
+		    "only greyscale volumes are supported",
+		    dir, b, spp);
+	if (frames != 1)
+		return cb_error_set(err, CB_E_INVALID,
+				    "%s: %s has %ld frames; multi-frame DICOM "
+				    "is not supported (one slice per file)",
+				    dir, b, frames);
+	if (h.rows < 1 || h.cols < 1)
+		return cb_error_set(err, CB_E_FORMAT,
+				    "%s: %s has no valid Rows/Columns", dir, b);
+	if (h.rows > CB_MAX_DIM || h.cols > CB_MAX_DIM)
+		return cb_error_set(err, CB_E_TOO_LARGE,
+				    "%s: %s claims %ld x %ld pixels, over the "
+				    "limit %d per axis",
+				    dir, b, h.cols, h.rows, CB_MAX_DIM);
+	if (!(h.bits == 8 || h.bits == 16 || (h.bits == 32 && h.pixrep)) ||
+	    h.stored < 1 || h.stored > h.bits || h.pixrep < 0 || h.pixrep > 1)
+		return cb_error_set(err, CB_E_INVALID,
+				    "%s: %s: unsupported pixel format (Bits "
+				    "Allocated %ld, Bits Stored %ld, Pixel "
+				    "Representation %ld)",
+				    dir, b, h.bits, h.stored, h.pixrep);
+	if (decimals(value(sc, f, IOP), h.iop, 6) != 6)
+		return cb_error_set(
+		    err, CB_E_FORMAT,
+		    "%s: %s has no Image Orientation (Patient): "
+		    "no way to stack the slices",
+		    dir, b);
+	if (decimals(value(sc, f, IPP), s.ipp, 3) != 3)
+		return cb_error_set(err, CB_E_FORMAT,
+				    "%s: %s has no Image Position (Patient): "
+				    "no way to stack the slices",
+				    dir, b);
+	if (decimals(value(sc, f, PIX_SP), h.pix, 2) != 2 ||
+	    !(h.pix[0] > 0 && h.pix[1] > 0)) {
+		h.pix[0] = h.pix[1] = 1.0; /* none: 1 mm, as GDCM does */
+	}
+	if (decimals(value(sc, f, SLOPE), &s.slope, 1) != 1 || s.slope == 0)
+		s.slope = 1;
+	if (decimals(value(sc, f, INTER), &s.inter, 1) != 1)
+		s.inter = 0;
+	s.file = f;
+	if (first) {
+		g = h;
+		return CB_OK;
+	}
+	if (h.rows != g.rows || h.cols != g.cols)
+		return cb_error_set(err, CB_E_FORMAT,
+				    "%s: mixed sizes: %s is %ld x %ld pixels, "
+				    "%s %ld x %ld",
+				    dir, b, h.cols, h.rows, file0, g.cols,
+				    g.rows);
+	if (h.bits != g.bits || h.stored != g.stored || h.pixrep != g.pixrep)
+		return cb_error_set(
+		    err, CB_E_FORMAT,
+		    "%s: mixed pixel formats: %s has %ld/%ld "
+		    "bits (%s), %s %ld/%ld (%s)",
+		    dir, b, h.stored, h.bits, h.pixrep ? "signed" : "unsigned",
+		    file0, g.stored, g.bits, g.pixrep ? "signed" : "unsigned");
+	for (int i = 0; i < 6; i++)
+		if (std::fabs(h.iop[i] - g.iop[i]) > IOP_TOL)
+			return cb_error_set(
+			    err, CB_E_FORMAT,
+			    "%s: mixed orientations: the Image Orientation "
+			    "(Patient) of %s differs from that of %s",
+			    dir, b, file0);
+	if (std::fabs(h.pix[0] - g.pix[0]) > 1e-4 * g.pix[0] ||
+	    std::fabs(h.pix[1] - g.pix[1]) > 1e-4 * g.pix[1])
+		return cb_error_set(err, CB_E_FORMAT,
+				    "%s: mixed pixel spacings: %s has %g x %g "
+				    "mm, %s %g x %g",
+				    dir, b, h.pix[1], h.pix[0], file0, g.pix[1],
+				    g.pix[0]);
+	return CB_OK;
+}
+
+/* Unit row and column directions and normal of g's IOP. */
+int directions(const geometry &g, double r[3], double c[3], double n[3],
+	       const char *dir, const char *file0, cb_error *err)
+{
+	double lr = 0, lc = 0;
+	for (int i = 0; i < 3; i++) {
+		lr += g.iop[i] * g.iop[i];
+		lc += g.iop[3 + i] * g.iop[3 + i];
+	}
+	lr = std::sqrt(lr);
+	lc = std::sqrt(lc);
+	if (!(lr > 0.5 && lc > 0.5))
+		return cb_error_set(err, CB_E_FORMAT,
+				    "%s: the Image Orientation (Patient) of %s "
+				    "is not two directions",
+				    dir, file0);
+	for (int i = 0; i < 3; i++) {
+		r[i] = g.iop[i] / lr;
+		c[i] = g.iop[3 + i] / lc;
+	}
+	n[0] = r[1] * c[2] - r[2] * c[1];
+	n[1] = r[2] * c[0] - r[0] * c[2];
+	n[2] = r[0] * c[1] - r[1] * c[0];
+	double ln = std::sqrt(n[0] * n[0] + n[1] * n[1] + n[2] * n[2]);
+	if (!(ln > 0.99))
+		return cb_error_set(err, CB_E_FORMAT,
+				    "%s: the Image Orientation (Patient) of %s "
+				    "has row and column directions that are "
+				    "not perpendicular",
+				    dir, file0);
+	for (int i = 0; i < 3; i++)
+		n[i] /= ln;
+	return CB_OK;
+}
+
+/* Sorts the slices along n and checks their gaps (step 4); the spacing
+ * between slices into *step. thick: Slice Thickness for a single
+ * slice. */
+int stack(std::vector<slice> &sl, const double n[3], double thick, double *step,
+	  const char *dir, cb_error *err)
+{
+	for (slice &s : sl)
+		s.pos = n[0] * s.ipp[0] + n[1] * s.ipp[1] + n[2] * s.ipp[2];
+	std::stable_sort(
+	    sl.begin(), sl.end(),
+	    [](const slice &a, const slice &b) { return a.pos < b.pos; });
+	const size_t k = sl.size();
+	if (k == 1) {
+		*step = thick > 0 && std::isfinite(thick) ? thick : 1.0;
+		return CB_OK;
+	}
+	const double mean = (sl[k - 1].pos - sl[0].pos) / (double)(k - 1);
+	for (size_t i = 1; i < k; i++) {
+		const double gap = sl[i].pos - sl[i - 1].pos;
+		if (!(gap > 1e-6 * (std::fabs(mean) + 1)))
+			return cb_error_set(
+			    err, CB_E_FORMAT,
+			    "%s: %s and %s lie at the same position (%g mm "
+			    "along the slice normal): a duplicate slice, or "
+			    "two series with one UID",
+			    dir, base(sl[i - 1].file), base(sl[i].file),
+			    sl[i].pos);
+	}
+	for (size_t i = 1; i < k; i++) {
+		const double gap = sl[i].pos - sl[i - 1].pos;
+		if (std::fabs(gap - mean) > GAP_TOL * mean)
+			return cb_error_set(
+			    err, CB_E_FORMAT,
+			    "%s: uneven slice gaps: %g mm between %s and %s, "
+			    "%g mm on average (a missing slice?); refused "
+			    "rather than drawn stretched",
+			    dir, gap, base(sl[i - 1].file), base(sl[i].file),
+			    mean);
+		/* The in-plane offset from the first slice: 0 unless the
+		 * stack is tilted (a CT gantry tilt, a shear). */
+		double off2 = 0;
+		for (int a = 0; a < 3; a++) {
+			double d = sl[i].ipp[a] - sl[0].ipp[a] -
+				   (sl[i].pos - sl[0].pos) * n[a];
+			off2 += d * d;
+		}
+		if (std::sqrt(off2) > GAP_TOL * mean * (double)i + 1e-3)
+			return cb_error_set(
+			    err, CB_E_FORMAT,
+			    "%s: %s lies %g mm off the slice normal through "
+			    "%s: a tilted (sheared) stack, e.g. a gantry "
+			    "tilt, is not supported",
+			    dir, base(sl[i].file), std::sqrt(off2),
+			    base(sl[0].file));
+	}
+	*step = mean;
+	return CB_OK;
+}
+
+/* Clears the unused high bits (unsigned) or extends the sign from bit
+ * `stored` (signed) of n samples of width bits. */
+void fix_bits(void *p, size_t n, long bits, long stored, bool sign)
+{
+	if (stored >= bits)
+		return;
+	const unsigned sh = (unsigned)(bits - stored);
+	if (bits == 8) {
+		uint8_t *u = (uint8_t *)p;
+		for (size_t i = 0; i < n; i++)
+			u[i] =
+			    sign
+				? (uint8_t)((int8_t)(uint8_t)(u[i] << sh) >> sh)
+				: (uint8_t)((uint8_t)(u[i] << sh) >> sh);
+	} else if (bits == 16) {
+		uint16_t *u = (uint16_t *)p;
+		for (size_t i = 0; i < n; i++)
+			u[i] =
+			    sign ? (uint16_t)((int16_t)(uint16_t)(u[i] << sh) >>
+					      sh)
+				 : (uint16_t)((uint16_t)(u[i] << sh) >> sh);
+	} else {
+		uint32_t *u = (uint32_t *)p;
+		for (size_t i = 0; i < n; i++)
+			u[i] = sign ? (uint32_t)((int32_t)(u[i] << sh) >> sh)
+				    : (u[i] << sh) >> sh;
+	}
+}
+
+/* Decodes slice s into dst (bytes long): GDCM's ImageReader. */
+int decode(const slice &s, const geometry &g, void *dst, size_t bytes,
+	   const char *dir, cb_error *err)
+{
+	gdcm::ImageReader r;
+	r.SetFileName(s.file.c_str());
+	if (!r.Read())
+		return cb_error_set(err, CB_E_FORMAT,
+				    "%s: %s: GDCM cannot read the image "
+				    "(truncated or corrupt)",
+				    dir, base(s.file));
+	const gdcm::Image &im = r.GetImage();
+	const gdcm::PixelFormat &pf = im.GetPixelFormat();
+	if (im.GetDimension(0) != (unsigned)g.cols ||
+	    im.GetDimension(1) != (unsigned)g.rows ||
+	    pf.GetSamplesPerPixel() != 1 || pf.GetBitsAllocated() != g.bits)
+		return cb_error_set(
+		    err, CB_E_FORMAT,
+		    "%s: %s: the image (%u x %u, %u bits) is "
+		    "not what its header said (%ld x %ld, "
+		    "%ld bits), or the file changed",
+		    dir, base(s.file), im.GetDimension(0), im.GetDimension(1),
+		    (unsigned)pf.GetBitsAllocated(), g.cols, g.rows, g.bits);
+	if (im.GetBufferLength() != bytes)
+		return cb_error_set(err, CB_E_FORMAT,
+				    "%s: %s: pixel data of %lu bytes, %zu "
+				    "expected",
+				    dir, base(s.file), im.GetBufferLength(),
+				    bytes);
+	if (!im.GetBuffer((char *)dst))
+		return cb_error_set(
+		    err, CB_E_FORMAT,
+		    "%s: %s: cannot decode the pixel data (%s): "
+		    "truncated or corrupt",
+		    dir, base(s.file),
+		    gdcm::TransferSyntax::GetTSString(im.GetTransferSyntax()));
+	fix_bits(dst, bytes / (size_t)(g.bits / 8), g.bits, g.stored,
+		 g.pixrep != 0);
+	return CB_OK;
+}
+
+cb__stype stype(const geometry &g)
+{
+	if (g.bits == 8)
+		return g.pixrep ? CB__I8 : CB__U8;
+	if (g.bits == 16)
+		return g.pixrep ? CB__I16 : CB__U16;
+	return CB__I32;
+}
+
+/* Stored sample i of a slice as a double. */
+double sample(const void *p, cb__stype t, size_t i)
+{
+	switch (t) {
+	case CB__U8:
+		return ((const uint8_t *)p)[i];
+	case CB__I8:
+		return ((const int8_t *)p)[i];
+	case CB__U16:
+		return ((const uint16_t *)p)[i];
+	case CB__I16:
+		return ((const int16_t *)p)[i];
+	default:
+		return ((const int32_t *)p)[i];
+	}
+}
+
+int load_series(const char *dir, const scan &sc, const series &se,
+		const char *name, const cb_load_options *opt, cb_volume **out,
+		cb_error *err)
+{
+	const gdcm::Scanner &scn = sc.scanner;
+	std::vector<slice> sl(se.files.size());
+	geometry g;
+	const std::string file0 = base(se.files[0]);
+	for (size_t i = 0; i < se.files.size(); i++) {
+		int rc = slice_header(scn, se.files[i], i == 0, g, sl[i], dir,
+				      file0.c_str(), err);
+		if (rc)
+			return rc;
+	}
+	if (sl.size() > CB_MAX_DIM)
+		return cb_error_set(err, CB_E_TOO_LARGE,
+				    "%s: %zu slices, over the limit %d", dir,
+				    sl.size(), CB_MAX_DIM);
+	const cb__stype stored = stype(g);
+	bool uniform = true;
+	for (const slice &s : sl)
+		uniform =
+		    uniform && s.slope == sl[0].slope && s.inter == sl[0].inter;
+	/* Slices scaled differently are converted to float32 values. */
+	const cb__stype type = uniform ? stored : CB__F32;
+	const size_t pixels = (size_t)g.rows * (size_t)g.cols;
+	const size_t slice_bytes = pixels * cb__stype_size(stored);
+	size_t bytes = 0;
+	if (cb__mul(pixels * cb__stype_size(type), sl.size(), &bytes))
+		return cb_error_set(err, CB_E_TOO_LARGE,
+				    "%s: %ld x %ld x %zu overflows memory "
+				    "sizes",
+				    dir, g.cols, g.rows, sl.size());
+	const size_t budget = cb__max_bytes(opt);
+	if (budget && bytes > budget)
+		return cb_error_set(err, CB_E_TOO_LARGE,
+				    "%s: %ld x %ld x %zu pixels of %ld bits "
+				    "are %zu bytes, more than the %zu allowed",
+				    dir, g.cols, g.rows, sl.size(), g.bits,
+				    bytes, budget);
+	/* Uncompressed pixel data must fit in its file: a header that claims
+	 * more is truncated (or lying), and is refused before the buffer is
+	 * allocated. */
+	for (const slice &s : sl) {
+		const unsigned long long end =
+		    pixel_data_end(s.file, slice_bytes);
+		struct stat st;
+		if (stat(s.file.c_str(), &st) != 0)
+			return cb_error_set(err, CB_E_IO, "%s: %s: %s", dir,
+					    base(s.file), strerror(errno));
+		if (end == ULLONG_MAX)
+			return cb_error_set(err, CB_E_FORMAT,
+					    "%s: %s: no pixel data", dir,
+					    base(s.file));
+		if ((unsigned long long)st.st_size < end)
+			return cb_error_set(
+			    err, CB_E_FORMAT,
+			    "%s: %s: truncated pixel data: %ld x %ld pixels "
+			    "of %ld bits need %zu bytes, the file ends %llu "
+			    "bytes short",
+			    dir, base(s.file), g.cols, g.rows, g.bits,
+			    slice_bytes, end - (unsigned long long)st.st_size);
+	}
+	double r[3], c[3], n[3], step = 1;
+	int rc = directions(g, r, c, n, dir, file0.c_str(), err);
+	double thick = 0;
+	if (!rc && decimals(value(scn, sl[0].file, THICK), &thick, 1) != 1)
+		thick = 0;
+	if (!rc)
+		rc = stack(sl, n, thick, &step, dir, err);
+	if (rc)
+		return rc;
+
+	void *mem = cb_alloc(opt->alloc, bytes, 64);
+	uint8_t *buf = static_cast<uint8_t *>(mem);
+	float *fbuf = static_cast<float *>(mem); /* when !uniform */
+	uint8_t *tmp = NULL;
+	if (buf && !uniform)
+		tmp = (uint8_t *)cb_alloc(opt->alloc, slice_bytes, 64);
+	if (!buf || (!uniform && !tmp)) {
+		cb_free(opt->alloc, buf);
+		return cb_error_set(err, CB_E_NOMEM,
+				    "%s: out of memory for %zu bytes of "
+				    "voxels",
+				    dir, bytes);
+	}
+	for (size_t k = 0; !rc && k < sl.size(); k++) {
+		if (uniform) {
+			rc = decode(sl[k], g, buf + k * slice_bytes,
+				    slice_bytes, dir, err);
+			continue;
+		}
+		rc = decode(sl[k], g, tmp, slice_bytes, dir, err);
+		float *f = fbuf + k * pixels;
+		for (size_t i = 0; !rc && i < pixels; i++)
+			f[i] = (float)(sample(tmp, stored, i) * sl[k].slope +
+				       sl[k].inter);
+	}
+	cb_free(opt->alloc, tmp);
+	if (!rc) {
+		/* LPS -> RAS: x and y negated. */
+		const double sign[3] = {-1, -1, 1};
+		cb__source src = {};
+		for (int w = 0; w < 3; w++) {
+			src.affine[w][0] = sign[w] * r[w] * g.pix[1];
+			src.affine[w][1] = sign[w] * c[w] * g.pix[0];
+			src.affine[w][2] = sign[w] * n[w] * step;
+			src.affine[w][3] = sign[w] * sl[0].ipp[w];
+		}
+		src.affine[3][3] = 1;
+		src.orientation_from = "dicom";
+		src.path = dir;
+		src.name = name ? name : se.name.c_str();
+		src.dims[0] = (int)g.cols;
+		src.dims[1] = (int)g.rows;
+		src.dims[2] = (int)sl.size();
+		src.spacing[0] = g.pix[1];
+		src.spacing[1] = g.pix[0];
+		src.spacing[2] = step;
+		src.type = type;
+		src.slope = uniform ? sl[0].slope : 1;
+		src.inter = uniform ? sl[0].inter : 0;
+		/* Window Center/Width (the first pair when several). */
+		double wc, ww;
+		const std::string &f0 = sl[0].file;
+		if (decimals(value(scn, f0, WIN_C), &wc, 1) == 1 &&
+		    decimals(value(scn, f0, WIN_W), &ww, 1) == 1 && ww > 0) {
+			src.window_set = 1;
+			src.window_lo = wc - ww / 2;
+			src.window_hi = wc + ww / 2;
+		}
+		cb__mem_rows m = {buf, (size_t)g.cols * cb__stype_size(type),
+				  (int)g.rows};
+		src.row = cb__mem_row;
+		src.ctx = &m;
+		rc = cb__load_source(&src, opt, out, err);
+	}
+	cb_free(opt->alloc, buf);
+	return rc;
+}
+
+/* Runs f, turning a C++ exception into an error. */
+template <typename F> int guarded(const char *dir, cb_error *err, F f)
+{
+	try {
+		return f();
+	} catch (const std::bad_alloc &) {
+		return cb_error_set(err, CB_E_NOMEM,
+				    "%s: out of memory reading DICOM", dir);
+	} catch (const std::exception &e) {
+		return cb_error_set(err, CB_E_FORMAT, "%s: GDCM: %s", dir,
+				    e.what());
+	} catch (...) {
+		return cb_error_set(err, CB_E_FORMAT,
+				    "%s: GDCM failed on a file", dir);
+	}
+}
+
+} /* namespace */
+
+extern "C" int cb_dicom_list(const char *dir, cb_dicom_series *out, int max,
+			     int *count, cb_error *err)
+{
+	if (count)
+		*count = 0;
+	if (!dir || !*dir)
+		return cb_error_set(err, CB_E_INVALID, "no directory given");
+	return guarded(dir, err, [&]() {
+		scan sc;
+		int rc = scan_dir(dir, sc, err);
+		if (rc)
+			return rc;
+		for (size_t i = 0; i < sc.list.size() && out && (int)i < max;
+		     i++)
+			fill(sc.list[i], &out[i]);
+		if (count)
+			*count = (int)std::min(sc.list.size(), (size_t)INT_MAX);
+		return (int)CB_OK;
+	});
+}
+
+extern "C" int cb_dicom_load(const char *dir, const char *uid, const char *name,
+			     const cb_load_options *opt, cb_volume **out,
+			     cb_error *err)
+{
+	if (!out)
+		return cb_error_set(err, CB_E_INVALID, "no output volume");
+	*out = NULL;
+	if (!dir || !*dir)
+		return cb_error_set(err, CB_E_INVALID, "no directory given");
+	cb_load_options o;
+	if (opt)
+		o = *opt;
+	else
+		cb_load_options_default(&o);
+	return guarded(dir, err, [&]() {
+		scan sc;
+		int rc = scan_dir(dir, sc, err);
+		if (rc)
+			return rc;
+		const series *se = NULL;
+		if (!uid) {
+			if (sc.list.size() > 1) {
+				std::string l;
+				for (size_t i = 0; i < sc.list.size() && i < 4;
+				     i++)
+					l += (i ? ", " : "") + sc.list[i].name;
+				return cb_error_set(
+				    err, CB_E_INVALID,
+				    "%s: %zu DICOM series (%s%s); name one",
+				    dir, sc.list.size(), l.c_str(),
+				    sc.list.size() > 4 ? ", ..." : "");
+			}
+			se = &sc.list[0];
+		} else {
+			for (const series &s : sc.list)
+				if (s.uid == uid)
+					se = &s;
+			if (!se)
+				return cb_error_set(err, CB_E_INVALID,
+						    "%s: no DICOM series %s",
+						    dir, uid);
+		}
+		return load_series(dir, sc, *se, name, &o, out, err);
+	});
+}
