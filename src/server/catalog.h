@@ -13,7 +13,9 @@
 
 typedef struct catalog_entry {
 	char name[128];	 /* display name: the key clients use */
-	char file[256];	 /* file name within the directory */
+	char file[256];	 /* file name within the directory (a DICOM
+			    directory's name) */
+	char series[65]; /* the DICOM Series Instance UID, "" for files */
 	cb_volume *vol;	 /* NULL when loading failed */
 	char error[512]; /* why it failed ("" when loaded) */
 	double load_ms;
@@ -39,8 +41,11 @@ typedef struct catalog {
  * and one that does not fit fails with CB_E_TOO_LARGE before its data is
  * read, so a directory of large volumes is refused with an error rather
  * than ending in the OOM killer. Skips
- * dotfiles, subdirectories, .json sidecars, documentation (.md, .txt)
- * and the data file of a detached NRRD header (X.raw beside X.nhdr).
+ * dotfiles, .json sidecars, documentation (.md, .txt) and the data file
+ * of a detached NRRD header (X.raw beside X.nhdr). A subdirectory holding
+ * DICOM images gives one entry per series (cb_dicom_list's names, made
+ * unique with "-2", ...; after the files, sorted by directory); other
+ * subdirectories are skipped.
  * A file that fails to load becomes a failed entry with its error; the
  * rest still load. Progress lines go to log (may be NULL).
  * Returns 0, or -1 with err set when dir cannot be read at all.
