@@ -54,6 +54,8 @@ extern "C" int dicom_write(const char *path, const dicom_slice *s)
 	an.Replace(gdcm::Tag(0x0008, 0x0016), "1.2.840.10008.5.1.4.1.1.2");
 	an.Replace(gdcm::Tag(0x0008, 0x0018), uid.Generate());
 	an.Replace(gdcm::Tag(0x0008, 0x0060), "CT");
+	an.Replace(gdcm::Tag(0x0010, 0x0020), "cuboid-test"); /* gdcmgendir */
+	an.Replace(gdcm::Tag(0x0020, 0x0010), "1");
 	an.Replace(gdcm::Tag(0x0020, 0x000d), "1.2.826.0.1.3680043.2.1125.1");
 	an.Replace(gdcm::Tag(0x0020, 0x000e), s->series_uid);
 	if (s->description)

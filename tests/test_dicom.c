@@ -464,6 +464,34 @@ static void test_hostile(void **state)
 	refused(tpath("none"), CB_E_INVALID, "no DICOM image", NULL);
 }
 
+/* A DICOMDIR (gdcmgendir) beside its DICOM/ tree: the tree is the one
+ * series, the DICOMDIR itself skipped. */
+static void test_dicomdir(void **state)
+{
+	(void)state;
+	if (system("gdcmgendir --version >/dev/null 2>&1") != 0) {
+		print_message("gdcmgendir missing (libgdcm-tools): skipped\n");
+		skip();
+	}
+	mkdir_p(tpath("cd"));
+	mkdir_p(tpath("cd/DICOM"));
+	series_opts o = plain8();
+	write_series(tpath("cd/DICOM/ST1"), &LPS, 0, &o);
+	/* gdcmgendir takes explicit VR files only, with 8.3 names */
+	char cmd[2048];
+	snprintf(cmd, sizeof cmd,
+		 "cd %s/cd/DICOM/ST1 && for f in *.dcm; do gdcmconv -X $f "
+		 "IM${f%%.dcm} && rm $f || exit 1; done && cd %s/cd && "
+		 "gdcmgendir -i DICOM -o DICOMDIR -r >/dev/null 2>&1 && "
+		 "gdcmdump DICOMDIR | grep -q 'Referenced File ID'",
+		 tmpdir, tmpdir);
+	assert_int_equal(system(cmd), 0);
+	cb_volume *v = load_dir(tpath("cd"), NULL);
+	assert_head_voxels(v);
+	assert_string_equal(v->name, "cd");
+	cb_volume_free(v);
+}
+
 /* Two series in one directory: two volumes, named by their
  * descriptions (a clash gets a suffix, none: the number); the directory
  * alone is ambiguous. The server's catalog lists both. */
@@ -610,6 +638,7 @@ int main(void)
 	    cmocka_unit_test(test_rescale_hu),
 	    cmocka_unit_test(test_transcoded),
 	    cmocka_unit_test(test_hostile),
+	    cmocka_unit_test(test_dicomdir),
 	    cmocka_unit_test(test_two_series),
 	    cmocka_unit_test(test_ch2),
 	};
