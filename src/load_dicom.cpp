@@ -78,7 +78,7 @@ const double IOP_TOL = 1e-4;
 
 typedef std::vector<std::string> names;
 
-/* The files under dir into out (sorted); CB_E_IO / CB_E_TOO_LARGE. */
+/* The files under dir into out; CB_E_IO / CB_E_TOO_LARGE. */
 int walk(const std::string &dir, int depth, names &out, const char *top,
 	 cb_error *err)
 {
@@ -215,6 +215,9 @@ int scan_dir(const char *dir, scan &sc, cb_error *err)
 	int rc = walk(dir, 0, files, dir, err);
 	if (rc)
 		return rc;
+	/* Name order: the first file of a series (the one messages compare
+	 * with) does not depend on the file system's directory order. */
+	std::sort(files.begin(), files.end());
 	const gdcm::Tag tags[] = {
 	    SERIES_DESC, SERIES_UID,  SERIES_NUM, IPP,	 IOP,
 	    SPP,	 FRAMES,      ROWS,	  COLS,	 PIX_SP,
