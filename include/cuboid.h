@@ -279,6 +279,9 @@ int cb_dicom_list(const char *dir, cb_dicom_series *out, int max, int *count,
  * source values are Rescale Slope/Intercept applied (Hounsfield units
  * for a CT); the window, unless opt sets one, is Window Center/Width
  * when present. cb_volume_load(dir) is cb_dicom_load(dir, NULL, NULL).
+ * GDCM runs in a child process (this and cb_dicom_list fork): a file that
+ * crashes it is refused with CB_E_FORMAT, naming the file; the voxels it
+ * decodes are not from opt's allocator (the volume is).
  */
 int cb_dicom_load(const char *dir, const char *uid, const char *name,
 		  const cb_load_options *opt, cb_volume **out, cb_error *err);

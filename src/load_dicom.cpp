@@ -21,9 +21,12 @@
  *      the gaps even (1 % of the spacing), the stack straight (no gantry
  *      tilt);
  *   5. gdcm::ImageReader decodes each slice (raw, JPEG lossless, JPEG-LS,
- *      JPEG 2000, RLE: what GDCM decodes) straight into one buffer from
- *      the caller's allocator; then the shared conversion (load_convert.c).
- * GDCM's own working memory (the file being decoded) comes from new.
+ *      JPEG 2000, RLE: what GDCM decodes) straight into one buffer, a
+ *      memfd; then the shared conversion (load_convert.c).
+ * Steps 1 to 5 run in a child process (isolated, at the end of the
+ * namespace): Debian's GDCM aborts on an assertion for some malformed
+ * files, and that must not take the server with it. Only the conversion
+ * runs here, on the memfd mapped read-only, with the caller's allocator.
  *
  * World: DICOM's patient frame is LPS; the affine is RAS+, so its x and y
  * rows are negated (as for an NRRD in left-posterior-superior space).
@@ -33,9 +36,11 @@
  */
 #include "load_internal.h"
 
+#include <gdcmCommand.h>
 #include <gdcmImage.h>
 #include <gdcmImageReader.h>
 #include <gdcmPixelFormat.h>
+#include <gdcmProgressEvent.h>
 #include <gdcmReader.h>
 #include <gdcmScanner.h>
 #include <gdcmTag.h>
@@ -54,7 +59,13 @@
 #include <new>
 #include <set>
 #include <string>
+#include <csignal>
+#include <ctime>
+#include <sys/mman.h>
+#include <sys/resource.h>
 #include <sys/stat.h>
+#include <sys/wait.h>
+#include <unistd.h>
 #include <vector>
 
 namespace
@@ -203,7 +214,63 @@ struct scan {
 	std::vector<series> list;
 };
 
-int scan_dir(const char *dir, scan &sc, cb_error *err)
+/* What the reader process (see isolated) hands back, in a shared
+ * anonymous mapping: plain data only. */
+struct shared {
+	int rc;
+	cb_error err;
+	char current[512]; /* the file GDCM is reading: a crash's culprit */
+	int count;	   /* cb_dicom_list: the series found */
+	/* cb_dicom_load: the source, less its pointers (the voxels are in
+	 * the memfd) */
+	int dims[3];
+	double spacing[3];
+	int type;
+	double slope, inter;
+	double affine[4][4];
+	int window_set;
+	double window_lo, window_hi;
+	char name[128];
+	size_t bytes;
+};
+
+/* Offset of the cb_dicom_series array after the struct. */
+const size_t SHARED_LIST = (sizeof(shared) + 63) / 64 * 64;
+
+void current(shared *sh, const std::string &file)
+{
+	snprintf(sh->current, sizeof sh->current, "%s", base(file));
+}
+
+/* Names in sh->current the file gdcm::Scanner reads: it reports
+ * progress after each file, so the next one is being read. */
+class scan_watch : public gdcm::Command
+{
+      public:
+	scan_watch(shared *s, const names *f) : sh(s), files(f)
+	{
+	}
+	void Execute(gdcm::Subject *, const gdcm::Event &) override
+	{
+		next();
+	}
+	void Execute(const gdcm::Subject *, const gdcm::Event &) override
+	{
+		next();
+	}
+
+      private:
+	void next()
+	{
+		if (++done < files->size())
+			current(sh, (*files)[done]);
+	}
+	shared *sh;
+	const names *files;
+	size_t done = 0;
+};
+
+int scan_dir(const char *dir, scan &sc, shared *sh, cb_error *err)
 {
 	struct stat st;
 	if (stat(dir, &st) != 0)
@@ -225,6 +292,11 @@ int scan_dir(const char *dir, scan &sc, cb_error *err)
 	    INTER,	 SLOPE,	      THICK};
 	for (const gdcm::Tag &t : tags)
 		sc.scanner.AddTag(t);
+	if (!files.empty())
+		current(sh, files[0]);
+	/* the scanner owns the command (gdcm::Subject::AddObserver) */
+	sc.scanner.AddObserver(gdcm::ProgressEvent(),
+			       new scan_watch(sh, &files));
 	if (!files.empty() && !sc.scanner.Scan(files))
 		return cb_error_set(err, CB_E_IO,
 				    "%s: cannot scan the DICOM files", dir);
@@ -617,9 +689,9 @@ double sample(const void *p, cb__stype t, size_t i)
 	}
 }
 
-int load_series(const char *dir, const scan &sc, const series &se,
-		const char *name, const cb_load_options *opt, cb_volume **out,
-		cb_error *err)
+int decode_series(const char *dir, const scan &sc, const series &se,
+		  const cb_load_options *opt, shared *sh, int memfd,
+		  cb_error *err)
 {
 	const gdcm::Scanner &scn = sc.scanner;
 	std::vector<slice> sl(se.files.size());
@@ -690,72 +762,68 @@ int load_series(const char *dir, const scan &sc, const series &se,
 	if (rc)
 		return rc;
 
-	void *mem = cb_alloc(opt->alloc, bytes, 64);
+	/* The voxels go to the memfd the loading process maps. */
+	if (ftruncate(memfd, (off_t)bytes) != 0)
+		return cb_error_set(err, CB_E_NOMEM,
+				    "%s: no memory for %zu bytes of voxels: %s",
+				    dir, bytes, strerror(errno));
+	void *mem =
+	    mmap(NULL, bytes, PROT_READ | PROT_WRITE, MAP_SHARED, memfd, 0);
+	if (mem == MAP_FAILED)
+		return cb_error_set(err, CB_E_NOMEM,
+				    "%s: cannot map %zu bytes of voxels: %s",
+				    dir, bytes, strerror(errno));
 	uint8_t *buf = static_cast<uint8_t *>(mem);
 	float *fbuf = static_cast<float *>(mem); /* when !uniform */
-	uint8_t *tmp = NULL;
-	if (buf && !uniform)
-		tmp = (uint8_t *)cb_alloc(opt->alloc, slice_bytes, 64);
-	if (!buf || (!uniform && !tmp)) {
-		cb_free(opt->alloc, buf);
-		return cb_error_set(err, CB_E_NOMEM,
-				    "%s: out of memory for %zu bytes of "
-				    "voxels",
-				    dir, bytes);
-	}
+	std::vector<uint8_t> tmp(uniform ? 0 : slice_bytes);
 	for (size_t k = 0; !rc && k < sl.size(); k++) {
+		current(sh, sl[k].file);
 		if (uniform) {
 			rc = decode(sl[k], g, buf + k * slice_bytes,
 				    slice_bytes, dir, err);
 			continue;
 		}
-		rc = decode(sl[k], g, tmp, slice_bytes, dir, err);
+		rc = decode(sl[k], g, tmp.data(), slice_bytes, dir, err);
 		float *f = fbuf + k * pixels;
 		for (size_t i = 0; !rc && i < pixels; i++)
-			f[i] = (float)(sample(tmp, stored, i) * sl[k].slope +
+			f[i] = (float)(sample(tmp.data(), stored, i) *
+					   sl[k].slope +
 				       sl[k].inter);
 	}
-	cb_free(opt->alloc, tmp);
-	if (!rc) {
-		/* LPS -> RAS: x and y negated. */
-		const double sign[3] = {-1, -1, 1};
-		cb__source src = {};
-		for (int w = 0; w < 3; w++) {
-			src.affine[w][0] = sign[w] * r[w] * g.pix[1];
-			src.affine[w][1] = sign[w] * c[w] * g.pix[0];
-			src.affine[w][2] = sign[w] * n[w] * step;
-			src.affine[w][3] = sign[w] * sl[0].ipp[w];
-		}
-		src.affine[3][3] = 1;
-		src.orientation_from = "dicom";
-		src.path = dir;
-		src.name = name ? name : se.name.c_str();
-		src.dims[0] = (int)g.cols;
-		src.dims[1] = (int)g.rows;
-		src.dims[2] = (int)sl.size();
-		src.spacing[0] = g.pix[1];
-		src.spacing[1] = g.pix[0];
-		src.spacing[2] = step;
-		src.type = type;
-		src.slope = uniform ? sl[0].slope : 1;
-		src.inter = uniform ? sl[0].inter : 0;
-		/* Window Center/Width (the first pair when several). */
-		double wc, ww;
-		const std::string &f0 = sl[0].file;
-		if (decimals(value(scn, f0, WIN_C), &wc, 1) == 1 &&
-		    decimals(value(scn, f0, WIN_W), &ww, 1) == 1 && ww > 0) {
-			src.window_set = 1;
-			src.window_lo = wc - ww / 2;
-			src.window_hi = wc + ww / 2;
-		}
-		cb__mem_rows m = {buf, (size_t)g.cols * cb__stype_size(type),
-				  (int)g.rows};
-		src.row = cb__mem_row;
-		src.ctx = &m;
-		rc = cb__load_source(&src, opt, out, err);
+	munmap(mem, bytes);
+	current(sh, "");
+	if (rc)
+		return rc;
+	/* LPS -> RAS: x and y negated. */
+	const double sign[3] = {-1, -1, 1};
+	for (int w = 0; w < 3; w++) {
+		sh->affine[w][0] = sign[w] * r[w] * g.pix[1];
+		sh->affine[w][1] = sign[w] * c[w] * g.pix[0];
+		sh->affine[w][2] = sign[w] * n[w] * step;
+		sh->affine[w][3] = sign[w] * sl[0].ipp[w];
 	}
-	cb_free(opt->alloc, buf);
-	return rc;
+	sh->affine[3][3] = 1;
+	snprintf(sh->name, sizeof sh->name, "%s", se.name.c_str());
+	sh->dims[0] = (int)g.cols;
+	sh->dims[1] = (int)g.rows;
+	sh->dims[2] = (int)sl.size();
+	sh->spacing[0] = g.pix[1];
+	sh->spacing[1] = g.pix[0];
+	sh->spacing[2] = step;
+	sh->type = (int)type;
+	sh->slope = uniform ? sl[0].slope : 1;
+	sh->inter = uniform ? sl[0].inter : 0;
+	sh->bytes = bytes;
+	/* Window Center/Width (the first pair when several). */
+	double wc, ww;
+	const std::string &f0 = sl[0].file;
+	if (decimals(value(scn, f0, WIN_C), &wc, 1) == 1 &&
+	    decimals(value(scn, f0, WIN_W), &ww, 1) == 1 && ww > 0) {
+		sh->window_set = 1;
+		sh->window_lo = wc - ww / 2;
+		sh->window_hi = wc + ww / 2;
+	}
+	return CB_OK;
 }
 
 /* Runs f, turning a C++ exception into an error. */
@@ -775,6 +843,78 @@ template <typename F> int guarded(const char *dir, cb_error *err, F f)
 	}
 }
 
+/*
+ * Runs work in a child process, the reader: GDCM, as Debian builds it,
+ * asserts (and so aborts the process) on some malformed files (a fuzzed
+ * file meta header, a bad item length), and leaks on some corrupt JPEG-LS
+ * streams; a volume server must not die or grow for a bad file in its
+ * directory. The child writes its result to sh (a shared mapping) and
+ * exits with _exit; the parent waits (at most READER_SECONDS) and turns
+ * a crash into an error naming the file being read.
+ */
+const int READER_SECONDS = 1800;
+
+template <typename F>
+int isolated(const char *dir, shared *sh, cb_error *err, F work)
+{
+	const pid_t pid = fork();
+	if (pid < 0)
+		return cb_error_set(err, CB_E_NOMEM,
+				    "%s: cannot start the DICOM reader "
+				    "process: %s",
+				    dir, strerror(errno));
+	if (pid == 0) {
+		/* an abort here is expected now and then: no core file */
+		const struct rlimit no_core = {0, 0};
+		setrlimit(RLIMIT_CORE, &no_core);
+		sh->rc = guarded(dir, &sh->err, work);
+		_exit(0);
+	}
+	int status = 0;
+	const struct timespec tick = {0, 2000000}; /* 2 ms */
+	for (long ticks = 0;; ticks++) {
+		const pid_t w = waitpid(pid, &status, WNOHANG);
+		if (w == pid)
+			break;
+		if (w < 0 && errno != EINTR)
+			return cb_error_set(err, CB_E_IO,
+					    "%s: lost the DICOM reader "
+					    "process: %s",
+					    dir, strerror(errno));
+		if (ticks >= READER_SECONDS * 500L) {
+			kill(pid, SIGKILL);
+			waitpid(pid, &status, 0);
+			return cb_error_set(err, CB_E_IO,
+					    "%s: the DICOM reader took more "
+					    "than %d s (at %s); stopped",
+					    dir, READER_SECONDS, sh->current);
+		}
+		nanosleep(&tick, NULL);
+	}
+	if (WIFSIGNALED(status))
+		return cb_error_set(
+		    err, CB_E_FORMAT,
+		    "%s: GDCM crashed (signal %d, %s) reading %s: a malformed "
+		    "DICOM file; refused",
+		    dir, WTERMSIG(status), strsignal(WTERMSIG(status)),
+		    sh->current[0] ? sh->current : "the files' headers");
+	if (!WIFEXITED(status) || WEXITSTATUS(status) != 0)
+		return cb_error_set(err, CB_E_FORMAT,
+				    "%s: the DICOM reader failed (exit %d)",
+				    dir, WEXITSTATUS(status));
+	if (sh->rc && err)
+		*err = sh->err;
+	return sh->rc;
+}
+
+/* A shared anonymous mapping of bytes, zeroed, or NULL. */
+shared *shared_map(size_t bytes)
+{
+	void *p = mmap(NULL, bytes, PROT_READ | PROT_WRITE,
+		       MAP_SHARED | MAP_ANONYMOUS, -1, 0);
+	return p == MAP_FAILED ? NULL : static_cast<shared *>(p);
+}
+
 } /* namespace */
 
 extern "C" int cb_dicom_list(const char *dir, cb_dicom_series *out, int max,
@@ -784,18 +924,32 @@ extern "C" int cb_dicom_list(const char *dir, cb_dicom_series *out, int max,
 		*count = 0;
 	if (!dir || !*dir)
 		return cb_error_set(err, CB_E_INVALID, "no directory given");
-	return guarded(dir, err, [&]() {
+	if (!out || max < 0)
+		max = 0;
+	const size_t bytes = SHARED_LIST + (size_t)max * sizeof *out;
+	shared *sh = shared_map(bytes);
+	if (!sh)
+		return cb_error_set(err, CB_E_NOMEM, "%s: out of memory", dir);
+	cb_dicom_series *list = reinterpret_cast<cb_dicom_series *>(
+	    reinterpret_cast<char *>(sh) + SHARED_LIST);
+	int rc = isolated(dir, sh, err, [&]() {
 		scan sc;
-		int rc = scan_dir(dir, sc, err);
-		if (rc)
-			return rc;
-		for (size_t i = 0; i < sc.list.size() && out && (int)i < max;
-		     i++)
-			fill(sc.list[i], &out[i]);
-		if (count)
-			*count = (int)std::min(sc.list.size(), (size_t)INT_MAX);
+		int r = scan_dir(dir, sc, sh, &sh->err);
+		if (r)
+			return r;
+		for (size_t i = 0; i < sc.list.size() && (int)i < max; i++)
+			fill(sc.list[i], &list[i]);
+		sh->count = (int)std::min(sc.list.size(), (size_t)INT_MAX);
 		return (int)CB_OK;
 	});
+	if (!rc) {
+		for (int i = 0; i < sh->count && i < max; i++)
+			out[i] = list[i];
+		if (count)
+			*count = sh->count;
+	}
+	munmap(sh, bytes);
+	return rc;
 }
 
 extern "C" int cb_dicom_load(const char *dir, const char *uid, const char *name,
@@ -812,11 +966,18 @@ extern "C" int cb_dicom_load(const char *dir, const char *uid, const char *name,
 		o = *opt;
 	else
 		cb_load_options_default(&o);
-	return guarded(dir, err, [&]() {
+	shared *sh = shared_map(sizeof(shared));
+	const int memfd = sh ? memfd_create("cuboid-dicom", MFD_CLOEXEC) : -1;
+	if (memfd < 0) {
+		if (sh)
+			munmap(sh, sizeof(shared));
+		return cb_error_set(err, CB_E_NOMEM, "%s: out of memory", dir);
+	}
+	int rc = isolated(dir, sh, err, [&]() {
 		scan sc;
-		int rc = scan_dir(dir, sc, err);
-		if (rc)
-			return rc;
+		int r = scan_dir(dir, sc, sh, &sh->err);
+		if (r)
+			return r;
 		const series *se = NULL;
 		if (!uid) {
 			if (sc.list.size() > 1) {
@@ -825,7 +986,7 @@ extern "C" int cb_dicom_load(const char *dir, const char *uid, const char *name,
 				     i++)
 					l += (i ? ", " : "") + sc.list[i].name;
 				return cb_error_set(
-				    err, CB_E_INVALID,
+				    &sh->err, CB_E_INVALID,
 				    "%s: %zu DICOM series (%s%s); name one",
 				    dir, sc.list.size(), l.c_str(),
 				    sc.list.size() > 4 ? ", ..." : "");
@@ -836,10 +997,45 @@ extern "C" int cb_dicom_load(const char *dir, const char *uid, const char *name,
 				if (s.uid == uid)
 					se = &s;
 			if (!se)
-				return cb_error_set(err, CB_E_INVALID,
+				return cb_error_set(&sh->err, CB_E_INVALID,
 						    "%s: no DICOM series %s",
 						    dir, uid);
 		}
-		return load_series(dir, sc, *se, name, &o, out, err);
+		return decode_series(dir, sc, *se, &o, sh, memfd, &sh->err);
 	});
+	struct stat st;
+	void *mem = MAP_FAILED;
+	if (!rc && (fstat(memfd, &st) != 0 || (size_t)st.st_size != sh->bytes ||
+		    (mem = mmap(NULL, sh->bytes, PROT_READ, MAP_SHARED, memfd,
+				0)) == MAP_FAILED))
+		rc = cb_error_set(err, CB_E_NOMEM,
+				  "%s: cannot map the %zu bytes of voxels the "
+				  "DICOM reader decoded",
+				  dir, sh->bytes);
+	close(memfd);
+	if (!rc) {
+		cb__source src = {};
+		memcpy(src.affine, sh->affine, sizeof src.affine);
+		src.orientation_from = "dicom";
+		src.path = dir;
+		src.name = name ? name : sh->name;
+		memcpy(src.dims, sh->dims, sizeof src.dims);
+		memcpy(src.spacing, sh->spacing, sizeof src.spacing);
+		src.type = (cb__stype)sh->type;
+		src.slope = sh->slope;
+		src.inter = sh->inter;
+		src.window_set = sh->window_set;
+		src.window_lo = sh->window_lo;
+		src.window_hi = sh->window_hi;
+		cb__mem_rows m = {static_cast<const uint8_t *>(mem),
+				  (size_t)src.dims[0] *
+				      cb__stype_size(src.type),
+				  src.dims[1]};
+		src.row = cb__mem_row;
+		src.ctx = &m;
+		rc = cb__load_source(&src, &o, out, err);
+		munmap(mem, sh->bytes);
+	}
+	munmap(sh, sizeof(shared));
+	return rc;
 }

@@ -412,6 +412,22 @@ static void test_hostile(void **state)
 	refused(tpath("trunc"), CB_E_FORMAT, "truncated pixel data", NULL);
 	refused(tpath("trunc"), CB_E_FORMAT, "1005.dcm", NULL);
 
+	/* Cut inside its file meta header, a file makes GDCM (built with
+	 * its assertions, as Debian's is) abort: the reader process dies,
+	 * the loader reports it with the file, and lives on. */
+	o = plain8();
+	write_series(tpath("abort"), &LPS, 0, &o);
+	snprintf(cmd, sizeof cmd, "truncate -s 150 %s/abort/1003.dcm", tmpdir);
+	assert_int_equal(system(cmd), 0);
+	refused(tpath("abort"), CB_E_FORMAT, "GDCM crashed", NULL);
+	refused(tpath("abort"), CB_E_FORMAT, "reading 1003.dcm", NULL);
+	cb_dicom_series ls[1];
+	int nls = -1;
+	cb_error lerr = {0};
+	assert_int_equal(cb_dicom_list(tpath("abort"), ls, 1, &nls, &lerr),
+			 CB_E_FORMAT);
+	assert_non_null(strstr(lerr.message, "GDCM crashed"));
+
 	/* 2^31 pixels claimed by 8 small files: 16384 x 16384 x 8. Refused
 	 * from the headers: nothing is allocated through the allocator. */
 	mkdir_p(tpath("huge"));
