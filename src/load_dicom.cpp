@@ -733,6 +733,7 @@ int decode_series(const char *dir, const scan &sc, const series &se,
 	 * more is truncated (or lying), and is refused before the buffer is
 	 * allocated. */
 	for (const slice &s : sl) {
+		current(sh, s.file);
 		const unsigned long long end =
 		    pixel_data_end(s.file, slice_bytes);
 		struct stat st;
