@@ -123,8 +123,27 @@ static void test_bad_volume_directory(void **state)
 	write_file(dir, "huge.nrrd", huge, sizeof huge - 1);
 
 	srv s = {0};
+	/* Entries that are no volume: said in the log, not skipped in
+	 * silence, and a control byte in a name never reaches it raw. */
+	char odd[400];
+	snprintf(odd, sizeof odd, "%s/fifo_16x16x16_uint8.raw", dir);
+	assert_int_equal(mkfifo(odd, 0644), 0);
+	write_file(dir, "ctl\x1b[31m_16x16x16_uint8.raw", small, sizeof small);
 	const char *extra[] = {"--quiet", NULL};
 	srv_start_in(&s, dir, extra);
+	{
+		FILE *lf = fopen(s.log, "r");
+		assert_non_null(lf);
+		static char text[1 << 16];
+		size_t tl = fread(text, 1, sizeof text - 1, lf);
+		text[tl] = '\0';
+		fclose(lf);
+		assert_non_null(strstr(text, "'fifo' skipped: not a regular "
+					     "file or directory"));
+		assert_non_null(
+		    strstr(text, "'ctl_[31m' skipped: control characters"));
+		assert_null(strchr(text, '\x1b'));
+	}
 	resp r;
 	get(s.port, "/volumes", &r);
 	assert_int_equal(r.status, 200);

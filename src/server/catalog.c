@@ -38,11 +38,6 @@ static int ends_with_ci(const char *s, const char *suffix)
 	return n >= m && strcasecmp(s + n - m, suffix) == 0;
 }
 
-static int cmp_str(const void *a, const void *b)
-{
-	return strcmp(*(const char *const *)a, *(const char *const *)b);
-}
-
 /* 1 when file is the data file of a detached NRRD header in the same
  * directory: one whose stem (the name up to the first dot) names an
  * existing STEM.nhdr. The header is what gets loaded. */
@@ -123,6 +118,8 @@ static int stamp_equal(const fstamp *a, const fstamp *b)
 /* One file of the directory. */
 typedef struct slot {
 	char file[256];
+	char series[65]; /* a DICOM Series Instance UID when file is a
+			    directory of several series; "" otherwise */
 	char name[128];
 	int state; /* CATALOG_* */
 	char error[512];
@@ -203,6 +200,7 @@ void catalog_release(catalog_entry *e)
 /* Loads path (identity from ident_path and st) within left bytes.
  * CB_OK with *out (one reference), or the loader's code with err set. */
 static int load_file(catalog *c, const char *path, const char *file,
+		     const char *series, const char *name,
 		     const char *ident_path, const struct stat *st, size_t left,
 		     catalog_entry **out, char *err, size_t errlen)
 {
@@ -215,7 +213,9 @@ static int load_file(catalog *c, const char *path, const char *file,
 	 * nothing is left: 0 would mean "the library's default"). */
 	cb_load_options lo = c->opt;
 	lo.max_bytes = left;
-	int rc = cb_volume_load(path, &lo, &v, &cerr);
+	int rc = series && series[0]
+		     ? cb_dicom_load(path, series, name, &lo, &v, &cerr)
+		     : cb_volume_load(path, &lo, &v, &cerr);
 	clock_gettime(CLOCK_MONOTONIC, &t1);
 	catalog_entry *e = rc == CB_OK && v ? calloc(1, sizeof *e) : NULL;
 	if (!e) {
@@ -240,7 +240,7 @@ static int load_file(catalog *c, const char *path, const char *file,
 		return rc;
 	}
 	snprintf(e->file, sizeof e->file, "%s", file);
-	cb_volume_display_name(file, e->name, sizeof e->name);
+	snprintf(e->name, sizeof e->name, "%s", name);
 	e->vol = v;
 	e->load_ms = (double)(t1.tv_sec - t0.tv_sec) * 1e3 +
 		     (double)(t1.tv_nsec - t0.tv_nsec) / 1e6;
@@ -261,11 +261,13 @@ static int load_file(catalog *c, const char *path, const char *file,
 /* The file of the slot, other than skip, whose served version is named
  * name, or NULL. Under mu. */
 static const char *name_taken(const catalog *c, const char *name,
-			      const char *skip)
+			      const char *skip, const char *skip_series)
 {
 	for (int j = 0; j < c->nslots; j++) {
 		const slot *o = &c->slots[j];
-		if (o->live && strcmp(o->file, skip) != 0 &&
+		if (o->live &&
+		    (strcmp(o->file, skip) != 0 ||
+		     strcmp(o->series, skip_series) != 0) &&
 		    strcmp(o->live->name, name) == 0)
 			return o->file;
 	}
@@ -292,7 +294,7 @@ static void load_slot(catalog *c, int i, const struct stat *st)
 	c->loading_tid = tid;
 	c->rchar0 = r0;
 	c->load_seq++;
-	const char *taken = name_taken(c, sl->name, sl->file);
+	const char *taken = name_taken(c, sl->name, sl->file, sl->series);
 	if (taken)
 		snprintf(err, sizeof err, "%s: volume name '%s' is taken by %s",
 			 sl->file, sl->name, taken);
@@ -303,8 +305,8 @@ static void load_slot(catalog *c, int i, const struct stat *st)
 	if (n < 0 || (size_t)n >= sizeof path)
 		snprintf(err, sizeof err, "%s: path too long", sl->file);
 	else if (!err[0])
-		rc = load_file(c, path, sl->file, path, st, left, &e, err,
-			       sizeof err);
+		rc = load_file(c, path, sl->file, sl->series, sl->name, path,
+			       st, left, &e, err, sizeof err);
 	else if (c->log)
 		fprintf(c->log, "cuboidd: volume %s FAILED: %s\n", sl->file,
 			err);
@@ -332,10 +334,108 @@ static void load_slot(catalog *c, int i, const struct stat *st)
 	catalog_release(old);
 }
 
-/* The loadable files of dir, sorted (see catalog_load). 0, or -1 with
- * err set. */
-static int list_files(const char *dir, char ***out, size_t *count, char *err,
-		      size_t errlen)
+/* One volume a scan found: a file, a directory of one DICOM series, or
+ * one series of a directory of several. */
+typedef struct scan_item {
+	char file[256];
+	char series[65];
+	char name[128];
+} scan_item;
+
+static int item_cmp(const void *a, const void *b)
+{
+	const scan_item *x = a, *y = b;
+	int d = strcmp(x->file, y->file);
+	return d ? d : strcmp(x->series, y->series);
+}
+
+/* Most series of one DICOM directory the catalog serves. */
+#define CATALOG_MAX_SERIES 64
+
+/* Room for add more items in *v (*n of *cap); -1 when out of memory. */
+static int items_room(scan_item **v, size_t n, size_t *cap, size_t add)
+{
+	if (n + add <= *cap)
+		return 0;
+	size_t ncap = *cap ? *cap * 2 : 16;
+	while (ncap < n + add)
+		ncap *= 2;
+	scan_item *nv = realloc(*v, ncap * sizeof *nv);
+	if (!nv)
+		return -1;
+	*v = nv;
+	*cap = ncap;
+	return 0;
+}
+
+/* Appends the item of file, series uid ("" for a whole file or
+ * directory) named name (NULL: the file's display name). */
+static void add_item(scan_item *v, size_t *n, const char *file, const char *uid,
+		     const char *name)
+{
+	scan_item *it = &v[(*n)++];
+	memset(it, 0, sizeof *it);
+	snprintf(it->file, sizeof it->file, "%s", file);
+	snprintf(it->series, sizeof it->series, "%.64s", uid);
+	if (name)
+		snprintf(it->name, sizeof it->name, "%.127s", name);
+	else
+		cb_volume_display_name(file, it->name, sizeof it->name);
+}
+
+/* Appends the volumes of directory file (at path): none without DICOM
+ * images, one with one series or that cannot be listed (its load says
+ * why), one per series with several (named by cb_dicom_list). -1 when
+ * out of memory. */
+static int add_dicom_items(scan_item **v, size_t *n, size_t *cap,
+			   const char *path, const char *file, FILE *log)
+{
+	cb_dicom_series series[CATALOG_MAX_SERIES]; /* ~21 KB */
+	int count = 0;
+	cb_error err = {0};
+	int rc = cb_dicom_list(path, series, CATALOG_MAX_SERIES, &count, &err);
+	if (rc == CB_E_INVALID)
+		return 0; /* no DICOM image: not a volume */
+	if (rc != CB_OK || count <= 1) {
+		if (items_room(v, *n, cap, 1))
+			return -1;
+		add_item(*v, n, file, "", NULL);
+		return 0;
+	}
+	if (count > CATALOG_MAX_SERIES) {
+		if (log)
+			fprintf(log,
+				"cuboidd: %s: %d DICOM series, the first %d "
+				"served\n",
+				file, count, CATALOG_MAX_SERIES);
+		count = CATALOG_MAX_SERIES;
+	}
+	if (items_room(v, *n, cap, (size_t)count))
+		return -1;
+	for (int k = 0; k < count; k++)
+		add_item(*v, n, file, series[k].uid, series[k].name);
+	return 0;
+}
+
+/* Appends the volumes of directory entry file (path, st): a regular file
+ * is one; a directory, see add_dicom_items. -1 when out of memory. */
+static int add_items(scan_item **v, size_t *n, size_t *cap, const char *path,
+		     const char *file, const struct stat *st, FILE *log)
+{
+	if (S_ISDIR(st->st_mode))
+		return add_dicom_items(v, n, cap, path, file, log);
+	if (!S_ISREG(st->st_mode))
+		return 0;
+	if (items_room(v, *n, cap, 1))
+		return -1;
+	add_item(*v, n, file, "", NULL);
+	return 0;
+}
+
+/* The volumes of dir, sorted by file, then series (see catalog_load).
+ * 0, or -1 with err set. */
+static int list_files(const char *dir, scan_item **out, size_t *count,
+		      FILE *log, char *err, size_t errlen)
 {
 	*out = NULL;
 	*count = 0;
@@ -345,51 +445,52 @@ static int list_files(const char *dir, char ***out, size_t *count, char *err,
 			 dir);
 		return -1;
 	}
-	char **names = NULL;
+	scan_item *items = NULL;
 	size_t n = 0, cap = 0;
 	int oom = 0;
 	struct dirent *de;
-	while ((de = readdir(d)) != NULL) {
+	while ((de = readdir(d)) != NULL && !oom) {
 		if (skipped(de->d_name))
 			continue;
 		char path[1024];
 		struct stat st;
 		int pn = snprintf(path, sizeof path, "%s/%s", dir, de->d_name);
-		if (pn < 0 || (size_t)pn >= sizeof path ||
-		    stat(path, &st) != 0 || !S_ISREG(st.st_mode))
+		const char *why =
+		    pn < 0 || (size_t)pn >= sizeof path ? "path too long"
+		    : strlen(de->d_name) >= 256		? "name too long"
+		    : !catalog_file_name_ok(de->d_name)
+			? "control characters in its name"
+		    : stat(path, &st) != 0 ? "cannot stat (a broken link?)"
+		    : !S_ISREG(st.st_mode) && !S_ISDIR(st.st_mode)
+			? "not a regular file or directory"
+			: NULL;
+		if (why) {
+			/* said, not silent; the name shown as a volume
+			 * name is (printable), never raw */
+			char shown[128];
+			cb_volume_display_name(de->d_name, shown, sizeof shown);
+			if (log)
+				fprintf(log,
+					"cuboidd: a file named like '%s' "
+					"skipped: %s\n",
+					shown, why);
 			continue;
-		if (is_nhdr_data(dir, de->d_name))
+		}
+		if (S_ISREG(st.st_mode) && is_nhdr_data(dir, de->d_name))
 			continue;
-		if (n == cap) {
-			size_t ncap = cap ? cap * 2 : 16;
-			char **nn = realloc(names, ncap * sizeof *nn);
-			if (!nn) {
-				oom = 1;
-				break;
-			}
-			names = nn;
-			cap = ncap;
-		}
-		names[n] = strdup(de->d_name);
-		if (!names[n]) {
-			oom = 1;
-			break;
-		}
-		n++;
+		oom = add_items(&items, &n, &cap, path, de->d_name, &st, log);
 	}
 	closedir(d);
 	if (oom) {
-		for (size_t i = 0; i < n; i++)
-			free(names[i]);
-		free(names);
+		free(items);
 		snprintf(err, errlen, "out of memory listing %s", dir);
 		return -1;
 	}
 	/* Sorted, so that "the first volume" (the default) and the order of
 	 * /volumes do not depend on the file system's directory order. */
 	if (n)
-		qsort(names, n, sizeof *names, cmp_str);
-	*out = names;
+		qsort(items, n, sizeof *items, item_cmp);
+	*out = items;
 	*count = n;
 	return 0;
 }
@@ -406,15 +507,22 @@ static void scan_done(catalog *c, long long target)
 
 /* One rescan (see catalog.h). Under work. 0, or -1 with err set when the
  * directory cannot be read (then nothing changes). */
+/* Orders a slot against a scanned item: by file, then series. */
+static int slot_cmp(const slot *a, const scan_item *b)
+{
+	int d = strcmp(a->file, b->file);
+	return d ? d : strcmp(a->series, b->series);
+}
+
 static int do_scan(catalog *c, char *err, size_t errlen)
 {
 	pthread_mutex_lock(&c->mu);
 	long long target = c->scans_req;
 	c->scans_started = target;
 	pthread_mutex_unlock(&c->mu);
-	char **names = NULL;
+	scan_item *names = NULL;
 	size_t n = 0;
-	if (list_files(c->dir, &names, &n, err, errlen) != 0) {
+	if (list_files(c->dir, &names, &n, c->log, err, errlen) != 0) {
 		if (c->log)
 			fprintf(c->log,
 				"cuboidd: rescan: %s; nothing changed\n", err);
@@ -426,8 +534,6 @@ static int do_scan(catalog *c, char *err, size_t errlen)
 	if (!ns || !gone) {
 		free(ns);
 		free(gone);
-		for (size_t i = 0; i < n; i++)
-			free(names[i]);
 		free(names);
 		snprintf(err, errlen, "out of memory rescanning %s", c->dir);
 		scan_done(c, target);
@@ -440,14 +546,17 @@ static int do_scan(catalog *c, char *err, size_t errlen)
 	pthread_mutex_lock(&c->mu);
 	int j = 0;
 	for (size_t i = 0; i < n; i++) {
-		while (j < c->nslots && strcmp(c->slots[j].file, names[i]) < 0)
+		while (j < c->nslots && slot_cmp(&c->slots[j], &names[i]) < 0)
 			gone[ngone++] = c->slots[j++].live;
-		if (j < c->nslots && strcmp(c->slots[j].file, names[i]) == 0) {
+		if (j < c->nslots && slot_cmp(&c->slots[j], &names[i]) == 0) {
 			ns[i] = c->slots[j++];
 		} else {
-			snprintf(ns[i].file, sizeof ns[i].file, "%s", names[i]);
-			cb_volume_display_name(names[i], ns[i].name,
-					       sizeof ns[i].name);
+			snprintf(ns[i].file, sizeof ns[i].file, "%s",
+				 names[i].file);
+			snprintf(ns[i].series, sizeof ns[i].series, "%s",
+				 names[i].series);
+			snprintf(ns[i].name, sizeof ns[i].name, "%s",
+				 names[i].name);
 			ns[i].state = CATALOG_LOADING;
 		}
 	}
@@ -468,8 +577,8 @@ static int do_scan(catalog *c, char *err, size_t errlen)
 		slot *sl = &c->slots[i];
 		char path[1024];
 		struct stat st;
-		int pn = snprintf(path, sizeof path, "%s/%s", c->dir, names[i]);
-		free(names[i]);
+		int pn =
+		    snprintf(path, sizeof path, "%s/%s", c->dir, names[i].file);
 		if (pn < 0 || (size_t)pn >= sizeof path ||
 		    stat(path, &st) != 0) {
 			pthread_mutex_lock(&c->mu);
@@ -552,7 +661,7 @@ static void do_install(catalog *c, const install_job *job)
 	size_t left = 1;
 	if (!status) {
 		pthread_mutex_lock(&c->mu);
-		const char *taken = name_taken(c, name, file);
+		const char *taken = name_taken(c, name, file, "");
 		if (taken) {
 			status = 409;
 			snprintf(msg, sizeof msg,
@@ -563,8 +672,8 @@ static void do_install(catalog *c, const install_job *job)
 		pthread_mutex_unlock(&c->mu);
 	}
 	if (!status) {
-		int rc = load_file(c, src, file, dst, &st, left, &e, msg,
-				   sizeof msg);
+		int rc = load_file(c, src, file, "", name, dst, &st, left, &e,
+				   msg, sizeof msg);
 		if (rc != CB_OK)
 			status = rc == CB_E_TOO_LARGE ? 413 : 422;
 	}
