@@ -158,9 +158,20 @@ typedef struct cb_volume {
 	char orientation_from[8]; /* "sform", "qform", "space" (NRRD) or
 				     "none" (LPS assumed) */
 
+	/* The slices held: [slice_lo, slice_hi) of z, the border slices -1
+	 * and dims[2] included. A whole volume holds [-1, dims[2] + 1); a
+	 * slab volume (slab = 1: cb_volume_keep_slices, or
+	 * cb_load_options.slices_set) fewer, and only cb_render_slab
+	 * renders it; its value range and histogram are those of the
+	 * slices held (cb_render_slab's caller sets value_lo and value_hi
+	 * to the whole volume's), its brick ranges zero. */
+	int slab;
+	int slice_lo, slice_hi;
+
 	/* Private: the allocation behind origin. */
 	void *storage_;
-	size_t storage_bytes_;
+	size_t storage_bytes_;	   /* slab: of the slices held */
+	size_t storage_map_bytes_; /* slab: the mapping (volume.c) */
 	int storage_hugepage_;
 	cb_allocator alloc_;
 	int has_alloc_;
@@ -208,6 +219,14 @@ static inline uint8_t cb_volume_voxel(const cb_volume *v, int x, int y, int z)
  * the volume is read-only after. */
 int cb_volume_finish(cb_volume *v, cb_error *err);
 
+/* Keeps only the slices [slice_lo, slice_hi) of v (clamped to [-1,
+ * dims[2] + 1), the border slices counted; they must be held) and frees
+ * the others' storage: v becomes a slab volume (cb_volume.slab). Voxel
+ * bytes and pitches are unchanged. CB_E_INVALID for slices not held,
+ * CB_E_NOMEM (v unchanged) without memory. */
+int cb_volume_keep_slices(cb_volume *v, int slice_lo, int slice_hi,
+			  cb_error *err);
+
 /* Bytes of memory the volume holds (storage and metadata). */
 size_t cb_volume_resident_bytes(const cb_volume *v);
 
@@ -223,6 +242,13 @@ typedef struct cb_load_options {
 	double window_lo, window_hi;
 	size_t max_bytes;	   /* volume storage budget, 0 = default */
 	const cb_allocator *alloc; /* NULL = system allocator */
+	/* slices_set: load a slab volume of the slices [slice_lo,
+	 * slice_hi) (cb_volume_keep_slices; z after the reordering to
+	 * LPS). A raw file reads only those slices (a non-uint8 one reads
+	 * the whole file once more for its window); other files and
+	 * phantoms are loaded whole, then cut. */
+	int slices_set;
+	int slice_lo, slice_hi;
 } cb_load_options;
 
 /* Sets the defaults described above. */
@@ -571,6 +597,71 @@ typedef struct cb_render_stats {
 int cb_render(const cb_volume *vol, const cb_render_params *params,
 	      const cb_parallel_for *pf, uint8_t *rgb, cb_render_stats *stats,
 	      cb_error *err);
+
+/* ---- one volume across processes: slabs ------------------------------ */
+
+/*
+ * A frame in slabs of z (docs/SCALING.md, "One volume across MPI ranks").
+ * Every ray's samples n (sample n at p0 - n r, frame's contract) are
+ * split by their z, computed in float exactly as the kernels compute it:
+ * a slab [z0, z1) takes the samples whose z lies there. z is monotone in
+ * n, so a ray crosses the slabs in one order: increasing z for the rays
+ * whose samples walk toward +z, and those parallel to the planes (all of
+ * their samples in one slab), the up sweep; decreasing z for the others,
+ * the down sweep. A ray's state (4 floats) leaves one slab and enters the
+ * next; passing through every slab of its sweep in order, it takes the
+ * single walk's samples in the single walk's order with the same float
+ * operations, so the pixels are cb_render's, byte for byte. A ray whose
+ * walk stopped (early termination, MIP's top, iso's surface) takes no
+ * more samples; one with none in a slab passes it unchanged.
+ */
+#define CB_SLAB_UP 1
+#define CB_SLAB_DOWN 2
+
+typedef struct cb_slab {
+	int z0, z1;	       /* the slab: 0 <= z0 <= z1 <= dims[2] */
+	int direction;	       /* CB_SLAB_UP or CB_SLAB_DOWN: the sweep whose
+				  rays this pass takes; the others' states pass
+				  unchanged */
+	const float *state_in; /* width * height * 4 floats, row-major: each
+				  ray's state from the slabs before this one
+				  in its sweep (for the down sweep's first
+				  slab, the up sweep's last states); NULL
+				  where no ray has crossed a slab yet */
+	float *state_out;      /* the same, leaving this slab (may be
+				  state_in) */
+	uint8_t *rgb;	       /* NULL, or width * height * 3 bytes: every
+				  pixel from its state leaving this slab,
+				  for the last slab of the last sweep (an
+				  empty slab z0 = z1 = dims[2] after an up
+				  sweep resolves without sampling) */
+} cb_slab;
+
+/*
+ * Renders the part of every ray of params' frame that lies in slab (see
+ * above): vol may be a slab volume that holds the slices [z0 - h, z1 + h)
+ * (h = cb_slab_halo(params), clamped to the border slices) with the
+ * whole volume's dims, spacing, orientation and value_lo, value_hi. No
+ * empty-space skipping (exact either way). Returns cb_render's errors,
+ * and CB_E_INVALID for a slab outside the volume, a direction not one of
+ * the two, no state_out, or slices that vol does not hold.
+ */
+int cb_render_slab(const cb_volume *vol, const cb_render_params *params,
+		   const cb_parallel_for *pf, const cb_slab *slab,
+		   cb_render_stats *stats, cb_error *err);
+
+/* The sweeps a frame of params needs, CB_SLAB_UP | CB_SLAB_DOWN bits: one
+ * for an orthographic frame, perhaps both for perspective. */
+int cb_slab_directions(const cb_volume *vol, const cb_render_params *params);
+
+/* The slices either side of a slab that its samples read with params: 2
+ * (trilinear corners and their gradients); iso 3 + ceil(sample_distance),
+ * for the sample before a crossing and the gradient between (one step,
+ * at most sample_distance slices, into an earlier slab). */
+int cb_slab_halo(const cb_render_params *params);
+
+/* Slab k of count over nz slices: [k nz / count, (k + 1) nz / count). */
+void cb_slab_bounds(int nz, int count, int k, int *z0, int *z1);
 
 /* Checks params without rendering (same errors as cb_render): every
  * field against its row of the parameter table (cb_param_check: ranges,

@@ -327,9 +327,6 @@ render_tile_faces(const cuboid_frame *cf, cb_interp interp, const tile_rect *t,
 	 * (after trailing empty space, which is no unfinished work). */
 	for (int i = 0; i < count; i++) {
 		const int col = i % tw;
-		uint8_t *px =
-		    cf->rgb +
-		    ((size_t)(t->y0 + i / tw) * f->width + t->x0 + col) * 3;
 		skip_empty(cf, rs, i);
 		cb__ray ray;
 		cb__rays_get(rs, i, &ray);
@@ -337,7 +334,7 @@ render_tile_faces(const cuboid_frame *cf, cb_interp interp, const tile_rect *t,
 			st->late_rays++;
 			cb__march_to_end(f, interp, &ray, &st->skipped);
 		}
-		cb__store_pixel(f, &ray, px);
+		cb__put_ray(f, &ray, cf->rgb, t->x0 + col, t->y0 + i / tw);
 	}
 }
 

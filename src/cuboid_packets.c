@@ -177,8 +177,8 @@ void cb__cuboid_tile_packets(const cuboid_frame *cf, const tile_rect *t,
 		const int lx0 = (p % packets_x) * CB__PACKET_W;
 		const int ly0 = (p / packets_x) * CB__PACKET_H;
 		uint8_t bytes[3][16];
-		const int done =
-		    f->isa == CB_ISA_AVX512 && cb__rays_done16(rs, p * 16);
+		const int done = f->isa == CB_ISA_AVX512 && !f->slab &&
+				 cb__rays_done16(rs, p * 16);
 		if (done) /* the common case */
 			cb__pixel_bytes16_avx512(f, rs, p * 16, bytes);
 		for (int k = 0; k < 16; k++) {
@@ -186,10 +186,11 @@ void cb__cuboid_tile_packets(const cuboid_frame *cf, const tile_rect *t,
 				  ly = ly0 + k / CB__PACKET_W;
 			if (lx >= tw || ly >= th)
 				continue;
-			uint8_t *px =
-			    cf->rgb +
-			    ((size_t)(t->y0 + ly) * f->width + t->x0 + lx) * 3;
 			if (done) {
+				uint8_t *px =
+				    cf->rgb + ((size_t)(t->y0 + ly) * f->width +
+					       t->x0 + lx) *
+						  3;
 				for (int a = 0; a < 3; a++)
 					px[a] = bytes[a][k];
 				continue;
@@ -203,7 +204,7 @@ void cb__cuboid_tile_packets(const cuboid_frame *cf, const tile_rect *t,
 				cb__march_to_end(f, f->interp, &ray,
 						 &st->skipped);
 			}
-			cb__store_pixel(f, &ray, px);
+			cb__put_ray(f, &ray, cf->rgb, t->x0 + lx, t->y0 + ly);
 		}
 	}
 }

@@ -140,6 +140,10 @@ typedef struct cb__frame {
 	 * skips the brick (its samples cannot raise it). NULL otherwise. Two
 	 * entries of slack follow (the loops gather a dword at a time). */
 	const uint16_t *brick_top;
+	/* cb_render_slab (slab.c): only the samples of the slab's rays that
+	 * lie in it, from and into per-pixel states instead of pixels
+	 * (cb__slab_narrow, cb__put_ray). NULL: a whole frame. */
+	const cb_slab *slab;
 } cb__frame;
 
 /* Whether a ray's sample 0 is its near end (the eye's side): every mode
@@ -159,6 +163,14 @@ void cb__ray_setup(const cb__frame *f, int px, int py, cb__ray *ray);
  * instruction set). */
 void cb__ray_setup_row(const cb__frame *f, int px0, int py, int count,
 		       cb__ray *rays);
+
+/* In a slab frame (f->slab), narrows ray (pixel (px, py), just set up)
+ * to its samples in the slab and gives it its state there (cb_slab's
+ * contract); a whole frame's ray is left alone. Defined in ray.c. */
+void cb__slab_narrow(const cb__frame *f, int px, int py, cb__ray *ray);
+
+/* The sweeps (CB_SLAB_UP, CB_SLAB_DOWN bits) of the rays of frame f. */
+int cb__slab_directions(const cb__frame *f);
 
 /* The sample position along one axis (see the contract above). */
 static inline float cb__pos(float p0, float r, int32_t n)
@@ -521,6 +533,43 @@ static inline void cb__store_pixel(const cb__frame *f, const cb__ray *ray,
 		v = v < 0.0f ? 0.0f : (v > 1.0f ? 1.0f : v);
 		rgb[k] = (uint8_t)(v * 255.0f + 0.5f);
 	}
+}
+
+/* Whether a ray's colour so far, c, is where its walk stops (the test
+ * that ends cb__composite's loop, on the state it leaves): front to back
+ * below t_min, the max mode at stop_at, iso once found. These tests are
+ * monotone along a ray, so a ray that arrives at a slab in such a state
+ * stopped in an earlier one. */
+static inline int cb__ray_stopped(const cb__frame *f, const float c[4])
+{
+	switch (f->mode) {
+	case CB__MODE_FTB:
+		return c[3] < f->t_min;
+	case CB__MODE_MAX:
+		return c[0] >= f->stop_at;
+	case CB__MODE_ISO:
+		return c[3] == 0.0f;
+	default:
+		return 0;
+	}
+}
+
+/* A finished ray of pixel (px, py): its bytes into image (3 a pixel,
+ * rows of f->width), or in a slab frame its state (cb_slab.state_out, and
+ * with cb_slab.rgb its bytes there too). */
+static inline void cb__put_ray(const cb__frame *f, const cb__ray *ray,
+			       uint8_t *image, int px, int py)
+{
+	const size_t i = (size_t)py * (size_t)f->width + (size_t)px;
+	if (f->slab) {
+		float *s = f->slab->state_out + i * 4;
+		for (int k = 0; k < 4; k++)
+			s[k] = ray->c[k];
+		if (f->slab->rgb)
+			cb__store_pixel(f, ray, f->slab->rgb + i * 3);
+		return;
+	}
+	cb__store_pixel(f, ray, image + i * 3);
 }
 
 /* Per-task counters, summed by cb_render. */

@@ -58,8 +58,28 @@ static int load_phantom(const char *spec, const cb_load_options *opt,
 	return CB_OK;
 }
 
+static int load_any(const char *spec, const cb_load_options *opt,
+		    cb_volume **out, cb_error *err);
+
 int cb_volume_load(const char *spec, const cb_load_options *opt,
 		   cb_volume **out, cb_error *err)
+{
+	int rc = load_any(spec, opt, out, err);
+	/* a slab the loader did not read as one: cut from the whole */
+	if (rc || !opt || !opt->slices_set || (*out)->slab)
+		return rc;
+	cb_error inner = {0};
+	if ((rc = cb_volume_keep_slices(*out, opt->slice_lo, opt->slice_hi,
+					&inner))) {
+		cb_volume_free(*out);
+		*out = NULL;
+		return cb__error_wrap(err, spec, &inner);
+	}
+	return CB_OK;
+}
+
+static int load_any(const char *spec, const cb_load_options *opt,
+		    cb_volume **out, cb_error *err)
 {
 	if (!out)
 		return cb_error_set(err, CB_E_INVALID, "no output volume");

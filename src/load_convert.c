@@ -21,6 +21,7 @@
  *     percentiles.
  */
 #include "load_internal.h"
+#include "slab.h"
 #include "orient.h"
 
 #include <assert.h>
@@ -366,8 +367,11 @@ static int convert(const cb__source *s, const cb_load_options *opt,
 	const void *p;
 	int rc;
 
+	/* a slab volume: its slices only (the window above reads all) */
+	const int z_lo = v->slice_lo < 0 ? 0 : v->slice_lo;
+	const int z_hi = v->slice_hi > nz ? nz : v->slice_hi;
 	if (s->type == CB__U8) {
-		for (int z = 0; z < nz; z++)
+		for (int z = z_lo; z < z_hi; z++)
 			for (int y = 0; y < ny; y++) {
 				if ((rc = s->row(s->ctx, y, z, &p, err)))
 					return rc;
@@ -416,7 +420,7 @@ static int convert(const cb__source *s, const cb_load_options *opt,
 			    map_value(stored * s->slope + s->inter, lo, hi);
 		}
 	}
-	for (int z = 0; z < nz; z++)
+	for (int z = z_lo; z < z_hi; z++)
 		for (int y = 0; y < ny; y++) {
 			if ((rc = s->row(s->ctx, y, z, &p, err))) {
 				buffers_free(a, &b);
@@ -470,8 +474,14 @@ int cb__load_source(const cb__source *src, const cb_load_options *opt,
 		return rc;
 	cb_volume *v;
 	cb_error inner = {0};
-	rc = cb_volume_create(&v, o.dims, o.spacing, cb__max_bytes(opt),
-			      opt->alloc, &inner);
+	/* a slab read as one where rows are storage rows and can be asked
+	 * for in any order; else whole (cb_volume_load cuts it) */
+	const int slab =
+	    opt->slices_set && src->random_access && cb__orient_is_identity(&o);
+	rc = cb__volume_create_slices(&v, o.dims, o.spacing, cb__max_bytes(opt),
+				      opt->alloc, slab ? opt->slice_lo : -1,
+				      slab ? opt->slice_hi : o.dims[2] + 1,
+				      &inner);
 	if (rc)
 		return cb__error_wrap(err, src->path, &inner);
 	const placement pl = place(&o, v);

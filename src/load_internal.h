@@ -57,6 +57,9 @@ typedef struct cb__source {
 	int (*row)(void *ctx, int y, int z, const void **samples,
 		   cb_error *err);
 	void *ctx;
+	/* row may be asked for any row in any order (a raw file seeks):
+	 * a slab load (cb_load_options.slices_set) reads only its rows */
+	int random_access;
 	/* Orientation (cb_volume.affine): NULL when the file has none (LPS
 	 * as stored, with spacing above); else what gave it ("sform",
 	 * "qform", "space"), and affine maps the file's voxel indices to

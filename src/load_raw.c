@@ -231,6 +231,7 @@ int cb__load_raw(const char *path, const cb_load_options *opt, cb_volume **out,
 			  .slope = 1,
 			  .inter = 0,
 			  .row = raw_row,
+			  .random_access = 1,
 			  .ctx = &r};
 	memcpy(src.dims, rn.dims, sizeof src.dims);
 	memcpy(src.spacing, spacing, sizeof src.spacing);

@@ -7,6 +7,7 @@
 #include "params_internal.h"
 #include "kernel.h"
 #include "skip.h"
+#include "slab.h"
 
 #include <math.h>
 #include <string.h>
@@ -321,19 +322,38 @@ static uint16_t *brick_tops(const cb_volume *vol, const cb__frame *f,
 	return top;
 }
 
-int cb_render(const cb_volume *vol, const cb_render_params *params,
-	      const cb_parallel_for *pf, uint8_t *rgb, cb_render_stats *stats,
-	      cb_error *err)
+int cb__render_begin(const cb_volume *vol, const cb_render_params *params,
+		     cb_render_stats *stats, cb_error *err)
 {
 	if (stats)
 		memset(stats, 0, sizeof *stats);
 	if (!params)
 		return cb_error_set(err, CB_E_INVALID, "params: none given");
-	int rc = cb_render_params_check(vol, params, err);
+	return cb_render_params_check(vol, params, err);
+}
+
+int cb_render(const cb_volume *vol, const cb_render_params *params,
+	      const cb_parallel_for *pf, uint8_t *rgb, cb_render_stats *stats,
+	      cb_error *err)
+{
+	int rc = cb__render_begin(vol, params, stats, err);
 	if (rc)
 		return rc;
 	if (!rgb)
 		return cb_error_set(err, CB_E_INVALID, "image: no buffer");
+	if (vol->slab)
+		return cb_error_set(err, CB_E_INVALID,
+				    "volume: holds slices %d..%d of %d only "
+				    "(a slab: cb_render_slab)",
+				    vol->slice_lo, vol->slice_hi, vol->dims[2]);
+	return cb__render_frame(vol, params, pf, NULL, rgb, stats, err);
+}
+
+int cb__render_frame(const cb_volume *vol, const cb_render_params *params,
+		     const cb_parallel_for *pf, const cb_slab *slab,
+		     uint8_t *rgb, cb_render_stats *stats, cb_error *err)
+{
+	int rc;
 
 	cb_tf grey;
 	const cb_tf *tf = params->tf;
@@ -410,11 +430,12 @@ int cb_render(const cb_volume *vol, const cb_render_params *params,
 	f.table = table;
 	if (shaded(params))
 		setup_shading(params, &f);
+	f.slab = slab;
 
 	/* Empty-space skipping, shared by every traversal and loop: the
 	 * bricks whose samples are all the identity for this frame. */
 	uint8_t *leap_mem = NULL;
-	if (params->skip != 0) {
+	if (params->skip != 0 && !slab) { /* a slab's volume has no bricks */
 		leap_mem = cb_alloc(params->alloc, cb__leap_bytes(vol), 64);
 		if (!leap_mem) {
 			cb_free(params->alloc, table);

@@ -38,7 +38,7 @@ static inline __attribute__((always_inline)) void cast(const cb__frame *f,
 		st->samples += ray.n_end - ray.n;
 		cb__march_to_end(f, interp, &ray, &st->skipped);
 	}
-	cb__store_pixel(f, &ray, rgb + ((size_t)py * f->width + px) * 3);
+	cb__put_ray(f, &ray, rgb, px, py);
 }
 
 /* The pixels of [x0, x1) x [y0, y1) in row-major order, 8 or 16 rays at a
@@ -78,7 +78,7 @@ static void cast_rect_vector(const cb__frame *f, int x0, int y0, int x1, int y1,
 		}
 		if (mask)
 			cb__march_group(f, rs, 0, mask);
-		if (f->isa == CB_ISA_AVX512) {
+		if (f->isa == CB_ISA_AVX512 && !f->slab) {
 			uint8_t bytes[3][16];
 			cb__pixel_bytes16_avx512(f, rs, 0, bytes);
 			for (int i = 0; i < k; i++) {
@@ -93,9 +93,7 @@ static void cast_rect_vector(const cb__frame *f, int x0, int y0, int x1, int y1,
 		for (int i = 0; i < k; i++) {
 			cb__ray ray;
 			cb__rays_get(rs, i, &ray);
-			cb__store_pixel(
-			    f, &ray,
-			    rgb + ((size_t)gy[i] * f->width + gx[i]) * 3);
+			cb__put_ray(f, &ray, rgb, gx[i], gy[i]);
 		}
 	}
 }

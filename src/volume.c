@@ -18,6 +18,7 @@
  * evenly over the 64 sets of a 32 KiB, 8-way L1.
  */
 #include "cuboid.h"
+#include "slab.h"
 
 #include <assert.h>
 #include <emmintrin.h>
@@ -86,6 +87,47 @@ int cb_volume_create(cb_volume **out, const int dims[3],
 		     const double spacing[3], size_t max_bytes,
 		     const cb_allocator *alloc, cb_error *err)
 {
+	return cb__volume_create_slices(out, dims, spacing, max_bytes, alloc,
+					-1, dims[2] + 1, err);
+}
+
+/*
+ * A slab volume's storage: the whole volume's layout in address space
+ * (reserved, not committed: MAP_NORESERVE), of which only the slices
+ * held are ever written, so only they take memory. The vector loops
+ * read voxel 0 for their idle lanes and the kernels' offsets count from
+ * the origin, which thus stay where they are for a whole volume; those
+ * reads of slices not held find zero pages.
+ */
+static void *map_slab(size_t bytes)
+{
+	void *p = mmap(NULL, bytes, PROT_READ | PROT_WRITE,
+		       MAP_PRIVATE | MAP_ANONYMOUS | MAP_NORESERVE, -1, 0);
+	return p == MAP_FAILED ? NULL : p;
+}
+
+static void free_storage(const cb_volume *v, const cb_allocator *va)
+{
+	if (v->storage_map_bytes_)
+		munmap(v->storage_, v->storage_map_bytes_);
+	else
+		cb_free(va, v->storage_);
+}
+
+/* Slices [lo, hi) clamped to the stored range of a dims[2]-slice volume,
+ * its two border slices included; 0 if none is left. */
+static int clamp_slices(int nz, int *lo, int *hi)
+{
+	*lo = *lo < -1 ? -1 : *lo;
+	*hi = *hi > nz + 1 ? nz + 1 : *hi;
+	return *lo < *hi;
+}
+
+int cb__volume_create_slices(cb_volume **out, const int dims[3],
+			     const double spacing[3], size_t max_bytes,
+			     const cb_allocator *alloc, int slice_lo,
+			     int slice_hi, cb_error *err)
+{
 	*out = NULL;
 	for (int a = 0; a < 3; a++) {
 		if (dims[a] < 1 || dims[a] > CB_MAX_DIM)
@@ -112,9 +154,16 @@ int cb_volume_create(cb_volume **out, const int dims[3],
 			    spacing[0], spacing[1], spacing[2], hi / lo,
 			    CB_MAX_SPACING_RATIO);
 	}
-	size_t pitch_y, pitch_z, bytes;
+	if (!clamp_slices(dims[2], &slice_lo, &slice_hi))
+		return cb_error_set(err, CB_E_INVALID,
+				    "volume slices %d..%d: none of %d..%d",
+				    slice_lo, slice_hi, -1, dims[2] + 1);
+	const int slab = slice_lo > -1 || slice_hi < dims[2] + 1;
+	size_t pitch_y, pitch_z, bytes, whole;
 	pick_pitches(dims, &pitch_y, &pitch_z);
-	if (checked_mul(pitch_z, (size_t)dims[2] + 2, &bytes) ||
+	if (checked_mul(pitch_z, (size_t)dims[2] + 2, &whole) ||
+	    whole > SIZE_MAX - 2 * LINE ||
+	    checked_mul(pitch_z, (size_t)(slice_hi - slice_lo), &bytes) ||
 	    bytes > SIZE_MAX - 2 * LINE)
 		return cb_error_set(err, CB_E_TOO_LARGE,
 				    "volume %dx%dx%d overflows memory sizes",
@@ -139,7 +188,12 @@ int cb_volume_create(cb_volume **out, const int dims[3],
 	}
 	const cb_allocator *va = v->has_alloc_ ? &v->alloc_ : NULL;
 	int huge = bytes >= HUGE_THRESHOLD;
-	v->storage_ = cb_alloc(va, bytes, huge ? HUGE_PAGE : LINE);
+	if (slab) {
+		v->storage_ = map_slab(whole + 2 * LINE);
+		v->storage_map_bytes_ = v->storage_ ? whole + 2 * LINE : 0;
+	} else {
+		v->storage_ = cb_alloc(va, bytes, huge ? HUGE_PAGE : LINE);
+	}
 	if (!v->storage_) {
 		cb_free(va, v);
 		return cb_error_set(err, CB_E_NOMEM,
@@ -147,14 +201,18 @@ int cb_volume_create(cb_volume **out, const int dims[3],
 				    bytes);
 	}
 #ifdef MADV_HUGEPAGE
-	if (huge && madvise(v->storage_, bytes, MADV_HUGEPAGE) == 0)
+	if (!slab && huge && madvise(v->storage_, bytes, MADV_HUGEPAGE) == 0)
 		v->storage_hugepage_ = 1;
 #endif
-	memset(v->storage_, 0, bytes);
+	if (!slab) /* a new mapping is zero */
+		memset(v->storage_, 0, bytes);
 	v->storage_bytes_ = bytes;
 	v->pitch_y = pitch_y;
 	v->pitch_z = pitch_z;
 	v->origin = (uint8_t *)v->storage_ + LINE + pitch_z + pitch_y;
+	v->slab = slab;
+	v->slice_lo = slice_lo;
+	v->slice_hi = slice_hi;
 	for (int a = 0; a < 3; a++) {
 		v->dims[a] = dims[a];
 		v->spacing[a] = spacing ? spacing[a] : 1.0;
@@ -188,18 +246,21 @@ int cb_volume_create(cb_volume **out, const int dims[3],
 	return CB_OK;
 }
 
-/* Replicates the edge voxels into the one-voxel border. */
+/* Replicates the edge voxels into the one-voxel border, in the slices
+ * held. */
 static void fill_border(cb_volume *v)
 {
 	const int nx = v->dims[0], ny = v->dims[1], nz = v->dims[2];
-	for (int z = 0; z < nz; z++)
+	const int z_lo = v->slice_lo < 0 ? 0 : v->slice_lo;
+	const int z_hi = v->slice_hi > nz ? nz : v->slice_hi;
+	for (int z = z_lo; z < z_hi; z++)
 		for (int y = 0; y < ny; y++) {
 			uint8_t *row = cb_volume_row(v, y, z);
 			row[-1] = row[0];
 			row[nx] = row[nx - 1];
 		}
 	/* y borders (whole rows including their x border bytes). */
-	for (int z = 0; z < nz; z++) {
+	for (int z = z_lo; z < z_hi; z++) {
 		uint8_t *first = cb_volume_row(v, 0, z) - 1;
 		uint8_t *last = cb_volume_row(v, ny - 1, z) - 1;
 		memcpy(first - v->pitch_y, first, (size_t)nx + 2);
@@ -209,9 +270,34 @@ static void fill_border(cb_volume *v)
 	for (int y = -1; y <= ny; y++) {
 		uint8_t *first = cb_volume_row(v, y, 0) - 1;
 		uint8_t *last = cb_volume_row(v, y, nz - 1) - 1;
-		memcpy(first - v->pitch_z, first, (size_t)nx + 2);
-		memcpy(last + v->pitch_z, last, (size_t)nx + 2);
+		if (v->slice_lo == -1)
+			memcpy(first - v->pitch_z, first, (size_t)nx + 2);
+		if (v->slice_hi == nz + 1)
+			memcpy(last + v->pitch_z, last, (size_t)nx + 2);
 	}
+}
+
+/* A slab volume's value range and histogram: of the slices it holds (the
+ * border not counted); no brick ranges (cb_render_slab does not skip). */
+static void slab_values(cb_volume *v)
+{
+	memset(v->histogram, 0, sizeof v->histogram);
+	const int z_lo = v->slice_lo < 0 ? 0 : v->slice_lo;
+	const int z_hi = v->slice_hi > v->dims[2] ? v->dims[2] : v->slice_hi;
+	for (int z = z_lo; z < z_hi; z++)
+		for (int y = 0; y < v->dims[1]; y++) {
+			const uint8_t *row = cb_volume_row(v, y, z);
+			for (int x = 0; x < v->dims[0]; x++)
+				v->histogram[row[x]]++;
+		}
+	v->value_lo = 255;
+	v->value_hi = 0;
+	for (int k = 0; k < 256; k++)
+		if (v->histogram[k]) {
+			v->value_lo =
+			    k < v->value_lo ? (uint8_t)k : v->value_lo;
+			v->value_hi = (uint8_t)k;
+		}
 }
 
 /* Bytes i < len of a 16-byte mask set, the others clear. */
@@ -327,6 +413,10 @@ int cb_volume_finish(cb_volume *v, cb_error *err)
 	if (!v || !v->storage_)
 		return cb_error_set(err, CB_E_INVALID, "no volume to finish");
 	fill_border(v);
+	if (v->slab) {
+		slab_values(v);
+		return CB_OK;
+	}
 	histogram(v);
 	const int *nb = v->nbricks;
 	cb_range *br = v->brick_ranges;
@@ -341,6 +431,42 @@ int cb_volume_finish(cb_volume *v, cb_error *err)
 				v->value_hi =
 				    br->hi > v->value_hi ? br->hi : v->value_hi;
 			}
+	return CB_OK;
+}
+
+int cb_volume_keep_slices(cb_volume *v, int slice_lo, int slice_hi,
+			  cb_error *err)
+{
+	if (!v || !v->storage_)
+		return cb_error_set(err, CB_E_INVALID, "no volume to cut");
+	if (!clamp_slices(v->dims[2], &slice_lo, &slice_hi) ||
+	    slice_lo < v->slice_lo || slice_hi > v->slice_hi)
+		return cb_error_set(err, CB_E_INVALID,
+				    "volume slices %d..%d: not within the "
+				    "%d..%d held",
+				    slice_lo, slice_hi, v->slice_lo,
+				    v->slice_hi);
+	const cb_allocator *va = v->has_alloc_ ? &v->alloc_ : NULL;
+	const size_t bytes =
+	    (size_t)(slice_hi - slice_lo) * v->pitch_z + 2 * LINE;
+	const size_t whole = v->pitch_z * ((size_t)v->dims[2] + 2) + 2 * LINE;
+	uint8_t *mem = map_slab(whole);
+	if (!mem)
+		return cb_error_set(err, CB_E_NOMEM,
+				    "out of memory for %zu bytes of voxels",
+				    bytes);
+	/* slice slice_lo and the line before it, at the offset they have */
+	const size_t at = (size_t)(slice_lo + 1) * v->pitch_z;
+	memcpy(mem + at, (const uint8_t *)v->storage_ + at, bytes);
+	free_storage(v, va);
+	v->storage_ = mem;
+	v->storage_map_bytes_ = whole;
+	v->storage_bytes_ = bytes;
+	v->storage_hugepage_ = 0;
+	v->origin = mem + LINE + v->pitch_z + v->pitch_y;
+	v->slab = slice_lo > -1 || slice_hi < v->dims[2] + 1;
+	v->slice_lo = slice_lo;
+	v->slice_hi = slice_hi;
 	return CB_OK;
 }
 
@@ -360,6 +486,6 @@ void cb_volume_free(cb_volume *v)
 	cb_allocator a = v->alloc_;
 	const cb_allocator *va = v->has_alloc_ ? &a : NULL;
 	cb_free(va, v->brick_ranges);
-	cb_free(va, v->storage_);
+	free_storage(v, va);
 	cb_free(va, v);
 }
