@@ -37,9 +37,13 @@ TEST_LIB_OBJ := $(TEST_LIB_SRC:%.c=$(BUILD)/obj/%.o)
 TOOLS      := $(BUILD)/cuboid-render $(BUILD)/cuboid-bench $(BUILD)/cuboid-phantom
 SERVER_BIN := $(if $(wildcard src/server/main.c),$(BUILD)/cuboidd)
 BENCH_BIN  := $(BUILD)/schedule
+# cuboid-render --mpi (docs/SCALING.md): built where Open MPI's mpicc is,
+# with the same flags (-ffp-contract=off); without it the rest builds.
+MPICC   ?= $(shell command -v mpicc 2>/dev/null)
+MPI_BIN := $(if $(MPICC),$(BUILD)/cuboid-render-mpi)
 
 .PHONY: all tools tests test run deps volumes clean format lint gallery
-all: $(BUILD)/libcuboid.a $(TOOLS) $(SERVER_BIN) $(TEST_BIN) $(BENCH_BIN)
+all: $(BUILD)/libcuboid.a $(TOOLS) $(MPI_BIN) $(SERVER_BIN) $(TEST_BIN) $(BENCH_BIN)
 tools: $(TOOLS)
 tests: $(TEST_BIN)
 
@@ -57,6 +61,13 @@ $(BUILD)/libcuboidd.a: $(SERVER_OBJ)
 
 $(BUILD)/cuboid-%: $(BUILD)/obj/src/bin/cuboid-%.o $(BUILD)/libcuboid.a
 	$(CC) $(LDFLAGS) -o $@ $^ $(LIB_LIBS)
+
+$(BUILD)/obj/src/bin/cuboid-render-mpi.o: src/bin/cuboid-render-mpi.c
+	@mkdir -p $(dir $@)
+	$(MPICC) $(CFLAGS) -MMD -MP -c $< -o $@
+
+$(BUILD)/cuboid-render-mpi: $(BUILD)/obj/src/bin/cuboid-render-mpi.o $(BUILD)/libcuboid.a
+	$(MPICC) $(LDFLAGS) -o $@ $^ $(LIB_LIBS)
 
 # bench/schedule.c: the thread speed-up a frame's task split allows
 # (docs/BENCHMARKS.md, section 6).

@@ -3,8 +3,11 @@
 # Runs as root on Debian 12 (as `make run` and `make test` do); elsewhere it
 # only reports what is missing.
 set -e
+# openmpi-bin, libopenmpi-dev: build/cuboid-render-mpi and tests/e2e/mpi.sh
+# (Open MPI: Debian's default MPI, docs/SCALING.md).
 PKGS="build-essential pkg-config libmicrohttpd-dev libpng-dev zlib1g-dev libcjson-dev
-libcmocka-dev libturbojpeg0-dev libniftiio-dev libnifti2-dev libteem-dev wrk valgrind curl"
+libcmocka-dev libturbojpeg0-dev libniftiio-dev libnifti2-dev libteem-dev wrk valgrind curl
+openmpi-bin libopenmpi-dev"
 missing=""
 for p in $PKGS; do
 	dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed" || missing="$missing $p"

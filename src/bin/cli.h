@@ -206,6 +206,53 @@ static inline void cli_params_help(FILE *f, const char *const *skip)
 	}
 }
 
+/* --window LO:HI into lo (LO < HI, both finite). */
+static inline void cli_window(const char *prog, const char *opt,
+			      const char *v, cb_load_options *lo)
+{
+	char *end;
+	lo->window_lo = strtod(v, &end);
+	if (end == v || *end != ':')
+		cli_bad(prog, opt, v, "expected LO:HI");
+	const char *h = end + 1;
+	lo->window_hi = strtod(h, &end);
+	if (end == h || *end || !isfinite(lo->window_lo) ||
+	    !isfinite(lo->window_hi) || !(lo->window_lo < lo->window_hi))
+		cli_bad(prog, opt, v, "expected LO:HI with LO < HI");
+	lo->window_set = 1;
+}
+
+/* The options cuboid-render and cuboid-render-mpi share. */
+typedef struct cli_render_opts {
+	const char *volume, *out;
+	int threads, repeat;
+	cb_load_options lo;
+} cli_render_opts;
+
+/* Takes argv[*i] (and its value) if it is --volume, --threads, --window,
+ * --repeat or -o / --output, or a render parameter into cp; returns 0 for
+ * any other argument. */
+static inline int cli_render_opt(const char *prog, int argc, char **argv,
+				 int *i, cli_render_opts *o, cli_params *cp)
+{
+	const char *a = argv[*i];
+	if (!strcmp(a, "--volume"))
+		o->volume = cli_value(prog, argc, argv, i);
+	else if (!strcmp(a, "--threads"))
+		o->threads =
+		    cli_int(prog, a, cli_value(prog, argc, argv, i), 1, 1024);
+	else if (!strcmp(a, "--window"))
+		cli_window(prog, a, cli_value(prog, argc, argv, i), &o->lo);
+	else if (!strcmp(a, "--repeat"))
+		o->repeat = cli_int(prog, a, cli_value(prog, argc, argv, i), 1,
+				    100000);
+	else if (!strcmp(a, "-o") || !strcmp(a, "--output"))
+		o->out = cli_value(prog, argc, argv, i);
+	else
+		return cli_param(prog, argc, argv, i, cp);
+	return 1;
+}
+
 static inline double cli_now_ms(void)
 {
 	struct timespec ts;

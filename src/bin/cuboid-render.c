@@ -17,16 +17,16 @@ static const char USAGE[] =
     "  --repeat K              render K times after a warm-up and print the\n"
     "                          median and minimum\n"
     "  -o FILE                 output PNG (also --output FILE)\n"
+    "  --mpi                   see cuboid-render-mpi (one volume across MPI\n"
+    "                          ranks, docs/SCALING.md)\n"
     "  -h                      this text (also --help)\n";
 
 int main(int argc, char **argv)
 {
 	const char *prog = "cuboid-render";
-	const char *volume = NULL, *out = NULL;
-	int threads = cli_online_cores(), repeat = 0;
+	cli_render_opts o = {.threads = cli_online_cores()};
 	cli_params cp = {0};
-	cb_load_options lo;
-	cb_load_options_default(&lo);
+	cb_load_options_default(&o.lo);
 	for (int i = 1; i < argc; i++) {
 		const char *a = argv[i];
 		if (!strcmp(a, "--help") || !strcmp(a, "-h")) {
@@ -36,35 +36,17 @@ int main(int argc, char **argv)
 			      "render_ms_min=<ms>).\n",
 			      stdout);
 			return 0;
-		} else if (!strcmp(a, "--volume")) {
-			volume = cli_value(prog, argc, argv, &i);
-		} else if (!strcmp(a, "--threads")) {
-			threads = cli_int(
-			    prog, a, cli_value(prog, argc, argv, &i), 1, 1024);
-		} else if (!strcmp(a, "--window")) {
-			const char *v = cli_value(prog, argc, argv, &i);
-			char *end;
-			lo.window_lo = strtod(v, &end);
-			if (end == v || *end != ':')
-				cli_bad(prog, a, v, "expected LO:HI");
-			const char *h = end + 1;
-			lo.window_hi = strtod(h, &end);
-			if (end == h || *end || !isfinite(lo.window_lo) ||
-			    !isfinite(lo.window_hi) ||
-			    !(lo.window_lo < lo.window_hi))
-				cli_bad(prog, a, v,
-					"expected LO:HI with LO < HI");
-			lo.window_set = 1;
-		} else if (!strcmp(a, "--repeat")) {
-			repeat =
-			    cli_int(prog, a, cli_value(prog, argc, argv, &i), 1,
-				    100000);
-		} else if (!strcmp(a, "-o") || !strcmp(a, "--output")) {
-			out = cli_value(prog, argc, argv, &i);
-		} else if (!cli_param(prog, argc, argv, &i, &cp)) {
+		} else if (!strcmp(a, "--mpi")) {
+			cli_bad(prog, a, "",
+				"is cuboid-render-mpi, run by mpirun -n K "
+				"(built where mpicc is; docs/SCALING.md)");
+		} else if (!cli_render_opt(prog, argc, argv, &i, &o, &cp)) {
 			cli_bad(prog, a, "", "unknown option");
 		}
 	}
+	const char *volume = o.volume, *out = o.out;
+	const int threads = o.threads, repeat = o.repeat;
+	cb_load_options lo = o.lo;
 	if (!volume)
 		cli_bad(prog, "--volume", "", "is required");
 	if (!out)
