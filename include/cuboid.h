@@ -623,6 +623,9 @@ typedef struct cb_slab {
 	int direction;	       /* CB_SLAB_UP or CB_SLAB_DOWN: the sweep whose
 				  rays this pass takes; the others' states pass
 				  unchanged */
+	int row0, rows;	       /* the image rows [row0, row0 + rows) only, a
+				  band (pipelining); rows 0: all; the arrays
+				  below hold the band's rows (height = rows) */
 	const float *state_in; /* width * height * 4 floats, row-major: each
 				  ray's state from the slabs before this one
 				  in its sweep (for the down sweep's first
@@ -642,9 +645,11 @@ typedef struct cb_slab {
  * above): vol may be a slab volume that holds the slices [z0 - h, z1 + h)
  * (h = cb_slab_halo(params), clamped to the border slices) with the
  * whole volume's dims, spacing, orientation and value_lo, value_hi. No
- * empty-space skipping (exact either way). Returns cb_render's errors,
- * and CB_E_INVALID for a slab outside the volume, a direction not one of
- * the two, no state_out, or slices that vol does not hold.
+ * empty-space skipping (exact either way). The bands of rows of a pass
+ * may be rendered in any order, each with its part of the arrays.
+ * Returns cb_render's errors, and CB_E_INVALID for a slab outside the
+ * volume, rows outside the image, a direction not one of the two, no
+ * state_out, or slices that vol does not hold.
  */
 int cb_render_slab(const cb_volume *vol, const cb_render_params *params,
 		   const cb_parallel_for *pf, const cb_slab *slab,

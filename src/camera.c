@@ -99,7 +99,8 @@ void cb__camera_setup(const cb_camera *cam, const cb_volume *vol,
 	f->up[2] = f->right[0] * f->fwd[1] - f->right[1] * f->fwd[0];
 
 	f->width = cam->width;
-	f->height = cam->height;
+	f->height = f->image_height = cam->height;
+	f->row0 = 0;
 	f->ortho = cam->orthographic != 0;
 	const int short_side =
 	    cam->width < cam->height ? cam->width : cam->height;
@@ -140,7 +141,9 @@ void cb__camera_project(const cb__frame *f, const double p[3], double *depth,
 	*depth = z;
 	double scale = f->ortho ? f->pixel_size : z * f->pixel_size;
 	*sx = 0.5 * f->width + x / scale;
-	*sy = 0.5 * f->height - y / scale;
+	*sy = 0.5 * f->image_height - y / scale;
+	if (f->row0) /* a band of rows (cb_slab): its own rows count */
+		*sy -= f->row0;
 }
 
 void cb__camera_to_view(const cb__frame *f, const double p[3], double v[3])
@@ -157,5 +160,7 @@ void cb__camera_view_to_screen(const cb__frame *f, const double v[3],
 {
 	double scale = f->ortho ? f->pixel_size : v[2] * f->pixel_size;
 	*sx = 0.5 * f->width + v[0] / scale;
-	*sy = 0.5 * f->height - v[1] / scale;
+	*sy = 0.5 * f->image_height - v[1] / scale;
+	if (f->row0)
+		*sy -= f->row0;
 }

@@ -73,8 +73,12 @@ typedef struct cb__frame {
 	cb_interp interp;
 	const cb__rgbt *table;
 
-	/* Camera, in world units. */
+	/* Camera, in world units. The frame renders rows [row0, row0 +
+	 * height) of an image of image_height rows (a band of cb_slab; a
+	 * whole frame: row0 0, height image_height), its pixels (px, py)
+	 * counting from row0. */
 	int width, height;
+	int row0, image_height;
 	int ortho;
 	double eye[3];
 	double fwd[3], right[3], up[3];

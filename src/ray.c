@@ -129,7 +129,7 @@ static inline __attribute__((always_inline)) void
 line_of(const cb__frame *f, double px, double py, ray_line *l)
 {
 	const double sx = (px + 0.5 - 0.5 * f->width) * f->pixel_size;
-	const double sy = (0.5 * f->height - (py + 0.5)) * f->pixel_size;
+	const double sy = (0.5 * f->image_height - (py + 0.5)) * f->pixel_size;
 	double origin_w[3], dir_w[3];
 	for (int a = 0; a < 3; a++) {
 		if (f->ortho) {
@@ -316,7 +316,7 @@ static void interval_of(const cb__frame *f, const ray_line *l, cb__ray *ray)
 void cb__ray_setup(const cb__frame *f, int px, int py, cb__ray *ray)
 {
 	ray_line l;
-	line_of(f, (double)px, (double)py, &l);
+	line_of(f, (double)px, (double)(py + f->row0), &l);
 	interval_of(f, &l, ray);
 	if (f->slab)
 		cb__slab_narrow(f, px, py, ray);
@@ -464,7 +464,7 @@ __attribute__((target("avx2"))) static void lines_avx2(const cb__frame *f,
 	const __m256d half = _mm256_set1_pd(0.5), one = _mm256_set1_pd(1.0);
 	const __m256d hw = _mm256_set1_pd(0.5 * f->width);
 	const __m256d ps = _mm256_set1_pd(f->pixel_size);
-	const double sy = (0.5 * f->height - (py + 0.5)) * f->pixel_size;
+	const double sy = (0.5 * f->image_height - (py + 0.5)) * f->pixel_size;
 	for (int i = 0; i < count; i += 4) { /* px has room; lanes < 16 */
 		const __m256d x = _mm256_loadu_pd(px + i);
 		const __m256d sx = _mm256_mul_pd(
@@ -1033,7 +1033,7 @@ static void setup_row(const cb__frame *f, int px0, int py, int count,
 #if defined(__x86_64__) || defined(__i386__)
 		/* clip planes: interval_of's own narrowing, ray by ray */
 		if (f->isa != CB_ISA_SCALAR && !f->nclip) {
-			lines_avx2(f, px, (double)py, &rl, n);
+			lines_avx2(f, px, (double)(py + f->row0), &rl, n);
 			/* lanes past n go through the vector search too
 			 * (masked out at the end): give them numbers */
 			for (int a = 0; a < 3; a++)
@@ -1061,7 +1061,7 @@ static void setup_row(const cb__frame *f, int px0, int py, int count,
 			continue;
 		}
 #endif
-		lines_plain(f, px, (double)py, &rl, n);
+		lines_plain(f, px, (double)(py + f->row0), &rl, n);
 		for (int i = 0; i < n; i++) {
 			ray_line l;
 			line_get(&rl, i, &l);

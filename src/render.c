@@ -431,6 +431,10 @@ int cb__render_frame(const cb_volume *vol, const cb_render_params *params,
 	if (shaded(params))
 		setup_shading(params, &f);
 	f.slab = slab;
+	if (slab && slab->rows) { /* a band of the image's rows */
+		f.row0 = slab->row0;
+		f.height = slab->rows;
+	}
 
 	/* Empty-space skipping, shared by every traversal and loop: the
 	 * bricks whose samples are all the identity for this frame. */

@@ -53,6 +53,12 @@ int cb_render_slab(const cb_volume *vol, const cb_render_params *params,
 				    "slab: direction %d is neither up nor down",
 				    slab->direction);
 	const int nz = vol->dims[2];
+	if (slab->row0 < 0 || slab->rows < 0 ||
+	    slab->row0 + slab->rows > params->camera.height ||
+	    (slab->rows == 0 && slab->row0 != 0))
+		return cb_error_set(
+		    err, CB_E_INVALID, "slab: rows %d..%d outside 0..%d",
+		    slab->row0, slab->row0 + slab->rows, params->camera.height);
 	if (!(0 <= slab->z0 && slab->z0 <= slab->z1 && slab->z1 <= nz))
 		return cb_error_set(err, CB_E_INVALID,
 				    "slab: slices %d..%d outside 0..%d",

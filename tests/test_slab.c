@@ -6,8 +6,9 @@
  * trilinear, every blend mode, shading, both compositing orders, the
  * scalar and the vector loops; each slab volume holds only its slices and
  * halo (cb_volume_keep_slices), so a read outside them would not find the
- * data. Also the slab volume's bytes and the checks of cb_render_slab.
- * What tests/e2e/mpi.sh does across processes, in one.
+ * data; in one band of rows and in three. Also the slab volume's bytes and the
+ * checks of cb_render_slab. What tests/e2e/mpi.sh does across processes, in
+ * one.
  */
 #include <setjmp.h>
 #include <stdarg.h>
@@ -92,12 +93,36 @@ static int teardown(void **state)
 	return 0;
 }
 
+/* Slab pass s of params p over bands of rows (1: the whole image; more:
+ * uneven bands, the last first), each with its part of the arrays. */
+static void pass(cb_volume *vol, const cb_render_params *p,
+		 const cb_parallel_for *pf, const cb_slab *s, int bands)
+{
+	const int w = p->camera.width, h = p->camera.height;
+	cb_error err;
+	for (int b = bands - 1; b >= 0; b--) {
+		cb_slab band = *s;
+		if (bands > 1) {
+			band.row0 = b * h / bands;
+			band.rows = (b + 1) * h / bands - band.row0;
+		}
+		const size_t at = (size_t)band.row0 * (size_t)w;
+		if (band.state_in)
+			band.state_in += at * 4;
+		band.state_out += at * 4;
+		if (band.rgb)
+			band.rgb += at * 3;
+		assert_int_equal(cb_render_slab(vol, p, pf, &band, NULL, &err),
+				 CB_OK);
+	}
+}
+
 /* The frame in count slabs, as cuboid-render-mpi runs it: the up sweep
  * (slabs 0..count-1), then the down sweep from the last slab back to the
  * first, which resolves the pixels; an empty slab at the top resolves them
  * after an up sweep alone. */
 static void render_slabs(fixture *fx, const cb_render_params *p, int count,
-			 uint8_t *rgb)
+			 int bands, uint8_t *rgb)
 {
 	const cb_parallel_for pf = {cb_pool_parallel_for, fx->pool};
 	const size_t n = (size_t)p->camera.width * p->camera.height;
@@ -107,7 +132,6 @@ static void render_slabs(fixture *fx, const cb_render_params *p, int count,
 	cb_volume **vols = fx->slab[cb_slab_halo(p) > 2][count];
 	const int first = dirs & CB_SLAB_UP ? CB_SLAB_UP : CB_SLAB_DOWN;
 	int carried = 0;
-	cb_error err;
 	for (int d = first; d <= CB_SLAB_DOWN; d++) {
 		if (!(dirs & d))
 			continue;
@@ -119,9 +143,7 @@ static void render_slabs(fixture *fx, const cb_render_params *p, int count,
 			cb_slab_bounds(fx->nz, count, k, &s.z0, &s.z1);
 			if (d == CB_SLAB_DOWN && j == count - 1)
 				s.rgb = rgb;
-			assert_int_equal(
-			    cb_render_slab(vols[k], p, &pf, &s, NULL, &err),
-			    CB_OK);
+			pass(vols[k], p, &pf, &s, bands);
 			carried = 1;
 		}
 	}
@@ -132,8 +154,7 @@ static void render_slabs(fixture *fx, const cb_render_params *p, int count,
 			     .state_in = state,
 			     .state_out = state,
 			     .rgb = rgb};
-		assert_int_equal(
-		    cb_render_slab(vols[0], p, &pf, &s, NULL, &err), CB_OK);
+		pass(vols[0], p, &pf, &s, bands);
 	}
 	free(state);
 }
@@ -165,15 +186,17 @@ static void check_views(fixture *fx, cb_render_params *p, const char *what)
 		p->camera.orthographic = views[v].ortho;
 		assert_int_equal(cb_render(fx->whole, p, &pf, want, NULL, &err),
 				 CB_OK);
-		for (int count = 1; count <= MAX_SLABS; count++) {
-			memset(got, 0x55, (size_t)w * h * 3);
-			render_slabs(fx, p, count, got);
-			if (memcmp(want, got, (size_t)w * h * 3)) {
-				print_error("%s: view %zu, %d slabs: differ\n",
-					    what, v, count);
-				fail();
+		for (int count = 1; count <= MAX_SLABS; count++)
+			for (int bands = 1; bands <= 3; bands += 2) {
+				memset(got, 0x55, (size_t)w * h * 3);
+				render_slabs(fx, p, count, bands, got);
+				if (memcmp(want, got, (size_t)w * h * 3)) {
+					print_error("%s: view %zu, %d slabs, "
+						    "%d bands: differ\n",
+						    what, v, count, bands);
+					fail();
+				}
 			}
-		}
 	}
 	free(want);
 	free(got);
@@ -251,6 +274,14 @@ static void test_slab_volume(void **state)
 			 CB_E_INVALID);
 	cb_slab_bounds(fx->nz, 4, 1, &bad.z0, &bad.z1);
 	assert_int_equal(cb_render_slab(s, &p, NULL, &bad, NULL, &err), CB_OK);
+	bad.row0 = 5; /* rows outside the image */
+	bad.rows = 4;
+	assert_int_equal(cb_render_slab(s, &p, NULL, &bad, NULL, &err),
+			 CB_E_INVALID);
+	bad.rows = 0;
+	assert_int_equal(cb_render_slab(s, &p, NULL, &bad, NULL, &err),
+			 CB_E_INVALID);
+	bad.row0 = 0;
 	bad.direction = 3;
 	assert_int_equal(cb_render_slab(s, &p, NULL, &bad, NULL, &err),
 			 CB_E_INVALID);

@@ -10,10 +10,10 @@
  * whole, then cut (cb_volume_keep_slices). A frame is one or two sweeps
  * (cb_slab_directions): up, the ray states pass rank 0, 1, .., K-1; down,
  * K-1, .., 0; each rank renders its slab's part of every ray of the sweep
- * (cb_render_slab) between receiving the states and sending them on, the
- * whole frame's states in one message (no pipelining by screen tile yet:
- * the ranks of a sweep work in turn). Rank 0 resolves the pixels and
- * writes the PNG. Any rank's error aborts the job (MPI_Abort).
+ * (cb_render_slab) between receiving the states and sending them on, band
+ * of rows by band (--band), so that the ranks of a sweep work at once on
+ * different bands. Rank 0 resolves the pixels and writes the PNG. Any
+ * rank's error aborts the job (MPI_Abort).
  */
 #include <mpi.h>
 
@@ -31,6 +31,9 @@ static const char USAGE[] =
     "  --window LO:HI          as cuboid-render\n"
     "  --repeat R              render R times after a warm-up; times are\n"
     "                          medians (of the first 64)\n"
+    "  --band ROWS             pipeline the ray states by bands of ROWS\n"
+    "                          image rows (default 32; 0: the whole frame\n"
+    "                          at once)\n"
     "  --views FILE            one frame per line NAME AZ EL (the other\n"
     "                          parameters as given); -o then holds %s\n"
     "  -o FILE                 output PNG, written by rank 0\n";
@@ -44,12 +47,13 @@ typedef struct rank_times {
 
 typedef struct job {
 	int rank, size, nz, z0, z1;
+	int band, bands; /* rows per band; bands per frame */
 	const cb_volume *vol;
 	const cb_render_params *p;
 	const cb_parallel_for *pf;
-	float *state; /* width * height * 4 */
-	int count;    /* floats in state */
-	uint8_t *rgb; /* rank 0 */
+	float *state;	   /* width * height * 4 */
+	uint8_t *rgb;	   /* rank 0 */
+	MPI_Request *reqs; /* one per band */
 } job;
 
 static void die(const char *prog, int rank, const char *msg)
@@ -58,15 +62,33 @@ static void die(const char *prog, int rank, const char *msg)
 	MPI_Abort(MPI_COMM_WORLD, 1);
 }
 
-/* One pass of cb_render_slab over this rank's slab. */
-static void pass(const job *j, int dir, int carried, int last, rank_times *t)
+/* Band b's rows: [*row0, *row0 + *rows). */
+static void band_rows(const job *j, int b, int *row0, int *rows)
 {
-	cb_slab s = {.z0 = j->z0,
-		     .z1 = j->z1,
-		     .direction = dir,
-		     .state_in = carried ? j->state : NULL,
-		     .state_out = j->state,
-		     .rgb = last ? j->rgb : NULL};
+	const int h = j->p->camera.height;
+	*row0 = b * j->band;
+	*rows = h - *row0 < j->band ? h - *row0 : j->band;
+}
+
+/* Band b's states: the frame's, from its first row on. */
+static float *band_state(const job *j, int b, int *count)
+{
+	int row0, rows;
+	band_rows(j, b, &row0, &rows);
+	*count = rows * j->p->camera.width * 4;
+	return j->state + (size_t)row0 * (size_t)j->p->camera.width * 4;
+}
+
+/* One pass of cb_render_slab over band b of this rank's slab. */
+static void pass(const job *j, int b, int dir, int carried, int last,
+		 rank_times *t)
+{
+	cb_slab s = {.z0 = j->z0, .z1 = j->z1, .direction = dir};
+	band_rows(j, b, &s.row0, &s.rows);
+	int count;
+	s.state_out = band_state(j, b, &count);
+	s.state_in = carried ? s.state_out : NULL;
+	s.rgb = last ? j->rgb + (size_t)s.row0 * j->p->camera.width * 3 : NULL;
 	cb_render_stats st;
 	cb_error err;
 	const double t0 = cli_now_ms();
@@ -76,53 +98,80 @@ static void pass(const job *j, int dir, int carried, int last, rank_times *t)
 	t->slab_rays += st.rays;
 }
 
-static void recv_state(const job *j, int from, rank_times *t)
+static void recv_band(const job *j, int b, int from, rank_times *t)
 {
+	int count;
+	float *at = band_state(j, b, &count);
 	const double t0 = cli_now_ms();
-	MPI_Recv(j->state, j->count, MPI_FLOAT, from, 0, MPI_COMM_WORLD,
+	MPI_Recv(at, count, MPI_FLOAT, from, b, MPI_COMM_WORLD,
 		 MPI_STATUS_IGNORE);
 	t->wait_ms += cli_now_ms() - t0;
 }
 
-static void send_state(const job *j, int to, rank_times *t)
+/* Sends band b on without waiting (the rank goes on to the next band);
+ * send_wait before its states change again. */
+static void send_band(const job *j, int b, int to, rank_times *t)
 {
-	MPI_Send(j->state, j->count, MPI_FLOAT, to, 0, MPI_COMM_WORLD);
-	t->sent_bytes += (double)j->count * sizeof(float);
+	int count;
+	float *at = band_state(j, b, &count);
+	MPI_Isend(at, count, MPI_FLOAT, to, b, MPI_COMM_WORLD, &j->reqs[b]);
+	t->sent_bytes += (double)count * sizeof(float);
 }
 
-/* One frame: the sweeps in order, rank 0 ends with the pixels. */
+static void send_wait(const job *j, rank_times *t)
+{
+	const double t0 = cli_now_ms();
+	MPI_Waitall(j->bands, j->reqs, MPI_STATUSES_IGNORE);
+	t->wait_ms += cli_now_ms() - t0;
+}
+
+/*
+ * One frame: the sweeps in order, band by band, so that rank r renders
+ * band b while rank r + 1 (or r - 1) renders band b - 1 (a pipeline);
+ * rank 0 ends with the pixels.
+ */
 static void frame(const job *j, rank_times *t)
 {
 	const int dirs = cb_slab_directions(j->vol, j->p);
-	const int r = j->rank, k = j->size;
+	const int r = j->rank, k = j->size, up_only = !(dirs & CB_SLAB_DOWN);
 	int carried = 0;
+	for (int b = 0; b < j->bands; b++)
+		j->reqs[b] = MPI_REQUEST_NULL;
 	if (dirs & CB_SLAB_UP) {
-		if (r > 0)
-			recv_state(j, r - 1, t);
-		pass(j, CB_SLAB_UP, r > 0, 0, t);
-		if (r < k - 1)
-			send_state(j, r + 1, t);
+		for (int b = 0; b < j->bands; b++) {
+			if (r > 0)
+				recv_band(j, b, r - 1, t);
+			pass(j, b, CB_SLAB_UP, r > 0, 0, t);
+			/* up only: the last rank's states go to rank 0 */
+			if (r < k - 1 || (up_only && r > 0))
+				send_band(j, b, r < k - 1 ? r + 1 : 0, t);
+		}
+		send_wait(j, t);
 		carried = r == k - 1;
 	}
-	if (dirs & CB_SLAB_DOWN) {
-		if (r < k - 1)
-			recv_state(j, r + 1, t);
-		pass(j, CB_SLAB_DOWN, carried || r < k - 1, r == 0, t);
-		if (r > 0)
-			send_state(j, r - 1, t);
+	if (!up_only) {
+		for (int b = 0; b < j->bands; b++) {
+			if (r < k - 1)
+				recv_band(j, b, r + 1, t);
+			pass(j, b, CB_SLAB_DOWN, carried || r < k - 1, r == 0,
+			     t);
+			if (r > 0)
+				send_band(j, b, r - 1, t);
+		}
+		send_wait(j, t);
 		return;
 	}
-	/* up only: the last rank's states to rank 0, which resolves them
-	 * (an empty slab at the top: no samples) */
-	if (k > 1 && r == k - 1)
-		send_state(j, 0, t);
 	if (r != 0)
 		return;
-	if (k > 1)
-		recv_state(j, k - 1, t);
+	/* rank 0 resolves the up sweep's states: an empty slab at the top
+	 * (no samples) */
 	job top = *j;
 	top.z0 = top.z1 = j->nz;
-	pass(&top, CB_SLAB_UP, 1, 1, t);
+	for (int b = 0; b < j->bands; b++) {
+		if (k > 1)
+			recv_band(j, b, k - 1, t);
+		pass(&top, b, CB_SLAB_UP, 1, 1, t);
+	}
 }
 
 /* Loads this rank's slab of spec (slices [lo, hi) once nz is known). */
@@ -269,6 +318,7 @@ int main(int argc, char **argv)
 	MPI_Comm_size(MPI_COMM_WORLD, &size);
 	const char *prog = "cuboid-render-mpi";
 	const char *views_file = NULL;
+	int band = 32;
 	cli_render_opts o = {.threads = 1};
 	cli_params cp = {0};
 	cb_load_options_default(&o.lo);
@@ -283,6 +333,9 @@ int main(int argc, char **argv)
 			return 0;
 		} else if (!strcmp(a, "--mpi")) {
 			continue;
+		} else if (!strcmp(a, "--band")) {
+			band = cli_int(prog, a, cli_value(prog, argc, argv, &i),
+				       0, 16384);
 		} else if (!strcmp(a, "--views")) {
 			views_file = cli_value(prog, argc, argv, &i);
 		} else if (!cli_render_opt(prog, argc, argv, &i, &o, &cp)) {
@@ -325,10 +378,12 @@ int main(int argc, char **argv)
 	cb_parallel_for pf = {cb_pool_parallel_for, pool};
 	j.pf = &pf;
 	const size_t pixels = (size_t)p.camera.width * p.camera.height;
-	j.count = (int)(pixels * 4);
+	j.band = band > 0 && band < p.camera.height ? band : p.camera.height;
+	j.bands = (p.camera.height + j.band - 1) / j.band;
 	j.state = malloc(pixels * 4 * sizeof *j.state);
 	j.rgb = rank == 0 ? malloc(pixels * 3) : NULL;
-	if (!j.state || (rank == 0 && !j.rgb))
+	j.reqs = malloc((size_t)j.bands * sizeof *j.reqs);
+	if (!j.state || (rank == 0 && !j.rgb) || !j.reqs)
 		die(prog, rank, "out of memory for the frame");
 	int rc = 0;
 	if (!views_file) {
@@ -351,6 +406,7 @@ int main(int argc, char **argv)
 			rc = run_view(&j, views[v].name, png, repeat);
 		}
 	}
+	free(j.reqs);
 	free(j.rgb);
 	free(j.state);
 	cb_pool_destroy(pool);

@@ -13,6 +13,8 @@
 #     the scalar loop;
 #   - a phantom spec (loaded whole, then cut) beside the raw file (read
 #     slab by slab);
+#   - the ray states pipelined in bands of 32 rows (the default: 2 bands),
+#     of 7 (10 uneven bands, the eyes inside) and as one frame (--band 0);
 # and that every rank holds only its slab and halo: resident bytes at most
 # the whole volume's times (slices held + 1) / (slices + 2), and no more
 # slices held than ceil(slices / K) + 2 halo.
@@ -61,14 +63,15 @@ awk 'BEGIN { pi = atan2(0, -1); s = "-0+"
 # views from inside: up, down, along the planes, oblique
 printf 'in-up 20 80\nin-down 200 -75\nin-flat 90 0\nin-obl1 30 20\nin-obl2 250 -40\nin-obl3 135 5\n' >"$TMP/views-in"
 
-# run TAG VOLUME VIEWS K PARAMS...: the K-rank images of VIEWS against
-# cuboid-render's with the same PARAMS, and the ranks' bytes
+# [BAND=ROWS] run TAG VOLUME VIEWS K PARAMS...: the K-rank images of VIEWS
+# (bands of ROWS, default 32) against cuboid-render's with the same PARAMS,
+# and the ranks' bytes
 run() {
 	tag=$1 vol=$2 views=$3 k=$4
 	shift 4
 	mkdir -p "$TMP/$tag"
 	if ! mpirun --oversubscribe -n "$k" "$BUILD/cuboid-render-mpi" --volume "$vol" \
-		--views "$views" --w $W --h $H "$@" -o "$TMP/$tag/mpi-%s.png" \
+		--views "$views" --w $W --h $H --band "${BAND:-32}" "$@" -o "$TMP/$tag/mpi-%s.png" \
 		>"$TMP/$tag/out" 2>"$TMP/$tag/err"; then
 		echo "FAIL $tag: mpirun -n $k exited non-zero:" >&2
 		tail -5 "$TMP/$tag/err" >&2
@@ -110,7 +113,7 @@ for k in 2 3 4; do
 		for interp in nearest linear; do
 			run "persp-$k-$algo-$interp" "$RAW" "$TMP/views32" $k --algo $algo --interp $interp
 		done
-		run "inside-$k-$algo" "$RAW" "$TMP/views-in" $k --algo $algo --interp linear --dist 0.3
+		BAND=7 run "inside-$k-$algo" "$RAW" "$TMP/views-in" $k --algo $algo --interp linear --dist 0.3
 	done
 	for interp in nearest linear; do
 		run "ortho-$k-$interp" "$RAW" "$TMP/views32" $k --ortho 1 --interp $interp
@@ -125,7 +128,7 @@ for mode in "--blend mip" "--blend minip --tf xray" "--blend average --tf xray" 
 		--interp linear --dist 0.3 $mode
 done
 NZ=40
-run "phantom-4" "phantom:ml:40" "$TMP/views-in" 4 --interp linear --shade 1
+BAND=0 run "phantom-4" "phantom:ml:40" "$TMP/views-in" 4 --interp linear --shade 1
 
 if [ "$fail" -ne 0 ]; then
 	echo "mpi.sh: $fail of $checked images or rank checks failed" >&2
