@@ -198,6 +198,20 @@ static cb_volume *load_slab(const char *spec, cb_load_options *lo, int rank,
 	return v;
 }
 
+/* This process's resident set (VmRSS, Linux), bytes; 0 if unknown. */
+static long long rss_bytes(void)
+{
+	FILE *f = fopen("/proc/self/status", "r");
+	char line[256];
+	long long kb = 0;
+	while (f && fgets(line, sizeof line, f))
+		if (sscanf(line, "VmRSS: %lld kB", &kb) == 1)
+			break;
+	if (f)
+		fclose(f);
+	return kb * 1024;
+}
+
 static double median_of(double *v, int n)
 {
 	return n ? cli_median(v, n) : 0.0;
@@ -277,10 +291,11 @@ static int run_view(const job *j, const char *name, const char *png, int repeat)
 			continue;
 		printf("view=%s rank=%d slab=%d..%d held=%d..%d halo=%d "
 		       "resident_bytes=%zu whole_bytes=%zu render_ms=%.3f "
-		       "wait_ms=%.3f sent_bytes=%.0f slab_rays=%lld\n",
+		       "wait_ms=%.3f sent_bytes=%.0f slab_rays=%lld "
+		       "rss_bytes=%lld\n",
 		       name, rank, j->z0, j->z1, vol->slice_lo, vol->slice_hi,
 		       cb_slab_halo(j->p), resident, whole, t.render_ms,
-		       t.wait_ms, t.sent_bytes, t.slab_rays);
+		       t.wait_ms, t.sent_bytes, t.slab_rays, rss_bytes());
 		fflush(stdout);
 	}
 	double sent = t.sent_bytes, total_sent = 0;
