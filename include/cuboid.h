@@ -633,6 +633,12 @@ typedef struct cb_slab {
 				  where no ray has crossed a slab yet */
 	float *state_out;      /* the same, leaving this slab (may be
 				  state_in) */
+	uint8_t *carried_out;  /* NULL, or width * height bytes: 1 where the
+				  ray is of this sweep and has samples in this
+				  slab or the ones before it, 0 elsewhere: the
+				  states the next slab of the sweep (or the
+				  pixels) read, all that need to be passed on
+				  to it (the same rays as its a > n) */
 	uint8_t *rgb;	       /* NULL, or width * height * 3 bytes: every
 				  pixel from its state leaving this slab,
 				  for the last slab of the last sweep (an

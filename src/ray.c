@@ -333,12 +333,14 @@ void cb__ray_setup(const cb__frame *f, int px, int py, cb__ray *ray)
 void cb__slab_narrow(const cb__frame *f, int px, int py, cb__ray *ray)
 {
 	const cb_slab *s = f->slab;
-	if (!s || ray->n >= ray->n_end)
+	if (!s)
+		return;
+	const size_t i = (size_t)py * (size_t)f->width + (size_t)px;
+	if (s->carried_out) /* until known to carry samples */
+		s->carried_out[i] = 0;
+	if (ray->n >= ray->n_end)
 		return; /* a miss keeps the state its set-up gave it */
-	const float *in =
-	    s->state_in
-		? s->state_in + ((size_t)py * (size_t)f->width + (size_t)px) * 4
-		: NULL;
+	const float *in = s->state_in ? s->state_in + i * 4 : NULL;
 	const float p0 = ray->p0[2], rz = ray->r[2];
 	/* pos_z = p0 - n rz: rz < 0 walks toward +z; rz == 0 goes with
 	 * those (cb_slab_directions) */
@@ -371,6 +373,8 @@ void cb__slab_narrow(const cb__frame *f, int px, int py, cb__ray *ray)
 			b = first_where(p0, rz, POS_LT, z0, a, hi, g0);
 		}
 	}
+	if (s->carried_out && b > lo) /* samples here or before */
+		s->carried_out[i] = 1;
 	if (a > lo && in) {
 		/* it has crossed earlier slabs: their state, and if its walk
 		 * stopped there, nothing more to do */

@@ -34,6 +34,8 @@ static const char USAGE[] =
     "  --band ROWS             pipeline the ray states by bands of ROWS\n"
     "                          image rows (default 32; 0: the whole frame\n"
     "                          at once)\n"
+    "  --dense                 send every ray's state, not only those that\n"
+    "                          carry samples (with a mask)\n"
     "  --views FILE            one frame per line NAME AZ EL (the other\n"
     "                          parameters as given); -o then holds %s\n"
     "  -o FILE                 output PNG, written by rank 0\n";
@@ -51,10 +53,23 @@ typedef struct job {
 	const cb_volume *vol;
 	const cb_render_params *p;
 	const cb_parallel_for *pf;
-	float *state;	   /* width * height * 4 */
-	uint8_t *rgb;	   /* rank 0 */
-	MPI_Request *reqs; /* one per band */
+	float *state;	    /* width * height * 4 */
+	uint8_t *rgb;	    /* rank 0 */
+	MPI_Request *reqs;  /* two per band */
+	MPI_Request *freqs; /* the same for the final stream */
+	/* sparse exchange (the default; NULL: --dense): per pixel whether
+	 * the state leaving this rank's pass carries samples (cb_slab's
+	 * carried_out), the states of those packed, and a received band's
+	 * mask and states */
+	uint8_t *carried, *rmask, *fmask;
+	float *pack, *rpack, *fpack; /* f: the final stream's own, which
+					the down sweep does not overwrite */
 } job;
+
+/* The message streams between two ranks (MPI tags, two each: the mask
+ * and the states): a sweep's states, and an up sweep's last states sent
+ * straight to rank 0. MPI keeps each stream's messages in order. */
+enum { STREAM_SWEEP = 0, STREAM_FINAL = 2 };
 
 static void die(const char *prog, int rank, const char *msg)
 {
@@ -88,6 +103,9 @@ static void pass(const job *j, int b, int dir, int carried, int last,
 	int count;
 	s.state_out = band_state(j, b, &count);
 	s.state_in = carried ? s.state_out : NULL;
+	if (j->carried)
+		s.carried_out =
+		    j->carried + (size_t)s.row0 * j->p->camera.width;
 	s.rgb = last ? j->rgb + (size_t)s.row0 * j->p->camera.width * 3 : NULL;
 	cb_render_stats st;
 	cb_error err;
@@ -98,69 +116,123 @@ static void pass(const job *j, int b, int dir, int carried, int last,
 	t->slab_rays += st.rays;
 }
 
-static void recv_band(const job *j, int b, int from, rank_times *t)
+/* Band b's states from rank from: all of them (dense), or the mask and
+ * the states it marks, unpacked into place (the others are not read). */
+static void recv_band(const job *j, int b, int from, int stream, rank_times *t)
 {
 	int count;
 	float *at = band_state(j, b, &count);
 	const double t0 = cli_now_ms();
-	MPI_Recv(at, count, MPI_FLOAT, from, b, MPI_COMM_WORLD,
+	if (!j->carried) {
+		MPI_Recv(at, count, MPI_FLOAT, from, stream, MPI_COMM_WORLD,
+			 MPI_STATUS_IGNORE);
+		t->wait_ms += cli_now_ms() - t0;
+		return;
+	}
+	const int pixels = count / 4;
+	int got;
+	MPI_Status st;
+	MPI_Recv(j->rmask, pixels, MPI_BYTE, from, stream, MPI_COMM_WORLD,
 		 MPI_STATUS_IGNORE);
+	MPI_Recv(j->rpack, count, MPI_FLOAT, from, stream + 1, MPI_COMM_WORLD,
+		 &st);
+	MPI_Get_count(&st, MPI_FLOAT, &got);
 	t->wait_ms += cli_now_ms() - t0;
+	int n = 0;
+	for (int i = 0; i < pixels && n + 4 <= got; i++)
+		if (j->rmask[i]) {
+			memcpy(at + (size_t)i * 4, j->rpack + n,
+			       4 * sizeof *at);
+			n += 4;
+		}
 }
 
-/* Sends band b on without waiting (the rank goes on to the next band);
+/* Sends band b on without waiting (the rank goes on to the next band):
+ * all its states, or the mask of the carried ones and those packed;
  * send_wait before its states change again. */
-static void send_band(const job *j, int b, int to, rank_times *t)
+static void send_band(const job *j, int b, int to, int stream, rank_times *t)
 {
 	int count;
 	float *at = band_state(j, b, &count);
-	MPI_Isend(at, count, MPI_FLOAT, to, b, MPI_COMM_WORLD, &j->reqs[b]);
-	t->sent_bytes += (double)count * sizeof(float);
+	const int final = stream == STREAM_FINAL;
+	MPI_Request *req = final ? &j->freqs[2 * b] : &j->reqs[2 * b];
+	if (!j->carried) {
+		MPI_Isend(at, count, MPI_FLOAT, to, stream, MPI_COMM_WORLD,
+			  req);
+		t->sent_bytes += (double)count * sizeof(float);
+		return;
+	}
+	const int pixels = count / 4;
+	const size_t first = (size_t)(at - j->state) / 4;
+	uint8_t *mask = j->carried + first;
+	float *pack = (final ? j->fpack : j->pack) + first * 4;
+	if (final) {
+		memcpy(j->fmask + first, mask, (size_t)pixels);
+		mask = j->fmask + first;
+	}
+	int n = 0;
+	for (int i = 0; i < pixels; i++)
+		if (mask[i]) {
+			memcpy(pack + n, at + (size_t)i * 4, 4 * sizeof *at);
+			n += 4;
+		}
+	MPI_Isend(mask, pixels, MPI_BYTE, to, stream, MPI_COMM_WORLD, req);
+	MPI_Isend(pack, n, MPI_FLOAT, to, stream + 1, MPI_COMM_WORLD, req + 1);
+	t->sent_bytes += (double)pixels + (double)n * sizeof(float);
 }
 
-static void send_wait(const job *j, rank_times *t)
+static void send_wait(const job *j, MPI_Request *reqs, rank_times *t)
 {
 	const double t0 = cli_now_ms();
-	MPI_Waitall(j->bands, j->reqs, MPI_STATUSES_IGNORE);
+	MPI_Waitall(2 * j->bands, reqs, MPI_STATUSES_IGNORE);
 	t->wait_ms += cli_now_ms() - t0;
 }
 
 /*
  * One frame: the sweeps in order, band by band, so that rank r renders
  * band b while rank r + 1 (or r - 1) renders band b - 1 (a pipeline);
- * rank 0 ends with the pixels.
+ * rank 0 ends with the pixels. The up sweep's last states go to rank 0
+ * straight from rank K-1 (sparse), or with the down sweep (dense: every
+ * state rides along).
  */
 static void frame(const job *j, rank_times *t)
 {
 	const int dirs = cb_slab_directions(j->vol, j->p);
 	const int r = j->rank, k = j->size, up_only = !(dirs & CB_SLAB_DOWN);
+	/* the up sweep's last states straight to rank 0 */
+	const int direct = k > 1 && (up_only || j->carried);
 	int carried = 0;
-	for (int b = 0; b < j->bands; b++)
-		j->reqs[b] = MPI_REQUEST_NULL;
+	for (int b = 0; b < 2 * j->bands; b++)
+		j->reqs[b] = j->freqs[b] = MPI_REQUEST_NULL;
 	if (dirs & CB_SLAB_UP) {
 		for (int b = 0; b < j->bands; b++) {
 			if (r > 0)
-				recv_band(j, b, r - 1, t);
+				recv_band(j, b, r - 1, STREAM_SWEEP, t);
 			pass(j, b, CB_SLAB_UP, r > 0, 0, t);
-			/* up only: the last rank's states go to rank 0 */
-			if (r < k - 1 || (up_only && r > 0))
-				send_band(j, b, r < k - 1 ? r + 1 : 0, t);
+			if (r < k - 1)
+				send_band(j, b, r + 1, STREAM_SWEEP, t);
+			else if (direct)
+				send_band(j, b, 0, STREAM_FINAL, t);
 		}
-		send_wait(j, t);
+		send_wait(j, j->reqs, t); /* the final stream waits below */
 		carried = r == k - 1;
 	}
 	if (!up_only) {
 		for (int b = 0; b < j->bands; b++) {
 			if (r < k - 1)
-				recv_band(j, b, r + 1, t);
+				recv_band(j, b, r + 1, STREAM_SWEEP, t);
+			if (r == 0 && direct && (dirs & CB_SLAB_UP))
+				recv_band(j, b, k - 1, STREAM_FINAL, t);
 			pass(j, b, CB_SLAB_DOWN, carried || r < k - 1, r == 0,
 			     t);
 			if (r > 0)
-				send_band(j, b, r - 1, t);
+				send_band(j, b, r - 1, STREAM_SWEEP, t);
 		}
-		send_wait(j, t);
+		send_wait(j, j->reqs, t);
+		send_wait(j, j->freqs, t);
 		return;
 	}
+	send_wait(j, j->freqs, t);
 	if (r != 0)
 		return;
 	/* rank 0 resolves the up sweep's states: an empty slab at the top
@@ -169,7 +241,7 @@ static void frame(const job *j, rank_times *t)
 	top.z0 = top.z1 = j->nz;
 	for (int b = 0; b < j->bands; b++) {
 		if (k > 1)
-			recv_band(j, b, k - 1, t);
+			recv_band(j, b, k - 1, STREAM_FINAL, t);
 		pass(&top, b, CB_SLAB_UP, 1, 1, t);
 	}
 }
@@ -333,7 +405,7 @@ int main(int argc, char **argv)
 	MPI_Comm_size(MPI_COMM_WORLD, &size);
 	const char *prog = "cuboid-render-mpi";
 	const char *views_file = NULL;
-	int band = 32;
+	int band = 32, dense = 0;
 	cli_render_opts o = {.threads = 1};
 	cli_params cp = {0};
 	cb_load_options_default(&o.lo);
@@ -348,6 +420,8 @@ int main(int argc, char **argv)
 			return 0;
 		} else if (!strcmp(a, "--mpi")) {
 			continue;
+		} else if (!strcmp(a, "--dense")) {
+			dense = 1;
 		} else if (!strcmp(a, "--band")) {
 			band = cli_int(prog, a, cli_value(prog, argc, argv, &i),
 				       0, 16384);
@@ -397,8 +471,19 @@ int main(int argc, char **argv)
 	j.bands = (p.camera.height + j.band - 1) / j.band;
 	j.state = malloc(pixels * 4 * sizeof *j.state);
 	j.rgb = rank == 0 ? malloc(pixels * 3) : NULL;
-	j.reqs = malloc((size_t)j.bands * sizeof *j.reqs);
-	if (!j.state || (rank == 0 && !j.rgb) || !j.reqs)
+	j.reqs = malloc((size_t)j.bands * 2 * sizeof *j.reqs);
+	j.freqs = malloc((size_t)j.bands * 2 * sizeof *j.freqs);
+	if (!dense) {
+		j.carried = malloc(pixels);
+		j.rmask = malloc(pixels);
+		j.fmask = malloc(pixels);
+		j.pack = malloc(pixels * 4 * sizeof *j.pack);
+		j.rpack = malloc(pixels * 4 * sizeof *j.rpack);
+		j.fpack = malloc(pixels * 4 * sizeof *j.fpack);
+	}
+	if (!j.state || (rank == 0 && !j.rgb) || !j.reqs || !j.freqs ||
+	    (!dense && (!j.carried || !j.rmask || !j.fmask || !j.pack ||
+			!j.rpack || !j.fpack)))
 		die(prog, rank, "out of memory for the frame");
 	int rc = 0;
 	if (!views_file) {
@@ -421,6 +506,13 @@ int main(int argc, char **argv)
 			rc = run_view(&j, views[v].name, png, repeat);
 		}
 	}
+	free(j.fpack);
+	free(j.rpack);
+	free(j.pack);
+	free(j.fmask);
+	free(j.rmask);
+	free(j.carried);
+	free(j.freqs);
 	free(j.reqs);
 	free(j.rgb);
 	free(j.state);

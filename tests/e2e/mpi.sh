@@ -14,7 +14,8 @@
 #   - a phantom spec (loaded whole, then cut) beside the raw file (read
 #     slab by slab);
 #   - the ray states pipelined in bands of 32 rows (the default: 2 bands),
-#     of 7 (10 uneven bands, the eyes inside) and as one frame (--band 0);
+#     of 7 (10 uneven bands, the eyes inside) and as one frame (--band 0),
+#     only the states that carry samples (the default) and all (--dense);
 # and that every rank holds only its slab and halo: resident bytes at most
 # the whole volume's times (slices held + 1) / (slices + 2), and no more
 # slices held than ceil(slices / K) + 2 halo.
@@ -63,15 +64,16 @@ awk 'BEGIN { pi = atan2(0, -1); s = "-0+"
 # views from inside: up, down, along the planes, oblique
 printf 'in-up 20 80\nin-down 200 -75\nin-flat 90 0\nin-obl1 30 20\nin-obl2 250 -40\nin-obl3 135 5\n' >"$TMP/views-in"
 
-# [BAND=ROWS] run TAG VOLUME VIEWS K PARAMS...: the K-rank images of VIEWS
-# (bands of ROWS, default 32) against cuboid-render's with the same PARAMS,
-# and the ranks' bytes
+# [BAND=ROWS] [DENSE=1] run TAG VOLUME VIEWS K PARAMS...: the K-rank images
+# of VIEWS (bands of ROWS, default 32; every state sent with DENSE, else
+# only those that carry samples) against cuboid-render's with the same
+# PARAMS, and the ranks' bytes
 run() {
 	tag=$1 vol=$2 views=$3 k=$4
 	shift 4
 	mkdir -p "$TMP/$tag"
 	if ! mpirun --oversubscribe -n "$k" "$BUILD/cuboid-render-mpi" --volume "$vol" \
-		--views "$views" --w $W --h $H --band "${BAND:-32}" "$@" -o "$TMP/$tag/mpi-%s.png" \
+		--views "$views" --w $W --h $H --band "${BAND:-32}" ${DENSE:+--dense} "$@" -o "$TMP/$tag/mpi-%s.png" \
 		>"$TMP/$tag/out" 2>"$TMP/$tag/err"; then
 		echo "FAIL $tag: mpirun -n $k exited non-zero:" >&2
 		tail -5 "$TMP/$tag/err" >&2
@@ -126,6 +128,10 @@ for mode in "--blend mip" "--blend minip --tf xray" "--blend average --tf xray" 
 	# shellcheck disable=SC2086 # the mode is several words
 	run "modes-$(echo "$mode" | tr -c 'a-z0-9\n' _)" "$RAW" "$TMP/views-in" $k \
 		--interp linear --dist 0.3 $mode
+done
+for k in 2 3 4; do
+	DENSE=1 run "dense-$k" "$RAW" "$TMP/views-in" $k --interp linear --dist 0.3
+	DENSE=1 run "dense-ortho-$k" "$RAW" "$TMP/views32" $k --ortho 1
 done
 NZ=40
 BAND=0 run "phantom-4" "phantom:ml:40" "$TMP/views-in" 4 --interp linear --shade 1
