@@ -6,7 +6,8 @@
  * trilinear, every blend mode, shading, both compositing orders, the
  * scalar and the vector loops; each slab volume holds only its slices and
  * halo (cb_volume_keep_slices), so a read outside them would not find the
- * data; in one band of rows and in three. Also the slab volume's bytes and the
+ * data; in one band of rows and in three, and with only the states that
+ * cb_slab.carried_out marks passed on. Also the slab volume's bytes and the
  * checks of cb_render_slab. What tests/e2e/mpi.sh does across processes, in
  * one.
  */
@@ -110,6 +111,8 @@ static void pass(cb_volume *vol, const cb_render_params *p,
 		if (band.state_in)
 			band.state_in += at * 4;
 		band.state_out += at * 4;
+		if (band.carried_out)
+			band.carried_out += at;
 		if (band.rgb)
 			band.rgb += at * 3;
 		assert_int_equal(cb_render_slab(vol, p, pf, &band, NULL, &err),
@@ -159,6 +162,75 @@ static void render_slabs(fixture *fx, const cb_render_params *p, int count,
 	free(state);
 }
 
+/* Every state that mask does not mark made NaN: what a rank that
+ * received only the marked ones holds. */
+static void scrub(float *state, const uint8_t *mask, size_t n)
+{
+	for (size_t i = 0; i < n; i++)
+		if (!mask[i])
+			for (int k = 0; k < 4; k++)
+				state[i * 4 + k] = NAN;
+}
+
+/* render_slabs as the sparse exchange of cuboid-render-mpi runs it: after
+ * each slab only the states cb_slab.carried_out marks reach the next one
+ * (the others NaN), and the up sweep's last marked states reach the last
+ * slab of the down sweep on their own (or the resolution). Images equal
+ * to cb_render's show that the next slab reads no other state. */
+static void render_slabs_sparse(fixture *fx, const cb_render_params *p,
+				int count, int bands, uint8_t *rgb)
+{
+	const cb_parallel_for pf = {cb_pool_parallel_for, fx->pool};
+	const size_t n = (size_t)p->camera.width * p->camera.height;
+	float *state = malloc(n * 4 * sizeof *state);
+	float *final = malloc(n * 4 * sizeof *final);
+	uint8_t *mask = malloc(n), *final_mask = calloc(n, 1);
+	assert_true(state && final && mask && final_mask);
+	const int dirs = cb_slab_directions(fx->whole, p);
+	cb_volume **vols = fx->slab[cb_slab_halo(p) > 2][count];
+	for (int d = CB_SLAB_UP; d <= CB_SLAB_DOWN; d++) {
+		if (!(dirs & d))
+			continue;
+		for (int j = 0; j < count; j++) {
+			const int k = d == CB_SLAB_UP ? j : count - 1 - j;
+			const int last = d == CB_SLAB_DOWN && j == count - 1;
+			cb_slab s = {.direction = d,
+				     .state_in = j ? state : NULL,
+				     .state_out = state,
+				     .carried_out = mask,
+				     .rgb = last ? rgb : NULL};
+			cb_slab_bounds(fx->nz, count, k, &s.z0, &s.z1);
+			if (last) { /* the up sweep's states, on their own */
+				for (size_t i = 0; i < n; i++)
+					if (final_mask[i])
+						memcpy(state + i * 4,
+						       final + i * 4,
+						       4 * sizeof *state);
+				s.state_in = state;
+			}
+			pass(vols[k], p, &pf, &s, bands);
+			scrub(state, mask, n);
+		}
+		if (d == CB_SLAB_UP) {
+			memcpy(final, state, n * 4 * sizeof *state);
+			memcpy(final_mask, mask, n);
+		}
+	}
+	if (!(dirs & CB_SLAB_DOWN)) {
+		cb_slab s = {.z0 = fx->nz,
+			     .z1 = fx->nz,
+			     .direction = CB_SLAB_UP,
+			     .state_in = final,
+			     .state_out = state,
+			     .rgb = rgb};
+		pass(vols[0], p, &pf, &s, bands);
+	}
+	free(final_mask);
+	free(mask);
+	free(final);
+	free(state);
+}
+
 typedef struct view {
 	double az, el, dist;
 	int ortho;
@@ -187,13 +259,20 @@ static void check_views(fixture *fx, cb_render_params *p, const char *what)
 		assert_int_equal(cb_render(fx->whole, p, &pf, want, NULL, &err),
 				 CB_OK);
 		for (int count = 1; count <= MAX_SLABS; count++)
-			for (int bands = 1; bands <= 3; bands += 2) {
+			for (int run = 0; run < 3; run++) {
+				/* one band, three; three, sparse */
+				const int bands = run ? 3 : 1;
 				memset(got, 0x55, (size_t)w * h * 3);
-				render_slabs(fx, p, count, bands, got);
+				if (run == 2)
+					render_slabs_sparse(fx, p, count, bands,
+							    got);
+				else
+					render_slabs(fx, p, count, bands, got);
 				if (memcmp(want, got, (size_t)w * h * 3)) {
 					print_error("%s: view %zu, %d slabs, "
-						    "%d bands: differ\n",
-						    what, v, count, bands);
+						    "%d bands%s: differ\n",
+						    what, v, count, bands,
+						    run == 2 ? ", sparse" : "");
 					fail();
 				}
 			}
