@@ -170,7 +170,8 @@ void cb__ray_setup_row(const cb__frame *f, int px0, int py, int count,
 
 /* In a slab frame (f->slab), narrows ray (pixel (px, py), just set up)
  * to its samples in the slab and gives it its state there (cb_slab's
- * contract); a whole frame's ray is left alone. Defined in ray.c. */
+ * contract); a whole frame's ray is left alone. Defined in ray_slab.c,
+ * as is the next. */
 void cb__slab_narrow(const cb__frame *f, int px, int py, cb__ray *ray);
 
 /* The sweeps (CB_SLAB_UP, CB_SLAB_DOWN bits) of the rays of frame f. */
