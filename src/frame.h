@@ -20,6 +20,7 @@
 #define CUBOID_FRAME_H
 
 #include "cuboid.h"
+#include "cuboid_slab.h"
 /* The traversals declared below run their tasks with cb__parallel_run. */
 #include "parallel.h"
 

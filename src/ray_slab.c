@@ -2,7 +2,7 @@
  * ray_slab.c - a ray's part in one slab of z (cb_render_slab): its
  * samples there, the state it starts from and whether it carries samples
  * on (cb__slab_narrow), and the sweeps a frame's rays make
- * (cb__slab_directions). The contract is cuboid.h's cb_slab.
+ * (cb__slab_directions). The contract is cuboid_slab.h's cb_slab.
  */
 #include "frame.h"
 #include "ray_line.h"

@@ -1,8 +1,8 @@
 /*
  * slab.c - one volume across processes: a frame in slabs of z
- * (cuboid.h, cb_render_slab). The ray's split is cb__slab_narrow (ray.c)
- * and its hand-over cb__put_ray (frame.h); this file checks a slab pass
- * and runs it as a frame of its own.
+ * (cuboid_slab.h, cb_render_slab). The ray's split is cb__slab_narrow
+ * (ray_slab.c) and its hand-over cb__put_ray (frame.h); this file checks
+ * a slab pass and runs it as a frame of its own.
  */
 #include "camera.h"
 #include "frame.h"

@@ -6,6 +6,7 @@
 #define CUBOID_SLAB_H
 
 #include "cuboid.h"
+#include "cuboid_slab.h"
 
 /* cb_volume_create holding only the slices [slice_lo, slice_hi) of z
  * (clamped to [-1, dims[2] + 1), the border slices counted): a slab

@@ -24,6 +24,7 @@
 #include <unistd.h>
 
 #include "cuboid.h"
+#include "cuboid_slab.h"
 #include "blobs.h"
 #include "cuboid_pool.h"
 

@@ -19,6 +19,7 @@
 
 #include "cli.h"
 #include "cuboid.h"
+#include "cuboid_slab.h"
 #include "cuboid_pool.h"
 
 static const char USAGE[] =
