@@ -158,9 +158,20 @@ typedef struct cb_volume {
 	char orientation_from[8]; /* "sform", "qform", "space" (NRRD),
 				     "dicom" or "none" (LPS assumed) */
 
+	/* The slices held: [slice_lo, slice_hi) of z, the border slices -1
+	 * and dims[2] included. A whole volume holds [-1, dims[2] + 1); a
+	 * slab volume (slab = 1: cb_volume_keep_slices, or
+	 * cb_load_options.slices_set) fewer, and only cb_render_slab
+	 * renders it; its value range and histogram are those of the
+	 * slices held (cb_render_slab's caller sets value_lo and value_hi
+	 * to the whole volume's), its brick ranges zero. */
+	int slab;
+	int slice_lo, slice_hi;
+
 	/* Private: the allocation behind origin. */
 	void *storage_;
-	size_t storage_bytes_;
+	size_t storage_bytes_;	   /* slab: of the slices held */
+	size_t storage_map_bytes_; /* slab: the mapping (volume.c) */
 	int storage_hugepage_;
 	cb_allocator alloc_;
 	int has_alloc_;
@@ -215,6 +226,14 @@ struct cb_parallel_for;
 int cb_volume_finish_on(cb_volume *v, const struct cb_parallel_for *pf,
 			cb_error *err);
 
+/* Keeps only the slices [slice_lo, slice_hi) of v (clamped to [-1,
+ * dims[2] + 1), the border slices counted; they must be held) and frees
+ * the others' storage: v becomes a slab volume (cb_volume.slab). Voxel
+ * bytes and pitches are unchanged. CB_E_INVALID for slices not held,
+ * CB_E_NOMEM (v unchanged) without memory. */
+int cb_volume_keep_slices(cb_volume *v, int slice_lo, int slice_hi,
+			  cb_error *err);
+
 /* Bytes of memory the volume holds (storage and metadata). */
 size_t cb_volume_resident_bytes(const cb_volume *v);
 
@@ -233,6 +252,14 @@ typedef struct cb_load_options {
 	/* Threads for the load's passes over the voxels (the summaries of
 	 * cb_volume_finish_on); NULL = the loading thread alone. */
 	const struct cb_parallel_for *parallel;
+
+	/* slices_set: load a slab volume of the slices [slice_lo,
+	 * slice_hi) (cb_volume_keep_slices; z after the reordering to
+	 * LPS). A raw file reads only those slices (a non-uint8 one reads
+	 * the whole file once more for its window); other files and
+	 * phantoms are loaded whole, then cut. */
+	int slices_set;
+	int slice_lo, slice_hi;
 } cb_load_options;
 
 /* Sets the defaults described above. */
@@ -632,6 +659,9 @@ typedef struct cb_render_stats {
 int cb_render(const cb_volume *vol, const cb_render_params *params,
 	      const cb_parallel_for *pf, uint8_t *rgb, cb_render_stats *stats,
 	      cb_error *err);
+
+/* One volume across processes, a frame in slabs of z: cb_render_slab and
+ * the rest in cuboid_slab.h (docs/SCALING.md). */
 
 /* Checks params without rendering (same errors as cb_render): every
  * field against its row of the parameter table (cb_param_check: ranges,
