@@ -169,10 +169,13 @@ static void test_many_idle_connections(void **state)
 		skip();
 	/* 500 clients that connect and then say nothing (half of them
 	 * after half a request): a new client must still get its frame at
-	 * once; the polling threads wait on epoll, not on clients. */
+	 * once; the polling threads wait on epoll, not on clients. From 4
+	 * addresses, each under the per-address limit (256). */
 	int fds[N];
 	for (int i = 0; i < N; i++) {
-		fds[i] = connect_to(g_srv.port);
+		char src[32];
+		snprintf(src, sizeof src, "127.0.0.%d", 2 + i % 4);
+		fds[i] = connect_between(src, "127.0.0.1", g_srv.port);
 		assert_true(fds[i] >= 0);
 		if (i & 1)
 			send_all(fds[i], "GET /render?w=8 HTTP/1.1\r\nHo", 29);

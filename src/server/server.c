@@ -34,7 +34,8 @@ static const char USAGE[] =
     "  --timeout S          idle connection timeout, seconds (default "
     "15)\n"
     "  --max-conns N        connection limit (default 1024)\n"
-    "  --max-conns-per-ip N per client address (default 1024)\n"
+    "  --max-conns-per-ip N per client address (default 256: a\n"
+    "                       quarter; behind a proxy, raise it)\n"
     "  --max-uri N          longest request target; longer get 414\n"
     "                       (default 4096)\n"
     "  --max-header-bytes N request header bytes; more get 431\n"
@@ -87,7 +88,10 @@ void server_options_default(server_options *o)
 	o->http_threads = 2;
 	o->timeout_s = 15;
 	o->max_conns = 1024;
-	o->max_per_ip = 1024;
+	/* A quarter of the total, so that one client cannot hold every
+	 * connection (issue 16); a proxy in front, whose address every
+	 * request has, needs it raised (deploy/cuboidd.service). */
+	o->max_per_ip = 256;
 	o->max_uri = 4096;
 	o->max_header = 8192;
 	o->deadline_ms = 10000;

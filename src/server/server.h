@@ -21,7 +21,7 @@ typedef struct server_options {
 	int http_threads;    /* libmicrohttpd polling threads, default 2 */
 	int timeout_s;	     /* idle connection timeout, default 15 */
 	int max_conns;	     /* total connections, default 1024 */
-	int max_per_ip;	     /* per client address, default 1024 */
+	int max_per_ip;	     /* per client address, default 256 */
 	long max_uri;	     /* request target bytes, default 4096 */
 	long max_header;     /* request header bytes, default 8192 */
 	int deadline_ms;     /* per frame, request to reply; 0 = none */
