@@ -1040,8 +1040,8 @@ static void test_cli_names(void **state)
 	help_names("cuboid-render", &help);
 	table_names(&want, 1, NULL);
 	static const char *const render_own[] = {"volume", "threads", "window",
-						 "repeat"};
-	for (size_t i = 0; i < 4; i++)
+						 "repeat", "mpi"};
+	for (size_t i = 0; i < 5; i++)
 		add(&want, render_own[i]);
 	same_names(&help, &want, "cuboid-render --help vs the table");
 	/* cuboid-bench: the rows but those its sweep sets, the aliases,
