@@ -682,8 +682,12 @@ static enum MHD_Result on_access(void *cls, struct MHD_Connection *conn,
 		}
 	}
 	if (st == ST_FINISHED) {
-		/* Back from a suspension: the worker's reply is ready. */
+		/* Back from a suspension: the worker's reply is ready. Not
+		 * FINISHED from here on, even if queueing fails, so that
+		 * on_completed does not count it off a second time. */
 		atomic_fetch_sub(&srv->suspended, 1);
+		atomic_store_explicit(&x->state, ST_QUEUED,
+				      memory_order_relaxed);
 		*upload_data_size = 0;
 		return queue_reply(x);
 	}
