@@ -856,7 +856,7 @@ template <typename F> int guarded(const char *dir, cb_error *err, F f)
 const int READER_SECONDS = 1800;
 
 template <typename F>
-int isolated(const char *dir, shared *sh, cb_error *err, F work)
+int isolated(const char *dir, shared *sh, int keep_fd, cb_error *err, F work)
 {
 	const pid_t pid = fork();
 	if (pid < 0)
@@ -868,6 +868,14 @@ int isolated(const char *dir, shared *sh, cb_error *err, F work)
 		/* an abort here is expected now and then: no core file */
 		const struct rlimit no_core = {0, 0};
 		setrlimit(RLIMIT_CORE, &no_core);
+		/* Not the parent's descriptors (a server's client sockets):
+		 * a socket the parent closes must not stay open here while
+		 * the reader runs. The result goes back through sh, a shared
+		 * mapping, and keep_fd (the voxels' memfd, or -1); stderr
+		 * stays for GDCM's words. */
+		if (keep_fd > 3)
+			close_range(3, (unsigned)keep_fd - 1, 0);
+		close_range(keep_fd >= 3 ? (unsigned)keep_fd + 1 : 3, ~0U, 0);
 		sh->rc = guarded(dir, &sh->err, work);
 		_exit(0);
 	}
@@ -933,7 +941,7 @@ extern "C" int cb_dicom_list(const char *dir, cb_dicom_series *out, int max,
 		return cb_error_set(err, CB_E_NOMEM, "%s: out of memory", dir);
 	cb_dicom_series *list = reinterpret_cast<cb_dicom_series *>(
 	    reinterpret_cast<char *>(sh) + SHARED_LIST);
-	int rc = isolated(dir, sh, err, [&]() {
+	int rc = isolated(dir, sh, -1, err, [&]() {
 		scan sc;
 		int r = scan_dir(dir, sc, sh, &sh->err);
 		if (r)
@@ -974,7 +982,7 @@ extern "C" int cb_dicom_load(const char *dir, const char *uid, const char *name,
 			munmap(sh, sizeof(shared));
 		return cb_error_set(err, CB_E_NOMEM, "%s: out of memory", dir);
 	}
-	int rc = isolated(dir, sh, err, [&]() {
+	int rc = isolated(dir, sh, memfd, err, [&]() {
 		scan sc;
 		int r = scan_dir(dir, sc, sh, &sh->err);
 		if (r)

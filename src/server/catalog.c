@@ -246,6 +246,10 @@ static int load_file(catalog *c, const char *path, const char *file,
 		     (double)(t1.tv_nsec - t0.tv_nsec) / 1e6;
 	e->bytes = cb_volume_resident_bytes(v);
 	e->identity = identity_of(ident_path, st, v);
+	/* two series of one directory share its path and stat: the UID
+	 * tells their versions (and so their frames' ETags) apart */
+	if (series && series[0])
+		e->identity = catalog_hash(e->identity, series, strlen(series));
 	e->cat = c;
 	atomic_init(&e->refs, 1);
 	if (c->log)
@@ -705,7 +709,7 @@ static void do_install(catalog *c, const install_job *job)
 			/* in place on disk; the next rescan serves it */
 			status = 500;
 			snprintf(msg, sizeof msg, "out of memory");
-			catalog_release(e);
+			entry_free(e); /* never installed, never counted */
 			e = NULL;
 		} else {
 			status = old ? 200 : 201;
@@ -713,7 +717,9 @@ static void do_install(catalog *c, const install_job *job)
 				 old ? "replaced" : "added", e->name, file);
 		}
 	} else if (e) {
-		catalog_release(e);
+		/* loaded but not installed (the rename failed): not in
+		 * c->resident, so not catalog_release, which takes it off */
+		entry_free(e);
 		e = NULL;
 	}
 	unstage(job->staged, file);
