@@ -279,17 +279,13 @@ static void fill_border(cb_volume *v)
 
 /* A slab volume's value range and histogram: of the slices it holds (the
  * border not counted); no brick ranges (cb_render_slab does not skip). */
+static void histogram_slices(cb_volume *v, int z0, int z1, uint64_t out[256]);
+
 static void slab_values(cb_volume *v)
 {
-	memset(v->histogram, 0, sizeof v->histogram);
 	const int z_lo = v->slice_lo < 0 ? 0 : v->slice_lo;
 	const int z_hi = v->slice_hi > v->dims[2] ? v->dims[2] : v->slice_hi;
-	for (int z = z_lo; z < z_hi; z++)
-		for (int y = 0; y < v->dims[1]; y++) {
-			const uint8_t *row = cb_volume_row(v, y, z);
-			for (int x = 0; x < v->dims[0]; x++)
-				v->histogram[row[x]]++;
-		}
+	histogram_slices(v, z_lo, z_hi, v->histogram);
 	v->value_lo = 255;
 	v->value_hi = 0;
 	for (int k = 0; k < 256; k++)
