@@ -344,6 +344,7 @@ typedef struct scan_item {
 	char file[256];
 	char series[65];
 	char name[128];
+	long long size; /* a regular file's size; 0 for a directory */
 } scan_item;
 
 static int item_cmp(const void *a, const void *b)
@@ -433,6 +434,7 @@ static int add_items(scan_item **v, size_t *n, size_t *cap, const char *path,
 	if (items_room(v, *n, cap, 1))
 		return -1;
 	add_item(*v, n, file, "", NULL);
+	(*v)[*n - 1].size = (long long)st->st_size;
 	return 0;
 }
 
@@ -562,6 +564,9 @@ static int do_scan(catalog *c, char *err, size_t errlen)
 			snprintf(ns[i].name, sizeof ns[i].name, "%s",
 				 names[i].name);
 			ns[i].state = CATALOG_LOADING;
+			/* waiting its turn, /volumes already says how
+			 * much it will read */
+			ns[i].total = names[i].size;
 		}
 	}
 	while (j < c->nslots)
