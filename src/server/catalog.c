@@ -293,7 +293,7 @@ static void load_slot(catalog *c, int i, const struct stat *st)
 	long long r0 = thread_rchar(tid);
 	pthread_mutex_lock(&c->mu);
 	sl->state = CATALOG_LOADING;
-	sl->total = (long long)st->st_size;
+	sl->total = S_ISREG(st->st_mode) ? (long long)st->st_size : 0;
 	c->loading_slot = i;
 	c->loading_tid = tid;
 	c->rchar0 = r0;
