@@ -78,9 +78,12 @@ const char *cb_type_name(cb_type t);
 #define CB_DEFAULT_CUBOID_Y 8
 #define CB_DEFAULT_CUBOID_Z 8
 /* Default voxels per cuboid when its shape follows the view direction:
- * half the L2 measured here (docs/BENCHMARKS.md, section 10, has the
- * budgets side by side). */
-#define CB_DEFAULT_CUBOID_BUDGET 524288
+ * the share of the L3 a guest of the machine measured here can count on
+ * (8 MiB at one byte a voxel), not L2: a vector visit's fixed cost is
+ * amortised over 4-16 times the samples of an L2-sized cuboid, and the
+ * L2 already holds a task tile's rays through it (docs/BENCHMARKS.md,
+ * section 10, has the budgets side by side). */
+#define CB_DEFAULT_CUBOID_BUDGET 8388608
 
 /* Side of the bricks of the value-range grid (a power of two): the
  * sample loops jump over empty bricks (empty-space skipping), so small

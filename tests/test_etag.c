@@ -102,8 +102,8 @@ static const row rows[] = {
     {"skip", "skip=auto", "skip=0", WORK, NULL},
     {"isa", "isa=auto", "isa=scalar", WORK, NULL},
     {"cuboid", "cuboid=auto", "cuboid=16x8x4", WORK, NULL},
-    {"cuboid_budget", "cuboid_budget=524288", "cuboid_budget=0", WORK,
-     "cuboid-budget=524288"},
+    {"cuboid_budget", "cuboid_budget=8388608", "cuboid_budget=0", WORK,
+     "cuboid-budget=8388608"},
     {"tile", "tile=8", "tile=4", WORK, NULL},
     {"task_tile", "task_tile=64", "task_tile=16", WORK, "task-tile=64"},
     {"volume", "volume=a", "volume=b", NOT_HASHED, NULL},
@@ -257,7 +257,7 @@ static void test_spellings_share_a_tag(void **state)
 	    {"az=-0", "az=0"},
 	    {"quality=7", ""}, /* PNG: quality is not part of the frame */
 	    {"dist=0&step=1", "step=1.0&dist=0.000"},
-	    {"cuboid=auto", "cuboid_budget=524288"},
+	    {"cuboid=auto", "cuboid_budget=8388608"},
 	};
 	for (size_t i = 0; i < sizeof same / sizeof same[0]; i++) {
 		char a[4096], b[4096];
