@@ -51,7 +51,7 @@ BENCH_BIN  := $(BUILD)/schedule
 MPICC   ?= $(shell command -v mpicc 2>/dev/null)
 MPI_BIN := $(if $(MPICC),$(BUILD)/cuboid-render-mpi)
 
-.PHONY: all tools tests test run cluster deps volumes clean format lint gallery
+.PHONY: all tools tests test run cluster deps volumes clean format lint gallery lib-libs
 all: $(BUILD)/libcuboid.a $(TOOLS) $(MPI_BIN) $(SERVER_BIN) $(TEST_BIN) $(BENCH_BIN)
 tools: $(TOOLS)
 tests: $(TEST_BIN)
@@ -148,3 +148,8 @@ clean:
 
 # Extra targets (sanitizers, valgrind, fuzzing): one file each under mk/.
 -include $(wildcard mk/*.mk)
+
+# The libraries a program linked against libcuboid.a needs (one list:
+# bench/peers/run.sh links its volume dumper with them).
+lib-libs:
+	@echo $(LIB_LIBS)

@@ -55,7 +55,7 @@ CFLAGS="-std=c11 -O2 -Wall -Wextra -Werror -D_GNU_SOURCE"
 cc $CFLAGS -o "$BIN/volpack_bench" bench/peers/volpack_bench.c \
 	-lvolpack -lpng -lz -lm
 cc $CFLAGS -Iinclude -o "$BIN/dumpvol" bench/peers/dumpvol.c build/libcuboid.a \
-	-lpng -lz -lturbojpeg -lniftiio -lznz -lteem -lcjson -lpthread -lm
+	$(make -s --no-print-directory lib-libs)
 
 args=""
 for v in $VOLUMES; do
