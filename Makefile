@@ -75,11 +75,14 @@ $(BUILD)/libcuboidd.a: $(SERVER_OBJ)
 $(BUILD)/cuboid-%: $(BUILD)/obj/src/bin/cuboid-%.o $(BUILD)/libcuboid.a
 	$(CC) $(LDFLAGS) -o $@ $^ $(LIB_LIBS)
 
-$(BUILD)/obj/src/bin/cuboid-render-mpi.o: src/bin/cuboid-render-mpi.c
+# Every file that includes <mpi.h> is compiled with $(MPICC): the tool,
+# and src/mpi/ (the slab pipeline the MPI binaries share).
+MPI_SRC := $(wildcard src/mpi/*.c)
+$(BUILD)/obj/src/bin/cuboid-render-mpi.o $(MPI_SRC:%.c=$(BUILD)/obj/%.o): $(BUILD)/obj/%.o: %.c
 	@mkdir -p $(dir $@)
 	$(MPICC) $(CFLAGS) -MMD -MP -c $< -o $@
 
-$(BUILD)/cuboid-render-mpi: $(BUILD)/obj/src/bin/cuboid-render-mpi.o $(BUILD)/libcuboid.a
+$(BUILD)/cuboid-render-mpi: $(BUILD)/obj/src/bin/cuboid-render-mpi.o $(BUILD)/obj/src/mpi/slab_pipeline.o $(BUILD)/libcuboid.a
 	$(MPICC) $(LDFLAGS) -o $@ $^ $(LIB_LIBS)
 
 # bench/schedule.c: the thread speed-up a frame's task split allows
@@ -128,7 +131,7 @@ cluster: deps
 	@scripts/cluster.sh $(REPLICAS) $(CLUSTER_FLAGS)
 
 format:
-	clang-format -i include/*.h src/*.c src/*.cpp src/*.h src/bin/*.c src/server/*.c src/server/*.h tests/*.c tests/*.cpp tests/*.h bench/schedule.c 2>/dev/null || true
+	clang-format -i include/*.h src/*.c src/*.cpp src/*.h src/bin/*.c src/server/*.c src/server/*.h src/mpi/*.c src/mpi/*.h tests/*.c tests/*.cpp tests/*.h bench/schedule.c 2>/dev/null || true
 
 # cppcheck, then the naming rule on the built library (docs/DESIGN.md,
 # "Layering"): every global cb_ symbol declared in include/, cb__ in src/;

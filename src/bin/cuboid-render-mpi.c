@@ -7,13 +7,11 @@
  *
  * Rank k holds slab k of z (cb_slab_bounds) and its halo only: a raw file
  * is read for those slices alone; other files and phantoms are loaded
- * whole, then cut (cb_volume_keep_slices). A frame is one or two sweeps
- * (cb_slab_directions): up, the ray states pass rank 0, 1, .., K-1; down,
- * K-1, .., 0; each rank renders its slab's part of every ray of the sweep
- * (cb_render_slab) between receiving the states and sending them on, band
- * of rows by band (--band), so that the ranks of a sweep work at once on
- * different bands. Rank 0 resolves the pixels and writes the PNG. Any
- * rank's error aborts the job (MPI_Abort).
+ * whole, then cut (cb_volume_keep_slices). A frame is the band pipeline
+ * of src/mpi/slab_pipeline.h (shared with cuboidd --mpi): one or two
+ * sweeps of the ray states through the ranks, band of rows by band
+ * (--band). Rank 0 resolves the pixels and writes the PNG. Any rank's
+ * error aborts the job (MPI_Abort).
  */
 #include <mpi.h>
 
@@ -21,6 +19,7 @@
 #include "cuboid.h"
 #include "cuboid_slab.h"
 #include "cuboid_pool.h"
+#include "mpi/slab_pipeline.h"
 
 static const char USAGE[] =
     "usage: mpirun -n K cuboid-render-mpi --volume FILE|phantom:NAME:N "
@@ -41,210 +40,10 @@ static const char USAGE[] =
     "                          parameters as given); -o then holds %s\n"
     "  -o FILE                 output PNG, written by rank 0\n";
 
-/* What a rank measured over a frame. */
-typedef struct rank_times {
-	double render_ms, wait_ms; /* cb_render_slab; receiving */
-	double sent_bytes;	   /* ray state sent */
-	long long slab_rays;	   /* rays with samples in the slab */
-} rank_times;
-
-typedef struct job {
-	int rank, size, nz, z0, z1;
-	int band, bands; /* rows per band; bands per frame */
-	const cb_volume *vol;
-	const cb_render_params *p;
-	const cb_parallel_for *pf;
-	float *state;	    /* width * height * 4 */
-	uint8_t *rgb;	    /* rank 0 */
-	MPI_Request *reqs;  /* two per band */
-	MPI_Request *freqs; /* the same for the final stream */
-	/* sparse exchange (the default; NULL: --dense): per pixel whether
-	 * the state leaving this rank's pass carries samples (cb_slab's
-	 * carried_out), the states of those packed, and a received band's
-	 * mask and states */
-	uint8_t *carried, *rmask, *fmask;
-	float *pack, *rpack, *fpack; /* f: the final stream's own, which
-					the down sweep does not overwrite */
-} job;
-
-/* The message streams between two ranks (MPI tags, two each: the mask
- * and the states): a sweep's states, and an up sweep's last states sent
- * straight to rank 0. MPI keeps each stream's messages in order. */
-enum { STREAM_SWEEP = 0, STREAM_FINAL = 2 };
-
 static void die(const char *prog, int rank, const char *msg)
 {
 	fprintf(stderr, "%s: rank %d: %s\n", prog, rank, msg);
 	MPI_Abort(MPI_COMM_WORLD, 1);
-}
-
-/* Band b's rows: [*row0, *row0 + *rows). */
-static void band_rows(const job *j, int b, int *row0, int *rows)
-{
-	const int h = j->p->camera.height;
-	*row0 = b * j->band;
-	*rows = h - *row0 < j->band ? h - *row0 : j->band;
-}
-
-/* Band b's states: the frame's, from its first row on. */
-static float *band_state(const job *j, int b, int *count)
-{
-	int row0, rows;
-	band_rows(j, b, &row0, &rows);
-	*count = rows * j->p->camera.width * 4;
-	return j->state + (size_t)row0 * (size_t)j->p->camera.width * 4;
-}
-
-/* One pass of cb_render_slab over band b of this rank's slab. */
-static void pass(const job *j, int b, int dir, int carried, int last,
-		 rank_times *t)
-{
-	cb_slab s = {.z0 = j->z0, .z1 = j->z1, .direction = dir};
-	band_rows(j, b, &s.row0, &s.rows);
-	int count;
-	s.state_out = band_state(j, b, &count);
-	s.state_in = carried ? s.state_out : NULL;
-	if (j->carried)
-		s.carried_out =
-		    j->carried + (size_t)s.row0 * j->p->camera.width;
-	s.rgb = last ? j->rgb + (size_t)s.row0 * j->p->camera.width * 3 : NULL;
-	cb_render_stats st;
-	cb_error err;
-	const double t0 = cli_now_ms();
-	if (cb_render_slab(j->vol, j->p, j->pf, &s, &st, &err))
-		die("cuboid-render-mpi", j->rank, err.message);
-	t->render_ms += cli_now_ms() - t0;
-	t->slab_rays += st.rays;
-}
-
-/* Band b's states from rank from: all of them (dense), or the mask and
- * the states it marks, unpacked into place (the others are not read). */
-static void recv_band(const job *j, int b, int from, int stream, rank_times *t)
-{
-	int count;
-	float *at = band_state(j, b, &count);
-	const double t0 = cli_now_ms();
-	if (!j->carried) {
-		MPI_Recv(at, count, MPI_FLOAT, from, stream, MPI_COMM_WORLD,
-			 MPI_STATUS_IGNORE);
-		t->wait_ms += cli_now_ms() - t0;
-		return;
-	}
-	const int pixels = count / 4;
-	int got;
-	MPI_Status st;
-	MPI_Recv(j->rmask, pixels, MPI_BYTE, from, stream, MPI_COMM_WORLD,
-		 MPI_STATUS_IGNORE);
-	MPI_Recv(j->rpack, count, MPI_FLOAT, from, stream + 1, MPI_COMM_WORLD,
-		 &st);
-	MPI_Get_count(&st, MPI_FLOAT, &got);
-	t->wait_ms += cli_now_ms() - t0;
-	int n = 0;
-	for (int i = 0; i < pixels && n + 4 <= got; i++)
-		if (j->rmask[i]) {
-			memcpy(at + (size_t)i * 4, j->rpack + n,
-			       4 * sizeof *at);
-			n += 4;
-		}
-}
-
-/* Sends band b on without waiting (the rank goes on to the next band):
- * all its states, or the mask of the carried ones and those packed;
- * send_wait before its states change again. */
-static void send_band(const job *j, int b, int to, int stream, rank_times *t)
-{
-	int count;
-	float *at = band_state(j, b, &count);
-	const int final = stream == STREAM_FINAL;
-	MPI_Request *req = final ? &j->freqs[2 * b] : &j->reqs[2 * b];
-	if (!j->carried) {
-		MPI_Isend(at, count, MPI_FLOAT, to, stream, MPI_COMM_WORLD,
-			  req);
-		t->sent_bytes += (double)count * sizeof(float);
-		return;
-	}
-	const int pixels = count / 4;
-	const size_t first = (size_t)(at - j->state) / 4;
-	uint8_t *mask = j->carried + first;
-	float *pack = (final ? j->fpack : j->pack) + first * 4;
-	if (final) {
-		memcpy(j->fmask + first, mask, (size_t)pixels);
-		mask = j->fmask + first;
-	}
-	int n = 0;
-	for (int i = 0; i < pixels; i++)
-		if (mask[i]) {
-			memcpy(pack + n, at + (size_t)i * 4, 4 * sizeof *at);
-			n += 4;
-		}
-	MPI_Isend(mask, pixels, MPI_BYTE, to, stream, MPI_COMM_WORLD, req);
-	MPI_Isend(pack, n, MPI_FLOAT, to, stream + 1, MPI_COMM_WORLD, req + 1);
-	t->sent_bytes += (double)pixels + (double)n * sizeof(float);
-}
-
-static void send_wait(const job *j, MPI_Request *reqs, rank_times *t)
-{
-	const double t0 = cli_now_ms();
-	MPI_Waitall(2 * j->bands, reqs, MPI_STATUSES_IGNORE);
-	t->wait_ms += cli_now_ms() - t0;
-}
-
-/*
- * One frame: the sweeps in order, band by band, so that rank r renders
- * band b while rank r + 1 (or r - 1) renders band b - 1 (a pipeline);
- * rank 0 ends with the pixels. The up sweep's last states go to rank 0
- * straight from rank K-1 (sparse), or with the down sweep (dense: every
- * state rides along).
- */
-static void frame(const job *j, rank_times *t)
-{
-	const int dirs = cb_slab_directions(j->vol, j->p);
-	const int r = j->rank, k = j->size, up_only = !(dirs & CB_SLAB_DOWN);
-	/* the up sweep's last states straight to rank 0 */
-	const int direct = k > 1 && (up_only || j->carried);
-	int carried = 0;
-	for (int b = 0; b < 2 * j->bands; b++)
-		j->reqs[b] = j->freqs[b] = MPI_REQUEST_NULL;
-	if (dirs & CB_SLAB_UP) {
-		for (int b = 0; b < j->bands; b++) {
-			if (r > 0)
-				recv_band(j, b, r - 1, STREAM_SWEEP, t);
-			pass(j, b, CB_SLAB_UP, r > 0, 0, t);
-			if (r < k - 1)
-				send_band(j, b, r + 1, STREAM_SWEEP, t);
-			else if (direct)
-				send_band(j, b, 0, STREAM_FINAL, t);
-		}
-		send_wait(j, j->reqs, t); /* the final stream waits below */
-		carried = r == k - 1;
-	}
-	if (!up_only) {
-		for (int b = 0; b < j->bands; b++) {
-			if (r < k - 1)
-				recv_band(j, b, r + 1, STREAM_SWEEP, t);
-			if (r == 0 && direct && (dirs & CB_SLAB_UP))
-				recv_band(j, b, k - 1, STREAM_FINAL, t);
-			pass(j, b, CB_SLAB_DOWN, carried || r < k - 1, r == 0,
-			     t);
-			if (r > 0)
-				send_band(j, b, r - 1, STREAM_SWEEP, t);
-		}
-		send_wait(j, j->reqs, t);
-		send_wait(j, j->freqs, t);
-		return;
-	}
-	send_wait(j, j->freqs, t);
-	if (r != 0)
-		return;
-	/* rank 0 resolves the up sweep's states: an empty slab at the top
-	 * (no samples) */
-	job top = *j;
-	top.z0 = top.z1 = j->nz;
-	for (int b = 0; b < j->bands; b++) {
-		if (k > 1)
-			recv_band(j, b, k - 1, STREAM_FINAL, t);
-		pass(&top, b, CB_SLAB_UP, 1, 1, t);
-	}
 }
 
 /* Loads this rank's slab of spec (slices [lo, hi) once nz is known). */
@@ -325,17 +124,20 @@ static int read_views(const char *path, view *out)
 
 /* One view: a warm-up when repeating, then repeat frames (or one); rank
  * 0 writes the PNG and prints the frame's line, every rank its own. */
-static int run_view(const job *j, const char *name, const char *png, int repeat)
+static int run_view(slabpipe_job *j, const char *name, const char *png,
+		    int repeat)
 {
 	const int rank = j->rank, runs = repeat ? repeat + 1 : 1;
 	const int kept = repeat ? repeat : 1;
 	double times[3][64];
-	rank_times t = {0};
+	slabpipe_times t = {0};
 	for (int r = 0; r < runs; r++) {
 		MPI_Barrier(MPI_COMM_WORLD);
-		rank_times one = {0};
+		slabpipe_times one = {0};
 		const double t0 = cli_now_ms();
-		frame(j, &one);
+		slabpipe_frame(j, &one);
+		if (j->rc)
+			die("cuboid-render-mpi", rank, j->err.message);
 		double ms = cli_now_ms() - t0;
 		/* the frame is done when rank 0 has it */
 		MPI_Bcast(&ms, 1, MPI_DOUBLE, 0, MPI_COMM_WORLD);
@@ -450,7 +252,8 @@ int main(int argc, char **argv)
 	cli_params_apply(prog, &cp, &p, &tf);
 	cb_error err;
 
-	job j = {.rank = rank, .size = size, .p = &p};
+	slabpipe_job j = {
+	    .comm = MPI_COMM_WORLD, .rank = rank, .size = size, .p = &p};
 	const int halo = cb_slab_halo(&p);
 	cb_volume *vol = load_slab(volume, &lo, rank, size, halo, &j.z0, &j.z1);
 	j.vol = vol;
@@ -468,23 +271,9 @@ int main(int argc, char **argv)
 	cb_parallel_for pf = {cb_pool_parallel_for, pool};
 	j.pf = &pf;
 	const size_t pixels = (size_t)p.camera.width * p.camera.height;
-	j.band = band > 0 && band < p.camera.height ? band : p.camera.height;
-	j.bands = (p.camera.height + j.band - 1) / j.band;
-	j.state = malloc(pixels * 4 * sizeof *j.state);
 	j.rgb = rank == 0 ? malloc(pixels * 3) : NULL;
-	j.reqs = malloc((size_t)j.bands * 2 * sizeof *j.reqs);
-	j.freqs = malloc((size_t)j.bands * 2 * sizeof *j.freqs);
-	if (!dense) {
-		j.carried = malloc(pixels);
-		j.rmask = malloc(pixels);
-		j.fmask = malloc(pixels);
-		j.pack = malloc(pixels * 4 * sizeof *j.pack);
-		j.rpack = malloc(pixels * 4 * sizeof *j.rpack);
-		j.fpack = malloc(pixels * 4 * sizeof *j.fpack);
-	}
-	if (!j.state || (rank == 0 && !j.rgb) || !j.reqs || !j.freqs ||
-	    (!dense && (!j.carried || !j.rmask || !j.fmask || !j.pack ||
-			!j.rpack || !j.fpack)))
+	if ((rank == 0 && !j.rgb) ||
+	    slabpipe_size(&j, p.camera.width, p.camera.height, band, dense))
 		die(prog, rank, "out of memory for the frame");
 	int rc = 0;
 	if (!views_file) {
@@ -507,16 +296,8 @@ int main(int argc, char **argv)
 			rc = run_view(&j, views[v].name, png, repeat);
 		}
 	}
-	free(j.fpack);
-	free(j.rpack);
-	free(j.pack);
-	free(j.fmask);
-	free(j.rmask);
-	free(j.carried);
-	free(j.freqs);
-	free(j.reqs);
+	slabpipe_free(&j);
 	free(j.rgb);
-	free(j.state);
 	cb_pool_destroy(pool);
 	cb_volume_free(vol);
 	MPI_Finalize();
