@@ -85,6 +85,13 @@ int cb_slab_directions(const cb_volume *vol, const cb_render_params *params);
  * at most sample_distance slices, into an earlier slab). */
 int cb_slab_halo(const cb_render_params *params);
 
+/* Counts the voxels of each value in the slices [z0, z1) of vol into out
+ * (cleared first): a slab volume's share of the whole volume's histogram
+ * when [z0, z1) is its own slab (not the halo), so that the ranks' counts
+ * add up to it. CB_E_INVALID for slices vol does not hold. */
+int cb_volume_histogram_slices(const cb_volume *vol, int z0, int z1,
+			       uint64_t out[256], cb_error *err);
+
 /* Slab k of count over nz slices: [k nz / count, (k + 1) nz / count). */
 void cb_slab_bounds(int nz, int count, int k, int *z0, int *z1);
 

@@ -279,7 +279,8 @@ static void fill_border(cb_volume *v)
 
 /* A slab volume's value range and histogram: of the slices it holds (the
  * border not counted); no brick ranges (cb_render_slab does not skip). */
-static void histogram_slices(cb_volume *v, int z0, int z1, uint64_t out[256]);
+static void histogram_slices(const cb_volume *v, int z0, int z1,
+			     uint64_t out[256]);
 
 static void slab_values(cb_volume *v)
 {
@@ -379,7 +380,8 @@ static void brick_range(const cb_volume *v, int bx, int by, int bz,
  * the one before it on the same counter.
  */
 /* Adds the counts of voxel slices z0..z1-1 to out. */
-static void histogram_slices(cb_volume *v, int z0, int z1, uint64_t out[256])
+static void histogram_slices(const cb_volume *v, int z0, int z1,
+			     uint64_t out[256])
 {
 	uint32_t part[4][256];
 	memset(out, 0, 256 * sizeof *out);
@@ -388,7 +390,9 @@ static void histogram_slices(cb_volume *v, int z0, int z1, uint64_t out[256])
 		/* per slice: CB_MAX_DIM^2 voxels fit a 32-bit count */
 		memset(part, 0, sizeof part);
 		for (int y = 0; y < v->dims[1]; y++) {
-			const uint8_t *row = cb_volume_row(v, y, z);
+			const uint8_t *row =
+			    v->origin + (ptrdiff_t)y * (ptrdiff_t)v->pitch_y +
+			    (ptrdiff_t)z * (ptrdiff_t)v->pitch_z;
 			int x = 0;
 			for (; x + 4 <= nx; x += 4) {
 				part[0][row[x]]++;
@@ -403,6 +407,18 @@ static void histogram_slices(cb_volume *v, int z0, int z1, uint64_t out[256])
 			out[k] += (uint64_t)part[0][k] + part[1][k] +
 				  part[2][k] + part[3][k];
 	}
+}
+
+int cb_volume_histogram_slices(const cb_volume *vol, int z0, int z1,
+			       uint64_t out[256], cb_error *err)
+{
+	if (!vol || !vol->storage_ || z0 < 0 || z1 > vol->dims[2] || z0 > z1 ||
+	    z0 < vol->slice_lo || z1 > vol->slice_hi)
+		return cb_error_set(err, CB_E_INVALID,
+				    "histogram of slices [%d, %d): not held",
+				    z0, z1);
+	histogram_slices(vol, z0, z1, out);
+	return CB_OK;
 }
 
 /* One layer of bricks (bz) and the histogram of its voxel slices: a

@@ -375,6 +375,35 @@ static void test_slab_volume(void **state)
 			 CB_E_INVALID);
 }
 
+/* Each slab's histogram over its own slices (not the halo) adds up to the
+ * whole volume's, as cuboidd --mpi combines them; slices a slab does not
+ * hold are refused. */
+static void test_slab_histograms(void **state)
+{
+	fixture *fx = *state;
+	for (int count = 1; count <= MAX_SLABS; count++) {
+		uint64_t sum[256] = {0}, h[256];
+		for (int k = 0; k < count; k++) {
+			int z0, z1;
+			cb_slab_bounds(fx->nz, count, k, &z0, &z1);
+			assert_int_equal(
+			    cb_volume_histogram_slices(fx->slab[0][count][k],
+						       z0, z1, h, NULL),
+			    CB_OK);
+			for (int v = 0; v < 256; v++)
+				sum[v] += h[v];
+		}
+		assert_memory_equal(sum, fx->whole->histogram, sizeof sum);
+	}
+	cb_error err;
+	uint64_t h[256];
+	const cb_volume *s = fx->slab[0][4][1];
+	assert_int_equal(cb_volume_histogram_slices(s, 0, 3, h, &err),
+			 CB_E_INVALID);
+	assert_int_equal(cb_volume_histogram_slices(fx->whole, 2, 1, h, &err),
+			 CB_E_INVALID);
+}
+
 /* A raw file read as a slab: only its slices, the same bytes as the whole
  * file's. */
 static void test_raw_slab_load(void **state)
@@ -443,6 +472,7 @@ int main(void)
 	const struct CMUnitTest tests[] = {
 	    cmocka_unit_test(test_slab_volume),
 	    cmocka_unit_test(test_raw_slab_load),
+	    cmocka_unit_test(test_slab_histograms),
 	    cmocka_unit_test(test_slabs_exact),
 	};
 	return cmocka_run_group_tests(tests, setup, teardown);
