@@ -71,6 +71,19 @@ static void test_options_parse(void **state)
 	assert_int_equal(o.queue, 5);
 	assert_int_equal(o.max_pixels, 1000);
 	assert_int_equal(o.quiet, 1);
+	/* --mpi's flags: the halo from 2 (trilinear) up, default 7 */
+	assert_int_equal(o.mpi_halo, 7);
+	char *mpi[] = {"cuboidd",	   "--mpi", "--mpi-halo", "9",
+		       "--mpi-timeout-ms", "1500"};
+	assert_int_equal(
+	    server_options_parse(&o, 6, mpi, devnull, err, sizeof err), 0);
+	assert_int_equal(o.mpi, 1);
+	assert_int_equal(o.mpi_halo, 9);
+	assert_int_equal(o.mpi_timeout_ms, 1500);
+	char *thin[] = {"cuboidd", "--mpi-halo", "1"};
+	assert_int_equal(
+	    server_options_parse(&o, 3, thin, devnull, err, sizeof err), 2);
+	assert_non_null(strstr(err, "--mpi-halo"));
 	char *bad[] = {"cuboidd", "--port", "12x"};
 	assert_int_equal(
 	    server_options_parse(&o, 3, bad, devnull, err, sizeof err), 2);
@@ -204,6 +217,59 @@ static void test_stats_quantiles(void **state)
 	assert_non_null(strstr(prom, "cuboid_queue_depth 3\n"));
 	assert_non_null(
 	    strstr(prom, "cuboid_frames_started_total 1234567890123\n"));
+	free(prom);
+	stats_free(s);
+}
+
+/* cuboidd --mpi's numbers: /stats' "mpi" object and the per-rank series
+ * of /metrics, labelled rank="N", only when a backend gives them. */
+static void test_stats_mpi(void **state)
+{
+	(void)state;
+	const char *names[] = {"a"};
+	stats *s = stats_create(1, names);
+	assert_non_null(s);
+	stats_mpi_slab slabs[2] = {{"ball", 0, 32, -1, 39, 1000},
+				   {"ball", 32, 64, 25, 65, 1100}};
+	stats_mpi_rank ranks[2] = {
+	    {3, 12.5, 4.25, 9216, 30, 1000, 1, &slabs[0]},
+	    {3, 20, 1.5, 71088, 31, 1100, 1, &slabs[1]}};
+	stats_mpi m = {.ranks = 2, .halo = 7, .timeout_ms = 2000, .frames = 3};
+	m.rank = ranks;
+	stats_gauges g = {.queue_capacity = 1};
+	char *js = stats_json(s, &g, NULL);
+	assert_non_null(js);
+	assert_null(strstr(js, "\"mpi\""));
+	free(js);
+	g.mpi = &m;
+	js = stats_json(s, &g, NULL);
+	cJSON *j = cJSON_Parse(js);
+	assert_non_null(j);
+	assert_true(json_num(j, "mpi.ranks") == 2);
+	assert_true(json_num(j, "mpi.timeout_ms") == 2000);
+	cJSON *per =
+	    cJSON_GetObjectItem(cJSON_GetObjectItem(j, "mpi"), "per_rank");
+	assert_int_equal(cJSON_GetArraySize(per), 2);
+	cJSON *r1 = cJSON_GetArrayItem(per, 1);
+	assert_true(json_num(r1, "render_ms") == 20);
+	assert_true(json_num(r1, "sent_bytes") == 71088);
+	assert_true(json_num(r1, "resident_bytes") == 1100);
+	cJSON *sl = cJSON_GetArrayItem(cJSON_GetObjectItem(r1, "slabs"), 0);
+	assert_true(json_num(sl, "z0") == 32 && json_num(sl, "z1") == 64);
+	cJSON_Delete(j);
+	free(js);
+	char *prom = stats_prometheus(s, &g, NULL);
+	assert_non_null(prom);
+	assert_non_null(strstr(
+	    prom,
+	    "cuboid_mpi_rank_render_seconds_total{rank=\"1\"} 0.020000\n"));
+	assert_non_null(strstr(
+	    prom, "cuboid_mpi_rank_wait_seconds_total{rank=\"0\"} 0.004250\n"));
+	assert_non_null(strstr(
+	    prom,
+	    "cuboid_mpi_rank_sent_bytes_total{rank=\"0\"} 9216.000000\n"));
+	assert_non_null(strstr(
+	    prom, "cuboid_mpi_rank_resident_bytes{rank=\"1\"} 1100.000000\n"));
 	free(prom);
 	stats_free(s);
 }
@@ -462,6 +528,7 @@ int main(void)
 	    cmocka_unit_test(test_options_parse),
 	    cmocka_unit_test(test_jobs_queue),
 	    cmocka_unit_test(test_stats_quantiles),
+	    cmocka_unit_test(test_stats_mpi),
 	    cmocka_unit_test(test_catalog_rules),
 	    cmocka_unit_test(test_query_library_params),
 	};

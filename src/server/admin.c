@@ -274,6 +274,12 @@ int admin_handle(server *s, const http_request *req, http_reply *rep)
 				  "Bearer realm=\"cuboidd\"");
 		return HTTP_REPLY_NOW;
 	}
+	const server_backend *be = s->opt.backend;
+	if (be && be->fixed_volumes &&
+	    (upload_route || strcmp(path, "/admin/reload") == 0)) {
+		server_reply_error(rep, 409, "%s", be->fixed_volumes);
+		return HTTP_REPLY_NOW;
+	}
 	if (upload_route)
 		return handle_upload(s, path + sizeof vprefix - 1, req, rep);
 	if (strcmp(path, "/admin/reload") != 0) {

@@ -148,6 +148,8 @@ struct catalog {
 	char dir[512];
 	size_t budget, resident;
 	cb_load_options opt;
+	catalog_loader loader; /* NULL: cb_volume_load, cb_dicom_load */
+	void *loader_ctx;
 	FILE *log;
 	long long scans_req, scans_started, scans_done;
 	install_job *head, *tail;
@@ -213,7 +215,10 @@ static int load_file(catalog *c, const char *path, const char *file,
 	 * nothing is left: 0 would mean "the library's default"). */
 	cb_load_options lo = c->opt;
 	lo.max_bytes = left;
-	int rc = series && series[0]
+	int rc = c->loader
+		     ? c->loader(c->loader_ctx, path, series ? series : "",
+				 name, &lo, &v, &cerr)
+		 : series && series[0]
 		     ? cb_dicom_load(path, series, name, &lo, &v, &cerr)
 		     : cb_volume_load(path, &lo, &v, &cerr);
 	clock_gettime(CLOCK_MONOTONIC, &t1);
@@ -769,6 +774,13 @@ static void *loader_main(void *arg)
 int catalog_load(catalog **out, const char *dir, const cb_load_options *opt,
 		 FILE *log, char *err, size_t errlen)
 {
+	return catalog_load_with(out, dir, opt, NULL, NULL, log, err, errlen);
+}
+
+int catalog_load_with(catalog **out, const char *dir,
+		      const cb_load_options *opt, catalog_loader loader,
+		      void *ctx, FILE *log, char *err, size_t errlen)
+{
 	*out = NULL;
 	DIR *d = opendir(dir);
 	if (!d) {
@@ -792,6 +804,8 @@ int catalog_load(catalog **out, const char *dir, const cb_load_options *opt,
 		cb_load_options_default(&c->opt);
 	c->budget = c->opt.max_bytes ? c->opt.max_bytes : default_budget();
 	c->log = log;
+	c->loader = loader;
+	c->loader_ctx = ctx;
 	c->loading_slot = -1;
 	pthread_mutex_lock(&c->work);
 	int rc = do_scan(c, err, errlen);

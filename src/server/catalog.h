@@ -82,6 +82,22 @@ typedef struct catalog_counts {
 int catalog_load(catalog **out, const char *dir, const cb_load_options *opt,
 		 FILE *log, char *err, size_t errlen);
 
+/*
+ * How a catalog loads one volume: path (a file, or a DICOM directory with
+ * series, a Series Instance UID, else ""), as name, with lo (max_bytes:
+ * what the budget has left). cb_volume_load's contract: CB_OK with *out,
+ * or a code with err set. cuboidd --mpi loads each rank's slab this way.
+ */
+typedef int (*catalog_loader)(void *ctx, const char *path, const char *series,
+			      const char *name, const cb_load_options *lo,
+			      cb_volume **out, cb_error *err);
+
+/* catalog_load, each volume loaded by loader(ctx, ...) (NULL: the
+ * library's loaders), at start-up and in every later load. */
+int catalog_load_with(catalog **out, const char *dir,
+		      const cb_load_options *opt, catalog_loader loader,
+		      void *ctx, FILE *log, char *err, size_t errlen);
+
 /* Starts the loader thread. 0, or -1 when it cannot be created (then
  * rescans and installs run on the caller's thread). */
 int catalog_start(catalog *c);

@@ -87,6 +87,28 @@ static void release_ticket(void *ticket)
 	admit_release(ticket);
 }
 
+/* The frame of p on e into rgb: by the server's backend, or cb_render
+ * here. 0, or the reply's HTTP status with err set (server_backend). */
+static int render(server *s, const catalog_entry *e, const cb_render_params *p,
+		  const cb_parallel_for *pf, uint8_t *rgb, cb_render_stats *rs,
+		  cb_error *err)
+{
+	const server_backend *be = s->opt.backend;
+	if (be && be->render)
+		return be->render(be->self, e->name, e->vol, p, pf, rgb, rs,
+				  err);
+	int rc = cb_render(e->vol, p, pf, rgb, rs, err);
+	if (rc == CB_OK)
+		return 0;
+	if (rc == CB_E_INVALID)
+		return 400;
+	char why[sizeof err->message];
+	snprintf(why, sizeof why, "%s", err->message);
+	snprintf(err->message, sizeof err->message, "render failed: %.200s",
+		 why);
+	return 503;
+}
+
 static void frame_run(jobs_item *item, int cancelled)
 {
 	frame_job *f = (frame_job *)item;
@@ -134,15 +156,12 @@ static void frame_run(jobs_item *item, int cancelled)
 	cb_parallel_for pf = {frame_parallel_for, f};
 	cb_render_stats rs;
 	cb_error err = {0};
-	int rc = cb_render(f->entry->vol, &p, &pf, rgb, &rs, &err);
+	int rc = render(s, f->entry, &p, &pf, rgb, &rs, &err);
 	double t1 = jobs_now_ms();
-	if (rc == CB_E_INVALID) {
-		server_reply_error(&rep, 400, "%s", err.message);
-		goto done;
-	}
-	if (rc != CB_OK) {
-		server_reply_error(&rep, 503, "render failed: %s", err.message);
-		http_reply_header(&rep, "Retry-After", "1");
+	if (rc != 0) {
+		server_reply_error(&rep, rc, "%s", err.message);
+		if (rc == 503)
+			http_reply_header(&rep, "Retry-After", "1");
 		goto done;
 	}
 	int why = atomic_load(&f->cancel);
@@ -270,6 +289,14 @@ int frames_submit(server *s, catalog_entry *e, const render_query *rq,
 		catalog_release(e);
 		server_reply_error(rep, 503, "server is shutting down");
 		http_reply_header(rep, "Retry-After", "1");
+		return HTTP_REPLY_NOW;
+	}
+	/* a backend that can render no more (a lost MPI rank): at once,
+	 * not after a turn in the queue */
+	char broken[256];
+	if (server_broken(s, broken, sizeof broken)) {
+		catalog_release(e);
+		server_reply_error(rep, 503, "%s", broken);
 		return HTTP_REPLY_NOW;
 	}
 	frame_job *f = calloc(1, sizeof *f);

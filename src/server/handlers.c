@@ -362,9 +362,13 @@ static int handle_stats(server *s, const http_request *req, http_reply *rep,
 {
 	stats_gauges g;
 	gauges(s, req, &g);
+	const server_backend *be = s->opt.backend;
+	stats_mpi *m = be && be->snapshot ? be->snapshot(be->self) : NULL;
+	g.mpi = m;
 	size_t len = 0;
 	char *text = prometheus ? stats_prometheus(s->stats, &g, &len)
 				: stats_json(s->stats, &g, &len);
+	free(m);
 	if (!text) {
 		server_reply_error(rep, 500, "out of memory");
 		return HTTP_REPLY_NOW;
@@ -398,14 +402,18 @@ static int handle_readyz(server *s, http_reply *rep)
 	cJSON *failed = cJSON_CreateArray();
 	catalog_counts k;
 	catalog_each(s->cat, failed_json, failed, &k);
-	int ready = !draining && k.loaded > 0;
+	char why[256];
+	int broken = server_broken(s, why, sizeof why);
+	int ready = !draining && !broken && k.loaded > 0;
 	cJSON_AddBoolToObject(o, "ready", ready);
 	cJSON_AddNumberToObject(o, "volumes_loaded", k.loaded);
 	cJSON_AddNumberToObject(o, "volumes_failed", k.failed);
 	cJSON_AddItemToObject(o, "failed", failed);
 	if (!ready)
-		cJSON_AddStringToObject(
-		    o, "reason", draining ? "draining" : "no volume loaded");
+		cJSON_AddStringToObject(o, "reason",
+					broken	   ? why
+					: draining ? "draining"
+						   : "no volume loaded");
 	return server_reply_json(rep, ready ? 200 : 503, o, "no-store");
 }
 
@@ -464,6 +472,12 @@ static int handle_render(server *s, const http_request *req, http_reply *rep)
 	if (rc) {
 		server_reply_error(rep, rc == CB_E_TOO_LARGE ? 413 : 400, "%s",
 				   cerr.message);
+		goto out;
+	}
+	const server_backend *be = s->opt.backend;
+	if (be && be->check &&
+	    (rc = be->check(be->self, &p, cerr.message, sizeof cerr.message))) {
+		server_reply_error(rep, rc, "%s", cerr.message);
 		goto out;
 	}
 	/* room for a TF of CB_TF_MAX_POINTS points, 5 numbers of up to 16

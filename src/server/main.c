@@ -14,14 +14,53 @@
  * removed ones go) and the server keeps serving, so a service manager's
  * reload is a reload and a stray hang-up does not kill a server others
  * are using.
+ *
+ * --mpi. This file is built twice: cuboidd, which links no MPI and, given
+ * --mpi, execs cuboidd-mpi beside it with the same arguments before
+ * doing anything else (so that `mpirun -n K cuboidd --mpi` works, with
+ * mpirun's environment intact for MPI_Init); and cuboidd-mpi
+ * (CUBOIDD_MPI), where rank 0 runs the server below with the MPI render
+ * backend and every other rank runs mpi_server_work (src/mpi/).
  */
 #include "server/server.h"
+#ifdef CUBOIDD_MPI
+#include "mpi/server_mpi.h"
+#endif
 
+#include <errno.h>
+#include <limits.h>
 #include <signal.h>
 #include <stdio.h>
 #include <string.h>
 #include <sys/resource.h>
 #include <time.h>
+#include <unistd.h>
+
+#ifndef CUBOIDD_MPI
+/* cuboidd --mpi: execs cuboidd-mpi, the sibling of this executable, with
+ * argv. Returns only when it cannot (2, with a message). */
+static int exec_mpi(char **argv)
+{
+	char self[PATH_MAX], path[PATH_MAX + 16];
+	ssize_t n = readlink("/proc/self/exe", self, sizeof self - 1);
+	if (n <= 0) {
+		fprintf(stderr, "cuboidd: --mpi: cannot find this executable "
+				"(/proc/self/exe)\n");
+		return 2;
+	}
+	self[n] = '\0';
+	char *slash = strrchr(self, '/');
+	snprintf(path, sizeof path, "%.*s/cuboidd-mpi",
+		 slash ? (int)(slash - self) : 1, slash ? self : ".");
+	execv(path, argv);
+	fprintf(stderr,
+		"cuboidd: --mpi runs %s, which cannot be started (%s): make "
+		"builds it where Open MPI's mpicc is (scripts/deps.sh "
+		"installs openmpi-bin and libopenmpi-dev)\n",
+		path, strerror(errno));
+	return 2;
+}
+#endif
 
 /* Every connection is a descriptor, and the hard connection limit sits a
  * margin above --max-conns (http_hard_limit); a default soft RLIMIT_NOFILE
@@ -90,6 +129,11 @@ static void drain(server *s, int drain_ms, const sigset_t *set)
 
 int main(int argc, char **argv)
 {
+#ifndef CUBOIDD_MPI
+	for (int i = 1; i < argc; i++)
+		if (strcmp(argv[i], "--mpi") == 0)
+			return exec_mpi(argv);
+#endif
 	server_options o;
 	server_options_default(&o);
 	char err[1024] = "";
@@ -110,13 +154,33 @@ int main(int argc, char **argv)
 	/* A client that hangs up mid-reply must not kill the server
 	 * (libmicrohttpd sends with MSG_NOSIGNAL; this covers the rest). */
 	signal(SIGPIPE, SIG_IGN);
+#ifdef CUBOIDD_MPI
+	/* after the mask: MPI's own threads inherit it */
+	mpi_server *m = mpi_server_init(&argc, &argv, &o, err, sizeof err);
+	if (!m) {
+		fprintf(stderr, "cuboidd: %s\n", err);
+		return 1;
+	}
+	if (mpi_server_rank(m) != 0) {
+		/* a worker: mpirun's SIGTERM ends it as any process */
+		pthread_sigmask(SIG_UNBLOCK, &set, NULL);
+		return mpi_server_work(m, &o);
+	}
+	mpi_server_configure(m, &o);
+#endif
 	raise_fd_limit(&o);
 
 	server *s = server_start(&o, stderr, err, sizeof err);
 	if (!s) {
 		fprintf(stderr, "cuboidd: %s\n", err);
+#ifdef CUBOIDD_MPI
+		mpi_server_abort(m, "the server did not start");
+#endif
 		return 1;
 	}
+#ifdef CUBOIDD_MPI
+	mpi_server_loaded(m);
+#endif
 	/* The one line on stdout: scripts and tests read the port here. */
 	const char *host = o.listen;
 	int v6 = strchr(host, ':') != NULL;
@@ -130,8 +194,12 @@ int main(int argc, char **argv)
 			continue;
 		if (sig != SIGHUP)
 			break;
-		fprintf(stderr, "cuboidd: SIGHUP received: rescanning the "
-				"volumes; still serving\n");
+		if (o.backend && o.backend->fixed_volumes)
+			fprintf(stderr, "cuboidd: SIGHUP ignored: %s\n",
+				o.backend->fixed_volumes);
+		else
+			fprintf(stderr, "cuboidd: SIGHUP received: rescanning "
+					"the volumes; still serving\n");
 		server_reload(s);
 	}
 	if (sig == SIGTERM && o.drain_ms > 0)
@@ -141,5 +209,9 @@ int main(int argc, char **argv)
 			sig == SIGINT ? "SIGINT" : "SIGTERM");
 	server_shutdown(s);
 	fprintf(stderr, "cuboidd: stopped\n");
+#ifdef CUBOIDD_MPI
+	return mpi_server_finish(m, 0);
+#else
 	return 0;
+#endif
 }

@@ -70,6 +70,15 @@ static const char USAGE[] =
     "                       and PUT /volumes/NAME; without it they are 404\n"
     "  --max-upload-bytes N largest PUT /volumes/NAME body; more get 413\n"
     "                       (default 1073741824)\n"
+    "  --mpi                run under mpirun: every rank holds a slab of\n"
+    "                       each volume, rank 0 serves (cuboidd-mpi;\n"
+    "                       docs/SCALING.md)\n"
+    "  --mpi-halo N         slices held either side of a rank's slab; a\n"
+    "                       frame that needs more gets 422 (default 7:\n"
+    "                       linear, gradients, iso at step <= 4)\n"
+    "  --mpi-timeout-ms N   bound on each frame's wait for the other\n"
+    "                       ranks; past it frames get 503 and the job\n"
+    "                       ends (default --deadline-ms + 5000)\n"
     "  --quiet              no access log on stderr\n"
     "  --help               this text\n";
 
@@ -101,6 +110,9 @@ void server_options_default(server_options *o)
 	 * out after 2 failures: up to 2 s plus a check's own time. */
 	o->drain_ms = 3000;
 	o->max_upload_bytes = 1LL << 30;
+	/* cb_slab_halo: 2 for trilinear samples and gradients, iso 3 +
+	 * ceil(sample_distance): 7 covers iso at sample_distance <= 4 */
+	o->mpi_halo = 7;
 }
 
 /* Parses a whole decimal number in lo..hi. */
@@ -137,6 +149,15 @@ int server_options_parse(server_options *o, int argc, char **argv, FILE *out,
 		} else if (strcmp(a, "--quiet") == 0) {
 			o->quiet = 1;
 			continue;
+		} else if (strcmp(a, "--mpi") == 0) {
+			o->mpi = 1;
+			continue;
+		} else if (strcmp(a, "--mpi-halo") == 0) {
+			rc = num(a, v, 2, 64, &x, err, errlen);
+			o->mpi_halo = (int)x;
+		} else if (strcmp(a, "--mpi-timeout-ms") == 0) {
+			rc = num(a, v, 1, 86400000, &x, err, errlen);
+			o->mpi_timeout_ms = (int)x;
 		} else if (strcmp(a, "--listen") == 0 ||
 			   strcmp(a, "--volumes") == 0 ||
 			   strcmp(a, "--web") == 0 ||
@@ -314,7 +335,10 @@ server *server_start(const server_options *o, FILE *log, char *err,
 	/* in the server, not on this stack: reloads load on the catalog's
 	 * thread long after server_start returned */
 	lo.parallel = s->pool ? &s->load_pf : NULL;
-	if (catalog_load(&s->cat, o->volumes, &lo, log, err, errlen) != 0)
+	const server_backend *be = o->backend;
+	if (catalog_load_with(&s->cat, o->volumes, &lo,
+			      be && be->load ? be->load : NULL,
+			      be ? be->self : NULL, log, err, errlen) != 0)
 		goto fail;
 	/* the traversals' names for /stats, from the library's one list
 	 * (stats copies them) */
@@ -351,8 +375,9 @@ server *server_start(const server_options *o, FILE *log, char *err,
 	s->http = http_start(&hc, err, errlen);
 	if (!s->http)
 		goto fail;
-	/* Rescans and uploads load on their own thread from here on. */
-	if (catalog_start(s->cat) != 0 && log)
+	/* Rescans and uploads load on their own thread from here on (none
+	 * when the backend fixes the volume set). */
+	if (!(be && be->fixed_volumes) && catalog_start(s->cat) != 0 && log)
 		fprintf(log, "cuboidd: no loader thread; a reload loads on "
 			     "the thread that asks for it\n");
 	return s;
@@ -377,9 +402,18 @@ void server_drain(server *s)
 		atomic_store(&s->draining, 1);
 }
 
-void server_reload(server *s)
+int server_reload(server *s)
 {
+	if (s->opt.backend && s->opt.backend->fixed_volumes)
+		return -1;
 	catalog_rescan(s->cat);
+	return 0;
+}
+
+int server_broken(server *s, char *why, size_t len)
+{
+	const server_backend *be = s->opt.backend;
+	return be && be->broken && be->broken(be->self, why, len);
 }
 
 void server_shutdown(server *s)

@@ -6,8 +6,48 @@
 #ifndef CUBOIDD_SERVER_H
 #define CUBOIDD_SERVER_H
 
+#include "cuboid.h"
+
 #include <stddef.h>
+#include <stdint.h>
 #include <stdio.h>
+
+struct stats_mpi;
+
+/*
+ * How the server renders a frame and loads a volume: the library in this
+ * process (server_options.backend NULL), or another backend (cuboidd
+ * --mpi: src/mpi/server_mpi.c, every frame across MPI ranks). Every
+ * member but self may be NULL: the in-process behaviour. Called from any
+ * thread; the backend serialises what it must.
+ */
+typedef struct server_backend {
+	void *self;
+	/* loads one volume (catalog_loader's contract, catalog.h) */
+	int (*load)(void *self, const char *path, const char *series,
+		    const char *name, const cb_load_options *lo,
+		    cb_volume **out, cb_error *err);
+	/* a frame the backend cannot render at all: its HTTP status (4xx)
+	 * with msg set; 0 to go on */
+	int (*check)(void *self, const cb_render_params *p, char *msg,
+		     size_t len);
+	/* cb_render's work: renders p of vol (served as volume) into rgb
+	 * with the frame's pf; 0 with *rs set, or the reply's HTTP status
+	 * (400 bad parameters, 500 a render error, 503 unavailable) with
+	 * err->message set */
+	int (*render)(void *self, const char *volume, const cb_volume *vol,
+		      const cb_render_params *p, const cb_parallel_for *pf,
+		      uint8_t *rgb, cb_render_stats *rs, cb_error *err);
+	/* 1 with why set when no frame can be rendered any more (frames get
+	 * 503 at once, /readyz fails), else 0 */
+	int (*broken)(void *self, char *why, size_t len);
+	/* the backend's own numbers for /stats and /metrics, one malloc'd
+	 * block the caller frees, or NULL */
+	struct stats_mpi *(*snapshot)(void *self);
+	/* NULL, or why the volume set is fixed at start-up: rescans
+	 * (SIGHUP, POST /admin/reload) and uploads are refused with 409 */
+	const char *fixed_volumes;
+} server_backend;
 
 typedef struct server_options {
 	const char *listen;  /* numeric address, default 127.0.0.1 */
@@ -40,6 +80,13 @@ typedef struct server_options {
 	const char *admin_token_file;
 	long long max_upload_bytes; /* PUT /volumes/NAME; default 1 GiB */
 	int quiet;		    /* no access log */
+	/* --mpi (cuboidd-mpi, docs/SCALING.md): the slices each rank holds
+	 * either side of its slab, and the bound on every wait of rank 0 in
+	 * a frame (0: --deadline-ms + 5000) */
+	int mpi;
+	int mpi_halo;
+	int mpi_timeout_ms;
+	const server_backend *backend; /* NULL: cb_render in this process */
 } server_options;
 
 /* Fills the defaults above (threads from the online CPU count). */
@@ -68,8 +115,13 @@ int server_port(const server *s);
 
 /* Rescans the volume directory in the background (as POST /admin/reload
  * does): new files load, changed ones reload, removed ones are dropped.
- * Returns at once. For SIGHUP. */
-void server_reload(server *s);
+ * Returns at once: 0, or -1 when the backend fixes the volume set
+ * (server_backend.fixed_volumes: nothing is done). For SIGHUP. */
+int server_reload(server *s);
+
+/* 1 with why set when the backend can render no more frames (see
+ * server_backend.broken), else 0. */
+int server_broken(server *s, char *why, size_t len);
 
 /*
  * Begins a drain: from now on /readyz answers 503 ("draining") and

@@ -190,6 +190,47 @@ static double r3(double x)
 	return round(x * 1e3) / 1e3;
 }
 
+/* /stats' "mpi": the ranks, the bounds and each rank's totals. */
+static void mpi_json(cJSON *root, const stats_mpi *m)
+{
+	cJSON *o = cJSON_AddObjectToObject(root, "mpi");
+	cJSON_AddNumberToObject(o, "ranks", m->ranks);
+	cJSON_AddNumberToObject(o, "halo", m->halo);
+	cJSON_AddNumberToObject(o, "timeout_ms", m->timeout_ms);
+	cJSON_AddBoolToObject(o, "broken", m->broken);
+	cJSON_AddStringToObject(o, "reason", m->reason);
+	cJSON_AddNumberToObject(o, "frames", (double)m->frames);
+	cJSON_AddNumberToObject(o, "frames_failed", (double)m->frames_failed);
+	cJSON *arr = cJSON_AddArrayToObject(o, "per_rank");
+	for (int r = 0; r < m->ranks; r++) {
+		const stats_mpi_rank *k = &m->rank[r];
+		cJSON *e = cJSON_CreateObject();
+		cJSON_AddItemToArray(arr, e);
+		cJSON_AddNumberToObject(e, "rank", r);
+		cJSON_AddNumberToObject(e, "frames", (double)k->frames);
+		cJSON_AddNumberToObject(e, "render_ms", r3(k->render_ms));
+		cJSON_AddNumberToObject(e, "wait_ms", r3(k->wait_ms));
+		cJSON_AddNumberToObject(e, "sent_bytes", k->sent_bytes);
+		cJSON_AddNumberToObject(e, "slab_rays", (double)k->slab_rays);
+		cJSON_AddNumberToObject(e, "resident_bytes",
+					(double)k->resident_bytes);
+		cJSON *slabs = cJSON_AddArrayToObject(e, "slabs");
+		for (int i = 0; i < k->nslabs; i++) {
+			const stats_mpi_slab *sl = &k->slabs[i];
+			cJSON *so = cJSON_CreateObject();
+			cJSON_AddItemToArray(slabs, so);
+			cJSON_AddStringToObject(so, "volume", sl->volume);
+			cJSON_AddNumberToObject(so, "z0", sl->z0);
+			cJSON_AddNumberToObject(so, "z1", sl->z1);
+			int held[2] = {sl->held_lo, sl->held_hi};
+			cJSON_AddItemToObject(so, "held",
+					      cJSON_CreateIntArray(held, 2));
+			cJSON_AddNumberToObject(so, "resident_bytes",
+						(double)sl->resident_bytes);
+		}
+	}
+}
+
 char *stats_json(stats *s, const stats_gauges *g, size_t *len)
 {
 	cJSON *root = cJSON_CreateObject();
@@ -249,6 +290,8 @@ char *stats_json(stats *s, const stats_gauges *g, size_t *len)
 				(double)g->refused_budget);
 	cJSON_AddNumberToObject(fb, "refused_client_share",
 				(double)g->refused_client_share);
+	if (g->mpi)
+		mpi_json(root, g->mpi);
 	cJSON *lat = cJSON_AddObjectToObject(root, "latency_ms");
 	for (int a = 0; a < s->nalgos; a++) {
 		cJSON *al = cJSON_AddObjectToObject(lat, s->algo_names[a]);
@@ -318,6 +361,43 @@ static void prom_header(sbuf *b, const char *name, const char *type,
 			const char *help)
 {
 	sb_printf(b, "# HELP %s %s\n# TYPE %s %s\n", name, help, name, type);
+}
+
+/* cuboidd --mpi's series, labelled rank="N". */
+static void mpi_prometheus(sbuf *b, const stats_mpi *m)
+{
+	prom_header(b, "cuboid_mpi_ranks", "gauge",
+		    "MPI ranks the volumes are split across.");
+	sb_printf(b, "cuboid_mpi_ranks %d\n", m->ranks);
+	prom_header(b, "cuboid_mpi_broken", "gauge",
+		    "1 once a rank stopped answering (frames get 503).");
+	sb_printf(b, "cuboid_mpi_broken %d\n", m->broken ? 1 : 0);
+	static const struct {
+		const char *name, *type, *help;
+	} series[] = {
+	    {"cuboid_mpi_rank_frames_total", "counter",
+	     "Frames the rank took part in."},
+	    {"cuboid_mpi_rank_render_seconds_total", "counter",
+	     "Seconds the rank spent rendering its slab (cb_render_slab)."},
+	    {"cuboid_mpi_rank_wait_seconds_total", "counter",
+	     "Seconds the rank spent waiting for ray states."},
+	    {"cuboid_mpi_rank_sent_bytes_total", "counter",
+	     "Bytes of ray state the rank sent."},
+	    {"cuboid_mpi_rank_resident_bytes", "gauge",
+	     "Bytes of volume slabs the rank holds."},
+	};
+	for (size_t k = 0; k < sizeof series / sizeof series[0]; k++) {
+		prom_header(b, series[k].name, series[k].type, series[k].help);
+		for (int r = 0; r < m->ranks; r++) {
+			const stats_mpi_rank *e = &m->rank[r];
+			const double v[] = {(double)e->frames,
+					    e->render_ms / 1e3,
+					    e->wait_ms / 1e3, e->sent_bytes,
+					    (double)e->resident_bytes};
+			sb_printf(b, "%s{rank=\"%d\"} %.6f\n", series[k].name,
+				  r, v[k]);
+		}
+	}
 }
 
 char *stats_prometheus(stats *s, const stats_gauges *g, size_t *len)
@@ -408,6 +488,8 @@ char *stats_prometheus(stats *s, const stats_gauges *g, size_t *len)
 		  g->volumes_failed);
 	prom_header(&b, "cuboid_draining", "gauge", "1 while shutting down.");
 	sb_printf(&b, "cuboid_draining %d\n", g->draining ? 1 : 0);
+	if (g->mpi)
+		mpi_prometheus(&b, g->mpi);
 	for (int k = 0; k < STATS_NLAT; k++) {
 		char name[64], help[128];
 		snprintf(name, sizeof name, "cuboid_frame_%s_seconds",

@@ -20,6 +20,35 @@ typedef struct stats stats;
 /* The latencies recorded per frame. */
 enum { STATS_QUEUE, STATS_RENDER, STATS_ENCODE, STATS_TOTAL, STATS_NLAT };
 
+/* One slab a rank holds (cuboidd --mpi): of volume, the slices [z0, z1)
+ * it renders, [held_lo, held_hi) it holds (the halo, the border slices
+ * -1 and nz) and their resident bytes. */
+typedef struct stats_mpi_slab {
+	char volume[128];
+	int z0, z1, held_lo, held_hi;
+	long long resident_bytes;
+} stats_mpi_slab;
+
+/* One rank's totals over the frames it took part in. */
+typedef struct stats_mpi_rank {
+	long long frames;
+	double render_ms, wait_ms; /* cb_render_slab; waiting for states */
+	double sent_bytes;	   /* ray states sent */
+	long long slab_rays;	   /* rays with samples in its slabs */
+	long long resident_bytes;  /* its slabs of every volume */
+	int nslabs;
+	const stats_mpi_slab *slabs;
+} stats_mpi_rank;
+
+/* The MPI backend's numbers (server_backend.snapshot). */
+typedef struct stats_mpi {
+	int ranks, halo, timeout_ms;
+	int broken;
+	char reason[256]; /* why broken, else "" */
+	long long frames, frames_failed;
+	const stats_mpi_rank *rank; /* ranks entries */
+} stats_mpi;
+
 /* Point-in-time values the caller owns (queue depth and so on). */
 typedef struct stats_gauges {
 	int queue_depth, queue_capacity, running, workers, threads;
@@ -35,6 +64,7 @@ typedef struct stats_gauges {
 	 * refused over the server-wide budget or a client's share. */
 	long long frame_bytes_held, frame_bytes_limit, frames_held;
 	long long refused_budget, refused_client_share;
+	const stats_mpi *mpi; /* cuboidd --mpi's numbers, else NULL */
 } stats_gauges;
 
 /* algo_names[0..nalgos) label the per-algorithm series. NULL when out of
