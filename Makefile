@@ -49,7 +49,7 @@ BENCH_BIN  := $(BUILD)/schedule
 # cuboid-render --mpi (docs/SCALING.md): built where Open MPI's mpicc is,
 # with the same flags (-ffp-contract=off); without it the rest builds.
 MPICC   ?= $(shell command -v mpicc 2>/dev/null)
-MPI_BIN := $(if $(MPICC),$(BUILD)/cuboid-render-mpi)
+MPI_BIN := $(if $(MPICC),$(BUILD)/cuboid-render-mpi $(if $(SERVER_BIN),$(BUILD)/cuboidd-mpi))
 
 .PHONY: all tools tests test run cluster deps volumes clean format lint gallery
 all: $(BUILD)/libcuboid.a $(TOOLS) $(MPI_BIN) $(SERVER_BIN) $(TEST_BIN) $(BENCH_BIN)
@@ -76,7 +76,8 @@ $(BUILD)/cuboid-%: $(BUILD)/obj/src/bin/cuboid-%.o $(BUILD)/libcuboid.a
 	$(CC) $(LDFLAGS) -o $@ $^ $(LIB_LIBS)
 
 # Every file that includes <mpi.h> is compiled with $(MPICC): the tool,
-# and src/mpi/ (the slab pipeline the MPI binaries share).
+# and src/mpi/ (the slab pipeline both MPI binaries share, and cuboidd's
+# MPI render backend, the one server file that touches MPI).
 MPI_SRC := $(wildcard src/mpi/*.c)
 $(BUILD)/obj/src/bin/cuboid-render-mpi.o $(MPI_SRC:%.c=$(BUILD)/obj/%.o): $(BUILD)/obj/%.o: %.c
 	@mkdir -p $(dir $@)
@@ -84,6 +85,15 @@ $(BUILD)/obj/src/bin/cuboid-render-mpi.o $(MPI_SRC:%.c=$(BUILD)/obj/%.o): $(BUIL
 
 $(BUILD)/cuboid-render-mpi: $(BUILD)/obj/src/bin/cuboid-render-mpi.o $(BUILD)/obj/src/mpi/slab_pipeline.o $(BUILD)/libcuboid.a
 	$(MPICC) $(LDFLAGS) -o $@ $^ $(LIB_LIBS)
+
+# cuboidd --mpi: cuboidd execs this sibling (src/server/main.c), the
+# server objects with main.c built as CUBOIDD_MPI and the MPI backend.
+$(BUILD)/obj/src/server/main-mpi.o: src/server/main.c
+	@mkdir -p $(dir $@)
+	$(CC) $(CFLAGS) -DCUBOIDD_MPI -MMD -MP -c $< -o $@
+
+$(BUILD)/cuboidd-mpi: $(BUILD)/obj/src/server/main-mpi.o $(BUILD)/obj/src/mpi/server_mpi.o $(BUILD)/obj/src/mpi/slab_pipeline.o $(BUILD)/libcuboidd.a $(BUILD)/libcuboid.a
+	$(MPICC) $(LDFLAGS) -o $@ $^ $(SRV_LIBS) $(LIB_LIBS)
 
 # bench/schedule.c: the thread speed-up a frame's task split allows
 # (docs/BENCHMARKS.md, section 6).

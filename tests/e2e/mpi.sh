@@ -24,24 +24,9 @@ set -eu
 BUILD=${BUILD:-build}
 ROOT=$(cd "$(dirname "$0")/../.." && pwd)
 case "$BUILD" in /*) ;; *) BUILD="$ROOT/$BUILD" ;; esac
-if ! command -v mpirun >/dev/null; then
-	echo "mpi.sh: skipped: no mpirun (scripts/deps.sh installs Open MPI)"
-	exit 0
-fi
-if [ ! -x "$BUILD/cuboid-render-mpi" ]; then
-	echo "mpi.sh: skipped: no $BUILD/cuboid-render-mpi (built where mpicc is)"
-	exit 0
-fi
-if [ "${CUBOID_SANITIZER:-}" = thread ]; then
-	echo "mpi.sh: skipped under TSan (Open MPI's own threads are not instrumented)"
-	exit 0
-fi
-# Open MPI's allocations outlive MPI_Finalize: not ours to report
-export ASAN_OPTIONS="${ASAN_OPTIONS:+$ASAN_OPTIONS:}detect_leaks=0"
-# as root (CI, containers) Open MPI wants both of these
-if [ "$(id -u)" = 0 ]; then
-	export OMPI_ALLOW_RUN_AS_ROOT=1 OMPI_ALLOW_RUN_AS_ROOT_CONFIRM=1
-fi
+# shellcheck source=scripts/mpi-env.sh
+mpi_test=mpi.sh mpi_bin=cuboid-render-mpi
+. "$ROOT/scripts/mpi-env.sh"
 TMP=$(mktemp -d /tmp/cuboid-mpi.XXXXXX)
 trap 'rm -rf "$TMP"' EXIT INT TERM
 fail=0 checked=0
