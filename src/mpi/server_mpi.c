@@ -52,6 +52,8 @@ enum { TAG_CMD = 10, TAG_REPLY = 11, TAG_PING = 12, TAG_PONG = 13 };
  * worker sleeps between polls when idle. */
 #define PING_MS 1000
 #define IDLE_NS 500000L
+/* How often rank 0 checks between frames that every worker answers. */
+#define HEARTBEAT_MS 1000
 
 /* What a worker sends back after each frame. */
 typedef struct reply {
@@ -72,7 +74,12 @@ struct mpi_server {
 	pthread_mutex_t frame_mu, stats_mu;
 	atomic_int broken;
 	char reason[256]; /* under stats_mu */
-	long long seq, ping_seq;
+	long long seq, ping_id;
+	/* the heartbeat thread (rank 0): a hung rank is found between
+	 * frames too */
+	pthread_t beat;
+	int beating;
+	atomic_int stop_beat;
 	slabpipe_job job; /* rank 0's, or a worker's: buffers kept */
 	char *cmd;	  /* the last command (its sends may be pending) */
 	size_t cmd_cap;
@@ -277,35 +284,38 @@ static int wait_workers(mpi_server *m, double deadline, int *late)
 	}
 }
 
-/* After a frame's timeout: which workers answer a ping within PING_MS.
- * Writes the others' ranks into names. Returns how many did not. */
-static int silent_ranks(mpi_server *m, char *names, size_t len)
+/* Which workers answer a ping within wait_ms (after a frame's timeout,
+ * and the heartbeat). Writes the others' ranks into names. Returns how
+ * many did not. */
+static int silent_ranks(mpi_server *m, int wait_ms, char *names, size_t len)
 {
-	long long id = ++m->ping_seq;
+	/* in m: a send to a stopped rank may stay pending */
+	m->ping_id++;
 	MPI_Request *pr = calloc((size_t)m->size * 2, sizeof *pr);
 	if (!pr)
 		return 0;
+	MPI_Request *sends = pr, *recvs = pr + m->size;
+	sends[0] = recvs[0] = MPI_REQUEST_NULL;
 	for (int r = 1; r < m->size; r++) {
-		MPI_Isend(&id, 1, MPI_LONG_LONG, r, TAG_PING, m->comm, &pr[r]);
+		MPI_Isend(&m->ping_id, 1, MPI_LONG_LONG, r, TAG_PING, m->comm,
+			  &sends[r]);
 		MPI_Irecv(&m->pongs[r], 1, MPI_LONG_LONG, r, TAG_PONG, m->comm,
-			  &pr[m->size + r]);
+			  &recvs[r]);
 	}
 	const struct timespec nap = {0, 200000};
-	const double end = slabpipe_now_ms() + PING_MS;
+	const double end = slabpipe_now_ms() + wait_ms;
 	int silent = 0;
 	for (;;) {
 		silent = 0;
 		for (int r = 1; r < m->size; r++) {
 			int flag = 0;
-			if (pr[m->size + r] != MPI_REQUEST_NULL)
-				MPI_Test(&pr[m->size + r], &flag,
-					 MPI_STATUS_IGNORE);
-			/* an old pong (an earlier ping) does not count */
-			if (pr[m->size + r] == MPI_REQUEST_NULL &&
-			    m->pongs[r] != id)
+			if (recvs[r] != MPI_REQUEST_NULL)
+				MPI_Test(&recvs[r], &flag, MPI_STATUS_IGNORE);
+			/* a late pong of an earlier ping does not count */
+			if (flag && m->pongs[r] != m->ping_id)
 				MPI_Irecv(&m->pongs[r], 1, MPI_LONG_LONG, r,
-					  TAG_PONG, m->comm, &pr[m->size + r]);
-			silent += pr[m->size + r] != MPI_REQUEST_NULL;
+					  TAG_PONG, m->comm, &recvs[r]);
+			silent += recvs[r] != MPI_REQUEST_NULL;
 		}
 		if (!silent || slabpipe_now_ms() > end)
 			break;
@@ -314,12 +324,17 @@ static int silent_ranks(mpi_server *m, char *names, size_t len)
 	size_t n = 0;
 	names[0] = '\0';
 	for (int r = 1; r < m->size && n < len; r++)
-		if (pr[m->size + r] != MPI_REQUEST_NULL) {
+		if (recvs[r] != MPI_REQUEST_NULL) {
 			int w = snprintf(names + n, len - n, "%s%d",
 					 n ? ", " : "", r);
 			n += w > 0 ? (size_t)w : 0;
 		}
-	/* the requests stay pending: the job is ending (pr leaks, once) */
+	if (!silent) {
+		/* every rank took its ping: the sends are done */
+		MPI_Waitall(m->size, sends, MPI_STATUSES_IGNORE);
+		free(pr);
+	}
+	/* else the requests stay pending: the job is ending (pr leaks) */
 	return silent;
 }
 
@@ -340,8 +355,8 @@ static void go_broken(mpi_server *m, const char *why)
  * names the silent ranks, breaks m, fills err. 503. */
 static int timed_out(mpi_server *m, int late, cb_error *err)
 {
-	char names[256], why[256];
-	if (silent_ranks(m, names, sizeof names))
+	char names[128], why[256];
+	if (silent_ranks(m, PING_MS, names, sizeof names))
 		snprintf(why, sizeof why,
 			 "mpi: rank %s did not answer within %d ms "
 			 "(--mpi-timeout-ms); the job is ending",
@@ -355,6 +370,40 @@ static int timed_out(mpi_server *m, int late, cb_error *err)
 	go_broken(m, why);
 	cb_error_set(err, CB_E_IO, "%s", why);
 	return 503;
+}
+
+/*
+ * Rank 0's heartbeat: every HEARTBEAT_MS, between frames (under
+ * frame_mu, so that MPI stays serialized), every worker must answer a
+ * ping within --mpi-timeout-ms, or m breaks as after a frame's timeout:
+ * a rank that hangs while no frame is asked for still fails /readyz and
+ * ends the job.
+ */
+static void *heartbeat(void *arg)
+{
+	mpi_server *m = arg;
+	const struct timespec nap = {0, 50L * 1000000L};
+	double next = slabpipe_now_ms() + HEARTBEAT_MS;
+	while (!atomic_load(&m->stop_beat) && !atomic_load(&m->broken)) {
+		if (slabpipe_now_ms() < next) {
+			nanosleep(&nap, NULL);
+			continue;
+		}
+		pthread_mutex_lock(&m->frame_mu);
+		char names[128], why[256];
+		if (!atomic_load(&m->broken) &&
+		    silent_ranks(m, m->timeout_ms, names, sizeof names)) {
+			snprintf(why, sizeof why,
+				 "mpi: rank %s did not answer a heartbeat "
+				 "within %d ms (--mpi-timeout-ms); the job is "
+				 "ending",
+				 names, m->timeout_ms);
+			go_broken(m, why);
+		}
+		pthread_mutex_unlock(&m->frame_mu);
+		next = slabpipe_now_ms() + HEARTBEAT_MS;
+	}
+	return NULL;
 }
 
 /* ---- frames -------------------------------------------------------------- */
@@ -716,6 +765,7 @@ mpi_server *mpi_server_init(int *argc, char ***argv, const server_options *o,
 	pthread_mutex_init(&m->frame_mu, NULL);
 	pthread_mutex_init(&m->stats_mu, NULL);
 	atomic_init(&m->broken, 0);
+	atomic_init(&m->stop_beat, 0);
 	m->cmd_cap = 4096;
 	m->cmd = malloc(m->cmd_cap);
 	m->reqs = calloc((size_t)m->size, sizeof *m->reqs);
@@ -755,6 +805,14 @@ void mpi_server_configure(mpi_server *m, server_options *o)
 int mpi_server_loaded(mpi_server *m)
 {
 	agree(m, 0, 0, "the end of the listing");
+	/* MPI from a second thread, serialized by frame_mu: MULTIPLE or
+	 * SERIALIZED, both of which allow it */
+	m->beating =
+	    m->size > 1 && pthread_create(&m->beat, NULL, heartbeat, m) == 0;
+	if (m->size > 1 && !m->beating)
+		fprintf(stderr, "cuboidd: --mpi: no heartbeat thread: a rank "
+				"that hangs between frames is found by the "
+				"next frame only\n");
 	fprintf(stderr,
 		"cuboidd: --mpi: %d ranks (thread level %d), halo %d "
 		"slices, frames bounded by %d ms (--mpi-timeout-ms)\n",
@@ -770,6 +828,9 @@ void mpi_server_abort(mpi_server *m, const char *why)
 
 int mpi_server_finish(mpi_server *m, int rc)
 {
+	atomic_store(&m->stop_beat, 1);
+	if (m->beating)
+		pthread_join(m->beat, NULL);
 	if (atomic_load(&m->broken)) {
 		fprintf(stderr, "cuboidd: ending the MPI job (MPI_Abort): %s\n",
 			m->reason);
@@ -778,7 +839,7 @@ int mpi_server_finish(mpi_server *m, int rc)
 	}
 	/* quit, with the same bound as a frame: a worker that does not
 	 * take it ends the job */
-	static char quit[] = "Q";
+	static const char quit[] = "Q";
 	for (int r = 1; r < m->size; r++)
 		MPI_Isend(quit, 2, MPI_CHAR, r, TAG_CMD, m->comm, &m->reqs[r]);
 	int late = -1;

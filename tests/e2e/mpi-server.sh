@@ -19,6 +19,8 @@
 #   - a worker stopped (SIGSTOP): the next frame is 503 naming the rank
 #     within --mpi-timeout-ms + 1 s (+ slack), /readyz 503, /healthz 200,
 #     and the whole job exits within timeout + 1 s + --drain-ms (+ slack);
+#   - a worker stopped while no frame is asked for: the heartbeat fails
+#     /readyz within 1 s + --mpi-timeout-ms (+ slack), and the job ends;
 #   - a worker killed (kill -9): mpirun ends the whole job, rank 0
 #     included, within a few seconds.
 # Skips (exit 0) without mpirun or build/cuboidd-mpi, and under TSan.
@@ -97,6 +99,7 @@ start_mpi() {
 		--admin-token-file "$TMP/token" >"$TMP/mpi$1.out" 2>"$TMP/mpi$1.err" &
 	MPI_PID=$!
 	PIDS="$PIDS $MPI_PID"
+	JOB_PIDS=$MPI_PID
 	if ! MPI_PORT=$(port_of "$TMP/mpi$1.out") || ! ready "$MPI_PORT"; then
 		tail -20 "$TMP/mpi$1.err" >&2
 		bad "mpirun -n $1: cuboidd --mpi did not become ready"
@@ -105,7 +108,44 @@ start_mpi() {
 	for r in $(seq 0 $(($1 - 1))); do
 		p=$(rank_pid "$MPI_PID" "$r") || { bad "-n $1: no process of rank $r"; return 1; }
 		PIDS="$PIDS $p"
+		JOB_PIDS="$JOB_PIDS $p"
 	done
+}
+
+# waits for the job started last to end, after killing what is left of it
+# (a failed check must not hang the test)
+end_job() {
+	for p in $JOB_PIDS; do
+		kill -CONT "$p" 2>/dev/null || true
+		kill -9 "$p" 2>/dev/null || true
+	done
+	wait "$MPI_PID" 2>/dev/null || true
+}
+
+# job_gone WHAT T0 BOUND PID...: waits (15 s at most) for every PID to
+# exit; fails unless they did within BOUND seconds of T0; then end_job
+job_gone() {
+	what=$1 t0=$2 bound=$3
+	shift 3
+	i=0
+	while [ $i -lt 150 ]; do
+		alive=0
+		for p in "$@"; do
+			kill -0 "$p" 2>/dev/null && alive=1
+		done
+		[ $alive = 0 ] && break
+		sleep 0.1
+		i=$((i + 1))
+	done
+	e=$(elapsed "$t0")
+	if [ $alive = 1 ]; then
+		bad "$what: the job still runs after $e s"
+	elif within "$e" "$bound"; then
+		echo "mpi-server.sh: $what: the job ended in $e s"
+	else
+		bad "$what: the job took $e s to end (bound $bound s)"
+	fi
+	end_job
 }
 
 # seconds since the epoch, with fractions
@@ -228,7 +268,17 @@ t1=$(awk '{ print $14 + $15 }' "/proc/$W/stat")
 [ $((t1 - t0)) -lt 40 ] || bad "an idle worker used $((t1 - t0)) ticks of CPU in 2 s"
 kill -TERM "$R0"
 t=$(now)
-wait "$MPI_PID" || bad "mpirun -n 2 exited $? after SIGTERM to rank 0 (a clean stop is 0)"
+i=0
+while kill -0 "$MPI_PID" 2>/dev/null && [ $i -lt 100 ]; do
+	sleep 0.1
+	i=$((i + 1))
+done
+if kill -0 "$MPI_PID" 2>/dev/null; then
+	bad "mpirun -n 2 still runs 10 s after SIGTERM to rank 0"
+	end_job
+else
+	wait "$MPI_PID" || bad "mpirun -n 2 exited $? after SIGTERM to rank 0 (a clean stop is 0)"
+fi
 echo "mpi-server.sh: -n 2: SIGTERM to rank 0 ended the job in $(elapsed "$t") s"
 
 check_k 3
@@ -248,19 +298,28 @@ code=$(curl -s -o /dev/null -w '%{http_code}' "http://127.0.0.1:$MPI_PORT/health
 [ "$code" = 200 ] || bad "/healthz with rank 2 stopped: $code"
 code=$(curl -s -m 2 -o /dev/null -w '%{http_code}' "http://127.0.0.1:$MPI_PORT/render?$F&az=11")
 [ "$code" = 503 ] || bad "a later frame with rank 2 stopped: $code (503 at once)"
+# the bound: timeout + 1 s of pings + --drain-ms, and slack
+job_gone "-n 3, rank 2 stopped" "$t" 8 "$MPI_PID"
+
+# a worker that hangs while no frame is asked for: the heartbeat finds it
+start_mpi 2 || exit 1
+W=$(rank_pid "$MPI_PID" 1)
+kill -STOP "$W"
+t=$(now)
 i=0
-while kill -0 "$MPI_PID" 2>/dev/null && [ $i -lt 150 ]; do
+while [ "$(curl -s -m 1 -o "$TMP/body" -w '%{http_code}' "http://127.0.0.1:$MPI_PORT/readyz")" = 200 ] &&
+	[ $i -lt 100 ]; do
 	sleep 0.1
 	i=$((i + 1))
 done
 e=$(elapsed "$t")
-if kill -0 "$MPI_PID" 2>/dev/null; then
-	bad "mpirun still runs $e s after rank 2 stopped"
+# the bound: the heartbeat's 1 s + --mpi-timeout-ms, and slack
+if grep -q "rank 1 did not answer a heartbeat" "$TMP/body"; then
+	within "$e" 5 || bad "/readyz took $e s to fail with rank 1 stopped (bound: 1 s + $TIMEOUT_MS ms)"
 else
-	within "$e" 8 || bad "the job took $e s to end (bound: timeout + 1 s + drain)"
-	echo "mpi-server.sh: -n 3, rank 2 stopped: 503 and the job ended in $e s"
+	bad "/readyz with rank 1 stopped and no frames: $(cat "$TMP/body")"
 fi
-wait "$MPI_PID" 2>/dev/null || true
+job_gone "-n 2, rank 1 stopped between frames" "$t" 8 "$MPI_PID"
 
 # a dead worker: mpirun ends the job, rank 0 with it
 start_mpi 3 || exit 1
@@ -268,23 +327,12 @@ R0=$(rank_pid "$MPI_PID" 0)
 W=$(rank_pid "$MPI_PID" 1)
 kill -9 "$W"
 t=$(now)
-i=0
-while { kill -0 "$MPI_PID" 2>/dev/null || kill -0 "$R0" 2>/dev/null; } && [ $i -lt 150 ]; do
-	sleep 0.1
-	i=$((i + 1))
-done
-e=$(elapsed "$t")
-if kill -0 "$MPI_PID" 2>/dev/null || kill -0 "$R0" 2>/dev/null; then
-	bad "mpirun or rank 0 still runs $e s after rank 1 was killed"
-else
-	within "$e" 8 || bad "the job took $e s to end after rank 1 was killed"
-	echo "mpi-server.sh: -n 3, rank 1 killed: the job ended in $e s"
-fi
-wait "$MPI_PID" 2>/dev/null || true
+job_gone "-n 3, rank 1 killed" "$t" 8 "$MPI_PID" "$R0"
 
 kill "$ONE_PID"
+wait "$ONE_PID" 2>/dev/null || true
 if [ "$fail" -ne 0 ]; then
 	echo "mpi-server.sh: $fail checks failed" >&2
 	exit 1
 fi
-echo "mpi-server.sh: $checked frames from 2 and 3 ranks byte-identical to one cuboidd; $slabs slabs within their bounds; per-rank /stats and /metrics; 422 past the halo, 409 reload; a stopped rank: 503 and the job ended; a killed rank: the job ended"
+echo "mpi-server.sh: $checked frames from 2 and 3 ranks byte-identical to one cuboidd; $slabs slabs within their bounds; per-rank /stats and /metrics; 422 past the halo, 409 reload; a stopped rank: 503 and the job ended, between frames too; a killed rank: the job ended"
