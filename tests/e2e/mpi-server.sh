@@ -5,7 +5,8 @@
 #     `build/cuboidd --mpi` (which execs build/cuboidd-mpi) on a directory
 #     of two raw volumes serve every frame of a set (views outside and
 #     inside the volume, perspective and orthographic, pixel, tiled and
-#     cuboid order, nearest and linear, mip, shading, iso, a TF) as the
+#     cuboid order, nearest and linear, mip, shading, iso, a TF; and the
+#     real MRI volumes/ch2.nii.gz, NIfTI, when it is there) as the
 #     same PNG bytes (cmp) as one `build/cuboidd` on the same directory,
 #     and the same /volumes/NAME/histogram;
 #   - /stats has an "mpi" object with every rank, each of which took part
@@ -53,6 +54,13 @@ VOLS="$TMP/vols"
 mkdir -p "$VOLS"
 "$BUILD/cuboid-phantom" shells 64 "$VOLS/shells_64x64x64_uint8.raw" >/dev/null
 "$BUILD/cuboid-phantom" ml 48 "$VOLS/ml_48x48x48_uint8.raw" >/dev/null
+# the real MRI when it is here (scripts/make-volumes.sh fetches it): NIfTI,
+# so every rank loads it whole and then cuts its slab
+NVOLS=2
+if [ -f "$ROOT/volumes/ch2.nii.gz" ]; then
+	ln -s "$ROOT/volumes/ch2.nii.gz" "$VOLS/ch2.nii.gz"
+	NVOLS=3
+fi
 head -c 24 /dev/urandom | od -An -tx1 | tr -d ' \n' >"$TMP/token"
 
 # PORT of the server whose log is $1, once it printed its line (10 s)
@@ -184,6 +192,10 @@ volume=shells&$F&az=45&el=10&tf=ct-bone&interp=linear
 volume=ml&$F&az=30&el=20&interp=linear
 volume=ml&$F&az=305&el=10&dist=0.3&shade=1&interp=linear
 EOF
+if [ $NVOLS = 3 ]; then
+	echo "volume=ch2&$F&az=30&el=20&interp=linear&tf=ct-soft" >>"$TMP/frames"
+	echo "volume=ch2&$F&az=200&el=-20&dist=0.4&shade=1&interp=linear" >>"$TMP/frames"
+fi
 NFRAMES=$(wc -l <"$TMP/frames")
 
 # K ranks against the single process: frames, histograms, /stats
@@ -202,7 +214,7 @@ check_k() {
 		fi
 		checked=$((checked + 1))
 	done <"$TMP/frames"
-	for v in shells ml; do
+	for v in shells ml $([ $NVOLS = 3 ] && echo ch2); do
 		curl -s "http://127.0.0.1:$MPI_PORT/volumes/$v/histogram" >"$TMP/ha"
 		curl -s "http://127.0.0.1:$ONE_PORT/volumes/$v/histogram" >"$TMP/hb"
 		grep -q '"bins":\[' "$TMP/ha" && cmp -s "$TMP/ha" "$TMP/hb" ||
@@ -211,7 +223,7 @@ check_k() {
 	# /stats: every rank took part in every frame; each holds its slab
 	curl -s "http://127.0.0.1:$MPI_PORT/stats" >"$TMP/stats"
 	curl -s "http://127.0.0.1:$ONE_PORT/volumes" | sed 's/{"name"/\n{"name"/g' |
-		sed -n 's/^{"name":"\([^"]*\)".*"dims":\[[0-9]*,[0-9]*,\([0-9]*\)\].*"resident_bytes":\([0-9]*\),.*/\1 \2 \3/p' \
+		sed -n 's/^{"name":"\([^"]*\)".*"dims":\[[0-9]*,[0-9]*,\([0-9]*\)\].*"resident_bytes":\([0-9]*\),"brick".*/\1 \2 \3/p' \
 			>"$TMP/whole"
 	grep -o '"rank":[0-9]*,"frames":[0-9]*' "$TMP/stats" | sed 's/[^0-9]/ /g' >"$TMP/ranks"
 	[ "$(wc -l <"$TMP/ranks")" = "$k" ] || bad "-n $k: /stats has $(wc -l <"$TMP/ranks") ranks"
@@ -221,7 +233,8 @@ check_k() {
 		"$TMP/stats" | sed 's/"volume":"\([^"]*\)","z0":\([0-9]*\),"z1":\([0-9]*\),"held":\[\(-*[0-9]*\),\(-*[0-9]*\)\],"resident_bytes":\([0-9]*\)/\1 \2 \3 \4 \5 \6/' \
 		>"$TMP/slabs"
 	slabs=$((slabs + $(wc -l <"$TMP/slabs")))
-	[ "$(wc -l <"$TMP/slabs")" = $((2 * k)) ] || bad "-n $k: /stats lists $(wc -l <"$TMP/slabs") slabs, not $((2 * k))"
+	[ "$(wc -l <"$TMP/slabs")" = $((NVOLS * k)) ] ||
+		bad "-n $k: /stats lists $(wc -l <"$TMP/slabs") slabs, not $((NVOLS * k))"
 	if ! awk -v k="$k" -v halo=$HALO 'NR == FNR { nz[$1] = $2; whole[$1] = $3; next }
 		{
 			name = $1; z0 = $2; z1 = $3; lo = $4; hi = $5; res = $6; n = nz[name]
