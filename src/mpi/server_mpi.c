@@ -20,10 +20,13 @@
  * text (cb_render_params_format, which cb_render_params_set_list reads
  * back: the table's one parser), then runs the band pipeline of
  * slab_pipeline.h with them; each worker answers with its times and any
- * render error. Every wait of rank 0 is bounded by the frame's deadline
- * (--mpi-timeout-ms from the frame's start). Past it rank 0 pings every
- * worker (a worker answers pings while it waits, idle or in a frame) to
- * name the ranks that do not answer, answers 503, marks itself broken
+ * render error. The command carries the time left to the frame's
+ * --deadline-ms: every rank leaves out the tiles it reaches past it (as
+ * rank 0's own frame does), so a frame that is merely slow ends as a 504
+ * on every rank at about the same time. Every wait of rank 0 is bounded
+ * by --mpi-timeout-ms from the frame's start, well past that. Past it rank 0
+ * pings every worker (a worker answers pings while it waits, idle or in a
+ * frame) to name the ranks that do not answer, answers 503, marks itself broken
  * (every later frame 503 at once, /readyz 503) and sends itself SIGTERM:
  * main drains (--drain-ms) and mpi_server_finish ends the job with
  * MPI_Abort.
@@ -58,8 +61,8 @@ enum { TAG_CMD = 10, TAG_REPLY = 11, TAG_PING = 12, TAG_PONG = 13 };
 /* What a worker sends back after each frame. */
 typedef struct reply {
 	long long seq;
-	int rc; /* cb_render_slab's code, or CB_E_INVALID: not rendered */
-	int pad;
+	int rc;	 /* cb_render_slab's code, or CB_E_INVALID: not rendered */
+	int cut; /* 1: tiles left out at the frame's deadline */
 	double render_ms, wait_ms, sent_bytes;
 	long long slab_rays;
 	char message[256];
@@ -83,9 +86,12 @@ struct mpi_server {
 	slabpipe_job job; /* rank 0's, or a worker's: buffers kept */
 	char *cmd;	  /* the last command (its sends may be pending) */
 	size_t cmd_cap;
-	MPI_Request *reqs; /* size: a request per rank */
-	reply *replies;	   /* size */
-	long long *pongs;  /* size */
+	MPI_Request *reqs;	/* size: a request per rank */
+	reply *replies;		/* size */
+	long long *pongs;	/* size */
+	MPI_Request *ping_reqs; /* 2 * size: a ping's sends, then its
+				   receives (kept: a send to a stopped rank
+				   may stay pending) */
 	stats_mpi_rank *ranks;
 	stats_mpi_slab *slabs; /* nvols * size: volume v, rank r at v*size+r */
 	int nvols, cap_vols;
@@ -219,7 +225,16 @@ static int slab_load(void *self, const char *path, const char *series,
 	}
 	/* the whole volume's histogram: each rank's own slices, added */
 	uint64_t h[256];
-	cb_volume_histogram_slices(v, z0, z1, h, NULL);
+	if (cb_volume_histogram_slices(v, z0, z1, h, NULL) != CB_OK) {
+		/* load_own kept [z0, z1): a bug if not; every rank must
+		 * take part in the sum, so the job ends rather than this
+		 * load */
+		fprintf(stderr,
+			"cuboidd: rank %d: %s: slab %d..%d not held "
+			"(slices %d..%d)\n",
+			m->rank, path, z0, z1, v->slice_lo, v->slice_hi);
+		MPI_Abort(m->comm, 2);
+	}
 	MPI_Allreduce(h, v->histogram, 256, MPI_UINT64_T, MPI_SUM, m->comm);
 	v->value_lo = 255;
 	v->value_hi = 0;
@@ -268,16 +283,20 @@ static int wait_workers(mpi_server *m, double deadline, int *late)
 {
 	const struct timespec nap = {0, 50000};
 	for (;;) {
-		int done = 0;
-		MPI_Testall(m->size - 1, m->reqs + 1, &done,
-			    MPI_STATUSES_IGNORE);
-		if (done)
+		/* one by one: MPI_Testall completes none unless all are done,
+		 * and the first one pending is the rank to name */
+		int pending = -1;
+		for (int r = 1; r < m->size; r++) {
+			int flag = 1;
+			if (m->reqs[r] != MPI_REQUEST_NULL)
+				MPI_Test(&m->reqs[r], &flag, MPI_STATUS_IGNORE);
+			if (!flag && pending < 0)
+				pending = r;
+		}
+		if (pending < 0)
 			return 0;
 		if (slabpipe_now_ms() > deadline) {
-			*late = -1;
-			for (int r = 1; r < m->size && *late < 0; r++)
-				if (m->reqs[r] != MPI_REQUEST_NULL)
-					*late = r;
+			*late = pending;
 			return -1;
 		}
 		nanosleep(&nap, NULL);
@@ -291,10 +310,7 @@ static int silent_ranks(mpi_server *m, int wait_ms, char *names, size_t len)
 {
 	/* in m: a send to a stopped rank may stay pending */
 	m->ping_id++;
-	MPI_Request *pr = calloc((size_t)m->size * 2, sizeof *pr);
-	if (!pr)
-		return 0;
-	MPI_Request *sends = pr, *recvs = pr + m->size;
+	MPI_Request *sends = m->ping_reqs, *recvs = m->ping_reqs + m->size;
 	sends[0] = recvs[0] = MPI_REQUEST_NULL;
 	for (int r = 1; r < m->size; r++) {
 		MPI_Isend(&m->ping_id, 1, MPI_LONG_LONG, r, TAG_PING, m->comm,
@@ -329,12 +345,9 @@ static int silent_ranks(mpi_server *m, int wait_ms, char *names, size_t len)
 					 n ? ", " : "", r);
 			n += w > 0 ? (size_t)w : 0;
 		}
-	if (!silent) {
-		/* every rank took its ping: the sends are done */
+	if (!silent) /* every rank took its ping: the sends are done */
 		MPI_Waitall(m->size, sends, MPI_STATUSES_IGNORE);
-		free(pr);
-	}
-	/* else the requests stay pending: the job is ending (pr leaks) */
+	/* else the requests stay pending: the job is ending */
 	return silent;
 }
 
@@ -356,6 +369,12 @@ static void go_broken(mpi_server *m, const char *why)
 static int timed_out(mpi_server *m, int late, cb_error *err)
 {
 	char names[128], why[256];
+	/* Every rank stops its frame at the frame's deadline (the command
+	 * carries it), so a healthy job finishes a frame well within the
+	 * timeout; past it a rank is stuck or lost, whether or not it still
+	 * answers pings (a rank stuck in its render does not), and the
+	 * frame's messages are still in flight: no later frame could pair
+	 * its own with them. The job ends either way. */
 	if (silent_ranks(m, PING_MS, names, sizeof names))
 		snprintf(why, sizeof why,
 			 "mpi: rank %s did not answer within %d ms "
@@ -464,18 +483,28 @@ static void add_times(stats_mpi_rank *k, const slabpipe_times *t)
 /* The frame under frame_mu (see mpi_render). */
 static int render_locked(mpi_server *m, const char *volume,
 			 const cb_volume *vol, const cb_render_params *p,
-			 const cb_parallel_for *pf, uint8_t *rgb,
-			 cb_render_stats *rs, cb_error *err)
+			 const cb_parallel_for *pf, double frame_end,
+			 uint8_t *rgb, cb_render_stats *rs, cb_error *err)
 {
 	char why[256];
 	if (mpi_broken(m, why, sizeof why))
 		return cb_error_set(err, CB_E_IO, "%s", why), 503;
-	const double deadline = slabpipe_now_ms() + m->timeout_ms;
+	const double now = slabpipe_now_ms();
+	if (frame_end > 0 && now >= frame_end)
+		return cb_error_set(err, CB_E_IO,
+				    "the frame waited for the ranks (busy with "
+				    "other frames) past its deadline; retry "
+				    "later"),
+		       503;
+	const double deadline = now + m->timeout_ms;
 	const long long seq = ++m->seq;
-	/* the command: F, the sequence number, the volume, the parameters */
+	/* the command: F, the sequence number, the ms left to the frame's
+	 * deadline (0: none; as a span, since the ranks' clocks differ),
+	 * the volume, the parameters */
+	const double left = frame_end > 0 ? frame_end - now : 0;
 	for (;;) {
-		int n =
-		    snprintf(m->cmd, m->cmd_cap, "F\n%lld\n%s\n", seq, volume);
+		int n = snprintf(m->cmd, m->cmd_cap, "F\n%lld\n%.3f\n%s\n", seq,
+				 left, volume);
 		if (n >= 0 && (size_t)n < m->cmd_cap &&
 		    cb_render_params_format(p, m->cmd + n, m->cmd_cap - n) >= 0)
 			break;
@@ -530,6 +559,14 @@ static int render_locked(mpi_server *m, const char *volume,
 				     y->seq != seq ? "answered another frame"
 						   : y->message);
 		}
+		if (!status && y->cut) {
+			status = 504;
+			cb_error_set(err, CB_E_IO,
+				     "render stopped at the deadline "
+				     "(rank %d, %.0f ms rendering); ask for a "
+				     "smaller or cheaper frame",
+				     r, y->render_ms);
+		}
 	}
 	m->frames++;
 	m->failed += status != 0;
@@ -542,11 +579,15 @@ static int render_locked(mpi_server *m, const char *volume,
 /* server_backend.render: the frame across the ranks, one at a time. */
 static int mpi_render(void *self, const char *volume, const cb_volume *vol,
 		      const cb_render_params *p, const cb_parallel_for *pf,
-		      uint8_t *rgb, cb_render_stats *rs, cb_error *err)
+		      double left_ms, uint8_t *rgb, cb_render_stats *rs,
+		      cb_error *err)
 {
 	mpi_server *m = self;
+	/* the deadline as a time of this clock, before the wait for the
+	 * ranks (other frames) */
+	const double end = left_ms > 0 ? slabpipe_now_ms() + left_ms : 0;
 	pthread_mutex_lock(&m->frame_mu);
-	int status = render_locked(m, volume, vol, p, pf, rgb, rs, err);
+	int status = render_locked(m, volume, vol, p, pf, end, rgb, rs, err);
 	pthread_mutex_unlock(&m->frame_mu);
 	return status;
 }
@@ -608,13 +649,48 @@ static int split_params(char *text, char **names, char **values, int max)
 	return n;
 }
 
+/* A worker's parallel-for: the pool's, leaving out the tiles it reaches
+ * past the frame's deadline (the frame is then a 504 on rank 0, its
+ * states unused), as frames.c does on rank 0. */
+typedef struct deadline_pf {
+	cb_parallel_for pool;
+	double end; /* slabpipe_now_ms(); 0: none */
+	atomic_int cut;
+} deadline_pf;
+
+typedef struct deadline_task {
+	deadline_pf *d;
+	cb_task_fn fn;
+	void *ctx;
+} deadline_task;
+
+static void deadline_tile(void *arg, int index)
+{
+	deadline_task *t = arg;
+	if (atomic_load_explicit(&t->d->cut, memory_order_relaxed))
+		return;
+	if (t->d->end > 0 && slabpipe_now_ms() > t->d->end) {
+		atomic_store_explicit(&t->d->cut, 1, memory_order_relaxed);
+		return;
+	}
+	t->fn(t->ctx, index);
+}
+
+static void deadline_run(void *self, int n, cb_task_fn fn, void *ctx)
+{
+	deadline_pf *d = self;
+	deadline_task t = {d, fn, ctx};
+	d->pool.run(d->pool.self, n, deadline_tile, &t);
+}
+
 /* One FRAME command (text after "F\n"): the frame's part of this rank,
  * and the reply. A frame it cannot take part in (a command it cannot
  * read: a bug) gets an error reply only; rank 0 then times out. */
 static void worker_frame(mpi_server *m, catalog *cat, cb_pool *pool, char *text)
 {
 	reply y = {0};
-	char *vol_line = strchr(text, '\n');
+	char *left_line = strchr(text, '\n');
+	char *vol_line = left_line ? strchr(left_line + 1, '\n') : NULL;
 	char *params = vol_line ? strchr(vol_line + 1, '\n') : NULL;
 	y.seq = atoll(text);
 	y.rc = CB_E_INVALID;
@@ -622,6 +698,7 @@ static void worker_frame(mpi_server *m, catalog *cat, cb_pool *pool, char *text)
 		snprintf(y.message, sizeof y.message, "a malformed command");
 		goto send;
 	}
+	const double left = atof(left_line + 1);
 	*vol_line++ = '\0';
 	*params++ = '\0';
 	char *names[128], *values[128];
@@ -641,7 +718,10 @@ static void worker_frame(mpi_server *m, catalog *cat, cb_pool *pool, char *text)
 			 vol_line);
 		goto send;
 	}
-	cb_parallel_for pf = {cb_pool_parallel_for, pool};
+	deadline_pf d = {.pool = {cb_pool_parallel_for, pool},
+			 .end = left > 0 ? slabpipe_now_ms() + left : 0};
+	atomic_init(&d.cut, 0);
+	cb_parallel_for pf = {deadline_run, &d};
 	if (job_for(m, e->vol, &p, &pf)) {
 		catalog_release(e);
 		snprintf(y.message, sizeof y.message, "out of memory");
@@ -656,6 +736,7 @@ static void worker_frame(mpi_server *m, catalog *cat, cb_pool *pool, char *text)
 	slabpipe_frame(j, &t);
 	catalog_release(e);
 	y.rc = j->rc;
+	y.cut = atomic_load(&d.cut);
 	if (j->rc)
 		snprintf(y.message, sizeof y.message, "%.250s", j->err.message);
 	y.render_ms = t.render_ms;
@@ -714,14 +795,27 @@ int mpi_server_work(mpi_server *m, const server_options *o)
 		buf[n] = '\0';
 		if (buf[0] != 'F')
 			break; /* Q: quit */
-		worker_frame(m, cat, pool, buf + 2);
+		/* "F" alone is malformed: its (empty) text says so */
+		worker_frame(m, cat, pool, n >= 2 ? buf + 2 : buf + n);
 	}
+	/* the quit taken: rank 0 waits for this before MPI_Finalize (a
+	 * quit's send completes whether or not it was received) */
+	reply ack = {.seq = -1};
+	MPI_Send(&ack, (int)sizeof ack, MPI_BYTE, 0, TAG_REPLY, m->comm);
 	free(buf);
 	slabpipe_free(&m->job);
 	catalog_free(cat);
 	cb_pool_destroy(pool);
 	MPI_Finalize();
 	return 0;
+}
+
+/* server_backend.loaded: rank 0's end of the listing, paired with the
+ * workers' (mpi_server_work) before the server takes a request, so that
+ * no frame's MPI calls run beside this collective. */
+static void mpi_loaded(void *self)
+{
+	agree(self, 0, 0, "the end of the listing");
 }
 
 /* ---- life ---------------------------------------------------------------- */
@@ -746,7 +840,8 @@ mpi_server *mpi_server_init(int *argc, char ***argv, const server_options *o,
 	}
 	mpi_server *m = calloc(1, sizeof *m);
 	if (!m) {
-		snprintf(err, errlen, "out of memory");
+		/* MPI_Abort does not return: said here, not through err */
+		fprintf(stderr, "cuboidd: out of memory\n");
 		MPI_Abort(MPI_COMM_WORLD, 1);
 		return NULL;
 	}
@@ -771,9 +866,12 @@ mpi_server *mpi_server_init(int *argc, char ***argv, const server_options *o,
 	m->reqs = calloc((size_t)m->size, sizeof *m->reqs);
 	m->replies = calloc((size_t)m->size, sizeof *m->replies);
 	m->pongs = calloc((size_t)m->size, sizeof *m->pongs);
+	m->ping_reqs = calloc((size_t)m->size * 2, sizeof *m->ping_reqs);
 	m->ranks = calloc((size_t)m->size, sizeof *m->ranks);
-	if (!m->cmd || !m->reqs || !m->replies || !m->pongs || !m->ranks) {
-		snprintf(err, errlen, "out of memory");
+	if (!m->cmd || !m->reqs || !m->replies || !m->pongs || !m->ping_reqs ||
+	    !m->ranks) {
+		/* MPI_Abort does not return: said here, not through err */
+		fprintf(stderr, "cuboidd: rank %d: out of memory\n", m->rank);
 		MPI_Abort(m->comm, 1);
 	}
 	for (int r = 0; r < m->size; r++)
@@ -781,6 +879,7 @@ mpi_server *mpi_server_init(int *argc, char ***argv, const server_options *o,
 	m->be = (server_backend){
 	    .self = m,
 	    .load = slab_load,
+	    .loaded = mpi_loaded,
 	    .check = mpi_check,
 	    .render = mpi_render,
 	    .broken = mpi_broken,
@@ -804,7 +903,6 @@ void mpi_server_configure(mpi_server *m, server_options *o)
 
 int mpi_server_loaded(mpi_server *m)
 {
-	agree(m, 0, 0, "the end of the listing");
 	/* MPI from a second thread, serialized by frame_mu: MULTIPLE or
 	 * SERIALIZED, both of which allow it */
 	m->beating =
@@ -840,10 +938,17 @@ int mpi_server_finish(mpi_server *m, int rc)
 	/* quit, with the same bound as a frame: a worker that does not
 	 * take it ends the job */
 	static const char quit[] = "Q";
+	const double end = slabpipe_now_ms() + m->timeout_ms;
 	for (int r = 1; r < m->size; r++)
 		MPI_Isend(quit, 2, MPI_CHAR, r, TAG_CMD, m->comm, &m->reqs[r]);
 	int late = -1;
-	if (wait_workers(m, slabpipe_now_ms() + m->timeout_ms, &late)) {
+	int gone = wait_workers(m, end, &late);
+	/* the workers' acknowledgements: a small send completes at once,
+	 * taken or not, so only an answer shows the quit was taken */
+	for (int r = 1; r < m->size && !gone; r++)
+		MPI_Irecv(&m->replies[r], (int)sizeof(reply), MPI_BYTE, r,
+			  TAG_REPLY, m->comm, &m->reqs[r]);
+	if (gone || wait_workers(m, end, &late)) {
 		fprintf(stderr,
 			"cuboidd: rank %d does not take the quit: ending "
 			"the job (MPI_Abort)\n",
@@ -856,6 +961,7 @@ int mpi_server_finish(mpi_server *m, int rc)
 	free(m->reqs);
 	free(m->replies);
 	free(m->pongs);
+	free(m->ping_reqs);
 	free(m->ranks);
 	free(m->slabs);
 	pthread_mutex_destroy(&m->frame_mu);

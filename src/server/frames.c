@@ -89,14 +89,18 @@ static void release_ticket(void *ticket)
 
 /* The frame of p on e into rgb: by the server's backend, or cb_render
  * here. 0, or the reply's HTTP status with err set (server_backend). */
-static int render(server *s, const catalog_entry *e, const cb_render_params *p,
+static int render(server *s, const frame_job *f, const cb_render_params *p,
 		  const cb_parallel_for *pf, uint8_t *rgb, cb_render_stats *rs,
 		  cb_error *err)
 {
+	const catalog_entry *e = f->entry;
 	const server_backend *be = s->opt.backend;
-	if (be && be->render)
-		return be->render(be->self, e->name, e->vol, p, pf, rgb, rs,
-				  err);
+	if (be && be->render) {
+		double left = f->deadline > 0 ? f->deadline - jobs_now_ms() : 0;
+		return be->render(be->self, e->name, e->vol, p, pf,
+				  f->deadline > 0 && left <= 0 ? 1e-3 : left,
+				  rgb, rs, err);
+	}
 	int rc = cb_render(e->vol, p, pf, rgb, rs, err);
 	if (rc == CB_OK)
 		return 0;
@@ -156,12 +160,14 @@ static void frame_run(jobs_item *item, int cancelled)
 	cb_parallel_for pf = {frame_parallel_for, f};
 	cb_render_stats rs;
 	cb_error err = {0};
-	int rc = render(s, f->entry, &p, &pf, rgb, &rs, &err);
+	int rc = render(s, f, &p, &pf, rgb, &rs, &err);
 	double t1 = jobs_now_ms();
 	if (rc != 0) {
 		server_reply_error(&rep, rc, "%s", err.message);
 		if (rc == 503)
 			http_reply_header(&rep, "Retry-After", "1");
+		if (rc == 504)
+			stats_deadline(s->stats);
 		goto done;
 	}
 	int why = atomic_load(&f->cancel);

@@ -340,6 +340,8 @@ server *server_start(const server_options *o, FILE *log, char *err,
 			      be && be->load ? be->load : NULL,
 			      be ? be->self : NULL, log, err, errlen) != 0)
 		goto fail;
+	if (be && be->loaded)
+		be->loaded(be->self);
 	/* the traversals' names for /stats, from the library's one list
 	 * (stats copies them) */
 	const char *algo_names[3];

@@ -31,13 +31,21 @@ typedef struct server_backend {
 	 * with msg set; 0 to go on */
 	int (*check)(void *self, const cb_render_params *p, char *msg,
 		     size_t len);
+	/* the volumes are loaded (every load call made), before the server
+	 * takes its first request: a backend that pairs its loads across
+	 * processes ends that phase here */
+	void (*loaded)(void *self);
 	/* cb_render's work: renders p of vol (served as volume) into rgb
-	 * with the frame's pf; 0 with *rs set, or the reply's HTTP status
-	 * (400 bad parameters, 500 a render error, 503 unavailable) with
+	 * with the frame's pf, which stops at the frame's deadline, left_ms
+	 * from now (0: none; the backend stops its other processes there
+	 * too); 0 with *rs set (the MPI backend sets rays only), or the
+	 * reply's HTTP status (400 bad parameters, 500 a render error, 503
+	 * unavailable, 504 stopped at the deadline elsewhere) with
 	 * err->message set */
 	int (*render)(void *self, const char *volume, const cb_volume *vol,
 		      const cb_render_params *p, const cb_parallel_for *pf,
-		      uint8_t *rgb, cb_render_stats *rs, cb_error *err);
+		      double left_ms, uint8_t *rgb, cb_render_stats *rs,
+		      cb_error *err);
 	/* 1 with why set when no frame can be rendered any more (frames get
 	 * 503 at once, /readyz fails), else 0 */
 	int (*broken)(void *self, char *why, size_t len);

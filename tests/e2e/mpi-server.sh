@@ -100,11 +100,14 @@ rank_pid() {
 	return 1
 }
 
-# starts `mpirun -n $1 cuboidd --mpi` (MPI_PID, MPI_PORT)
+# starts `mpirun -n $1 cuboidd --mpi [flags $2...]` (MPI_PID, MPI_PORT)
 start_mpi() {
-	mpirun --oversubscribe -n "$1" "$BUILD/cuboidd" --mpi --volumes "$VOLS" --port 0 --threads 1 \
+	n=$1
+	shift
+	mpirun --oversubscribe -n "$n" "$BUILD/cuboidd" --mpi --volumes "$VOLS" --port 0 --threads 1 \
 		--quiet --web "$ROOT/web" --mpi-timeout-ms $TIMEOUT_MS --drain-ms $DRAIN_MS \
-		--admin-token-file "$TMP/token" >"$TMP/mpi$1.out" 2>"$TMP/mpi$1.err" &
+		--admin-token-file "$TMP/token" "$@" >"$TMP/mpi$n.out" 2>"$TMP/mpi$n.err" &
+	set -- "$n"
 	MPI_PID=$!
 	PIDS="$PIDS $MPI_PID"
 	JOB_PIDS=$MPI_PID
@@ -293,6 +296,26 @@ else
 	wait "$MPI_PID" || bad "mpirun -n 2 exited $? after SIGTERM to rank 0 (a clean stop is 0)"
 fi
 echo "mpi-server.sh: -n 2: SIGTERM to rank 0 ended the job in $(elapsed "$t") s"
+
+# a frame that is only slow: every rank stops at --deadline-ms (504), the
+# job stays up, and the next frame is served as one process serves it
+start_mpi 2 --deadline-ms 400 || exit 1
+t=$(now)
+code=$(curl -s -m 20 -o "$TMP/body" -w '%{http_code}' \
+	"http://127.0.0.1:$MPI_PORT/render?volume=shells&w=1024&h=1024&step=0.05&interp=linear&shade=1")
+e=$(elapsed "$t")
+{ [ "$code" = 504 ] && grep -q "deadline" "$TMP/body"; } || bad "a slow frame: $code $(cat "$TMP/body")"
+# the bound: well under --mpi-timeout-ms, which a slow frame must not reach
+within "$e" 1.9 || bad "the slow frame's 504 took $e s (the timeout is $TIMEOUT_MS ms)"
+code=$(curl -s -o "$TMP/body" -w '%{http_code}' "http://127.0.0.1:$MPI_PORT/readyz")
+[ "$code" = 200 ] || bad "/readyz after a slow frame: $code $(cat "$TMP/body")"
+q="volume=shells&$F&az=30&el=20&interp=linear"
+a=$(curl -s -o "$TMP/a.png" -w '%{http_code}' "http://127.0.0.1:$MPI_PORT/render?$q")
+curl -s -o "$TMP/b.png" "http://127.0.0.1:$ONE_PORT/render?$q"
+{ [ "$a" = 200 ] && cmp -s "$TMP/a.png" "$TMP/b.png"; } || bad "the frame after a slow one: $a, or other bytes"
+echo "mpi-server.sh: -n 2: a slow frame answered 504 in $e s; the job serves on"
+kill -TERM "$(rank_pid "$MPI_PID" 0)"
+job_gone "-n 2, SIGTERM after the slow frame" "$(now)" 8 "$MPI_PID"
 
 check_k 3
 # a hung worker: 503 naming it, /readyz 503, the job ends
