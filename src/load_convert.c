@@ -304,10 +304,17 @@ static void physical_window(const cb__source *s, const stored_window *w,
 
 /* Where the file's voxels go in storage: file voxel (x, y, z) at
  * v->origin + start + x step[0] + y step[1] + z step[2] (signed bytes);
- * identity: each file row is a storage row. */
+ * identity: each file row is a storage row. Only the file voxels
+ * lo[a] <= a < hi[a] on each file axis a go (are read at all): every
+ * voxel of a whole volume; for a slab volume the file axis that storage
+ * z comes from is limited to the slab's slices. That is a range of file
+ * slices when it is file z (flipped or not), of file rows in each slice
+ * when it is file y, and of the samples in every row when it is file x
+ * (every row is then read and only those samples kept). */
 typedef struct placement {
 	int identity;
 	ptrdiff_t start, step[3];
+	int lo[3], hi[3];
 } placement;
 
 static placement place(const cb__orient *o, const cb_volume *v)
@@ -319,7 +326,16 @@ static placement place(const cb__orient *o, const cb_volume *v)
 		pl.step[o->perm[r]] = o->flip[r] ? -pitch[r] : pitch[r];
 		if (o->flip[r])
 			pl.start += (ptrdiff_t)(o->dims[r] - 1) * pitch[r];
+		pl.lo[o->perm[r]] = 0;
+		pl.hi[o->perm[r]] = o->dims[r];
 	}
+	/* the storage slices held, the border slices not counted (they
+	 * are copies: cb_volume_finish) */
+	const int nz = o->dims[2], a = o->perm[2];
+	const int z_lo = v->slice_lo < 0 ? 0 : v->slice_lo;
+	const int z_hi = v->slice_hi > nz ? nz : v->slice_hi;
+	pl.lo[a] = o->flip[2] ? nz - z_hi : z_lo;
+	pl.hi[a] = o->flip[2] ? nz - z_lo : z_hi;
 	return pl;
 }
 
@@ -331,15 +347,16 @@ static uint8_t *row_out(const placement *pl, cb_volume *v, uint8_t *rowbuf,
 	return pl->identity ? cb_volume_row(v, y, z) : rowbuf;
 }
 
+/* Scatters the samples lo[0] <= x < hi[0] of rowbuf, file row (y, z). */
 static void put_row(const placement *pl, cb_volume *v, const uint8_t *rowbuf,
-		    int nx, int y, int z)
+		    int y, int z)
 {
 	if (pl->identity)
 		return;
 	uint8_t *d = v->origin + pl->start + (ptrdiff_t)y * pl->step[1] +
 		     (ptrdiff_t)z * pl->step[2];
 	const ptrdiff_t dx = pl->step[0];
-	for (int x = 0; x < nx; x++)
+	for (int x = pl->lo[0]; x < pl->hi[0]; x++)
 		d[(ptrdiff_t)x * dx] = rowbuf[x];
 }
 
@@ -363,24 +380,22 @@ static int convert(const cb__source *s, const cb_load_options *opt,
 		   const placement *pl, uint8_t *rowbuf, cb_volume *v,
 		   cb_error *err)
 {
-	const int nx = s->dims[0], ny = s->dims[1], nz = s->dims[2];
+	const int nx = s->dims[0];
 	const void *p;
 	int rc;
 
-	/* a slab volume: its slices only (the window above reads all).
-	 * Slabs are read only where the file's z is the storage's
-	 * (cb__load_source); for any other volume every source slice, whose
-	 * count is the file's, not the reordered storage's. */
-	const int z_lo = !v->slab || v->slice_lo < 0 ? 0 : v->slice_lo;
-	const int z_hi = !v->slab || v->slice_hi > nz ? nz : v->slice_hi;
+	/* The file rows that hold the volume's slices (place; for a slab
+	 * volume, the window above reads all of them), in file order. */
+	const int y_lo = pl->lo[1], y_hi = pl->hi[1];
+	const int z_lo = pl->lo[2], z_hi = pl->hi[2];
 	if (s->type == CB__U8) {
 		for (int z = z_lo; z < z_hi; z++)
-			for (int y = 0; y < ny; y++) {
+			for (int y = y_lo; y < y_hi; y++) {
 				if ((rc = s->row(s->ctx, y, z, &p, err)))
 					return rc;
 				memcpy(row_out(pl, v, rowbuf, y, z), p,
 				       (size_t)nx);
-				put_row(pl, v, rowbuf, nx, y, z);
+				put_row(pl, v, rowbuf, y, z);
 			}
 		v->window_lo = 0 * s->slope + s->inter;
 		v->window_hi = 255 * s->slope + s->inter;
@@ -424,7 +439,7 @@ static int convert(const cb__source *s, const cb_load_options *opt,
 		}
 	}
 	for (int z = z_lo; z < z_hi; z++)
-		for (int y = 0; y < ny; y++) {
+		for (int y = y_lo; y < y_hi; y++) {
 			if ((rc = s->row(s->ctx, y, z, &p, err))) {
 				buffers_free(a, &b);
 				return rc;
@@ -439,7 +454,7 @@ static int convert(const cb__source *s, const cb_load_options *opt,
 					    b.dbuf[i] * s->slope + s->inter, lo,
 					    hi);
 			}
-			put_row(pl, v, rowbuf, nx, y, z);
+			put_row(pl, v, rowbuf, y, z);
 		}
 	buffers_free(a, &b);
 	v->window_lo = lo;
@@ -488,10 +503,10 @@ int cb__load_source(const cb__source *src, const cb_load_options *opt,
 		return rc;
 	cb_volume *v;
 	cb_error inner = {0};
-	/* a slab read as one where rows are storage rows and can be asked
-	 * for in any order; else whole (cb_volume_load cuts it) */
-	const int slab =
-	    opt->slices_set && src->random_access && cb__orient_is_identity(&o);
+	/* a slab read as one where rows can be asked for in any order
+	 * (place picks the file rows that hold its slices, in any
+	 * orientation); else whole (cb_volume_load cuts it) */
+	const int slab = opt->slices_set && src->random_access;
 	rc = cb__volume_create_slices(&v, o.dims, o.spacing, cb__max_bytes(opt),
 				      opt->alloc, slab ? opt->slice_lo : -1,
 				      slab ? opt->slice_hi : o.dims[2] + 1,

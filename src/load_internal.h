@@ -61,8 +61,10 @@ typedef struct cb__source {
 	int (*row)(void *ctx, int y, int z, const void **samples,
 		   cb_error *err);
 	void *ctx;
-	/* row may be asked for any row in any order (a raw file seeks):
-	 * a slab load (cb_load_options.slices_set) reads only its rows */
+	/* row may be asked for any row in any order (a raw file seeks, a
+	 * cb__stream skips forward or rewinds): a slab load
+	 * (cb_load_options.slices_set) then creates a slab volume and reads
+	 * only the rows that hold its slices, in any orientation */
 	int random_access;
 	/* Orientation (cb_volume.affine): NULL when the file has none (LPS
 	 * as stored, with spacing above); else what gave it ("sform",
@@ -88,6 +90,59 @@ typedef struct cb__mem_rows {
 } cb__mem_rows;
 
 /* ---- load_util.c: below every loader ------------------------------------- */
+
+/* A gzip stream being inflated (load_util.c). */
+typedef struct cb__gz cb__gz;
+
+/*
+ * A source's rows read from a file as they are asked for, never the whole
+ * voxel array: the data (plain, or a gzip stream: cb__gz) is read in file
+ * order into a buffer of a few rows (64 KiB, at least one row). A row
+ * ahead of the buffer is reached by seeking (plain) or by inflating the
+ * rows between; a row behind it (a new pass) by starting over from the
+ * first data byte. ctx = the stream, row = cb__stream_row.
+ */
+typedef struct cb__stream {
+	FILE *f; /* not owned */
+	cb__gz *gz;
+	long long start; /* file offset: plain, the first data byte; gzip,
+			    the stream's first byte */
+	size_t skip;	 /* gzip: uncompressed bytes before the data */
+	size_t row_bytes, elem;
+	int swap, ny;
+	size_t rows; /* ny * nz */
+	const cb_allocator *a;
+	const char *what; /* names the file in errors */
+	uint8_t *buf;
+	size_t buf_rows;     /* rows buf holds */
+	size_t first, count; /* rows first .. first + count - 1 are in buf */
+	size_t next;	     /* the row the file or stream is at */
+} cb__stream;
+
+/* Opens a stream on the data of f from its current position: `skip`
+ * bytes (uncompressed, for gzip) before the first row, then rows rows of
+ * row_bytes, of elem-byte samples swapped when swap. A plain file must
+ * hold all the data (checked now, so a slab that stops early still
+ * refuses a short file). CB_E_FORMAT, CB_E_IO or CB_E_NOMEM; on error
+ * nothing remains to close. */
+int cb__stream_open(cb__stream *s, FILE *f, int gz, size_t skip,
+		    size_t row_bytes, size_t elem, int swap, int ny,
+		    size_t rows, const cb_allocator *a, const char *what,
+		    cb_error *err);
+/* cb__source.row for a cb__stream. */
+int cb__stream_row(void *ctx, int y, int z, const void **samples,
+		   cb_error *err);
+/* After the last pass: a gzip stream inflates what the passes left
+ * unread and checks that its member ends with a valid CRC/length trailer
+ * (what cb__read_data checks), so a slab that stops before the last
+ * slice refuses a truncated or corrupt file as the whole load does, at
+ * the cost of inflating the rest (no memory). A plain file: nothing
+ * (cb__stream_open checked its size). */
+int cb__stream_finish(cb__stream *s, cb_error *err);
+void cb__stream_close(cb__stream *s);
+
+/* Reverses the bytes of each elem-byte sample in p. */
+void cb__swap_bytes(uint8_t *p, size_t bytes, size_t elem);
 
 /* Bytes per sample of t. */
 size_t cb__stype_size(cb__stype t);

@@ -13,7 +13,9 @@
  *      caller's allocator and swap them to native order; then the shared
  *      conversion. (nifti_image_load would bypass the allocator, and
  *      zlib's gzread, which it uses, accepts a .gz whose CRC/length
- *      trailer is cut off; cb__read_data does not.)
+ *      trailer is cut off; cb__read_data does not.) A slab
+ *      (cb_load_options.slices_set) instead streams the voxels
+ *      (cb__stream, load_slab): never the whole array in memory.
  * Orientation: the sform when sform_code > 0, else the qform when
  * qform_code > 0 (libniftiio's sto_xyz and qto_xyz, the voxel centres
  * in RAS+ mm), else none (NIfTI-1's "method 1", for ANALYZE files: no
@@ -243,12 +245,10 @@ static void orientation(const nifti_image *nim, cb__source *src)
 	}
 }
 
-/* Step 4: `bytes` of voxel data at nim->iname_offset into data, in
- * native order. Compressed or not is told by the gzip magic, not by the
- * name. */
-static int read_voxels(const char *path, const nifti_image *nim,
-		       const cb_allocator *a, uint8_t *data, size_t bytes,
-		       cb_error *err)
+/* Step 4: opens the voxel file at its start; *gz says whether it is
+ * compressed, told by the gzip magic, not by the name. */
+static int open_voxels(const char *path, const nifti_image *nim, FILE **out,
+		       int *gz, cb_error *err)
 {
 	const char *iname = nim->iname ? nim->iname : path;
 	FILE *f = fopen(iname, "rb");
@@ -257,18 +257,70 @@ static int read_voxels(const char *path, const nifti_image *nim,
 				    strerror(errno));
 	unsigned char magic[2] = {0, 0};
 	size_t got = fread(magic, 1, 2, f);
-	int gz = got == 2 && magic[0] == 0x1f && magic[1] == 0x8b;
-	int rc = CB_OK;
-	if (fseeko(f, 0, SEEK_SET) != 0)
-		rc = cb_error_set(err, CB_E_IO, "%s: cannot seek: %s", iname,
-				  strerror(errno));
-	else
-		rc = cb__read_data(f, gz, (size_t)nim->iname_offset, data,
-				   bytes, a, path, err);
+	*gz = got == 2 && magic[0] == 0x1f && magic[1] == 0x8b;
+	if (fseeko(f, 0, SEEK_SET) != 0) {
+		fclose(f);
+		return cb_error_set(err, CB_E_IO, "%s: cannot seek: %s", iname,
+				    strerror(errno));
+	}
+	*out = f;
+	return CB_OK;
+}
+
+/* Step 4, a whole volume: `bytes` of voxel data at nim->iname_offset
+ * into data, in native order. */
+static int read_voxels(const char *path, const nifti_image *nim,
+		       const cb_allocator *a, uint8_t *data, size_t bytes,
+		       cb_error *err)
+{
+	FILE *f;
+	int gz;
+	int rc = open_voxels(path, nim, &f, &gz, err);
+	if (rc)
+		return rc;
+	rc = cb__read_data(f, gz, (size_t)nim->iname_offset, data, bytes, a,
+			   path, err);
 	fclose(f);
 	if (!rc && nim->byteorder != nifti_short_order() && nim->nbyper > 1)
 		nifti_swap_Nbytes(bytes / (size_t)nim->nbyper, nim->nbyper,
 				  data);
+	return rc;
+}
+
+/* Step 4, a slab (cb_load_options.slices_set): the voxels streamed row
+ * by row (cb__stream), so that only the slab's storage and a few rows
+ * are ever held; then the shared conversion, which reads only the rows
+ * of the slab's slices (and, for a window of its own, every row first),
+ * and the end of a gzip stream checked as in read_voxels. */
+static int load_slab(const char *path, const nifti_image *nim,
+		     const cb_load_options *opt, const cb__source *whole,
+		     cb_volume **out, cb_error *err)
+{
+	FILE *f;
+	int gz;
+	int rc = open_voxels(path, nim, &f, &gz, err);
+	if (rc)
+		return rc;
+	cb__stream st;
+	const size_t elem = cb__stype_size(whole->type);
+	if ((rc = cb__stream_open(
+		 &st, f, gz, (size_t)nim->iname_offset, (size_t)nim->nx * elem,
+		 elem, nim->byteorder != nifti_short_order(), nim->ny,
+		 (size_t)nim->ny * (size_t)nim->nz, opt->alloc, path, err))) {
+		fclose(f);
+		return rc;
+	}
+	cb__source src = *whole;
+	src.row = cb__stream_row;
+	src.ctx = &st;
+	src.random_access = 1;
+	rc = cb__load_source(&src, opt, out, err);
+	if (!rc && (rc = cb__stream_finish(&st, err))) {
+		cb_volume_free(*out);
+		*out = NULL;
+	}
+	cb__stream_close(&st);
+	fclose(f);
 	return rc;
 }
 
@@ -297,6 +349,28 @@ int cb__load_nifti(const char *path, const cb_load_options *opt,
 	uint8_t *data = NULL;
 	if ((rc = check_image(path, nim, opt, &type, err)))
 		goto done;
+	/* NIfTI: scl_slope 0 (or not finite) means "no scaling". */
+	double slope = 1, inter = 0;
+	if (isfinite(nim->scl_slope) && nim->scl_slope != 0) {
+		slope = nim->scl_slope;
+		inter = isfinite(nim->scl_inter) ? nim->scl_inter : 0;
+	}
+	char name[128];
+	cb_volume_display_name(path, name, sizeof name);
+	cb__source src = {.path = path,
+			  .name = name,
+			  .dims = {nim->nx, nim->ny, nim->nz},
+			  .spacing = {sane_spacing(nim->dx),
+				      sane_spacing(nim->dy),
+				      sane_spacing(nim->dz)},
+			  .type = type,
+			  .slope = slope,
+			  .inter = inter};
+	orientation(nim, &src);
+	if (opt->slices_set) {
+		rc = load_slab(path, nim, opt, &src, out, err);
+		goto done;
+	}
 	const size_t row_bytes = (size_t)nim->nx * cb__stype_size(type);
 	/* check_image proved this product fits. */
 	const size_t bytes = row_bytes * (size_t)nim->ny * (size_t)nim->nz;
@@ -308,28 +382,9 @@ int cb__load_nifti(const char *path, const cb_load_options *opt,
 	}
 	if ((rc = read_voxels(path, nim, opt->alloc, data, bytes, err)))
 		goto done;
-
-	/* NIfTI: scl_slope 0 (or not finite) means "no scaling". */
-	double slope = 1, inter = 0;
-	if (isfinite(nim->scl_slope) && nim->scl_slope != 0) {
-		slope = nim->scl_slope;
-		inter = isfinite(nim->scl_inter) ? nim->scl_inter : 0;
-	}
-	char name[128];
-	cb_volume_display_name(path, name, sizeof name);
 	cb__mem_rows m = {.data = data, .row_bytes = row_bytes, .ny = nim->ny};
-	cb__source src = {.path = path,
-			  .name = name,
-			  .dims = {nim->nx, nim->ny, nim->nz},
-			  .spacing = {sane_spacing(nim->dx),
-				      sane_spacing(nim->dy),
-				      sane_spacing(nim->dz)},
-			  .type = type,
-			  .slope = slope,
-			  .inter = inter,
-			  .row = cb__mem_row,
-			  .ctx = &m};
-	orientation(nim, &src);
+	src.row = cb__mem_row;
+	src.ctx = &m;
 	rc = cb__load_source(&src, opt, out, err);
 done:
 	cb_free(opt->alloc, data);

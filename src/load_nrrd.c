@@ -10,8 +10,11 @@
  * voxels ourselves (cb__read_data), into a buffer from the caller's
  * allocator: the exact byte count is enforced, a gzip stream must end
  * with a valid CRC, and nothing leaks (teem 1.12's gzip reader leaks its
- * stream state on a corrupt file). Other encodings (ascii, hex, bzip2) and
- * multi-file data fall back to teem's own full read.
+ * stream state on a corrupt file). A slab (cb_load_options.slices_set)
+ * of those encodings streams them instead (cb__stream), with the same
+ * checks, and never holds the whole voxel array. Other encodings (ascii,
+ * hex, bzip2) and multi-file data fall back to teem's own full read,
+ * whole on every rank, cut by cb_volume_load.
  *
  * Orientation: `space` with `space directions` (and `space origin`, 0
  * where not given) is the affine, in RAS+ (left-posterior-superior and
@@ -206,16 +209,6 @@ static void header_free(nrrd_header *h)
 	nrrdNuke(h->nrrd);
 	pthread_mutex_unlock(&teem_lock);
 	memset(h, 0, sizeof *h);
-}
-
-static void swap_bytes(uint8_t *p, size_t bytes, size_t elem)
-{
-	for (size_t i = 0; i + elem <= bytes; i += elem)
-		for (size_t a = 0, b = elem - 1; a < b; a++, b--) {
-			uint8_t t = p[i + a];
-			p[i + a] = p[i + b];
-			p[i + b] = t;
-		}
 }
 
 /* How much of a file prescan_header reads: NRRD headers are a few
@@ -445,7 +438,22 @@ int cb__load_nrrd(const char *path, const cb_load_options *opt, cb_volume **out,
 	const size_t row_bytes = (size_t)dims[0] * elem;
 	/* check_nrrd proved this product fits. */
 	const size_t bytes = row_bytes * (size_t)dims[1] * (size_t)dims[2];
-	if (h.data && (h.raw || h.gz)) {
+	const int swap = elem > 1 && h.endian != airEndianUnknown &&
+			 h.endian != airMyEndian();
+	char what[600];
+	snprintf(what, sizeof what, "%s%s%s", path,
+		 h.data_name[0] ? ": data file " : "", h.data_name);
+	/* a slab streams the voxels (see stream below) */
+	const int stream = opt->slices_set && h.data && (h.raw || h.gz);
+	cb__stream st;
+	if (stream) {
+		if ((rc = cb__stream_open(&st, h.data, h.gz, 0, row_bytes, elem,
+					  swap, dims[1],
+					  (size_t)dims[1] * (size_t)dims[2],
+					  opt->alloc, what, err)))
+			goto done;
+		data = NULL;
+	} else if (h.data && (h.raw || h.gz)) {
 		if (!(buf = cb_alloc(opt->alloc, bytes, 64))) {
 			rc = cb_error_set(err, CB_E_NOMEM,
 					  "%s: out of memory for %zu bytes of "
@@ -453,15 +461,11 @@ int cb__load_nrrd(const char *path, const cb_load_options *opt, cb_volume **out,
 					  path, bytes);
 			goto done;
 		}
-		char what[600];
-		snprintf(what, sizeof what, "%s%s%s", path,
-			 h.data_name[0] ? ": data file " : "", h.data_name);
 		if ((rc = cb__read_data(h.data, h.gz, 0, buf, bytes, opt->alloc,
 					what, err)))
 			goto done;
-		if (elem > 1 && h.endian != airEndianUnknown &&
-		    h.endian != airMyEndian())
-			swap_bytes(buf, bytes, elem);
+		if (swap)
+			cb__swap_bytes(buf, bytes, elem);
 		data = buf;
 	} else {
 		/* Teem reads the rest; the file may have changed since the
@@ -487,7 +491,7 @@ int cb__load_nrrd(const char *path, const cb_load_options *opt, cb_volume **out,
 	}
 
 	if ((rc = orientation(path, h.nrrd, &src, err)))
-		goto done;
+		goto close;
 	double spacing[3];
 	for (int a = 0; a < 3; a++) {
 		double s = NAN, vec[NRRD_SPACE_DIM_MAX];
@@ -507,9 +511,17 @@ int cb__load_nrrd(const char *path, const cb_load_options *opt, cb_volume **out,
 	src.type = type;
 	src.slope = 1;
 	src.inter = 0;
-	src.row = cb__mem_row;
-	src.ctx = &m;
+	src.row = stream ? cb__stream_row : cb__mem_row;
+	src.ctx = stream ? (void *)&st : (void *)&m;
+	src.random_access = stream;
 	rc = cb__load_source(&src, opt, out, err);
+	if (!rc && stream && (rc = cb__stream_finish(&st, err))) {
+		cb_volume_free(*out);
+		*out = NULL;
+	}
+close:
+	if (stream)
+		cb__stream_close(&st);
 done:
 	cb_free(opt->alloc, buf);
 	header_free(&h);

@@ -14,6 +14,7 @@
 #include <cmocka.h>
 
 #include "cuboid.h"
+#include "cuboid_slab.h"
 #include "failing_alloc.h"
 #include "tmpdir.h"
 
@@ -1422,6 +1423,378 @@ static void test_bad_corpus(void **state)
 	}
 }
 
+/* ---- slab loads (cb_load_options.slices_set) ---------------------------- */
+
+/* File formats of the slab tests. */
+enum { SF_NII, SF_NIIGZ, SF_NRRD, SF_NRRDGZ, SF_COUNT };
+static const char *const SF_EXT[SF_COUNT] = {"nii", "nii.gz", "nrrd",
+					     "nrrd.gz"};
+
+/* Orientations: the file's voxel axes as RAS directions (columns of the
+ * affine, spacing 1, 1.5, 2); NULL: none (LPS as stored). */
+enum { SO_NONE, SO_ZFLIP, SO_X, SO_YFLIP, SO_COUNT };
+static const double SO_DIR[SO_COUNT][3][3] = {
+    [SO_NONE] = {{0}},
+    /* L P I: storage z is file z reversed */
+    [SO_ZFLIP] = {{-1, 0, 0}, {0, -1.5, 0}, {0, 0, -2}},
+    /* S P L: storage z is file x, storage x file z */
+    [SO_X] = {{0, 0, 1}, {0, -1.5, 0}, {-2, 0, 0}},
+    /* L I P: storage z is file y reversed, storage y file z */
+    [SO_YFLIP] = {{-1, 0, 0}, {0, 0, -1.5}, {0, -2, 0}},
+};
+
+/* Writes path in format sf: fd[0] x fd[1] x fd[2] samples vals of type t
+ * (big-endian when big), NIfTI scaled by slope / inter, oriented by so. */
+static void write_slab_file(const char *path, int sf, cb_type t, int big,
+			    const int fd[3], const double *vals, double slope,
+			    double inter, int so)
+{
+	const size_t n = (size_t)fd[0] * fd[1] * fd[2], es = type_size(t);
+	uint8_t *data = malloc(n * es);
+	assert_non_null(data);
+	for (size_t i = 0; i < n; i++)
+		put(data + i * es, t, vals[i], big);
+	unlink(path);
+	if (sf == SF_NII || sf == SF_NIIGZ) {
+		static const int dt[] = {[CB_TYPE_UINT8] = DT_UINT8,
+					 [CB_TYPE_INT16] = DT_INT16,
+					 [CB_TYPE_FLOAT32] = DT_FLOAT32};
+		const int dim[8] = {3, fd[0], fd[1], fd[2], 1, 1, 1, 1};
+		const double pix[3] = {1, 1.5, 2};
+		uint8_t h[352];
+		nifti_header(h, dim, dt[t], (int)(8 * es), pix, slope, inter,
+			     big);
+		if (so != SO_NONE) {
+			put16(h, 254, 1, big); /* sform_code: scanner */
+			for (int w = 0; w < 3; w++)
+				for (int c = 0; c < 4; c++)
+					putf(h,
+					     280 + 16 * (size_t)w +
+						 4 * (size_t)c,
+					     c < 3 ? SO_DIR[so][c][w] : 0, big);
+		}
+		uint8_t *all = malloc(352 + n * es);
+		assert_non_null(all);
+		memcpy(all, h, 352);
+		memcpy(all + 352, data, n * es);
+		if (sf == SF_NIIGZ)
+			append_gzip(path, all, 352 + n * es);
+		else
+			write_file(path, all, 352 + n * es);
+		free(all);
+	} else {
+		char hdr[512], space[256] = "spacings: 1 1.5 2\n";
+		const double(*d)[3] = SO_DIR[so];
+		if (so != SO_NONE)
+			snprintf(space, sizeof space,
+				 "space: right-anterior-superior\n"
+				 "space directions: (%g,%g,%g) (%g,%g,%g) "
+				 "(%g,%g,%g)\n",
+				 d[0][0], d[0][1], d[0][2], d[1][0], d[1][1],
+				 d[1][2], d[2][0], d[2][1], d[2][2]);
+		snprintf(hdr, sizeof hdr,
+			 "NRRD0004\ntype: %s\ndimension: 3\nsizes: %d %d %d\n"
+			 "%sendian: %s\nencoding: %s\n\n",
+			 t == CB_TYPE_UINT8   ? "uchar"
+			 : t == CB_TYPE_INT16 ? "short"
+					      : "float",
+			 fd[0], fd[1], fd[2], space, big ? "big" : "little",
+			 sf == SF_NRRDGZ ? "gzip" : "raw");
+		write_text(path, hdr);
+		if (sf == SF_NRRDGZ) {
+			append_gzip(path, data, n * es);
+		} else {
+			FILE *f = fopen(path, "ab");
+			assert_non_null(f);
+			assert_int_equal(fwrite(data, 1, n * es, f), n * es);
+			fclose(f);
+		}
+	}
+	free(data);
+}
+
+/* cb_volume_load's slab of [lo, hi), read as a slab, against the whole
+ * volume cut with cb_volume_keep_slices: the same slices held, window,
+ * orientation and bytes in every slice held (border rows and columns
+ * included). */
+static void check_slab_load(const char *path, const cb_load_options *base,
+			    int lo, int hi)
+{
+	cb_load_options o = *base;
+	o.slices_set = 1;
+	o.slice_lo = lo;
+	o.slice_hi = hi;
+	cb_volume *v = load_ok(path, &o);
+	o.slices_set = 0;
+	cb_volume *c = load_ok(path, &o);
+	cb_error err = {0};
+	assert_int_equal(cb_volume_keep_slices(c, lo, hi, &err), CB_OK);
+	assert_int_equal(v->slab, c->slab);
+	assert_int_equal(v->slice_lo, c->slice_lo);
+	assert_int_equal(v->slice_hi, c->slice_hi);
+	assert_memory_equal(v->dims, c->dims, sizeof v->dims);
+	assert_true(v->window_lo == c->window_lo &&
+		    v->window_hi == c->window_hi);
+	assert_memory_equal(v->affine, c->affine, sizeof v->affine);
+	assert_string_equal(v->axes, c->axes);
+	const size_t row = (size_t)v->dims[0] + 2;
+	for (int z = v->slice_lo; z < v->slice_hi; z++)
+		for (int y = -1; y <= v->dims[1]; y++) {
+			const uint8_t *a = cb_volume_row(v, y, z) - 1;
+			const uint8_t *b = cb_volume_row(c, y, z) - 1;
+			if (memcmp(a, b, row) != 0) {
+				print_error("%s slab %d..%d: row y %d of "
+					    "slice %d differs\n",
+					    path, lo, hi, y, z);
+				fail();
+			}
+		}
+	cb_volume_free(v);
+	cb_volume_free(c);
+}
+
+/* Every format, uint8 / int16 (NIfTI: scaled, big-endian) / float, with
+ * and without a window given, every orientation: slabs read as slabs are
+ * the whole volume's slices byte for byte, for the slabs of a 3-way split
+ * with a halo of 2 (the first and the last with their border slice), one
+ * slice, and all slices. */
+static void test_slab_load_exact(void **state)
+{
+	(void)state;
+	const int fd[3] = {61, 47, 53};
+	const size_t n = (size_t)fd[0] * fd[1] * fd[2];
+	double *vals = malloc(n * sizeof *vals);
+	assert_non_null(vals);
+	static const struct {
+		cb_type t;
+		int window; /* a window given */
+	} kinds[] = {{CB_TYPE_UINT8, 0},
+		     {CB_TYPE_INT16, 0},
+		     {CB_TYPE_INT16, 1},
+		     {CB_TYPE_FLOAT32, 0}};
+	for (size_t k = 0; k < sizeof kinds / sizeof kinds[0]; k++) {
+		const cb_type t = kinds[k].t;
+		for (size_t i = 0; i < n; i++) {
+			double s = (double)scramble(i, n);
+			vals[i] = t == CB_TYPE_UINT8   ? (double)((i * 7) % 256)
+				  : t == CB_TYPE_INT16 ? s * 3 - 2000
+						       : s / 7.0 - 100;
+		}
+		cb_load_options base;
+		cb_load_options_default(&base);
+		if (kinds[k].window) {
+			base.window_set = 1;
+			base.window_lo = -1000;
+			base.window_hi = 4000;
+		}
+		for (int sf = 0; sf < SF_COUNT; sf++)
+			for (int so = 0; so < SO_COUNT; so++) {
+				char name[64];
+				snprintf(name, sizeof name, "slab_%zu_%d.%s", k,
+					 so, SF_EXT[sf]);
+				/* .nrrd.gz is an attached gzip .nrrd */
+				if (sf == SF_NRRDGZ)
+					snprintf(name, sizeof name,
+						 "slab_%zu_%d_gz.nrrd", k, so);
+				const char *path = tpath(name);
+				const int nifti = sf <= SF_NIIGZ;
+				const int scaled = nifti && t == CB_TYPE_INT16;
+				write_slab_file(path, sf, t, t == CB_TYPE_INT16,
+						fd, vals, scaled ? 2 : 0,
+						scaled ? -10 : 0, so);
+				cb_volume *w = load_ok(path, &base);
+				const int nz = w->dims[2];
+				cb_volume_free(w);
+				for (int s = 0; s < 3; s++) {
+					int z0, z1;
+					cb_slab_bounds(nz, 3, s, &z0, &z1);
+					check_slab_load(path, &base, z0 - 2,
+							z1 + 2);
+				}
+				check_slab_load(path, &base, 5, 6);
+				check_slab_load(path, &base, 0, nz);
+				check_slab_load(path, &base, -1, nz + 1);
+				remove(path);
+			}
+	}
+	free(vals);
+}
+
+/* A counting allocator that also knows the bytes live and their peak. */
+#define PEAK_SLOTS 512
+typedef struct peak_allocator {
+	cb_allocator base;
+	size_t live, peak;
+	void *ptr[PEAK_SLOTS];
+	size_t size[PEAK_SLOTS];
+} peak_allocator;
+
+static void *peak_alloc(void *ctx, size_t size, size_t align)
+{
+	peak_allocator *pa = ctx;
+	void *p = NULL;
+	if (align < sizeof(void *))
+		align = sizeof(void *);
+	if (posix_memalign(&p, align, size ? size : 1) != 0)
+		return NULL;
+	int i = 0;
+	while (i < PEAK_SLOTS && pa->ptr[i])
+		i++;
+	if (i >= PEAK_SLOTS) { /* the load fails: more slots needed */
+		free(p);
+		return NULL;
+	}
+	pa->ptr[i] = p;
+	pa->size[i] = size;
+	pa->live += size;
+	pa->peak = pa->live > pa->peak ? pa->live : pa->peak;
+	return p;
+}
+
+static void peak_free(void *ctx, void *p)
+{
+	peak_allocator *pa = ctx;
+	for (int i = 0; i < PEAK_SLOTS; i++)
+		if (pa->ptr[i] == p) {
+			pa->live -= pa->size[i];
+			pa->ptr[i] = NULL;
+			free(p);
+			return;
+		}
+	fail_msg("freeing %p, not allocated here", p);
+}
+
+/* The peak of the bytes allocated while loading path with o. */
+static size_t load_peak(const char *path, cb_load_options o, size_t *resident)
+{
+	peak_allocator *pa = calloc(1, sizeof *pa);
+	assert_non_null(pa);
+	pa->base.alloc = peak_alloc;
+	pa->base.free = peak_free;
+	pa->base.ctx = pa;
+	o.alloc = &pa->base;
+	cb_volume *v = load_ok(path, &o);
+	*resident = cb_volume_resident_bytes(v);
+	cb_volume_free(v);
+	assert_int_equal(pa->live, 0);
+	size_t peak = pa->peak;
+	free(pa);
+	return peak;
+}
+
+/* A slab of a 64x64x256 int16 volume (2 MiB of voxels, no window given,
+ * so every row is read twice) holds at most the slab's storage (not from
+ * the allocator: a reserved mapping, cb_volume_resident_bytes) plus fixed
+ * buffers under 1 MiB, less than half the voxels; the whole load holds
+ * them all. */
+static void test_slab_load_memory(void **state)
+{
+	(void)state;
+	const int fd[3] = {64, 64, 256};
+	const size_t n = (size_t)fd[0] * fd[1] * fd[2], voxels = 2 * n;
+	double *vals = malloc(n * sizeof *vals);
+	assert_non_null(vals);
+	for (size_t i = 0; i < n; i++)
+		vals[i] = (double)(i % 4093) - 1000;
+	for (int sf = 0; sf < SF_COUNT; sf++) {
+		char name[64];
+		snprintf(name, sizeof name, "big%d.%s", sf,
+			 sf == SF_NRRDGZ ? "nrrd" : SF_EXT[sf]);
+		const char *path = tpath(name);
+		write_slab_file(path, sf, CB_TYPE_INT16, 0, fd, vals, 0, 0,
+				sf == SF_NIIGZ ? SO_X : SO_NONE);
+		cb_load_options o;
+		cb_load_options_default(&o);
+		size_t whole_res, slab_res;
+		const size_t whole = load_peak(path, o, &whole_res);
+		/* an eighth of the storage slices (64 when storage z is
+		 * file x), with a halo of 2 */
+		const int nz = sf == SF_NIIGZ ? fd[0] : fd[2];
+		o.slices_set = 1;
+		o.slice_lo = nz * 3 / 8 - 2;
+		o.slice_hi = nz / 2 + 2;
+		const size_t slab = load_peak(path, o, &slab_res);
+		print_message("%s: peak allocated whole %zu, slab %zu "
+			      "(resident %zu / %zu; voxels %zu)\n",
+			      name, whole, slab, whole_res, slab_res, voxels);
+		assert_true(whole > voxels);
+		assert_true(slab < ((size_t)1 << 20));
+		assert_true(slab < voxels / 2);
+		assert_true(slab_res < whole_res / 4);
+		remove(path);
+	}
+	free(vals);
+}
+
+/* A slab that stops before the end still refuses a cut or corrupt gzip
+ * stream (its end and trailer are read: cb__stream_finish) and a short
+ * plain file, naming the file; out of memory anywhere is CB_E_NOMEM with
+ * nothing leaked. */
+static void test_slab_load_errors(void **state)
+{
+	(void)state;
+	const int fd[3] = {16, 16, 32};
+	const size_t n = (size_t)fd[0] * fd[1] * fd[2];
+	double *vals = malloc(n * sizeof *vals);
+	assert_non_null(vals);
+	for (size_t i = 0; i < n; i++)
+		vals[i] = (double)scramble(i, n);
+	cb_load_options o;
+	cb_load_options_default(&o);
+	o.slices_set = 1;
+	o.slice_lo = -1;
+	o.slice_hi = 4;
+	for (int sf = 0; sf < SF_COUNT; sf++) {
+		const char *path = tpath(sf == SF_NRRDGZ ? "err_gz.nrrd"
+					 : sf == SF_NRRD ? "err.nrrd"
+					 : sf == SF_NII	 ? "err.nii"
+							 : "err.nii.gz");
+		const int gz = sf == SF_NIIGZ || sf == SF_NRRDGZ;
+		for (int cut = 0; cut < (gz ? 3 : 1); cut++) {
+			write_slab_file(path, sf, CB_TYPE_UINT8, 0, fd, vals, 0,
+					0, SO_NONE);
+			FILE *f = fopen(path, "rb");
+			assert_non_null(f);
+			uint8_t *b = malloc(1 << 20);
+			size_t len = fread(b, 1, 1 << 20, f);
+			fclose(f);
+			if (cut == 0) /* half the data, or the trailer */
+				len = gz ? len - 4 : len - n / 2;
+			else if (cut == 1)
+				len = len * 2 / 3; /* mid-stream */
+			else
+				b[len * 2 / 3] ^= 0x55; /* corrupt */
+			write_file(path, b, len);
+			free(b);
+			load_fails(path, &o, CB_E_FORMAT, NULL);
+			cb_volume *v = (cb_volume *)&v;
+			cb_error err = {0};
+			assert_int_not_equal(cb_volume_load(path, &o, &v, &err),
+					     CB_OK);
+			if (!(strstr(err.message, "truncated") ||
+			      strstr(err.message, "ends early") ||
+			      strstr(err.message, "corrupt")))
+				fail_msg("%s: %s", path, err.message);
+		}
+		remove(path);
+	}
+	/* Every allocation of a streamed slab load failing in turn:
+	 * CB_E_NOMEM naming the file, nothing leaked (int16 without a
+	 * window: two passes, a rewind). */
+	for (int sf = SF_NIIGZ; sf <= SF_NRRDGZ; sf++) {
+		const char *path = tpath(sf == SF_NIIGZ	 ? "oom.nii.gz"
+					 : sf == SF_NRRD ? "oom.nrrd"
+							 : "oom_gz.nrrd");
+		write_slab_file(path, sf, CB_TYPE_INT16, 0, fd, vals, 0, 0,
+				SO_ZFLIP);
+		o.slice_lo = 10;
+		o.slice_hi = 20;
+		assert_true(walk_failures(path, &o) >= 5);
+		remove(path);
+	}
+	free(vals);
+}
+
 /* ---- fixture ------------------------------------------------------------ */
 
 static int group_setup(void **state)
@@ -1451,6 +1824,9 @@ int main(void)
 	    cmocka_unit_test(test_nifti),
 	    cmocka_unit_test(test_nifti_library_writer),
 	    cmocka_unit_test(test_nrrd),
+	    cmocka_unit_test(test_slab_load_exact),
+	    cmocka_unit_test(test_slab_load_memory),
+	    cmocka_unit_test(test_slab_load_errors),
 	    cmocka_unit_test(test_phantom_shells),
 	    cmocka_unit_test(test_phantom_ml),
 	    cmocka_unit_test(test_phantom_specs),
