@@ -258,9 +258,13 @@ typedef struct cb_load_options {
 
 	/* slices_set: load a slab volume of the slices [slice_lo,
 	 * slice_hi) (cb_volume_keep_slices; z after the reordering to
-	 * LPS). A raw file reads only those slices (a non-uint8 one reads
-	 * the whole file once more for its window); other files and
-	 * phantoms are loaded whole, then cut. */
+	 * LPS), the same bytes as the whole volume cut. A raw file reads
+	 * only those slices (a non-uint8 one reads the whole file once
+	 * more for its window); NIfTI and NRRD (raw and gzip encodings)
+	 * stream the file, never holding more than the slab and a few
+	 * rows (a non-uint8 one without a window reads every row twice;
+	 * a gzip file is inflated to its end to check it); DICOM, other
+	 * NRRD encodings and phantoms are loaded whole, then cut. */
 	int slices_set;
 	int slice_lo, slice_hi;
 } cb_load_options;
@@ -278,6 +282,17 @@ void cb_load_options_default(cb_load_options *o);
  */
 int cb_volume_load(const char *spec, const cb_load_options *opt,
 		   cb_volume **out, cb_error *err);
+
+/*
+ * The dims cb_volume_load(spec, opt) would give (z after the reordering
+ * to LPS), from the header alone (a raw file's name): what a process
+ * needs to pick its slab before loading it (cb_slab_bounds, then
+ * cb_load_options.slices_set). Checks what the header says (dimensions,
+ * type, budget, orientation), not the voxels. CB_E_INVALID for a DICOM
+ * directory or a phantom (known by loading them), or a load's errors.
+ */
+int cb_volume_probe(const char *spec, const cb_load_options *opt, int dims[3],
+		    cb_error *err);
 
 /* ---- DICOM ----------------------------------------------------------- */
 

@@ -60,13 +60,22 @@ static int load_phantom(const char *spec, const cb_load_options *opt,
 	return CB_OK;
 }
 
-static int load_any(const char *spec, const cb_load_options *opt,
+static int load_any(const char *spec, const cb_load_options *opt, int *probe,
 		    cb_volume **out, cb_error *err);
+
+int cb_volume_probe(const char *spec, const cb_load_options *opt, int dims[3],
+		    cb_error *err)
+{
+	cb_volume *v = NULL;
+	if (!dims)
+		return cb_error_set(err, CB_E_INVALID, "no dims to fill");
+	return load_any(spec, opt, dims, &v, err);
+}
 
 int cb_volume_load(const char *spec, const cb_load_options *opt,
 		   cb_volume **out, cb_error *err)
 {
-	int rc = load_any(spec, opt, out, err);
+	int rc = load_any(spec, opt, NULL, out, err);
 	/* a slab the loader did not read as one: cut from the whole */
 	if (rc || !opt || !opt->slices_set || (*out)->slab)
 		return rc;
@@ -80,7 +89,7 @@ int cb_volume_load(const char *spec, const cb_load_options *opt,
 	return CB_OK;
 }
 
-static int load_any(const char *spec, const cb_load_options *opt,
+static int load_any(const char *spec, const cb_load_options *opt, int *probe,
 		    cb_volume **out, cb_error *err)
 {
 	if (!out)
@@ -94,17 +103,23 @@ static int load_any(const char *spec, const cb_load_options *opt,
 	else
 		cb_load_options_default(&o);
 
+	struct stat st;
+	const int dir = stat(spec, &st) == 0 && S_ISDIR(st.st_mode);
+	if (probe && (dir || strncmp(spec, "phantom:", 8) == 0))
+		return cb_error_set(err, CB_E_INVALID,
+				    "%s: no header to probe (a DICOM series or "
+				    "a phantom is known by loading it)",
+				    spec);
 	if (strncmp(spec, "phantom:", 8) == 0)
 		return load_phantom(spec, &o, out, err);
-	struct stat st;
-	if (stat(spec, &st) == 0 && S_ISDIR(st.st_mode))
+	if (dir)
 		return cb_dicom_load(spec, NULL, NULL, &o, out, err);
 	if (ends_with_ci(spec, ".raw"))
-		return cb__load_raw(spec, &o, out, err);
+		return cb__load_raw(spec, &o, probe, out, err);
 	if (ends_with_ci(spec, ".nii") || ends_with_ci(spec, ".nii.gz"))
-		return cb__load_nifti(spec, &o, out, err);
+		return cb__load_nifti(spec, &o, probe, out, err);
 	if (ends_with_ci(spec, ".nrrd") || ends_with_ci(spec, ".nhdr"))
-		return cb__load_nrrd(spec, &o, out, err);
+		return cb__load_nrrd(spec, &o, probe, out, err);
 	return cb_error_set(
 	    err, CB_E_INVALID,
 	    "%s: unknown volume format (want name_XxYxZ_type.raw, "

@@ -468,6 +468,34 @@ nomem:
 			    s->path);
 }
 
+/* The file's order as it is, unless its orientation says more. */
+static int plan(const cb__source *src, cb__orient *o, cb_error *err)
+{
+	memset(o, 0, sizeof *o);
+	for (int a = 0; a < 3; a++)
+		o->perm[a] = a;
+	memcpy(o->dims, src->dims, sizeof o->dims);
+	memcpy(o->spacing, src->spacing, sizeof o->spacing);
+	if (!src->orientation_from)
+		return CB_OK;
+	return cb__orient_plan(src->affine, src->dims, src->path,
+			       strcmp(src->orientation_from, "space") == 0
+				   ? "space directions"
+			       : strcmp(src->orientation_from, "dicom") == 0
+				   ? "Image Orientation/Position (Patient)"
+				   : src->orientation_from,
+			       o, err);
+}
+
+int cb__source_dims(const cb__source *src, int dims[3], cb_error *err)
+{
+	cb__orient o;
+	int rc = plan(src, &o, err);
+	if (!rc)
+		memcpy(dims, o.dims, sizeof o.dims);
+	return rc;
+}
+
 int cb__load_source(const cb__source *src, const cb_load_options *opt,
 		    cb_volume **out, cb_error *err)
 {
@@ -487,19 +515,9 @@ int cb__load_source(const cb__source *src, const cb_load_options *opt,
 		with_window.window_hi = src->window_hi;
 		opt = &with_window;
 	}
-	/* The file's order as it is, unless its orientation says more. */
-	cb__orient o = {.perm = {0, 1, 2}};
-	memcpy(o.dims, src->dims, sizeof o.dims);
-	memcpy(o.spacing, src->spacing, sizeof o.spacing);
-	int rc;
-	if (src->orientation_from &&
-	    (rc = cb__orient_plan(src->affine, src->dims, src->path,
-				  strcmp(src->orientation_from, "space") == 0
-				      ? "space directions"
-				  : strcmp(src->orientation_from, "dicom") == 0
-				      ? "Image Orientation/Position (Patient)"
-				      : src->orientation_from,
-				  &o, err)))
+	cb__orient o;
+	int rc = plan(src, &o, err);
+	if (rc)
 		return rc;
 	cb_volume *v;
 	cb_error inner = {0};

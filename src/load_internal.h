@@ -207,6 +207,10 @@ static inline int cb__mul(size_t a, size_t b, size_t *out)
 int cb__load_source(const cb__source *src, const cb_load_options *opt,
 		    cb_volume **out, cb_error *err);
 
+/* The dims of the volume cb__load_source would make of src (its
+ * orientation planned and checked; src->row is not called). */
+int cb__source_dims(const cb__source *src, int dims[3], cb_error *err);
+
 /* ---- rawname.c ----------------------------------------------------------- */
 
 /*
@@ -221,13 +225,15 @@ int cb__raw_name_split(const char *path, cb_raw_name *out, size_t *name_len,
 
 /* ---- the formats: load_raw.c, load_nifti.c, load_nrrd.c ------------------ */
 
-/* Format loaders, dispatched by cb_volume_load (load.c); opt is resolved. */
-int cb__load_raw(const char *path, const cb_load_options *opt, cb_volume **out,
-		 cb_error *err);
-int cb__load_nifti(const char *path, const cb_load_options *opt,
+/* Format loaders, dispatched by cb_volume_load (load.c); opt is resolved.
+ * With probe not NULL (cb_volume_probe) they read the header alone and
+ * store the volume's dims there instead of loading (*out stays NULL). */
+int cb__load_raw(const char *path, const cb_load_options *opt, int *probe,
+		 cb_volume **out, cb_error *err);
+int cb__load_nifti(const char *path, const cb_load_options *opt, int *probe,
 		   cb_volume **out, cb_error *err);
-int cb__load_nrrd(const char *path, const cb_load_options *opt, cb_volume **out,
-		  cb_error *err);
+int cb__load_nrrd(const char *path, const cb_load_options *opt, int *probe,
+		  cb_volume **out, cb_error *err);
 
 #ifdef __cplusplus
 }

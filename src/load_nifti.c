@@ -324,7 +324,7 @@ static int load_slab(const char *path, const nifti_image *nim,
 	return rc;
 }
 
-int cb__load_nifti(const char *path, const cb_load_options *opt,
+int cb__load_nifti(const char *path, const cb_load_options *opt, int *probe,
 		   cb_volume **out, cb_error *err)
 {
 	*out = NULL;
@@ -367,6 +367,10 @@ int cb__load_nifti(const char *path, const cb_load_options *opt,
 			  .slope = slope,
 			  .inter = inter};
 	orientation(nim, &src);
+	if (probe) {
+		rc = cb__source_dims(&src, probe, err);
+		goto done;
+	}
 	if (opt->slices_set) {
 		rc = load_slab(path, nim, opt, &src, out, err);
 		goto done;

@@ -410,8 +410,8 @@ static int orientation(const char *path, const Nrrd *n, cb__source *src,
 	return CB_OK;
 }
 
-int cb__load_nrrd(const char *path, const cb_load_options *opt, cb_volume **out,
-		  cb_error *err)
+int cb__load_nrrd(const char *path, const cb_load_options *opt, int *probe,
+		  cb_volume **out, cb_error *err)
 {
 	*out = NULL;
 	long long size;
@@ -434,6 +434,13 @@ int cb__load_nrrd(const char *path, const cb_load_options *opt, cb_volume **out,
 	cb__source src = {0};
 	if ((rc = check_nrrd(path, h.nrrd, opt, dims, &type, err)))
 		goto done;
+	if (probe) {
+		src.path = path;
+		memcpy(src.dims, dims, sizeof src.dims);
+		if (!(rc = orientation(path, h.nrrd, &src, err)))
+			rc = cb__source_dims(&src, probe, err);
+		goto done;
+	}
 	const size_t elem = cb__stype_size(type);
 	const size_t row_bytes = (size_t)dims[0] * elem;
 	/* check_nrrd proved this product fits. */

@@ -173,8 +173,8 @@ done:
 	return rc;
 }
 
-int cb__load_raw(const char *path, const cb_load_options *opt, cb_volume **out,
-		 cb_error *err)
+int cb__load_raw(const char *path, const cb_load_options *opt, int *probe,
+		 cb_volume **out, cb_error *err)
 {
 	*out = NULL;
 	cb_raw_name rn;
@@ -188,6 +188,10 @@ int cb__load_raw(const char *path, const cb_load_options *opt, cb_volume **out,
 	long long size;
 	if ((rc = cb__file_check(path, &size, err)))
 		return rc;
+	if (probe) { /* the name is the header */
+		memcpy(probe, rn.dims, sizeof rn.dims);
+		return CB_OK;
+	}
 	size_t expect, row_bytes;
 	/* Dimensions are <= CB_MAX_DIM, so only a 32-bit size_t can
 	 * overflow here; check anyway. */

@@ -1557,7 +1557,7 @@ static void check_slab_load(const char *path, const cb_load_options *base,
  * and without a window given, every orientation: slabs read as slabs are
  * the whole volume's slices byte for byte, for the slabs of a 3-way split
  * with a halo of 2 (the first and the last with their border slice), one
- * slice, and all slices. */
+ * slice, and all slices; cb_volume_probe gives the loaded dims. */
 static void test_slab_load_exact(void **state)
 {
 	(void)state;
@@ -1604,6 +1604,13 @@ static void test_slab_load_exact(void **state)
 						scaled ? -10 : 0, so);
 				cb_volume *w = load_ok(path, &base);
 				const int nz = w->dims[2];
+				/* the header alone tells a rank its slab */
+				int dims[3] = {0};
+				cb_error err = {0};
+				assert_int_equal(
+				    cb_volume_probe(path, &base, dims, &err),
+				    CB_OK);
+				assert_memory_equal(dims, w->dims, sizeof dims);
 				cb_volume_free(w);
 				for (int s = 0; s < 3; s++) {
 					int z0, z1;
@@ -1618,6 +1625,15 @@ static void test_slab_load_exact(void **state)
 			}
 	}
 	free(vals);
+	/* no header to probe: a directory (DICOM) and a phantom */
+	int dims[3];
+	cb_error err = {0};
+	assert_int_equal(cb_volume_probe(tmpdir, NULL, dims, &err),
+			 CB_E_INVALID);
+	assert_int_equal(cb_volume_probe("phantom:ml:8", NULL, dims, &err),
+			 CB_E_INVALID);
+	assert_int_equal(cb_volume_probe("x.png", NULL, dims, &err),
+			 CB_E_INVALID);
 }
 
 /* A counting allocator that also knows the bytes live and their peak. */

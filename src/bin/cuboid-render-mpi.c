@@ -5,9 +5,10 @@
  *
  *   mpirun -n K build/cuboid-render-mpi --volume SPEC [options] -o out.png
  *
- * Rank k holds slab k of z (cb_slab_bounds) and its halo only: a raw file
- * is read for those slices alone; other files and phantoms are loaded
- * whole, then cut (cb_volume_keep_slices). A frame is the band pipeline
+ * Rank k holds slab k of z (cb_slab_bounds) and its halo only: a raw,
+ * NIfTI or NRRD file is read for those slices alone (cb_volume_probe,
+ * then cb_load_options.slices_set); DICOM and phantoms are loaded whole,
+ * then cut (cb_volume_keep_slices). A frame is the band pipeline
  * of src/mpi/slab_pipeline.h (shared with cuboidd --mpi): one or two
  * sweeps of the ray states through the ranks, band of rows by band
  * (--band). Rank 0 resolves the pixels and writes the PNG. Any rank's
@@ -25,8 +26,8 @@ static const char USAGE[] =
     "usage: mpirun -n K cuboid-render-mpi --volume FILE|phantom:NAME:N "
     "[options] -o out.png\n"
     "  --mpi                   accepted (cuboid-render --mpi's spelling)\n"
-    "  --volume SPEC           as cuboid-render; a raw file is read slab\n"
-    "                          by slab, others whole, then cut\n"
+    "  --volume SPEC           as cuboid-render; raw, NIfTI and NRRD are\n"
+    "                          read slab by slab, others whole, then cut\n"
     "  --threads N             threads per rank (default 1)\n"
     "  --window LO:HI          as cuboid-render\n"
     "  --repeat R              render R times after a warm-up; times are\n"
@@ -51,10 +52,10 @@ static cb_volume *load_slab(const char *spec, cb_load_options *lo, int rank,
 			    int size, int halo, int *z0, int *z1)
 {
 	cb_error err;
-	cb_raw_name rn;
+	int dims[3];
 	cb_volume *v = NULL;
-	if (cb_raw_name_parse(spec, &rn, &err) == CB_OK) {
-		cb_slab_bounds(rn.dims[2], size, rank, z0, z1);
+	if (cb_volume_probe(spec, lo, dims, &err) == CB_OK) {
+		cb_slab_bounds(dims[2], size, rank, z0, z1);
 		lo->slices_set = 1;
 		lo->slice_lo = *z0 - halo;
 		lo->slice_hi = *z1 + halo;

@@ -8,9 +8,10 @@
  * rank loads each file in the same order as rank 0. Each load begins
  * with a collective check that every rank is at the same file (a rank
  * whose listing differs aborts the job with a message, rather than pair
- * the wrong collectives); a raw file is read for its slab and halo only
- * (cb_load_options.slices_set), other formats are loaded whole and then
- * cut (cb_volume_keep_slices), as cuboid-render-mpi does. The ranks then
+ * the wrong collectives); a raw, NIfTI or NRRD file is read for its slab
+ * and halo only (cb_volume_probe, cb_load_options.slices_set), a DICOM
+ * series is loaded whole and then cut (cb_volume_keep_slices), as
+ * cuboid-render-mpi does. The ranks then
  * agree on success, add up their histograms over their own slices (not
  * the halo) into the whole volume's, from which the value range (MIP's
  * stop) follows, and rank 0 gathers each rank's slab and resident bytes.
@@ -121,18 +122,19 @@ static int name_hash(const char *path, const char *series)
 	return (int)(h & 0x3fffffff) + 1;
 }
 
-/* Loads this rank's slab of path and its halo: a raw file's slices only,
- * other files whole and then cut. Sets *z0, *z1. */
+/* Loads this rank's slab of path and its halo: a file with a header to
+ * probe (raw, NIfTI, NRRD: cb_volume_probe) as a slab, a DICOM series
+ * whole and then cut. Sets *z0, *z1. */
 static int load_own(const mpi_server *m, const char *path, const char *series,
 		    const char *name, const cb_load_options *lo_in,
 		    cb_volume **out, int *z0, int *z1, cb_error *err)
 {
 	cb_load_options lo = *lo_in;
-	cb_raw_name rn;
+	int dims[3];
 	cb_error ignored = {0};
 	*out = NULL;
-	if (!series[0] && cb_raw_name_parse(path, &rn, &ignored) == CB_OK) {
-		cb_slab_bounds(rn.dims[2], m->size, m->rank, z0, z1);
+	if (!series[0] && cb_volume_probe(path, &lo, dims, &ignored) == CB_OK) {
+		cb_slab_bounds(dims[2], m->size, m->rank, z0, z1);
 		lo.slices_set = 1;
 		lo.slice_lo = *z0 - m->halo;
 		lo.slice_hi = *z1 + m->halo;
