@@ -1557,7 +1557,8 @@ static void check_slab_load(const char *path, const cb_load_options *base,
  * and without a window given, every orientation: slabs read as slabs are
  * the whole volume's slices byte for byte, for the slabs of a 3-way split
  * with a halo of 2 (the first and the last with their border slice), one
- * slice, and all slices; cb_volume_probe gives the loaded dims. */
+ * slice, and all slices; cb_volume_probe gives the loaded dims. Also a
+ * detached NRRD header with raw and gzip data files. */
 static void test_slab_load_exact(void **state)
 {
 	(void)state;
@@ -1624,6 +1625,34 @@ static void test_slab_load_exact(void **state)
 				remove(path);
 			}
 	}
+	/* a detached header (.nhdr) and its raw and gzip data files,
+	 * big-endian int16 */
+	for (int gz = 0; gz < 2; gz++) {
+		char hdr[256];
+		snprintf(hdr, sizeof hdr,
+			 "NRRD0004\ntype: short\ndimension: 3\nsizes: %d %d "
+			 "%d\nendian: big\nencoding: %s\ndata file: %s\n",
+			 fd[0], fd[1], fd[2], gz ? "gzip" : "raw",
+			 gz ? "det.raw.gz" : "det.raw");
+		write_text(tpath("det.nhdr"), hdr);
+		uint8_t *d = malloc(2 * n);
+		assert_non_null(d);
+		for (size_t i = 0; i < n; i++)
+			put(d + 2 * i, CB_TYPE_INT16, vals[i] * 100, 1);
+		unlink(tpath("det.raw.gz"));
+		if (gz)
+			append_gzip(tpath("det.raw.gz"), d, 2 * n);
+		else
+			write_file(tpath("det.raw"), d, 2 * n);
+		free(d);
+		cb_load_options base;
+		cb_load_options_default(&base);
+		check_slab_load(tpath("det.nhdr"), &base, -1, 9);
+		check_slab_load(tpath("det.nhdr"), &base, 30, fd[2] + 1);
+	}
+	remove(tpath("det.nhdr"));
+	remove(tpath("det.raw"));
+	remove(tpath("det.raw.gz"));
 	free(vals);
 	/* no header to probe: a directory (DICOM) and a phantom */
 	int dims[3];
