@@ -287,9 +287,10 @@ int cb_volume_load(const char *spec, const cb_load_options *opt,
  * The dims cb_volume_load(spec, opt) would give (z after the reordering
  * to LPS), from the header alone (a raw file's name): what a process
  * needs to pick its slab before loading it (cb_slab_bounds, then
- * cb_load_options.slices_set). Checks what the header says (dimensions,
- * type, budget, orientation), not the voxels. CB_E_INVALID for a DICOM
- * directory or a phantom (known by loading them), or a load's errors.
+ * cb_load_options.slices_set). Checks what a NIfTI or NRRD header says
+ * (dimensions, type, budget, orientation; a raw file: its name), not the
+ * voxels. CB_E_INVALID for a DICOM directory or a phantom (known by
+ * loading them), or a load's errors.
  */
 int cb_volume_probe(const char *spec, const cb_load_options *opt, int dims[3],
 		    cb_error *err);
