@@ -77,7 +77,7 @@ $(BUILD)/cuboid-%: $(BUILD)/obj/src/bin/cuboid-%.o $(BUILD)/libcuboid.a
 
 # Every file that includes <mpi.h> is compiled with $(MPICC): the tool,
 # and src/mpi/ (the slab pipeline both MPI binaries share, and cuboidd's
-# MPI render backend, the one server file that touches MPI).
+# MPI render backend, the only server files that touch MPI).
 MPI_SRC := $(wildcard src/mpi/*.c)
 $(BUILD)/obj/src/bin/cuboid-render-mpi.o $(MPI_SRC:%.c=$(BUILD)/obj/%.o): $(BUILD)/obj/%.o: %.c
 	@mkdir -p $(dir $@)
@@ -92,7 +92,8 @@ $(BUILD)/obj/src/server/main-mpi.o: src/server/main.c
 	@mkdir -p $(dir $@)
 	$(CC) $(CFLAGS) -DCUBOIDD_MPI -MMD -MP -c $< -o $@
 
-$(BUILD)/cuboidd-mpi: $(BUILD)/obj/src/server/main-mpi.o $(BUILD)/obj/src/mpi/server_mpi.o $(BUILD)/obj/src/mpi/slab_pipeline.o $(BUILD)/libcuboidd.a $(BUILD)/libcuboid.a
+MPI_SERVER_OBJ := $(patsubst %.c,$(BUILD)/obj/%.o,$(wildcard src/mpi/server_mpi*.c))
+$(BUILD)/cuboidd-mpi: $(BUILD)/obj/src/server/main-mpi.o $(MPI_SERVER_OBJ) $(BUILD)/obj/src/mpi/slab_pipeline.o $(BUILD)/libcuboidd.a $(BUILD)/libcuboid.a
 	$(MPICC) $(LDFLAGS) -o $@ $^ $(SRV_LIBS) $(LIB_LIBS)
 
 # bench/schedule.c: the thread speed-up a frame's task split allows

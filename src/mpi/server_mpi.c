@@ -1,7 +1,9 @@
 /*
  * server_mpi.c - cuboidd --mpi: the MPI render backend of rank 0 and the
  * loop of the other ranks (see server_mpi.h; docs/SCALING.md, "The
- * server across MPI ranks"). The only server file that touches MPI.
+ * server across MPI ranks"). With server_mpi_load.c (the loads, on every
+ * rank) and server_mpi_worker.c (the other ranks' loop), the only server
+ * files that touch MPI; server_mpi_internal.h is what they share.
  *
  * Volumes. Every rank runs the catalog's own listing of the directory
  * (catalog_load_with, the same code, sorted): no list to send, and a
@@ -32,239 +34,19 @@
  * main drains (--drain-ms) and mpi_server_finish ends the job with
  * MPI_Abort.
  */
-#include "mpi/server_mpi.h"
+#include "mpi/server_mpi_internal.h"
 
-#include "cuboid_pool.h"
-#include "cuboid_slab.h"
-#include "mpi/slab_pipeline.h"
-#include "server/catalog.h"
-#include "server/stats.h"
-
-#include <pthread.h>
 #include <signal.h>
-#include <stdatomic.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
 #include <time.h>
 #include <unistd.h>
 
-/* Message tags beside the pipeline's (0..3). */
-enum { TAG_CMD = 10, TAG_REPLY = 11, TAG_PING = 12, TAG_PONG = 13 };
-
-/* How long rank 0 waits for pongs after a frame's timeout, and how long a
- * worker sleeps between polls when idle. */
-#define PING_MS 1000
-#define IDLE_NS 500000L
-/* How often rank 0 checks between frames that every worker answers. */
-#define HEARTBEAT_MS 1000
-
-/* What a worker sends back after each frame. */
-typedef struct reply {
-	long long seq;
-	int rc;	 /* cb_render_slab's code, or CB_E_INVALID: not rendered */
-	int cut; /* 1: tiles left out at the frame's deadline */
-	double render_ms, wait_ms, sent_bytes;
-	long long slab_rays;
-	char message[256];
-} reply;
-
-struct mpi_server {
-	MPI_Comm comm;
-	int rank, size, provided;
-	int halo, timeout_ms, band, threads;
-	/* one frame on the ranks at a time; and the numbers /stats reads
-	 * (never held across an MPI call) */
-	pthread_mutex_t frame_mu, stats_mu;
-	atomic_int broken;
-	char reason[256]; /* under stats_mu */
-	long long seq, ping_id;
-	/* the heartbeat thread (rank 0): a hung rank is found between
-	 * frames too */
-	pthread_t beat;
-	int beating;
-	atomic_int stop_beat;
-	slabpipe_job job; /* rank 0's, or a worker's: buffers kept */
-	char *cmd;	  /* the last command (its sends may be pending) */
-	size_t cmd_cap;
-	MPI_Request *reqs;	/* size: a request per rank */
-	reply *replies;		/* size */
-	long long *pongs;	/* size */
-	MPI_Request *ping_reqs; /* 2 * size: a ping's sends, then its
-				   receives (kept: a send to a stopped rank
-				   may stay pending) */
-	stats_mpi_rank *ranks;
-	stats_mpi_slab *slabs; /* nvols * size: volume v, rank r at v*size+r */
-	int nvols, cap_vols;
-	long long frames, failed;
-	server_backend be;
-};
-
-/* ---- the loads, on every rank ------------------------------------------ */
-
-/* Every rank at the same step: kind (1 a file, 0 the end of the listing)
- * and h (the file's hash) the same everywhere. Aborts the job when not:
- * collectives paired across different files would mix volumes. */
-static void agree(mpi_server *m, int kind, int h, const char *what)
-{
-	int v[4] = {kind, -kind, h, -h};
-	MPI_Allreduce(MPI_IN_PLACE, v, 4, MPI_INT, MPI_MAX, m->comm);
-	if (v[0] == -v[1] && v[2] == -v[3])
-		return;
-	fprintf(stderr,
-		"cuboidd: rank %d: the ranks list different volume files "
-		"(at %s): every rank must see the same --volumes directory; "
-		"ending the job\n",
-		m->rank, what);
-	MPI_Abort(m->comm, 2);
-}
-
-static int name_hash(const char *path, const char *series)
-{
-	const char *base = strrchr(path, '/');
-	uint64_t h = catalog_hash(CATALOG_HASH_SEED, base ? base + 1 : path,
-				  strlen(base ? base + 1 : path));
-	h = catalog_hash(h, series, strlen(series));
-	return (int)(h & 0x3fffffff) + 1;
-}
-
-/* Loads this rank's slab of path and its halo: a file with a header to
- * probe (raw, NIfTI, NRRD: cb_volume_probe) as a slab, a DICOM series
- * whole and then cut. Sets *z0, *z1. */
-static int load_own(const mpi_server *m, const char *path, const char *series,
-		    const char *name, const cb_load_options *lo_in,
-		    cb_volume **out, int *z0, int *z1, cb_error *err)
-{
-	cb_load_options lo = *lo_in;
-	int dims[3];
-	cb_error ignored = {0};
-	*out = NULL;
-	if (!series[0] && cb_volume_probe(path, &lo, dims, &ignored) == CB_OK) {
-		cb_slab_bounds(dims[2], m->size, m->rank, z0, z1);
-		lo.slices_set = 1;
-		lo.slice_lo = *z0 - m->halo;
-		lo.slice_hi = *z1 + m->halo;
-		return cb_volume_load(path, &lo, out, err);
-	}
-	int rc = series[0] ? cb_dicom_load(path, series, name, &lo, out, err)
-			   : cb_volume_load(path, &lo, out, err);
-	if (rc)
-		return rc;
-	cb_slab_bounds((*out)->dims[2], m->size, m->rank, z0, z1);
-	rc = cb_volume_keep_slices(*out, *z0 - m->halo, *z1 + m->halo, err);
-	if (rc) {
-		cb_volume_free(*out);
-		*out = NULL;
-	}
-	return rc;
-}
-
-/* Rank 0 keeps each rank's slab of the volume just loaded. */
-static void keep_slabs(mpi_server *m, const char *name, const long long *info)
-{
-	pthread_mutex_lock(&m->stats_mu);
-	if (m->nvols == m->cap_vols) {
-		int cap = m->cap_vols ? 2 * m->cap_vols : 8;
-		stats_mpi_slab *n = realloc(
-		    m->slabs, (size_t)cap * (size_t)m->size * sizeof *n);
-		if (!n) {
-			pthread_mutex_unlock(&m->stats_mu);
-			return; /* /stats then lacks it; the frames do not */
-		}
-		m->slabs = n;
-		m->cap_vols = cap;
-	}
-	for (int r = 0; r < m->size; r++) {
-		stats_mpi_slab *s = &m->slabs[m->nvols * m->size + r];
-		const long long *k = info + 5 * r;
-		snprintf(s->volume, sizeof s->volume, "%s", name);
-		s->z0 = (int)k[0];
-		s->z1 = (int)k[1];
-		s->held_lo = (int)k[2];
-		s->held_hi = (int)k[3];
-		s->resident_bytes = k[4];
-		m->ranks[r].resident_bytes += k[4];
-	}
-	m->nvols++;
-	pthread_mutex_unlock(&m->stats_mu);
-}
-
-/* catalog_loader of every rank (see the top); collective: every rank
- * calls it for the same files in the same order. */
-static int slab_load(void *self, const char *path, const char *series,
-		     const char *name, const cb_load_options *lo,
-		     cb_volume **out, cb_error *err)
-{
-	mpi_server *m = self;
-	agree(m, 1, name_hash(path, series), path);
-	int z0 = 0, z1 = 0;
-	cb_volume *v = NULL;
-	int rc = load_own(m, path, series, name, lo, &v, &z0, &z1, err);
-	/* the first rank that failed, and the dims (the same everywhere) */
-	int d[7] = {rc ? -m->rank : -m->size};
-	for (int i = 0; i < 3; i++) {
-		d[1 + i] = v ? v->dims[i] : 0;
-		d[4 + i] = v ? -v->dims[i] : 0;
-	}
-	MPI_Allreduce(MPI_IN_PLACE, d, 7, MPI_INT, MPI_MAX, m->comm);
-	const int failed = -d[0];
-	if (failed < m->size) {
-		/* every rank fails it, with that rank's message */
-		char msg[sizeof err->message];
-		snprintf(msg, sizeof msg, "%s", err->message);
-		MPI_Bcast(msg, (int)sizeof msg, MPI_CHAR, failed, m->comm);
-		cb_volume_free(v);
-		*out = NULL;
-		int code = rc ? rc : CB_E_IO;
-		MPI_Bcast(&code, 1, MPI_INT, failed, m->comm);
-		return cb_error_set(err, code, "rank %d: %.200s", failed, msg);
-	}
-	if (d[1] != -d[4] || d[2] != -d[5] || d[3] != -d[6]) {
-		cb_volume_free(v);
-		*out = NULL;
-		return cb_error_set(err, CB_E_INVALID,
-				    "%s: the ranks read different dims", path);
-	}
-	/* the whole volume's histogram: each rank's own slices, added */
-	uint64_t h[256];
-	if (cb_volume_histogram_slices(v, z0, z1, h, NULL) != CB_OK) {
-		/* load_own kept [z0, z1): a bug if not; every rank must
-		 * take part in the sum, so the job ends rather than this
-		 * load */
-		fprintf(stderr,
-			"cuboidd: rank %d: %s: slab %d..%d not held "
-			"(slices %d..%d)\n",
-			m->rank, path, z0, z1, v->slice_lo, v->slice_hi);
-		MPI_Abort(m->comm, 2);
-	}
-	MPI_Allreduce(h, v->histogram, 256, MPI_UINT64_T, MPI_SUM, m->comm);
-	v->value_lo = 255;
-	v->value_hi = 0;
-	for (int k = 0; k < 256; k++)
-		if (v->histogram[k]) {
-			if (k < v->value_lo)
-				v->value_lo = (uint8_t)k;
-			v->value_hi = (uint8_t)k;
-		}
-	long long mine[5] = {z0, z1, v->slice_lo, v->slice_hi,
-			     (long long)cb_volume_resident_bytes(v)};
-	long long *all =
-	    m->rank == 0 ? calloc((size_t)m->size * 5, sizeof *all) : NULL;
-	long long dummy[5];
-	MPI_Gather(mine, 5, MPI_LONG_LONG, all ? all : dummy, 5, MPI_LONG_LONG,
-		   0, m->comm);
-	if (all)
-		keep_slabs(m, name, all);
-	free(all);
-	*out = v;
-	return CB_OK;
-}
-
 /* ---- waits --------------------------------------------------------------- */
 
-/* Answers every ping from rank 0 waiting now (a worker, idle or in a
- * frame: rank 0 asks who still answers). */
-static void answer_pings(void *self)
+/* See server_mpi_internal.h. */
+void mpi_server__answer_pings(void *self)
 {
 	mpi_server *m = self;
 	for (;;) {
@@ -429,9 +211,9 @@ static void *heartbeat(void *arg)
 
 /* ---- frames -------------------------------------------------------------- */
 
-/* Job of m for a frame of p on vol, this rank's slab. -1 out of memory. */
-static int job_for(mpi_server *m, const cb_volume *vol,
-		   const cb_render_params *p, const cb_parallel_for *pf)
+/* See server_mpi_internal.h. */
+int mpi_server__job_for(mpi_server *m, const cb_volume *vol,
+			const cb_render_params *p, const cb_parallel_for *pf)
 {
 	slabpipe_job *j = &m->job;
 	j->comm = m->comm;
@@ -518,7 +300,7 @@ static int render_locked(mpi_server *m, const char *volume,
 		m->cmd = c;
 		m->cmd_cap *= 2;
 	}
-	if (job_for(m, vol, p, pf))
+	if (mpi_server__job_for(m, vol, p, pf))
 		return cb_error_set(err, CB_E_NOMEM,
 				    "out of memory for the frame's ray states"),
 		       503;
@@ -630,194 +412,12 @@ static stats_mpi *mpi_snapshot(void *self)
 	return s;
 }
 
-/* ---- the worker ranks ---------------------------------------------------- */
-
-/* Splits "a=1&b=2" in place into at most max names and values. */
-static int split_params(char *text, char **names, char **values, int max)
-{
-	int n = 0;
-	for (char *s = text; s && *s && n < max;) {
-		char *amp = strchr(s, '&');
-		if (amp)
-			*amp = '\0';
-		char *eq = strchr(s, '=');
-		if (eq) {
-			*eq = '\0';
-			names[n] = s;
-			values[n++] = eq + 1;
-		}
-		s = amp ? amp + 1 : NULL;
-	}
-	return n;
-}
-
-/* A worker's parallel-for: the pool's, leaving out the tiles it reaches
- * past the frame's deadline (the frame is then a 504 on rank 0, its
- * states unused), as frames.c does on rank 0. */
-typedef struct deadline_pf {
-	cb_parallel_for pool;
-	double end; /* slabpipe_now_ms(); 0: none */
-	atomic_int cut;
-} deadline_pf;
-
-typedef struct deadline_task {
-	deadline_pf *d;
-	cb_task_fn fn;
-	void *ctx;
-} deadline_task;
-
-static void deadline_tile(void *arg, int index)
-{
-	deadline_task *t = arg;
-	if (atomic_load_explicit(&t->d->cut, memory_order_relaxed))
-		return;
-	if (t->d->end > 0 && slabpipe_now_ms() > t->d->end) {
-		atomic_store_explicit(&t->d->cut, 1, memory_order_relaxed);
-		return;
-	}
-	t->fn(t->ctx, index);
-}
-
-static void deadline_run(void *self, int n, cb_task_fn fn, void *ctx)
-{
-	deadline_pf *d = self;
-	deadline_task t = {d, fn, ctx};
-	d->pool.run(d->pool.self, n, deadline_tile, &t);
-}
-
-/* One FRAME command (text after "F\n"): the frame's part of this rank,
- * and the reply. A frame it cannot take part in (a command it cannot
- * read: a bug) gets an error reply only; rank 0 then times out. */
-static void worker_frame(mpi_server *m, catalog *cat, cb_pool *pool, char *text)
-{
-	reply y = {0};
-	char *left_line = strchr(text, '\n');
-	char *vol_line = left_line ? strchr(left_line + 1, '\n') : NULL;
-	char *params = vol_line ? strchr(vol_line + 1, '\n') : NULL;
-	y.seq = atoll(text);
-	y.rc = CB_E_INVALID;
-	if (!params) {
-		snprintf(y.message, sizeof y.message, "a malformed command");
-		goto send;
-	}
-	const double left = atof(left_line + 1);
-	*vol_line++ = '\0';
-	*params++ = '\0';
-	char *names[128], *values[128];
-	int n = split_params(params, names, values, 128);
-	cb_render_params p;
-	cb_render_params_default(&p);
-	cb_tf tf;
-	cb_error err = {0};
-	if (cb_render_params_set_list(&p, &tf, n, (const char *const *)names,
-				      (const char *const *)values, &err)) {
-		snprintf(y.message, sizeof y.message, "%.250s", err.message);
-		goto send;
-	}
-	catalog_entry *e = catalog_acquire(cat, vol_line);
-	if (!e) {
-		snprintf(y.message, sizeof y.message, "no volume %.128s",
-			 vol_line);
-		goto send;
-	}
-	deadline_pf d = {.pool = {cb_pool_parallel_for, pool},
-			 .end = left > 0 ? slabpipe_now_ms() + left : 0};
-	atomic_init(&d.cut, 0);
-	cb_parallel_for pf = {deadline_run, &d};
-	if (job_for(m, e->vol, &p, &pf)) {
-		catalog_release(e);
-		snprintf(y.message, sizeof y.message, "out of memory");
-		goto send;
-	}
-	slabpipe_job *j = &m->job;
-	j->rgb = NULL;
-	j->deadline_ms = 0; /* a lost rank 0 ends the job (mpirun) */
-	j->idle = answer_pings;
-	j->idle_ctx = m;
-	slabpipe_times t = {0};
-	slabpipe_frame(j, &t);
-	catalog_release(e);
-	y.rc = j->rc;
-	y.cut = atomic_load(&d.cut);
-	if (j->rc)
-		snprintf(y.message, sizeof y.message, "%.250s", j->err.message);
-	y.render_ms = t.render_ms;
-	y.wait_ms = t.wait_ms;
-	y.sent_bytes = t.sent_bytes;
-	y.slab_rays = t.slab_rays;
-send:
-	MPI_Send(&y, (int)sizeof y, MPI_BYTE, 0, TAG_REPLY, m->comm);
-}
-
-int mpi_server_work(mpi_server *m, const server_options *o)
-{
-	cb_pool *pool = cb_pool_create(o->threads - 1);
-	cb_parallel_for lpf = {cb_pool_parallel_for, pool};
-	cb_load_options lo;
-	cb_load_options_default(&lo);
-	lo.max_bytes = (size_t)o->max_volume_bytes;
-	lo.parallel = pool ? &lpf : NULL;
-	catalog *cat = NULL;
-	char err[512];
-	if (!pool || catalog_load_with(&cat, o->volumes, &lo, slab_load, m,
-				       NULL, err, sizeof err) != 0) {
-		fprintf(stderr, "cuboidd: rank %d: %s\n", m->rank,
-			pool ? err : "cannot start the threads");
-		MPI_Abort(m->comm, 1);
-	}
-	agree(m, 0, 0, "the end of the listing");
-	const struct timespec nap = {0, IDLE_NS};
-	char *buf = NULL;
-	int cap = 0;
-	for (;;) {
-		answer_pings(m);
-		int flag = 0;
-		MPI_Status st;
-		MPI_Iprobe(0, TAG_CMD, m->comm, &flag, &st);
-		if (!flag) {
-			nanosleep(&nap, NULL);
-			continue;
-		}
-		int n = 0;
-		MPI_Get_count(&st, MPI_CHAR, &n);
-		if (n + 1 > cap) {
-			char *b = realloc(buf, (size_t)n + 1);
-			if (!b) {
-				fprintf(stderr,
-					"cuboidd: rank %d: out of "
-					"memory\n",
-					m->rank);
-				MPI_Abort(m->comm, 1);
-			}
-			buf = b;
-			cap = n + 1;
-		}
-		MPI_Recv(buf, n, MPI_CHAR, 0, TAG_CMD, m->comm,
-			 MPI_STATUS_IGNORE);
-		buf[n] = '\0';
-		if (buf[0] != 'F')
-			break; /* Q: quit */
-		/* "F" alone is malformed: its (empty) text says so */
-		worker_frame(m, cat, pool, n >= 2 ? buf + 2 : buf + n);
-	}
-	/* the quit taken: rank 0 waits for this before MPI_Finalize (a
-	 * quit's send completes whether or not it was received) */
-	reply ack = {.seq = -1};
-	MPI_Send(&ack, (int)sizeof ack, MPI_BYTE, 0, TAG_REPLY, m->comm);
-	free(buf);
-	slabpipe_free(&m->job);
-	catalog_free(cat);
-	cb_pool_destroy(pool);
-	MPI_Finalize();
-	return 0;
-}
-
 /* server_backend.loaded: rank 0's end of the listing, paired with the
  * workers' (mpi_server_work) before the server takes a request, so that
  * no frame's MPI calls run beside this collective. */
 static void mpi_loaded(void *self)
 {
-	agree(self, 0, 0, "the end of the listing");
+	mpi_server__agree(self, 0, 0, "the end of the listing");
 }
 
 /* ---- life ---------------------------------------------------------------- */
@@ -880,7 +480,7 @@ mpi_server *mpi_server_init(int *argc, char ***argv, const server_options *o,
 		m->reqs[r] = MPI_REQUEST_NULL;
 	m->be = (server_backend){
 	    .self = m,
-	    .load = slab_load,
+	    .load = mpi_server__slab_load,
 	    .loaded = mpi_loaded,
 	    .check = mpi_check,
 	    .render = mpi_render,

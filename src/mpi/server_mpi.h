@@ -6,7 +6,7 @@
  * of each volume and renders its part of each frame rank 0 sends.
  *
  * No MPI type appears here: main.c includes this, and only
- * src/mpi/server_mpi.c (with the shared src/mpi/slab_pipeline.c) touches
+ * src/mpi/server_mpi*.c (with the shared src/mpi/slab_pipeline.c) touch
  * MPI.
  */
 #ifndef CUBOIDD_SERVER_MPI_H
