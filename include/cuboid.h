@@ -263,8 +263,13 @@ typedef struct cb_load_options {
 	 * more for its window); NIfTI and NRRD (raw and gzip encodings)
 	 * stream the file, never holding more than the slab and a few
 	 * rows (a non-uint8 one without a window reads every row twice;
-	 * a gzip file is inflated to its end to check it); DICOM, other
-	 * NRRD encodings and phantoms are loaded whole, then cut. */
+	 * a gzip file is inflated to its end to check it); a DICOM
+	 * series decodes only the slices that hold the slab when storage
+	 * z comes from its slice axis (flipped or not), every slice when
+	 * it comes from an in-plane axis; without Window Center/Width or
+	 * a window given, a non-uint8 series is decoded once more, slice
+	 * by slice, for the whole series' window. Other NRRD encodings
+	 * and phantoms are loaded whole, then cut. */
 	int slices_set;
 	int slice_lo, slice_hi;
 } cb_load_options;
@@ -289,8 +294,10 @@ int cb_volume_load(const char *spec, const cb_load_options *opt,
  * needs to pick its slab before loading it (cb_slab_bounds, then
  * cb_load_options.slices_set). Checks what a NIfTI or NRRD header says
  * (dimensions, type, budget, orientation; a raw file: its name), not the
- * voxels. CB_E_INVALID for a DICOM directory or a phantom (known by
- * loading them), or a load's errors.
+ * voxels. A DICOM directory: its one series' headers (what a load checks
+ * of sizes, formats, orientations and slice gaps; the budget is checked
+ * by the load, on what it decodes). CB_E_INVALID for a phantom (known by
+ * making it), or a load's errors.
  */
 int cb_volume_probe(const char *spec, const cb_load_options *opt, int dims[3],
 		    cb_error *err);
@@ -337,7 +344,9 @@ int cb_dicom_list(const char *dir, cb_dicom_series *out, int max, int *count,
  * when present. cb_volume_load(dir) is cb_dicom_load(dir, NULL, NULL).
  * GDCM runs in a child process (this and cb_dicom_list fork): a file that
  * crashes it is refused with CB_E_FORMAT, naming the file; the voxels it
- * decodes are not from opt's allocator (the volume is).
+ * decodes are not from opt's allocator (the volume is). With
+ * opt->slices_set it gives a slab volume, decoding only the slices that
+ * hold it (cb_load_options.slices_set).
  */
 int cb_dicom_load(const char *dir, const char *uid, const char *name,
 		  const cb_load_options *opt, cb_volume **out, cb_error *err);

@@ -105,11 +105,13 @@ static int load_any(const char *spec, const cb_load_options *opt, int *probe,
 
 	struct stat st;
 	const int dir = stat(spec, &st) == 0 && S_ISDIR(st.st_mode);
-	if (probe && (dir || strncmp(spec, "phantom:", 8) == 0))
+	if (probe && strncmp(spec, "phantom:", 8) == 0)
 		return cb_error_set(err, CB_E_INVALID,
-				    "%s: no header to probe (a DICOM series or "
-				    "a phantom is known by loading it)",
+				    "%s: no header to probe (a phantom is "
+				    "known by making it)",
 				    spec);
+	if (probe && dir)
+		return cb__dicom_probe(spec, &o, probe, err);
 	if (strncmp(spec, "phantom:", 8) == 0)
 		return load_phantom(spec, &o, out, err);
 	if (dir)

@@ -496,6 +496,52 @@ int cb__source_dims(const cb__source *src, int dims[3], cb_error *err)
 	return rc;
 }
 
+int cb__source_slab_rows(const cb__source *src, int slice_lo, int slice_hi,
+			 int *z_lo, int *z_hi, cb_error *err)
+{
+	cb__orient o;
+	int rc = plan(src, &o, err);
+	if (rc)
+		return rc;
+	const int nz = o.dims[2];
+	const int lo = slice_lo < 0 ? 0 : slice_lo;
+	const int hi = slice_hi > nz ? nz : slice_hi;
+	*z_lo = 0;
+	*z_hi = src->dims[2];
+	/* storage z from an in-plane file axis, or no slice: every slice */
+	if (o.perm[2] != 2 || lo >= hi)
+		return CB_OK;
+	/* place(): the file slices that hold storage slices lo .. hi - 1 */
+	*z_lo = o.flip[2] ? nz - hi : lo;
+	*z_hi = o.flip[2] ? nz - lo : hi;
+	return CB_OK;
+}
+
+int cb__source_window(const cb__source *s, const cb_allocator *a, double *lo,
+		      double *hi, cb_error *err)
+{
+	const int table = is_table_type(s->type);
+	const size_t nbins = table ? table_size(s->type) : FLOAT_BINS;
+	uint64_t *hist = cb_alloc(a, nbins * sizeof *hist, 64);
+	double *dbuf =
+	    table ? NULL : cb_alloc(a, (size_t)s->dims[0] * sizeof *dbuf, 64);
+	int rc = CB_OK;
+	if (!hist || (!table && !dbuf)) {
+		rc = cb_error_set(err, CB_E_NOMEM,
+				  "%s: out of memory for the window histogram",
+				  s->path);
+	} else {
+		stored_window w = {0};
+		rc = table ? window_table(s, hist, &w, err)
+			   : window_float(s, dbuf, hist, &w, err);
+		if (!rc)
+			physical_window(s, &w, lo, hi);
+	}
+	cb_free(a, hist);
+	cb_free(a, dbuf);
+	return rc;
+}
+
 int cb__load_source(const cb__source *src, const cb_load_options *opt,
 		    cb_volume **out, cb_error *err)
 {

@@ -13,7 +13,8 @@
  *      a report), are skipped; the rest group into series;
  *   3. for the series to load: one size, pixel format and orientation for
  *      every slice, a position for each, the product of the dimensions
- *      within CB_MAX_DIM and the budget, and for uncompressed transfer
+ *      within CB_MAX_DIM and the budget (after step 4, which gives the
+ *      slab's slices), and for uncompressed transfer
  *      syntaxes a file large enough for its pixel data, before anything
  *      is allocated for voxels;
  *   4. slices sorted by position along the normal of Image Orientation
@@ -22,7 +23,16 @@
  *      tilt);
  *   5. gdcm::ImageReader decodes each slice (raw, JPEG lossless, JPEG-LS,
  *      JPEG 2000, RLE: what GDCM decodes) straight into one buffer, a
- *      memfd; then the shared conversion (load_convert.c).
+ *      memfd; then the shared conversion (load_convert.c). A slab load
+ *      (cb_load_options.slices_set) decodes only the sorted slices that
+ *      hold the slab (cb__source_slab_rows: a contiguous range when
+ *      storage z comes from the slice axis, flipped or not; every slice
+ *      when it comes from an in-plane axis), after a first pass that
+ *      decodes and drops each slice for the whole series' window when
+ *      the series is not uint8 and neither the caller nor Window
+ *      Center/Width gives one.
+ * cb_volume_probe (cb__dicom_probe) runs steps 1 to 4 alone. The budget
+ * is checked on what step 5 decodes (a slab's slices).
  * Steps 1 to 5 run in a child process (isolated, at the end of the
  * namespace): Debian's GDCM aborts on an assertion for some malformed
  * files, and that must not take the server with it. Only the conversion
@@ -232,6 +242,7 @@ struct shared {
 	double window_lo, window_hi;
 	char name[128];
 	size_t bytes;
+	int z0, z1; /* the sorted slices in the memfd: a slab's, or all */
 };
 
 /* Offset of the cb_dicom_series array after the struct. */
@@ -689,13 +700,26 @@ double sample(const void *p, cb__stype t, size_t i)
 	}
 }
 
-int decode_series(const char *dir, const scan &sc, const series &se,
-		  const cb_load_options *opt, shared *sh, int memfd,
-		  cb_error *err)
+/* A series' slices and what they share (steps 3 and 4), before any voxel
+ * is decoded. */
+struct stackup {
+	std::vector<slice> sl;
+	geometry g = {};
+	cb__stype stored = CB__U8, type = CB__U8;
+	bool uniform = true;
+	size_t pixels = 0, slice_bytes = 0;
+};
+
+/* Steps 3 and 4 for series se: its headers checked, its slices sorted
+ * and stacked; the source (dims, spacing, type, scaling, affine, name,
+ * Window Center/Width) into sh, everything but its bytes. */
+int headers(const char *dir, const scan &sc, const series &se, shared *sh,
+	    stackup &st, cb_error *err)
 {
 	const gdcm::Scanner &scn = sc.scanner;
-	std::vector<slice> sl(se.files.size());
-	geometry g;
+	std::vector<slice> &sl = st.sl;
+	geometry &g = st.g;
+	sl.resize(se.files.size());
 	const std::string file0 = base(se.files[0]);
 	for (size_t i = 0; i < se.files.size(); i++) {
 		int rc = slice_header(scn, se.files[i], i == 0, g, sl[i], dir,
@@ -707,52 +731,21 @@ int decode_series(const char *dir, const scan &sc, const series &se,
 		return cb_error_set(err, CB_E_TOO_LARGE,
 				    "%s: %zu slices, over the limit %d", dir,
 				    sl.size(), CB_MAX_DIM);
-	const cb__stype stored = stype(g);
-	bool uniform = true;
+	st.stored = stype(g);
+	st.uniform = true;
 	for (const slice &s : sl)
-		uniform =
-		    uniform && s.slope == sl[0].slope && s.inter == sl[0].inter;
+		st.uniform = st.uniform && s.slope == sl[0].slope &&
+			     s.inter == sl[0].inter;
 	/* Slices scaled differently are converted to float32 values. */
-	const cb__stype type = uniform ? stored : CB__F32;
-	const size_t pixels = (size_t)g.rows * (size_t)g.cols;
-	const size_t slice_bytes = pixels * cb__stype_size(stored);
+	st.type = st.uniform ? st.stored : CB__F32;
+	st.pixels = (size_t)g.rows * (size_t)g.cols;
+	st.slice_bytes = st.pixels * cb__stype_size(st.stored);
 	size_t bytes = 0;
-	if (cb__mul(pixels * cb__stype_size(type), sl.size(), &bytes))
+	if (cb__mul(st.pixels * cb__stype_size(st.type), sl.size(), &bytes))
 		return cb_error_set(err, CB_E_TOO_LARGE,
 				    "%s: %ld x %ld x %zu overflows memory "
 				    "sizes",
 				    dir, g.cols, g.rows, sl.size());
-	const size_t budget = cb__max_bytes(opt);
-	if (budget && bytes > budget)
-		return cb_error_set(err, CB_E_TOO_LARGE,
-				    "%s: %ld x %ld x %zu pixels of %ld bits "
-				    "are %zu bytes, more than the %zu allowed",
-				    dir, g.cols, g.rows, sl.size(), g.bits,
-				    bytes, budget);
-	/* Uncompressed pixel data must fit in its file: a header that claims
-	 * more is truncated (or lying), and is refused before the buffer is
-	 * allocated. */
-	for (const slice &s : sl) {
-		current(sh, s.file);
-		const unsigned long long end =
-		    pixel_data_end(s.file, slice_bytes);
-		struct stat st;
-		if (stat(s.file.c_str(), &st) != 0)
-			return cb_error_set(err, CB_E_IO, "%s: %s: %s", dir,
-					    base(s.file), strerror(errno));
-		if (end == ULLONG_MAX)
-			return cb_error_set(err, CB_E_FORMAT,
-					    "%s: %s: no pixel data", dir,
-					    base(s.file));
-		if ((unsigned long long)st.st_size < end)
-			return cb_error_set(
-			    err, CB_E_FORMAT,
-			    "%s: %s: truncated pixel data: %ld x %ld pixels "
-			    "of %ld bits need %zu bytes, the file ends %llu "
-			    "bytes short",
-			    dir, base(s.file), g.cols, g.rows, g.bits,
-			    slice_bytes, end - (unsigned long long)st.st_size);
-	}
 	double r[3], c[3], n[3], step = 1;
 	int rc = directions(g, r, c, n, dir, file0.c_str(), err);
 	double thick = 0;
@@ -760,39 +753,6 @@ int decode_series(const char *dir, const scan &sc, const series &se,
 		thick = 0;
 	if (!rc)
 		rc = stack(sl, n, thick, &step, dir, err);
-	if (rc)
-		return rc;
-
-	/* The voxels go to the memfd the loading process maps. */
-	if (ftruncate(memfd, (off_t)bytes) != 0)
-		return cb_error_set(err, CB_E_NOMEM,
-				    "%s: no memory for %zu bytes of voxels: %s",
-				    dir, bytes, strerror(errno));
-	void *mem =
-	    mmap(NULL, bytes, PROT_READ | PROT_WRITE, MAP_SHARED, memfd, 0);
-	if (mem == MAP_FAILED)
-		return cb_error_set(err, CB_E_NOMEM,
-				    "%s: cannot map %zu bytes of voxels: %s",
-				    dir, bytes, strerror(errno));
-	uint8_t *buf = static_cast<uint8_t *>(mem);
-	float *fbuf = static_cast<float *>(mem); /* when !uniform */
-	std::vector<uint8_t> tmp(uniform ? 0 : slice_bytes);
-	for (size_t k = 0; !rc && k < sl.size(); k++) {
-		current(sh, sl[k].file);
-		if (uniform) {
-			rc = decode(sl[k], g, buf + k * slice_bytes,
-				    slice_bytes, dir, err);
-			continue;
-		}
-		rc = decode(sl[k], g, tmp.data(), slice_bytes, dir, err);
-		float *f = fbuf + k * pixels;
-		for (size_t i = 0; !rc && i < pixels; i++)
-			f[i] = (float)(sample(tmp.data(), stored, i) *
-					   sl[k].slope +
-				       sl[k].inter);
-	}
-	munmap(mem, bytes);
-	current(sh, "");
 	if (rc)
 		return rc;
 	/* LPS -> RAS: x and y negated. */
@@ -811,10 +771,9 @@ int decode_series(const char *dir, const scan &sc, const series &se,
 	sh->spacing[0] = g.pix[1];
 	sh->spacing[1] = g.pix[0];
 	sh->spacing[2] = step;
-	sh->type = (int)type;
-	sh->slope = uniform ? sl[0].slope : 1;
-	sh->inter = uniform ? sl[0].inter : 0;
-	sh->bytes = bytes;
+	sh->type = (int)st.type;
+	sh->slope = st.uniform ? sl[0].slope : 1;
+	sh->inter = st.uniform ? sl[0].inter : 0;
 	/* Window Center/Width (the first pair when several). */
 	double wc, ww;
 	const std::string &f0 = sl[0].file;
@@ -824,6 +783,226 @@ int decode_series(const char *dir, const scan &sc, const series &se,
 		sh->window_lo = wc - ww / 2;
 		sh->window_hi = wc + ww / 2;
 	}
+	return CB_OK;
+}
+
+/* The source of sh, less its rows (the child plans the slab with it; the
+ * parent converts it). */
+cb__source source_of(const shared *sh, const char *dir, const char *name)
+{
+	cb__source src = {};
+	memcpy(src.affine, sh->affine, sizeof src.affine);
+	src.orientation_from = "dicom";
+	src.path = dir;
+	src.name = name ? name : sh->name;
+	memcpy(src.dims, sh->dims, sizeof src.dims);
+	memcpy(src.spacing, sh->spacing, sizeof src.spacing);
+	src.type = (cb__stype)sh->type;
+	src.slope = sh->slope;
+	src.inter = sh->inter;
+	src.window_set = sh->window_set;
+	src.window_lo = sh->window_lo;
+	src.window_hi = sh->window_hi;
+	return src;
+}
+
+/* Decodes slice k of st into dst, converted to st.type (tmp: a slice of
+ * stored samples when the slices are scaled differently). */
+int decode_slice(const stackup &st, size_t k, void *dst,
+		 std::vector<uint8_t> &tmp, shared *sh, const char *dir,
+		 cb_error *err)
+{
+	current(sh, st.sl[k].file);
+	if (st.uniform)
+		return decode(st.sl[k], st.g, dst, st.slice_bytes, dir, err);
+	tmp.resize(st.slice_bytes);
+	int rc = decode(st.sl[k], st.g, tmp.data(), st.slice_bytes, dir, err);
+	float *f = static_cast<float *>(dst);
+	for (size_t i = 0; !rc && i < st.pixels; i++)
+		f[i] =
+		    (float)(sample(tmp.data(), st.stored, i) * st.sl[k].slope +
+			    st.sl[k].inter);
+	return rc;
+}
+
+/* The whole series as a cb__source of one decoded slice at a time (for
+ * cb__source_window: a slab's window is the whole series'). */
+struct slice_rows {
+	const stackup *st;
+	shared *sh;
+	const char *dir;
+	std::vector<uint8_t> buf, tmp;
+	long held; /* the slice in buf, or -1 */
+};
+
+int slice_rows_row(void *ctx, int y, int z, const void **samples, cb_error *err)
+{
+	slice_rows *s = static_cast<slice_rows *>(ctx);
+	const size_t row = (size_t)s->st->g.cols * cb__stype_size(s->st->type);
+	if (s->held != z) {
+		s->held = -1;
+		int rc = decode_slice(*s->st, (size_t)z, s->buf.data(), s->tmp,
+				      s->sh, s->dir, err);
+		if (rc)
+			return rc;
+		s->held = z;
+	}
+	*samples = s->buf.data() + (size_t)y * row;
+	return CB_OK;
+}
+
+int decode_series(const char *dir, const scan &sc, const series &se,
+		  const cb_load_options *opt, shared *sh, int memfd,
+		  cb_error *err)
+{
+	stackup st;
+	int rc = headers(dir, sc, se, sh, st, err);
+	if (rc)
+		return rc;
+	const std::vector<slice> &sl = st.sl;
+	const geometry &g = st.g;
+	/* A slab (cb_load_options.slices_set): only the sorted slices that
+	 * hold its storage slices, a contiguous range of them when storage
+	 * z comes from the slice axis (flipped or not); every slice when it
+	 * comes from an in-plane axis (each slice then holds a part of the
+	 * slab: decoded whole, as a whole load). */
+	int z0 = 0, z1 = (int)sl.size();
+	cb__source src = source_of(sh, dir, NULL);
+	if (opt->slices_set &&
+	    (rc = cb__source_slab_rows(&src, opt->slice_lo, opt->slice_hi, &z0,
+				       &z1, err)))
+		return rc;
+	const size_t held = (size_t)(z1 - z0);
+	const size_t out_slice = st.pixels * cb__stype_size(st.type);
+	const size_t bytes = out_slice * held; /* within the whole: headers */
+	const size_t budget = cb__max_bytes(opt);
+	if (budget && bytes > budget)
+		return cb_error_set(err, CB_E_TOO_LARGE,
+				    "%s: %ld x %ld x %zu pixels of %ld bits "
+				    "are %zu bytes, more than the %zu allowed",
+				    dir, g.cols, g.rows, held, g.bits, bytes,
+				    budget);
+	/* Uncompressed pixel data must fit in its file: a header that claims
+	 * more is truncated (or lying), and is refused before the buffer is
+	 * allocated. Every slice, a slab's or not: every rank refuses the
+	 * same series. */
+	for (const slice &s : sl) {
+		current(sh, s.file);
+		const unsigned long long end =
+		    pixel_data_end(s.file, st.slice_bytes);
+		struct stat fst;
+		if (stat(s.file.c_str(), &fst) != 0)
+			return cb_error_set(err, CB_E_IO, "%s: %s: %s", dir,
+					    base(s.file), strerror(errno));
+		if (end == ULLONG_MAX)
+			return cb_error_set(err, CB_E_FORMAT,
+					    "%s: %s: no pixel data", dir,
+					    base(s.file));
+		if ((unsigned long long)fst.st_size < end)
+			return cb_error_set(
+			    err, CB_E_FORMAT,
+			    "%s: %s: truncated pixel data: %ld x %ld pixels "
+			    "of %ld bits need %zu bytes, the file ends %llu "
+			    "bytes short",
+			    dir, base(s.file), g.cols, g.rows, g.bits,
+			    st.slice_bytes,
+			    end - (unsigned long long)fst.st_size);
+	}
+	/* A slab of part of the series without a window of its own (the
+	 * caller's, Window Center/Width; uint8 needs none): the whole
+	 * series' percentiles, every slice decoded once and dropped (one
+	 * slice held), so that every slab of it maps its values alike. */
+	if (held < sl.size() && !opt->window_set && !sh->window_set &&
+	    st.type != CB__U8) {
+		slice_rows rows;
+		rows.st = &st;
+		rows.sh = sh;
+		rows.dir = dir;
+		rows.buf.resize(out_slice);
+		rows.held = -1;
+		cb__source all = src;
+		all.row = slice_rows_row;
+		all.ctx = &rows;
+		rc = cb__source_window(&all, NULL, &sh->window_lo,
+				       &sh->window_hi, err);
+		if (rc)
+			return rc;
+		sh->window_set = 1;
+	}
+
+	/* The voxels go to the memfd the loading process maps. */
+	if (ftruncate(memfd, (off_t)bytes) != 0)
+		return cb_error_set(err, CB_E_NOMEM,
+				    "%s: no memory for %zu bytes of voxels: %s",
+				    dir, bytes, strerror(errno));
+	void *mem =
+	    mmap(NULL, bytes, PROT_READ | PROT_WRITE, MAP_SHARED, memfd, 0);
+	if (mem == MAP_FAILED)
+		return cb_error_set(err, CB_E_NOMEM,
+				    "%s: cannot map %zu bytes of voxels: %s",
+				    dir, bytes, strerror(errno));
+	uint8_t *buf = static_cast<uint8_t *>(mem);
+	std::vector<uint8_t> tmp;
+	for (int k = z0; !rc && k < z1; k++)
+		rc = decode_slice(st, (size_t)k,
+				  buf + (size_t)(k - z0) * out_slice, tmp, sh,
+				  dir, err);
+	munmap(mem, bytes);
+	current(sh, "");
+	if (rc)
+		return rc;
+	sh->z0 = z0;
+	sh->z1 = z1;
+	sh->bytes = bytes;
+	return CB_OK;
+}
+
+/* The series to load: the one of the directory (uid NULL) or uid's. */
+int pick(const char *dir, const scan &sc, const char *uid, const series **se,
+	 cb_error *err)
+{
+	*se = NULL;
+	if (!uid) {
+		if (sc.list.size() > 1) {
+			std::string l;
+			for (size_t i = 0; i < sc.list.size() && i < 4; i++)
+				l += (i ? ", " : "") + sc.list[i].name;
+			return cb_error_set(
+			    err, CB_E_INVALID,
+			    "%s: %zu DICOM series (%s%s); name one", dir,
+			    sc.list.size(), l.c_str(),
+			    sc.list.size() > 4 ? ", ..." : "");
+		}
+		*se = &sc.list[0];
+		return CB_OK;
+	}
+	for (const series &s : sc.list)
+		if (s.uid == uid)
+			*se = &s;
+	if (!*se)
+		return cb_error_set(err, CB_E_INVALID, "%s: no DICOM series %s",
+				    dir, uid);
+	return CB_OK;
+}
+
+/* The rows of a memfd holding file slices [z0, z1) of the source. */
+struct held_rows {
+	const uint8_t *data;
+	size_t row_bytes;
+	int ny, z0, z1;
+	const char *dir;
+};
+
+int held_row(void *ctx, int y, int z, const void **samples, cb_error *err)
+{
+	const held_rows *m = static_cast<const held_rows *>(ctx);
+	if (z < m->z0 || z >= m->z1) /* convert asks only for the slab's */
+		return cb_error_set(err, CB_E_INVALID,
+				    "%s: slice %d of the DICOM series was not "
+				    "decoded (slices %d..%d were)",
+				    m->dir, z, m->z0, m->z1 - 1);
+	*samples = m->data + ((size_t)(z - m->z0) * (size_t)m->ny + (size_t)y) *
+				 m->row_bytes;
 	return CB_OK;
 }
 
@@ -924,6 +1103,9 @@ shared *shared_map(size_t bytes)
 	return p == MAP_FAILED ? NULL : static_cast<shared *>(p);
 }
 
+/* cb__dicom_last_bytes: this thread's last cb_dicom_load. */
+thread_local size_t last_bytes;
+
 } /* namespace */
 
 extern "C" int cb_dicom_list(const char *dir, cb_dicom_series *out, int max,
@@ -968,6 +1150,7 @@ extern "C" int cb_dicom_load(const char *dir, const char *uid, const char *name,
 	if (!out)
 		return cb_error_set(err, CB_E_INVALID, "no output volume");
 	*out = NULL;
+	last_bytes = 0;
 	if (!dir || !*dir)
 		return cb_error_set(err, CB_E_INVALID, "no directory given");
 	cb_load_options o;
@@ -985,31 +1168,11 @@ extern "C" int cb_dicom_load(const char *dir, const char *uid, const char *name,
 	int rc = isolated(dir, sh, memfd, err, [&]() {
 		scan sc;
 		int r = scan_dir(dir, sc, sh, &sh->err);
+		const series *se = NULL;
+		if (!r)
+			r = pick(dir, sc, uid, &se, &sh->err);
 		if (r)
 			return r;
-		const series *se = NULL;
-		if (!uid) {
-			if (sc.list.size() > 1) {
-				std::string l;
-				for (size_t i = 0; i < sc.list.size() && i < 4;
-				     i++)
-					l += (i ? ", " : "") + sc.list[i].name;
-				return cb_error_set(
-				    &sh->err, CB_E_INVALID,
-				    "%s: %zu DICOM series (%s%s); name one",
-				    dir, sc.list.size(), l.c_str(),
-				    sc.list.size() > 4 ? ", ..." : "");
-			}
-			se = &sc.list[0];
-		} else {
-			for (const series &s : sc.list)
-				if (s.uid == uid)
-					se = &s;
-			if (!se)
-				return cb_error_set(&sh->err, CB_E_INVALID,
-						    "%s: no DICOM series %s",
-						    dir, uid);
-		}
 		return decode_series(dir, sc, *se, &o, sh, memfd, &sh->err);
 	});
 	struct stat st;
@@ -1023,28 +1186,53 @@ extern "C" int cb_dicom_load(const char *dir, const char *uid, const char *name,
 				  dir, sh->bytes);
 	close(memfd);
 	if (!rc) {
-		cb__source src = {};
-		memcpy(src.affine, sh->affine, sizeof src.affine);
-		src.orientation_from = "dicom";
-		src.path = dir;
-		src.name = name ? name : sh->name;
-		memcpy(src.dims, sh->dims, sizeof src.dims);
-		memcpy(src.spacing, sh->spacing, sizeof src.spacing);
-		src.type = (cb__stype)sh->type;
-		src.slope = sh->slope;
-		src.inter = sh->inter;
-		src.window_set = sh->window_set;
-		src.window_lo = sh->window_lo;
-		src.window_hi = sh->window_hi;
-		cb__mem_rows m = {static_cast<const uint8_t *>(mem),
-				  (size_t)src.dims[0] *
-				      cb__stype_size(src.type),
-				  src.dims[1]};
-		src.row = cb__mem_row;
+		last_bytes = sh->bytes;
+		cb__source src = source_of(sh, dir, name);
+		held_rows m = {static_cast<const uint8_t *>(mem),
+			       (size_t)src.dims[0] * cb__stype_size(src.type),
+			       src.dims[1],
+			       sh->z0,
+			       sh->z1,
+			       dir};
+		src.row = held_row;
 		src.ctx = &m;
+		/* rows in any order: a slab is converted as one (from the
+		 * slices decoded for it, or from all of them) */
+		src.random_access = 1;
 		rc = cb__load_source(&src, &o, out, err);
 		munmap(mem, sh->bytes);
 	}
 	munmap(sh, sizeof(shared));
 	return rc;
+}
+
+extern "C" int cb__dicom_probe(const char *dir, const cb_load_options *opt,
+			       int dims[3], cb_error *err)
+{
+	(void)opt; /* the budget is checked on the slab a load decodes */
+	shared *sh = shared_map(sizeof(shared));
+	if (!sh)
+		return cb_error_set(err, CB_E_NOMEM, "%s: out of memory", dir);
+	int rc = isolated(dir, sh, -1, err, [&]() {
+		scan sc;
+		int r = scan_dir(dir, sc, sh, &sh->err);
+		const series *se = NULL;
+		if (!r)
+			r = pick(dir, sc, NULL, &se, &sh->err);
+		stackup st;
+		if (!r)
+			r = headers(dir, sc, *se, sh, st, &sh->err);
+		return r;
+	});
+	if (!rc) {
+		cb__source src = source_of(sh, dir, NULL);
+		rc = cb__source_dims(&src, dims, err);
+	}
+	munmap(sh, sizeof(shared));
+	return rc;
+}
+
+extern "C" size_t cb__dicom_last_bytes(void)
+{
+	return last_bytes;
 }

@@ -211,6 +211,32 @@ int cb__load_source(const cb__source *src, const cb_load_options *opt,
  * orientation planned and checked; src->row is not called). */
 int cb__source_dims(const cb__source *src, int dims[3], cb_error *err);
 
+/* The file slices (z of src, [*z_lo, *z_hi)) that hold the storage
+ * slices [slice_lo, slice_hi) of the volume cb__load_source would make
+ * (clamped to the volume; place() in load_convert.c): a range of them
+ * when storage z comes from file z, flipped or not; every file slice when
+ * it comes from an in-plane file axis or the range holds no slice.
+ * src->row is not called. What a loader that decodes whole slices
+ * (DICOM) decodes for a slab. */
+int cb__source_slab_rows(const cb__source *src, int slice_lo, int slice_hi,
+			 int *z_lo, int *z_hi, cb_error *err);
+
+/* The window cb__load_source computes for src when neither the caller
+ * nor the file gives one (the 0.5..99.5 percentiles, physical values):
+ * one or two passes over every row of src, buffers from a. For a loader
+ * that holds only a slab's rows but can produce every row once (DICOM
+ * decodes each slice and drops it), so a slab gets the whole window. */
+int cb__source_window(const cb__source *s, const cb_allocator *a, double *lo,
+		      double *hi, cb_error *err);
+
+/* DICOM (load_dicom.cpp): cb_volume_probe of a directory, from the
+ * headers of its one series; and the bytes of decoded voxels the last
+ * cb_dicom_load of this thread held (its memfd: a slab's slices alone),
+ * for the tests' memory bound. */
+int cb__dicom_probe(const char *dir, const cb_load_options *opt, int dims[3],
+		    cb_error *err);
+size_t cb__dicom_last_bytes(void);
+
 /* ---- rawname.c ----------------------------------------------------------- */
 
 /*

@@ -10,7 +10,9 @@
  * values (HU); Window Center/Width the default window; and the hostile
  * corpus (a missing slice, mixed sizes and orientations, truncated pixel
  * data, a 2^31-pixel claim) is refused before any voxel buffer exists,
- * each with a message that says what is wrong.
+ * each with a message that says what is wrong. A slab load decodes only
+ * the slab's slices (the reader's memfd measured) and gives the whole
+ * load's bytes cut; cb_volume_probe gives a directory's dims.
  */
 #include <stdarg.h>
 #include <stddef.h>
@@ -22,6 +24,8 @@
 #include "dicom_write.h"
 #include "failing_alloc.h"
 #include "head.h"
+#include "slab_check.h"
+#include "load_internal.h" /* cb__dicom_last_bytes */
 #include "server/catalog.h"
 #include "tmpdir.h"
 
@@ -637,6 +641,144 @@ static void test_ch2(void **state)
 	cb_volume_free(n);
 }
 
+/* The slices are written superior first along the normal of LAS's IOP
+ * (L x A points inferior): sorted by position, storage z is the slice
+ * axis flipped. */
+
+/* A slab load of [lo, hi) against the whole load cut by
+ * cb_volume_keep_slices: the same slices held, window, affine, axes and
+ * bytes in every row held (borders included); the memfd of the slab held
+ * `want` slices of `slice` bytes (0: not checked). */
+static void check_dicom_slab(const char *dir, const cb_load_options *base,
+			     int lo, int hi, size_t slice, int want)
+{
+	cb_load_options o = base ? *base : (cb_load_options){0};
+	if (!base)
+		cb_load_options_default(&o);
+	o.slices_set = 0;
+	cb_volume *c = load_dir(dir, &o);
+	const size_t whole = cb__dicom_last_bytes();
+	o.slices_set = 1;
+	o.slice_lo = lo;
+	o.slice_hi = hi;
+	cb_volume *v = load_dir(dir, &o);
+	const size_t held = cb__dicom_last_bytes();
+	cb_error err = {0};
+	assert_int_equal(cb_volume_keep_slices(c, lo, hi, &err), CB_OK);
+	assert_int_equal(v->slab, 1);
+	assert_same_slab(v, c, dir, lo, hi);
+	assert_int_equal(v->source_type, c->source_type);
+	/* The memory claim: the reader decoded the slab's slices alone
+	 * (whole: every slice, for an in-plane storage z). */
+	assert_int_equal(whole, slice * (size_t)NZ);
+	if (want) {
+		/* want of NZ slices: a slab of 1 holds 1/18 of the whole */
+		assert_int_equal(held, slice * (size_t)want);
+		assert_true(held * (size_t)NZ <= whole * (size_t)want);
+		assert_true(held < whole);
+	} else {
+		assert_int_equal(held, whole);
+	}
+	int dims[3];
+	assert_int_equal(cb_volume_probe(dir, &o, dims, &err), CB_OK);
+	cb_volume *w = load_dir(dir, NULL);
+	assert_memory_equal(dims, w->dims, sizeof dims);
+	cb_volume_free(w);
+	cb_volume_free(v);
+	cb_volume_free(c);
+}
+
+/* Slab loads (cb_load_options.slices_set) of a series decode only the
+ * slices that hold the slab: uint8, int16 with Rescale Slope/Intercept
+ * and without a window (the whole series' percentiles, computed slice
+ * by slice), with Window Center/Width, slices scaled differently
+ * (float32), files in scrambled order, the slice axis straight (LPS) or
+ * flipped (LAS); the first, a middle and the last slab of a 3-way split
+ * with a halo of 2, one slice, the first slice: the whole load's bytes.
+ * SRA (storage z from an in-plane axis) decodes every slice and gives
+ * the same bytes. Errors stay those of a whole load. */
+static void test_slab(void **state)
+{
+	(void)state;
+	static const struct {
+		int lo, hi, want; /* want: the slices decoded */
+	} ranges[] = {
+	    {-2, 8, 8}, {4, 14, 10}, {10, 20, 8}, {9, 10, 1}, {0, 1, 1}};
+	struct {
+		const char *dir;
+		const layout *l;
+		int bits, wc, alt, shuffle;
+	} cases[] = {
+	    {"slab-u8", &LPS, 8, 0, 0, 1},
+	    {"slab-u8-flip", &LAS, 8, 0, 0, 0},
+	    {"slab-hu", &LPS, 16, 0, 0, 1},
+	    {"slab-hu-flip", &LAS, 16, 0, 0, 1},
+	    {"slab-hu-wc", &LAS, 16, 1, 0, 0},
+	    {"slab-hu-mixed", &LPS, 16, 0, 1, 1},
+	    {"slab-sra", &SRA, 16, 0, 0, 0},
+	};
+	for (size_t i = 0; i < sizeof cases / sizeof cases[0]; i++) {
+		series_opts o = plain8();
+		char uid[32];
+		snprintf(uid, sizeof uid, "1.2.3.9.%zu", i + 1);
+		o.uid = uid;
+		o.shuffle = cases[i].shuffle;
+		size_t slice = (size_t)NX * NY;
+		if (cases[i].bits == 16) {
+			o.bits = 16;
+			o.sign = 1;
+			o.mul = 4;
+			o.slope = 2;
+			o.intercept = -1024;
+			o.alt_scale = cases[i].alt;
+			slice *= cases[i].alt ? 4 : 2;
+		}
+		if (cases[i].wc) {
+			o.wc = -4;
+			o.ww = 1000;
+		}
+		write_series(tpath(cases[i].dir), cases[i].l, 0, &o);
+		const int sra = cases[i].l == &SRA;
+		for (size_t r = 0; r < sizeof ranges / sizeof ranges[0]; r++)
+			check_dicom_slab(tpath(cases[i].dir), NULL,
+					 ranges[r].lo, ranges[r].hi, slice,
+					 sra ? 0 : ranges[r].want);
+		/* the caller's window */
+		cb_load_options w;
+		cb_load_options_default(&w);
+		w.window_set = 1;
+		w.window_lo = -900;
+		w.window_hi = 300;
+		check_dicom_slab(tpath(cases[i].dir), &w, 4, 14, slice,
+				 sra ? 0 : 10);
+	}
+	/* a slab refuses a broken series as the whole load does */
+	cb_load_options so;
+	cb_load_options_default(&so);
+	so.slices_set = 1;
+	so.slice_lo = 0;
+	so.slice_hi = 3;
+	series_opts o = plain8();
+	o.uid = "1.2.3.9.20";
+	o.skip = 12;
+	write_series(tpath("slab-missing"), &LPS, 0, &o);
+	refused(tpath("slab-missing"), CB_E_FORMAT, "missing slice", &so);
+	int dims[3];
+	cb_error err = {0};
+	assert_int_equal(
+	    cb_volume_probe(tpath("slab-missing"), &so, dims, &err),
+	    CB_E_FORMAT);
+	assert_non_null(strstr(err.message, "missing slice"));
+	o = plain8();
+	o.uid = "1.2.3.9.21";
+	o.cols_of_last = NX + 3;
+	write_series(tpath("slab-sizes"), &LPS, 0, &o);
+	refused(tpath("slab-sizes"), CB_E_FORMAT, "mixed sizes", &so);
+	assert_int_equal(cb_volume_probe(tpath("slab-sizes"), &so, dims, &err),
+			 CB_E_FORMAT);
+	assert_non_null(strstr(err.message, "mixed sizes"));
+}
+
 static int group_setup(void **state)
 {
 	(void)state;
@@ -659,6 +801,7 @@ int main(void)
 	    cmocka_unit_test(test_hostile),
 	    cmocka_unit_test(test_dicomdir),
 	    cmocka_unit_test(test_two_series),
+	    cmocka_unit_test(test_slab),
 	    cmocka_unit_test(test_ch2),
 	};
 	return cmocka_run_group_tests(tests, group_setup, group_teardown);

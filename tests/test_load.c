@@ -16,6 +16,7 @@
 #include "cuboid.h"
 #include "cuboid_slab.h"
 #include "failing_alloc.h"
+#include "slab_check.h"
 #include "tmpdir.h"
 
 #include <dirent.h>
@@ -1529,26 +1530,7 @@ static void check_slab_load(const char *path, const cb_load_options *base,
 	cb_volume *c = load_ok(path, &o);
 	cb_error err = {0};
 	assert_int_equal(cb_volume_keep_slices(c, lo, hi, &err), CB_OK);
-	assert_int_equal(v->slab, c->slab);
-	assert_int_equal(v->slice_lo, c->slice_lo);
-	assert_int_equal(v->slice_hi, c->slice_hi);
-	assert_memory_equal(v->dims, c->dims, sizeof v->dims);
-	assert_true(v->window_lo == c->window_lo &&
-		    v->window_hi == c->window_hi);
-	assert_memory_equal(v->affine, c->affine, sizeof v->affine);
-	assert_string_equal(v->axes, c->axes);
-	const size_t row = (size_t)v->dims[0] + 2;
-	for (int z = v->slice_lo; z < v->slice_hi; z++)
-		for (int y = -1; y <= v->dims[1]; y++) {
-			const uint8_t *a = cb_volume_row(v, y, z) - 1;
-			const uint8_t *b = cb_volume_row(c, y, z) - 1;
-			if (memcmp(a, b, row) != 0) {
-				print_error("%s slab %d..%d: row y %d of "
-					    "slice %d differs\n",
-					    path, lo, hi, y, z);
-				fail();
-			}
-		}
+	assert_same_slab(v, c, path, lo, hi);
 	cb_volume_free(v);
 	cb_volume_free(c);
 }

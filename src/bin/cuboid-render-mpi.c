@@ -6,11 +6,11 @@
  *   mpirun -n K build/cuboid-render-mpi --volume SPEC [options] -o out.png
  *
  * Rank k holds slab k of z (cb_slab_bounds) and its halo only: a raw,
- * NIfTI or NRRD file is read for those slices alone (cb_volume_probe,
- * then cb_load_options.slices_set); DICOM and phantoms are loaded whole,
- * then cut (cb_volume_keep_slices). A frame is the band pipeline
- * of src/mpi/slab_pipeline.h (shared with cuboidd --mpi): one or two
- * sweeps of the ray states through the ranks, band of rows by band
+ * NIfTI or NRRD file, or a DICOM directory's series, is read for those
+ * slices alone (cb_volume_probe, then cb_load_options.slices_set);
+ * phantoms are made whole, then cut (cb_volume_keep_slices). A frame is the
+ * band pipeline of src/mpi/slab_pipeline.h (shared with cuboidd --mpi): one or
+ * two sweeps of the ray states through the ranks, band of rows by band
  * (--band). Rank 0 resolves the pixels and writes the PNG. Any rank's
  * error aborts the job (MPI_Abort).
  */

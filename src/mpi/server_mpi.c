@@ -9,9 +9,11 @@
  * with a collective check that every rank is at the same file (a rank
  * whose listing differs aborts the job with a message, rather than pair
  * the wrong collectives); a raw, NIfTI or NRRD file is read for its slab
- * and halo only (cb_volume_probe, cb_load_options.slices_set), a DICOM
- * series is loaded whole and then cut (cb_volume_keep_slices), as
- * cuboid-render-mpi does. The ranks then
+ * and halo only (cb_volume_probe, cb_load_options.slices_set), and so
+ * is the one series of a DICOM directory (only the slices that hold the
+ * slab are decoded); a series named in a directory of several is loaded
+ * whole and then cut (cb_volume_keep_slices), as cuboid-render-mpi
+ * does. The ranks then
  * agree on success, add up their histograms over their own slices (not
  * the halo) into the whole volume's, from which the value range (MIP's
  * stop) follows, and rank 0 gathers each rank's slab and resident bytes.
@@ -128,9 +130,10 @@ static int name_hash(const char *path, const char *series)
 	return (int)(h & 0x3fffffff) + 1;
 }
 
-/* Loads this rank's slab of path and its halo: a file with a header to
- * probe (raw, NIfTI, NRRD: cb_volume_probe) as a slab, a DICOM series
- * whole and then cut. Sets *z0, *z1. */
+/* Loads this rank's slab of path and its halo: a file or a directory of
+ * one DICOM series with headers to probe (cb_volume_probe) as a slab, a
+ * named series of a directory (no probe takes a series) whole and then
+ * cut. Sets *z0, *z1. */
 static int load_own(const mpi_server *m, const char *path, const char *series,
 		    const char *name, const cb_load_options *lo_in,
 		    cb_volume **out, int *z0, int *z1, cb_error *err)
