@@ -11,9 +11,11 @@
  * with a collective check that every rank is at the same file (a rank
  * whose listing differs aborts the job with a message, rather than pair
  * the wrong collectives); a raw, NIfTI or NRRD file is read for its slab
- * and halo only (cb_volume_probe, cb_load_options.slices_set), a DICOM
- * series is loaded whole and then cut (cb_volume_keep_slices), as
- * cuboid-render-mpi does. The ranks then
+ * and halo only (cb_volume_probe, cb_load_options.slices_set), and so
+ * is the one series of a DICOM directory (only the slices that hold the
+ * slab are decoded); a series named in a directory of several is loaded
+ * whole and then cut (cb_volume_keep_slices), as cuboid-render-mpi
+ * does. The ranks then
  * agree on success, add up their histograms over their own slices (not
  * the halo) into the whole volume's, from which the value range (MIP's
  * stop) follows, and rank 0 gathers each rank's slab and resident bytes.

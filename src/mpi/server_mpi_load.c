@@ -35,9 +35,10 @@ static int name_hash(const char *path, const char *series)
 	return (int)(h & 0x3fffffff) + 1;
 }
 
-/* Loads this rank's slab of path and its halo: a file with a header to
- * probe (raw, NIfTI, NRRD: cb_volume_probe) as a slab, a DICOM series
- * whole and then cut. Sets *z0, *z1. */
+/* Loads this rank's slab of path and its halo: a file or a directory of
+ * one DICOM series with headers to probe (cb_volume_probe) as a slab, a
+ * named series of a directory (no probe takes a series) whole and then
+ * cut. Sets *z0, *z1. */
 static int load_own(const mpi_server *m, const char *path, const char *series,
 		    const char *name, const cb_load_options *lo_in,
 		    cb_volume **out, int *z0, int *z1, cb_error *err)
