@@ -272,6 +272,11 @@ typedef struct cb_load_options {
 	 * and phantoms are loaded whole, then cut. */
 	int slices_set;
 	int slice_lo, slice_hi;
+	/* NULL, or where a DICOM load writes the bytes of decoded voxels it
+	 * held outside alloc (the reader's shared buffer: a slab's slices
+	 * alone when slices_set), 0 when it failed: what the memory bound
+	 * of a slab load is checked against. Other formats leave it. */
+	size_t *decoded_bytes;
 } cb_load_options;
 
 /* Sets the defaults described above. */

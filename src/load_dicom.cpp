@@ -1103,9 +1103,6 @@ shared *shared_map(size_t bytes)
 	return p == MAP_FAILED ? NULL : static_cast<shared *>(p);
 }
 
-/* cb__dicom_last_bytes: this thread's last cb_dicom_load. */
-thread_local size_t last_bytes;
-
 } /* namespace */
 
 extern "C" int cb_dicom_list(const char *dir, cb_dicom_series *out, int max,
@@ -1150,7 +1147,8 @@ extern "C" int cb_dicom_load(const char *dir, const char *uid, const char *name,
 	if (!out)
 		return cb_error_set(err, CB_E_INVALID, "no output volume");
 	*out = NULL;
-	last_bytes = 0;
+	if (opt && opt->decoded_bytes)
+		*opt->decoded_bytes = 0;
 	if (!dir || !*dir)
 		return cb_error_set(err, CB_E_INVALID, "no directory given");
 	cb_load_options o;
@@ -1186,7 +1184,8 @@ extern "C" int cb_dicom_load(const char *dir, const char *uid, const char *name,
 				  dir, sh->bytes);
 	close(memfd);
 	if (!rc) {
-		last_bytes = sh->bytes;
+		if (opt && opt->decoded_bytes)
+			*opt->decoded_bytes = sh->bytes;
 		cb__source src = source_of(sh, dir, name);
 		held_rows m = {static_cast<const uint8_t *>(mem),
 			       (size_t)src.dims[0] * cb__stype_size(src.type),
@@ -1230,9 +1229,4 @@ extern "C" int cb__dicom_probe(const char *dir, const cb_load_options *opt,
 	}
 	munmap(sh, sizeof(shared));
 	return rc;
-}
-
-extern "C" size_t cb__dicom_last_bytes(void)
-{
-	return last_bytes;
 }

@@ -230,12 +230,9 @@ int cb__source_window(const cb__source *s, const cb_allocator *a, double *lo,
 		      double *hi, cb_error *err);
 
 /* DICOM (load_dicom.cpp): cb_volume_probe of a directory, from the
- * headers of its one series; and the bytes of decoded voxels the last
- * cb_dicom_load of this thread held (its memfd: a slab's slices alone),
- * for the tests' memory bound. */
+ * headers of its one series. */
 int cb__dicom_probe(const char *dir, const cb_load_options *opt, int dims[3],
 		    cb_error *err);
-size_t cb__dicom_last_bytes(void);
 
 /* ---- rawname.c ----------------------------------------------------------- */
 

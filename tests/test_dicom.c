@@ -25,7 +25,6 @@
 #include "failing_alloc.h"
 #include "head.h"
 #include "slab_check.h"
-#include "load_internal.h" /* cb__dicom_last_bytes */
 #include "server/catalog.h"
 #include "tmpdir.h"
 
@@ -655,14 +654,15 @@ static void check_dicom_slab(const char *dir, const cb_load_options *base,
 	cb_load_options o = base ? *base : (cb_load_options){0};
 	if (!base)
 		cb_load_options_default(&o);
+	size_t whole = 0, held = 0;
 	o.slices_set = 0;
+	o.decoded_bytes = &whole;
 	cb_volume *c = load_dir(dir, &o);
-	const size_t whole = cb__dicom_last_bytes();
 	o.slices_set = 1;
 	o.slice_lo = lo;
 	o.slice_hi = hi;
+	o.decoded_bytes = &held;
 	cb_volume *v = load_dir(dir, &o);
-	const size_t held = cb__dicom_last_bytes();
 	cb_error err = {0};
 	assert_int_equal(cb_volume_keep_slices(c, lo, hi, &err), CB_OK);
 	assert_int_equal(v->slab, 1);
