@@ -262,20 +262,23 @@ typedef struct cb_load_options {
 	 * only those slices (a non-uint8 one reads the whole file once
 	 * more for its window); NIfTI and NRRD (raw and gzip encodings)
 	 * stream the file, never holding more than the slab and a few
-	 * rows (a non-uint8 one without a window reads every row twice;
-	 * a gzip file is inflated to its end to check it); a DICOM
-	 * series decodes only the slices that hold the slab when storage
-	 * z comes from its slice axis (flipped or not), every slice when
-	 * it comes from an in-plane axis; without Window Center/Width or
-	 * a window given, a non-uint8 series is decoded once more, slice
-	 * by slice, for the whole series' window. Other NRRD encodings
+	 * rows (a non-uint8 one without a window reads every row once
+	 * more for its window, twice more for 32-bit and float data; a
+	 * gzip file is inflated to its end to check it); a DICOM series
+	 * decodes only the slices that hold the slab when storage z comes
+	 * from its slice axis (flipped or not), every slice when it comes
+	 * from an in-plane axis or the slab holds only a border slice;
+	 * without Window Center/Width or a window given, a non-uint8
+	 * series is decoded once more (twice for 32-bit and float data),
+	 * slice by slice, for the whole series' window. Other NRRD encodings
 	 * and phantoms are loaded whole, then cut. */
 	int slices_set;
 	int slice_lo, slice_hi;
 	/* NULL, or where a DICOM load writes the bytes of decoded voxels it
 	 * held outside alloc (the reader's shared buffer: a slab's slices
-	 * alone when slices_set), 0 when it failed: what the memory bound
-	 * of a slab load is checked against. Other formats leave it. */
+	 * alone when slices_set, but every slice in the two cases above),
+	 * 0 when it failed: what the memory bound of a slab load is
+	 * checked against. Other formats leave it. */
 	size_t *decoded_bytes;
 } cb_load_options;
 

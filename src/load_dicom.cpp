@@ -110,6 +110,7 @@ int walk(const std::string &dir, int depth, names &out, const char *top,
 				    "%s: %s",
 				    top, dir.c_str(), strerror(errno));
 	names sub;
+	const size_t first = out.size();
 	int rc = CB_OK;
 	while (struct dirent *de = readdir(d)) {
 		if (de->d_name[0] == '.')
@@ -137,6 +138,11 @@ int walk(const std::string &dir, int depth, names &out, const char *top,
 		out.push_back(p);
 	}
 	closedir(d);
+	/* in name order, not readdir's: the first file gives the series'
+	 * reference geometry (within the tolerances), and every process
+	 * that reads the series must derive the same (cuboidd --mpi's
+	 * ranks, a copy of the directory) */
+	std::sort(out.begin() + (long)first, out.end());
 	std::sort(sub.begin(), sub.end());
 	for (size_t i = 0; !rc && i < sub.size(); i++)
 		rc = walk(sub[i], depth + 1, out, top, err);
@@ -1200,6 +1206,8 @@ extern "C" int cb_dicom_load(const char *dir, const char *uid, const char *name,
 		src.random_access = 1;
 		rc = cb__load_source(&src, &o, out, err);
 		munmap(mem, sh->bytes);
+		if (rc && opt && opt->decoded_bytes)
+			*opt->decoded_bytes = 0; /* the contract: 0 failed */
 	}
 	munmap(sh, sizeof(shared));
 	return rc;

@@ -142,9 +142,12 @@ static int map_datatype(int dt, cb__stype *t)
 	return 0;
 }
 
-/* Step 3: everything the header promises, checked before any data. */
+/* Step 3: everything the header promises, checked before any data;
+ * the budget against the whole file's voxels when they are held at once
+ * (whole; a streamed slab and a probe hold none of them, and the slab's
+ * storage is budgeted when it is made). */
 static int check_image(const char *path, const nifti_image *nim,
-		       const cb_load_options *opt, cb__stype *type,
+		       const cb_load_options *opt, int whole, cb__stype *type,
 		       cb_error *err)
 {
 	int nd = nim->dim[0];
@@ -183,7 +186,7 @@ static int check_image(const char *path, const nifti_image *nim,
 				    "%s: %dx%dx%d overflows memory sizes", path,
 				    nim->nx, nim->ny, nim->nz);
 	size_t budget = cb__max_bytes(opt);
-	if (budget && bytes > budget)
+	if (whole && budget && bytes > budget)
 		return cb_error_set(
 		    err, CB_E_TOO_LARGE,
 		    "%s: %dx%dx%d %s is %zu bytes, more than the "
@@ -347,7 +350,8 @@ int cb__load_nifti(const char *path, const cb_load_options *opt, int *probe,
 				    "%s: libniftiio rejects the header", path);
 	cb__stype type = CB__U8;
 	uint8_t *data = NULL;
-	if ((rc = check_image(path, nim, opt, &type, err)))
+	if ((rc = check_image(path, nim, opt, !probe && !opt->slices_set, &type,
+			      err)))
 		goto done;
 	/* NIfTI: scl_slope 0 (or not finite) means "no scaling". */
 	double slope = 1, inter = 0;

@@ -103,10 +103,13 @@ static int map_type(int t, cb__stype *out)
 	return 0;
 }
 
-/* Dimensions, type and budget of a header. */
+/* Dimensions, type and budget of a header: the budget against the whole
+ * file's voxels when they are held at once (whole; a streamed slab and a
+ * probe hold none of them, and the slab's storage is budgeted when it is
+ * made). */
 static int check_nrrd(const char *path, const Nrrd *n,
-		      const cb_load_options *opt, int dims[3], cb__stype *type,
-		      cb_error *err)
+		      const cb_load_options *opt, int whole, int dims[3],
+		      cb__stype *type, cb_error *err)
 {
 	if (n->dim != 3)
 		return cb_error_set(
@@ -136,7 +139,7 @@ static int check_nrrd(const char *path, const Nrrd *n,
 				    "%s: %dx%dx%d overflows memory sizes", path,
 				    dims[0], dims[1], dims[2]);
 	size_t budget = cb__max_bytes(opt);
-	if (budget && bytes > budget)
+	if (whole && budget && bytes > budget)
 		return cb_error_set(
 		    err, CB_E_TOO_LARGE,
 		    "%s: %dx%dx%d %s is %zu bytes, more than the "
@@ -432,7 +435,10 @@ int cb__load_nrrd(const char *path, const cb_load_options *opt, int *probe,
 	uint8_t *buf = NULL;
 	const uint8_t *data;
 	cb__source src = {0};
-	if ((rc = check_nrrd(path, h.nrrd, opt, dims, &type, err)))
+	/* a slab streams the voxels (see stream below) */
+	const int stream = opt->slices_set && h.data && (h.raw || h.gz);
+	if ((rc = check_nrrd(path, h.nrrd, opt, !probe && !stream, dims, &type,
+			     err)))
 		goto done;
 	if (probe) {
 		src.path = path;
@@ -450,8 +456,6 @@ int cb__load_nrrd(const char *path, const cb_load_options *opt, int *probe,
 	char what[600];
 	snprintf(what, sizeof what, "%s%s%s", path,
 		 h.data_name[0] ? ": data file " : "", h.data_name);
-	/* a slab streams the voxels (see stream below) */
-	const int stream = opt->slices_set && h.data && (h.raw || h.gz);
 	cb__stream st;
 	if (stream) {
 		if ((rc = cb__stream_open(&st, h.data, h.gz, 0, row_bytes, elem,
@@ -482,7 +486,7 @@ int cb__load_nrrd(const char *path, const cb_load_options *opt, int *probe,
 			goto done;
 		int dims2[3];
 		cb__stype type2 = CB__U8;
-		rc = check_nrrd(path, full.nrrd, opt, dims2, &type2, err);
+		rc = check_nrrd(path, full.nrrd, opt, 1, dims2, &type2, err);
 		if (!rc && (memcmp(dims, dims2, sizeof dims) != 0 ||
 			    type != type2 || !full.nrrd->data))
 			rc = cb_error_set(err, CB_E_IO,

@@ -260,6 +260,10 @@ static int gz_inflate(cb__gz *g, uint8_t *out, size_t n, int to_end,
 				size_t got = fread(g->in, 1, GZ_CHUNK, g->f);
 				zs->next_in = g->in;
 				zs->avail_in = (uInt)got;
+				if (got == 0 && ferror(g->f))
+					return cb_error_set(
+					    err, CB_E_IO, "%s: read error: %s",
+					    g->what, strerror(errno));
 			}
 			if (zs->avail_in == 0)
 				return cb_error_set(err, CB_E_FORMAT,

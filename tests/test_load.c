@@ -1748,6 +1748,27 @@ static void test_slab_load_memory(void **state)
 		assert_true(slab < ((size_t)1 << 20));
 		assert_true(slab < voxels / 2);
 		assert_true(slab_res < whole_res / 4);
+		/* a budget below the file's voxels but above the slab's
+		 * storage: the whole load is refused, the probe and the
+		 * slab (what a rank of cuboidd --mpi does) are not */
+		cb_load_options b;
+		cb_load_options_default(&b);
+		b.max_bytes = voxels / 2;
+		assert_true(slab_res < b.max_bytes);
+		cb_volume *v = NULL;
+		cb_error err = {0};
+		assert_int_equal(cb_volume_load(path, &b, &v, &err),
+				 CB_E_TOO_LARGE);
+		int dims[3];
+		assert_int_equal(cb_volume_probe(path, &b, dims, &err), CB_OK);
+		assert_int_equal(dims[2], nz);
+		b.slices_set = 1;
+		b.slice_lo = o.slice_lo;
+		b.slice_hi = o.slice_hi;
+		if (cb_volume_load(path, &b, &v, &err) != CB_OK)
+			fail_msg("%s: a slab within the budget: %s", name,
+				 err.message);
+		cb_volume_free(v);
 		remove(path);
 	}
 	free(vals);
