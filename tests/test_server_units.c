@@ -94,6 +94,141 @@ static void test_options_parse(void **state)
 	fclose(devnull);
 }
 
+/* Parses one flag (and its value, if v) into defaults; the return code. */
+static int parse_one(server_options *o, const char *flag, const char *v,
+		     char *err, size_t errlen)
+{
+	char *argv[] = {"cuboidd", (char *)flag, (char *)v, NULL};
+	server_options_default(o);
+	FILE *devnull = fopen("/dev/null", "w");
+	assert_non_null(devnull);
+	int rc = server_options_parse(o, v ? 3 : 2, argv, devnull, err, errlen);
+	fclose(devnull);
+	return rc;
+}
+
+/* Every row of the flag table does what its row says: a number row
+ * takes its bounds into its field and refuses one past either, naming
+ * itself; a text row points its field at the value and refuses an empty
+ * one; a switch sets its field to 1; each needs its value. */
+static void test_flag_table(void **state)
+{
+	(void)state;
+	assert_true(server_flag_count() > 20);
+	assert_null(server_flag_at(-1));
+	assert_null(server_flag_at(server_flag_count()));
+	char err[256];
+	server_options o;
+	for (int i = 0; i < server_flag_count(); i++) {
+		const server_flag *f = server_flag_at(i);
+		char lo[32], hi[32], below[32], above[32];
+		switch (f->kind) {
+		case SERVER_FLAG_NUMBER:
+			snprintf(lo, sizeof lo, "%lld", f->lo);
+			snprintf(hi, sizeof hi, "%lld", f->hi);
+			snprintf(below, sizeof below, "%lld", f->lo - 1);
+			snprintf(above, sizeof above, "%lld", f->hi + 1);
+			assert_int_equal(
+			    parse_one(&o, f->name, lo, err, sizeof err), 0);
+			assert_true(server_flag_number(&o, f) == f->lo);
+			assert_int_equal(
+			    parse_one(&o, f->name, hi, err, sizeof err), 0);
+			assert_true(server_flag_number(&o, f) == f->hi);
+			const char *bad[] = {below, above, "7x", ""};
+			for (int b = 0; b < 4; b++) {
+				err[0] = '\0';
+				assert_int_equal(parse_one(&o, f->name, bad[b],
+							   err, sizeof err),
+						 2);
+				assert_non_null(strstr(err, f->name));
+			}
+			break;
+		case SERVER_FLAG_TEXT: {
+			assert_int_equal(
+			    parse_one(&o, f->name, "x/y", err, sizeof err), 0);
+			const char *text;
+			memcpy(&text, (const char *)&o + f->offset,
+			       sizeof text);
+			assert_string_equal(text, "x/y");
+			assert_int_equal(
+			    parse_one(&o, f->name, "", err, sizeof err), 2);
+			assert_non_null(strstr(err, f->name));
+			break;
+		}
+		case SERVER_FLAG_SWITCH:
+			assert_int_equal(
+			    parse_one(&o, f->name, NULL, err, sizeof err), 0);
+			assert_true(server_flag_number(&o, f) == 1);
+			break;
+		case SERVER_FLAG_HELP:
+			assert_int_equal(
+			    parse_one(&o, f->name, NULL, err, sizeof err), 1);
+			break;
+		}
+		if (f->kind == SERVER_FLAG_NUMBER ||
+		    f->kind == SERVER_FLAG_TEXT) {
+			err[0] = '\0';
+			assert_int_equal(
+			    parse_one(&o, f->name, NULL, err, sizeof err), 2);
+			assert_non_null(strstr(err, "needs a value"));
+		}
+	}
+	assert_int_equal(parse_one(&o, "--no-such-flag", NULL, err, sizeof err),
+			 2);
+	assert_non_null(strstr(err, "--no-such-flag"));
+}
+
+/* The usage text and docs/SERVER.md's flag table list the same flags as
+ * the table: every row is in both, and SERVER.md has no flag row the
+ * table lacks. */
+static void test_flags_documented(void **state)
+{
+	(void)state;
+	static char usage[1 << 14];
+	FILE *mem = fmemopen(usage, sizeof usage - 1, "w");
+	assert_non_null(mem);
+	server_options_usage(mem);
+	fclose(mem);
+	char path[1100];
+	self_dir(path, 900);
+	strcat(path, "/../../docs/SERVER.md");
+	FILE *f = fopen(path, "r");
+	if (!f) {
+		print_message("[  SKIPPED ] %s not found\n", path);
+		return;
+	}
+	static char doc[1 << 18];
+	size_t n = fread(doc, 1, sizeof doc - 1, f);
+	doc[n] = '\0';
+	fclose(f);
+	for (int i = 0; i < server_flag_count(); i++) {
+		const server_flag *fl = server_flag_at(i);
+		char want[64];
+		snprintf(want, sizeof want, "  %s ", fl->name);
+		if (!strstr(usage, want))
+			fail_msg("the usage does not list %s", fl->name);
+		if (fl->kind == SERVER_FLAG_HELP)
+			continue;
+		snprintf(want, sizeof want, "| `%s%s", fl->name,
+			 fl->arg ? " " : "`");
+		if (!strstr(doc, want))
+			fail_msg("docs/SERVER.md does not list %s", want);
+	}
+	/* each "| `--name" row of SERVER.md is a flag of the table */
+	for (const char *p = doc; (p = strstr(p, "\n| `--")) != NULL; p++) {
+		char name[64];
+		size_t len = strcspn(p + 4, " `");
+		assert_true(len < sizeof name);
+		memcpy(name, p + 4, len);
+		name[len] = '\0';
+		int known = 0;
+		for (int i = 0; i < server_flag_count(); i++)
+			known |= strcmp(server_flag_at(i)->name, name) == 0;
+		if (!known)
+			fail_msg("docs/SERVER.md lists %s, not a flag", name);
+	}
+}
+
 typedef struct tjob {
 	jobs_item item;
 	atomic_int *ran, *cancelled;
@@ -526,6 +661,8 @@ int main(void)
 {
 	const struct CMUnitTest units[] = {
 	    cmocka_unit_test(test_options_parse),
+	    cmocka_unit_test(test_flag_table),
+	    cmocka_unit_test(test_flags_documented),
 	    cmocka_unit_test(test_jobs_queue),
 	    cmocka_unit_test(test_stats_quantiles),
 	    cmocka_unit_test(test_stats_mpi),

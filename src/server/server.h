@@ -108,6 +108,37 @@ void server_options_default(server_options *o);
 int server_options_parse(server_options *o, int argc, char **argv, FILE *out,
 			 char *err, size_t errlen);
 
+/* What a flag takes: nothing (sets its int field to 1), a non-empty
+ * string (its const char * field points into argv), a whole number in
+ * lo..hi (its int, long or long long field), or --help. */
+typedef enum server_flag_kind {
+	SERVER_FLAG_SWITCH,
+	SERVER_FLAG_TEXT,
+	SERVER_FLAG_NUMBER,
+	SERVER_FLAG_HELP
+} server_flag_kind;
+
+/* One row of cuboidd's flag table (options.c), which the parser, the
+ * usage text and the tests read. */
+typedef struct server_flag {
+	const char *name; /* "--port" */
+	const char *arg;  /* the value's name in the usage, NULL: none */
+	server_flag_kind kind;
+	size_t offset, size; /* the server_options field it sets */
+	long long lo, hi;    /* SERVER_FLAG_NUMBER: the range */
+	const char *help;    /* usage lines, '\n' between them */
+} server_flag;
+
+/* The rows, 0 <= i < server_flag_count(); NULL outside. */
+int server_flag_count(void);
+const server_flag *server_flag_at(int i);
+
+/* The number row f's field holds in o. */
+long long server_flag_number(const server_options *o, const server_flag *f);
+
+/* Writes the usage text (every row of the table) to out. */
+void server_options_usage(FILE *out);
+
 typedef struct server server;
 
 /*
