@@ -580,6 +580,14 @@ typedef struct cb_render_params {
 				      these planes; count 0: none */
 	cb_shading shading;	   /* gradient shading of composited
 				      samples (off by default) */
+	/* Gradient opacity (docs/DESIGN.md, "Gradient opacity"), as
+	 * Slicer's: with hi > 0, blend=composite samples keep the fraction
+	 * clamp((|grad v| - lo) / (hi - lo), 0, 1) of their opacity, |grad
+	 * v| the gradient's length in 8-bit values per world unit (the
+	 * shading's gradient, halved: central differences span two voxels),
+	 * so flat regions fade and boundaries stay; hi must exceed lo. hi 0:
+	 * off (default). */
+	double grad_opacity_lo, grad_opacity_hi;
 	double termination;	   /* front to back: a ray stops once its
 				      opacity reaches this (0.99); 1 = never */
 	double sample_distance;	   /* in units of the smallest spacing, > 0 */

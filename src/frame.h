@@ -129,6 +129,11 @@ typedef struct cb__frame {
 	int shade;
 	float light[3], half[3];
 	float grad_scale[3];
+	/* Gradient opacity of composited samples (cb__grad_opacity): off,
+	 * or the ramp's start and 1 / its length (cb_render_params). */
+	int grad_opacity;
+	float grad_lo, grad_inv;
+	int gradients; /* shade or grad_opacity: samples need gradients */
 	float ambient, diffuse, specular;
 	int shininess;
 	const cb_volume *vol;
@@ -318,16 +323,24 @@ static inline float cb__powi(float x, int n)
 	}
 }
 
+/* Voxel gradient g in world units (w), and its squared length. */
+static inline float cb__world_gradient(const cb__frame *f, const float g[3],
+				       float w[3])
+{
+	for (int a = 0; a < 3; a++)
+		w[a] = g[a] * f->grad_scale[a];
+	return w[0] * w[0] + w[1] * w[1] + w[2] * w[2];
+}
+
 /* The shaded entry of classified sample e with voxel gradient g
  * (cb_shading's formula; e unchanged where it is fully transparent, the
  * caller's shortcut). */
 static inline cb__rgbt cb__shade(const cb__frame *f, const float g[3],
 				 const cb__rgbt *e)
 {
-	const float wx = g[0] * f->grad_scale[0];
-	const float wy = g[1] * f->grad_scale[1];
-	const float wz = g[2] * f->grad_scale[2];
-	const float len2 = wx * wx + wy * wy + wz * wz;
+	float w[3];
+	const float len2 = cb__world_gradient(f, g, w);
+	const float wx = w[0], wy = w[1], wz = w[2];
 	float k = f->ambient, spec = 0.0f;
 	if (len2 > 0.0f) {
 		const float len = sqrtf(len2);
@@ -345,6 +358,38 @@ static inline cb__rgbt cb__shade(const cb__frame *f, const float g[3],
 	s.g = e->g * k + spec;
 	s.b = e->b * k + spec;
 	s.t = e->t;
+	return s;
+}
+
+/* Classified sample e with voxel gradient g under gradient opacity: the
+ * fraction q = clamp((|g| / 2 - lo) / (hi - lo), 0, 1) of its opacity
+ * and premultiplied colour (|g| in world units, as cb__shade's). */
+static inline cb__rgbt cb__grad_opacity(const cb__frame *f, const float g[3],
+					const cb__rgbt *e)
+{
+	float w[3];
+	const float len2 = cb__world_gradient(f, g, w);
+	float q = (0.5f * sqrtf(len2) - f->grad_lo) * f->grad_inv;
+	q = q > 0.0f ? q : 0.0f; /* as maxps and minps */
+	q = q < 1.0f ? q : 1.0f;
+	cb__rgbt s;
+	s.r = e->r * q;
+	s.g = e->g * q;
+	s.b = e->b * q;
+	s.t = 1.0f - (1.0f - e->t) * q;
+	return s;
+}
+
+/* What the gradient g does to classified sample e: gradient opacity,
+ * then shading, as the frame asks. */
+static inline cb__rgbt cb__lit(const cb__frame *f, const float g[3],
+			       const cb__rgbt *e)
+{
+	cb__rgbt s = *e;
+	if (f->grad_opacity)
+		s = cb__grad_opacity(f, g, &s);
+	if (f->shade)
+		s = cb__shade(f, g, &s);
 	return s;
 }
 
@@ -416,13 +461,13 @@ cb__composite(const cb__frame *f, cb_interp interp, const float p0[3],
 				? cb__classify_linear(f, x, y, z)
 				: cb__classify_nearest(f, x, y, z);
 	cb__rgbt shaded;
-	if (f->shade && s->t < 1.0f) {
+	if (f->gradients && s->t < 1.0f) {
 		float g[3];
 		if (interp == CB_INTERP_LINEAR)
 			cb__gradient_linear(f, x, y, z, g);
 		else
 			cb__gradient_nearest(f, x, y, z, g);
-		shaded = cb__shade(f, g, s);
+		shaded = cb__lit(f, g, s);
 		s = &shaded;
 	}
 	if (f->mode == CB__MODE_MAX) {

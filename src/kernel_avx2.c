@@ -189,16 +189,24 @@ static AVX2 void gradient_nearest8(const cb__frame *f, __m256i idx, __m256i m,
 		    byte8(gather8(f->origin - pitch[a], idx, m), 0));
 }
 
+/* cb__world_gradient: g in world units (w), and its squared length. */
+static AVX2 __m256 world_gradient8(const cb__frame *f, const __m256 g[3],
+				   __m256 w[3])
+{
+	for (int a = 0; a < 3; a++)
+		w[a] = _mm256_mul_ps(g[a], _mm256_set1_ps(f->grad_scale[a]));
+	return _mm256_add_ps(
+	    _mm256_add_ps(_mm256_mul_ps(w[0], w[0]), _mm256_mul_ps(w[1], w[1])),
+	    _mm256_mul_ps(w[2], w[2]));
+}
+
 /* cb__shade of the lanes in m; the others keep e. */
 static AVX2 void shade8(const cb__frame *f, const __m256 g[3], __m256i m,
 			lanes8 *e)
 {
-	const __m256 wx = _mm256_mul_ps(g[0], _mm256_set1_ps(f->grad_scale[0]));
-	const __m256 wy = _mm256_mul_ps(g[1], _mm256_set1_ps(f->grad_scale[1]));
-	const __m256 wz = _mm256_mul_ps(g[2], _mm256_set1_ps(f->grad_scale[2]));
-	const __m256 len2 = _mm256_add_ps(
-	    _mm256_add_ps(_mm256_mul_ps(wx, wx), _mm256_mul_ps(wy, wy)),
-	    _mm256_mul_ps(wz, wz));
+	__m256 w[3];
+	const __m256 len2 = world_gradient8(f, g, w);
+	const __m256 wx = w[0], wy = w[1], wz = w[2];
 	const __m256 one = _mm256_set1_ps(1.0f);
 	const __m256 lit =
 	    _mm256_and_ps(_mm256_castsi256_ps(m),
@@ -240,6 +248,38 @@ static AVX2 void shade8(const cb__frame *f, const __m256 g[3], __m256i m,
 	    e->g, _mm256_add_ps(_mm256_mul_ps(e->g, k), spec), mf);
 	e->b = _mm256_blendv_ps(
 	    e->b, _mm256_add_ps(_mm256_mul_ps(e->b, k), spec), mf);
+}
+
+/* cb__grad_opacity of the lanes in m; the others keep e. */
+static AVX2 void grad_opacity8(const cb__frame *f, const __m256 g[3], __m256i m,
+			       lanes8 *e)
+{
+	__m256 w[3];
+	const __m256 len2 = world_gradient8(f, g, w);
+	const __m256 one = _mm256_set1_ps(1.0f);
+	__m256 q =
+	    _mm256_mul_ps(_mm256_sub_ps(_mm256_mul_ps(_mm256_set1_ps(0.5f),
+						      _mm256_sqrt_ps(len2)),
+					_mm256_set1_ps(f->grad_lo)),
+			  _mm256_set1_ps(f->grad_inv));
+	q = _mm256_min_ps(_mm256_max_ps(q, _mm256_setzero_ps()), one);
+	const __m256 mf = _mm256_castsi256_ps(m);
+	e->r = _mm256_blendv_ps(e->r, _mm256_mul_ps(e->r, q), mf);
+	e->g = _mm256_blendv_ps(e->g, _mm256_mul_ps(e->g, q), mf);
+	e->b = _mm256_blendv_ps(e->b, _mm256_mul_ps(e->b, q), mf);
+	e->t = _mm256_blendv_ps(
+	    e->t,
+	    _mm256_sub_ps(one, _mm256_mul_ps(_mm256_sub_ps(one, e->t), q)), mf);
+}
+
+/* cb__lit of the lanes in m: gradient opacity, then shading. */
+static AVX2 void lit8(const cb__frame *f, const __m256 g[3], __m256i m,
+		      lanes8 *e)
+{
+	if (f->grad_opacity)
+		grad_opacity8(f, g, m, e);
+	if (f->shade)
+		shade8(f, g, m, e);
 }
 
 /* The active lanes with some opacity (only those are lit). */
@@ -317,14 +357,14 @@ static AVX2 lanes8 classify8(const cb__frame *f, cb_interp interp,
 		e = _mm256_blendv_epi8(ident, e, active);
 		_mm256_store_si256((__m256i *)ent, e);
 		lanes8 s = load_entries(f->table, ent);
-		if (f->shade) {
+		if (f->gradients) {
 			const __m256i m = lit_lanes8(&s, active);
 			if (!_mm256_testz_si256(m, m)) {
 				const __m256i ia[3] = {ix, iy, iz};
 				const __m256 w[3] = {fx, fy, fz};
 				__m256 g[3];
 				gradient_linear8(f, b, idx, ia, w, m, g);
-				shade8(f, g, m, &s);
+				lit8(f, g, m, &s);
 			}
 		}
 		return s;
@@ -354,12 +394,12 @@ static AVX2 lanes8 classify8(const cb__frame *f, cb_interp interp,
 					zero, zero, zero};
 		}
 		lanes8 s = load_entries(f->table, ent);
-		if (f->shade) {
+		if (f->gradients) {
 			const __m256i m = lit_lanes8(&s, active);
 			if (!_mm256_testz_si256(m, m)) {
 				__m256 g[3];
 				gradient_nearest8(f, idx, m, g);
-				shade8(f, g, m, &s);
+				lit8(f, g, m, &s);
 			}
 		}
 		return s;

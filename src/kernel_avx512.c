@@ -203,16 +203,24 @@ static AVX512 void gradient_nearest16(const cb__frame *f, const uint8_t *origin,
 	}
 }
 
+/* cb__world_gradient: g in world units (w), and its squared length. */
+static AVX512 __m512 world_gradient16(const cb__frame *f, const __m512 g[3],
+				      __m512 w[3])
+{
+	for (int a = 0; a < 3; a++)
+		w[a] = _mm512_mul_ps(g[a], _mm512_set1_ps(f->grad_scale[a]));
+	return _mm512_add_ps(
+	    _mm512_add_ps(_mm512_mul_ps(w[0], w[0]), _mm512_mul_ps(w[1], w[1])),
+	    _mm512_mul_ps(w[2], w[2]));
+}
+
 /* cb__shade of the lanes in m; the others keep e. */
 static AVX512 lanes16 shade16(const cb__frame *f, const __m512 g[3], lanes16 e,
 			      __mmask16 m)
 {
-	const __m512 wx = _mm512_mul_ps(g[0], _mm512_set1_ps(f->grad_scale[0]));
-	const __m512 wy = _mm512_mul_ps(g[1], _mm512_set1_ps(f->grad_scale[1]));
-	const __m512 wz = _mm512_mul_ps(g[2], _mm512_set1_ps(f->grad_scale[2]));
-	const __m512 len2 = _mm512_add_ps(
-	    _mm512_add_ps(_mm512_mul_ps(wx, wx), _mm512_mul_ps(wy, wy)),
-	    _mm512_mul_ps(wz, wz));
+	__m512 w[3];
+	const __m512 len2 = world_gradient16(f, g, w);
+	const __m512 wx = w[0], wy = w[1], wz = w[2];
 	const __m512 zero = _mm512_setzero_ps();
 	const __mmask16 lit =
 	    _mm512_mask_cmp_ps_mask(m, len2, zero, _CMP_GT_OQ);
@@ -246,6 +254,38 @@ static AVX512 lanes16 shade16(const cb__frame *f, const __m512 g[3], lanes16 e,
 	e.r = _mm512_mask_add_ps(e.r, m, _mm512_mul_ps(e.r, k), spec);
 	e.g = _mm512_mask_add_ps(e.g, m, _mm512_mul_ps(e.g, k), spec);
 	e.b = _mm512_mask_add_ps(e.b, m, _mm512_mul_ps(e.b, k), spec);
+	return e;
+}
+
+/* cb__grad_opacity of the lanes in m; the others keep e. */
+static AVX512 lanes16 grad_opacity16(const cb__frame *f, const __m512 g[3],
+				     lanes16 e, __mmask16 m)
+{
+	__m512 w[3];
+	const __m512 len2 = world_gradient16(f, g, w);
+	const __m512 one = _mm512_set1_ps(1.0f);
+	__m512 q =
+	    _mm512_mul_ps(_mm512_sub_ps(_mm512_mul_ps(_mm512_set1_ps(0.5f),
+						      _mm512_sqrt_ps(len2)),
+					_mm512_set1_ps(f->grad_lo)),
+			  _mm512_set1_ps(f->grad_inv));
+	q = _mm512_min_ps(_mm512_max_ps(q, _mm512_setzero_ps()), one);
+	e.r = _mm512_mask_mul_ps(e.r, m, e.r, q);
+	e.g = _mm512_mask_mul_ps(e.g, m, e.g, q);
+	e.b = _mm512_mask_mul_ps(e.b, m, e.b, q);
+	e.t = _mm512_mask_sub_ps(e.t, m, one,
+				 _mm512_mul_ps(_mm512_sub_ps(one, e.t), q));
+	return e;
+}
+
+/* cb__lit of the lanes in m: gradient opacity, then shading. */
+static AVX512 lanes16 lit16(const cb__frame *f, const __m512 g[3], lanes16 e,
+			    __mmask16 m)
+{
+	if (f->grad_opacity)
+		e = grad_opacity16(f, g, e, m);
+	if (f->shade)
+		e = shade16(f, g, e, m);
 	return e;
 }
 
@@ -318,7 +358,7 @@ static AVX512 lanes16 classify16(const cb__frame *f, cb_interp interp,
 		__m512 lo[4], hi[4];
 		/* two specialised copies: a shift by a run-time count cost the
 		 * unshaded loop 1.12-1.16x its frame time */
-		if (f->shade)
+		if (f->gradients)
 			corner_rows16(f, b, idx, go, 1, w, lo, hi);
 		else
 			corner_rows16(f, b, idx, go, 0, w, lo, hi);
@@ -338,7 +378,7 @@ static AVX512 lanes16 classify16(const cb__frame *f, cb_interp interp,
 			return value16(f, e);
 		_mm512_store_si512(ent, e);
 		lanes16 s = load_entries16(f->table, ent);
-		if (f->shade) {
+		if (f->gradients) {
 			/* only samples with some opacity are lit */
 			const __mmask16 m = _mm512_mask_cmp_ps_mask(
 			    go, s.t, _mm512_set1_ps(1.0f), _CMP_LT_OQ);
@@ -346,7 +386,7 @@ static AVX512 lanes16 classify16(const cb__frame *f, cb_interp interp,
 				const __m512 wt[3] = {fx, fy, fz};
 				__m512 g[3];
 				gradient_linear16(f, b, idx, w, ia, wt, m, g);
-				s = shade16(f, g, s, m);
+				s = lit16(f, g, s, m);
 			}
 		}
 		return s;
@@ -379,13 +419,13 @@ static AVX512 lanes16 classify16(const cb__frame *f, cb_interp interp,
 			    zero, zero};
 		}
 		lanes16 s = load_entries16(f->table, ent);
-		if (f->shade) {
+		if (f->gradients) {
 			const __mmask16 m = _mm512_mask_cmp_ps_mask(
 			    go, s.t, _mm512_set1_ps(1.0f), _CMP_LT_OQ);
 			if (m) {
 				__m512 g[3];
 				gradient_nearest16(f, origin, idx, m, g);
-				s = shade16(f, g, s, m);
+				s = lit16(f, g, s, m);
 			}
 		}
 		return s;

@@ -289,6 +289,25 @@ static const cb_param PARAMS[] = {
      .def = "10",
      .arg = "N",
      .help = "shading: specular power"},
+    {.name = "grad_opacity_lo",
+     .kind = CB_PARAM_NUMBER,
+     .offset = FIELD(grad_opacity_lo),
+     .min = 0,
+     .max = 10000,
+     .def = "0",
+     .arg = "G",
+     .help = "gradient opacity: below this gradient length (8-bit "
+	     "values per world unit) a composited sample is transparent "
+	     "(with grad_opacity_hi)"},
+    {.name = "grad_opacity_hi",
+     .kind = CB_PARAM_NUMBER,
+     .offset = FIELD(grad_opacity_hi),
+     .min = 0,
+     .max = 10000,
+     .def = "0",
+     .arg = "G",
+     .help = "gradient opacity: from this gradient length up a sample "
+	     "keeps its opacity, between the two a linear ramp; 0: off"},
     {.name = "termination",
      .kind = CB_PARAM_NUMBER,
      .offset = FIELD(termination),
@@ -403,6 +422,7 @@ static const cb_param_alias ALIASES[] = {
     {"no-skip", "skip", NULL, "off", NULL},
     {"scalar", "isa", NULL, "scalar", NULL},
     {"light", "light_az", "light_el", NULL, "AZ,EL"},
+    {"grad_opacity", "grad_opacity_lo", "grad_opacity_hi", NULL, "LO,HI"},
 };
 
 #define NALIASES ((int)(sizeof ALIASES / sizeof ALIASES[0]))

@@ -49,6 +49,13 @@ static int shaded(const cb_render_params *p)
 	       p->blend == CB_BLEND_ISO;
 }
 
+/* Whether p's samples read gradients: shaded, or with gradient opacity. */
+static int gradients(const cb_render_params *p)
+{
+	return shaded(p) ||
+	       (p->grad_opacity_hi > 0 && p->blend == CB_BLEND_COMPOSITE);
+}
+
 /* The light and half vectors of a shaded frame, in world units, from the
  * camera's axes (cb_shading). */
 static void setup_shading(const cb_render_params *p, cb__frame *f)
@@ -70,7 +77,6 @@ static void setup_shading(const cb_render_params *p, cb__frame *f)
 		/* a light straight behind the volume: no half vector, the
 		 * light's own direction */
 		f->half[a] = (float)(hn > 1e-9 ? h[a] / hn : l[a]);
-		f->grad_scale[a] = (float)(1.0 / f->spacing[a]);
 	}
 	f->ambient = (float)sh->ambient;
 	f->diffuse = (float)sh->diffuse;
@@ -101,7 +107,8 @@ static int offset_window(const cb_volume *vol, const cb_render_params *p)
 {
 	const double room = 2147483648.0 - 4096.0 - (vol->dims[0] + 2.0) -
 			    (vol->dims[1] + 2.0) * (double)vol->pitch_y;
-	double slices = room / (double)vol->pitch_z - (shaded(p) ? 4.0 : 2.0);
+	double slices =
+	    room / (double)vol->pitch_z - (gradients(p) ? 4.0 : 2.0);
 	slices = slices < (double)vol->dims[2] + 2.0
 		     ? slices
 		     : (double)vol->dims[2] + 2.0;
@@ -124,6 +131,12 @@ int cb_render_params_check(const cb_volume *vol, const cb_render_params *p,
 		if (rc)
 			return rc;
 	}
+	if (p->grad_opacity_hi > 0 && p->grad_opacity_hi <= p->grad_opacity_lo)
+		return cb_error_set(
+		    err, CB_E_INVALID,
+		    "%s: %g must exceed %s (%g), or be 0 (off)",
+		    CB__PARAM_NAME(grad_opacity_hi), p->grad_opacity_hi,
+		    CB__PARAM_NAME(grad_opacity_lo), p->grad_opacity_lo);
 	if ((long)c->width * (long)c->height > CB_MAX_PIXELS)
 		return cb_error_set(err, CB_E_TOO_LARGE,
 				    "%s, %s: %dx%d has more than %ld pixels",
@@ -428,8 +441,17 @@ int cb__render_frame(const cb_volume *vol, const cb_render_params *params,
 		f.colour = (const float(*)[3])colour;
 	}
 	f.table = table;
+	for (int a = 0; a < 3; a++) /* the gradient in world units */
+		f.grad_scale[a] = (float)(1.0 / f.spacing[a]);
 	if (shaded(params))
 		setup_shading(params, &f);
+	if (params->grad_opacity_hi > 0 && f.blend == CB_BLEND_COMPOSITE) {
+		f.grad_opacity = 1;
+		f.grad_lo = (float)params->grad_opacity_lo;
+		f.grad_inv = (float)(1.0 / (params->grad_opacity_hi -
+					    params->grad_opacity_lo));
+	}
+	f.gradients = f.shade || f.grad_opacity;
 	f.slab = slab;
 	if (slab && slab->rows) { /* a band of the image's rows */
 		f.row0 = slab->row0;

@@ -35,6 +35,10 @@
  *            view = -fwd; h = (l + view) / |l + view|. A sample of
  *            colour a' rgb becomes a' rgb (ka + kd |n.l|) + ks |n.h|^s
  *            a' (a zero gradient: a' rgb ka).
+ *   gradient opacity  (composite, grad_opacity_hi > 0) before shading,
+ *            a sample keeps the fraction clamp((|g| / 2 - lo) / (hi -
+ *            lo), 0, 1) of its opacity a' and colour a' rgb, g the
+ *            shading's gradient in world units.
  *   iso      the first sample (from the eye) whose value v >= iso; the
  *            surface is at the exact crossing on the line between it and
  *            the sample before, q = p' + (iso - v') / (v - v') (p - p')
@@ -161,6 +165,10 @@ void ref_frame_init(ref_frame *f, const cb_volume *vol,
 	f->diffuse = p->shading.diffuse;
 	f->specular = p->shading.specular;
 	f->shininess = p->shading.shininess;
+	f->grad_opacity =
+	    p->grad_opacity_hi > 0.0 && p->blend == CB_BLEND_COMPOSITE;
+	f->grad_lo = p->grad_opacity_lo;
+	f->grad_hi = p->grad_opacity_hi;
 }
 
 static int clampi(int i, int n)
@@ -265,16 +273,35 @@ static void shade_sample(const ref_frame *f, const double g[3], double s[4])
 		s[ch] = s[ch] * k + spec;
 }
 
-/* Sample s at q shaded; returns how far (0..1, the largest channel) its
- * colour moves when q moves by REF_POS_EPS along each axis in turn (the
- * product's float position is that near; a short gradient, near a flat
- * top or a saddle, turns far), summed over the axes. */
-static double shade_at(const ref_frame *f, const double q[3], double s[4])
+/* What world gradient g does to sample s: gradient opacity, then
+ * shading, as the frame asks. */
+static void lit_sample(const ref_frame *f, const double g[3], double s[4])
+{
+	if (f->grad_opacity) {
+		const double len =
+		    sqrt(g[0] * g[0] + g[1] * g[1] + g[2] * g[2]);
+		const double q =
+		    fmin(1.0, fmax(0.0, (0.5 * len - f->grad_lo) /
+					    (f->grad_hi - f->grad_lo)));
+		for (int ch = 0; ch < 3; ch++)
+			s[ch] *= q;
+		s[3] = 1.0 - (1.0 - s[3]) * q;
+	}
+	if (f->shade)
+		shade_sample(f, g, s);
+}
+
+/* Sample s at q lit (lit_sample); returns how far (0..1, the largest
+ * channel, opacity included) it moves when q moves by REF_POS_EPS along
+ * each axis in turn (the product's float position is that near; a short
+ * gradient, near a flat top or a saddle, turns far), summed over the
+ * axes. */
+static double lit_at(const ref_frame *f, const double q[3], double s[4])
 {
 	const double base[4] = {s[0], s[1], s[2], s[3]};
 	double g[3];
 	sample_gradient(f, q, g);
-	shade_sample(f, g, s);
+	lit_sample(f, g, s);
 	double doubt = 0.0;
 	for (int a = 0; f->interp == CB_INTERP_LINEAR && a < 3; a++) {
 		double worst = 0.0;
@@ -283,8 +310,8 @@ static double shade_at(const ref_frame *f, const double q[3], double s[4])
 			p[a] += side * REF_POS_EPS;
 			memcpy(t, base, sizeof t);
 			sample_gradient(f, p, g);
-			shade_sample(f, g, t);
-			for (int ch = 0; ch < 3; ch++)
+			lit_sample(f, g, t);
+			for (int ch = 0; ch < 4; ch++)
 				worst = fmax(worst, fabs(t[ch] - s[ch]));
 		}
 		doubt += worst;
@@ -337,12 +364,12 @@ static int nearest_doubt(const ref_frame *f, const double q[3],
 			    cb_volume_voxel(f->vol, j[0], j[1], j[2]);
 			double t[4];
 			classify(f, u, t);
-			if (f->shade && t[3] != 1.0) {
+			if ((f->shade || f->grad_opacity) && t[3] != 1.0) {
 				double g[3];
 				voxel_gradient(f->vol, j, g);
 				for (int b = 0; b < 3; b++)
 					g[b] /= f->vol->spacing[b];
-				shade_sample(f, g, t);
+				lit_sample(f, g, t);
 			}
 			if (!same_class(s, t)) {
 				doubt = 1;
@@ -620,8 +647,8 @@ void ref_trace(const ref_frame *f, int px, int py, ref_pixel *out)
 		const double value = sample_value(f, q);
 		classify(f, value, s);
 		double shade_doubt = 0.0;
-		if (f->shade && s[3] != 1.0)
-			shade_doubt = shade_at(f, q, s);
+		if ((f->shade || f->grad_opacity) && s[3] != 1.0)
+			shade_doubt = lit_at(f, q, s);
 		if (doubt) {
 			out->samples_doubtful++;
 			if (blend) {

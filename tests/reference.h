@@ -86,6 +86,10 @@ typedef struct ref_frame {
 	double light[3], half[3];
 	double ambient, diffuse, specular;
 	int shininess;
+	/* gradient opacity (composite frames with grad_opacity_hi > 0):
+	 * the ramp's ends */
+	int grad_opacity;
+	double grad_lo, grad_hi;
 } ref_frame;
 
 /* One ray's result. */

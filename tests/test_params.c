@@ -629,6 +629,16 @@ static void test_check_agrees(void **state)
 	p.tf = &empty;
 	assert_int_equal(cb_render_params_check(vol, &p, &err), CB_E_INVALID);
 	assert_non_null(strstr(err.message, "tf"));
+	/* gradient opacity's ramp must rise; hi 0 turns it off */
+	p = d;
+	p.grad_opacity_lo = 20;
+	p.grad_opacity_hi = 20;
+	assert_int_equal(cb_render_params_check(vol, &p, &err), CB_E_INVALID);
+	assert_non_null(strstr(err.message, "grad_opacity_hi: 20 must exceed"));
+	p.grad_opacity_hi = 20.5;
+	assert_int_equal(cb_render_params_check(vol, &p, &err), CB_OK);
+	p.grad_opacity_hi = 0;
+	assert_int_equal(cb_render_params_check(vol, &p, &err), CB_OK);
 	cb_volume_free(vol);
 }
 

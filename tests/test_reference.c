@@ -180,6 +180,8 @@ typedef struct grid_case {
 	int shade;  /* 1: shaded with the defaults; 2: with a light off the
 		       view and other coefficients */
 	double iso; /* blend=iso's value */
+	int gop;    /* gradient opacity: 1 a ramp from 2 to 30, unshaded; 2
+		       from 0 to 12, shaded */
 } grid_case;
 
 static const double views[][2] = {
@@ -330,11 +332,12 @@ static int make_grid(grid_case *out, int max)
 	/* Shading: both projections, interpolations and orders, two steps,
 	 * the headlight and defaults or a light off the view with other
 	 * coefficients, on either volume (the anisotropic one turns the
-	 * gradients) and with either TF. */
+	 * gradients) and with either TF; then gradient opacity the same
+	 * way, alone and under shading. */
 	for (int ortho = 0; ortho < 2; ortho++)
 		for (int interp = 0; interp < 2; interp++)
 			for (int comp = 0; comp < 2; comp++)
-				for (int s = 1; s < 3; s++) {
+				for (int k = 0; k < 4; k++) {
 					const int i = n;
 					assert_true(n < max);
 					out[n++] = (grid_case){
@@ -344,12 +347,13 @@ static int make_grid(grid_case *out, int max)
 					    .el = views[i % NVIEWS][1],
 					    .dist = 0,
 					    .fov = 30,
-					    .step = steps[s],
+					    .step = steps[1 + (k & 1)],
 					    .termination = terminations[i % 3],
 					    .ortho = ortho,
 					    .interp = (cb_interp)interp,
 					    .compositing = (cb_compositing)comp,
-					    .shade = 1 + (s == 2)};
+					    .shade = k < 2 ? 1 + k : k - 2,
+					    .gop = k < 2 ? 0 : k - 1};
 				}
 	return n;
 }
@@ -386,6 +390,10 @@ static void case_params(const fixture *fx, const grid_case *c,
 	    c->compositing == CB_FRONT_TO_BACK ? c->termination : 1.0;
 	p->shading.on = c->shade != 0;
 	p->iso = c->iso;
+	if (c->gop) {
+		p->grad_opacity_lo = c->gop == 1 ? 2 : 0;
+		p->grad_opacity_hi = c->gop == 1 ? 30 : 12;
+	}
 	if (c->shade == 2) {
 		p->shading.light_az = 40;
 		p->shading.light_el = -25;
@@ -400,11 +408,11 @@ static void describe(const grid_case *c, char *buf, size_t n)
 {
 	snprintf(buf, n,
 		 "vol %d tf %d az %g el %g dist %g fov %g step %g %s %s %s "
-		 "%s term %g cut %d shade %d iso %g",
+		 "%s term %g cut %d shade %d iso %g gop %d",
 		 c->vol, c->tf, c->az, c->el, c->dist, c->fov, c->step,
 		 c->ortho ? "ortho" : "persp", cb_interp_name(c->interp),
 		 cb_blend_name(c->blend), cb_compositing_name(c->compositing),
-		 c->termination, c->cut, c->shade, c->iso);
+		 c->termination, c->cut, c->shade, c->iso, c->gop);
 }
 
 /* One grid image: the three traversals byte for byte, then the scalar
@@ -493,14 +501,16 @@ static void test_reference_grid(void **state)
 	grid_case grid[192];
 	const int n = make_grid(grid, 192);
 	/* Per interpolation and mode: composite in each order, then the
-	 * other blend modes, then shaded composite. */
-	enum { NMODES = 3 + CB_BLEND_ISO };
+	 * other blend modes, then shaded composite, then gradient opacity
+	 * (with or without shading). */
+	enum { NMODES = 4 + CB_BLEND_ISO };
 	ref_diff mode[2][NMODES];
 	memset(mode, 0, sizeof mode);
 	for (int i = 0; i < n; i++) {
 		const int m = grid[i].blend != CB_BLEND_COMPOSITE
 				  ? 1 + (int)grid[i].blend
-			      : grid[i].shade ? NMODES - 1
+			      : grid[i].gop   ? NMODES - 1
+			      : grid[i].shade ? NMODES - 2
 					      : (int)grid[i].compositing;
 		check_case(fx, &grid[i], &mode[grid[i].interp][m]);
 	}
@@ -508,7 +518,8 @@ static void test_reference_grid(void **state)
 		for (int comp = 0; comp < NMODES; comp++) {
 			const ref_diff *d = &mode[interp][comp];
 			const char *name =
-			    comp == NMODES - 1 ? "shaded"
+			    comp == NMODES - 1	 ? "grad-opacity"
+			    : comp == NMODES - 2 ? "shaded"
 			    : comp < 2
 				? cb_compositing_name((cb_compositing)comp)
 				: cb_blend_name((cb_blend)(comp - 1));

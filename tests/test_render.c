@@ -290,6 +290,13 @@ static void check_view(const fixture *fx, const cb_volume *v, const view *vw,
 		p.shading.shininess = 77;
 		p.shading.specular = 0.7;
 	}
+	/* Gradient opacity in two views of thirteen (prime to the other
+	 * periods: it meets shading on and off), a ramp the test volumes'
+	 * gradients cross. */
+	if (variant % 13 == 2 || variant % 13 == 9) {
+		p.grad_opacity_lo = variant % 2 ? 0 : 3;
+		p.grad_opacity_hi = variant % 2 ? 9 : 40;
+	}
 	/* A crop in one view of five (a box that cuts every axis, one past
 	 * the volume on x, one of a single slab of voxels), clip planes in
 	 * one of three (1 to 3 of them, oblique, through the volume). */
