@@ -39,44 +39,25 @@
  * keeps the reaper's request timeout on, stretched by the body's length
  * at min_send_rate (read_limit_ms).
  *
- * Connections (struct http_conn, MHD's socket context) are tracked in one
- * list for two things libmicrohttpd 0.9.75 does not do:
- *   - a request timeout: MHD's connection timeout is an idle timeout, reset
- *     by every byte received, so a client sending one header byte a second
- *     holds its connection forever. A reaper thread closes any connection
- *     that is not being answered and has gone connection_timeout without a
- *     complete request (header and body: a body trickled a byte a second
- *     is the same attack), answering 408 first when a request line
- *     arrived. A GET or HEAD body is capped (GET_BODY_MAX, 413 before it
- *     is read) and must have a Content-Length;
- *   - soft connection limits whose refusal is an HTTP answer (503), not a
- *     silent close at accept.
- * The reaper only touches a socket under conns_mutex, and MHD's
- * MHD_CONNECTION_NOTIFY_CLOSED (which takes the same mutex to unlink the
- * connection) runs before MHD closes the descriptor, so the reaper never
- * shuts down a descriptor number that was closed and reused. A connection
- * is `busy` from its complete header to the end of its reply; the reaper
- * leaves busy ones alone, except while their body is still `reading` (no
- * reply is queued before the request is complete, and the access handler
- * clears `reading` under the mutex before it answers, giving up a
- * connection the reaper has dropped), so it never writes while MHD
- * answers.
+ * Connections are tracked in the connection table (http_conns.c, which
+ * has the request timeout, the soft connection limits and the send
+ * deadline): libmicrohttpd's callbacks here tell it what happens to each
+ * connection. A GET or HEAD body is capped (GET_BODY_MAX, 413 before it
+ * is read) and must have a Content-Length.
  */
 #include "server/http.h"
+#include "server/http_conns.h"
 
 #include <microhttpd.h>
 
 #include <arpa/inet.h>
 #include <assert.h>
-#include <errno.h>
 #include <netinet/in.h>
-#include <poll.h>
 #include <stdatomic.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
 #include <strings.h>
-#include <pthread.h>
 #include <sys/socket.h>
 #include <time.h>
 #include <unistd.h>
@@ -88,26 +69,6 @@ enum {
 	ST_FINISHED, /* the worker's reply is stored, resume pending */
 	ST_QUEUED    /* a response is queued */
 };
-
-/* One client connection (see the top of the file). Fields other than
- * the list links are guarded by the server's conns_mutex. */
-typedef struct http_conn {
-	struct http_conn *prev, *next;
-	int fd;
-	int family;		/* AF_INET, AF_INET6, or 0 when unknown */
-	unsigned char ip[16];	/* client address, for the per-IP count */
-	struct timespec t_mark; /* start, or the end of the last request */
-	int busy;		/* a complete header is being handled */
-	int reading;		/* and its body is still being read: the
-				   reaper's timeout covers it too */
-	double read_limit_ms;	/* a streamed body's time (0: the timeout) */
-	int line_seen;		/* a request line arrived since t_mark */
-	int over;		/* over a soft limit: its request gets 503 */
-	int dropped;		/* the reaper shut it down */
-	int sending;		/* a reply is queued and not yet sent */
-	struct timespec t_send; /* when it was queued */
-	double send_limit_ms;	/* how long it may take (min_send_rate) */
-} http_conn;
 
 struct http_pending {
 	http_server *srv;
@@ -137,22 +98,8 @@ struct http_server {
 	int quiesced_fd; /* listen socket MHD_quiesce_daemon gave back */
 	atomic_int suspended;
 
-	pthread_mutex_t conns_mutex;
-	pthread_cond_t reaper_cv; /* signalled to stop the reaper */
-	http_conn *conns;	  /* every open connection */
-	long long nconns, refused, timed_out, slow_readers;
-	int reaper_stop;
-	int reaper_started;
-	pthread_t reaper;
+	http_conns conns; /* every open connection (http_conns.h) */
 };
-
-static double ms_since(const struct timespec *t0)
-{
-	struct timespec t;
-	clock_gettime(CLOCK_MONOTONIC, &t);
-	return (double)(t.tv_sec - t0->tv_sec) * 1e3 +
-	       (double)(t.tv_nsec - t0->tv_nsec) / 1e6;
-}
 
 /* Allocates the state of one request from its raw target. */
 static http_pending *pending_new(http_server *srv, const char *uri)
@@ -219,25 +166,8 @@ static void *on_uri(void *cls, const char *uri, struct MHD_Connection *conn)
 	http_conn *hc = conn_of(conn);
 	if (x)
 		x->hc = hc;
-	if (hc) {
-		pthread_mutex_lock(&srv->conns_mutex);
-		hc->line_seen = 1;
-		pthread_mutex_unlock(&srv->conns_mutex);
-	}
+	http_conns_mark(&srv->conns, hc, HTTP_CONN_LINE);
 	return x;
-}
-
-static void monotonic(struct timespec *t)
-{
-	clock_gettime(CLOCK_MONOTONIC, t);
-}
-
-static int same_ip(const http_conn *a, const http_conn *b)
-{
-	if (!a->family || a->family != b->family)
-		return 0;
-	size_t n = a->family == AF_INET ? 4 : 16;
-	return memcmp(a->ip, b->ip, n) == 0;
 }
 
 /* MHD_OPTION_NOTIFY_CONNECTION: track, count and mark over-limit
@@ -252,139 +182,22 @@ static void on_connection(void *cls, struct MHD_Connection *conn,
 		if (!hc)
 			return;
 		*socket_context = NULL;
-		pthread_mutex_lock(&srv->conns_mutex);
-		if (hc->prev)
-			hc->prev->next = hc->next;
-		else
-			srv->conns = hc->next;
-		if (hc->next)
-			hc->next->prev = hc->prev;
-		srv->nconns--;
-		pthread_mutex_unlock(&srv->conns_mutex);
-		free(hc);
+		http_conns_close(&srv->conns, hc);
 		return;
 	}
-	http_conn *hc = calloc(1, sizeof *hc);
-	*socket_context = hc;
-	if (!hc)
-		return; /* untracked: no timeout of ours, MHD's still apply */
 	const union MHD_ConnectionInfo *ci =
 	    MHD_get_connection_info(conn, MHD_CONNECTION_INFO_CONNECTION_FD);
-	hc->fd = ci ? ci->connect_fd : -1;
+	const int fd = ci ? ci->connect_fd : -1;
 	ci = MHD_get_connection_info(conn, MHD_CONNECTION_INFO_CLIENT_ADDRESS);
-	const struct sockaddr *sa = ci ? ci->client_addr : NULL;
-	if (sa && sa->sa_family == AF_INET) {
-		hc->family = AF_INET;
-		memcpy(hc->ip, &((const struct sockaddr_in *)sa)->sin_addr, 4);
-	} else if (sa && sa->sa_family == AF_INET6) {
-		hc->family = AF_INET6;
-		memcpy(hc->ip, &((const struct sockaddr_in6 *)sa)->sin6_addr,
-		       16);
-	}
-	monotonic(&hc->t_mark);
-	pthread_mutex_lock(&srv->conns_mutex);
-	long long from_ip = 1;
-	if (srv->cfg.max_per_ip && hc->family)
-		for (const http_conn *c = srv->conns; c; c = c->next)
-			from_ip += same_ip(c, hc);
-	srv->nconns++;
-	hc->over =
-	    srv->nconns > (long long)srv->cfg.max_connections ||
-	    (srv->cfg.max_per_ip && from_ip > (long long)srv->cfg.max_per_ip);
-	hc->next = srv->conns;
-	if (srv->conns)
-		srv->conns->prev = hc;
-	srv->conns = hc;
-	pthread_mutex_unlock(&srv->conns_mutex);
-}
-
-#define TIMEOUT_BODY                                                           \
-	"{\"error\": \"request not complete within the timeout\"}\n"
-static const char TIMEOUT_REPLY[] =
-    "HTTP/1.1 408 Request Timeout\r\nConnection: close\r\n"
-    "Content-Type: application/json\r\nContent-Length: 53\r\n\r\n" TIMEOUT_BODY;
-_Static_assert(sizeof TIMEOUT_BODY - 1 == 53, "Content-Length of the 408");
-
-/* The reaper: every 200 ms, closes the connections that went
- * connection_timeout without a complete request (see the top). */
-static void *reaper_main(void *arg)
-{
-	http_server *srv = arg;
-	const double limit_ms = (double)srv->cfg.connection_timeout * 1e3;
-	pthread_mutex_lock(&srv->conns_mutex);
-	while (!srv->reaper_stop) {
-		struct timespec until;
-		clock_gettime(CLOCK_REALTIME, &until);
-		until.tv_nsec += 200000000L;
-		if (until.tv_nsec >= 1000000000L) {
-			until.tv_sec++;
-			until.tv_nsec -= 1000000000L;
-		}
-		pthread_cond_timedwait(&srv->reaper_cv, &srv->conns_mutex,
-				       &until);
-		if (srv->reaper_stop)
-			break;
-		for (http_conn *c = srv->conns; c; c = c->next) {
-			if (c->dropped || c->fd < 0)
-				continue;
-			if (c->busy && !c->reading) {
-				/* Being answered: left alone unless its reply
-				 * has had its time to be sent. Then only shut
-				 * down (MHD is writing: no bytes of ours). */
-				if (!c->sending ||
-				    ms_since(&c->t_send) < c->send_limit_ms)
-					continue;
-				/* A reset, not a FIN: a FIN waits behind the
-				 * megabytes in the socket's buffers, which a
-				 * slow reader takes as long to drain. MHD's
-				 * next send fails and it closes the socket,
-				 * which with linger 0 resets it. */
-				struct linger lg = {1, 0};
-				setsockopt(c->fd, SOL_SOCKET, SO_LINGER, &lg,
-					   sizeof lg);
-				shutdown(c->fd, SHUT_RDWR);
-				c->dropped = 1;
-				srv->slow_readers++;
-				continue;
-			}
-			if (ms_since(&c->t_mark) <
-			    (c->reading && c->read_limit_ms > limit_ms
-				 ? c->read_limit_ms
-				 : limit_ms))
-				continue;
-			/* MHD is not writing to a connection that is not
-			 * busy or still reading its request, so these bytes
-			 * cannot interleave with a reply; best effort, never
-			 * blocking. */
-			if (c->line_seen) {
-				ssize_t w = send(c->fd, TIMEOUT_REPLY,
-						 sizeof TIMEOUT_REPLY - 1,
-						 MSG_DONTWAIT | MSG_NOSIGNAL);
-				(void)w;
-			}
-			/* MHD sees end-of-file and closes it. */
-			shutdown(c->fd, SHUT_RDWR);
-			c->dropped = 1;
-			srv->timed_out++;
-		}
-	}
-	pthread_mutex_unlock(&srv->conns_mutex);
-	return NULL;
-}
-
-unsigned http_hard_limit(unsigned n)
-{
-	return n + n / 8 + 8;
+	/* NULL out of memory: untracked, no timeout of ours, MHD's still
+	 * apply */
+	*socket_context =
+	    http_conns_open(&srv->conns, fd, ci ? ci->client_addr : NULL);
 }
 
 void http_get_counters(http_server *s, http_counters *c)
 {
-	pthread_mutex_lock(&s->conns_mutex);
-	c->open = s->nconns;
-	c->refused = s->refused;
-	c->timed_out = s->timed_out;
-	c->slow_readers = s->slow_readers;
-	pthread_mutex_unlock(&s->conns_mutex);
+	http_conns_counters(&s->conns, c);
 }
 
 http_server *http_server_of(const http_request *req)
@@ -522,22 +335,6 @@ static void owned_body_free(void *cls)
 	free(o);
 }
 
-/* From queueing to the end of the reply, the reaper gives it
- * connection_timeout + bytes / min_send_rate to be sent. */
-static void start_send_clock(http_pending *x, size_t bytes)
-{
-	http_server *srv = x->srv;
-	if (!x->hc || !srv->cfg.min_send_rate || !srv->cfg.connection_timeout)
-		return;
-	pthread_mutex_lock(&srv->conns_mutex);
-	x->hc->sending = 1;
-	monotonic(&x->hc->t_send);
-	x->hc->send_limit_ms =
-	    (double)srv->cfg.connection_timeout * 1e3 +
-	    (double)bytes * 1e3 / (double)srv->cfg.min_send_rate;
-	pthread_mutex_unlock(&srv->conns_mutex);
-}
-
 /* Turns x->reply into an MHD response and queues it. */
 static enum MHD_Result queue_reply(http_pending *x)
 {
@@ -582,7 +379,9 @@ static enum MHD_Result queue_reply(http_pending *x)
 	    MHD_queue_response(x->conn, (unsigned)r->status, resp);
 	MHD_destroy_response(resp);
 	if (ret == MHD_YES) {
-		start_send_clock(x, r->body_len);
+		/* the reaper gives it connection_timeout + bytes /
+		 * min_send_rate to be sent */
+		http_conns_sending(&x->srv->conns, x->hc, r->body_len);
 		x->status = r->status;
 		x->bytes = r->body_len;
 		x->render_ms = r->render_ms;
@@ -613,12 +412,7 @@ static void fill_request(http_pending *x, struct MHD_Connection *conn,
 	if (cl && !MHD_lookup_connection_value(
 		      conn, MHD_HEADER_KIND, MHD_HTTP_HEADER_TRANSFER_ENCODING))
 		req->content_length = strtoll(cl, NULL, 10);
-	if (x->hc && x->hc->family) {
-		/* family and ip are set once, before MHD hands us the
-		 * connection: no lock needed */
-		req->client[0] = (unsigned char)x->hc->family;
-		memcpy(req->client + 1, x->hc->ip, sizeof x->hc->ip);
-	}
+	http_conns_client(x->hc, req->client);
 }
 
 const char *http_request_header(const http_request *req, const char *name)
@@ -658,11 +452,7 @@ static enum MHD_Result on_access(void *cls, struct MHD_Connection *conn,
 		snprintf(x->method, sizeof x->method, "%s", method);
 		/* The first call: the header is complete. From here to the
 		 * end of the reply the reaper leaves the connection alone. */
-		if (x->hc) {
-			pthread_mutex_lock(&srv->conns_mutex);
-			x->hc->busy = 1;
-			pthread_mutex_unlock(&srv->conns_mutex);
-		}
+		http_conns_mark(&srv->conns, x->hc, HTTP_CONN_HEADER);
 	}
 
 	int st = atomic_load_explicit(&x->state, memory_order_acquire);
@@ -699,11 +489,7 @@ static enum MHD_Result on_access(void *cls, struct MHD_Connection *conn,
 		 * keep-alive matters for frame throughput. */
 		atomic_store_explicit(&x->state, ST_READING,
 				      memory_order_relaxed);
-		if (x->hc) {
-			pthread_mutex_lock(&srv->conns_mutex);
-			x->hc->reading = 1;
-			pthread_mutex_unlock(&srv->conns_mutex);
-		}
+		http_conns_mark(&srv->conns, x->hc, HTTP_CONN_READING);
 		return MHD_YES;
 	}
 	if (st == ST_READING && *upload_data_size) {
@@ -724,16 +510,10 @@ static enum MHD_Result on_access(void *cls, struct MHD_Connection *conn,
 	 * 405; answering before its body arrives closes the connection,
 	 * which is what we want for a body we will not read). */
 	*upload_data_size = 0;
-	if (x->hc) {
-		/* The request is read: the reaper leaves it alone from here,
-		 * unless it has already dropped it (then so do we). */
-		pthread_mutex_lock(&srv->conns_mutex);
-		const int dropped = x->hc->dropped;
-		x->hc->reading = 0;
-		pthread_mutex_unlock(&srv->conns_mutex);
-		if (dropped)
-			return MHD_NO;
-	}
+	/* The request is read: the reaper leaves it alone from here,
+	 * unless it has already dropped it (then so do we). */
+	if (http_conns_read_done(&srv->conns, x->hc))
+		return MHD_NO;
 	if (x->has_body) {
 		/* the whole body is in: its consumer answers */
 		http_request req;
@@ -749,12 +529,7 @@ static enum MHD_Result on_access(void *cls, struct MHD_Connection *conn,
 		x->reply = rep;
 		return queue_reply(x);
 	}
-	if (x->hc && x->hc->over) {
-		/* Read without the mutex: `over` is set once, before MHD
-		 * hands us the connection. */
-		pthread_mutex_lock(&srv->conns_mutex);
-		srv->refused++;
-		pthread_mutex_unlock(&srv->conns_mutex);
+	if (http_conns_refuse(&srv->conns, x->hc)) {
 		static_error(x, 503,
 			     "{\"error\": \"too many connections (total or "
 			     "from this address); retry later\"}");
@@ -789,16 +564,7 @@ static enum MHD_Result on_access(void *cls, struct MHD_Connection *conn,
 		http_reply_clear(&rep);
 		atomic_store_explicit(&x->state, ST_READING,
 				      memory_order_relaxed);
-		if (x->hc) {
-			double ms = (double)srv->cfg.connection_timeout * 1e3;
-			if (srv->cfg.min_send_rate && req.content_length > 0)
-				ms += (double)req.content_length * 1e3 /
-				      (double)srv->cfg.min_send_rate;
-			pthread_mutex_lock(&srv->conns_mutex);
-			x->hc->reading = 1;
-			x->hc->read_limit_ms = ms;
-			pthread_mutex_unlock(&srv->conns_mutex);
-		}
+		http_conns_reading_body(&srv->conns, x->hc, req.content_length);
 		return MHD_YES;
 	}
 	if (how == HTTP_REPLY_BODY) {
@@ -824,16 +590,7 @@ static void on_completed(void *cls, struct MHD_Connection *conn, void **req_cls,
 	http_pending *x = *req_cls;
 	/* The next request's time starts now. */
 	http_conn *hc = x ? x->hc : conn_of(conn);
-	if (hc) {
-		pthread_mutex_lock(&srv->conns_mutex);
-		hc->busy = 0;
-		hc->reading = 0;
-		hc->read_limit_ms = 0;
-		hc->sending = 0;
-		hc->line_seen = 0;
-		monotonic(&hc->t_mark);
-		pthread_mutex_unlock(&srv->conns_mutex);
-	}
+	http_conns_request_done(&srv->conns, hc);
 	if (!x)
 		return;
 	*req_cls = NULL;
@@ -844,7 +601,7 @@ static void on_completed(void *cls, struct MHD_Connection *conn, void **req_cls,
 		    .uri = x->uri,
 		    .status = x->status,
 		    .bytes = x->bytes,
-		    .total_ms = ms_since(&x->t0),
+		    .total_ms = http_ms_since(&x->t0),
 		    .render_ms = x->render_ms,
 		    .encode_ms = x->encode_ms,
 		    .aborted = toe != MHD_REQUEST_TERMINATED_COMPLETED_OK,
@@ -910,8 +667,7 @@ http_server *http_start(const http_config *cfg, char *err, size_t errlen)
 	s->cfg = *cfg;
 	s->quiesced_fd = -1;
 	atomic_init(&s->suspended, 0);
-	pthread_mutex_init(&s->conns_mutex, NULL);
-	pthread_cond_init(&s->reaper_cv, NULL);
+	http_conns_init(&s->conns, cfg);
 	/* The reaper acts at connection_timeout; MHD's idle timeout one
 	 * second later is the backstop for what the reaper leaves alone (a
 	 * client that stops reading its reply). */
@@ -950,17 +706,11 @@ http_server *http_start(const http_config *cfg, char *err, size_t errlen)
 			 "cannot listen on %s port %d (in use, or not "
 			 "permitted?)",
 			 cfg->listen, cfg->port);
-		pthread_cond_destroy(&s->reaper_cv);
-		pthread_mutex_destroy(&s->conns_mutex);
+		http_conns_destroy(&s->conns);
 		free(s);
 		return NULL;
 	}
-	if (cfg->connection_timeout &&
-	    pthread_create(&s->reaper, NULL, reaper_main, s) == 0)
-		s->reaper_started = 1;
-	else if (cfg->connection_timeout)
-		fprintf(stderr, "cuboidd: no request-timeout thread; only the "
-				"idle timeout applies\n");
+	http_conns_start_reaper(&s->conns);
 	const union MHD_DaemonInfo *info =
 	    MHD_get_daemon_info(s->daemon, MHD_DAEMON_INFO_BIND_PORT);
 	s->port = info ? (int)info->port : cfg->port;
@@ -981,21 +731,11 @@ void http_quiesce(http_server *s)
 		s->quiesced_fd = fd;
 }
 
-/* 1 when some connection has a request whose reply is not yet sent. */
-static int any_busy(http_server *s)
-{
-	int busy = 0;
-	pthread_mutex_lock(&s->conns_mutex);
-	for (const http_conn *c = s->conns; c && !busy; c = c->next)
-		busy = c->busy && !c->dropped;
-	pthread_mutex_unlock(&s->conns_mutex);
-	return busy;
-}
-
 int http_wait_idle(http_server *s, int timeout_ms)
 {
 	for (int waited = 0;; waited++) {
-		if (atomic_load(&s->suspended) == 0 && !any_busy(s))
+		if (atomic_load(&s->suspended) == 0 &&
+		    !http_conns_any_busy(&s->conns))
 			return 1;
 		if (waited >= timeout_ms)
 			return 0;
@@ -1008,19 +748,12 @@ void http_stop(http_server *s)
 {
 	if (!s)
 		return;
-	if (s->reaper_started) {
-		pthread_mutex_lock(&s->conns_mutex);
-		s->reaper_stop = 1;
-		pthread_cond_signal(&s->reaper_cv);
-		pthread_mutex_unlock(&s->conns_mutex);
-		pthread_join(s->reaper, NULL);
-	}
+	http_conns_stop_reaper(&s->conns);
 	/* Closes every connection: on_connection(CLOSED) frees the list. */
 	MHD_stop_daemon(s->daemon);
 	if (s->quiesced_fd >= 0)
 		close(s->quiesced_fd);
-	pthread_cond_destroy(&s->reaper_cv);
-	pthread_mutex_destroy(&s->conns_mutex);
+	http_conns_destroy(&s->conns);
 	free(s);
 }
 
@@ -1053,12 +786,5 @@ void http_finish(http_pending *x, http_reply *rep)
 
 int http_client_gone(http_pending *x)
 {
-	if (x->fd < 0)
-		return 0;
-	struct pollfd pfd = {.fd = x->fd, .events = POLLRDHUP};
-	int n = poll(&pfd, 1, 0);
-	if (n < 0)
-		return errno == EBADF;
-	return n > 0 &&
-	       (pfd.revents & (POLLRDHUP | POLLHUP | POLLERR | POLLNVAL));
+	return http_socket_gone(x->fd);
 }
