@@ -5,6 +5,7 @@
  * blocking (Open MPI's blocking waits keep a core busy).
  */
 #include "mpi/server_mpi_internal.h"
+#include "server/stoppable.h"
 
 #include <stdio.h>
 #include <stdlib.h>
@@ -32,38 +33,15 @@ static int split_params(char *text, char **names, char **values, int max)
 	return n;
 }
 
-/* A worker's parallel-for: the pool's, leaving out the tiles it reaches
- * past the frame's deadline (the frame is then a 504 on rank 0, its
- * states unused), as frames.c does on rank 0. */
-typedef struct deadline_pf {
-	cb_parallel_for pool;
-	double end; /* slabpipe_now_ms(); 0: none */
-	atomic_int cut;
-} deadline_pf;
-
-typedef struct deadline_task {
-	deadline_pf *d;
-	cb_task_fn fn;
-	void *ctx;
-} deadline_task;
-
-static void deadline_tile(void *arg, int index)
+/* stoppable's test of a worker's frame: stop the tiles it reaches past
+ * the frame's deadline (self: the deadline, slabpipe_now_ms(); 0: none),
+ * as frames.c does on rank 0. The frame is then a 504 on rank 0, its
+ * states unused. */
+static int past_deadline(void *self, int index)
 {
-	deadline_task *t = arg;
-	if (atomic_load_explicit(&t->d->cut, memory_order_relaxed))
-		return;
-	if (t->d->end > 0 && slabpipe_now_ms() > t->d->end) {
-		atomic_store_explicit(&t->d->cut, 1, memory_order_relaxed);
-		return;
-	}
-	t->fn(t->ctx, index);
-}
-
-static void deadline_run(void *self, int n, cb_task_fn fn, void *ctx)
-{
-	deadline_pf *d = self;
-	deadline_task t = {d, fn, ctx};
-	d->pool.run(d->pool.self, n, deadline_tile, &t);
+	(void)index;
+	const double *end = self;
+	return *end > 0 && slabpipe_now_ms() > *end;
 }
 
 /* One FRAME command (text after "F\n"): the frame's part of this rank,
@@ -101,10 +79,11 @@ static void worker_frame(mpi_server *m, catalog *cat, cb_pool *pool, char *text)
 			 vol_line);
 		goto send;
 	}
-	deadline_pf d = {.pool = {cb_pool_parallel_for, pool},
-			 .end = left > 0 ? slabpipe_now_ms() + left : 0};
-	atomic_init(&d.cut, 0);
-	cb_parallel_for pf = {deadline_run, &d};
+	double end = left > 0 ? slabpipe_now_ms() + left : 0;
+	stoppable tiles;
+	stoppable_init(&tiles, (cb_parallel_for){cb_pool_parallel_for, pool},
+		       past_deadline, &end);
+	cb_parallel_for pf = stoppable_pf(&tiles);
 	if (mpi_server__job_for(m, e->vol, &p, &pf)) {
 		catalog_release(e);
 		snprintf(y.message, sizeof y.message, "out of memory");
@@ -119,7 +98,7 @@ static void worker_frame(mpi_server *m, catalog *cat, cb_pool *pool, char *text)
 	slabpipe_frame(j, &t);
 	catalog_release(e);
 	y.rc = j->rc;
-	y.cut = atomic_load(&d.cut);
+	y.cut = stoppable_cut(&tiles);
 	if (j->rc)
 		snprintf(y.message, sizeof y.message, "%.250s", j->err.message);
 	y.render_ms = t.render_ms;

@@ -5,8 +5,9 @@
  *
  * Cancellation. A frame whose client has closed its connection is not
  * worth finishing: the worker checks before it starts, and the
- * parallel-for wrapper checks every few tiles and skips the rest (the
- * tiles are independent, and the half-drawn image is thrown away).
+ * parallel-for wrapper (stoppable.h) checks every few tiles and skips the
+ * rest (the tiles are independent, and the half-drawn image is thrown
+ * away).
  *
  * Deadline. The same wrapper stops a frame that is still unanswered
  * --deadline-ms after its request arrived, so an expensive frame (4096^2,
@@ -27,6 +28,7 @@
  */
 #include "server/reply.h"
 #include "server/server_internal.h"
+#include "server/stoppable.h"
 
 #include <stdio.h>
 #include <stdlib.h>
@@ -47,38 +49,23 @@ typedef struct frame_job {
 
 enum { CANCEL_NONE, CANCEL_CLIENT, CANCEL_DEADLINE };
 
-typedef struct tile_ctx {
-	frame_job *f;
-	cb_task_fn fn;
-	void *ctx;
-} tile_ctx;
-
-static void tile_task(void *arg, int index)
+/* stoppable's test of a frame: stop at its deadline, or once its client
+ * is gone, saying which in f->cancel. */
+static int frame_stop(void *self, int index)
 {
-	tile_ctx *t = arg;
-	frame_job *f = t->f;
-	if (atomic_load_explicit(&f->cancel, memory_order_relaxed))
-		return;
+	frame_job *f = self;
 	if (f->deadline > 0 && jobs_now_ms() > f->deadline) {
 		atomic_store_explicit(&f->cancel, CANCEL_DEADLINE,
 				      memory_order_relaxed);
-		return;
+		return 1;
 	}
 	/* One poll() per 8 tiles: ~10 syscalls for a 512 x 512 frame. */
 	if ((index & 7) == 7 && http_client_gone(f->pending)) {
 		atomic_store_explicit(&f->cancel, CANCEL_CLIENT,
 				      memory_order_relaxed);
-		return;
+		return 1;
 	}
-	t->fn(t->ctx, index);
-}
-
-/* cb_parallel_for.run over the server's pool, with cancellation. */
-static void frame_parallel_for(void *self, int n, cb_task_fn fn, void *ctx)
-{
-	frame_job *f = self;
-	tile_ctx t = {f, fn, ctx};
-	cb_pool_run(f->srv->pool, n, tile_task, &t);
+	return 0;
 }
 
 /* http_reply.on_release of a frame: its bytes go back to the budget. */
@@ -157,7 +144,11 @@ static void frame_run(jobs_item *item, int cancelled)
 	}
 	cb_render_params p;
 	render_query_params(rq, &p);
-	cb_parallel_for pf = {frame_parallel_for, f};
+	/* the server's pool, with cancellation */
+	stoppable tiles;
+	stoppable_init(&tiles, (cb_parallel_for){cb_pool_parallel_for, s->pool},
+		       frame_stop, f);
+	cb_parallel_for pf = stoppable_pf(&tiles);
 	cb_render_stats rs;
 	cb_error err = {0};
 	int rc = render(s, f, &p, &pf, rgb, &rs, &err);
