@@ -74,6 +74,15 @@ static void release_ticket(void *ticket)
 	admit_release(ticket);
 }
 
+/* The left_ms a backend is given when the frame's deadline has passed
+ * already (it may, between frame_run's check and here). Not 0 or less:
+ * server_backend.render reads those as no deadline, and the backend's
+ * other processes would render the frame without one. A microsecond is
+ * a deadline the backend has passed by the time it looks, so it stops
+ * the frame at once (the MPI backend finds it passed before it sends
+ * the frame to its ranks: 503). */
+static const double LEFT_PASSED_MS = 1e-3;
+
 /* The frame of p on e into rgb: by the server's backend, or cb_render
  * here. 0, or the reply's HTTP status with err set (server_backend). */
 static int render(server *s, const frame_job *f, const cb_render_params *p,
@@ -83,10 +92,14 @@ static int render(server *s, const frame_job *f, const cb_render_params *p,
 	const catalog_entry *e = f->entry;
 	const server_backend *be = s->opt.backend;
 	if (be && be->render) {
-		double left = f->deadline > 0 ? f->deadline - jobs_now_ms() : 0;
-		return be->render(be->self, e->name, e->vol, p, pf,
-				  f->deadline > 0 && left <= 0 ? 1e-3 : left,
-				  rgb, rs, err);
+		double left = 0; /* none */
+		if (f->deadline > 0) {
+			left = f->deadline - jobs_now_ms();
+			if (left <= 0)
+				left = LEFT_PASSED_MS;
+		}
+		return be->render(be->self, e->name, e->vol, p, pf, left, rgb,
+				  rs, err);
 	}
 	int rc = cb_render(e->vol, p, pf, rgb, rs, err);
 	if (rc == CB_OK)

@@ -37,8 +37,9 @@ typedef struct server_backend {
 	void (*loaded)(void *self);
 	/* cb_render's work: renders p of vol (served as volume) into rgb
 	 * with the frame's pf, which stops at the frame's deadline, left_ms
-	 * from now (0: none; the backend stops its other processes there
-	 * too); 0 with *rs set (the MPI backend sets rays only), or the
+	 * from now (0 or less: none, so a deadline already passed comes as
+	 * a small positive left_ms; the backend stops its other processes
+	 * there too); 0 with *rs set (the MPI backend sets rays only), or the
 	 * reply's HTTP status (400 bad parameters, 500 a render error, 503
 	 * unavailable, 504 stopped at the deadline elsewhere) with
 	 * err->message set */
