@@ -253,6 +253,23 @@ static inline int cli_render_opt(const char *prog, int argc, char **argv,
 	return 1;
 }
 
+/* What cuboid-render and cuboid-render-mpi check once their command line
+ * is read, written once: --volume and -o given, else a usage error; then
+ * p is the defaults with cp's render parameters set (tf: storage for a
+ * TF), or a usage error naming the bad one. */
+static inline void cli_render_finish(const char *prog,
+				     const cli_render_opts *o,
+				     const cli_params *cp, cb_render_params *p,
+				     cb_tf *tf)
+{
+	if (!o->volume)
+		cli_bad(prog, "--volume", "", "is required");
+	if (!o->out)
+		cli_bad(prog, "-o", "", "is required");
+	cb_render_params_default(p);
+	cli_params_apply(prog, cp, p, tf);
+}
+
 static inline double cli_now_ms(void)
 {
 	struct timespec ts;

@@ -236,22 +236,17 @@ int main(int argc, char **argv)
 			cli_bad(prog, a, "", "unknown option");
 		}
 	}
+	cb_render_params p;
+	cb_tf tf;
+	cli_render_finish(prog, &o, &cp, &p, &tf);
 	const char *volume = o.volume, *out = o.out;
 	const int threads = o.threads, repeat = o.repeat;
 	cb_load_options lo = o.lo;
-	if (!volume)
-		cli_bad(prog, "--volume", "", "is required");
-	if (!out)
-		cli_bad(prog, "-o", "", "is required");
 	/* with --views, -o names each view's PNG: one %s, no other % */
 	const char *pc = strchr(out, '%');
 	if (views_file && (!pc || pc[1] != 's' || strchr(pc + 1, '%')))
 		cli_bad(prog, "-o", out,
 			"with --views: one %s, the view's name");
-	cb_render_params p;
-	cb_render_params_default(&p);
-	cb_tf tf;
-	cli_params_apply(prog, &cp, &p, &tf);
 	cb_error err;
 
 	slabpipe_job j = {

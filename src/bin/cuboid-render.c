@@ -44,17 +44,12 @@ int main(int argc, char **argv)
 			cli_bad(prog, a, "", "unknown option");
 		}
 	}
+	cb_render_params p;
+	cb_tf tf;
+	cli_render_finish(prog, &o, &cp, &p, &tf);
 	const char *volume = o.volume, *out = o.out;
 	const int threads = o.threads, repeat = o.repeat;
 	cb_load_options lo = o.lo;
-	if (!volume)
-		cli_bad(prog, "--volume", "", "is required");
-	if (!out)
-		cli_bad(prog, "-o", "", "is required");
-	cb_render_params p;
-	cb_render_params_default(&p);
-	cb_tf tf;
-	cli_params_apply(prog, &cp, &p, &tf);
 	cb_error err;
 
 	/* The pool first: the load's passes over the voxels use it too. */
