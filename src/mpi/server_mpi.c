@@ -287,7 +287,11 @@ static int render_locked(mpi_server *m, const char *volume,
 	/* the command: F, the sequence number, the ms left to the frame's
 	 * deadline (0: none; as a span, since the ranks' clocks differ),
 	 * the volume, the parameters */
-	const double left = frame_end > 0 ? frame_end - now : 0;
+	double left = frame_end > 0 ? frame_end - now : 0;
+	/* "%.3f" would print a positive span under 0.0005 ms as 0.000,
+	 * which the ranks read as no deadline at all */
+	if (frame_end > 0 && left < 1e-3)
+		left = 1e-3;
 	for (;;) {
 		int n = snprintf(m->cmd, m->cmd_cap, "F\n%lld\n%.3f\n%s\n", seq,
 				 left, volume);
