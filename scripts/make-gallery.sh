@@ -49,6 +49,13 @@ shot ch2-shaded-light --tf mri --interp linear --az 300 --el 10 --shade 1 \
 shot ch2-iso --tf mri --interp linear --az 300 --el 10 --blend iso --iso 60
 shot ch2-iso-clip --tf mri --interp linear --az 330 --el 30 --blend iso \
 	--iso 100 --clip "-0.6,0.4,-1,141.8"
+# Gradient opacity: a denser TF, shaded, cut by the clip plane, without
+# and with the ramp (flat regions fade, the folds of the cut stay)
+skin="0:0,0,0,0;30:0.9,0.7,0.6,0;60:0.9,0.7,0.6,0.25;255:1,1,1,0.6"
+shot ch2-dense-clip --tf "$skin" --interp linear --az 330 --el 30 \
+	--clip "-0.6,0.4,-1,141.8" --shade 1
+shot ch2-dense-clip-gradopacity --tf "$skin" --interp linear --az 330 \
+	--el 30 --clip "-0.6,0.4,-1,141.8" --shade 1 --grad_opacity 3,20
 
 # VTK's shaded picture beside ours, as the shaded peers run last kept it
 # (BLEND=shaded OUT=build/peers-shaded bench/peers/run.sh: cuboid left,
