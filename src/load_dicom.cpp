@@ -33,10 +33,12 @@
  *      Center/Width gives one.
  * cb_volume_probe (cb__dicom_probe) runs steps 1 to 4 alone. The budget
  * is checked on what step 5 decodes (a slab's slices).
- * Steps 1 to 5 run in a child process (isolated, at the end of the
- * namespace): Debian's GDCM aborts on an assertion for some malformed
- * files, and that must not take the server with it. Only the conversion
- * runs here, on the memfd mapped read-only, with the caller's allocator.
+ * Steps 1 to 5 run in a child process (load_dicom_child.c, which forks
+ * it, waits for it and maps its memfd; isolated and reader_work at the
+ * end of the namespace): Debian's GDCM aborts on an assertion for some
+ * malformed files, and that must not take the server with it. Only the
+ * conversion runs in the caller's process, on the memfd mapped
+ * read-only, with the caller's allocator.
  *
  * World: DICOM's patient frame is LPS; the affine is RAS+, so its x and y
  * rows are negated (as for an NRRD in left-posterior-superior space).
@@ -44,7 +46,7 @@
  * column directions of IOP, dc and dr the column and row spacings of
  * Pixel Spacing (row spacing first), and IPP_k = IPP_0 + k s n.
  */
-#include "load_internal.h"
+#include "load_dicom.h"
 
 #include <gdcmCommand.h>
 #include <gdcmImage.h>
@@ -69,12 +71,8 @@
 #include <new>
 #include <set>
 #include <string>
-#include <csignal>
-#include <ctime>
 #include <sys/mman.h>
-#include <sys/resource.h>
 #include <sys/stat.h>
-#include <sys/wait.h>
 #include <unistd.h>
 #include <vector>
 
@@ -230,26 +228,8 @@ struct scan {
 	std::vector<series> list;
 };
 
-/* What the reader process (see isolated) hands back, in a shared
- * anonymous mapping: plain data only. */
-struct shared {
-	int rc;
-	cb_error err;
-	char current[512]; /* the file GDCM is reading: a crash's culprit */
-	int count;	   /* cb_dicom_list: the series found */
-	/* cb_dicom_load: the source, less its pointers (the voxels are in
-	 * the memfd) */
-	int dims[3];
-	double spacing[3];
-	int type;
-	double slope, inter;
-	double affine[4][4];
-	int window_set;
-	double window_lo, window_hi;
-	char name[128];
-	size_t bytes;
-	int z0, z1; /* the sorted slices in the memfd: a slab's, or all */
-};
+/* The reader process's verdict (load_dicom_child.c). */
+typedef cb__dicom_shared shared;
 
 /* Offset of the cb_dicom_series array after the struct. */
 const size_t SHARED_LIST = (sizeof(shared) + 63) / 64 * 64;
@@ -792,26 +772,6 @@ int headers(const char *dir, const scan &sc, const series &se, shared *sh,
 	return CB_OK;
 }
 
-/* The source of sh, less its rows (the child plans the slab with it; the
- * parent converts it). */
-cb__source source_of(const shared *sh, const char *dir, const char *name)
-{
-	cb__source src = {};
-	memcpy(src.affine, sh->affine, sizeof src.affine);
-	src.orientation_from = "dicom";
-	src.path = dir;
-	src.name = name ? name : sh->name;
-	memcpy(src.dims, sh->dims, sizeof src.dims);
-	memcpy(src.spacing, sh->spacing, sizeof src.spacing);
-	src.type = (cb__stype)sh->type;
-	src.slope = sh->slope;
-	src.inter = sh->inter;
-	src.window_set = sh->window_set;
-	src.window_lo = sh->window_lo;
-	src.window_hi = sh->window_hi;
-	return src;
-}
-
 /* Decodes slice k of st into dst, converted to st.type (tmp: a slice of
  * stored samples when the slices are scaled differently). */
 int decode_slice(const stackup &st, size_t k, void *dst,
@@ -873,7 +833,7 @@ int decode_series(const char *dir, const scan &sc, const series &se,
 	 * comes from an in-plane axis (each slice then holds a part of the
 	 * slab: decoded whole, as a whole load). */
 	int z0 = 0, z1 = (int)sl.size();
-	cb__source src = source_of(sh, dir, NULL);
+	cb__source src = cb__dicom_source(sh, dir, NULL);
 	if (opt->slices_set &&
 	    (rc = cb__source_slab_rows(&src, opt->slice_lo, opt->slice_hi, &z0,
 				       &z1, err)))
@@ -991,27 +951,6 @@ int pick(const char *dir, const scan &sc, const char *uid, const series **se,
 	return CB_OK;
 }
 
-/* The rows of a memfd holding file slices [z0, z1) of the source. */
-struct held_rows {
-	const uint8_t *data;
-	size_t row_bytes;
-	int ny, z0, z1;
-	const char *dir;
-};
-
-int held_row(void *ctx, int y, int z, const void **samples, cb_error *err)
-{
-	const held_rows *m = static_cast<const held_rows *>(ctx);
-	if (z < m->z0 || z >= m->z1) /* convert asks only for the slab's */
-		return cb_error_set(err, CB_E_INVALID,
-				    "%s: slice %d of the DICOM series was not "
-				    "decoded (slices %d..%d were)",
-				    m->dir, z, m->z0, m->z1 - 1);
-	*samples = m->data + ((size_t)(z - m->z0) * (size_t)m->ny + (size_t)y) *
-				 m->row_bytes;
-	return CB_OK;
-}
-
 /* Runs f, turning a C++ exception into an error. */
 template <typename F> int guarded(const char *dir, cb_error *err, F f)
 {
@@ -1029,84 +968,27 @@ template <typename F> int guarded(const char *dir, cb_error *err, F f)
 	}
 }
 
-/*
- * Runs work in a child process, the reader: GDCM, as Debian builds it,
- * asserts (and so aborts the process) on some malformed files (a fuzzed
- * file meta header, a bad item length), and leaks on some corrupt JPEG-LS
- * streams; a volume server must not die or grow for a bad file in its
- * directory. The child writes its result to sh (a shared mapping) and
- * exits with _exit; the parent waits (at most READER_SECONDS) and turns
- * a crash into an error naming the file being read.
- */
-const int READER_SECONDS = 1800;
+/* cb__dicom_work running work (a lambda of (sh, memfd)) with every C++
+ * exception turned into an error in sh->err: none may reach the C frames
+ * of load_dicom_child.c. */
+template <typename F> struct reader_work {
+	const char *dir;
+	F *work;
+	static int run(void *ctx, shared *sh, int memfd)
+	{
+		const reader_work *k = static_cast<const reader_work *>(ctx);
+		return guarded(k->dir, &sh->err,
+			       [&]() { return (*k->work)(sh, memfd); });
+	}
+};
 
+/* Runs work in the reader process (cb__dicom_isolated). */
 template <typename F>
 int isolated(const char *dir, shared *sh, int keep_fd, cb_error *err, F work)
 {
-	const pid_t pid = fork();
-	if (pid < 0)
-		return cb_error_set(err, CB_E_NOMEM,
-				    "%s: cannot start the DICOM reader "
-				    "process: %s",
-				    dir, strerror(errno));
-	if (pid == 0) {
-		/* an abort here is expected now and then: no core file */
-		const struct rlimit no_core = {0, 0};
-		setrlimit(RLIMIT_CORE, &no_core);
-		/* Not the parent's descriptors (a server's client sockets):
-		 * a socket the parent closes must not stay open here while
-		 * the reader runs. The result goes back through sh, a shared
-		 * mapping, and keep_fd (the voxels' memfd, or -1); stderr
-		 * stays for GDCM's words. */
-		if (keep_fd > 3)
-			close_range(3, (unsigned)keep_fd - 1, 0);
-		close_range(keep_fd >= 3 ? (unsigned)keep_fd + 1 : 3, ~0U, 0);
-		sh->rc = guarded(dir, &sh->err, work);
-		_exit(0);
-	}
-	int status = 0;
-	const struct timespec tick = {0, 2000000}; /* 2 ms */
-	for (long ticks = 0;; ticks++) {
-		const pid_t w = waitpid(pid, &status, WNOHANG);
-		if (w == pid)
-			break;
-		if (w < 0 && errno != EINTR)
-			return cb_error_set(err, CB_E_IO,
-					    "%s: lost the DICOM reader "
-					    "process: %s",
-					    dir, strerror(errno));
-		if (ticks >= READER_SECONDS * 500L) {
-			kill(pid, SIGKILL);
-			waitpid(pid, &status, 0);
-			return cb_error_set(err, CB_E_IO,
-					    "%s: the DICOM reader took more "
-					    "than %d s (at %s); stopped",
-					    dir, READER_SECONDS, sh->current);
-		}
-		nanosleep(&tick, NULL);
-	}
-	if (WIFSIGNALED(status))
-		return cb_error_set(
-		    err, CB_E_FORMAT,
-		    "%s: GDCM crashed (signal %d, %s) reading %s: a malformed "
-		    "DICOM file; refused",
-		    dir, WTERMSIG(status), strsignal(WTERMSIG(status)),
-		    sh->current[0] ? sh->current : "the files' headers");
-	if (!WIFEXITED(status) || WEXITSTATUS(status) != 0)
-		return cb_error_set(err, CB_E_FORMAT,
-				    "%s: the DICOM reader failed (exit %d)",
-				    dir, WEXITSTATUS(status));
-	if (sh->rc && err)
-		*err = sh->err;
-	return sh->rc;
-}
-
-/* A shared anonymous mapping of bytes, zeroed, or NULL. */
-shared *shared_map(size_t bytes)
-{
-	void *p = mmap(NULL, bytes, PROT_READ | PROT_WRITE,
-		       MAP_SHARED | MAP_ANONYMOUS, -1, 0);
-	return p == MAP_FAILED ? NULL : static_cast<shared *>(p);
+	reader_work<F> c = {dir, &work};
+	return cb__dicom_isolated(dir, sh, keep_fd, reader_work<F>::run, &c,
+				  err);
 }
 
 } /* namespace */
@@ -1121,12 +1003,12 @@ extern "C" int cb_dicom_list(const char *dir, cb_dicom_series *out, int max,
 	if (!out || max < 0)
 		max = 0;
 	const size_t bytes = SHARED_LIST + (size_t)max * sizeof *out;
-	shared *sh = shared_map(bytes);
+	shared *sh = cb__dicom_shared_map(bytes);
 	if (!sh)
 		return cb_error_set(err, CB_E_NOMEM, "%s: out of memory", dir);
 	cb_dicom_series *list = reinterpret_cast<cb_dicom_series *>(
 	    reinterpret_cast<char *>(sh) + SHARED_LIST);
-	int rc = isolated(dir, sh, -1, err, [&]() {
+	int rc = isolated(dir, sh, -1, err, [&](shared *, int) {
 		scan sc;
 		int r = scan_dir(dir, sc, sh, &sh->err);
 		if (r)
@@ -1142,7 +1024,7 @@ extern "C" int cb_dicom_list(const char *dir, cb_dicom_series *out, int max,
 		if (count)
 			*count = sh->count;
 	}
-	munmap(sh, bytes);
+	cb__dicom_shared_unmap(sh, bytes);
 	return rc;
 }
 
@@ -1162,14 +1044,7 @@ extern "C" int cb_dicom_load(const char *dir, const char *uid, const char *name,
 		o = *opt;
 	else
 		cb_load_options_default(&o);
-	shared *sh = shared_map(sizeof(shared));
-	const int memfd = sh ? memfd_create("cuboid-dicom", MFD_CLOEXEC) : -1;
-	if (memfd < 0) {
-		if (sh)
-			munmap(sh, sizeof(shared));
-		return cb_error_set(err, CB_E_NOMEM, "%s: out of memory", dir);
-	}
-	int rc = isolated(dir, sh, memfd, err, [&]() {
+	auto work = [&](shared *sh, int memfd) {
 		scan sc;
 		int r = scan_dir(dir, sc, sh, &sh->err);
 		const series *se = NULL;
@@ -1178,49 +1053,21 @@ extern "C" int cb_dicom_load(const char *dir, const char *uid, const char *name,
 		if (r)
 			return r;
 		return decode_series(dir, sc, *se, &o, sh, memfd, &sh->err);
-	});
-	struct stat st;
-	void *mem = MAP_FAILED;
-	if (!rc && (fstat(memfd, &st) != 0 || (size_t)st.st_size != sh->bytes ||
-		    (mem = mmap(NULL, sh->bytes, PROT_READ, MAP_SHARED, memfd,
-				0)) == MAP_FAILED))
-		rc = cb_error_set(err, CB_E_NOMEM,
-				  "%s: cannot map the %zu bytes of voxels the "
-				  "DICOM reader decoded",
-				  dir, sh->bytes);
-	close(memfd);
-	if (!rc) {
-		if (opt && opt->decoded_bytes)
-			*opt->decoded_bytes = sh->bytes;
-		cb__source src = source_of(sh, dir, name);
-		held_rows m = {static_cast<const uint8_t *>(mem),
-			       (size_t)src.dims[0] * cb__stype_size(src.type),
-			       src.dims[1],
-			       sh->z0,
-			       sh->z1,
-			       dir};
-		src.row = held_row;
-		src.ctx = &m;
-		/* rows in any order: a slab is converted as one (from the
-		 * slices decoded for it, or from all of them) */
-		src.random_access = 1;
-		rc = cb__load_source(&src, &o, out, err);
-		munmap(mem, sh->bytes);
-		if (rc && opt && opt->decoded_bytes)
-			*opt->decoded_bytes = 0; /* the contract: 0 failed */
-	}
-	munmap(sh, sizeof(shared));
-	return rc;
+	};
+	reader_work<decltype(work)> c = {dir, &work};
+	return cb__dicom_load_child(dir, name, &o,
+				    opt ? opt->decoded_bytes : NULL, c.run, &c,
+				    out, err);
 }
 
 extern "C" int cb__dicom_probe(const char *dir, const cb_load_options *opt,
 			       int dims[3], cb_error *err)
 {
 	(void)opt; /* the budget is checked on the slab a load decodes */
-	shared *sh = shared_map(sizeof(shared));
+	shared *sh = cb__dicom_shared_map(sizeof(shared));
 	if (!sh)
 		return cb_error_set(err, CB_E_NOMEM, "%s: out of memory", dir);
-	int rc = isolated(dir, sh, -1, err, [&]() {
+	int rc = isolated(dir, sh, -1, err, [&](shared *, int) {
 		scan sc;
 		int r = scan_dir(dir, sc, sh, &sh->err);
 		const series *se = NULL;
@@ -1232,9 +1079,9 @@ extern "C" int cb__dicom_probe(const char *dir, const cb_load_options *opt,
 		return r;
 	});
 	if (!rc) {
-		cb__source src = source_of(sh, dir, NULL);
+		cb__source src = cb__dicom_source(sh, dir, NULL);
 		rc = cb__source_dims(&src, dims, err);
 	}
-	munmap(sh, sizeof(shared));
+	cb__dicom_shared_unmap(sh, sizeof(shared));
 	return rc;
 }
