@@ -6,8 +6,9 @@
  * that is not cb_ is in an anonymous namespace (scripts/check-symbols.sh).
  *
  * Order of work, so that a lying header costs nothing:
- *   1. walk the directory (subdirectories to a depth of 8, no symlinked
- *      directories, dotfiles skipped, at most CB_DICOM_MAX_FILES files);
+ *   1. walk the directory (load_dicom_walk.c: subdirectories to a depth
+ *      of 8, no symlinked directories, dotfiles skipped, at most
+ *      CB_DICOM_MAX_FILES files);
  *   2. gdcm::Scanner reads the headers only (the tags below); files that
  *      are not DICOM, or have no Series Instance UID or Rows (a DICOMDIR,
  *      a report), are skipped; the rest group into series;
@@ -20,7 +21,8 @@
  *   4. slices sorted by position along the normal of Image Orientation
  *      (Patient) (the cross product of its row and column directions),
  *      the gaps even (1 % of the spacing), the stack straight (no gantry
- *      tilt);
+ *      tilt); the checks of steps 3 and 4 are load_dicom_slices.c's, on
+ *      the values read here;
  *   5. gdcm::ImageReader decodes each slice (raw, JPEG lossless, JPEG-LS,
  *      JPEG 2000, RLE: what GDCM decodes) straight into one buffer, a
  *      memfd; then the shared conversion (load_convert.c). A slab load
@@ -40,11 +42,8 @@
  * conversion runs in the caller's process, on the memfd mapped
  * read-only, with the caller's allocator.
  *
- * World: DICOM's patient frame is LPS; the affine is RAS+, so its x and y
- * rows are negated (as for an NRRD in left-posterior-superior space).
- * Voxel (i, j, k) lies at IPP_k + i dc r + j dr c, r and c the row and
- * column directions of IOP, dc and dr the column and row spacings of
- * Pixel Spacing (row spacing first), and IPP_k = IPP_0 + k s n.
+ * World: DICOM's patient frame is LPS; the affine is RAS+ (cb__dicom_frame
+ * in load_dicom_slices.c).
  */
 #include "load_dicom.h"
 
@@ -60,20 +59,16 @@
 
 #include <algorithm>
 #include <cerrno>
+#include <cctype>
 #include <climits>
-#include <cmath>
 #include <cstdio>
-#include <cstdlib>
 #include <cstring>
-#include <dirent.h>
 #include <exception>
 #include <map>
 #include <new>
 #include <set>
 #include <string>
-#include <sys/mman.h>
 #include <sys/stat.h>
-#include <unistd.h>
 #include <vector>
 
 namespace
@@ -87,63 +82,22 @@ const gdcm::Tag SERIES_DESC(0x0008, 0x103e), SERIES_UID(0x0020, 0x000e),
     WIN_W(0x0028, 0x1051), INTER(0x0028, 0x1052), SLOPE(0x0028, 0x1053),
     THICK(0x0018, 0x0050);
 
-const int MAX_DEPTH = 8;
-
-/* Slice gaps may differ from their mean by this fraction of it. */
-const double GAP_TOL = 0.01;
-
-/* Direction cosines of two slices count as the same within this. */
-const double IOP_TOL = 1e-4;
-
 typedef std::vector<std::string> names;
 
-/* The files under dir into out; CB_E_IO / CB_E_TOO_LARGE. */
-int walk(const std::string &dir, int depth, names &out, const char *top,
-	 cb_error *err)
+/* The files under dir into out (cb__dicom_walk). */
+int walk(const char *dir, names &out, cb_error *err)
 {
-	DIR *d = opendir(dir.c_str());
-	if (!d)
-		return cb_error_set(err, CB_E_IO,
-				    "%s: cannot open directory "
-				    "%s: %s",
-				    top, dir.c_str(), strerror(errno));
-	names sub;
-	const size_t first = out.size();
-	int rc = CB_OK;
-	while (struct dirent *de = readdir(d)) {
-		if (de->d_name[0] == '.')
-			continue;
-		std::string p = dir + "/" + de->d_name;
-		struct stat st;
-		if (lstat(p.c_str(), &st) != 0)
-			continue;
-		if (S_ISDIR(st.st_mode)) {
-			if (depth < MAX_DEPTH)
-				sub.push_back(p);
-			continue;
+	struct held {
+		char **v = NULL;
+		size_t n = 0;
+		~held()
+		{
+			cb__dicom_walk_free(v, n);
 		}
-		if (S_ISLNK(st.st_mode) &&
-		    (stat(p.c_str(), &st) != 0 || !S_ISREG(st.st_mode)))
-			continue; /* links to files only, never to dirs */
-		if (!S_ISREG(st.st_mode))
-			continue;
-		if (out.size() >= CB_DICOM_MAX_FILES) {
-			rc = cb_error_set(err, CB_E_TOO_LARGE,
-					  "%s: more than %d files", top,
-					  CB_DICOM_MAX_FILES);
-			break;
-		}
-		out.push_back(p);
-	}
-	closedir(d);
-	/* in name order, not readdir's: the first file gives the series'
-	 * reference geometry (within the tolerances), and every process
-	 * that reads the series must derive the same (cuboidd --mpi's
-	 * ranks, a copy of the directory) */
-	std::sort(out.begin() + (long)first, out.end());
-	std::sort(sub.begin(), sub.end());
-	for (size_t i = 0; !rc && i < sub.size(); i++)
-		rc = walk(sub[i], depth + 1, out, top, err);
+	} w;
+	int rc = cb__dicom_walk(dir, &w.v, &w.n, err);
+	if (!rc)
+		out.assign(w.v, w.v + w.n);
 	return rc;
 }
 
@@ -159,44 +113,26 @@ std::string value(const gdcm::Scanner &s, const std::string &f,
 	return b == std::string::npos ? "" : r.substr(b);
 }
 
-/* Up to n backslash-separated decimals of v into d; how many were read
- * (stopping at the first that is not a finite number). */
+/* load_dicom_slices.c's numbers and names, of a std::string. */
 int decimals(const std::string &v, double *d, int n)
 {
-	const char *p = v.c_str();
-	int k = 0;
-	while (k < n && *p) {
-		char *end;
-		errno = 0;
-		double x = strtod(p, &end);
-		if (end == p || errno || !std::isfinite(x))
-			break;
-		d[k++] = x;
-		while (*end == ' ')
-			end++;
-		if (*end != '\\')
-			break;
-		p = end + 1;
-	}
-	return k;
+	return cb__dicom_decimals(v.c_str(), d, n);
 }
 
-/* An integer value, or def when missing or not a number. */
 long integer(const std::string &v, long def)
 {
-	double d;
-	if (decimals(v, &d, 1) != 1 || d != std::floor(d) || d < LONG_MIN ||
-	    d > LONG_MAX)
-		return def;
-	return (long)d;
+	return cb__dicom_integer(v.c_str(), def);
+}
+
+const char *base(const char *p)
+{
+	return cb__dicom_base(p);
 }
 
 const char *base(const std::string &p)
 {
-	size_t s = p.rfind('/');
-	return p.c_str() + (s == std::string::npos ? 0 : s + 1);
+	return cb__dicom_base(p.c_str());
 }
-
 /* A volume name from free text: letters, digits, '.', '-', '_'; every
  * other run of characters one '_', none at the ends. */
 std::string sanitise(const std::string &s)
@@ -276,7 +212,7 @@ int scan_dir(const char *dir, scan &sc, shared *sh, cb_error *err)
 	if (!S_ISDIR(st.st_mode))
 		return cb_error_set(err, CB_E_IO, "%s: not a directory", dir);
 	names files;
-	int rc = walk(dir, 0, files, dir, err);
+	int rc = walk(dir, files, err);
 	if (rc)
 		return rc;
 	/* Name order: the first file of a series (the one messages compare
@@ -362,19 +298,10 @@ void fill(const series &s, cb_dicom_series *o)
 	snprintf(o->name, sizeof o->name, "%s", s.name.c_str());
 }
 
-/* One slice's header (step 3). */
-struct slice {
-	std::string file;
-	double ipp[3];
-	double pos; /* along the normal */
-	double slope, inter;
-};
-
-/* What every slice of the series must share. */
-struct geometry {
-	long rows, cols, bits, stored, pixrep;
-	double iop[6], pix[2];
-};
+/* One slice's header and what every slice must share
+ * (load_dicom_slices.c). */
+typedef cb__dicom_slice slice;
+typedef cb__dicom_geometry geometry;
 
 /* Bytes of file f up to the end of its pixel data when that is stored
  * uncompressed (where its value starts, plus bytes), or 0 when it is not
@@ -402,138 +329,38 @@ unsigned long long pixel_data_end(const std::string &f, size_t bytes)
 	return (unsigned long long)pos + bytes;
 }
 
-/* The header of slice f into g (first) or checked against g. */
+/* The header of slice f into g (first) or checked against g
+ * (cb__dicom_slice_check). */
 int slice_header(const gdcm::Scanner &sc, const std::string &f, bool first,
 		 geometry &g, slice &s, const char *dir, const char *file0,
 		 cb_error *err)
 {
-	const char *b = base(f);
-	geometry h;
-	h.rows = integer(value(sc, f, ROWS), -1);
-	h.cols = integer(value(sc, f, COLS), -1);
-	h.bits = integer(value(sc, f, BITS_ALLOC), -1);
-	h.stored = integer(value(sc, f, BITS_STORED), h.bits);
-	h.pixrep = integer(value(sc, f, PIX_REP), 0);
-	long spp = integer(value(sc, f, SPP), 1);
-	long frames = integer(value(sc, f, FRAMES), 1);
-	if (spp != 1)
-		return cb_error_set(
-		    err, CB_E_INVALID,
-		    "%s: %s has %ld samples per pixel (colour); "
-		    "only greyscale volumes are supported",
-		    dir, b, spp);
-	if (frames != 1)
-		return cb_error_set(err, CB_E_INVALID,
-				    "%s: %s has %ld frames; multi-frame DICOM "
-				    "is not supported (one slice per file)",
-				    dir, b, frames);
-	if (h.rows < 1 || h.cols < 1)
-		return cb_error_set(err, CB_E_FORMAT,
-				    "%s: %s has no valid Rows/Columns", dir, b);
-	if (h.rows > CB_MAX_DIM || h.cols > CB_MAX_DIM)
-		return cb_error_set(err, CB_E_TOO_LARGE,
-				    "%s: %s claims %ld x %ld pixels, over the "
-				    "limit %d per axis",
-				    dir, b, h.cols, h.rows, CB_MAX_DIM);
-	if (!(h.bits == 8 || h.bits == 16 || (h.bits == 32 && h.pixrep)) ||
-	    h.stored < 1 || h.stored > h.bits || h.pixrep < 0 || h.pixrep > 1)
-		return cb_error_set(err, CB_E_INVALID,
-				    "%s: %s: unsupported pixel format (Bits "
-				    "Allocated %ld, Bits Stored %ld, Pixel "
-				    "Representation %ld)",
-				    dir, b, h.bits, h.stored, h.pixrep);
-	if (decimals(value(sc, f, IOP), h.iop, 6) != 6)
-		return cb_error_set(
-		    err, CB_E_FORMAT,
-		    "%s: %s has no Image Orientation (Patient): "
-		    "no way to stack the slices",
-		    dir, b);
-	if (decimals(value(sc, f, IPP), s.ipp, 3) != 3)
-		return cb_error_set(err, CB_E_FORMAT,
-				    "%s: %s has no Image Position (Patient): "
-				    "no way to stack the slices",
-				    dir, b);
-	if (decimals(value(sc, f, PIX_SP), h.pix, 2) != 2 ||
-	    !(h.pix[0] > 0 && h.pix[1] > 0)) {
-		h.pix[0] = h.pix[1] = 1.0; /* none: 1 mm, as GDCM does */
+	cb__dicom_header h;
+	geometry &hg = h.g;
+	hg.rows = integer(value(sc, f, ROWS), -1);
+	hg.cols = integer(value(sc, f, COLS), -1);
+	hg.bits = integer(value(sc, f, BITS_ALLOC), -1);
+	hg.stored = integer(value(sc, f, BITS_STORED), hg.bits);
+	hg.pixrep = integer(value(sc, f, PIX_REP), 0);
+	h.spp = integer(value(sc, f, SPP), 1);
+	h.frames = integer(value(sc, f, FRAMES), 1);
+	h.iop_read = decimals(value(sc, f, IOP), hg.iop, 6);
+	h.ipp_read = decimals(value(sc, f, IPP), s.ipp, 3);
+	if (decimals(value(sc, f, PIX_SP), hg.pix, 2) != 2 ||
+	    !(hg.pix[0] > 0 && hg.pix[1] > 0)) {
+		hg.pix[0] = hg.pix[1] = 1.0; /* none: 1 mm, as GDCM does */
 	}
 	if (decimals(value(sc, f, SLOPE), &s.slope, 1) != 1 || s.slope == 0)
 		s.slope = 1;
 	if (decimals(value(sc, f, INTER), &s.inter, 1) != 1)
 		s.inter = 0;
-	s.file = f;
-	if (first) {
-		g = h;
-		return CB_OK;
-	}
-	if (h.rows != g.rows || h.cols != g.cols)
-		return cb_error_set(err, CB_E_FORMAT,
-				    "%s: mixed sizes: %s is %ld x %ld pixels, "
-				    "%s %ld x %ld",
-				    dir, b, h.cols, h.rows, file0, g.cols,
-				    g.rows);
-	if (h.bits != g.bits || h.stored != g.stored || h.pixrep != g.pixrep)
-		return cb_error_set(
-		    err, CB_E_FORMAT,
-		    "%s: mixed pixel formats: %s has %ld/%ld "
-		    "bits (%s), %s %ld/%ld (%s)",
-		    dir, b, h.stored, h.bits, h.pixrep ? "signed" : "unsigned",
-		    file0, g.stored, g.bits, g.pixrep ? "signed" : "unsigned");
-	for (int i = 0; i < 6; i++)
-		if (std::fabs(h.iop[i] - g.iop[i]) > IOP_TOL)
-			return cb_error_set(
-			    err, CB_E_FORMAT,
-			    "%s: mixed orientations: the Image Orientation "
-			    "(Patient) of %s differs from that of %s",
-			    dir, b, file0);
-	if (std::fabs(h.pix[0] - g.pix[0]) > 1e-4 * g.pix[0] ||
-	    std::fabs(h.pix[1] - g.pix[1]) > 1e-4 * g.pix[1])
-		return cb_error_set(err, CB_E_FORMAT,
-				    "%s: mixed pixel spacings: %s has %g x %g "
-				    "mm, %s %g x %g",
-				    dir, b, h.pix[1], h.pix[0], file0, g.pix[1],
-				    g.pix[0]);
-	return CB_OK;
+	s.file = f.c_str();
+	return cb__dicom_slice_check(&h, first, &g, dir, base(f), file0, err);
 }
 
-/* Unit row and column directions and normal of g's IOP. */
-int directions(const geometry &g, double r[3], double c[3], double n[3],
-	       const char *dir, const char *file0, cb_error *err)
-{
-	double lr = 0, lc = 0;
-	for (int i = 0; i < 3; i++) {
-		lr += g.iop[i] * g.iop[i];
-		lc += g.iop[3 + i] * g.iop[3 + i];
-	}
-	lr = std::sqrt(lr);
-	lc = std::sqrt(lc);
-	if (!(lr > 0.5 && lc > 0.5))
-		return cb_error_set(err, CB_E_FORMAT,
-				    "%s: the Image Orientation (Patient) of %s "
-				    "is not two directions",
-				    dir, file0);
-	for (int i = 0; i < 3; i++) {
-		r[i] = g.iop[i] / lr;
-		c[i] = g.iop[3 + i] / lc;
-	}
-	n[0] = r[1] * c[2] - r[2] * c[1];
-	n[1] = r[2] * c[0] - r[0] * c[2];
-	n[2] = r[0] * c[1] - r[1] * c[0];
-	double ln = std::sqrt(n[0] * n[0] + n[1] * n[1] + n[2] * n[2]);
-	if (!(ln > 0.99))
-		return cb_error_set(err, CB_E_FORMAT,
-				    "%s: the Image Orientation (Patient) of %s "
-				    "has row and column directions that are "
-				    "not perpendicular",
-				    dir, file0);
-	for (int i = 0; i < 3; i++)
-		n[i] /= ln;
-	return CB_OK;
-}
-
-/* Sorts the slices along n and checks their gaps (step 4); the spacing
- * between slices into *step. thick: Slice Thickness for a single
- * slice. */
+/* Sorts the slices along n and checks their gaps (step 4,
+ * cb__dicom_gaps); the spacing between slices into *step. thick: Slice
+ * Thickness for a single slice. */
 int stack(std::vector<slice> &sl, const double n[3], double thick, double *step,
 	  const char *dir, cb_error *err)
 {
@@ -542,81 +369,7 @@ int stack(std::vector<slice> &sl, const double n[3], double thick, double *step,
 	std::stable_sort(
 	    sl.begin(), sl.end(),
 	    [](const slice &a, const slice &b) { return a.pos < b.pos; });
-	const size_t k = sl.size();
-	if (k == 1) {
-		*step = thick > 0 && std::isfinite(thick) ? thick : 1.0;
-		return CB_OK;
-	}
-	const double mean = (sl[k - 1].pos - sl[0].pos) / (double)(k - 1);
-	for (size_t i = 1; i < k; i++) {
-		const double gap = sl[i].pos - sl[i - 1].pos;
-		if (!(gap > 1e-6 * (std::fabs(mean) + 1)))
-			return cb_error_set(
-			    err, CB_E_FORMAT,
-			    "%s: %s and %s lie at the same position (%g mm "
-			    "along the slice normal): a duplicate slice, or "
-			    "two series with one UID",
-			    dir, base(sl[i - 1].file), base(sl[i].file),
-			    sl[i].pos);
-	}
-	for (size_t i = 1; i < k; i++) {
-		const double gap = sl[i].pos - sl[i - 1].pos;
-		if (std::fabs(gap - mean) > GAP_TOL * mean)
-			return cb_error_set(
-			    err, CB_E_FORMAT,
-			    "%s: uneven slice gaps: %g mm between %s and %s, "
-			    "%g mm on average (a missing slice?); refused "
-			    "rather than drawn stretched",
-			    dir, gap, base(sl[i - 1].file), base(sl[i].file),
-			    mean);
-		/* The in-plane offset from the first slice: 0 unless the
-		 * stack is tilted (a CT gantry tilt, a shear). */
-		double off2 = 0;
-		for (int a = 0; a < 3; a++) {
-			double d = sl[i].ipp[a] - sl[0].ipp[a] -
-				   (sl[i].pos - sl[0].pos) * n[a];
-			off2 += d * d;
-		}
-		if (std::sqrt(off2) > GAP_TOL * mean * (double)i + 1e-3)
-			return cb_error_set(
-			    err, CB_E_FORMAT,
-			    "%s: %s lies %g mm off the slice normal through "
-			    "%s: a tilted (sheared) stack, e.g. a gantry "
-			    "tilt, is not supported",
-			    dir, base(sl[i].file), std::sqrt(off2),
-			    base(sl[0].file));
-	}
-	*step = mean;
-	return CB_OK;
-}
-
-/* Clears the unused high bits (unsigned) or extends the sign from bit
- * `stored` (signed) of n samples of width bits. */
-void fix_bits(void *p, size_t n, long bits, long stored, bool sign)
-{
-	if (stored >= bits)
-		return;
-	const unsigned sh = (unsigned)(bits - stored);
-	if (bits == 8) {
-		uint8_t *u = (uint8_t *)p;
-		for (size_t i = 0; i < n; i++)
-			u[i] =
-			    sign
-				? (uint8_t)((int8_t)(uint8_t)(u[i] << sh) >> sh)
-				: (uint8_t)((uint8_t)(u[i] << sh) >> sh);
-	} else if (bits == 16) {
-		uint16_t *u = (uint16_t *)p;
-		for (size_t i = 0; i < n; i++)
-			u[i] =
-			    sign ? (uint16_t)((int16_t)(uint16_t)(u[i] << sh) >>
-					      sh)
-				 : (uint16_t)((uint16_t)(u[i] << sh) >> sh);
-	} else {
-		uint32_t *u = (uint32_t *)p;
-		for (size_t i = 0; i < n; i++)
-			u[i] = sign ? (uint32_t)((int32_t)(u[i] << sh) >> sh)
-				    : (u[i] << sh) >> sh;
-	}
+	return cb__dicom_gaps(sl.data(), sl.size(), n, thick, step, dir, err);
 }
 
 /* Decodes slice s into dst (bytes long): GDCM's ImageReader. */
@@ -624,7 +377,7 @@ int decode(const slice &s, const geometry &g, void *dst, size_t bytes,
 	   const char *dir, cb_error *err)
 {
 	gdcm::ImageReader r;
-	r.SetFileName(s.file.c_str());
+	r.SetFileName(s.file);
 	if (!r.Read())
 		return cb_error_set(err, CB_E_FORMAT,
 				    "%s: %s: GDCM cannot read the image "
@@ -655,35 +408,9 @@ int decode(const slice &s, const geometry &g, void *dst, size_t bytes,
 		    "truncated or corrupt",
 		    dir, base(s.file),
 		    gdcm::TransferSyntax::GetTSString(im.GetTransferSyntax()));
-	fix_bits(dst, bytes / (size_t)(g.bits / 8), g.bits, g.stored,
-		 g.pixrep != 0);
+	cb__dicom_fix_bits(dst, bytes / (size_t)(g.bits / 8), g.bits, g.stored,
+			   g.pixrep != 0);
 	return CB_OK;
-}
-
-cb__stype stype(const geometry &g)
-{
-	if (g.bits == 8)
-		return g.pixrep ? CB__I8 : CB__U8;
-	if (g.bits == 16)
-		return g.pixrep ? CB__I16 : CB__U16;
-	return CB__I32;
-}
-
-/* Stored sample i of a slice as a double. */
-double sample(const void *p, cb__stype t, size_t i)
-{
-	switch (t) {
-	case CB__U8:
-		return ((const uint8_t *)p)[i];
-	case CB__I8:
-		return ((const int8_t *)p)[i];
-	case CB__U16:
-		return ((const uint16_t *)p)[i];
-	case CB__I16:
-		return ((const int16_t *)p)[i];
-	default:
-		return ((const int32_t *)p)[i];
-	}
 }
 
 /* A series' slices and what they share (steps 3 and 4), before any voxel
@@ -717,7 +444,7 @@ int headers(const char *dir, const scan &sc, const series &se, shared *sh,
 		return cb_error_set(err, CB_E_TOO_LARGE,
 				    "%s: %zu slices, over the limit %d", dir,
 				    sl.size(), CB_MAX_DIM);
-	st.stored = stype(g);
+	st.stored = cb__dicom_stype(&g);
 	st.uniform = true;
 	for (const slice &s : sl)
 		st.uniform = st.uniform && s.slope == sl[0].slope &&
@@ -733,7 +460,7 @@ int headers(const char *dir, const scan &sc, const series &se, shared *sh,
 				    "sizes",
 				    dir, g.cols, g.rows, sl.size());
 	double r[3], c[3], n[3], step = 1;
-	int rc = directions(g, r, c, n, dir, file0.c_str(), err);
+	int rc = cb__dicom_directions(&g, r, c, n, dir, file0.c_str(), err);
 	double thick = 0;
 	if (!rc && decimals(value(scn, sl[0].file, THICK), &thick, 1) != 1)
 		thick = 0;
@@ -741,28 +468,14 @@ int headers(const char *dir, const scan &sc, const series &se, shared *sh,
 		rc = stack(sl, n, thick, &step, dir, err);
 	if (rc)
 		return rc;
-	/* LPS -> RAS: x and y negated. */
-	const double sign[3] = {-1, -1, 1};
-	for (int w = 0; w < 3; w++) {
-		sh->affine[w][0] = sign[w] * r[w] * g.pix[1];
-		sh->affine[w][1] = sign[w] * c[w] * g.pix[0];
-		sh->affine[w][2] = sign[w] * n[w] * step;
-		sh->affine[w][3] = sign[w] * sl[0].ipp[w];
-	}
-	sh->affine[3][3] = 1;
+	cb__dicom_frame(sh, &g, r, c, n, step, sl[0].ipp, sl.size());
 	snprintf(sh->name, sizeof sh->name, "%s", se.name.c_str());
-	sh->dims[0] = (int)g.cols;
-	sh->dims[1] = (int)g.rows;
-	sh->dims[2] = (int)sl.size();
-	sh->spacing[0] = g.pix[1];
-	sh->spacing[1] = g.pix[0];
-	sh->spacing[2] = step;
 	sh->type = (int)st.type;
 	sh->slope = st.uniform ? sl[0].slope : 1;
 	sh->inter = st.uniform ? sl[0].inter : 0;
 	/* Window Center/Width (the first pair when several). */
 	double wc, ww;
-	const std::string &f0 = sl[0].file;
+	const std::string f0 = sl[0].file;
 	if (decimals(value(scn, f0, WIN_C), &wc, 1) == 1 &&
 	    decimals(value(scn, f0, WIN_W), &ww, 1) == 1 && ww > 0) {
 		sh->window_set = 1;
@@ -785,9 +498,9 @@ int decode_slice(const stackup &st, size_t k, void *dst,
 	int rc = decode(st.sl[k], st.g, tmp.data(), st.slice_bytes, dir, err);
 	float *f = static_cast<float *>(dst);
 	for (size_t i = 0; !rc && i < st.pixels; i++)
-		f[i] =
-		    (float)(sample(tmp.data(), st.stored, i) * st.sl[k].slope +
-			    st.sl[k].inter);
+		f[i] = (float)(cb__dicom_sample(tmp.data(), st.stored, i) *
+				   st.sl[k].slope +
+			       st.sl[k].inter);
 	return rc;
 }
 
@@ -857,7 +570,7 @@ int decode_series(const char *dir, const scan &sc, const series &se,
 		const unsigned long long end =
 		    pixel_data_end(s.file, st.slice_bytes);
 		struct stat fst;
-		if (stat(s.file.c_str(), &fst) != 0)
+		if (stat(s.file, &fst) != 0)
 			return cb_error_set(err, CB_E_IO, "%s: %s: %s", dir,
 					    base(s.file), strerror(errno));
 		if (end == ULLONG_MAX)
@@ -897,23 +610,16 @@ int decode_series(const char *dir, const scan &sc, const series &se,
 	}
 
 	/* The voxels go to the memfd the loading process maps. */
-	if (ftruncate(memfd, (off_t)bytes) != 0)
-		return cb_error_set(err, CB_E_NOMEM,
-				    "%s: no memory for %zu bytes of voxels: %s",
-				    dir, bytes, strerror(errno));
-	void *mem =
-	    mmap(NULL, bytes, PROT_READ | PROT_WRITE, MAP_SHARED, memfd, 0);
-	if (mem == MAP_FAILED)
-		return cb_error_set(err, CB_E_NOMEM,
-				    "%s: cannot map %zu bytes of voxels: %s",
-				    dir, bytes, strerror(errno));
+	void *mem;
+	if ((rc = cb__dicom_voxels_map(memfd, bytes, dir, &mem, err)))
+		return rc;
 	uint8_t *buf = static_cast<uint8_t *>(mem);
 	std::vector<uint8_t> tmp;
 	for (int k = z0; !rc && k < z1; k++)
 		rc = decode_slice(st, (size_t)k,
 				  buf + (size_t)(k - z0) * out_slice, tmp, sh,
 				  dir, err);
-	munmap(mem, bytes);
+	cb__dicom_voxels_unmap(mem, bytes);
 	current(sh, "");
 	if (rc)
 		return rc;

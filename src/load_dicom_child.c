@@ -120,6 +120,26 @@ cb__source cb__dicom_source(const cb__dicom_shared *sh, const char *dir,
 	return src;
 }
 
+int cb__dicom_voxels_map(int memfd, size_t bytes, const char *dir, void **mem,
+			 cb_error *err)
+{
+	if (ftruncate(memfd, (off_t)bytes) != 0)
+		return cb_error_set(err, CB_E_NOMEM,
+				    "%s: no memory for %zu bytes of voxels: %s",
+				    dir, bytes, strerror(errno));
+	*mem = mmap(NULL, bytes, PROT_READ | PROT_WRITE, MAP_SHARED, memfd, 0);
+	if (*mem == MAP_FAILED)
+		return cb_error_set(err, CB_E_NOMEM,
+				    "%s: cannot map %zu bytes of voxels: %s",
+				    dir, bytes, strerror(errno));
+	return CB_OK;
+}
+
+void cb__dicom_voxels_unmap(void *mem, size_t bytes)
+{
+	munmap(mem, bytes);
+}
+
 /* The rows of a memfd holding file slices [z0, z1) of the source. */
 typedef struct held_rows {
 	const uint8_t *data;
