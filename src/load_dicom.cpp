@@ -496,11 +496,10 @@ int decode_slice(const stackup &st, size_t k, void *dst,
 		return decode(st.sl[k], st.g, dst, st.slice_bytes, dir, err);
 	tmp.resize(st.slice_bytes);
 	int rc = decode(st.sl[k], st.g, tmp.data(), st.slice_bytes, dir, err);
-	float *f = static_cast<float *>(dst);
-	for (size_t i = 0; !rc && i < st.pixels; i++)
-		f[i] = (float)(cb__dicom_sample(tmp.data(), st.stored, i) *
-				   st.sl[k].slope +
-			       st.sl[k].inter);
+	if (!rc)
+		cb__dicom_rescale(tmp.data(), st.stored, st.pixels,
+				  st.sl[k].slope, st.sl[k].inter,
+				  static_cast<float *>(dst));
 	return rc;
 }
 

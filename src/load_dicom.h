@@ -132,8 +132,11 @@ void cb__dicom_fix_bits(void *p, size_t n, long bits, long stored, int sign);
 /* The stored sample type of g's pixel format. */
 cb__stype cb__dicom_stype(const cb__dicom_geometry *g);
 
-/* Stored sample i of a slice of type t as a double. */
-double cb__dicom_sample(const void *p, cb__stype t, size_t i);
+/* The n stored samples p of type t as physical values in float32,
+ * stored * slope + inter (Rescale Slope/Intercept), into out: a slice of
+ * a series whose slices are scaled differently. */
+void cb__dicom_rescale(const void *p, cb__stype t, size_t n, double slope,
+		       double inter, float *out);
 
 /* ---- load_dicom_child.c: the reader process ------------------------------ */
 

@@ -3,8 +3,8 @@
  * mean, in plain C below load_dicom.cpp (which reads them with GDCM):
  * the numbers of header text, every slice's header judged against the
  * first (step 3), the directions of Image Orientation (Patient) and the
- * gaps of the sorted stack (step 4), and the stored bits of a decoded
- * slice (step 5). No I/O and no GDCM: arithmetic on what was read.
+ * gaps of the sorted stack (step 4), and the stored bits and values of
+ * a decoded slice (step 5). No I/O and no GDCM: arithmetic on what was read.
  *
  * World: DICOM's patient frame is LPS; the affine is RAS+, so its x and y
  * rows are negated (as for an NRRD in left-posterior-superior space).
@@ -282,7 +282,8 @@ cb__stype cb__dicom_stype(const cb__dicom_geometry *g)
 	return CB__I32;
 }
 
-double cb__dicom_sample(const void *p, cb__stype t, size_t i)
+/* Stored sample i of a slice as a double. */
+static double sample(const void *p, cb__stype t, size_t i)
 {
 	switch (t) {
 	case CB__U8:
@@ -296,4 +297,11 @@ double cb__dicom_sample(const void *p, cb__stype t, size_t i)
 	default:
 		return ((const int32_t *)p)[i];
 	}
+}
+
+void cb__dicom_rescale(const void *p, cb__stype t, size_t n, double slope,
+		       double inter, float *out)
+{
+	for (size_t i = 0; i < n; i++)
+		out[i] = (float)(sample(p, t, i) * slope + inter);
 }
