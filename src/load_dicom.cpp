@@ -6,8 +6,9 @@
  * that is not cb_ is in an anonymous namespace (scripts/check-symbols.sh).
  *
  * Order of work, so that a lying header costs nothing:
- *   1. walk the directory (subdirectories to a depth of 8, no symlinked
- *      directories, dotfiles skipped, at most CB_DICOM_MAX_FILES files);
+ *   1. walk the directory (load_dicom_walk.c: subdirectories to a depth
+ *      of 8, no symlinked directories, dotfiles skipped, at most
+ *      CB_DICOM_MAX_FILES files);
  *   2. gdcm::Scanner reads the headers only (the tags below); files that
  *      are not DICOM, or have no Series Instance UID or Rows (a DICOMDIR,
  *      a report), are skipped; the rest group into series;
@@ -20,7 +21,8 @@
  *   4. slices sorted by position along the normal of Image Orientation
  *      (Patient) (the cross product of its row and column directions),
  *      the gaps even (1 % of the spacing), the stack straight (no gantry
- *      tilt);
+ *      tilt); the checks of steps 3 and 4 are load_dicom_slices.c's, on
+ *      the values read here;
  *   5. gdcm::ImageReader decodes each slice (raw, JPEG lossless, JPEG-LS,
  *      JPEG 2000, RLE: what GDCM decodes) straight into one buffer, a
  *      memfd; then the shared conversion (load_convert.c). A slab load
@@ -33,18 +35,17 @@
  *      Center/Width gives one.
  * cb_volume_probe (cb__dicom_probe) runs steps 1 to 4 alone. The budget
  * is checked on what step 5 decodes (a slab's slices).
- * Steps 1 to 5 run in a child process (isolated, at the end of the
- * namespace): Debian's GDCM aborts on an assertion for some malformed
- * files, and that must not take the server with it. Only the conversion
- * runs here, on the memfd mapped read-only, with the caller's allocator.
+ * Steps 1 to 5 run in a child process (load_dicom_child.c, which forks
+ * it, waits for it and maps its memfd; isolated and reader_work at the
+ * end of the namespace): Debian's GDCM aborts on an assertion for some
+ * malformed files, and that must not take the server with it. Only the
+ * conversion runs in the caller's process, on the memfd mapped
+ * read-only, with the caller's allocator.
  *
- * World: DICOM's patient frame is LPS; the affine is RAS+, so its x and y
- * rows are negated (as for an NRRD in left-posterior-superior space).
- * Voxel (i, j, k) lies at IPP_k + i dc r + j dr c, r and c the row and
- * column directions of IOP, dc and dr the column and row spacings of
- * Pixel Spacing (row spacing first), and IPP_k = IPP_0 + k s n.
+ * World: DICOM's patient frame is LPS; the affine is RAS+ (cb__dicom_frame
+ * in load_dicom_slices.c).
  */
-#include "load_internal.h"
+#include "load_dicom.h"
 
 #include <gdcmCommand.h>
 #include <gdcmImage.h>
@@ -58,24 +59,16 @@
 
 #include <algorithm>
 #include <cerrno>
+#include <cctype>
 #include <climits>
-#include <cmath>
 #include <cstdio>
-#include <cstdlib>
 #include <cstring>
-#include <dirent.h>
 #include <exception>
 #include <map>
 #include <new>
 #include <set>
 #include <string>
-#include <csignal>
-#include <ctime>
-#include <sys/mman.h>
-#include <sys/resource.h>
 #include <sys/stat.h>
-#include <sys/wait.h>
-#include <unistd.h>
 #include <vector>
 
 namespace
@@ -89,63 +82,22 @@ const gdcm::Tag SERIES_DESC(0x0008, 0x103e), SERIES_UID(0x0020, 0x000e),
     WIN_W(0x0028, 0x1051), INTER(0x0028, 0x1052), SLOPE(0x0028, 0x1053),
     THICK(0x0018, 0x0050);
 
-const int MAX_DEPTH = 8;
-
-/* Slice gaps may differ from their mean by this fraction of it. */
-const double GAP_TOL = 0.01;
-
-/* Direction cosines of two slices count as the same within this. */
-const double IOP_TOL = 1e-4;
-
 typedef std::vector<std::string> names;
 
-/* The files under dir into out; CB_E_IO / CB_E_TOO_LARGE. */
-int walk(const std::string &dir, int depth, names &out, const char *top,
-	 cb_error *err)
+/* The files under dir into out (cb__dicom_walk). */
+int walk(const char *dir, names &out, cb_error *err)
 {
-	DIR *d = opendir(dir.c_str());
-	if (!d)
-		return cb_error_set(err, CB_E_IO,
-				    "%s: cannot open directory "
-				    "%s: %s",
-				    top, dir.c_str(), strerror(errno));
-	names sub;
-	const size_t first = out.size();
-	int rc = CB_OK;
-	while (struct dirent *de = readdir(d)) {
-		if (de->d_name[0] == '.')
-			continue;
-		std::string p = dir + "/" + de->d_name;
-		struct stat st;
-		if (lstat(p.c_str(), &st) != 0)
-			continue;
-		if (S_ISDIR(st.st_mode)) {
-			if (depth < MAX_DEPTH)
-				sub.push_back(p);
-			continue;
+	struct held {
+		char **v = NULL;
+		size_t n = 0;
+		~held()
+		{
+			cb__dicom_walk_free(v, n);
 		}
-		if (S_ISLNK(st.st_mode) &&
-		    (stat(p.c_str(), &st) != 0 || !S_ISREG(st.st_mode)))
-			continue; /* links to files only, never to dirs */
-		if (!S_ISREG(st.st_mode))
-			continue;
-		if (out.size() >= CB_DICOM_MAX_FILES) {
-			rc = cb_error_set(err, CB_E_TOO_LARGE,
-					  "%s: more than %d files", top,
-					  CB_DICOM_MAX_FILES);
-			break;
-		}
-		out.push_back(p);
-	}
-	closedir(d);
-	/* in name order, not readdir's: the first file gives the series'
-	 * reference geometry (within the tolerances), and every process
-	 * that reads the series must derive the same (cuboidd --mpi's
-	 * ranks, a copy of the directory) */
-	std::sort(out.begin() + (long)first, out.end());
-	std::sort(sub.begin(), sub.end());
-	for (size_t i = 0; !rc && i < sub.size(); i++)
-		rc = walk(sub[i], depth + 1, out, top, err);
+	} w;
+	int rc = cb__dicom_walk(dir, &w.v, &w.n, err);
+	if (!rc)
+		out.assign(w.v, w.v + w.n);
 	return rc;
 }
 
@@ -161,44 +113,26 @@ std::string value(const gdcm::Scanner &s, const std::string &f,
 	return b == std::string::npos ? "" : r.substr(b);
 }
 
-/* Up to n backslash-separated decimals of v into d; how many were read
- * (stopping at the first that is not a finite number). */
+/* load_dicom_slices.c's numbers and names, of a std::string. */
 int decimals(const std::string &v, double *d, int n)
 {
-	const char *p = v.c_str();
-	int k = 0;
-	while (k < n && *p) {
-		char *end;
-		errno = 0;
-		double x = strtod(p, &end);
-		if (end == p || errno || !std::isfinite(x))
-			break;
-		d[k++] = x;
-		while (*end == ' ')
-			end++;
-		if (*end != '\\')
-			break;
-		p = end + 1;
-	}
-	return k;
+	return cb__dicom_decimals(v.c_str(), d, n);
 }
 
-/* An integer value, or def when missing or not a number. */
 long integer(const std::string &v, long def)
 {
-	double d;
-	if (decimals(v, &d, 1) != 1 || d != std::floor(d) || d < LONG_MIN ||
-	    d > LONG_MAX)
-		return def;
-	return (long)d;
+	return cb__dicom_integer(v.c_str(), def);
+}
+
+const char *base(const char *p)
+{
+	return cb__dicom_base(p);
 }
 
 const char *base(const std::string &p)
 {
-	size_t s = p.rfind('/');
-	return p.c_str() + (s == std::string::npos ? 0 : s + 1);
+	return cb__dicom_base(p.c_str());
 }
-
 /* A volume name from free text: letters, digits, '.', '-', '_'; every
  * other run of characters one '_', none at the ends. */
 std::string sanitise(const std::string &s)
@@ -230,26 +164,8 @@ struct scan {
 	std::vector<series> list;
 };
 
-/* What the reader process (see isolated) hands back, in a shared
- * anonymous mapping: plain data only. */
-struct shared {
-	int rc;
-	cb_error err;
-	char current[512]; /* the file GDCM is reading: a crash's culprit */
-	int count;	   /* cb_dicom_list: the series found */
-	/* cb_dicom_load: the source, less its pointers (the voxels are in
-	 * the memfd) */
-	int dims[3];
-	double spacing[3];
-	int type;
-	double slope, inter;
-	double affine[4][4];
-	int window_set;
-	double window_lo, window_hi;
-	char name[128];
-	size_t bytes;
-	int z0, z1; /* the sorted slices in the memfd: a slab's, or all */
-};
+/* The reader process's verdict (load_dicom_child.c). */
+typedef cb__dicom_shared shared;
 
 /* Offset of the cb_dicom_series array after the struct. */
 const size_t SHARED_LIST = (sizeof(shared) + 63) / 64 * 64;
@@ -296,7 +212,7 @@ int scan_dir(const char *dir, scan &sc, shared *sh, cb_error *err)
 	if (!S_ISDIR(st.st_mode))
 		return cb_error_set(err, CB_E_IO, "%s: not a directory", dir);
 	names files;
-	int rc = walk(dir, 0, files, dir, err);
+	int rc = walk(dir, files, err);
 	if (rc)
 		return rc;
 	/* Name order: the first file of a series (the one messages compare
@@ -382,19 +298,10 @@ void fill(const series &s, cb_dicom_series *o)
 	snprintf(o->name, sizeof o->name, "%s", s.name.c_str());
 }
 
-/* One slice's header (step 3). */
-struct slice {
-	std::string file;
-	double ipp[3];
-	double pos; /* along the normal */
-	double slope, inter;
-};
-
-/* What every slice of the series must share. */
-struct geometry {
-	long rows, cols, bits, stored, pixrep;
-	double iop[6], pix[2];
-};
+/* One slice's header and what every slice must share
+ * (load_dicom_slices.c). */
+typedef cb__dicom_slice slice;
+typedef cb__dicom_geometry geometry;
 
 /* Bytes of file f up to the end of its pixel data when that is stored
  * uncompressed (where its value starts, plus bytes), or 0 when it is not
@@ -422,138 +329,38 @@ unsigned long long pixel_data_end(const std::string &f, size_t bytes)
 	return (unsigned long long)pos + bytes;
 }
 
-/* The header of slice f into g (first) or checked against g. */
+/* The header of slice f into g (first) or checked against g
+ * (cb__dicom_slice_check). */
 int slice_header(const gdcm::Scanner &sc, const std::string &f, bool first,
 		 geometry &g, slice &s, const char *dir, const char *file0,
 		 cb_error *err)
 {
-	const char *b = base(f);
-	geometry h;
-	h.rows = integer(value(sc, f, ROWS), -1);
-	h.cols = integer(value(sc, f, COLS), -1);
-	h.bits = integer(value(sc, f, BITS_ALLOC), -1);
-	h.stored = integer(value(sc, f, BITS_STORED), h.bits);
-	h.pixrep = integer(value(sc, f, PIX_REP), 0);
-	long spp = integer(value(sc, f, SPP), 1);
-	long frames = integer(value(sc, f, FRAMES), 1);
-	if (spp != 1)
-		return cb_error_set(
-		    err, CB_E_INVALID,
-		    "%s: %s has %ld samples per pixel (colour); "
-		    "only greyscale volumes are supported",
-		    dir, b, spp);
-	if (frames != 1)
-		return cb_error_set(err, CB_E_INVALID,
-				    "%s: %s has %ld frames; multi-frame DICOM "
-				    "is not supported (one slice per file)",
-				    dir, b, frames);
-	if (h.rows < 1 || h.cols < 1)
-		return cb_error_set(err, CB_E_FORMAT,
-				    "%s: %s has no valid Rows/Columns", dir, b);
-	if (h.rows > CB_MAX_DIM || h.cols > CB_MAX_DIM)
-		return cb_error_set(err, CB_E_TOO_LARGE,
-				    "%s: %s claims %ld x %ld pixels, over the "
-				    "limit %d per axis",
-				    dir, b, h.cols, h.rows, CB_MAX_DIM);
-	if (!(h.bits == 8 || h.bits == 16 || (h.bits == 32 && h.pixrep)) ||
-	    h.stored < 1 || h.stored > h.bits || h.pixrep < 0 || h.pixrep > 1)
-		return cb_error_set(err, CB_E_INVALID,
-				    "%s: %s: unsupported pixel format (Bits "
-				    "Allocated %ld, Bits Stored %ld, Pixel "
-				    "Representation %ld)",
-				    dir, b, h.bits, h.stored, h.pixrep);
-	if (decimals(value(sc, f, IOP), h.iop, 6) != 6)
-		return cb_error_set(
-		    err, CB_E_FORMAT,
-		    "%s: %s has no Image Orientation (Patient): "
-		    "no way to stack the slices",
-		    dir, b);
-	if (decimals(value(sc, f, IPP), s.ipp, 3) != 3)
-		return cb_error_set(err, CB_E_FORMAT,
-				    "%s: %s has no Image Position (Patient): "
-				    "no way to stack the slices",
-				    dir, b);
-	if (decimals(value(sc, f, PIX_SP), h.pix, 2) != 2 ||
-	    !(h.pix[0] > 0 && h.pix[1] > 0)) {
-		h.pix[0] = h.pix[1] = 1.0; /* none: 1 mm, as GDCM does */
+	cb__dicom_header h;
+	geometry &hg = h.g;
+	hg.rows = integer(value(sc, f, ROWS), -1);
+	hg.cols = integer(value(sc, f, COLS), -1);
+	hg.bits = integer(value(sc, f, BITS_ALLOC), -1);
+	hg.stored = integer(value(sc, f, BITS_STORED), hg.bits);
+	hg.pixrep = integer(value(sc, f, PIX_REP), 0);
+	h.spp = integer(value(sc, f, SPP), 1);
+	h.frames = integer(value(sc, f, FRAMES), 1);
+	h.iop_read = decimals(value(sc, f, IOP), hg.iop, 6);
+	h.ipp_read = decimals(value(sc, f, IPP), s.ipp, 3);
+	if (decimals(value(sc, f, PIX_SP), hg.pix, 2) != 2 ||
+	    !(hg.pix[0] > 0 && hg.pix[1] > 0)) {
+		hg.pix[0] = hg.pix[1] = 1.0; /* none: 1 mm, as GDCM does */
 	}
 	if (decimals(value(sc, f, SLOPE), &s.slope, 1) != 1 || s.slope == 0)
 		s.slope = 1;
 	if (decimals(value(sc, f, INTER), &s.inter, 1) != 1)
 		s.inter = 0;
-	s.file = f;
-	if (first) {
-		g = h;
-		return CB_OK;
-	}
-	if (h.rows != g.rows || h.cols != g.cols)
-		return cb_error_set(err, CB_E_FORMAT,
-				    "%s: mixed sizes: %s is %ld x %ld pixels, "
-				    "%s %ld x %ld",
-				    dir, b, h.cols, h.rows, file0, g.cols,
-				    g.rows);
-	if (h.bits != g.bits || h.stored != g.stored || h.pixrep != g.pixrep)
-		return cb_error_set(
-		    err, CB_E_FORMAT,
-		    "%s: mixed pixel formats: %s has %ld/%ld "
-		    "bits (%s), %s %ld/%ld (%s)",
-		    dir, b, h.stored, h.bits, h.pixrep ? "signed" : "unsigned",
-		    file0, g.stored, g.bits, g.pixrep ? "signed" : "unsigned");
-	for (int i = 0; i < 6; i++)
-		if (std::fabs(h.iop[i] - g.iop[i]) > IOP_TOL)
-			return cb_error_set(
-			    err, CB_E_FORMAT,
-			    "%s: mixed orientations: the Image Orientation "
-			    "(Patient) of %s differs from that of %s",
-			    dir, b, file0);
-	if (std::fabs(h.pix[0] - g.pix[0]) > 1e-4 * g.pix[0] ||
-	    std::fabs(h.pix[1] - g.pix[1]) > 1e-4 * g.pix[1])
-		return cb_error_set(err, CB_E_FORMAT,
-				    "%s: mixed pixel spacings: %s has %g x %g "
-				    "mm, %s %g x %g",
-				    dir, b, h.pix[1], h.pix[0], file0, g.pix[1],
-				    g.pix[0]);
-	return CB_OK;
+	s.file = f.c_str();
+	return cb__dicom_slice_check(&h, first, &g, dir, base(f), file0, err);
 }
 
-/* Unit row and column directions and normal of g's IOP. */
-int directions(const geometry &g, double r[3], double c[3], double n[3],
-	       const char *dir, const char *file0, cb_error *err)
-{
-	double lr = 0, lc = 0;
-	for (int i = 0; i < 3; i++) {
-		lr += g.iop[i] * g.iop[i];
-		lc += g.iop[3 + i] * g.iop[3 + i];
-	}
-	lr = std::sqrt(lr);
-	lc = std::sqrt(lc);
-	if (!(lr > 0.5 && lc > 0.5))
-		return cb_error_set(err, CB_E_FORMAT,
-				    "%s: the Image Orientation (Patient) of %s "
-				    "is not two directions",
-				    dir, file0);
-	for (int i = 0; i < 3; i++) {
-		r[i] = g.iop[i] / lr;
-		c[i] = g.iop[3 + i] / lc;
-	}
-	n[0] = r[1] * c[2] - r[2] * c[1];
-	n[1] = r[2] * c[0] - r[0] * c[2];
-	n[2] = r[0] * c[1] - r[1] * c[0];
-	double ln = std::sqrt(n[0] * n[0] + n[1] * n[1] + n[2] * n[2]);
-	if (!(ln > 0.99))
-		return cb_error_set(err, CB_E_FORMAT,
-				    "%s: the Image Orientation (Patient) of %s "
-				    "has row and column directions that are "
-				    "not perpendicular",
-				    dir, file0);
-	for (int i = 0; i < 3; i++)
-		n[i] /= ln;
-	return CB_OK;
-}
-
-/* Sorts the slices along n and checks their gaps (step 4); the spacing
- * between slices into *step. thick: Slice Thickness for a single
- * slice. */
+/* Sorts the slices along n and checks their gaps (step 4,
+ * cb__dicom_gaps); the spacing between slices into *step. thick: Slice
+ * Thickness for a single slice. */
 int stack(std::vector<slice> &sl, const double n[3], double thick, double *step,
 	  const char *dir, cb_error *err)
 {
@@ -562,81 +369,7 @@ int stack(std::vector<slice> &sl, const double n[3], double thick, double *step,
 	std::stable_sort(
 	    sl.begin(), sl.end(),
 	    [](const slice &a, const slice &b) { return a.pos < b.pos; });
-	const size_t k = sl.size();
-	if (k == 1) {
-		*step = thick > 0 && std::isfinite(thick) ? thick : 1.0;
-		return CB_OK;
-	}
-	const double mean = (sl[k - 1].pos - sl[0].pos) / (double)(k - 1);
-	for (size_t i = 1; i < k; i++) {
-		const double gap = sl[i].pos - sl[i - 1].pos;
-		if (!(gap > 1e-6 * (std::fabs(mean) + 1)))
-			return cb_error_set(
-			    err, CB_E_FORMAT,
-			    "%s: %s and %s lie at the same position (%g mm "
-			    "along the slice normal): a duplicate slice, or "
-			    "two series with one UID",
-			    dir, base(sl[i - 1].file), base(sl[i].file),
-			    sl[i].pos);
-	}
-	for (size_t i = 1; i < k; i++) {
-		const double gap = sl[i].pos - sl[i - 1].pos;
-		if (std::fabs(gap - mean) > GAP_TOL * mean)
-			return cb_error_set(
-			    err, CB_E_FORMAT,
-			    "%s: uneven slice gaps: %g mm between %s and %s, "
-			    "%g mm on average (a missing slice?); refused "
-			    "rather than drawn stretched",
-			    dir, gap, base(sl[i - 1].file), base(sl[i].file),
-			    mean);
-		/* The in-plane offset from the first slice: 0 unless the
-		 * stack is tilted (a CT gantry tilt, a shear). */
-		double off2 = 0;
-		for (int a = 0; a < 3; a++) {
-			double d = sl[i].ipp[a] - sl[0].ipp[a] -
-				   (sl[i].pos - sl[0].pos) * n[a];
-			off2 += d * d;
-		}
-		if (std::sqrt(off2) > GAP_TOL * mean * (double)i + 1e-3)
-			return cb_error_set(
-			    err, CB_E_FORMAT,
-			    "%s: %s lies %g mm off the slice normal through "
-			    "%s: a tilted (sheared) stack, e.g. a gantry "
-			    "tilt, is not supported",
-			    dir, base(sl[i].file), std::sqrt(off2),
-			    base(sl[0].file));
-	}
-	*step = mean;
-	return CB_OK;
-}
-
-/* Clears the unused high bits (unsigned) or extends the sign from bit
- * `stored` (signed) of n samples of width bits. */
-void fix_bits(void *p, size_t n, long bits, long stored, bool sign)
-{
-	if (stored >= bits)
-		return;
-	const unsigned sh = (unsigned)(bits - stored);
-	if (bits == 8) {
-		uint8_t *u = (uint8_t *)p;
-		for (size_t i = 0; i < n; i++)
-			u[i] =
-			    sign
-				? (uint8_t)((int8_t)(uint8_t)(u[i] << sh) >> sh)
-				: (uint8_t)((uint8_t)(u[i] << sh) >> sh);
-	} else if (bits == 16) {
-		uint16_t *u = (uint16_t *)p;
-		for (size_t i = 0; i < n; i++)
-			u[i] =
-			    sign ? (uint16_t)((int16_t)(uint16_t)(u[i] << sh) >>
-					      sh)
-				 : (uint16_t)((uint16_t)(u[i] << sh) >> sh);
-	} else {
-		uint32_t *u = (uint32_t *)p;
-		for (size_t i = 0; i < n; i++)
-			u[i] = sign ? (uint32_t)((int32_t)(u[i] << sh) >> sh)
-				    : (u[i] << sh) >> sh;
-	}
+	return cb__dicom_gaps(sl.data(), sl.size(), n, thick, step, dir, err);
 }
 
 /* Decodes slice s into dst (bytes long): GDCM's ImageReader. */
@@ -644,7 +377,7 @@ int decode(const slice &s, const geometry &g, void *dst, size_t bytes,
 	   const char *dir, cb_error *err)
 {
 	gdcm::ImageReader r;
-	r.SetFileName(s.file.c_str());
+	r.SetFileName(s.file);
 	if (!r.Read())
 		return cb_error_set(err, CB_E_FORMAT,
 				    "%s: %s: GDCM cannot read the image "
@@ -675,35 +408,9 @@ int decode(const slice &s, const geometry &g, void *dst, size_t bytes,
 		    "truncated or corrupt",
 		    dir, base(s.file),
 		    gdcm::TransferSyntax::GetTSString(im.GetTransferSyntax()));
-	fix_bits(dst, bytes / (size_t)(g.bits / 8), g.bits, g.stored,
-		 g.pixrep != 0);
+	cb__dicom_fix_bits(dst, bytes / (size_t)(g.bits / 8), g.bits, g.stored,
+			   g.pixrep != 0);
 	return CB_OK;
-}
-
-cb__stype stype(const geometry &g)
-{
-	if (g.bits == 8)
-		return g.pixrep ? CB__I8 : CB__U8;
-	if (g.bits == 16)
-		return g.pixrep ? CB__I16 : CB__U16;
-	return CB__I32;
-}
-
-/* Stored sample i of a slice as a double. */
-double sample(const void *p, cb__stype t, size_t i)
-{
-	switch (t) {
-	case CB__U8:
-		return ((const uint8_t *)p)[i];
-	case CB__I8:
-		return ((const int8_t *)p)[i];
-	case CB__U16:
-		return ((const uint16_t *)p)[i];
-	case CB__I16:
-		return ((const int16_t *)p)[i];
-	default:
-		return ((const int32_t *)p)[i];
-	}
 }
 
 /* A series' slices and what they share (steps 3 and 4), before any voxel
@@ -737,7 +444,7 @@ int headers(const char *dir, const scan &sc, const series &se, shared *sh,
 		return cb_error_set(err, CB_E_TOO_LARGE,
 				    "%s: %zu slices, over the limit %d", dir,
 				    sl.size(), CB_MAX_DIM);
-	st.stored = stype(g);
+	st.stored = cb__dicom_stype(&g);
 	st.uniform = true;
 	for (const slice &s : sl)
 		st.uniform = st.uniform && s.slope == sl[0].slope &&
@@ -753,7 +460,7 @@ int headers(const char *dir, const scan &sc, const series &se, shared *sh,
 				    "sizes",
 				    dir, g.cols, g.rows, sl.size());
 	double r[3], c[3], n[3], step = 1;
-	int rc = directions(g, r, c, n, dir, file0.c_str(), err);
+	int rc = cb__dicom_directions(&g, r, c, n, dir, file0.c_str(), err);
 	double thick = 0;
 	if (!rc && decimals(value(scn, sl[0].file, THICK), &thick, 1) != 1)
 		thick = 0;
@@ -761,28 +468,14 @@ int headers(const char *dir, const scan &sc, const series &se, shared *sh,
 		rc = stack(sl, n, thick, &step, dir, err);
 	if (rc)
 		return rc;
-	/* LPS -> RAS: x and y negated. */
-	const double sign[3] = {-1, -1, 1};
-	for (int w = 0; w < 3; w++) {
-		sh->affine[w][0] = sign[w] * r[w] * g.pix[1];
-		sh->affine[w][1] = sign[w] * c[w] * g.pix[0];
-		sh->affine[w][2] = sign[w] * n[w] * step;
-		sh->affine[w][3] = sign[w] * sl[0].ipp[w];
-	}
-	sh->affine[3][3] = 1;
+	cb__dicom_frame(sh, &g, r, c, n, step, sl[0].ipp, sl.size());
 	snprintf(sh->name, sizeof sh->name, "%s", se.name.c_str());
-	sh->dims[0] = (int)g.cols;
-	sh->dims[1] = (int)g.rows;
-	sh->dims[2] = (int)sl.size();
-	sh->spacing[0] = g.pix[1];
-	sh->spacing[1] = g.pix[0];
-	sh->spacing[2] = step;
 	sh->type = (int)st.type;
 	sh->slope = st.uniform ? sl[0].slope : 1;
 	sh->inter = st.uniform ? sl[0].inter : 0;
 	/* Window Center/Width (the first pair when several). */
 	double wc, ww;
-	const std::string &f0 = sl[0].file;
+	const std::string f0 = sl[0].file;
 	if (decimals(value(scn, f0, WIN_C), &wc, 1) == 1 &&
 	    decimals(value(scn, f0, WIN_W), &ww, 1) == 1 && ww > 0) {
 		sh->window_set = 1;
@@ -790,26 +483,6 @@ int headers(const char *dir, const scan &sc, const series &se, shared *sh,
 		sh->window_hi = wc + ww / 2;
 	}
 	return CB_OK;
-}
-
-/* The source of sh, less its rows (the child plans the slab with it; the
- * parent converts it). */
-cb__source source_of(const shared *sh, const char *dir, const char *name)
-{
-	cb__source src = {};
-	memcpy(src.affine, sh->affine, sizeof src.affine);
-	src.orientation_from = "dicom";
-	src.path = dir;
-	src.name = name ? name : sh->name;
-	memcpy(src.dims, sh->dims, sizeof src.dims);
-	memcpy(src.spacing, sh->spacing, sizeof src.spacing);
-	src.type = (cb__stype)sh->type;
-	src.slope = sh->slope;
-	src.inter = sh->inter;
-	src.window_set = sh->window_set;
-	src.window_lo = sh->window_lo;
-	src.window_hi = sh->window_hi;
-	return src;
 }
 
 /* Decodes slice k of st into dst, converted to st.type (tmp: a slice of
@@ -823,11 +496,10 @@ int decode_slice(const stackup &st, size_t k, void *dst,
 		return decode(st.sl[k], st.g, dst, st.slice_bytes, dir, err);
 	tmp.resize(st.slice_bytes);
 	int rc = decode(st.sl[k], st.g, tmp.data(), st.slice_bytes, dir, err);
-	float *f = static_cast<float *>(dst);
-	for (size_t i = 0; !rc && i < st.pixels; i++)
-		f[i] =
-		    (float)(sample(tmp.data(), st.stored, i) * st.sl[k].slope +
-			    st.sl[k].inter);
+	if (!rc)
+		cb__dicom_rescale(tmp.data(), st.stored, st.pixels,
+				  st.sl[k].slope, st.sl[k].inter,
+				  static_cast<float *>(dst));
 	return rc;
 }
 
@@ -873,7 +545,7 @@ int decode_series(const char *dir, const scan &sc, const series &se,
 	 * comes from an in-plane axis (each slice then holds a part of the
 	 * slab: decoded whole, as a whole load). */
 	int z0 = 0, z1 = (int)sl.size();
-	cb__source src = source_of(sh, dir, NULL);
+	cb__source src = cb__dicom_source(sh, dir, NULL);
 	if (opt->slices_set &&
 	    (rc = cb__source_slab_rows(&src, opt->slice_lo, opt->slice_hi, &z0,
 				       &z1, err)))
@@ -897,7 +569,7 @@ int decode_series(const char *dir, const scan &sc, const series &se,
 		const unsigned long long end =
 		    pixel_data_end(s.file, st.slice_bytes);
 		struct stat fst;
-		if (stat(s.file.c_str(), &fst) != 0)
+		if (stat(s.file, &fst) != 0)
 			return cb_error_set(err, CB_E_IO, "%s: %s: %s", dir,
 					    base(s.file), strerror(errno));
 		if (end == ULLONG_MAX)
@@ -937,23 +609,16 @@ int decode_series(const char *dir, const scan &sc, const series &se,
 	}
 
 	/* The voxels go to the memfd the loading process maps. */
-	if (ftruncate(memfd, (off_t)bytes) != 0)
-		return cb_error_set(err, CB_E_NOMEM,
-				    "%s: no memory for %zu bytes of voxels: %s",
-				    dir, bytes, strerror(errno));
-	void *mem =
-	    mmap(NULL, bytes, PROT_READ | PROT_WRITE, MAP_SHARED, memfd, 0);
-	if (mem == MAP_FAILED)
-		return cb_error_set(err, CB_E_NOMEM,
-				    "%s: cannot map %zu bytes of voxels: %s",
-				    dir, bytes, strerror(errno));
+	void *mem;
+	if ((rc = cb__dicom_voxels_map(memfd, bytes, dir, &mem, err)))
+		return rc;
 	uint8_t *buf = static_cast<uint8_t *>(mem);
 	std::vector<uint8_t> tmp;
 	for (int k = z0; !rc && k < z1; k++)
 		rc = decode_slice(st, (size_t)k,
 				  buf + (size_t)(k - z0) * out_slice, tmp, sh,
 				  dir, err);
-	munmap(mem, bytes);
+	cb__dicom_voxels_unmap(mem, bytes);
 	current(sh, "");
 	if (rc)
 		return rc;
@@ -991,27 +656,6 @@ int pick(const char *dir, const scan &sc, const char *uid, const series **se,
 	return CB_OK;
 }
 
-/* The rows of a memfd holding file slices [z0, z1) of the source. */
-struct held_rows {
-	const uint8_t *data;
-	size_t row_bytes;
-	int ny, z0, z1;
-	const char *dir;
-};
-
-int held_row(void *ctx, int y, int z, const void **samples, cb_error *err)
-{
-	const held_rows *m = static_cast<const held_rows *>(ctx);
-	if (z < m->z0 || z >= m->z1) /* convert asks only for the slab's */
-		return cb_error_set(err, CB_E_INVALID,
-				    "%s: slice %d of the DICOM series was not "
-				    "decoded (slices %d..%d were)",
-				    m->dir, z, m->z0, m->z1 - 1);
-	*samples = m->data + ((size_t)(z - m->z0) * (size_t)m->ny + (size_t)y) *
-				 m->row_bytes;
-	return CB_OK;
-}
-
 /* Runs f, turning a C++ exception into an error. */
 template <typename F> int guarded(const char *dir, cb_error *err, F f)
 {
@@ -1029,84 +673,27 @@ template <typename F> int guarded(const char *dir, cb_error *err, F f)
 	}
 }
 
-/*
- * Runs work in a child process, the reader: GDCM, as Debian builds it,
- * asserts (and so aborts the process) on some malformed files (a fuzzed
- * file meta header, a bad item length), and leaks on some corrupt JPEG-LS
- * streams; a volume server must not die or grow for a bad file in its
- * directory. The child writes its result to sh (a shared mapping) and
- * exits with _exit; the parent waits (at most READER_SECONDS) and turns
- * a crash into an error naming the file being read.
- */
-const int READER_SECONDS = 1800;
+/* cb__dicom_work running work (a lambda of (sh, memfd)) with every C++
+ * exception turned into an error in sh->err: none may reach the C frames
+ * of load_dicom_child.c. */
+template <typename F> struct reader_work {
+	const char *dir;
+	F *work;
+	static int run(void *ctx, shared *sh, int memfd)
+	{
+		const reader_work *k = static_cast<const reader_work *>(ctx);
+		return guarded(k->dir, &sh->err,
+			       [&]() { return (*k->work)(sh, memfd); });
+	}
+};
 
+/* Runs work in the reader process (cb__dicom_isolated). */
 template <typename F>
 int isolated(const char *dir, shared *sh, int keep_fd, cb_error *err, F work)
 {
-	const pid_t pid = fork();
-	if (pid < 0)
-		return cb_error_set(err, CB_E_NOMEM,
-				    "%s: cannot start the DICOM reader "
-				    "process: %s",
-				    dir, strerror(errno));
-	if (pid == 0) {
-		/* an abort here is expected now and then: no core file */
-		const struct rlimit no_core = {0, 0};
-		setrlimit(RLIMIT_CORE, &no_core);
-		/* Not the parent's descriptors (a server's client sockets):
-		 * a socket the parent closes must not stay open here while
-		 * the reader runs. The result goes back through sh, a shared
-		 * mapping, and keep_fd (the voxels' memfd, or -1); stderr
-		 * stays for GDCM's words. */
-		if (keep_fd > 3)
-			close_range(3, (unsigned)keep_fd - 1, 0);
-		close_range(keep_fd >= 3 ? (unsigned)keep_fd + 1 : 3, ~0U, 0);
-		sh->rc = guarded(dir, &sh->err, work);
-		_exit(0);
-	}
-	int status = 0;
-	const struct timespec tick = {0, 2000000}; /* 2 ms */
-	for (long ticks = 0;; ticks++) {
-		const pid_t w = waitpid(pid, &status, WNOHANG);
-		if (w == pid)
-			break;
-		if (w < 0 && errno != EINTR)
-			return cb_error_set(err, CB_E_IO,
-					    "%s: lost the DICOM reader "
-					    "process: %s",
-					    dir, strerror(errno));
-		if (ticks >= READER_SECONDS * 500L) {
-			kill(pid, SIGKILL);
-			waitpid(pid, &status, 0);
-			return cb_error_set(err, CB_E_IO,
-					    "%s: the DICOM reader took more "
-					    "than %d s (at %s); stopped",
-					    dir, READER_SECONDS, sh->current);
-		}
-		nanosleep(&tick, NULL);
-	}
-	if (WIFSIGNALED(status))
-		return cb_error_set(
-		    err, CB_E_FORMAT,
-		    "%s: GDCM crashed (signal %d, %s) reading %s: a malformed "
-		    "DICOM file; refused",
-		    dir, WTERMSIG(status), strsignal(WTERMSIG(status)),
-		    sh->current[0] ? sh->current : "the files' headers");
-	if (!WIFEXITED(status) || WEXITSTATUS(status) != 0)
-		return cb_error_set(err, CB_E_FORMAT,
-				    "%s: the DICOM reader failed (exit %d)",
-				    dir, WEXITSTATUS(status));
-	if (sh->rc && err)
-		*err = sh->err;
-	return sh->rc;
-}
-
-/* A shared anonymous mapping of bytes, zeroed, or NULL. */
-shared *shared_map(size_t bytes)
-{
-	void *p = mmap(NULL, bytes, PROT_READ | PROT_WRITE,
-		       MAP_SHARED | MAP_ANONYMOUS, -1, 0);
-	return p == MAP_FAILED ? NULL : static_cast<shared *>(p);
+	reader_work<F> c = {dir, &work};
+	return cb__dicom_isolated(dir, sh, keep_fd, reader_work<F>::run, &c,
+				  err);
 }
 
 } /* namespace */
@@ -1121,12 +708,12 @@ extern "C" int cb_dicom_list(const char *dir, cb_dicom_series *out, int max,
 	if (!out || max < 0)
 		max = 0;
 	const size_t bytes = SHARED_LIST + (size_t)max * sizeof *out;
-	shared *sh = shared_map(bytes);
+	shared *sh = cb__dicom_shared_map(bytes);
 	if (!sh)
 		return cb_error_set(err, CB_E_NOMEM, "%s: out of memory", dir);
 	cb_dicom_series *list = reinterpret_cast<cb_dicom_series *>(
 	    reinterpret_cast<char *>(sh) + SHARED_LIST);
-	int rc = isolated(dir, sh, -1, err, [&]() {
+	int rc = isolated(dir, sh, -1, err, [&](shared *, int) {
 		scan sc;
 		int r = scan_dir(dir, sc, sh, &sh->err);
 		if (r)
@@ -1142,7 +729,7 @@ extern "C" int cb_dicom_list(const char *dir, cb_dicom_series *out, int max,
 		if (count)
 			*count = sh->count;
 	}
-	munmap(sh, bytes);
+	cb__dicom_shared_unmap(sh, bytes);
 	return rc;
 }
 
@@ -1162,14 +749,7 @@ extern "C" int cb_dicom_load(const char *dir, const char *uid, const char *name,
 		o = *opt;
 	else
 		cb_load_options_default(&o);
-	shared *sh = shared_map(sizeof(shared));
-	const int memfd = sh ? memfd_create("cuboid-dicom", MFD_CLOEXEC) : -1;
-	if (memfd < 0) {
-		if (sh)
-			munmap(sh, sizeof(shared));
-		return cb_error_set(err, CB_E_NOMEM, "%s: out of memory", dir);
-	}
-	int rc = isolated(dir, sh, memfd, err, [&]() {
+	auto work = [&](shared *sh, int memfd) {
 		scan sc;
 		int r = scan_dir(dir, sc, sh, &sh->err);
 		const series *se = NULL;
@@ -1178,49 +758,21 @@ extern "C" int cb_dicom_load(const char *dir, const char *uid, const char *name,
 		if (r)
 			return r;
 		return decode_series(dir, sc, *se, &o, sh, memfd, &sh->err);
-	});
-	struct stat st;
-	void *mem = MAP_FAILED;
-	if (!rc && (fstat(memfd, &st) != 0 || (size_t)st.st_size != sh->bytes ||
-		    (mem = mmap(NULL, sh->bytes, PROT_READ, MAP_SHARED, memfd,
-				0)) == MAP_FAILED))
-		rc = cb_error_set(err, CB_E_NOMEM,
-				  "%s: cannot map the %zu bytes of voxels the "
-				  "DICOM reader decoded",
-				  dir, sh->bytes);
-	close(memfd);
-	if (!rc) {
-		if (opt && opt->decoded_bytes)
-			*opt->decoded_bytes = sh->bytes;
-		cb__source src = source_of(sh, dir, name);
-		held_rows m = {static_cast<const uint8_t *>(mem),
-			       (size_t)src.dims[0] * cb__stype_size(src.type),
-			       src.dims[1],
-			       sh->z0,
-			       sh->z1,
-			       dir};
-		src.row = held_row;
-		src.ctx = &m;
-		/* rows in any order: a slab is converted as one (from the
-		 * slices decoded for it, or from all of them) */
-		src.random_access = 1;
-		rc = cb__load_source(&src, &o, out, err);
-		munmap(mem, sh->bytes);
-		if (rc && opt && opt->decoded_bytes)
-			*opt->decoded_bytes = 0; /* the contract: 0 failed */
-	}
-	munmap(sh, sizeof(shared));
-	return rc;
+	};
+	reader_work<decltype(work)> c = {dir, &work};
+	return cb__dicom_load_child(dir, name, &o,
+				    opt ? opt->decoded_bytes : NULL, c.run, &c,
+				    out, err);
 }
 
 extern "C" int cb__dicom_probe(const char *dir, const cb_load_options *opt,
 			       int dims[3], cb_error *err)
 {
 	(void)opt; /* the budget is checked on the slab a load decodes */
-	shared *sh = shared_map(sizeof(shared));
+	shared *sh = cb__dicom_shared_map(sizeof(shared));
 	if (!sh)
 		return cb_error_set(err, CB_E_NOMEM, "%s: out of memory", dir);
-	int rc = isolated(dir, sh, -1, err, [&]() {
+	int rc = isolated(dir, sh, -1, err, [&](shared *, int) {
 		scan sc;
 		int r = scan_dir(dir, sc, sh, &sh->err);
 		const series *se = NULL;
@@ -1232,9 +784,9 @@ extern "C" int cb__dicom_probe(const char *dir, const cb_load_options *opt,
 		return r;
 	});
 	if (!rc) {
-		cb__source src = source_of(sh, dir, NULL);
+		cb__source src = cb__dicom_source(sh, dir, NULL);
 		rc = cb__source_dims(&src, dims, err);
 	}
-	munmap(sh, sizeof(shared));
+	cb__dicom_shared_unmap(sh, sizeof(shared));
 	return rc;
 }
