@@ -29,7 +29,7 @@
   const img = $('frame');
   const ui = {
     volume: $('volume'), tf: $('tf'), algo: $('algo'), interp: $('interp'),
-    blend: $('blend'), compositing: $('compositing'), skip: $('skip'), shade: $('shade'), iso: $('iso'), ortho: $('ortho'), orbit: $('orbit'),
+    blend: $('blend'), compositing: $('compositing'), skip: $('skip'), shade: $('shade'), edges: $('edges'), iso: $('iso'), ortho: $('ortho'), orbit: $('orbit'),
     reset: $('reset'), skipped: $('t-skipped'),
     error: $('error'), hint: $('hint'), mode: $('mode'),
     queue: $('t-queue'), render: $('t-render'), encode: $('t-encode'),
@@ -159,6 +159,8 @@
     const crop = cropPercent();
     if (crop) p.set('crop', crop);
     if (ui.shade.checked) p.set('shade', '1');
+    // Edges: gradient opacity ramping from 0 up to the slider's value
+    if (Number(ui.edges.value) > 0) p.set('grad_opacity', `0,${ui.edges.value}`);
     if (ui.ortho.checked) p.set('ortho', '1');
     return p;
   }
@@ -269,6 +271,9 @@
     const iso = num('iso', 0, 255);
     if (iso !== null) ui.iso.value = String(Math.round(iso));
     ui.shade.checked = q.get('shade') === '1';
+    const edges = (q.get('grad_opacity') || '').split(',');
+    const ramp = edges.length === 2 && edges[0] === '0' ? Number(edges[1]) : 0;
+    ui.edges.value = String(Number.isInteger(ramp) && ramp > 0 && ramp <= 60 ? ramp : 0);
     ui.ortho.checked = q.get('ortho') === '1';
     const crop = (q.get('crop') || '').split(',').map(Number);
     if (crop.length === 6 && crop.every((x) => Number.isInteger(x) && x >= 0 && x <= 100)) {
@@ -299,7 +304,7 @@
     state.needFinal = kind !== 'final';
     const { url, w, h, scale, step } = buildUrl(kind);
     const algo = ui.algo.value, skip = ui.skip.value, blend = ui.blend.value;
-    const shade = ui.shade.checked;
+    const shade = ui.shade.checked, edges = Number(ui.edges.value);
     const iso = blend === 'iso' ? Number(ui.iso.value) : null;
     const crop = cropBox();
     const tf = tfSpec();
@@ -322,7 +327,7 @@
         if (resp.status >= 500 && !retryMs) retryMs = 1000;
       } else {
         hideError();
-        show(body, resp, { algo, skip, blend, shade, iso, crop, tf, rtt, w, h, kind, scale, step, url,
+        show(body, resp, { algo, skip, blend, shade, edges, iso, crop, tf, rtt, w, h, kind, scale, step, url,
           wl: wl.width > 0 ? [wl.level, wl.width] : null });
       }
     } catch (e) {
@@ -417,7 +422,7 @@
       drawSpark();
     }
     window.cuboidViewer.last = { timing: st, rtt: f.rtt, fps, w: f.w, h: f.h,
-      kind: f.kind, algo: f.algo, bytes: blob.size, skip: f.skip, blend: f.blend, shade: f.shade, iso: f.iso, crop: f.crop,
+      kind: f.kind, algo: f.algo, bytes: blob.size, skip: f.skip, blend: f.blend, shade: f.shade, edges: f.edges, iso: f.iso, crop: f.crop,
       tf: f.tf, skippedShare: share, scale: f.scale, step: f.step, wl: f.wl, url: f.url };
   }
 
@@ -974,6 +979,7 @@
   });
   for (const el of ui.crop) el.addEventListener('input', request);
   ui.iso.addEventListener('input', request);
+  ui.edges.addEventListener('input', request);
   ui.cropReset.addEventListener('click', () => {
     ui.crop.forEach((s, i) => { s.value = i % 2 ? 100 : 0; });
     request();

@@ -291,6 +291,28 @@ try {
     }
   }
 
+  // Edges: the slider asks for gradient opacity from 0 to its value and
+  // draws a picture of its own; 0 gives the composite picture again.
+  for (const value of [20, 0]) {
+    const n = (await viewer()).frames;
+    await page.evaluate((v) => {
+      const s = document.getElementById('edges');
+      s.value = String(v);
+      s.dispatchEvent(new Event('input'));
+    }, value);
+    await waitFrames(n + 1, `v.last.edges === ${value} && v.last.kind === 'final'`);
+    const png = await pngOf();
+    const url = (await viewer()).last.url;
+    if (value) {
+      check('edges asks for grad_opacity', /grad_opacity=0%2C20(&|$)/.test(url), url);
+      check('edges draws its own picture', !seen.has(png), png);
+      seen.add(png);
+    } else {
+      check('edges 0 asks for no gradient opacity', !url.includes('grad_opacity'), url);
+      check('edges 0 gives the composite picture again', png === composite, png);
+    }
+  }
+
   // Crop: the x slider down to half asks for a box in voxels and draws
   // a picture of its own; "all" asks for the whole volume again.
   {
