@@ -6,7 +6,10 @@ from runs with --algos tiled,cuboid, and prints for every variant (volume,
 interpolation, loop, threads, budget) the ratio cuboid / tiled of the
 median frame times at each view, then one summary row: the median and the
 worst ratio, the view it occurs at, and the lane use and samples per
-resume of cuboid order.
+resume of cuboid order. A file that holds several rounds of the same run
+(bench/run-targets.sh's ROUNDS) counts each view's fastest round of each
+algorithm, as bench/shadecmp.py does, so that a burst of another guest's
+load in one round does not make a view's ratio.
 """
 import json
 import statistics
@@ -26,7 +29,10 @@ def variants(lines):
         # the loop is a column, not part of the key: at 2 GiB and more
         # only cuboid order runs the vector loops (its isa is shown)
         key = (d.get("threads"), d.get("budget"), d.get("skip"))
-        rows[key].setdefault(d["view"], {})[d["algo"]] = d
+        algos = rows[key].setdefault(d["view"], {})
+        old = algos.get(d["algo"])
+        if old is None or d["median_ms"] < old["median_ms"]:
+            algos[d["algo"]] = d
         if key not in order:
             order.append(key)
     return volume, interp, [(k, rows[k]) for k in order]

@@ -11,7 +11,10 @@
 # does not make a view's ratio.
 #   bench/run-shading.sh [OUTDIR]     (default build/bench-shading)
 # Environment: FRAMES=3, VIEWS=all, ROUNDS=2, CH2=volumes/ch2.nii.gz
-# (skipped if missing), ML=phantom:ml:512 (empty: skipped).
+# (skipped if missing), ML=phantom:ml:512 (empty: skipped); BASE and LIT,
+# the flags of the two runs compared (default "--shade 0" and "--shade
+# 1"): BASE="--shade 1" LIT="--shade 1 --grad_opacity 3,20" measures
+# gradient opacity's cost over shading the same way.
 set -eu
 OUT=${1:-build/bench-shading}
 FRAMES=${FRAMES:-3}
@@ -19,13 +22,16 @@ VIEWS=${VIEWS:-all}
 ROUNDS=${ROUNDS:-2}
 CH2=${CH2:-volumes/ch2.nii.gz}
 ML=${ML-phantom:ml:512}
+BASE=${BASE:---shade 0}
+LIT=${LIT:---shade 1}
 mkdir -p "$OUT"
 [ -x build/cuboid-bench ] || make -j2 tools
 run() { # name volume tf
 	rm -f "$OUT/$1"-shade*.jsonl
 	for round in $(seq "$ROUNDS"); do
 		for shade in 0 1; do
-			flags="--views $VIEWS --frames $FRAMES --threads 1,2 --algos tiled,cuboid --size 512x512 --interp linear --tf $3 --shade $shade"
+			[ "$shade" = 0 ] && these=$BASE || these=$LIT
+			flags="--views $VIEWS --frames $FRAMES --threads 1,2 --algos tiled,cuboid --size 512x512 --interp linear --tf $3 $these"
 			echo "== $1 shade=$shade round $round: build/cuboid-bench --volume $2 $flags" >&2
 			build/cuboid-bench --volume "$2" $flags >>"$OUT/$1-shade$shade.jsonl"
 		done
