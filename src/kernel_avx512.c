@@ -290,8 +290,9 @@ static AVX512 lanes16 lit16(const cb__frame *f, const __m512 g[3], lanes16 e,
 }
 
 /* Trilinear sampling's four corner rows (y, z = 0 or 1) of the lanes in
- * go: dword gathers from sh bytes before corner 0 (1: shaded frames,
- * which use the bytes beside the corners too), the corners' values in
+ * go: dword gathers from sh bytes before corner 0 (1: frames that read
+ * gradients, shaded or with gradient opacity, which use the bytes beside
+ * the corners too), the corners' values in
  * bytes sh and sh + 1 (lo: x = 0, hi: x = 1). */
 static AVX512 void corner_rows16(const cb__frame *f, const uint8_t *b,
 				 __m512i idx, __mmask16 go, int sh,
@@ -351,7 +352,8 @@ static AVX512 lanes16 classify16(const cb__frame *f, cb_interp interp,
 		 * bytes of each dword; the storage has slack after its last
 		 * row for the two bytes beyond). */
 		const uint8_t *b = origin - 1 - f->pitch_y - f->pitch_z;
-		/* Shaded frames gather from one byte earlier: the dword then
+		/* Frames that read gradients (shading, gradient opacity)
+		 * gather from one byte earlier: the dword then
 		 * holds the x neighbours the gradient needs as well (x - 2 ..
 		 * x + 1; gradient_linear16), the corners in bytes 1 and 2. */
 		__m512i w[4];

@@ -89,6 +89,12 @@ static const row rows[] = {
     {"diffuse", "shade=1&diffuse=0.7", "shade=1&diffuse=0.4", PICTURE, NULL},
     {"specular", "shade=1&specular=0.2", "shade=1&specular=0.6", PICTURE, NULL},
     {"shininess", "shade=1&shininess=10", "shade=1&shininess=3", PICTURE, NULL},
+    /* the ramp's start with a ramp on (without one it changes the tag
+     * only) */
+    {"grad_opacity_lo", "grad_opacity_hi=40&grad_opacity_lo=0",
+     "grad_opacity_hi=40&grad_opacity_lo=20", PICTURE, "grad_opacity=0,40"},
+    {"grad_opacity_hi", "grad_opacity_hi=0", "grad_opacity_hi=20", PICTURE,
+     "grad_opacity_hi=0.0"},
     {"ct_bone", "ct_bone=0", "ct_bone=1", PICTURE, NULL},
     {"crop", "crop=off", "crop=0,40,0,40,0,20", PICTURE, NULL},
     {"clip", "clip=off", "clip=1,0,0,-20", PICTURE, NULL},

@@ -107,6 +107,55 @@ static int parse_one(server_options *o, const char *flag, const char *v,
 	return rc;
 }
 
+/* Each flag's field, written out apart from the table (the oracle of
+ * test_flag_table: a row pointing at the wrong field fails it). */
+static const struct {
+	const char *name;
+	size_t offset;
+} flag_fields[] = {
+    {"--listen", offsetof(server_options, listen)},
+    {"--port", offsetof(server_options, port)},
+    {"--volumes", offsetof(server_options, volumes)},
+    {"--web", offsetof(server_options, web)},
+    {"--threads", offsetof(server_options, threads)},
+    {"--workers", offsetof(server_options, workers)},
+    {"--queue", offsetof(server_options, queue)},
+    {"--max-pixels", offsetof(server_options, max_pixels)},
+    {"--http-threads", offsetof(server_options, http_threads)},
+    {"--timeout", offsetof(server_options, timeout_s)},
+    {"--max-conns", offsetof(server_options, max_conns)},
+    {"--max-conns-per-ip", offsetof(server_options, max_per_ip)},
+    {"--max-uri", offsetof(server_options, max_uri)},
+    {"--max-header-bytes", offsetof(server_options, max_header)},
+    {"--deadline-ms", offsetof(server_options, deadline_ms)},
+    {"--max-volume-bytes", offsetof(server_options, max_volume_bytes)},
+    {"--max-response-bytes", offsetof(server_options, max_response_bytes)},
+    {"--max-response-bytes-per-ip",
+     offsetof(server_options, max_response_bytes_per_ip)},
+    {"--max-frames-per-ip", offsetof(server_options, max_frames_per_ip)},
+    {"--min-send-rate", offsetof(server_options, min_send_rate)},
+    {"--drain-ms", offsetof(server_options, drain_ms)},
+    {"--admin-token-file", offsetof(server_options, admin_token_file)},
+    {"--max-upload-bytes", offsetof(server_options, max_upload_bytes)},
+    {"--mpi", offsetof(server_options, mpi)},
+    {"--mpi-halo", offsetof(server_options, mpi_halo)},
+    {"--mpi-timeout-ms", offsetof(server_options, mpi_timeout_ms)},
+    {"--quiet", offsetof(server_options, quiet)},
+};
+
+/* Whether o and the defaults differ outside f's field. */
+static int changed_elsewhere(const server_options *o, const server_flag *f)
+{
+	server_options d;
+	server_options_default(&d);
+	const unsigned char *a = (const unsigned char *)o,
+			    *b = (const unsigned char *)&d;
+	for (size_t k = 0; k < sizeof d; k++)
+		if ((k < f->offset || k >= f->offset + f->size) && a[k] != b[k])
+			return 1;
+	return 0;
+}
+
 /* Every row of the flag table does what its row says: a number row
  * takes its bounds into its field and refuses one past either, naming
  * itself; a text row points its field at the value and refuses an empty
@@ -119,9 +168,21 @@ static void test_flag_table(void **state)
 	assert_null(server_flag_at(server_flag_count()));
 	char err[256];
 	server_options o;
+	const int nfields = (int)(sizeof flag_fields / sizeof flag_fields[0]);
+	assert_int_equal(server_flag_count(), nfields + 1); /* and --help */
 	for (int i = 0; i < server_flag_count(); i++) {
 		const server_flag *f = server_flag_at(i);
 		char lo[32], hi[32], below[32], above[32];
+		int named = f->kind == SERVER_FLAG_HELP;
+		for (int k = 0; k < nfields; k++)
+			if (strcmp(flag_fields[k].name, f->name) == 0) {
+				if (f->offset != flag_fields[k].offset)
+					fail_msg("%s sets the wrong field",
+						 f->name);
+				named = 1;
+			}
+		if (!named)
+			fail_msg("%s: no field named for it", f->name);
 		switch (f->kind) {
 		case SERVER_FLAG_NUMBER:
 			snprintf(lo, sizeof lo, "%lld", f->lo);
@@ -131,6 +192,7 @@ static void test_flag_table(void **state)
 			assert_int_equal(
 			    parse_one(&o, f->name, lo, err, sizeof err), 0);
 			assert_true(server_flag_number(&o, f) == f->lo);
+			assert_false(changed_elsewhere(&o, f));
 			assert_int_equal(
 			    parse_one(&o, f->name, hi, err, sizeof err), 0);
 			assert_true(server_flag_number(&o, f) == f->hi);
@@ -150,6 +212,7 @@ static void test_flag_table(void **state)
 			memcpy(&text, (const char *)&o + f->offset,
 			       sizeof text);
 			assert_string_equal(text, "x/y");
+			assert_false(changed_elsewhere(&o, f));
 			assert_int_equal(
 			    parse_one(&o, f->name, "", err, sizeof err), 2);
 			assert_non_null(strstr(err, f->name));
@@ -159,6 +222,7 @@ static void test_flag_table(void **state)
 			assert_int_equal(
 			    parse_one(&o, f->name, NULL, err, sizeof err), 0);
 			assert_true(server_flag_number(&o, f) == 1);
+			assert_false(changed_elsewhere(&o, f));
 			break;
 		case SERVER_FLAG_HELP:
 			assert_int_equal(
@@ -193,10 +257,9 @@ static void test_flags_documented(void **state)
 	self_dir(path, 900);
 	strcat(path, "/../../docs/SERVER.md");
 	FILE *f = fopen(path, "r");
-	if (!f) {
-		print_message("[  SKIPPED ] %s not found\n", path);
-		return;
-	}
+	if (!f)
+		fail_msg("%s not found: the flags' doc is part of the tree",
+			 path);
 	static char doc[1 << 18];
 	size_t n = fread(doc, 1, sizeof doc - 1, f);
 	doc[n] = '\0';
