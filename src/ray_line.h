@@ -135,4 +135,8 @@ line_of(const cb__frame *f, double px, double py, ray_line *l)
 	}
 }
 
+/* The rest of a ray's set-up from its line l (ray.c): the float samples
+ * and their interval, narrowed by the frame's box and clip planes. */
+void cb__ray_interval(const cb__frame *f, const ray_line *l, cb__ray *ray);
+
 #endif /* CUBOID_RAY_LINE_H */
