@@ -332,14 +332,12 @@ static inline float cb__world_gradient(const cb__frame *f, const float g[3],
 	return w[0] * w[0] + w[1] * w[1] + w[2] * w[2];
 }
 
-/* The shaded entry of classified sample e with voxel gradient g
- * (cb_shading's formula; e unchanged where it is fully transparent, the
- * caller's shortcut). */
-static inline cb__rgbt cb__shade(const cb__frame *f, const float g[3],
-				 const cb__rgbt *e)
+/* The shaded entry of classified sample e with world gradient w of
+ * squared length len2 (cb__world_gradient; cb_shading's formula; e
+ * unchanged where it is fully transparent, the caller's shortcut). */
+static inline cb__rgbt cb__shade(const cb__frame *f, const float w[3],
+				 float len2, const cb__rgbt *e)
 {
-	float w[3];
-	const float len2 = cb__world_gradient(f, g, w);
 	const float wx = w[0], wy = w[1], wz = w[2];
 	float k = f->ambient, spec = 0.0f;
 	if (len2 > 0.0f) {
@@ -361,14 +359,12 @@ static inline cb__rgbt cb__shade(const cb__frame *f, const float g[3],
 	return s;
 }
 
-/* Classified sample e with voxel gradient g under gradient opacity: the
- * fraction q = clamp((|g| / 2 - lo) / (hi - lo), 0, 1) of its opacity
- * and premultiplied colour (|g| in world units, as cb__shade's). */
-static inline cb__rgbt cb__grad_opacity(const cb__frame *f, const float g[3],
+/* Classified sample e under gradient opacity, len2 the squared length
+ * of its world gradient w: the fraction q = clamp((|w| / 2 - lo) / (hi -
+ * lo), 0, 1) of its opacity and premultiplied colour. */
+static inline cb__rgbt cb__grad_opacity(const cb__frame *f, float len2,
 					const cb__rgbt *e)
 {
-	float w[3];
-	const float len2 = cb__world_gradient(f, g, w);
 	float q = (0.5f * sqrtf(len2) - f->grad_lo) * f->grad_inv;
 	q = q > 0.0f ? q : 0.0f; /* as maxps and minps */
 	q = q < 1.0f ? q : 1.0f;
@@ -380,16 +376,18 @@ static inline cb__rgbt cb__grad_opacity(const cb__frame *f, const float g[3],
 	return s;
 }
 
-/* What the gradient g does to classified sample e: gradient opacity,
- * then shading, as the frame asks. */
+/* What the voxel gradient g does to classified sample e: gradient
+ * opacity, then shading, as the frame asks, on one world gradient. */
 static inline cb__rgbt cb__lit(const cb__frame *f, const float g[3],
 			       const cb__rgbt *e)
 {
+	float w[3];
+	const float len2 = cb__world_gradient(f, g, w);
 	cb__rgbt s = *e;
 	if (f->grad_opacity)
-		s = cb__grad_opacity(f, g, &s);
+		s = cb__grad_opacity(f, len2, &s);
 	if (f->shade)
-		s = cb__shade(f, g, &s);
+		s = cb__shade(f, w, len2, &s);
 	return s;
 }
 
@@ -437,7 +435,9 @@ static inline int cb__iso_step(const cb__frame *f, cb_interp interp,
 		cb__gradient_nearest(f, q[0], q[1], q[2], g);
 	const cb__rgbt surface = {f->iso_rgb[0], f->iso_rgb[1], f->iso_rgb[2],
 				  0.0f};
-	const cb__rgbt lit = cb__shade(f, g, &surface);
+	float w[3];
+	const float len2 = cb__world_gradient(f, g, w);
+	const cb__rgbt lit = cb__shade(f, w, len2, &surface);
 	c[0] = lit.r;
 	c[1] = lit.g;
 	c[2] = lit.b;

@@ -190,12 +190,11 @@ static AVX2 __m256 world_gradient8(const cb__frame *f, const __m256 g[3],
 	    _mm256_mul_ps(w[2], w[2]));
 }
 
-/* cb__shade of the lanes in m; the others keep e. */
-static AVX2 void shade8(const cb__frame *f, const __m256 g[3], __m256i m,
-			lanes8 *e)
+/* cb__shade of the lanes in m (world gradient w, squared length len2);
+ * the others keep e. */
+static AVX2 void shade8(const cb__frame *f, const __m256 w[3], __m256 len2,
+			__m256i m, lanes8 *e)
 {
-	__m256 w[3];
-	const __m256 len2 = world_gradient8(f, g, w);
 	const __m256 wx = w[0], wy = w[1], wz = w[2];
 	const __m256 one = _mm256_set1_ps(1.0f);
 	const __m256 lit =
@@ -241,11 +240,9 @@ static AVX2 void shade8(const cb__frame *f, const __m256 g[3], __m256i m,
 }
 
 /* cb__grad_opacity of the lanes in m; the others keep e. */
-static AVX2 void grad_opacity8(const cb__frame *f, const __m256 g[3], __m256i m,
+static AVX2 void grad_opacity8(const cb__frame *f, __m256 len2, __m256i m,
 			       lanes8 *e)
 {
-	__m256 w[3];
-	const __m256 len2 = world_gradient8(f, g, w);
 	const __m256 one = _mm256_set1_ps(1.0f);
 	__m256 q =
 	    _mm256_mul_ps(_mm256_sub_ps(_mm256_mul_ps(_mm256_set1_ps(0.5f),
@@ -266,10 +263,12 @@ static AVX2 void grad_opacity8(const cb__frame *f, const __m256 g[3], __m256i m,
 static AVX2 void lit8(const cb__frame *f, const __m256 g[3], __m256i m,
 		      lanes8 *e)
 {
+	__m256 w[3];
+	const __m256 len2 = world_gradient8(f, g, w);
 	if (f->grad_opacity)
-		grad_opacity8(f, g, m, e);
+		grad_opacity8(f, len2, m, e);
 	if (f->shade)
-		shade8(f, g, m, e);
+		shade8(f, w, len2, m, e);
 }
 
 #endif

@@ -198,12 +198,11 @@ static AVX512 __m512 world_gradient16(const cb__frame *f, const __m512 g[3],
 	    _mm512_mul_ps(w[2], w[2]));
 }
 
-/* cb__shade of the lanes in m; the others keep e. */
-static AVX512 lanes16 shade16(const cb__frame *f, const __m512 g[3], lanes16 e,
-			      __mmask16 m)
+/* cb__shade of the lanes in m (world gradient w, squared length len2);
+ * the others keep e. */
+static AVX512 lanes16 shade16(const cb__frame *f, const __m512 w[3],
+			      __m512 len2, lanes16 e, __mmask16 m)
 {
-	__m512 w[3];
-	const __m512 len2 = world_gradient16(f, g, w);
 	const __m512 wx = w[0], wy = w[1], wz = w[2];
 	const __m512 zero = _mm512_setzero_ps();
 	const __mmask16 lit =
@@ -242,11 +241,9 @@ static AVX512 lanes16 shade16(const cb__frame *f, const __m512 g[3], lanes16 e,
 }
 
 /* cb__grad_opacity of the lanes in m; the others keep e. */
-static AVX512 lanes16 grad_opacity16(const cb__frame *f, const __m512 g[3],
-				     lanes16 e, __mmask16 m)
+static AVX512 lanes16 grad_opacity16(const cb__frame *f, __m512 len2, lanes16 e,
+				     __mmask16 m)
 {
-	__m512 w[3];
-	const __m512 len2 = world_gradient16(f, g, w);
 	const __m512 one = _mm512_set1_ps(1.0f);
 	__m512 q =
 	    _mm512_mul_ps(_mm512_sub_ps(_mm512_mul_ps(_mm512_set1_ps(0.5f),
@@ -266,10 +263,12 @@ static AVX512 lanes16 grad_opacity16(const cb__frame *f, const __m512 g[3],
 static AVX512 lanes16 lit16(const cb__frame *f, const __m512 g[3], lanes16 e,
 			    __mmask16 m)
 {
+	__m512 w[3];
+	const __m512 len2 = world_gradient16(f, g, w);
 	if (f->grad_opacity)
-		e = grad_opacity16(f, g, e, m);
+		e = grad_opacity16(f, len2, e, m);
 	if (f->shade)
-		e = shade16(f, g, e, m);
+		e = shade16(f, w, len2, e, m);
 	return e;
 }
 

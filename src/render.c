@@ -49,11 +49,17 @@ static int shaded(const cb_render_params *p)
 	       p->blend == CB_BLEND_ISO;
 }
 
+/* Whether p's frames have gradient opacity (composite frames with a
+ * ramp; cb_render_params). */
+static int grad_opacity(const cb_render_params *p)
+{
+	return p->grad_opacity_hi > 0 && p->blend == CB_BLEND_COMPOSITE;
+}
+
 /* Whether p's samples read gradients: shaded, or with gradient opacity. */
 static int gradients(const cb_render_params *p)
 {
-	return shaded(p) ||
-	       (p->grad_opacity_hi > 0 && p->blend == CB_BLEND_COMPOSITE);
+	return shaded(p) || grad_opacity(p);
 }
 
 /* The light and half vectors of a shaded frame, in world units, from the
@@ -445,7 +451,7 @@ int cb__render_frame(const cb_volume *vol, const cb_render_params *params,
 		f.grad_scale[a] = (float)(1.0 / f.spacing[a]);
 	if (shaded(params))
 		setup_shading(params, &f);
-	if (params->grad_opacity_hi > 0 && f.blend == CB_BLEND_COMPOSITE) {
+	if (grad_opacity(params)) {
 		f.grad_opacity = 1;
 		f.grad_lo = (float)params->grad_opacity_lo;
 		f.grad_inv = (float)(1.0 / (params->grad_opacity_hi -
